@@ -1,0 +1,1 @@
+"""smactl drivers package."""
