@@ -1,0 +1,52 @@
+# Simulated plant: thermal model (paper eq 13) + HEM SMA tendon + beam.
+# Formulation and defaults: /work/shared/design/sma-plant.md ("paper operating point").
+# Loaded and validated by sim.plant_params.load_plant_params(); an unknown, missing-typed or
+# out-of-range key is an error naming this file and the key. Units are in the key names.
+
+# --- thermal, eq 13: dT/dt = -h (T - T_inf) + gamma V^2 ---
+h_per_s: 0.637            # convection coefficient h, 1/s (paper 3.1)
+gamma_k_per_s_v2: 2.47    # Joule heating gain gamma, K/(s V^2) (paper 3.1)
+t_inf_c: 20.0             # ambient temperature, degC
+latent_heat_k: 0.0        # Lh/c, K per full transformation (0 = off as in the paper; ~29 if on)
+
+# --- tendon material, HEM kernels ---
+e_a_pa: 60.0e+9           # austenite modulus E_A
+e_m_pa: 30.0e+9           # martensite modulus E_M
+eps_t: 0.04               # transformation strain
+eps_p: 0.04               # pre-strain (Table 1)
+c_t_pa_per_k: 7.0e+6      # Clausius-Clapeyron slope C_T
+t_t_c: 50.0               # loop centre at zero stress
+sigma_r_median_pa: 45.0e+6  # median loop half-width
+c_r: 0.2                  # log-normal shape of sigma_R
+s_i_pa: 15.0e+6           # std of the interaction stress
+kernel_volume_m3: 5.0e-23
+tau_s: 0.02               # relaxation time
+phases: 2                 # 2: M+/A kernels (default); 3: M+/A/M- (leaves residual M- on cooling)
+
+# --- homogenisation grid (24 x 12 = 288 kernels) ---
+n_sigma_i: 24
+sigma_i_span: 3.5         # sigma_I points over +-3.5 s_I
+n_sigma_r: 12
+sigma_r_span: 3.0         # sigma_R = median * exp(c_R u), u over +-3
+
+# --- beam, Table 1 ---
+ei_nm2: 1.30e-4
+tendon_radius_m: 0.0635e-3
+offset_a_m: 1.0e-3
+length_m: 88.0e-3
+
+# --- integration and supply ---
+dt_s: 0.005               # internal step; the 50 Hz loop's 20 ms is split into 4 sub-steps
+supply_volts: 5.0         # bench supply switched by PWM: V_equiv^2 = duty * Vs^2
+
+# --- initial state: cold, straight beam ---
+initial_temp_c: null      # null: start at t_inf_c
+initial_x_plus: 1.0
+
+# --- measured-angle noise (tracker view), seeded ---
+noise:
+  seed: 0
+  angle_sigma_deg: 0.05
+  dropout_prob: 0.0
+  outlier_prob: 0.0
+  outlier_sigma_deg: 5.0

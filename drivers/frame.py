@@ -1,0 +1,335 @@
+"""Frame codec of the smactl serial protocol v1 (the spec is `firmware/PROTOCOL.md`).
+
+Wire format: ``0x7E | LEN | SEQ | TYPE | PAYLOAD[LEN] | CRC_HI | CRC_LO``. Multi-byte payload
+fields are little-endian; the CRC-16/CCITT-FALSE over LEN..PAYLOAD is big-endian.
+
+Pure code, no I/O: `encode` builds frames, `FrameParser` turns a byte stream into frames, and
+the typed messages (`Ident`, `Status`, `ErrorReply`) have encoders and decoders for both sides.
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+PROTOCOL_VERSION = 1
+START = 0x7E
+MAX_PAYLOAD = 32
+HEADER_LEN = 4  # START, LEN, SEQ, TYPE
+CRC_LEN = 2
+MIN_FRAME_LEN = HEADER_LEN + CRC_LEN
+MAX_FRAME_LEN = MIN_FRAME_LEN + MAX_PAYLOAD
+INTER_BYTE_TIMEOUT_S = 0.005
+DUTY_FULL = 10000  # SET_DUTY / STATUS duty units: 0.01 %
+TIMEOUT_MIN_MS = 20
+TIMEOUT_MAX_MS = 2000
+
+
+class MsgType(IntEnum):
+    HELLO = 0x01
+    SET_DUTY = 0x02
+    GET_STATUS = 0x03
+    ARM = 0x04
+    SET_TIMEOUT = 0x05
+    DISARM = 0x06
+    TEST_HANG = 0x7F
+    IDENT = 0x81
+    STATUS = 0x82
+    ERROR = 0xFF
+
+
+class ErrorCode(IntEnum):
+    UNKNOWN_CMD = 1
+    BAD_LENGTH = 2
+    BAD_ARG = 3
+    NOT_ARMED = 4
+
+
+class FaultCode(IntEnum):
+    NONE = 0
+    COMM_TIMEOUT = 1
+    WATCHDOG_RESET = 2
+
+
+class ResetCause(IntEnum):
+    """Bits of MCUSR as reported in IDENT/STATUS `reset_cause`."""
+
+    PORF = 0x01
+    EXTRF = 0x02
+    BORF = 0x04
+    WDRF = 0x08
+
+
+FLAG_ARMED = 0x01
+FLAG_FAULT = 0x02
+FLAG_CLAMPED = 0x04
+
+# Payload length of every command (requests with another LEN get ERROR BAD_LENGTH).
+COMMAND_PAYLOAD_LEN: dict[int, int] = {
+    MsgType.HELLO: 0,
+    MsgType.SET_DUTY: 2,
+    MsgType.GET_STATUS: 0,
+    MsgType.ARM: 0,
+    MsgType.SET_TIMEOUT: 2,
+    MsgType.DISARM: 0,
+    MsgType.TEST_HANG: 0,
+}
+
+
+class FrameError(ValueError):
+    """A frame or payload that does not follow PROTOCOL.md."""
+
+
+def crc16(body: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xorout)."""
+    return binascii.crc_hqx(body, 0xFFFF)
+
+
+@dataclass(frozen=True)
+class Frame:
+    seq: int
+    type: int
+    payload: bytes = b""
+
+    def encode(self) -> bytes:
+        return encode(self.seq, self.type, self.payload)
+
+
+def encode(seq: int, type: int, payload: bytes = b"") -> bytes:
+    """Encode one frame; raises FrameError for fields out of range."""
+    if not 0 <= seq <= 0xFF:
+        raise FrameError(f"seq {seq} outside 0..255")
+    if not 0 <= type <= 0xFF:
+        raise FrameError(f"type {type} outside 0..255")
+    if len(payload) > MAX_PAYLOAD:
+        raise FrameError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    body = bytes((len(payload), seq, type)) + bytes(payload)
+    return bytes((START,)) + body + crc16(body).to_bytes(2, "big")
+
+
+# --- incremental parser -------------------------------------------------------------------
+
+
+@dataclass
+class ParserCounters:
+    frames_ok: int = 0
+    crc_errors: int = 0
+    framing_errors: int = 0  # LEN > 32 and inter-byte timeouts
+
+
+class FrameParser:
+    """Byte-by-byte receive state machine of PROTOCOL.md ("Receiving").
+
+    `feed(data, now_s)` returns the frames completed by `data`. All bytes of one call share the
+    timestamp `now_s`; a gap of more than `inter_byte_timeout_s` between two bytes of one frame
+    drops the half frame (framing error). A CRC mismatch rescans from the byte after the false
+    start, so a real frame that began inside the broken one is still found.
+    """
+
+    def __init__(self, inter_byte_timeout_s: float = INTER_BYTE_TIMEOUT_S) -> None:
+        self.inter_byte_timeout_s = inter_byte_timeout_s
+        self.counters = ParserCounters()
+        self._buf = bytearray()  # bytes of the frame in progress, from its 0x7E on
+        self._last_s: float | None = None
+
+    @property
+    def in_frame(self) -> bool:
+        return bool(self._buf)
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self._last_s = None
+
+    def expire(self, now_s: float) -> None:
+        """Drop a half frame whose next byte is overdue (call when idle)."""
+        if (
+            self._buf
+            and self._last_s is not None
+            and now_s - self._last_s > self.inter_byte_timeout_s
+        ):
+            self.counters.framing_errors += 1
+            self._buf.clear()
+
+    def feed(self, data: bytes, now_s: float) -> list[Frame]:
+        self.expire(now_s)
+        if data:
+            self._last_s = now_s
+        frames: list[Frame] = []
+        pending = bytearray(data)
+        pos = 0
+        while pos < len(pending):
+            byte = pending[pos]
+            pos += 1
+            buf = self._buf
+            if not buf:
+                if byte == START:
+                    buf.append(byte)
+                continue
+            buf.append(byte)
+            if len(buf) == 2 and byte > MAX_PAYLOAD:
+                # LEN > 32: framing error, rescan from the byte after the 0x7E (the LEN byte).
+                self.counters.framing_errors += 1
+                pending[pos:pos] = buf[1:]
+                buf.clear()
+                continue
+            if len(buf) >= 2 and len(buf) == MIN_FRAME_LEN + buf[1]:
+                body = bytes(buf[1:-CRC_LEN])
+                if crc16(body) == int.from_bytes(buf[-CRC_LEN:], "big"):
+                    self.counters.frames_ok += 1
+                    frames.append(Frame(seq=buf[2], type=buf[3], payload=bytes(buf[4:-CRC_LEN])))
+                    buf.clear()
+                else:
+                    self.counters.crc_errors += 1
+                    pending[pos:pos] = buf[1:]
+                    buf.clear()
+        return frames
+
+
+# --- typed messages -----------------------------------------------------------------------
+
+_IDENT = struct.Struct("<BBBBHHB")
+_STATUS = struct.Struct("<BBHIHHHHB")
+_ERROR = struct.Struct("<BB")
+_U16 = struct.Struct("<H")
+
+
+@dataclass(frozen=True)
+class Ident:
+    protocol_version: int
+    fw_major: int
+    fw_minor: int
+    channels: int
+    timeout_ms: int
+    duty_max: int
+    reset_cause: int
+
+    def payload(self) -> bytes:
+        return _IDENT.pack(
+            self.protocol_version, self.fw_major, self.fw_minor, self.channels,
+            self.timeout_ms, self.duty_max, self.reset_cause,
+        )
+
+
+@dataclass(frozen=True)
+class Status:
+    flags: int
+    fault: int
+    duty: int  # 0..10000
+    uptime_ms: int
+    frames_ok: int
+    crc_errors: int
+    framing_errors: int
+    cmd_timeouts: int
+    reset_cause: int
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.flags & FLAG_ARMED)
+
+    @property
+    def fault_latched(self) -> bool:
+        return bool(self.flags & FLAG_FAULT)
+
+    @property
+    def clamped(self) -> bool:
+        return bool(self.flags & FLAG_CLAMPED)
+
+    def payload(self) -> bytes:
+        return _STATUS.pack(
+            self.flags, self.fault, self.duty, self.uptime_ms, self.frames_ok,
+            self.crc_errors, self.framing_errors, self.cmd_timeouts, self.reset_cause,
+        )
+
+
+@dataclass(frozen=True)
+class ErrorReply:
+    code: int
+    request_type: int
+
+    def payload(self) -> bytes:
+        return _ERROR.pack(self.code, self.request_type)
+
+
+Reply = Ident | Status | ErrorReply
+
+_REPLY_TYPES: dict[type, int] = {
+    Ident: MsgType.IDENT,
+    Status: MsgType.STATUS,
+    ErrorReply: MsgType.ERROR,
+}
+
+
+def code_name(enum: type[IntEnum], code: int) -> str:
+    """Name of a code, or 'UNKNOWN(n)' for a value the spec does not define."""
+    try:
+        return enum(code).name
+    except ValueError:
+        return f"UNKNOWN({code})"
+
+
+def encode_reply(seq: int, reply: Reply) -> bytes:
+    return encode(seq, _REPLY_TYPES[type(reply)], reply.payload())
+
+
+def decode_reply(frame: Frame) -> Reply:
+    """Decode an IDENT, STATUS or ERROR frame; FrameError for anything else."""
+    layouts: dict[int, tuple[struct.Struct, type]] = {
+        MsgType.IDENT: (_IDENT, Ident),
+        MsgType.STATUS: (_STATUS, Status),
+        MsgType.ERROR: (_ERROR, ErrorReply),
+    }
+    if frame.type not in layouts:
+        raise FrameError(f"type 0x{frame.type:02x} is not a reply")
+    layout, cls = layouts[frame.type]
+    if len(frame.payload) != layout.size:
+        raise FrameError(
+            f"{MsgType(frame.type).name} payload has {len(frame.payload)} bytes, "
+            f"expected {layout.size}"
+        )
+    return cls(*layout.unpack(frame.payload))
+
+
+# Command encoders (host side).
+
+
+def encode_hello(seq: int) -> bytes:
+    return encode(seq, MsgType.HELLO)
+
+
+def encode_set_duty(seq: int, duty: int) -> bytes:
+    """`duty` in protocol units 0..10000 (0.01 %)."""
+    if not 0 <= duty <= 0xFFFF:
+        raise FrameError(f"duty {duty} does not fit u16")
+    return encode(seq, MsgType.SET_DUTY, _U16.pack(duty))
+
+
+def encode_get_status(seq: int) -> bytes:
+    return encode(seq, MsgType.GET_STATUS)
+
+
+def encode_arm(seq: int) -> bytes:
+    return encode(seq, MsgType.ARM)
+
+
+def encode_set_timeout(seq: int, timeout_ms: int) -> bytes:
+    if not 0 <= timeout_ms <= 0xFFFF:
+        raise FrameError(f"timeout_ms {timeout_ms} does not fit u16")
+    return encode(seq, MsgType.SET_TIMEOUT, _U16.pack(timeout_ms))
+
+
+def encode_disarm(seq: int) -> bytes:
+    return encode(seq, MsgType.DISARM)
+
+
+def encode_test_hang(seq: int) -> bytes:
+    return encode(seq, MsgType.TEST_HANG)
+
+
+def decode_u16_arg(frame: Frame) -> int:
+    """The u16 argument of SET_DUTY / SET_TIMEOUT (MCU side); FrameError on a bad length."""
+    if len(frame.payload) != _U16.size:
+        raise FrameError(f"payload has {len(frame.payload)} bytes, expected 2")
+    return int(_U16.unpack(frame.payload)[0])
+

@@ -1,0 +1,171 @@
+/*
+ * smactl serial protocol v1: framing, CRC and command handling (see PROTOCOL.md).
+ *
+ * Plain C99, no hardware access, no dynamic memory: the same file is compiled into the AVR
+ * firmware (avr-gcc) and into the host unit tests and fuzzer (gcc, sanitizers).  Time enters
+ * only as an argument (`now_ms`, a free-running u32 millisecond clock; differences are taken
+ * modulo 2^32 so the wrap after 49 days is harmless).
+ */
+#ifndef SMACTL_PROTO_H
+#define SMACTL_PROTO_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- compile-time configuration ------------------------------------------------------- */
+
+#ifndef DUTY_MAX
+#define DUTY_MAX 10000u /* duty ceiling in 0.01 % units; override with -DDUTY_MAX=... */
+#endif
+#ifndef TEST_HANG
+#define TEST_HANG 0 /* 1 only in the test build: enables the TEST_HANG command */
+#endif
+
+#define PROTO_VERSION 1u
+#define PROTO_FW_MAJOR 0u
+#define PROTO_FW_MINOR 1u
+#define PROTO_CHANNELS 1u
+
+/* ---- wire format ---------------------------------------------------------------------- */
+
+#define PROTO_START 0x7Eu
+#define PROTO_MAX_PAYLOAD 32u
+#define PROTO_OVERHEAD 6u /* start, LEN, SEQ, TYPE, CRC_HI, CRC_LO */
+#define PROTO_MAX_FRAME (PROTO_MAX_PAYLOAD + PROTO_OVERHEAD)
+#define PROTO_INTERBYTE_TIMEOUT_MS 5u
+
+#define PROTO_DUTY_FULL 10000u
+#define PROTO_TIMEOUT_DEFAULT_MS 200u
+#define PROTO_TIMEOUT_MIN_MS 20u
+#define PROTO_TIMEOUT_MAX_MS 2000u
+
+/* commands (host -> MCU) */
+#define PROTO_CMD_HELLO 0x01u
+#define PROTO_CMD_SET_DUTY 0x02u
+#define PROTO_CMD_GET_STATUS 0x03u
+#define PROTO_CMD_ARM 0x04u
+#define PROTO_CMD_SET_TIMEOUT 0x05u
+#define PROTO_CMD_DISARM 0x06u
+#define PROTO_CMD_TEST_HANG 0x7Fu
+
+/* replies (MCU -> host) */
+#define PROTO_REPLY_IDENT 0x81u
+#define PROTO_REPLY_STATUS 0x82u
+#define PROTO_REPLY_ERROR 0xFFu
+#define PROTO_IDENT_LEN 9u
+#define PROTO_STATUS_LEN 17u
+#define PROTO_ERROR_LEN 2u
+
+/* STATUS flags */
+#define PROTO_FLAG_ARMED 0x01u
+#define PROTO_FLAG_FAULT 0x02u
+#define PROTO_FLAG_CLAMPED 0x04u
+
+/* error codes */
+#define PROTO_ERR_UNKNOWN_CMD 1u
+#define PROTO_ERR_BAD_LENGTH 2u
+#define PROTO_ERR_BAD_ARG 3u
+#define PROTO_ERR_NOT_ARMED 4u
+
+/* fault codes */
+#define PROTO_FAULT_NONE 0u
+#define PROTO_FAULT_COMM_TIMEOUT 1u
+#define PROTO_FAULT_WATCHDOG_RESET 2u
+
+/* reset cause bits (MCUSR layout of the ATmega328P) */
+#define PROTO_RESET_PORF 0x01u
+#define PROTO_RESET_EXTRF 0x02u
+#define PROTO_RESET_BORF 0x04u
+#define PROTO_RESET_WDRF 0x08u
+
+/* effects returned by proto_handle() besides the state change */
+#define PROTO_EFFECT_HANG 0x01u /* test build only: the caller must spin forever */
+
+#if DUTY_MAX > 10000
+#error "DUTY_MAX must be 0..10000 (units of 0.01 %)"
+#endif
+
+/* ---- CRC-16/CCITT-FALSE ---------------------------------------------------------------- */
+
+#define PROTO_CRC_INIT 0xFFFFu
+uint16_t proto_crc16_update(uint16_t crc, uint8_t byte);
+uint16_t proto_crc16(const uint8_t *data, size_t n); /* seeded with 0xFFFF */
+
+/* ---- frames ----------------------------------------------------------------------------- */
+
+typedef struct {
+    uint8_t len;
+    uint8_t seq;
+    uint8_t type;
+    uint8_t payload[PROTO_MAX_PAYLOAD];
+} proto_frame_t;
+
+/* Writes a complete frame into out (cap bytes).  Returns its length, or 0 if len > 32 or the
+ * frame does not fit. */
+size_t proto_encode(uint8_t *out, size_t cap, uint8_t seq, uint8_t type, const uint8_t *payload,
+                    uint8_t len);
+
+/* ---- receiver ----------------------------------------------------------------------------
+ * A byte-by-byte receiver.  It holds the bytes of the frame being received, starting at its
+ * 0x7E; the state (HUNT, LEN, SEQ, TYPE, PAYLOAD, CRC_HI, CRC_LO) is the number of bytes held.
+ * When LEN > 32 or the CRC fails it drops the 0x7E and rescans the bytes it holds from the next
+ * one, so a real frame that began inside a broken one is still found.  Only CRC-valid frames
+ * reach the callback, which may be called more than once per byte. */
+
+typedef void (*proto_frame_cb)(void *ctx, const proto_frame_t *frame);
+
+typedef struct {
+    uint8_t buf[PROTO_MAX_FRAME];
+    uint8_t n; /* bytes held, buf[0] == 0x7E whenever n > 0 */
+    uint32_t last_byte_ms;
+    uint16_t frames_ok;
+    uint16_t crc_errors;
+    uint16_t framing_errors;
+} proto_parser_t;
+
+void proto_parser_init(proto_parser_t *p);
+void proto_parser_feed(proto_parser_t *p, uint8_t byte, uint32_t now_ms, proto_frame_cb cb,
+                       void *ctx);
+/* Drops a half frame idle for more than 5 ms (framing error).  Call it regularly. */
+void proto_parser_tick(proto_parser_t *p, uint32_t now_ms);
+
+/* ---- device ------------------------------------------------------------------------------ */
+
+typedef struct {
+    uint8_t armed;
+    uint8_t fault;
+    uint8_t clamped;
+    uint8_t reset_cause;
+    uint16_t duty;       /* duty to apply now, 0..DUTY_MAX, in 0.01 % */
+    uint16_t timeout_ms; /* command watchdog period */
+    uint32_t last_rx_ms; /* time of the last CRC-valid frame */
+    uint16_t cmd_timeouts;
+} proto_dev_t;
+
+/* Boot state: disarmed, duty 0; WATCHDOG_RESET latched if reset_cause has WDRF. */
+void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t now_ms);
+
+/* Handles one CRC-valid frame: updates d, writes the reply frame into reply (>= 38 bytes) and
+ * returns its length (0: no reply).  *effects gets PROTO_EFFECT_* bits.  The parser supplies the
+ * link counters for STATUS (it may be NULL: counters read as 0). */
+size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
+                    uint32_t now_ms, uint8_t *reply, uint8_t *effects);
+
+/* Command watchdog: armed and no CRC-valid frame for more than timeout_ms -> duty 0, disarm,
+ * latch COMM_TIMEOUT.  Returns 1 when it tripped on this call. */
+uint8_t proto_dev_tick(proto_dev_t *d, uint32_t now_ms);
+
+/* Timer1 compare value for a duty in fast PWM with TOP = top (non-inverting).  The output is
+ * high for OCR + 1 of TOP + 1 ticks, so duty d maps to OCR = round(d * (TOP+1) / 10000) - 1,
+ * at least 0.  Duty 0 is not representable this way: the caller disconnects the output. */
+uint16_t proto_duty_to_ocr(uint16_t duty, uint16_t top);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SMACTL_PROTO_H */

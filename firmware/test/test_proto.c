@@ -1,0 +1,549 @@
+/*
+ * Host unit tests of proto.c: the shared test vectors (firmware/vectors.txt) plus the parser's
+ * resync and timeout rules, the command watchdog, the duty ceiling and the PWM mapping.
+ *
+ *   test_proto VECTORS_FILE      exit 0 when every check passed
+ *
+ * Built twice by the Makefile: the release configuration, and DUTY_MAX=6000 TEST_HANG=1.
+ */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "../proto.h"
+#include "vectors.h"
+
+static int g_checks;
+static int g_failures;
+
+static void check(int ok, const char *where, const char *fmt, ...)
+{
+    g_checks++;
+    if (ok) {
+        return;
+    }
+    g_failures++;
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "FAIL %s: ", where);
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+}
+
+/* ---- a collecting receiver ---------------------------------------------------------------- */
+
+#define MAX_GOT 64
+typedef struct {
+    proto_frame_t f[MAX_GOT];
+    int n;
+} got_t;
+
+static void collect(void *ctx, const proto_frame_t *f)
+{
+    got_t *g = ctx;
+    if (g->n < MAX_GOT) {
+        g->f[g->n] = *f;
+    }
+    g->n++;
+}
+
+static void feed_all(proto_parser_t *p, const uint8_t *b, size_t n, uint32_t now, got_t *g)
+{
+    for (size_t i = 0; i < n; i++) {
+        proto_parser_feed(p, b[i], now, collect, g);
+    }
+}
+
+static const uint8_t HELLO[] = {0x7e, 0x00, 0x01, 0x01, 0xef, 0x8c};
+
+static int is_hello(const proto_frame_t *f)
+{
+    return f->type == PROTO_CMD_HELLO && f->seq == 1 && f->len == 0;
+}
+
+/* ---- a device: parser + handler, as the firmware wires them --------------------------------- */
+
+typedef struct {
+    proto_parser_t p;
+    proto_dev_t d;
+    uint32_t now;
+    uint8_t reply[8][PROTO_MAX_FRAME];
+    size_t reply_len[8];
+    int nreply;
+    uint8_t effects;
+} mcu_t;
+
+static void mcu_on_frame(void *ctx, const proto_frame_t *f)
+{
+    mcu_t *m = ctx;
+    uint8_t buf[PROTO_MAX_FRAME];
+    uint8_t eff = 0;
+    size_t n = proto_handle(&m->d, &m->p, f, m->now, buf, &eff);
+    m->effects |= eff;
+    if (n > 0 && m->nreply < 8) {
+        memcpy(m->reply[m->nreply], buf, n);
+        m->reply_len[m->nreply] = n;
+        m->nreply++;
+    }
+}
+
+static void mcu_boot(mcu_t *m, uint8_t reset_cause, uint32_t now)
+{
+    memset(m, 0, sizeof *m);
+    proto_parser_init(&m->p);
+    proto_dev_init(&m->d, reset_cause, now);
+    m->now = now;
+}
+
+/* Sends bytes at time now; returns the number of replies. */
+static int mcu_send(mcu_t *m, const uint8_t *b, size_t n, uint32_t now)
+{
+    m->now = now;
+    m->nreply = 0;
+    m->effects = 0;
+    proto_dev_tick(&m->d, now);
+    for (size_t i = 0; i < n; i++) {
+        proto_parser_feed(&m->p, b[i], now, mcu_on_frame, m);
+    }
+    return m->nreply;
+}
+
+/* Sends one command built from its parts; decodes the single reply into *out (1 on success). */
+static int mcu_cmd(mcu_t *m, uint8_t type, const uint8_t *pl, uint8_t len, uint32_t now,
+                   proto_frame_t *out)
+{
+    static uint8_t seq;
+    uint8_t fr[PROTO_MAX_FRAME];
+    size_t n = proto_encode(fr, sizeof fr, ++seq, type, pl, len);
+    if (mcu_send(m, fr, n, now) != 1) {
+        return 0;
+    }
+    proto_parser_t dec;
+    got_t g = {0};
+    proto_parser_init(&dec);
+    feed_all(&dec, m->reply[0], m->reply_len[0], now, &g);
+    if (g.n != 1 || g.f[0].seq != seq) {
+        return 0;
+    }
+    *out = g.f[0];
+    return 1;
+}
+
+static uint32_t field(const proto_frame_t *f, unsigned off, unsigned size)
+{
+    uint32_t v = 0;
+    for (unsigned i = 0; i < size && off + i < f->len; i++) {
+        v |= (uint32_t)f->payload[off + i] << (8u * i);
+    }
+    return v;
+}
+
+static uint8_t u16_byte(uint16_t d, unsigned i)
+{
+    return (uint8_t)(i == 0 ? d & 0xFFu : d >> 8);
+}
+
+static int set_duty(mcu_t *m, uint16_t duty, uint32_t now, proto_frame_t *out)
+{
+    uint8_t pl[2] = {u16_byte(duty, 0), u16_byte(duty, 1)};
+    return mcu_cmd(m, PROTO_CMD_SET_DUTY, pl, 2, now, out);
+}
+
+/* ---- the shared vectors -------------------------------------------------------------------- */
+
+typedef struct {
+    const char *name;
+    unsigned off, size;
+} field_t;
+
+static const field_t IDENT_FIELDS[] = {
+    {"protocol_version", 0, 1}, {"fw_major", 1, 1}, {"fw_minor", 2, 1}, {"channels", 3, 1},
+    {"timeout_ms", 4, 2},       {"duty_max", 6, 2}, {"reset_cause", 8, 1}, {NULL, 0, 0}};
+static const field_t STATUS_FIELDS[] = {
+    {"flags", 0, 1},           {"fault", 1, 1},           {"duty", 2, 2},
+    {"uptime_ms", 4, 4},       {"frames_ok", 8, 2},       {"crc_errors", 10, 2},
+    {"framing_errors", 12, 2}, {"cmd_timeouts", 14, 2},   {"reset_cause", 16, 1},
+    {NULL, 0, 0}};
+static const field_t ERROR_FIELDS[] = {{"code", 0, 1}, {"request_type", 1, 1}, {NULL, 0, 0}};
+
+static void test_frame_vector(const vector_t *v)
+{
+    char type_s[16], pl_s[80];
+    unsigned seq = 0;
+    if (sscanf(v->expect, "%15s %u %79s", type_s, &seq, pl_s) != 3) {
+        check(0, v->name, "line %d: bad expectation '%s'", v->line, v->expect);
+        return;
+    }
+    unsigned long type = strtoul(type_s, NULL, 0);
+    uint8_t pl[PROTO_MAX_PAYLOAD];
+    int pl_n = strcmp(pl_s, "-") == 0 ? 0 : hex_decode(pl_s, pl, sizeof pl);
+    check(pl_n >= 0, v->name, "line %d: bad payload hex", v->line);
+    if (pl_n < 0) {
+        return;
+    }
+    proto_parser_t p;
+    got_t g = {0};
+    proto_parser_init(&p);
+    feed_all(&p, v->bytes, v->nbytes, 0, &g);
+    check(g.n == 1, v->name, "decoded %d frames, want 1", g.n);
+    if (g.n == 1) {
+        check(g.f[0].type == type && g.f[0].seq == seq && g.f[0].len == pl_n &&
+                  memcmp(g.f[0].payload, pl, (size_t)pl_n) == 0,
+              v->name, "decoded type/seq/payload differ");
+    }
+    uint8_t enc[PROTO_MAX_FRAME];
+    size_t n = proto_encode(enc, sizeof enc, (uint8_t)seq, (uint8_t)type, pl, (uint8_t)pl_n);
+    check(n == v->nbytes && memcmp(enc, v->bytes, n) == 0, v->name, "encode differs");
+}
+
+static void test_reject_vector(const vector_t *v)
+{
+    for (int gap = 0; gap < 2; gap++) { /* the valid frame right after, or after a pause */
+        proto_parser_t p;
+        got_t g = {0};
+        proto_parser_init(&p);
+        feed_all(&p, v->bytes, v->nbytes, 100, &g);
+        check(g.n == 0, v->name, "rejected bytes produced %d frames", g.n);
+        if (strcmp(v->expect, "crc") == 0) {
+            check(p.crc_errors >= 1, v->name, "no CRC error counted");
+        } else if (strcmp(v->expect, "len") == 0) {
+            check(p.framing_errors >= 1, v->name, "no framing error counted");
+        } else {
+            check(strcmp(v->expect, "truncated") == 0, v->name, "unknown reason '%s'",
+                  v->expect);
+        }
+        feed_all(&p, HELLO, sizeof HELLO, gap ? 110 : 100, &g);
+        check(g.n == 1 && is_hello(&g.f[0]), v->name,
+              "valid frame after the rejected bytes not received (gap %d)", gap);
+    }
+}
+
+/* Checks "TYPE field=value ..." against a decoded reply. */
+static void check_reply(const vector_t *v, const proto_frame_t *r)
+{
+    char buf[256];
+    strcpy(buf, v->expect);
+    char *tok = strtok(buf, " ");
+    const field_t *fields = NULL;
+    uint8_t want_type = 0, want_len = 0;
+    if (tok && strcmp(tok, "IDENT") == 0) {
+        fields = IDENT_FIELDS, want_type = PROTO_REPLY_IDENT, want_len = PROTO_IDENT_LEN;
+    } else if (tok && strcmp(tok, "STATUS") == 0) {
+        fields = STATUS_FIELDS, want_type = PROTO_REPLY_STATUS, want_len = PROTO_STATUS_LEN;
+    } else if (tok && strcmp(tok, "ERROR") == 0) {
+        fields = ERROR_FIELDS, want_type = PROTO_REPLY_ERROR, want_len = PROTO_ERROR_LEN;
+    } else {
+        check(0, v->name, "line %d: unknown reply type '%s'", v->line, tok ? tok : "");
+        return;
+    }
+    check(r->type == want_type && r->len == want_len, v->name,
+          "reply type 0x%02x len %u, want 0x%02x len %u", r->type, r->len, want_type, want_len);
+    check(r->seq == v->bytes[2], v->name, "reply SEQ %u, want %u", r->seq, v->bytes[2]);
+    while ((tok = strtok(NULL, " ")) != NULL) {
+        char *eq = strchr(tok, '=');
+        if (eq == NULL) {
+            check(0, v->name, "line %d: bad field '%s'", v->line, tok);
+            continue;
+        }
+        *eq = '\0';
+        unsigned long want = strtoul(eq + 1, NULL, 0);
+        const field_t *fd = fields;
+        while (fd->name && strcmp(fd->name, tok) != 0) {
+            fd++;
+        }
+        if (fd->name == NULL) {
+            check(0, v->name, "line %d: unknown field '%s'", v->line, tok);
+            continue;
+        }
+        uint32_t got = field(r, fd->off, fd->size);
+        check(got == want, v->name, "%s = %lu, want %lu", tok, (unsigned long)got, want);
+    }
+}
+
+static void test_exchange_vectors(const vector_t *v, int n)
+{
+    mcu_t m;
+    char scenario[64] = "";
+    uint32_t now = 0;
+    for (int i = 0; i < n; i++) {
+        if (strcmp(v[i].kind, "exchange") != 0) {
+            continue;
+        }
+        char sc[64];
+        snprintf(sc, sizeof sc, "%s", v[i].name);
+        char *dot = strchr(sc, '.');
+        if (dot) {
+            *dot = '\0';
+        }
+        if (strcmp(sc, scenario) != 0) { /* each scenario starts on a freshly booted MCU */
+            strcpy(scenario, sc);
+            now = 0;
+            mcu_boot(&m, PROTO_RESET_PORF, now);
+        }
+        now += 20;
+        int nr = mcu_send(&m, v[i].bytes, v[i].nbytes, now);
+        check(nr == 1, v[i].name, "%d replies, want 1", nr);
+        if (nr != 1) {
+            continue;
+        }
+        proto_parser_t dec;
+        got_t g = {0};
+        proto_parser_init(&dec);
+        feed_all(&dec, m.reply[0], m.reply_len[0], now, &g);
+        check(g.n == 1, v[i].name, "reply does not decode");
+        if (g.n == 1) {
+            check_reply(&v[i], &g.f[0]);
+        }
+    }
+}
+
+/* ---- unit tests ---------------------------------------------------------------------------- */
+
+static void test_crc(void)
+{
+    const char *s = "123456789";
+    check(proto_crc16((const uint8_t *)s, 9) == 0x29B1, "crc", "check value 0x%04x",
+          proto_crc16((const uint8_t *)s, 9));
+    check(proto_crc16(NULL, 0) == 0xFFFF, "crc", "empty input");
+}
+
+static void test_encode_limits(void)
+{
+    uint8_t out[64], pl[33] = {0};
+    check(proto_encode(out, sizeof out, 0, 1, pl, 33) == 0, "encode", "LEN 33 accepted");
+    check(proto_encode(out, 37, 0, 1, pl, 32) == 0, "encode", "short buffer accepted");
+    check(proto_encode(out, 38, 0, 1, pl, 32) == 38, "encode", "LEN 32 refused");
+}
+
+static void test_resync_inside_broken_frame(void)
+{
+    /* A false start claiming LEN 5 swallows the beginning of two real frames. */
+    uint8_t b[2 + 2 * sizeof HELLO];
+    b[0] = 0x7e;
+    b[1] = 0x05;
+    memcpy(&b[2], HELLO, sizeof HELLO);
+    memcpy(&b[2 + sizeof HELLO], HELLO, sizeof HELLO);
+    proto_parser_t p;
+    got_t g = {0};
+    proto_parser_init(&p);
+    feed_all(&p, b, sizeof b, 0, &g);
+    check(g.n == 2 && is_hello(&g.f[0]) && is_hello(&g.f[1]), "resync", "got %d frames", g.n);
+    check(p.crc_errors == 1 && p.frames_ok == 2, "resync", "crc_errors %u frames_ok %u",
+          p.crc_errors, p.frames_ok);
+}
+
+static void test_len_rejected_at_once(void)
+{
+    proto_parser_t p;
+    got_t g = {0};
+    proto_parser_init(&p);
+    proto_parser_feed(&p, 0x7e, 0, collect, &g);
+    proto_parser_feed(&p, 33, 0, collect, &g);
+    check(p.framing_errors == 1 && p.n == 0, "len33", "not rejected on the LEN byte");
+    proto_parser_feed(&p, 0x7e, 0, collect, &g); /* LEN 0x7E is > 32 as well */
+    proto_parser_feed(&p, 0x7e, 0, collect, &g);
+    check(p.framing_errors == 2 && p.n == 1, "len7e", "framing %u n %u", p.framing_errors, p.n);
+    feed_all(&p, &HELLO[1], sizeof HELLO - 1, 0, &g);
+    check(g.n == 1 && is_hello(&g.f[0]), "len7e", "frame after 7e 7e not found");
+}
+
+static void test_interbyte_timeout(void)
+{
+    proto_parser_t p;
+    got_t g = {0};
+    proto_parser_init(&p);
+    feed_all(&p, HELLO, 3, 1000, &g);
+    feed_all(&p, &HELLO[3], 3, 1005, &g); /* a 5 ms gap is allowed */
+    check(g.n == 1, "timeout", "5 ms gap dropped the frame");
+    feed_all(&p, HELLO, 3, 2000, &g);
+    feed_all(&p, &HELLO[3], 3, 2006, &g); /* 6 ms: the half frame is dropped */
+    check(g.n == 1 && p.framing_errors == 1, "timeout", "6 ms gap: frames %d framing %u", g.n,
+          p.framing_errors);
+    feed_all(&p, HELLO, 2, 3000, &g);
+    proto_parser_tick(&p, 3005);
+    check(p.n == 2, "tick", "tick at 5 ms dropped the half frame");
+    proto_parser_tick(&p, 3006);
+    check(p.n == 0 && p.framing_errors == 2, "tick", "tick at 6 ms kept the half frame");
+    proto_parser_tick(&p, 9000);
+    check(p.framing_errors == 2, "tick", "idle parser counted an error");
+    feed_all(&p, HELLO, sizeof HELLO, 0xFFFFFFFEu, &g); /* clock wrap inside a frame is fine */
+    check(g.n == 2, "tick", "frame across the clock wrap lost");
+}
+
+static void test_command_watchdog(void)
+{
+    mcu_t m;
+    proto_frame_t r;
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    check(proto_dev_tick(&m.d, 100000) == 0, "cmdwd", "tripped while disarmed");
+    check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 100000, &r) && field(&r, 0, 1) == 1, "cmdwd",
+          "ARM");
+    check(set_duty(&m, 5000, 100010, &r) && field(&r, 2, 2) == 5000, "cmdwd", "SET_DUTY");
+    check(proto_dev_tick(&m.d, 100210) == 0 && m.d.duty == 5000, "cmdwd", "tripped at 200 ms");
+    check(proto_dev_tick(&m.d, 100211) == 1, "cmdwd", "not tripped at 201 ms");
+    check(m.d.duty == 0 && !m.d.armed && m.d.fault == PROTO_FAULT_COMM_TIMEOUT &&
+              m.d.cmd_timeouts == 1,
+          "cmdwd", "state after the trip");
+    check(proto_dev_tick(&m.d, 100500) == 0 && m.d.cmd_timeouts == 1, "cmdwd", "tripped twice");
+    check(set_duty(&m, 5000, 100520, &r) && r.type == PROTO_REPLY_ERROR &&
+              field(&r, 0, 1) == PROTO_ERR_NOT_ARMED,
+          "cmdwd", "SET_DUTY after the trip not refused");
+    check(mcu_cmd(&m, PROTO_CMD_GET_STATUS, NULL, 0, 100530, &r) && field(&r, 0, 1) == 2 &&
+              field(&r, 1, 1) == 1 && field(&r, 14, 2) == 1,
+          "cmdwd", "STATUS after the trip: flags FAULT, fault COMM_TIMEOUT, cmd_timeouts 1");
+    check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 100540, &r) && field(&r, 0, 1) == 1 &&
+              field(&r, 1, 1) == 0,
+          "cmdwd", "ARM clears the fault");
+    check(set_duty(&m, 5000, 100550, &r) && field(&r, 2, 2) == 5000, "cmdwd", "duty after ARM");
+    /* Any CRC-valid frame, even one answered by ERROR, feeds the watchdog. */
+    uint8_t unknown[PROTO_MAX_FRAME];
+    size_t n = proto_encode(unknown, sizeof unknown, 9, 0x33, NULL, 0);
+    mcu_send(&m, unknown, n, 100700);
+    check(proto_dev_tick(&m.d, 100850) == 0, "cmdwd", "ERROR-answered frame did not feed it");
+    /* A bad-CRC frame does not. */
+    unknown[n - 1] ^= 1;
+    mcu_send(&m, unknown, n, 100890);
+    check(proto_dev_tick(&m.d, 100901) == 1, "cmdwd", "bad-CRC frame fed the watchdog");
+    /* SET_TIMEOUT bounds */
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    const uint16_t tv[] = {19, 20, 2000, 2001, 0, 65535};
+    const int ok[] = {0, 1, 1, 0, 0, 0};
+    for (unsigned i = 0; i < 6; i++) {
+        uint8_t pl[2] = {u16_byte(tv[i], 0), u16_byte(tv[i], 1)};
+        int got = mcu_cmd(&m, PROTO_CMD_SET_TIMEOUT, pl, 2, 10 + i, &r);
+        check(got && (r.type == PROTO_REPLY_STATUS) == ok[i], "set_timeout", "value %u", tv[i]);
+    }
+    check(m.d.timeout_ms == 2000, "set_timeout", "timeout %u", m.d.timeout_ms);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1000, &r);
+    check(proto_dev_tick(&m.d, 3000) == 0 && proto_dev_tick(&m.d, 3001) == 1, "set_timeout",
+          "2000 ms period not applied");
+}
+
+static void test_watchdog_reset_boot(void)
+{
+    mcu_t m;
+    proto_frame_t r;
+    mcu_boot(&m, PROTO_RESET_WDRF, 0);
+    check(mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 1, &r) && field(&r, 8, 1) == PROTO_RESET_WDRF,
+          "wdrf", "IDENT reset_cause");
+    check(mcu_cmd(&m, PROTO_CMD_GET_STATUS, NULL, 0, 2, &r) && field(&r, 1, 1) == 2 &&
+              field(&r, 0, 1) == PROTO_FLAG_FAULT && field(&r, 16, 1) == PROTO_RESET_WDRF,
+          "wdrf", "WATCHDOG_RESET latched at boot");
+    check(set_duty(&m, 100, 3, &r) && r.type == PROTO_REPLY_ERROR &&
+              field(&r, 0, 1) == PROTO_ERR_NOT_ARMED,
+          "wdrf", "duty accepted after a watchdog reset");
+    check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 4, &r) && field(&r, 1, 1) == 0, "wdrf", "ARM");
+    check(set_duty(&m, 100, 5, &r) && field(&r, 2, 2) == 100, "wdrf", "duty after ARM");
+}
+
+static void test_duty_rules(void)
+{
+    mcu_t m;
+    proto_frame_t r;
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1, &r);
+    check(set_duty(&m, 10000, 2, &r) && r.type == PROTO_REPLY_STATUS, "duty", "10000 refused");
+    uint16_t want = DUTY_MAX < 10000 ? DUTY_MAX : 10000;
+    check(field(&r, 2, 2) == want && m.d.duty == want, "duty", "applied %u, want %u",
+          (unsigned)field(&r, 2, 2), want);
+    check(((field(&r, 0, 1) & PROTO_FLAG_CLAMPED) != 0) == (DUTY_MAX < 10000), "duty",
+          "CLAMPED flag %u with DUTY_MAX %u", (unsigned)field(&r, 0, 1), DUTY_MAX);
+    check(set_duty(&m, 10001, 3, &r) && field(&r, 0, 1) == PROTO_ERR_BAD_ARG && m.d.duty == want,
+          "duty", "10001 not refused or changed the output");
+    check(set_duty(&m, 1000, 4, &r) && field(&r, 0, 1) == PROTO_FLAG_ARMED &&
+              field(&r, 2, 2) == 1000,
+          "duty", "CLAMPED not cleared by an in-range duty");
+    check(set_duty(&m, 0, 5, &r) && field(&r, 2, 2) == 0, "duty", "0");
+    mcu_cmd(&m, PROTO_CMD_DISARM, NULL, 0, 6, &r);
+    check(field(&r, 0, 1) == 0 && field(&r, 1, 1) == 0, "duty", "DISARM latched a fault");
+    check(set_duty(&m, 0, 7, &r) && r.type == PROTO_REPLY_STATUS, "duty", "0 disarmed refused");
+    /* STATUS counters come from the parser */
+    uint8_t bad[] = {0x7e, 0x00, 0x01, 0x01, 0xef, 0x8d, 0x7e, 0x40};
+    mcu_send(&m, bad, sizeof bad, 8);
+    int got = mcu_cmd(&m, PROTO_CMD_GET_STATUS, NULL, 0, 1234, &r);
+    check(got && field(&r, 10, 2) == 1 && field(&r, 12, 2) == 1 && field(&r, 4, 4) == 1234 &&
+              field(&r, 8, 2) == 8, /* 8 good frames so far, this one included */
+          "status", "counters crc %u framing %u uptime %u frames_ok %u",
+          (unsigned)field(&r, 10, 2), (unsigned)field(&r, 12, 2), (unsigned)field(&r, 4, 4),
+          (unsigned)field(&r, 8, 2));
+}
+
+static void test_test_hang(void)
+{
+    mcu_t m;
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    uint8_t fr[PROTO_MAX_FRAME];
+    size_t n = proto_encode(fr, sizeof fr, 1, PROTO_CMD_TEST_HANG, NULL, 0);
+    int nr = mcu_send(&m, fr, n, 1);
+#if TEST_HANG
+    check(nr == 0 && m.effects == PROTO_EFFECT_HANG, "test_hang", "test build: no hang effect");
+#else
+    check(nr == 1 && m.effects == 0 && m.reply[0][3] == PROTO_REPLY_ERROR &&
+              m.reply[0][4] == PROTO_ERR_UNKNOWN_CMD,
+          "test_hang", "normal build did not answer UNKNOWN_CMD");
+#endif
+}
+
+static void test_duty_to_ocr(void)
+{
+    const uint16_t top = 0x3FF;
+    check(proto_duty_to_ocr(10000, top) == top, "ocr", "10000 -> %u", proto_duty_to_ocr(10000, top));
+    check(proto_duty_to_ocr(1, top) == 0, "ocr", "1 -> %u", proto_duty_to_ocr(1, top));
+    check(proto_duty_to_ocr(5000, top) == 511, "ocr", "5000 -> %u", proto_duty_to_ocr(5000, top));
+    uint16_t prev = 0;
+    for (uint32_t d = 1; d <= 10000; d++) {
+        uint16_t o = proto_duty_to_ocr((uint16_t)d, top);
+        double applied = (o + 1) * 10000.0 / (top + 1);
+        double err = applied - (double)d;
+        if (o < prev || o > top || (d >= 5 && (err > 4.9 || err < -4.9))) {
+            check(0, "ocr", "duty %u -> OCR %u (applied %.1f)", d, o, applied);
+            break;
+        }
+        prev = o;
+    }
+}
+
+int main(int argc, char **argv)
+{
+    if (argc != 2) {
+        fprintf(stderr, "usage: %s VECTORS_FILE\n", argv[0]);
+        return 2;
+    }
+    static vector_t v[VEC_MAX];
+    int n = vectors_load(argv[1], v, VEC_MAX);
+    if (n <= 0) {
+        fprintf(stderr, "%s: no vectors\n", argv[1]);
+        return 2;
+    }
+    int counts[3] = {0, 0, 0};
+    for (int i = 0; i < n; i++) {
+        if (strcmp(v[i].kind, "frame") == 0) {
+            test_frame_vector(&v[i]);
+            counts[0]++;
+        } else if (strcmp(v[i].kind, "reject") == 0) {
+            test_reject_vector(&v[i]);
+            counts[1]++;
+        } else if (strcmp(v[i].kind, "exchange") == 0) {
+            counts[2]++;
+        } else {
+            check(0, v[i].name, "line %d: unknown kind '%s'", v[i].line, v[i].kind);
+        }
+    }
+    test_exchange_vectors(v, n);
+    test_crc();
+    test_encode_limits();
+    test_resync_inside_broken_frame();
+    test_len_rejected_at_once();
+    test_interbyte_timeout();
+    test_command_watchdog();
+    test_watchdog_reset_boot();
+    test_duty_rules();
+    test_test_hang();
+    test_duty_to_ocr();
+    printf("test_proto (DUTY_MAX=%u TEST_HANG=%d): %d frame, %d reject, %d exchange vectors; "
+           "%d checks, %d failures\n",
+           DUTY_MAX, TEST_HANG, counts[0], counts[1], counts[2], g_checks, g_failures);
+    return g_failures == 0 ? 0 : 1;
+}

@@ -1,0 +1,361 @@
+/*
+ * smactl-simavr: runs the real smactl firmware ELF in simavr (Debian libsimavr 1.6), paced to
+ * wall-clock time, with UART0 on a pty and the applied PWM duty on stdout.
+ *
+ * Usage:  smactl-simavr ELF LINK_PATH
+ *
+ *   Loads ELF for an atmega328p at 16 MHz, connects UART0 to a pty (simavr's uart_pty part) and
+ *   makes LINK_PATH a symlink to the pty slave (replacing whatever file is there; simavr's own
+ *   /tmp/simavr-uart0 link is removed if it points to our pty).  Open LINK_PATH with pyserial.
+ *
+ * stdout, line-buffered, one event a line:
+ *   ready pty=<slave path> link=<LINK_PATH>     once, when the link exists and the MCU runs
+ *   pwm t_us=<µs> duty=<0..10000>                once right after ready (t_us=0), then every
+ *                                                time the applied duty on OC1A (Uno pin 9) changes
+ *   reset t_us=<µs>                              the MCU reset (watchdog); it reboots at once
+ * t_us is simulated time since start (it keeps counting across resets).  duty is in 0.01 %
+ * units, computed from Timer1's registers: 0 when OC1A is disconnected and the pin low, or the
+ * pin is an input; (OCR1A+1)/(TOP+1) in fast PWM (non-inverting); OCR1A/TOP in phase-correct
+ * modes; the pin level (0 or 10000) otherwise.  The registers are sampled every 250 µs of
+ * simulated time, so a change is reported at most 250 µs late.
+ *
+ * SIGTERM / SIGINT: removes LINK_PATH and exits with status 0 via _exit() (uart_pty_stop() can
+ * hang in simavr 1.6).  Errors (missing ELF, bad link path, simavr failure): message on
+ * stderr, exit status 2.  simavr's own log messages go to stderr.
+ *
+ * Environment: SMACTL_SIMAVR_PINSTATS=1 also prints, every 100 ms of simulated time,
+ *   pin t_us=<µs> high_ppm=<high time of PB1 in parts per million> edges=<n>
+ * measured from PB1's pin-change IRQs: a check that simavr's pin follows the PWM mode.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <limits.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "avr_ioport.h"
+#include "avr_uart.h"
+#include "sim_avr.h"
+#include "sim_elf.h"
+#include "sim_irq.h"
+#include "uart_pty.h"
+
+#define MCU_NAME "atmega328p"
+#define MCU_HZ 16000000ull
+#define SLICE_CYCLES (MCU_HZ / 4000u) /* 250 µs */
+#define PINSTATS_CYCLES (MCU_HZ / 10u) /* 100 ms */
+
+/* ATmega328P data-space addresses (datasheet register summary). */
+#define A_DDRB 0x24
+#define A_PORTB 0x25
+#define A_ICR1L 0x86
+#define A_ICR1H 0x87
+#define A_OCR1AL 0x88
+#define A_OCR1AH 0x89
+#define A_TCCR1A 0x80
+#define A_TCCR1B 0x81
+#define PB_PWM 1 /* PB1 = OC1A = Arduino pin 9 */
+
+static volatile sig_atomic_t g_stop;
+static const char *g_link;
+static avr_t *g_avr;
+static void (*g_mcu_reset)(avr_t *avr);
+static int g_resets;
+
+/* pin statistics (SMACTL_SIMAVR_PINSTATS) */
+static int g_pin_level;
+static uint64_t g_pin_since, g_pin_high, g_pin_edges;
+static uint64_t g_base_cycles; /* cycles before the last avr->cycle restart */
+
+static void fail(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fputs("smactl-simavr: ", stderr);
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+    _exit(2);
+}
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_stop = 1;
+}
+
+static void log_to_stderr(avr_t *avr, const int level, const char *fmt, va_list ap)
+{
+    if (avr == NULL || level <= avr->log) {
+        vfprintf(stderr, fmt, ap);
+    }
+}
+
+static void no_sleep(avr_t *avr, avr_cycle_count_t how_long)
+{
+    (void)avr; /* pacing is done by the main loop for running and sleeping alike */
+    (void)how_long;
+}
+
+static void on_reset(avr_t *avr)
+{
+    g_resets++;
+    if (g_mcu_reset != NULL) {
+        g_mcu_reset(avr);
+    }
+}
+
+static uint64_t now_cycles(void)
+{
+    return g_base_cycles + g_avr->cycle;
+}
+
+static void on_pin(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    int level = value ? 1 : 0;
+    uint64_t c = now_cycles();
+    if (level == g_pin_level) {
+        return;
+    }
+    if (g_pin_level) {
+        g_pin_high += c - g_pin_since;
+    }
+    g_pin_edges++;
+    g_pin_since = c;
+    g_pin_level = level;
+}
+
+static uint16_t reg16(uint16_t lo)
+{
+    return (uint16_t)(g_avr->data[lo] | ((uint16_t)g_avr->data[lo + 1] << 8));
+}
+
+/* Duty on OC1A in 0.01 % units from the Timer1 and port B registers. */
+static int applied_duty(void)
+{
+    const uint8_t *d = g_avr->data;
+    int is_output = (d[A_DDRB] >> PB_PWM) & 1;
+    int port_high = (d[A_PORTB] >> PB_PWM) & 1;
+    if (!is_output) {
+        return 0; /* input: the gate pull-down holds the MOSFET off */
+    }
+    uint8_t a = d[A_TCCR1A], b = d[A_TCCR1B];
+    int com = (a >> 6) & 3;
+    int wgm = (a & 3) | ((b >> 1) & 0x0C);
+    int clock = b & 7;
+    if (com == 0 || clock == 0) {
+        return port_high ? 10000 : 0; /* plain port pin (timer stopped: OC1A latch, ~pin) */
+    }
+    uint32_t ocr = reg16(A_OCR1AL);
+    uint32_t top;
+    int fast;
+    switch (wgm) {
+    case 5: top = 0xFF, fast = 1; break;
+    case 6: top = 0x1FF, fast = 1; break;
+    case 7: top = 0x3FF, fast = 1; break;
+    case 14: top = reg16(A_ICR1L), fast = 1; break;
+    case 1: top = 0xFF, fast = 0; break;
+    case 2: top = 0x1FF, fast = 0; break;
+    case 3: top = 0x3FF, fast = 0; break;
+    case 8:
+    case 10: top = reg16(A_ICR1L), fast = 0; break;
+    default: return port_high ? 10000 : 0; /* non-PWM modes: toggling, report the pin */
+    }
+    if (com == 1) {
+        return port_high ? 10000 : 0; /* toggle mode: not a PWM on OC1A in these modes */
+    }
+    uint32_t duty;
+    if (top == 0) {
+        duty = 0;
+    } else if (ocr >= top) {
+        duty = 10000;
+    } else if (fast) {
+        duty = (uint32_t)(((ocr + 1) * 10000u + (top + 1) / 2) / (top + 1));
+    } else {
+        duty = (uint32_t)((ocr * 10000u + top / 2) / top);
+    }
+    if (com == 3) {
+        duty = 10000u - duty; /* inverting */
+    }
+    return (int)duty;
+}
+
+static uint64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static void make_link(const char *slave, const char *link)
+{
+    struct stat st;
+    if (lstat(link, &st) == 0) {
+        if (S_ISDIR(st.st_mode)) {
+            fail("%s: is a directory", link);
+        }
+        if (unlink(link) != 0) {
+            fail("%s: cannot replace: %s", link, strerror(errno));
+        }
+    }
+    if (symlink(slave, link) != 0) {
+        fail("%s: cannot create symlink: %s", link, strerror(errno));
+    }
+    char target[PATH_MAX];
+    ssize_t n = readlink("/tmp/simavr-uart0", target, sizeof target - 1);
+    if (n > 0) {
+        target[n] = '\0';
+        if (strcmp(target, slave) == 0 && strcmp(link, "/tmp/simavr-uart0") != 0) {
+            unlink("/tmp/simavr-uart0");
+        }
+    }
+}
+
+static void quit(void)
+{
+    char target[PATH_MAX];
+    if (g_link != NULL && readlink(g_link, target, sizeof target) > 0) {
+        unlink(g_link);
+    }
+    fflush(stdout);
+    _exit(0);
+}
+
+int main(int argc, char **argv)
+{
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s ELF LINK_PATH\n", argv[0]);
+        return 2;
+    }
+    const char *elf = argv[1];
+    g_link = NULL;
+    setvbuf(stdout, NULL, _IOLBF, 0);
+    avr_global_logger_set(log_to_stderr);
+
+    if (access(elf, R_OK) != 0) {
+        fail("%s: %s", elf, strerror(errno));
+    }
+    static elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(elf, &fw) != 0) {
+        fail("%s: not a readable AVR ELF", elf);
+    }
+    g_avr = avr_make_mcu_by_name(MCU_NAME);
+    if (g_avr == NULL) {
+        fail("simavr has no %s core", MCU_NAME);
+    }
+    if (avr_init(g_avr) != 0) {
+        fail("avr_init failed");
+    }
+    g_avr->log = LOG_WARNING;
+    avr_load_firmware(g_avr, &fw);
+    g_avr->frequency = (uint32_t)MCU_HZ; /* after loading: the ELF may carry its own */
+    g_avr->sleep = no_sleep;
+    g_mcu_reset = g_avr->reset;
+    g_avr->reset = on_reset;
+
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+
+    /* uart_pty prints its pty names on stdout: keep stdout for our events only. */
+    static uart_pty_t pty;
+    fflush(stdout);
+    int saved_stdout = dup(STDOUT_FILENO);
+    dup2(STDERR_FILENO, STDOUT_FILENO);
+    uart_pty_init(g_avr, &pty);
+    uart_pty_connect(&pty, '0');
+    fflush(stdout);
+    dup2(saved_stdout, STDOUT_FILENO);
+    close(saved_stdout);
+    if (pty.pty.slavename[0] == '\0') {
+        fail("uart_pty did not open a pty");
+    }
+    uint32_t flags = 0;
+    avr_ioctl(g_avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~(uint32_t)AVR_UART_FLAG_STDIO; /* no "UART0: ..." console echo */
+    avr_ioctl(g_avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    make_link(pty.pty.slavename, argv[2]);
+    g_link = argv[2];
+
+    int pinstats = getenv("SMACTL_SIMAVR_PINSTATS") != NULL &&
+                   strcmp(getenv("SMACTL_SIMAVR_PINSTATS"), "1") == 0;
+    if (pinstats) {
+        avr_irq_t *pin = avr_io_getirq(g_avr, AVR_IOCTL_IOPORT_GETIRQ('B'), PB_PWM);
+        avr_irq_register_notify(pin, on_pin, NULL);
+    }
+
+    printf("ready pty=%s link=%s\n", pty.pty.slavename, g_link);
+
+    uint64_t wall0 = mono_ns();
+    uint64_t last_cycle = g_avr->cycle;
+    uint64_t next_pinstats = PINSTATS_CYCLES, window_start = 0;
+    int duty = applied_duty();
+    int resets_seen = 0;
+    printf("pwm t_us=0 duty=%d\n", duty);
+
+    while (!g_stop) {
+        uint64_t slice_end = now_cycles() + SLICE_CYCLES;
+        while (now_cycles() < slice_end) {
+            int state = avr_run(g_avr);
+            if (g_avr->cycle < last_cycle) { /* some simavr versions restart cycle on reset */
+                g_base_cycles += last_cycle;
+            }
+            last_cycle = g_avr->cycle;
+            if (state == cpu_Done || state == cpu_Crashed) {
+                fail("the MCU stopped (state %d, pc 0x%04x): firmware crashed or slept with "
+                     "interrupts off",
+                     state, (unsigned)g_avr->pc);
+            }
+            if (g_resets != resets_seen) {
+                break;
+            }
+        }
+        uint64_t cyc = now_cycles();
+        uint64_t t_us = cyc * 1000000ull / MCU_HZ;
+        if (g_resets != resets_seen) {
+            resets_seen = g_resets;
+            printf("reset t_us=%llu\n", (unsigned long long)t_us);
+        }
+        int d = applied_duty();
+        if (d != duty) {
+            duty = d;
+            printf("pwm t_us=%llu duty=%d\n", (unsigned long long)t_us, duty);
+        }
+        if (pinstats && cyc >= next_pinstats) {
+            uint64_t high = g_pin_high + (g_pin_level ? cyc - g_pin_since : 0);
+            uint64_t window = cyc - window_start;
+            printf("pin t_us=%llu high_ppm=%llu edges=%llu\n", (unsigned long long)t_us,
+                   (unsigned long long)(high * 1000000ull / window),
+                   (unsigned long long)g_pin_edges);
+            g_pin_high = 0;
+            g_pin_edges = 0;
+            g_pin_since = cyc;
+            window_start = cyc;
+            next_pinstats = cyc + PINSTATS_CYCLES;
+        }
+        /* Pace: simulated time must not run ahead of the wall clock. */
+        uint64_t sim_ns = cyc * 1000000000ull / MCU_HZ;
+        uint64_t wall_ns = mono_ns() - wall0;
+        if (sim_ns > wall_ns + 100000ull) {
+            struct timespec ts = {(time_t)((sim_ns - wall_ns) / 1000000000ull),
+                                  (long)((sim_ns - wall_ns) % 1000000000ull)};
+            nanosleep(&ts, NULL); /* EINTR on SIGTERM: the loop condition ends it */
+        }
+    }
+    quit();
+    return 0;
+}

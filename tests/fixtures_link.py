@@ -1,0 +1,137 @@
+"""Pytest fixtures for the serial link: virtual MCU, fault proxy, real firmware in simavr.
+
+Registered in tests/conftest.py (`pytest_plugins`).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+import serial
+
+from drivers import frame as fr
+from sim import simavr_mcu
+from sim.fault_proxy import FaultConfig, FaultProxy
+from sim.virtual_mcu import McuConfig, VirtualMcu
+
+REPLY_WAIT_S = 0.5
+
+
+@pytest.fixture
+def link_dir(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    # Short paths: pty symlinks end up in error messages and logs.
+    return tmp_path_factory.mktemp("link")
+
+
+@pytest.fixture
+def virtual_mcu_factory(link_dir: pathlib.Path) -> Iterator[Callable[..., VirtualMcu]]:
+    """Start virtual MCUs: `factory(config=McuConfig(...), name="mcu")`; all closed at the end."""
+    made: list[VirtualMcu] = []
+
+    def factory(config: McuConfig | None = None, name: str = "mcu") -> VirtualMcu:
+        mcu = VirtualMcu(str(link_dir / name), config or McuConfig())
+        made.append(mcu.start())
+        return mcu
+
+    yield factory
+    for mcu in made:
+        mcu.close()
+
+
+@pytest.fixture
+def virtual_mcu(virtual_mcu_factory: Callable[..., VirtualMcu]) -> VirtualMcu:
+    return virtual_mcu_factory()
+
+
+def open_port(path: str) -> serial.Serial:
+    port = serial.Serial(path, 115200, timeout=0, exclusive=True)
+    port.reset_input_buffer()
+    return port
+
+
+def exchange(port: serial.Serial, request: bytes, wait_s: float = REPLY_WAIT_S) -> fr.Frame | None:
+    """Send one request and return the first frame that comes back with its SEQ (or None)."""
+    parser = fr.FrameParser()
+    seq = request[2]
+    port.write(request)
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        data = port.read(256)
+        if not data:
+            time.sleep(0.0005)
+            continue
+        for f in parser.feed(data, time.monotonic()):
+            if f.seq == seq:
+                return f
+    return None
+
+
+def reply_mismatches(expected_type: str, fields: dict[str, int], got: fr.Frame | None) -> list[str]:
+    """Differences between an `exchange` vector's expectation and the reply frame got."""
+    if got is None:
+        return ["no reply"]
+    try:
+        reply = fr.decode_reply(got)
+    except fr.FrameError as exc:
+        return [str(exc)]
+    names = {"IDENT": fr.Ident, "STATUS": fr.Status, "ERROR": fr.ErrorReply}
+    if not isinstance(reply, names[expected_type]):
+        return [f"expected {expected_type}, got {reply}"]
+    return [
+        f"{key}={getattr(reply, key, None)} (expected {value})"
+        for key, value in fields.items()
+        if getattr(reply, key, None) != value
+    ]
+
+
+@pytest.fixture
+def fault_proxy_factory(link_dir: pathlib.Path) -> Iterator[Callable[..., FaultProxy]]:
+    """`factory(mcu_path, FaultConfig(...), name="host")` -> a started proxy; stopped at the end."""
+    made: list[FaultProxy] = []
+
+    def factory(mcu_path: str, config: FaultConfig | None = None, name: str = "host") -> FaultProxy:
+        proxy = FaultProxy(mcu_path, str(link_dir / name), config)
+        made.append(proxy.start())
+        return proxy
+
+    yield factory
+    for proxy in made:
+        proxy.stop()
+
+
+@pytest.fixture(scope="session")
+def simavr_build(repo_root: pathlib.Path) -> dict[str, pathlib.Path]:
+    """Build the firmware (release and TEST_HANG builds) and the harness, once per session;
+    skip with the reason when the AVR toolchain or libsimavr is missing."""
+    problem = simavr_mcu.toolchain_problem()
+    if problem is not None:
+        pytest.skip(f"simavr tests need the AVR toolchain and libsimavr: {problem}")
+    if not (repo_root / "firmware" / "Makefile").exists():
+        pytest.skip("firmware/Makefile not there yet")
+    simavr_mcu.build_all(repo_root)
+    return {
+        "harness": simavr_mcu.HARNESS,
+        "elf": simavr_mcu.FIRMWARE_ELF,
+        "test_elf": simavr_mcu.FIRMWARE_TEST_ELF,
+    }
+
+
+@pytest.fixture
+def simavr_factory(
+    simavr_build: dict[str, pathlib.Path], link_dir: pathlib.Path
+) -> Iterator[Callable[..., simavr_mcu.SimavrMcu]]:
+    """`factory(test_build=True, name="sim")` -> a started harness on `link_dir/name`."""
+    made: list[simavr_mcu.SimavrMcu] = []
+
+    def factory(test_build: bool = True, name: str = "sim") -> simavr_mcu.SimavrMcu:
+        elf = simavr_build["test_elf" if test_build else "elf"]
+        mcu = simavr_mcu.SimavrMcu(elf, link_dir / name, simavr_build["harness"])
+        made.append(mcu.start())
+        return mcu
+
+    yield factory
+    for mcu in made:
+        mcu.stop()

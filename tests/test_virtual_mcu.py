@@ -1,0 +1,197 @@
+"""The virtual MCU: the pure model, and the pty server through pyserial (the real path)."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import pytest
+
+from drivers import frame as fr
+from drivers.vectors import load_vectors
+from sim.virtual_mcu import McuConfig, McuModel, VirtualMcu
+from tests.fixtures_link import exchange, open_port, reply_mismatches
+
+SCENARIOS = load_vectors().scenarios()
+
+
+def model_exchange(model: McuModel, request: bytes, now_s: float) -> fr.Reply | None:
+    out = model.receive(request, now_s)
+    frames = fr.FrameParser().feed(out, now_s)
+    assert len(frames) <= 1
+    return fr.decode_reply(frames[0]) if frames else None
+
+
+# --- pure model ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_model_passes_exchange_vectors(scenario: str) -> None:
+    model = McuModel(now_s=0.0)
+    for i, step in enumerate(SCENARIOS[scenario]):
+        out = model.receive(step.data, 0.001 * (i + 1))
+        frames = fr.FrameParser().feed(out, 0.0)
+        got = frames[0] if frames else None
+        assert got is None or got.seq == step.data[2]
+        assert reply_mismatches(step.reply_type, step.fields, got) == [], step.name
+
+
+def test_model_command_watchdog() -> None:
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    st = model_exchange(model, fr.encode_set_duty(2, 4000), 0.010)
+    assert isinstance(st, fr.Status) and st.duty == 4000
+    model.tick(0.209)
+    assert model.duty == 4000 and model.armed
+    model.tick(0.2101)
+    assert model.duty == 0 and not model.armed and model.fault == fr.FaultCode.COMM_TIMEOUT
+    err = model_exchange(model, fr.encode_set_duty(3, 4000), 0.3)
+    assert err == fr.ErrorReply(fr.ErrorCode.NOT_ARMED, fr.MsgType.SET_DUTY)
+    st = model_exchange(model, fr.encode_get_status(4), 0.31)
+    assert isinstance(st, fr.Status) and st.cmd_timeouts == 1 and st.fault_latched
+    st = model_exchange(model, fr.encode_arm(5), 0.32)
+    assert isinstance(st, fr.Status) and st.armed and st.fault == 0 and st.duty == 0
+
+
+def test_model_error_reply_refreshes_watchdog() -> None:
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    model_exchange(model, fr.encode_set_duty(2, 100), 0.0)
+    model_exchange(model, fr.encode(3, 0x33), 0.15)  # UNKNOWN_CMD, but CRC-valid
+    model.tick(0.30)
+    assert model.armed and model.duty == 100
+
+
+def test_model_bad_crc_does_not_refresh_watchdog() -> None:
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    bad = bytearray(fr.encode_get_status(2))
+    bad[-1] ^= 1
+    assert model.receive(bytes(bad), 0.15) == b""
+    model.tick(0.201)
+    assert not model.armed
+    assert model.status(0.21).crc_errors == 1
+
+
+def test_model_duty_ceiling_clamps() -> None:
+    model = McuModel(McuConfig(duty_max=6000), now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    st = model_exchange(model, fr.encode_set_duty(2, 9000), 0.001)
+    assert isinstance(st, fr.Status) and st.duty == 6000 and st.clamped
+    st = model_exchange(model, fr.encode_set_duty(3, 5000), 0.002)
+    assert isinstance(st, fr.Status) and st.duty == 5000 and not st.clamped
+
+
+def test_model_test_hang_only_in_test_build() -> None:
+    normal = McuModel(now_s=0.0)
+    err = model_exchange(normal, fr.encode_test_hang(1), 0.0)
+    assert err == fr.ErrorReply(fr.ErrorCode.UNKNOWN_CMD, fr.MsgType.TEST_HANG)
+
+
+def test_model_hardware_watchdog_resets_hung_mcu() -> None:
+    model = McuModel(McuConfig(test_build=True), now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    model_exchange(model, fr.encode_set_duty(2, 3000), 0.0)
+    assert model_exchange(model, fr.encode_test_hang(3), 0.05) is None
+    assert model_exchange(model, fr.encode_hello(4), 0.1) is None  # spinning: deaf
+    model.tick(0.29)
+    assert model.duty == 3000  # the PWM hardware keeps running until the reset
+    model.tick(0.30)
+    assert model.duty == 0 and not model.armed
+    ident = model_exchange(model, fr.encode_hello(5), 0.31)
+    assert isinstance(ident, fr.Ident) and ident.reset_cause == fr.ResetCause.WDRF
+    st = model_exchange(model, fr.encode_set_duty(6, 100), 0.32)
+    assert st == fr.ErrorReply(fr.ErrorCode.NOT_ARMED, fr.MsgType.SET_DUTY)
+    st = model_exchange(model, fr.encode_get_status(7), 0.33)
+    assert isinstance(st, fr.Status) and st.fault == fr.FaultCode.WATCHDOG_RESET
+    assert st.uptime_ms < 100
+
+
+def test_model_uptime_and_boot_delay() -> None:
+    model = McuModel(McuConfig(boot_delay_s=1.5), now_s=10.0)
+    assert model_exchange(model, fr.encode_hello(1), 11.0) is None  # bootloader
+    st = model_exchange(model, fr.encode_get_status(2), 11.6)
+    assert isinstance(st, fr.Status) and 1599 <= st.uptime_ms <= 1600
+
+
+# --- pty server through pyserial ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_pty_passes_exchange_vectors(
+    virtual_mcu_factory: Callable[..., VirtualMcu], scenario: str
+) -> None:
+    mcu = virtual_mcu_factory()
+    port = open_port(mcu.link_path)
+    try:
+        for step in SCENARIOS[scenario]:
+            got = exchange(port, step.data)
+            assert reply_mismatches(step.reply_type, step.fields, got) == [], step.name
+    finally:
+        port.close()
+
+
+def test_pty_is_raw_and_symlinked(virtual_mcu: VirtualMcu) -> None:
+    assert os.path.islink(virtual_mcu.link_path)
+    assert os.path.realpath(virtual_mcu.link_path) == virtual_mcu.slave_path
+    port = open_port(virtual_mcu.link_path)
+    try:
+        # Bytes with line-discipline meaning (CR, ^C, ^D, XON, XOFF, LF) must pass untouched,
+        # and nothing may be echoed: exactly the two ERROR replies come back.
+        requests = [fr.Frame(0x0D, 2, b"\x03\x04"), fr.Frame(0x11, 2, b"\x13\x0a")]
+        port.write(b"".join(f.encode() for f in requests))
+        expected = b"".join(
+            fr.encode_reply(f.seq, fr.ErrorReply(fr.ErrorCode.NOT_ARMED, 2)) for f in requests
+        )
+        got = b""
+        deadline = time.monotonic() + 0.5
+        while len(got) < len(expected) and time.monotonic() < deadline:
+            got += port.read(100)
+        time.sleep(0.02)
+        got += port.read(100)
+        assert got == expected
+    finally:
+        port.close()
+
+
+def test_pty_duty_events_and_watchdog(virtual_mcu: VirtualMcu) -> None:
+    seen: list[tuple[float, float]] = []
+    virtual_mcu.on_duty = lambda t, d: seen.append((t, d))
+    port = open_port(virtual_mcu.link_path)
+    try:
+        assert exchange(port, fr.encode_arm(1)) is not None
+        t0 = time.monotonic()
+        assert exchange(port, fr.encode_set_duty(2, 2500)) is not None
+        assert virtual_mcu.duty == 0.25
+        event = virtual_mcu.duty_queue.get(timeout=1.0)
+        assert event.duty == 0.25 and t0 <= event.t_s <= time.monotonic()
+        off = virtual_mcu.duty_queue.get(timeout=1.0)  # the 200 ms command watchdog
+        assert off.duty == 0.0
+        assert 0.195 <= off.t_s - event.t_s <= 0.260
+        assert [d for _, d in seen] == [0.25, 0.0]
+        reply = exchange(port, fr.encode_set_duty(3, 2500))
+        assert reply is not None
+        assert fr.decode_reply(reply) == fr.ErrorReply(fr.ErrorCode.NOT_ARMED, 2)
+    finally:
+        port.close()
+
+
+def test_pty_restart_makes_a_new_pty_behind_the_same_link(virtual_mcu: VirtualMcu) -> None:
+    old = virtual_mcu.slave_path
+    port = open_port(virtual_mcu.link_path)
+    try:
+        assert exchange(port, fr.encode_hello(1)) is not None
+        virtual_mcu.restart()
+        assert os.path.realpath(virtual_mcu.link_path) != old
+        with pytest.raises(OSError):  # SerialException is an OSError subclass
+            port.write(fr.encode_hello(2))
+            time.sleep(0.05)
+            port.read(100)
+    finally:
+        port.close()
+    port = open_port(virtual_mcu.link_path)
+    try:
+        assert exchange(port, fr.encode_hello(3)) is not None
+    finally:
+        port.close()
