@@ -9,7 +9,8 @@ benchmarks drive both controllers the same way.
 
 IISMC per step (paper Figure 4):
 1. observer (eq 15) with the voltage applied over the last period and θm → To;
-2. inverse HRNN by bisection on its own states (section 2.6): θr → Tr;
+2. inverse HRNN by bisection on its own states (section 2.6): θr → Tr, then Tr limited to the
+   rates eq (14) can reach from To (project decision, ``smc.reachable_temp_ref``);
 3. sliding mode law (eq 10) on (To, Tr) → u = V² → V.
 """
 
@@ -22,7 +23,7 @@ from controller import defaults, hrnn, hrnn_inverse
 from controller.hrnn import FloatArray, HrnnModel
 from controller.observer import ObserverState, initial_observer, observer_step
 from controller.pi import PiGains, PiState, pi_step
-from controller.smc import SmcGains, SmcState, smc_step
+from controller.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
 from controller.thermal import ThermalModel
 
 
@@ -54,6 +55,7 @@ class Iismc:
     gain_l: float = defaults.L_OBSERVER
     v_max_volts: float = 4.0
     inverse_tol_norm: float = hrnn_inverse.DEFAULT_TOL_NORM
+    tr_slew_fraction: float = 1.0  # Tr kept reachable (smc.reachable_temp_ref); 0 = off
     name: str = "iismc"
 
     def __post_init__(self) -> None:
@@ -86,7 +88,15 @@ class Iismc:
             tab, state.f_inverse, ref_norm, self.inverse_tol_norm
         )
         f_inv = hrnn.activation_step(model, state.f_inverse, tr_norm)
-        temp_ref_c = float(model.norm.norm_to_temp(tr_norm))
+        temp_ref_c = reachable_temp_ref(
+            self.thermal,
+            state.smc.temp_ref_prev_c,
+            obs.temp_c,
+            float(model.norm.norm_to_temp(tr_norm)),
+            dt,
+            self.v_max_volts,
+            self.tr_slew_fraction,
+        )
         smc_state, out = smc_step(
             self.gains, self.thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts
         )

@@ -197,8 +197,18 @@ def _solve_lm_scipy(
 
 
 def _solve_nnls(f_mat: FloatArray, y: FloatArray, max_iter: int) -> tuple[FloatArray, int]:
+    """min ||F c − y||² over c ≥ 0 with Σc = 1 (as a weighted row).
+
+    Reduced exactly first: with F = Q R (thin QR), ||F c − y||² = ||R c − Qᵀy||² + const, so
+    the bounded solver works on N + 1 rows instead of Q + 1 (13 300 samples at 50 Hz).
+    """
     n = f_mat.shape[1]
-    a = np.vstack([f_mat, np.full((1, n), CONSTRAINT_WEIGHT)])  # eq (18) as a weighted row
-    b = np.concatenate([y, [CONSTRAINT_WEIGHT]])
+    if f_mat.shape[0] > n:
+        q_mat, r_mat = np.linalg.qr(f_mat, mode="reduced")
+        a_ls, b_ls = r_mat, q_mat.T @ y
+    else:
+        a_ls, b_ls = f_mat, y
+    a = np.vstack([a_ls, np.full((1, n), CONSTRAINT_WEIGHT)])  # eq (18) as a weighted row
+    b = np.concatenate([b_ls, [CONSTRAINT_WEIGHT]])
     res = lsq_linear(a, b, bounds=(0.0, np.inf), method="bvls", max_iter=max(max_iter, 10 * n))
     return np.clip(res.x, 0.0, None), int(res.nit)

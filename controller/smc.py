@@ -99,6 +99,33 @@ def smc_step(
     return SmcState(integral, temp_ref_c, tr_dot), SmcOutput(u_eq, u_sw, s, u, volts, tr_dot)
 
 
+def reachable_temp_ref(
+    thermal: ThermalModel,
+    temp_ref_prev_c: float | None,
+    temp_obs_c: float,
+    temp_ref_c: float,
+    dt_s: float,
+    v_max_volts: float,
+    slew_fraction: float = 1.0,
+) -> float:
+    """Limit Tr's step to what eq (14) can follow with 0 <= u <= V_max^2 from To.
+
+    The inverse HRNN's Tr jumps by the hysteresis gap (~8 K) at every reversal of θr. No input
+    can follow a step; eq (10) then sees a large error, its integral (λI) winds up during the
+    transient and To overshoots Tr by several kelvin, which the hysteresis makes irreversible
+    (the plant then sits on a minor-loop plateau). Limiting dTr/dt to slew_fraction times the
+    model's fastest cooling f̂(To) and heating f̂(To) + ĝ V_max² keeps Tr reachable, so Ṫr in
+    u_eq is a feasible feed-forward. ``slew_fraction <= 0`` disables the limit.
+    """
+    if slew_fraction <= 0.0 or temp_ref_prev_c is None:
+        return temp_ref_c
+    cool = thermal.f_hat(temp_obs_c)  # u = 0
+    heat = cool + thermal.g_hat * v_max_volts * v_max_volts  # u = V_max²
+    lo = temp_ref_prev_c + dt_s * slew_fraction * cool
+    hi = temp_ref_prev_c + dt_s * slew_fraction * heat
+    return min(max(temp_ref_c, lo), hi)
+
+
 def switching_gain_bound(
     g_hat: float, big_g: float, big_f: float, eta: float, u_eq_abs_max: float
 ) -> float:
