@@ -304,6 +304,8 @@ int main(int argc, char **argv)
     uint64_t last_cycle = g_avr->cycle;
     uint64_t next_pinstats = PINSTATS_CYCLES, window_start = 0;
     int duty = applied_duty();
+    int pending = duty; /* the previous sample's duty (see the debounce below) */
+    unsigned long transients = 0;
     int resets_seen = 0;
     printf("pwm t_us=0 duty=%d\n", duty);
 
@@ -330,11 +332,22 @@ int main(int argc, char **argv)
             resets_seen = g_resets;
             printf("reset t_us=%llu\n", (unsigned long long)t_us);
         }
+        /* A 16-bit OCR1A write reaches simavr's register image one byte at a time (the chip
+         * itself writes both bytes at once through its TEMP register), so a sample can catch a
+         * half-written value that the real timer never uses. A change is reported only once
+         * two consecutive samples (one slice apart) agree; a value seen once is a transient,
+         * counted and described on stderr so it is never silently hidden. */
         int d = applied_duty();
-        if (d != duty) {
+        if (pending != duty && d != pending) {
+            transients++;
+            fprintf(stderr, "smactl-simavr: transient duty %d before t_us=%llu not reported"
+                    " (%lu so far)\n", pending, (unsigned long long)t_us, transients);
+        }
+        if (d != duty && d == pending) {
             duty = d;
             printf("pwm t_us=%llu duty=%d\n", (unsigned long long)t_us, duty);
         }
+        pending = d;
         if (pinstats && cyc >= next_pinstats) {
             uint64_t high = g_pin_high + (g_pin_level ? cyc - g_pin_since : 0);
             uint64_t window = cyc - window_start;
