@@ -118,8 +118,11 @@ class SimavrMcu:
         for t in self._threads:
             t.start()
         with self._cond:
+            # Ready means the pty is up *and* the initial duty line (printed right after
+            # "ready") has been read, so history[0] is the boot state.
             ok = self._cond.wait_for(
-                lambda: self._ready or (self._proc is not None and self._proc.poll() is not None),
+                lambda: (self._ready and bool(self.history))
+                or (self._proc is not None and self._proc.poll() is not None),
                 timeout=timeout_s,
             )
         if not self._ready:
