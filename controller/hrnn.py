@@ -80,6 +80,8 @@ class Normalisation:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.temp_min_c) and np.isfinite(self.temp_max_c)):
             raise HrnnModelError("normalisation: temperatures must be finite")
+        if not (np.isfinite(self.angle_min_deg) and np.isfinite(self.angle_max_deg)):
+            raise HrnnModelError("normalisation: angles must be finite")
         if self.temp_max_c <= self.temp_min_c:
             raise HrnnModelError("normalisation: temp_max_c must exceed temp_min_c")
         if self.angle_max_deg <= self.angle_min_deg:

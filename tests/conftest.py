@@ -8,7 +8,7 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
-pytest_plugins: list[str] = ["tests.fixtures_link"]
+pytest_plugins: list[str] = ["tests.fixtures_link", "tests.fixtures_control"]
 
 
 @pytest.fixture(scope="session")
