@@ -11,78 +11,12 @@ import argparse
 import json
 import pathlib
 import sys
-import time
 from typing import Any
 
 from controller import hrnn, references
-from controller.clock import SimClock
 from controller.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.lockstep import RunResult, run_lockstep
-from controller.mcaplog import RunLogger
-from controller.mcaplog_schemas import Topics
-
-
-def log_result(
-    result: RunResult,
-    model: hrnn.HrnnModel,
-    folder: pathlib.Path,
-    dt_s: float,
-    note: dict[str, Any],
-) -> pathlib.Path:
-    """Write a lockstep run to MCAP on its simulated clock."""
-    clock = SimClock(wall_epoch_ns=time.time_ns())  # a real date in the name and viewers
-    logger = RunLogger(folder, name_prefix="smactl-demo", clock=clock, fsync_period_s=None)
-    logger.attach_model(hrnn.to_dict(model))
-    logger.metadata("run", {k: str(v) for k, v in note.items()})
-    d = result.diagnostics
-    for q, t in enumerate(result.time_s):
-        clock.sleep_until(float(t))
-        ns = clock.wall_time_ns()
-        base = {"t_s": float(t), "cycle": q}
-        logger.log(
-            Topics.ANGLE,
-            {
-                **base,
-                "measured_deg": float(result.measured_deg[q]),
-                "reference_deg": float(result.reference_deg[q]),
-                "valid": True,
-            },
-            ns,
-            q,
-        )
-        logger.log(
-            Topics.TEMPERATURE,
-            {
-                **base,
-                "observed_c": _at(d, "temp_obs_c", q),
-                "reference_c": _at(d, "temp_ref_c", q),
-                "true_c": float(result.temp_true_c[q]),
-            },
-            ns,
-            q,
-        )
-        v = float(result.volts[q])
-        logger.log(
-            Topics.CONTROL,
-            {
-                **base,
-                "u_eq": _at(d, "u_eq", q),
-                "u_sw": _at(d, "u_sw", q),
-                "s": _at(d, "s", q),
-                "u": _at(d, "u", q),
-                "volts": v,
-                "duty": None,
-                "controller": result.controller,
-            },
-            ns,
-            q,
-        )
-    logger.close()
-    return logger.path
-
-
-def _at(d: dict[str, Any], key: str, q: int) -> float | None:
-    return float(d[key][q]) if key in d else None
+from controller.lockstep import run_lockstep
+from controller.log_datasets import controller_config_yaml, write_lockstep_log
 
 
 def add_cli(subparsers: Any) -> None:
@@ -106,7 +40,8 @@ def _cli(args: argparse.Namespace) -> int:
     from sim.plant import Plant
 
     model = hrnn.load(args.model)
-    ctrl = build_controller(ControllerConfig(kind=args.controller), model=model)
+    cfg = ControllerConfig(kind=args.controller)
+    ctrl = build_controller(cfg, model=model)
     ref = references.Reference(args.reference, args.freq)
     duration = args.periods * ref.period_s
     bar = tqdm(total=round(duration / 0.02), desc="simulating", unit="cycle", file=sys.stderr)
@@ -126,7 +61,14 @@ def _cli(args: argparse.Namespace) -> int:
         "rms_error_deg": rms,
         "rms_volts": rms_v,
     }
-    mcap_path = log_result(result, model, args.logs, 0.02, note)
+    mcap_path = write_lockstep_log(
+        result,
+        args.logs,
+        name_prefix="smactl-demo",
+        config_yaml=controller_config_yaml(cfg, {"loop": {"rate_hz": 50.0}}),
+        model=model,
+        metadata=note,
+    )
     png = mcap_path.with_suffix(".png")
     plot_run(mcap_path, png)
     print(

@@ -39,7 +39,7 @@ PANELS: list[tuple[str, str, list[tuple[str, str, str, dict[str, Any]]]]] = [
         (Topics.TEMPERATURE, "true_c", "true T (sim)", {"color": "tab:orange", "lw": 0.8,
                                                          "alpha": 0.8}),
     ]),
-    ("(d) control contributions", "voltage [V]", [
+    ("(d) control contributions", "u = V² [V²]", [
         (Topics.CONTROL, "u_eq", "u_eq (equivalent)", {"color": "tab:purple", "lw": 1.0}),
         (Topics.CONTROL, "u_sw", "u_sw (switching)", {"color": "tab:brown", "lw": 1.0}),
     ]),
@@ -121,8 +121,8 @@ def plot_run(mcap_path: str | os.PathLike[str], png_path: str | os.PathLike[str]
     axes[-1].set_xlabel("time [s]")
     rms = rms_error_deg(series)
     name = title or Path(mcap_path).name
-    fig.suptitle(name + (f" — RMS angle error {rms:.2f}°" if math.isfinite(rms) else ""),
-                 fontsize=11)
+    note = f" — RMS angle error (whole run) {rms:.2f}°" if math.isfinite(rms) else ""
+    fig.suptitle(name + note, fontsize=11)
     out = Path(png_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

@@ -73,10 +73,12 @@ def _cli(args: argparse.Namespace) -> int:
         train_data, test_data = plant_datasets(dt_s=args.dt)
         source = f"simulated plant (config/plant.yaml), dt {args.dt} s"
     else:
-        from controller.log_datasets import datasets_from_logs
+        from controller.log_datasets import datasets_from_logs, describe_sources
 
         try:
             train_data, test_data = datasets_from_logs(args.logs)
+            for line in describe_sources(args.logs):
+                print(line, file=sys.stderr)
         except ValueError as exc:
             print(f"smactl train: {exc}", file=sys.stderr)
             return 2

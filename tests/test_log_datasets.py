@@ -1,0 +1,102 @@
+"""HRNN datasets from logged excitation runs (log_datasets.py) and `smactl train LOG…`."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from controller import cli
+from controller.identify_cli import run_and_log
+from controller.lockstep import run_lockstep
+from controller.log_datasets import (
+    dataset_from_log,
+    datasets_from_logs,
+    eq13_temperature,
+    read_run,
+    write_lockstep_log,
+)
+from controller.mcaplog import RunLogger, Topics
+from controller.openloop import OpenLoop, TableProfile
+from controller.references import Reference
+from controller.thermal import ThermalModel
+from sim.plant import Plant
+
+SHORT = TableProfile((0.0, 8.0, 20.0, 28.0, 36.0, 40.0, 55.0), (0.0, 2.4, 3.6, 2.4, 0.0, 0.0, 0.0))
+
+
+def short_log(folder: pathlib.Path, drop_true_c: bool = False) -> pathlib.Path:
+    r = run_lockstep(OpenLoop(SHORT), Plant(seed=0), Reference("constant"), SHORT.duration_s)
+    if drop_true_c:
+        r = type(r)(r.controller, r.time_s, r.reference_deg, r.measured_deg, r.true_deg,
+                    np.full_like(r.temp_true_c, np.nan), r.volts, r.diagnostics)
+    return write_lockstep_log(r, folder, name_prefix="short")
+
+
+def test_true_temperature_is_used_when_logged(tmp_path: pathlib.Path) -> None:
+    d = dataset_from_log(short_log(tmp_path))
+    assert d.temperature_source == "true_c"
+    assert d.dataset.temp_c.size == 2750 and d.dataset.temp_c.max() > 60.0
+
+
+def test_eq13_temperature_when_not_logged_matches_the_plant(tmp_path: pathlib.Path) -> None:
+    true = read_run(short_log(tmp_path / "a")).true_c
+    d = dataset_from_log(short_log(tmp_path / "b", drop_true_c=True))
+    assert d.temperature_source == "eq13"
+    # the plant's thermal model is eq 13 with the paper's h, γ (latent heat off): same curve
+    np.testing.assert_allclose(d.dataset.temp_c, true, atol=1e-6)
+
+
+def test_eq13_by_hand() -> None:
+    th = ThermalModel(h_per_s=0.5, gamma_k_per_s_v2=2.0, t_inf_c=20.0)
+    temp = eq13_temperature(np.array([0.0, 1.0, 2.0]), np.array([2.0, 0.0, 0.0]), th)
+    # Tss(2 V) = 20 + 2/0.5·4 = 36; after 1 s: 36 − 16 e^{−0.5}; then cooling for 1 s
+    t1 = 36.0 - 16.0 * np.exp(-0.5)
+    np.testing.assert_allclose(temp, [20.0, t1, 20.0 + (t1 - 20.0) * np.exp(-0.5)])
+
+
+def test_one_log_is_split_at_a_cold_rest(tmp_path: pathlib.Path) -> None:
+    train, test = datasets_from_logs([short_log(tmp_path)])
+    assert train.temp_c.size + test.temp_c.size == 2750
+    assert test.temp_c[0] < 21.0 and 0.2 < train.temp_c.size / 2750 < 0.8
+
+
+def test_errors_name_the_file_and_the_channel(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(ValueError, match="no logs given"):
+        datasets_from_logs([])
+    with pytest.raises(ValueError, match="no such file"):
+        datasets_from_logs([tmp_path / "missing.mcap"])
+    with RunLogger(tmp_path, "empty", fsync_period_s=None) as lg:  # events only
+        lg.event("info", "start", "nothing else")
+    empty = next(tmp_path.glob("empty-*.mcap"))
+    with pytest.raises(ValueError, match=rf"{empty.name}: no /angle messages"):
+        datasets_from_logs([empty])
+    with RunLogger(tmp_path, "nullangle", fsync_period_s=None) as lg:
+        for c in range(5):
+            lg.log(Topics.ANGLE, {"t_s": c * 0.02, "cycle": c, "measured_deg": None,
+                                  "reference_deg": 0.0, "valid": False})
+            lg.log(Topics.CONTROL, {"t_s": c * 0.02, "cycle": c, "volts": 0.0, "duty": 0.0})
+    nulls = next(tmp_path.glob("nullangle-*.mcap"))
+    with pytest.raises(ValueError, match="measured_deg is missing or null in 5 of 5"):
+        datasets_from_logs([nulls])
+
+
+@pytest.mark.slow
+def test_excite_train_and_test_logs_train_the_hrnn(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from controller.identify_cli import excitation_profile
+
+    train_log = run_and_log(excitation_profile("train"), tmp_path, "excite-train",
+                            show_progress=False, extra_metadata={"excitation": "train"})
+    test_log = run_and_log(excitation_profile("test"), tmp_path, "excite-test", seed=1,
+                           show_progress=False, extra_metadata={"excitation": "test"})
+    train, test = datasets_from_logs([test_log, train_log])  # roles from the metadata
+    assert train.temp_c.size == 13300 and test.temp_c.size == 14500
+    model_path = tmp_path / "model.json"
+    assert cli.main(["train", str(train_log), str(test_log), "-o", str(model_path)]) == 0
+    out = capsys.readouterr().out
+    assert "cost (19)" in out and model_path.is_file()
+    rms = [float(x.rstrip("°")) for x in out.split("RMS error")[1].split()[1:4:2]]
+    assert rms[0] < 1.0 and rms[1] < 1.5, out
