@@ -1,0 +1,59 @@
+# smactl daemon config for the lab bench: Arduino Uno driving the tendon's MOSFET, trakSTAR
+# served by PLUS Server as OpenIGTLink TRANSFORMs. Install as /etc/smactl/smactl.yaml for the
+# systemd unit (config/smactl.service). Relative paths resolve against this file's folder.
+
+controller:
+  kind: iismc
+  hrnn_model: hrnn-default.json  # copy the trained model next to this file
+  v_max_volts: 4.0
+
+reference:
+  kind: sine
+  freq_hz: 0.1
+  low_deg: 5.0
+  high_deg: 25.0
+  duration_s: 0
+
+loop:
+  rate_hz: 50
+  gc_freeze: true
+  spin_s: 0.0
+
+tracker:
+  kind: igtl
+  host: 127.0.0.1                # PLUS Server (PlusServer --config-file=...)
+  port: 18944
+  base_device: BaseToTracker     # PLUS transform names: <Tool>To<Reference>
+  tip_device: TipToTracker
+  max_age_s: 0.1
+  position_scale: 0.001          # PLUS sends millimetres
+  connect_timeout_s: 10.0
+  geometry:
+    tangent_axis: [1.0, 0.0, 0.0]    # trakSTAR sensor +x along the beam
+    tip_tangent_axis: [1.0, 0.0, 0.0]
+    normal_axis: [0.0, 0.0, 1.0]     # measure on the bench: the sensor axis normal to the bend
+    length_m: 0.088
+
+mcu:
+  port: /dev/smactl-mcu          # udev SYMLINK from config/99-smactl.rules, or
+                                 # /dev/serial/by-id/usb-Arduino__www.arduino.cc__0043_XXXXXXXX-if00
+  baud: 115200
+  reply_timeout_s: 0.008
+  connect_timeout_s: 5.0         # includes the Uno's bootloader reset
+  command_timeout_ms: 200        # the MCU zeroes its output if the host goes silent this long
+  supply_volts: 5.0              # the bench supply switched by the PWM MOSFET
+
+safety:
+  max_stale_cycles: 3
+  angle_min_deg: -10.0
+  angle_max_deg: 60.0
+  max_jump_deg: 10.0
+  temp_obs_max_c: 110.0
+  v_max_volts: 4.5
+  rearm: manual                  # on the bench a person re-arms: systemctl kill -s USR1 smactl
+  rearm_clear_cycles: 50
+
+log:
+  folder: /var/lib/smactl/logs   # StateDirectory=smactl in the unit
+  flush_period_s: 1.0
+  fsync_period_s: 5.0

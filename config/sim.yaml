@@ -1,0 +1,64 @@
+# smactl daemon config for the simulated bench: `smactl sim --config config/sim.yaml` in one
+# shell, `smactl run --config config/sim.yaml` in another. Both read this file, so the pty path
+# and the tracker port always agree. Relative paths resolve against this file's folder.
+# Every key is validated: an unknown key, a wrong type or an out-of-range value is an error
+# naming this file and the key. Defaults and units: controller/daemon_config.py.
+
+controller:
+  kind: iismc                    # iismc | pi
+  hrnn_model: hrnn-default.json  # trained HRNN (smactl train), next to this file
+  v_max_volts: 4.0
+
+reference:
+  kind: sine                     # sine | ramp | step | constant | csv
+  freq_hz: 0.1
+  low_deg: 5.0
+  high_deg: 25.0
+  duration_s: 0                  # 0: run until SIGTERM / Ctrl-C
+
+loop:
+  rate_hz: 50
+  gc_freeze: true
+
+tracker:
+  kind: igtl                     # OpenIGTLink TRANSFORMs (PLUS Server, or smactl sim)
+  host: 127.0.0.1
+  port: 18944
+  base_device: BaseToTracker
+  tip_device: TipToTracker
+  max_age_s: 0.1
+  geometry:
+    tangent_axis: [1.0, 0.0, 0.0]
+    tip_tangent_axis: [1.0, 0.0, 0.0]
+    normal_axis: [0.0, 0.0, 1.0]   # signed angle about the bending-plane normal
+    length_m: 0.088
+
+mcu:
+  port: /tmp/smactl-sim/mcu      # the simulator makes this symlink to its pty
+  baud: 115200
+  reply_timeout_s: 0.008
+  command_timeout_ms: 200
+  supply_volts: 5.0              # must match the plant's supply (config/plant.yaml)
+
+safety:
+  max_stale_cycles: 3
+  angle_min_deg: -10.0
+  angle_max_deg: 60.0
+  max_jump_deg: 10.0
+  temp_obs_max_c: 110.0
+  v_max_volts: 4.5
+  rearm: auto                    # auto | manual (SIGUSR1)
+  rearm_clear_cycles: 25
+
+log:
+  folder: ../logs
+  flush_period_s: 1.0
+
+sim:
+  plant: plant.yaml
+  step_s: 0.004
+  tracker_rate_hz: 100
+  position_noise_m: 1.4e-3       # trakSTAR static position accuracy (RMS)
+  orientation_noise_deg: 0.1
+  seed: 0
+  mcu: virtual                   # virtual | simavr
