@@ -150,6 +150,7 @@ class Daemon:
         self.clock: Clock = clock if clock is not None else MonotonicClock(self.cfg.loop.spin_s)
         self.notifier = notifier if notifier is not None else Notifier()
         self.flags = flags if flags is not None else Flags()
+        self._configured_controller = controller is None
         self.controller: Controller = (
             controller if controller is not None
             else build_controller(self.cfg.controller, loaded.folder, source=str(loaded.path)))
@@ -175,7 +176,8 @@ class Daemon:
         logger = RunLogger(folder, lc.name_prefix, self.clock, flush_period_s=lc.flush_period_s,
                            fsync_period_s=lc.fsync_period_s or None, compression=lc.compression)
         logger.attach_config(self.loaded.text)
-        if self.cfg.controller.kind == "iismc" and self.loaded.model_path.is_file():
+        if (self._configured_controller and self.cfg.controller.kind == "iismc"
+                and self.loaded.model_path.is_file()):
             logger.attach_model(self.loaded.model_path.read_bytes())
         for name, data in self.extra_attachments.items():
             logger.attach(name, data)
@@ -271,6 +273,7 @@ class Daemon:
         wd = watchdog_interval_s()
         wd_period = wd / 2.0 if wd else math.inf
         cstate = controller.initial_state()
+        finished = getattr(controller, "finished", None)  # open-loop profiles end by themselves
         s_state = self.safety_state
         link_state, mcu_fault = link.state.value, "NONE"
         last_log_ms = math.nan
@@ -288,6 +291,9 @@ class Daemon:
             dt = slot - prev_slot
             if duration > 0 and t_s >= duration:
                 self.flags.stop_reason = f"duration {duration:g} s reached"
+                break
+            if finished is not None and finished(cstate):
+                self.flags.stop_reason = "open-loop profile finished"
                 break
             if self.flags.rearm.is_set():
                 self.flags.rearm.clear()
@@ -448,8 +454,8 @@ class Daemon:
                 self.tracker.close()
         summary = self.stats.summary()
         reason = self.flags.stop_reason or "stopped"
-        log.info("stopped (%s): %s", reason,
-                 ", ".join(f"{k}={v:.3g}" for k, v in summary.items()))
+        parts = (f"{k}={v}" if isinstance(v, int) else f"{k}={v:.3g}" for k, v in summary.items())
+        log.info("stopped (%s): %s", reason, ", ".join(parts))
         if lg is not None:
             with contextlib.suppress(Exception):
                 lg.event("info", "stop", f"stopped ({reason}): zero duty sent, port closed",
@@ -473,9 +479,12 @@ def run_daemon(
     """Validate the config (raising ConfigError), then run the daemon; returns the exit code.
 
     `controller` replaces the configured one (identification runs: an open-loop controller
-    through the same loop); `extra_attachments` (name -> bytes) are stored in the run log.
+    through the same loop; the configured HRNN model is then neither required nor attached, and
+    a controller with `finished(state)` stops the loop when that turns true);
+    `extra_attachments` (name -> bytes) are stored in the run log.
     """
-    loaded = load_daemon_config(config_path)
+    # a given controller needs no configured HRNN model file
+    loaded = load_daemon_config(config_path, check_files=controller is None)
     if duration_s is not None:
         loaded = with_overrides(loaded, reference={"duration_s": float(duration_s)})
     flags = flags if flags is not None else Flags()

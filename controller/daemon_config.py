@@ -23,6 +23,7 @@ Sections (every key optional; defaults in the dataclasses below, the shipped exa
 
 from __future__ import annotations
 
+import os
 import pathlib
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
@@ -186,7 +187,7 @@ class LoadedConfig:
 
     @property
     def log_folder(self) -> pathlib.Path:
-        return self.resolve(self.config.log.folder)
+        return pathlib.Path(os.path.normpath(self.resolve(self.config.log.folder)))
 
     @property
     def mcu_port(self) -> str:
