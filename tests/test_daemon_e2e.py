@@ -32,7 +32,6 @@ pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SHIPPED_MODEL = REPO / "config" / "hrnn-default.json"
-CACHED_MODEL = pathlib.Path("/tmp/smactl-test-cache/hrnn-e2e.json")
 PY = sys.executable
 RATE_HZ = 50.0
 
@@ -46,25 +45,9 @@ RMS_BOUND_DEG = 3.0
 
 
 def model_path() -> pathlib.Path:
-    """The shipped model, else one trained once from the simulator and cached under /tmp."""
-    if SHIPPED_MODEL.is_file():
-        return SHIPPED_MODEL
-    if not CACHED_MODEL.is_file():
-        from controller import hrnn
-        from controller import hrnn_train as ht
-        from sim.excitation import excitation_data
-        from sim.plant import load_plant_params
-
-        params = load_plant_params()
-        _, t_tr, a_tr = excitation_data(params, "train", dt_s=0.02)
-        _, t_te, a_te = excitation_data(params, "test", dt_s=0.02)
-        train, test = ht.Dataset(t_tr, a_tr), ht.Dataset(t_te, a_te)
-        model, _ = ht.fit(hrnn.initial_model(ht.normalisation_for(train)), train, test, "nnls")
-        CACHED_MODEL.parent.mkdir(parents=True, exist_ok=True)
-        tmp = CACHED_MODEL.with_suffix(f".tmp{os.getpid()}")
-        hrnn.save(model, tmp)
-        os.replace(tmp, CACHED_MODEL)
-    return CACHED_MODEL
+    """The shipped model (config/hrnn-default.json), which the sim config uses too."""
+    assert SHIPPED_MODEL.is_file(), f"{SHIPPED_MODEL} is missing: smactl train --sim -o it"
+    return SHIPPED_MODEL
 
 
 def free_port() -> int:

@@ -30,6 +30,9 @@ def links() -> Iterator[list[McuLink]]:
 
 
 def connect(sim: SimavrMcu, links: list[McuLink], **cfg: object) -> McuLink:
+    # These tests check behaviour, not latency (`smactl bench link` measures that): a reply
+    # that a loaded CI machine delivers after the daemon's 8 ms bound still counts here.
+    cfg.setdefault("reply_timeout_s", 0.018)
     link = McuLink(sim.link_path, McuLinkConfig(**cfg))  # type: ignore[arg-type]
     links.append(link)
     link.connect()
@@ -263,7 +266,9 @@ def test_real_firmware_under_1_percent_corruption(
     sim = simavr_factory()
     proxy = fault_proxy_factory(sim.link_path, FaultConfig(corrupt=0.01, seed=4242))
     assert isinstance(proxy, FaultProxy)
-    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000))
+    # A generous reply wait: this test is about corrupted bytes, not scheduling, so a reply
+    # that a busy machine delivers late must not count as lost (the 8 ms bound is benchmarked).
+    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000, reply_timeout_s=0.05))
     links.append(link)
     link.connect()
     rng = random.Random(5)
@@ -278,6 +283,7 @@ def test_real_firmware_under_1_percent_corruption(
         r = event.duty_raw % 100
         assert r <= PWM_TOLERANCE or r >= 100 - PWM_TOLERANCE, event
     assert proxy.stats[HOST_TO_MCU].corrupted > 20
+    # About 0.99^31 ≈ 73 % of exchanges (8 + 23 bytes at 1 % flips) cross intact: ~440 of 600.
     assert ok > 350 and len(sim.history) > 300
     for _ in range(10):  # the reply itself crosses the proxy: try until one arrives intact
         st = link.get_status()
