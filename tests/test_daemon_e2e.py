@@ -361,3 +361,32 @@ def test_kill9_loses_at_most_a_second_and_next_start_recovers(bench: Bench) -> N
     assert len(files) == 2 and all(is_complete(f) for f in files), files
     assert (crashed.parent / (crashed.name + ".partial")).exists()
     assert len(by_topic(crashed)[Topics.TIMING]) == len(times)  # nothing lost in recovery
+
+
+@pytest.mark.simavr
+def test_tracks_a_sine_with_the_real_firmware_in_simavr(
+    tmp_path: pathlib.Path, simavr_build: dict[str, pathlib.Path]
+) -> None:
+    """The same daemon and config against the real firmware ELF under simavr (`--mcu simavr`):
+    the PWM duty the simulated ATmega328P applies heats the plant."""
+    b = start_bench(tmp_path, "--mcu", "simavr")
+    try:
+        daemon = b.daemon("--duration", "15")
+        code = daemon.p.wait(timeout=90)
+        assert code == 0, daemon.text()[-3000:]
+        msgs = check_complete_log(b.log_file(), min_cycles=int(0.98 * 15 * RATE_HZ))
+    finally:
+        b.sim.stop()
+    angle = msgs[Topics.ANGLE]
+    t = column(angle, "t_s")
+    err = column(angle, "measured_deg") - column(angle, "reference_deg")
+    w = (t >= 8.0) & (t < 15.0)
+    rms = float(np.sqrt(np.nanmean(err[w] ** 2)))
+    print(f"simavr: RMS tracking error over [8, 15) s: {rms:.3f} deg")
+    assert rms < RMS_BOUND_DEG
+    ctrl, mcu = msgs[Topics.CONTROL], msgs[Topics.MCU][: len(msgs[Topics.CONTROL])]
+    fresh = column(mcu, "fresh") == 1.0
+    assert fresh.mean() > 0.9, fresh.mean()  # replies within the daemon's 8 ms bound
+    diff = np.abs(column(ctrl, "duty") - column(mcu, "applied_duty"))[fresh]
+    assert np.max(diff) <= 0.5e-4 + 1e-9  # the firmware applied what the daemon commanded
+    assert b.truth()[-1, 2] == 0.0  # and the plant ends unheated
