@@ -1,11 +1,14 @@
 """HRNN training, paper eq 19-21, two ways.
 
-- ``fit_lm``: Levenberg–Marquardt on the weights w (the paper's way: MATLAB lsqnonlin; here
-  scipy ``least_squares(method="lm")``, the same MINPACK algorithm) with the analytic Jacobian
-  (21), J_q,i = ∂e(q)/∂w_i = −2 w_i f_i(q). The constraint (18) is not imposed; it is reported.
-- ``fit_nnls``: the activations do not depend on the weights, so θ̂ = F c is linear in c = w² ≥ 0.
-  Minimising (19) over c ≥ 0 with Σ c = 1 is a convex problem with a global optimum. Solved as a
-  bounded linear least-squares problem with the equality (18) appended as a heavily weighted row.
+- ``method="lm"``: Levenberg–Marquardt on the weights w (the paper's way: MATLAB lsqnonlin)
+  with the analytic Jacobian (21), J_q,i = ∂e(q)/∂w_i = −2 w_i f_i(q), iterated on the Gram
+  matrix FᵀF (see ``_solve_lm``); ``method="lm-scipy"`` is scipy's
+  ``least_squares(method="lm")`` (MINPACK), kept to cross-check it on small networks. The
+  constraint (18) is not imposed; it is reported.
+- ``method="nnls"``: the activations do not depend on the weights, so θ̂ = F c is linear in
+  c = w² ≥ 0. Minimising (19) over c ≥ 0 with Σ c = 1 is a convex problem with a global
+  optimum, solved as a bounded linear least-squares problem with the equality (18) appended as
+  a heavily weighted row.
 
 Both report the cost (19) P = ½ Σ e² on normalised angle, as the paper does, the RMS error in
 degrees and Σ w², on the training and the testing data.
