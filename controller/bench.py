@@ -97,16 +97,23 @@ def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "bench", help="benchmarks: control core (default) or the serial link"
     )
-    p.add_argument("what", nargs="?", choices=("core", "link"), default="core")
+    p.add_argument("what", nargs="?", choices=("core", "link", "loop"), default="core")
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL)
     p.add_argument("--quick", action="store_true", help="shorter runs")
     p.add_argument("--kind", choices=("virtual", "simavr"), default="simavr", help="link: MCU")
     p.add_argument("-n", type=int, default=500, help="link: commands")
+    p.add_argument("--minutes", type=float, default=10.0, help="loop: minutes of daemon run")
+    p.add_argument("--config", type=pathlib.Path, default=None,
+                   help="loop: daemon config (default config/sim.yaml)")
     p.add_argument("--json", type=pathlib.Path, default=None)
     p.set_defaults(func=_cli)
 
 
 def _cli(args: argparse.Namespace) -> int:
+    if args.what == "loop":
+        from controller.bench_loop import run_cli
+
+        return run_cli(args.minutes, args.config, args.json)
     if args.what == "link":
         from controller.bench_link import bench_link
 

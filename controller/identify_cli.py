@@ -25,9 +25,12 @@ What the lab supplies for the accurate methods (``identification``'s docstring):
   one point of the heating branch, or the curve itself) and ``--h`` (from a step).
 - ``--t-inf-c``: the room temperature (thermometer).
 
-Hardware: TODO(daemon hook) — running a given Controller through ``smactl run`` needs
-``controller.daemon.run_daemon(config, controller=OpenLoop(...), extra_attachments=...)``;
-until then ``--config`` is refused with that message and ``--from-log`` analyses hardware logs.
+Hardware (or the simulated bench, ``smactl sim``): ``--config FILE`` runs the same profile
+through the real daemon loop — ``controller.daemon.run_daemon(FILE, controller=OpenLoop(...),
+extra_attachments={"openloop.yaml": ...})``, its tracker and MCU drivers, its safety supervisor
+and its MCAP log — and the loop stops when the profile has played out. The analysis then reads
+that log alone, exactly as for ``--sim``. The configured HRNN model is not needed; the profile
+(``openloop:`` section) is attached to the log as ``openloop.yaml``.
 """
 
 from __future__ import annotations
@@ -35,9 +38,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
 import math
 import pathlib
 import sys
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,6 +51,7 @@ import yaml
 
 from controller import defaults
 from controller import identification as ide
+from controller.configfile import ConfigError
 from controller.lockstep import RunResult, run_lockstep
 from controller.log_datasets import LoggedRun, read_run, write_lockstep_log
 from controller.openloop import PHASES, OpenLoop, Profile, RampProfile, StepProfile, TableProfile
@@ -147,6 +153,60 @@ def run_and_log(
     meta = {"kind": f"identify-{kind}", "sim": True, "seed": seed, **(extra_metadata or {})}
     return write_lockstep_log(result, folder, name_prefix=f"smactl-identify-{kind}",
                               config_yaml=profile_yaml(profile), metadata=meta)
+
+
+OPENLOOP_ATTACHMENT = "openloop.yaml"
+DAEMON_MARGIN_S = 10.0  # backstop on the daemon's run time beyond the profile's length
+
+
+def run_daemon_and_log(
+    profile: Profile,
+    config: pathlib.Path,
+    kind: str,
+    *,
+    show_progress: bool = True,
+) -> pathlib.Path:
+    """Run ``profile`` through the daemon loop (``smactl run``'s) with the devices of
+    ``config``; returns the MCAP log's path. ConfigError for a bad config, ValueError (for a
+    person) if the run failed."""
+    from tqdm import tqdm
+
+    from controller.daemon import EXIT_OK, Daemon, run_daemon
+    from controller.daemon_config import load_daemon_config
+
+    rate_hz = load_daemon_config(config, check_files=False).config.loop.rate_hz  # ConfigError
+    dt_s = 1.0 / rate_hz
+    bar = tqdm(total=round(profile.duration_s / dt_s), desc=f"identify {kind}", unit="cycle",
+               file=sys.stderr, disable=not show_progress)
+    started: list[Daemon] = []
+    done = threading.Event()
+
+    def watch() -> None:  # progress from a thread: the loop itself never waits on the bar
+        while not done.wait(0.5):
+            if started:
+                bar.update(min(started[0].cycle, bar.total) - bar.n)
+
+    if not logging.getLogger().handlers:  # the daemon's messages (as `smactl run` shows them)
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                            format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    watcher = threading.Thread(target=watch, name="identify-progress", daemon=True)
+    watcher.start()
+    try:
+        code = run_daemon(
+            config, duration_s=profile.duration_s + DAEMON_MARGIN_S,
+            controller=OpenLoop(profile), on_started=started.append,
+            extra_attachments={OPENLOOP_ATTACHMENT: profile_yaml(profile, dt_s).encode()})
+    finally:
+        done.set()
+        watcher.join(timeout=2.0)
+        bar.close()
+    logger = started[0].logger if started else None
+    if logger is None:
+        raise ValueError(f"the daemon did not open a log (exit code {code})")
+    if code != EXIT_OK:
+        raise ValueError(f"the daemon stopped with exit code {code} (see its messages above); "
+                         f"log: {logger.path}")
+    return logger.path
 
 
 # --- lab data --------------------------------------------------------------------------------
@@ -262,7 +322,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     mode.add_argument("--sim", action="store_true", default=True,
                       help="lockstep against the simulated plant on a simulated clock (default)")
     mode.add_argument("--config", type=pathlib.Path, default=None,
-                      help="run on the hardware through the daemon (not yet: see --from-log)")
+                      help="run through the daemon loop with this daemon config (hardware, or "
+                      "`smactl sim` with config/sim.yaml); its log folder is used")
     mode.add_argument("--from-log", type=pathlib.Path, default=None, dest="from_log",
                       help="do not run: analyse an existing log (e.g. a hardware run)")
     p.add_argument("--logs", type=pathlib.Path, default=pathlib.Path("logs"),
@@ -314,13 +375,14 @@ def add_cli(subparsers: Any) -> None:
     e.set_defaults(func=_cmd_excite)
 
 
-def _refuse_hardware(args: argparse.Namespace) -> int | None:
+def _run(args: argparse.Namespace, profile: Profile, kind: str, plant: Any,
+         seed: int, extra_metadata: dict[str, Any] | None = None) -> pathlib.Path:
+    """Run a profile: through the daemon with ``--config``, else in lockstep (``--sim``)."""
     if args.config is not None:
-        print("smactl identify: --config (hardware) is not available yet: it needs the daemon "
-              "hook run_daemon(config, controller=...) (TODO). Run the profile with the "
-              "daemon later, or analyse a hardware log with --from-log FILE.", file=sys.stderr)
-        return 2
-    return None
+        return run_daemon_and_log(profile, args.config, kind,
+                                  show_progress=not args.no_progress)
+    return run_and_log(profile, args.logs, kind, seed=seed, params=plant,
+                       show_progress=not args.no_progress, extra_metadata=extra_metadata)
 
 
 def _branch(args: argparse.Namespace, sim: bool) -> tuple[ide.HeatingBranch | None, str]:
@@ -337,24 +399,20 @@ def _write_json(args: argparse.Namespace, data: dict[str, Any]) -> None:
 
 
 def _cmd_step(args: argparse.Namespace) -> int:
-    if (code := _refuse_hardware(args)) is not None:
-        return code
-    sim = args.from_log is None
+    sim = args.from_log is None and args.config is None  # lockstep: the plant is known
     try:
-        if sim:
-            plant = _plant(args)
+        if args.from_log is None:
+            plant = _plant(args) if sim else None
             prof = StepProfile(args.volts, args.hold, args.off)
-            path = run_and_log(prof, args.logs, "step", seed=args.seed, params=plant,
-                               show_progress=not args.no_progress)
+            path = _run(args, prof, "step", plant, args.seed)
             print(f"step {args.volts:g} V for {args.hold:g} s, off {args.off:g} s: wrote {path}")
             path_b = None
             if args.pair is not None:
                 prof_b = StepProfile(args.pair, args.hold, args.off)
-                path_b = run_and_log(prof_b, args.logs, "step", seed=args.seed + 1,
-                                     params=plant, show_progress=not args.no_progress)
+                path_b = _run(args, prof_b, "step", plant, args.seed + 1)
                 print(f"step {args.pair:g} V for {args.hold:g} s, off {args.off:g} s: "
                       f"wrote {path_b}")
-            true = TruePlant(plant.h_per_s, plant.gamma_k_per_s_v2)
+            true = None if plant is None else TruePlant(plant.h_per_s, plant.gamma_k_per_s_v2)
         else:
             path, path_b, true = args.from_log, args.from_log_b, None
         branch, branch_src = _branch(args, sim)
@@ -382,6 +440,9 @@ def _cmd_step(args: argparse.Namespace) -> int:
                   f"{pair.volts[1]:.3g} V, no material data){_vs(pair.h_per_s, t_h)}")
         if true is not None:
             out["true"] = dataclasses.asdict(true)
+    except ConfigError as exc:
+        print(f"smactl identify step: config error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"smactl identify step: {exc}", file=sys.stderr)
         return 1
@@ -390,17 +451,15 @@ def _cmd_step(args: argparse.Namespace) -> int:
 
 
 def _cmd_ramp(args: argparse.Namespace) -> int:
-    if (code := _refuse_hardware(args)) is not None:
-        return code
-    sim = args.from_log is None
+    sim = args.from_log is None and args.config is None  # lockstep: the plant is known
     try:
-        if sim:
-            plant = _plant(args)
+        if args.from_log is None:
+            plant = _plant(args) if sim else None
             prof = ramp_profile(args.rate, args.until_deg, args.hold)
-            path = run_and_log(prof, args.logs, "ramp", seed=args.seed, params=plant,
-                               show_progress=not args.no_progress)
+            path = _run(args, prof, "ramp", plant, args.seed)
             print(f"ramp {1000 * args.rate:g} mV/s until {args.until_deg:g}°: wrote {path}")
-            true: TruePlant | None = TruePlant(plant.h_per_s, plant.gamma_k_per_s_v2)
+            true: TruePlant | None = (
+                None if plant is None else TruePlant(plant.h_per_s, plant.gamma_k_per_s_v2))
         else:
             path, true = args.from_log, None
         temp_ss, src = args.temp_ss_c, "--temp-ss-c"
@@ -427,6 +486,9 @@ def _cmd_ramp(args: argparse.Namespace) -> int:
                "gamma_naive_k_per_s_v2": res.gamma_naive_k_per_s_v2, "temp_ss_c": temp_ss,
                "h_per_s": h, "t_cross_s": res.t_cross_s,
                "true": None if true is None else dataclasses.asdict(true)}
+    except ConfigError as exc:
+        print(f"smactl identify ramp: config error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"smactl identify ramp: {exc}", file=sys.stderr)
         return 1
@@ -442,16 +504,21 @@ def excitation_profile(which: str) -> TableProfile:
 
 
 def _cmd_excite(args: argparse.Namespace) -> int:
-    if (code := _refuse_hardware(args)) is not None:
-        return code
     if args.from_log is not None:
         print("smactl identify excite: nothing to analyse; train with `smactl train LOG…`",
               file=sys.stderr)
         return 2
     prof = excitation_profile(args.which)
-    path = run_and_log(prof, args.logs, f"excite-{args.which}", seed=args.seed,
-                       params=_plant(args), show_progress=not args.no_progress,
-                       extra_metadata={"excitation": args.which})
+    try:
+        path = _run(args, prof, f"excite-{args.which}",
+                    _plant(args) if args.config is None else None, args.seed,
+                    extra_metadata={"excitation": args.which})
+    except ConfigError as exc:
+        print(f"smactl identify excite: config error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"smactl identify excite: {exc}", file=sys.stderr)
+        return 1
     print(f"{prof.name} excitation, {prof.duration_s:g} s "
           f"({round(prof.duration_s / DT_S)} cycles): wrote {path}")
     _write_json(args, {"log": str(path), "which": args.which})

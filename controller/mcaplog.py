@@ -11,6 +11,18 @@ follows daemon-and-logging.md:
   cut; the loop itself never fsyncs.
 - `close()` writes the summary and index and the closing magic.
 
+Cost in the loop (measured on the 2-vCPU VM; `smactl bench loop` re-measures it in the daemon).
+A message costs ~12 µs when the loop runs back to back but ~35 µs at 50 Hz, where each cycle
+starts with cold caches after an 18 ms sleep; about half of it is `mcap`'s own `add_message`
+(record building in Python), half the JSON encoding. The encoding is kept cheap: the C encoder
+is built once (`json.dumps` with options builds two encoders per call), a payload is cleaned
+(NaN → null, numpy scalars → numbers) only when the encoder rejects it, a flat one in one pass,
+and `log_frame_transform` formats its fixed structure directly (byte-identical output). The
+timed flush closes a chunk of ~400 messages: at 50 Hz it took (cold) ~1.1 ms with zstd,
+~0.6 ms with lz4 and ~0.6 ms uncompressed (the message index records dominate then); the log
+of a simulated run is ~115 MB/h with zstd, ~175 MB/h with lz4 and ~400 MB/h uncompressed
+(`log.compression` in the daemon config chooses).
+
 Recovery (`recover`): a crashed file lacks the closing magic and does not open with the
 indexed reader. A linear `StreamReader` scan that stops at the first error keeps every record
 written before it; these are rewritten into a new, indexed, valid file. **Choice:** the
@@ -30,7 +42,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -82,12 +94,86 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def _make_encode() -> Callable[[Any], str]:
+    """Compact, NaN-rejecting JSON encoding with the C encoder made once.
+
+    `json.dumps(..., separators=...)` builds a JSONEncoder and then a C encoder on every call;
+    with the C encoder kept, a daemon payload costs about half. No circular-reference check
+    (payloads are fresh dicts; a cycle would end in RecursionError, which the loop treats as a
+    failure). Same output as `json.dumps(o, separators=(",", ":"), allow_nan=False)`.
+    """
+    py = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+    make = getattr(json.encoder, "c_make_encoder", None)
+    if make is None:  # a Python without the C accelerator
+        return py.encode
+    c_encode = make(None, py.default, json.encoder.encode_basestring_ascii, None, ":", ",",
+                    False, False, False)
+    join = "".join
+
+    def encode(o: Any) -> str:
+        if isinstance(o, str):
+            return py.encode(o)
+        return join(c_encode(o, 0))
+
+    return encode
+
+
+_encode = _make_encode()
+_FLAT = (str, int, float, bool, type(None))
+
+
+def _clean_flat(payload: Mapping[str, Any]) -> dict[str, Any] | None:
+    """Non-finite floats → None in a flat dict of str/int/float/bool/None; None if not flat."""
+    out: dict[str, Any] = {}
+    for k, v in payload.items():
+        if isinstance(v, float):  # numpy float64 too
+            out[k] = float(v) if math.isfinite(v) else None
+        elif isinstance(v, _FLAT):
+            out[k] = v
+        else:
+            return None
+    return out
+
+
 def encode_json(payload: Mapping[str, Any]) -> bytes:
-    """Compact JSON; NaN/inf become null (JSON has no NaN), numpy scalars become numbers."""
+    """Compact JSON; NaN/inf become null (JSON has no NaN), numpy scalars become numbers.
+
+    Fast path: the C encoder straight away (about 4 µs for a daemon payload). Only a payload it
+    rejects (a NaN, or a numpy scalar) is cleaned: flat ones by one pass, others recursively.
+    """
     try:
-        return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
+        return _encode(payload).encode()
     except (ValueError, TypeError):
-        return json.dumps(_clean(payload), separators=(",", ":"), allow_nan=False).encode()
+        flat = _clean_flat(payload)
+        return _encode(_clean(payload) if flat is None else flat).encode()
+
+
+def _num(v: float) -> str:
+    """A float as the JSON encoder writes it (repr), non-finite as null."""
+    return float.__repr__(v) if math.isfinite(v) else "null"
+
+
+def _frame_transform_json(stamp_ns: int, parent: str, child: str,
+                          xyz: tuple[float, float, float],
+                          xyzw: tuple[float, float, float, float]) -> bytes:
+    """The `foxglove.FrameTransform` payload, byte for byte what `encode_json` writes for the
+    same dict (same key order, separators, float repr, null for non-finite) in ~1/3 the time."""
+    x, y, z = xyz
+    qx, qy, qz, qw = xyzw
+    return (
+        f'{{"timestamp":{{"sec":{stamp_ns // 1_000_000_000},'
+        f'"nsec":{stamp_ns % 1_000_000_000}}},'
+        f'"parent_frame_id":{_encode(parent)},"child_frame_id":{_encode(child)},'
+        f'"translation":{{"x":{_num(x)},"y":{_num(y)},"z":{_num(z)}}},'
+        f'"rotation":{{"x":{_num(qx)},"y":{_num(qy)},"z":{_num(qz)},"w":{_num(qw)}}}}}'
+    ).encode()
+
+
+def _floats(values: Iterable[float], n: int, name: str) -> list[float]:
+    seq = values.tolist() if hasattr(values, "tolist") else list(values)  # numpy: one call
+    if len(seq) != n:
+        raise ValueError(f"{name} needs {n} numbers, got {len(seq)}")
+    return [float(v) for v in seq]
 
 
 def run_file_name(prefix: str, wall_time_ns: int) -> str:
@@ -189,19 +275,17 @@ class RunLogger:
         publish_time_ns: int | None = None,
     ) -> None:
         """Write one message; `log_time_ns` defaults to the clock's wall time."""
-        try:
-            cid = self._channels[topic]
-        except KeyError:
+        self._add(topic, encode_json(payload), log_time_ns, sequence, publish_time_ns)
+
+    def _add(self, topic: str, data: bytes, log_time_ns: int | None, sequence: int,
+             publish_time_ns: int | None) -> None:
+        cid = self._channels.get(topic)
+        if cid is None:
             known = sorted(self._channels)
-            raise KeyError(f"topic {topic!r} is not registered (known: {known})") from None
+            raise KeyError(f"topic {topic!r} is not registered (known: {known})")
         t = self.clock.wall_time_ns() if log_time_ns is None else int(log_time_ns)
-        self._writer.add_message(
-            channel_id=cid,
-            log_time=t,
-            data=encode_json(payload),
-            publish_time=t if publish_time_ns is None else int(publish_time_ns),
-            sequence=int(sequence) & 0xFFFFFFFF,
-        )
+        self._writer.add_message(cid, t, data, t if publish_time_ns is None
+                                 else int(publish_time_ns), int(sequence) & 0xFFFFFFFF)
         self.messages_written += 1
 
     def log_frame_transform(
@@ -218,15 +302,11 @@ class RunLogger:
         """A `foxglove.FrameTransform` (translation in metres, rotation as x, y, z, w)."""
         t = self.clock.wall_time_ns() if log_time_ns is None else int(log_time_ns)
         stamp = t if stamp_ns is None else int(stamp_ns)
-        x, y, z = (float(v) for v in position_m)
-        qw, qx, qy, qz = (float(v) for v in quat_wxyz)
-        self.log(topic, {
-            "timestamp": {"sec": stamp // 1_000_000_000, "nsec": stamp % 1_000_000_000},
-            "parent_frame_id": parent_frame_id,
-            "child_frame_id": child_frame_id,
-            "translation": {"x": x, "y": y, "z": z},
-            "rotation": {"x": qx, "y": qy, "z": qz, "w": qw},
-        }, log_time_ns=t, sequence=sequence)
+        x, y, z = _floats(position_m, 3, "position_m")
+        qw, qx, qy, qz = _floats(quat_wxyz, 4, "quat_wxyz")
+        data = _frame_transform_json(stamp, str(parent_frame_id), str(child_frame_id),
+                                     (x, y, z), (qx, qy, qz, qw))
+        self._add(topic, data, t, sequence, None)
 
     def event(self, level: str, cause: str, message: str, log_time_ns: int | None = None,
               sequence: int = 0, **extra: Any) -> None:

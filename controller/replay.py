@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+import yaml
 
 from controller import hrnn
 from controller.clock import SimClock
@@ -79,10 +80,16 @@ def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]
     source = f"{run.path}:{CONFIG_ATTACHMENT}"
     cfg_map = run.config()
     if run.controller == "openloop":
-        from controller.identify_cli import profile_from_mapping
+        from controller.identify_cli import OPENLOOP_ATTACHMENT, profile_from_mapping
         from controller.openloop import OpenLoop
 
         section = (cfg_map or {}).get("openloop")
+        if not isinstance(section, dict):
+            # The daemon keeps its own config.yaml and attaches the profile separately.
+            extra = read_attachment(run.path, OPENLOOP_ATTACHMENT)
+            if extra is not None:
+                section = (yaml.safe_load(extra) or {}).get("openloop")
+                source = f"{run.path}:{OPENLOOP_ATTACHMENT}"
         if not isinstance(section, dict):
             raise ConfigError(f"{source}: openloop: missing (an open-loop log needs its profile)")
         try:

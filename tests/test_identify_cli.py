@@ -107,5 +107,5 @@ def test_cli_step_from_log_and_hardware_refusal(
     assert "eq25-angle-decay" in text and "step pair" in text  # no curve given: eq 25 + pair
     data = json.loads(out_json.read_text())
     assert abs(data["h_pair_per_s"] - 0.637) / 0.637 < 0.05
-    assert cli.main(["identify", "step", "--config", "x.yaml"]) == 2
-    assert "daemon hook" in capsys.readouterr().err
+    assert cli.main(["identify", "step", "--config", "x.yaml"]) == 2  # through the daemon:
+    assert "config error" in capsys.readouterr().err  # a missing config is a config error

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import signal
@@ -11,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -343,3 +345,26 @@ def test_logging_cost_benchmark(tmp_path: Path) -> None:
     print(f"log: {dt_us:.1f} µs/message, max flush {lg.max_flush_ms:.2f} ms, "
           f"{size / n * 50 * 3600 / 1e6:.1f} MB/h at 8 channels × 50 Hz")
     assert lg.messages_written == n * 8
+
+
+# The fast encode path (C encoder first, cleaning only on rejection) must give exactly the bytes
+# of the plain recursive clean + compact dumps, for every kind of value the daemon logs.
+_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(2**40), 2**40),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=8),
+    st.floats(allow_nan=True, allow_infinity=True).map(np.float64),
+    st.integers(-1000, 1000).map(np.int64),
+)
+
+
+@given(st.dictionaries(st.text(min_size=1, max_size=6), _values, max_size=8),
+       st.lists(_values, max_size=3))
+def test_encode_json_fast_path_matches_plain_clean_and_dump(flat: dict, nested: list) -> None:
+    from controller.mcaplog import _clean, encode_json
+
+    for payload in (flat, {**flat, "nested": {"list": nested}}):
+        expected = json.dumps(_clean(payload), separators=(",", ":"), allow_nan=False).encode()
+        assert encode_json(payload) == expected
