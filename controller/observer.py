@@ -67,9 +67,14 @@ def observer_step(
         rhs = state.temp_c + dt_s * (thermal.f_hat(x_c) + drive + gain_l * (theta_m - theta_o))
         return x_c - rhs
 
-    temp_c, _ = hrnn_inverse.bisect_increasing(
-        g, state.temp_c - OBSERVER_SEARCH_C, state.temp_c + OBSERVER_SEARCH_C, OBSERVER_TOL_C
-    )
+    # Bracket: the right side decreases in x, so with step0 = To + dt·rate(To) − To the root
+    # lies between To and To + step0 (g(To) = −step0 and g(To + step0) has the other sign).
+    # That bracket is usually a fraction of a kelvin wide: ~8 probes instead of ~18.
+    step0 = -g(state.temp_c)
+    step0 = max(-OBSERVER_SEARCH_C, min(OBSERVER_SEARCH_C, step0))
+    lo, hi = sorted((state.temp_c, state.temp_c + step0))
+    temp_c, _ = hrnn_inverse.bisect_increasing(g, lo - OBSERVER_TOL_C, hi + OBSERVER_TOL_C,
+                                               OBSERVER_TOL_C)
     f = hrnn.activation_step(model, state.f, (temp_c - t_min) / span)
     return ObserverState(temp_c, f, hrnn.output(model, f))
 
