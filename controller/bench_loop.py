@@ -218,7 +218,7 @@ def bench_loop(
     folder = pathlib.Path(tempfile.mkdtemp(prefix="smactl-bench-loop-", dir=keep_folder))
     cfg = private_config(pathlib.Path(config), folder, overrides)
     load_start = os.getloadavg()
-    sim = subprocess.Popen([sys.executable, "-m", "sim.bench_sim", "sim", "--config", str(cfg)],
+    sim = subprocess.Popen([sys.executable, "-m", "controller.cli", "sim", "--config", str(cfg)],
                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     daemon_err = folder / "daemon.stderr"
     try:
@@ -227,7 +227,7 @@ def bench_loop(
         sim_sampler.start()
         with daemon_err.open("w") as err:
             daemon = subprocess.Popen(
-                [sys.executable, "-m", "controller.daemon", "run", "--config", str(cfg),
+                [sys.executable, "-m", "controller.cli", "run", "--config", str(cfg),
                  "--duration", f"{60.0 * minutes:g}"],
                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=err, text=True)
             sampler = ProcSampler(daemon.pid)

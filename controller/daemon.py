@@ -523,15 +523,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser: 
                    help="stop after S seconds (overrides reference.duration_s; 0: until stopped)")
     p.set_defaults(func=_cmd_run)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Standalone entry (`python -m controller.daemon run --config FILE`)."""
-    parser = argparse.ArgumentParser(prog="smactl")
-    add_cli(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -691,15 +691,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser: 
     inf.add_argument("--json", action="store_true", help="print the info as JSON")
     inf.set_defaults(func=_cmd_info)
     return log
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Standalone entry (`python -m controller.mcaplog log info FILE`) until the CLI is wired."""
-    parser = argparse.ArgumentParser(prog="smactl")
-    add_cli(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -269,15 +269,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser: 
                    help="the virtual MCU's port vanishes from T0 to T1 s after ready")
     p.set_defaults(func=_cmd_sim)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Standalone entry (`python -m sim.bench_sim sim --config FILE`)."""
-    parser = argparse.ArgumentParser(prog="smactl")
-    add_cli(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -122,7 +122,7 @@ def test_missing_file_and_bad_yaml(tmp_path: pathlib.Path) -> None:
 def test_cli_exits_2_with_the_message(tmp_path: pathlib.Path) -> None:
     path = write(tmp_path, {"loop": {"rate_hz": -3}})
     proc = subprocess.run(
-        [sys.executable, "-m", "controller.daemon", "run", "--config", str(path)],
+        [sys.executable, "-m", "controller.cli", "run", "--config", str(path)],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )
     assert proc.returncode == 2

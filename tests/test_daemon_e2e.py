@@ -126,7 +126,7 @@ class Bench:
     truth_csv: pathlib.Path
 
     def daemon(self, *extra: str, env: dict[str, str] | None = None) -> Proc:
-        return Proc([PY, "-m", "controller.daemon", "run", "--config", str(self.config), *extra],
+        return Proc([PY, "-m", "controller.cli", "run", "--config", str(self.config), *extra],
                     env)
 
     def log_file(self) -> pathlib.Path:
@@ -143,7 +143,7 @@ class Bench:
 def start_bench(folder: pathlib.Path, *sim_args: str, **safety: object) -> Bench:
     config = write_config(folder, **safety)
     truth = folder / "truth.csv"
-    sim = Proc([PY, "-m", "sim.bench_sim", "sim", "--config", str(config), "--csv", str(truth),
+    sim = Proc([PY, "-m", "controller.cli", "sim", "--config", str(config), "--csv", str(truth),
                 "--csv-period", "0.005", *sim_args])
     sim.wait_line("ready", timeout_s=30)
     return Bench(folder, config, sim, truth)

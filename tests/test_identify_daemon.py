@@ -68,7 +68,7 @@ def wait_ready(sim: subprocess.Popen[str], timeout_s: float = 30.0) -> None:
 
 def test_identify_step_through_the_daemon(tmp_path: pathlib.Path) -> None:
     config = bench_config(tmp_path)
-    sim = subprocess.Popen([PY, "-m", "sim.bench_sim", "sim", "--config", str(config)],
+    sim = subprocess.Popen([PY, "-m", "controller.cli", "sim", "--config", str(config)],
                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                            text=True)
     try:
