@@ -17,11 +17,6 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # after use("Agg"): the backend is chosen first
-
 from controller.mcaplog import Topics, read_messages
 
 #: (topic, field, label, style) per panel, in the order drawn
@@ -96,6 +91,13 @@ def plot_run(mcap_path: str | os.PathLike[str], png_path: str | os.PathLike[str]
              title: str | None = None) -> Path:
     """Write the four-panel PNG of a run log; returns the PNG path."""
     series, events = load_series(mcap_path)
+    # matplotlib is imported here, not at module level: the daemon loads this module for its
+    # CLI and should not carry a plotting library in its memory.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # after use("Agg"): the backend is chosen first
+
     fig, axes = plt.subplots(4, 1, figsize=(8.0, 10.0), sharex=True, constrained_layout=True)
     for ax, (panel_title, ylabel, lines) in zip(axes, PANELS, strict=True):
         drawn = 0
