@@ -2,13 +2,11 @@
 
 `bench_link("virtual")` runs against the Python virtual MCU on a pty, `bench_link("simavr")`
 against the real firmware ELF in the simavr harness (built first if needed). Target for the
-real firmware: p99 <= 10 ms. Command line: ``python -m controller.bench_link --kind simavr``.
+real firmware: p99 <= 10 ms. Command line: ``smactl bench link --kind simavr``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import tempfile
 import time
@@ -78,16 +76,3 @@ def bench_link(
     if "rtt_p99_ms" in result:
         result["meets_target"] = result["rtt_p99_ms"] <= 1e3 * TARGET_P99_S
     return result
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="bench_link", description=__doc__.split("\n")[0])
-    ap.add_argument("--kind", choices=("virtual", "simavr"), default="virtual")
-    ap.add_argument("-n", type=int, default=500)
-    args = ap.parse_args(argv)
-    print(json.dumps(bench_link(args.kind, args.n), indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -7,7 +7,7 @@ bytes at configured per-byte rates from a seeded generator. Order is kept: a del
 back the bytes behind it. When the MCU side vanishes the proxy keeps trying to reopen it.
 
 Library: ``with FaultProxy(mcu_path, host_link, FaultConfig(corrupt=0.01, seed=1)) as p: ...``
-Command line: ``python -m sim.fault_proxy --mcu /tmp/mcu --link /tmp/host --corrupt 0.01``
+Command line: ``smactl proxy --mcu /tmp/mcu --link /tmp/host --corrupt 0.01``
 (`add_cli(subparsers)` adds the same as a ``proxy`` subcommand to another parser).
 """
 
@@ -291,14 +291,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     _add_arguments(ap)
     return ap
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="fault_proxy", description=__doc__.split("\n")[0])
-    _add_arguments(ap)
-    args = ap.parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

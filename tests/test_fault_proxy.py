@@ -196,7 +196,7 @@ def test_10000_commands_under_1_percent_corruption(
 def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
     host = str(link_dir / "cli-host")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim.fault_proxy", "--mcu", virtual_mcu.link_path,
+        [sys.executable, "-m", "controller.cli", "proxy", "--mcu", virtual_mcu.link_path,
          "--link", host, "--corrupt", "0", "--seed", "1"],
         stdout=subprocess.PIPE, text=True,
     )
