@@ -1,6 +1,6 @@
 # Simulated plant: thermal model (paper eq 13) + HEM SMA tendon + beam.
 # Formulation and defaults: /work/shared/design/sma-plant.md ("paper operating point").
-# Loaded and validated by sim.plant_params.load_plant_params(); an unknown, missing-typed or
+# Loaded and validated by sim.plant.params.load_plant_params(); an unknown, missing-typed or
 # out-of-range key is an error naming this file and the key. Units are in the key names.
 
 # --- thermal, eq 13: dT/dt = -h (T - T_inf) + gamma V^2 ---

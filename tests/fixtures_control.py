@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from controller import hrnn, hrnn_train
-from controller.hrnn import FloatArray, HrnnModel, Normalisation
+from controller.core import hrnn
+from controller.core.hrnn import FloatArray, HrnnModel, Normalisation
+from controller.ident import hrnn_train
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SHIPPED_MODEL = REPO / "config" / "hrnn-default.json"
@@ -112,8 +113,8 @@ def _cache_key() -> str:
 @pytest.fixture(scope="session")
 def plant_data() -> PlantData:
     """Training/testing data from the default plant at the 50 Hz loop period (open loop)."""
-    from sim.excitation import excitation_data
-    from sim.plant import load_plant_params
+    from controller.ident.excitation import excitation_data
+    from sim.plant.hem import load_plant_params
 
     params = load_plant_params()
     _, t_tr, a_tr = excitation_data(params, "train", TRAIN_DT_S)

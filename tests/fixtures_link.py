@@ -12,10 +12,10 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
-from drivers import frame as fr
-from sim import simavr_mcu
-from sim.fault_proxy import FaultConfig, FaultProxy
-from sim.virtual_mcu import McuConfig, VirtualMcu
+from drivers.mcu import frame as fr
+from sim.devices import simavr_mcu
+from sim.devices.fault_proxy import FaultConfig, FaultProxy
+from sim.devices.virtual_mcu import McuConfig, VirtualMcu
 
 REPLY_WAIT_S = 0.5
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller import hrnn, references
-from controller.controllers import Iismc, Pi
-from controller.lockstep import RunResult, run_lockstep
+from controller.core import hrnn, references
+from controller.core.controllers import Iismc, Pi
+from controller.runtime.lockstep import RunResult, run_lockstep
 from tests.fixtures_control import make_model
 
 V_MAX = 4.0
@@ -37,7 +37,7 @@ def test_iismc_interface_on_synthetic_model() -> None:
 
 
 def _run(model: hrnn.HrnnModel, controller: str, seed: int) -> RunResult:
-    from sim.plant import Plant, load_plant_params
+    from sim.plant.hem import Plant, load_plant_params
 
     c = Iismc(model, v_max_volts=V_MAX) if controller == "iismc" else Pi(v_max_volts=V_MAX)
     plant = Plant(load_plant_params(), seed=seed)

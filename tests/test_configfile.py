@@ -1,4 +1,4 @@
-"""controller.configfile: YAML → frozen dataclass, every error path names file and key."""
+"""controller.config.configfile: YAML → frozen dataclass, every error path names file and key."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import Literal, Optional
 
 import pytest
 
-from controller.configfile import ConfigError, describe, from_mapping, load, load_yaml
+from controller.config.configfile import ConfigError, describe, from_mapping, load, load_yaml
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,15 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller import configfile, hrnn
-from controller.controller_config import ControllerConfig, build_controller, resolve_model_path
-from controller.controllers import Iismc, Pi
-from controller.pi import PiGains
+from controller.config import configfile
+from controller.config.controller_config import (
+    ControllerConfig,
+    build_controller,
+    resolve_model_path,
+)
+from controller.core import hrnn
+from controller.core.controllers import Iismc, Pi
+from controller.core.pi import PiGains
 from tests.fixtures_control import make_model
 
 

@@ -1,4 +1,4 @@
-"""controller.daemon_config: the shipped configs load; bad configs fail naming key and file."""
+"""controller.config.daemon_config: the shipped configs load; bad configs name key and file."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 import pytest
 import yaml
 
-from controller.daemon_config import ConfigError, DaemonConfig, load_daemon_config
+from controller.config.daemon_config import ConfigError, DaemonConfig, load_daemon_config
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 

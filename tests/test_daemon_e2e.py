@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.mcaplog import Topics, is_complete, read_attachment, read_messages
+from controller.runlog.mcaplog import Topics, is_complete, read_attachment, read_messages
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 

@@ -1,4 +1,4 @@
-"""sim.excitation: the Figure-6-style HRNN training and testing inputs."""
+"""controller.ident.excitation: the Figure-6-style HRNN training and testing inputs."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sim.excitation import (
+from controller.ident.excitation import (
     SAMPLE_PERIOD_S,
     TESTING,
     TRAINING,
@@ -17,7 +17,7 @@ from sim.excitation import (
     testing_volts,
     training_volts,
 )
-from sim.plant import load_plant_params
+from sim.plant.hem import load_plant_params
 
 # 20 ms plant steps: within ~0.3° of the 1 ms solution, plenty for coverage checks, and fast.
 P20 = dataclasses.replace(load_plant_params(), dt_s=0.02)

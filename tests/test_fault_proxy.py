@@ -13,10 +13,10 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers import frame as fr
-from drivers.mcu_link import LinkState, McuLink, McuLinkConfig
-from drivers.vectors import load_vectors
-from sim.fault_proxy import (
+from drivers.mcu import frame as fr
+from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
+from drivers.mcu.vectors import load_vectors
+from sim.devices.fault_proxy import (
     HOST_TO_MCU,
     MCU_TO_HOST,
     FaultConfig,
@@ -24,7 +24,7 @@ from sim.fault_proxy import (
     _Lane,
     apply_faults,
 )
-from sim.virtual_mcu import VirtualMcu
+from sim.devices.virtual_mcu import VirtualMcu
 from tests.fixtures_link import exchange, open_port, reply_mismatches
 
 SCENARIOS = load_vectors().scenarios()

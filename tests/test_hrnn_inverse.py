@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller import hrnn, hrnn_inverse
+from controller.core import hrnn, hrnn_inverse
 from tests.fixtures_control import NORM_20_80, make_model
 
 GRID = hrnn.neuron_grid()

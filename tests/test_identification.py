@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from controller import identification as ide
-from sim.plant import (
+from controller.ident import identification as ide
+from sim.plant.hem import (
     Plant,
     PlantParams,
     angle_deg,

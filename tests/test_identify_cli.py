@@ -8,10 +8,11 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller import cli, identify_cli
-from controller.log_datasets import read_run
-from controller.openloop import StepProfile
-from sim.plant import load_plant_params
+from controller import cli
+from controller.cli import identify as identify_cli
+from controller.core.openloop import StepProfile
+from controller.runlog.datasets import read_run
+from sim.plant.hem import load_plant_params
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.mcaplog import Topics, is_complete, read_attachment, read_messages
+from controller.runlog.mcaplog import Topics, is_complete, read_attachment, read_messages
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
@@ -115,7 +115,7 @@ def test_identify_step_through_the_daemon(tmp_path: pathlib.Path) -> None:
                          for m in angle])
     assert np.nanmax(measured) - np.nanmin(measured[:10]) > 5.0
     # and the log alone replays the run (profile from the openloop.yaml attachment)
-    from controller.replay import replay
+    from controller.runtime.replay import replay
 
     report = replay(log)
     assert report.identical, report.summary()

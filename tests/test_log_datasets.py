@@ -8,20 +8,20 @@ import numpy as np
 import pytest
 
 from controller import cli
-from controller.identify_cli import run_and_log
-from controller.lockstep import run_lockstep
-from controller.log_datasets import (
+from controller.cli.identify import run_and_log
+from controller.core.openloop import OpenLoop, TableProfile
+from controller.core.references import Reference
+from controller.core.thermal import ThermalModel
+from controller.runlog.datasets import (
     dataset_from_log,
     datasets_from_logs,
     eq13_temperature,
     read_run,
     write_lockstep_log,
 )
-from controller.mcaplog import RunLogger, Topics
-from controller.openloop import OpenLoop, TableProfile
-from controller.references import Reference
-from controller.thermal import ThermalModel
-from sim.plant import Plant
+from controller.runlog.mcaplog import RunLogger, Topics
+from controller.runtime.lockstep import run_lockstep
+from sim.plant.hem import Plant
 
 SHORT = TableProfile((0.0, 8.0, 20.0, 28.0, 36.0, 40.0, 55.0), (0.0, 2.4, 3.6, 2.4, 0.0, 0.0, 0.0))
 
@@ -86,7 +86,7 @@ def test_errors_name_the_file_and_the_channel(tmp_path: pathlib.Path) -> None:
 def test_excite_train_and_test_logs_train_the_hrnn(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from controller.identify_cli import excitation_profile
+    from controller.cli.identify import excitation_profile
 
     train_log = run_and_log(excitation_profile("train"), tmp_path, "excite-train",
                             show_progress=False, extra_metadata={"excitation": "train"})

@@ -18,8 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from controller.clock import SimClock
-from controller.mcaplog import (
+from controller.runlog.mcaplog import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
     RunLogger,
@@ -34,6 +33,7 @@ from controller.mcaplog import (
     recover_folder,
     run_file_name,
 )
+from controller.runtime.clock import SimClock
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -244,8 +244,8 @@ def test_info_on_crashed_file(tmp_path: Path) -> None:
 
 CHILD = r"""
 import sys
-from controller.clock import MonotonicClock
-from controller.mcaplog import RunLogger, Topics
+from controller.runtime.clock import MonotonicClock
+from controller.runlog.mcaplog import RunLogger, Topics
 clock = MonotonicClock()
 lg = RunLogger(sys.argv[1], clock=clock, flush_period_s=1.0, fsync_period_s=5.0)
 lg.attach_config("period_s: 0.02\n")
@@ -363,7 +363,7 @@ _values = st.one_of(
 @given(st.dictionaries(st.text(min_size=1, max_size=6), _values, max_size=8),
        st.lists(_values, max_size=3))
 def test_encode_json_fast_path_matches_plain_clean_and_dump(flat: dict, nested: list) -> None:
-    from controller.mcaplog import _clean, encode_json
+    from controller.runlog.mcaplog import _clean, encode_json
 
     for payload in (flat, {**flat, "nested": {"list": nested}}):
         expected = json.dumps(_clean(payload), separators=(",", ":"), allow_nan=False).encode()

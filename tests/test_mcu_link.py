@@ -11,8 +11,8 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
-from drivers import frame as fr
-from drivers.mcu_link import (
+from drivers.mcu import frame as fr
+from drivers.mcu.link import (
     LinkState,
     McuLink,
     McuLinkConfig,
@@ -22,7 +22,7 @@ from drivers.mcu_link import (
     WrongFirmwareError,
     percentile,
 )
-from sim.virtual_mcu import McuConfig, VirtualMcu
+from sim.devices.virtual_mcu import McuConfig, VirtualMcu
 
 PERIOD_S = 0.020
 
@@ -277,7 +277,7 @@ def test_error_permission_denied(virtual_mcu: VirtualMcu) -> None:
     os.chmod(virtual_mcu.slave_path, 0o600)
     code = (
         "import os, sys\n"
-        "from drivers.mcu_link import McuLink, PortPermissionError\n"
+        "from drivers.mcu.link import McuLink, PortPermissionError\n"
         "os.setgid(65534); os.setuid(65534)\n"
         "try:\n"
         f"    McuLink({virtual_mcu.slave_path!r}).connect()\n"
@@ -300,7 +300,7 @@ def test_percentile() -> None:
 
 
 def test_bench_link_virtual_runs() -> None:
-    from controller.bench_link import bench_link
+    from controller.cli.bench_link import bench_link
 
     result = bench_link("virtual", n=25)
     assert result["kind"] == "virtual" and result["n"] == 25

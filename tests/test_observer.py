@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from controller import hrnn, hrnn_inverse, observer
-from controller.thermal import ThermalModel
+from controller.core import hrnn, hrnn_inverse, observer
+from controller.core.thermal import ThermalModel
 from tests.fixtures_control import make_model
 
 TH = ThermalModel()  # h 0.637 1/s, γ 2.47 K/(s V²), T∞ 20 °C
@@ -101,8 +101,8 @@ def test_backward_euler_recovers_from_initial_error() -> None:
 # ---------------------------------------------------------------- eq 15 on the plant (slow)
 @pytest.mark.slow
 def test_observer_converges_on_plant_data(trained_model: hrnn.HrnnModel) -> None:
-    from sim.excitation import testing_volts
-    from sim.plant import Plant, load_plant_params
+    from controller.ident.excitation import testing_volts
+    from sim.plant.hem import Plant, load_plant_params
 
     m, tab = trained_model, hrnn_inverse.tables(trained_model)
     plant = Plant(load_plant_params(), seed=3)  # noisy measured angle (σ 0.05°)

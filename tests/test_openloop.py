@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.lockstep import run_lockstep
-from controller.openloop import PHASES, OpenLoop, RampProfile, StepProfile, TableProfile
-from controller.references import Reference
-from sim.plant import Plant
+from controller.core.openloop import PHASES, OpenLoop, RampProfile, StepProfile, TableProfile
+from controller.core.references import Reference
+from controller.runtime.lockstep import run_lockstep
+from sim.plant.hem import Plant
 
 DT = 0.02
 

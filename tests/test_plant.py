@@ -1,4 +1,4 @@
-"""The simulated plant (sim.plant): thermal model, HEM hysteresis, beam, noise, config."""
+"""The simulated plant (sim.plant.hem): thermal model, HEM hysteresis, beam, noise, config."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.configfile import ConfigError
-from sim.plant import (
+from controller.config.configfile import ConfigError
+from sim.plant.hem import (
     DEFAULT_PLANT_CONFIG,
     NoiseParams,
     Plant,

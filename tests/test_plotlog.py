@@ -10,9 +10,9 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from controller.clock import SimClock
-from controller.mcaplog import RunLogger, Topics
-from controller.plotlog import add_cli, load_series, plot_run, rms_error_deg
+from controller.runlog.mcaplog import RunLogger, Topics
+from controller.runlog.plot import add_cli, load_series, plot_run, rms_error_deg
+from controller.runtime.clock import SimClock
 
 
 def synthetic_run(folder: Path, seconds: float = 40.0, with_control: bool = True,

@@ -12,14 +12,15 @@ import pathlib
 
 import pytest
 
-from controller import cli, replay
-from controller.controller_config import ControllerConfig, build_controller
-from controller.lockstep import run_lockstep
-from controller.log_datasets import write_lockstep_log
-from controller.openloop import OpenLoop, StepProfile
-from controller.pi import PiGains
-from controller.references import Reference
-from sim.plant import Plant
+from controller import cli
+from controller.config.controller_config import ControllerConfig, build_controller
+from controller.core.openloop import OpenLoop, StepProfile
+from controller.core.pi import PiGains
+from controller.core.references import Reference
+from controller.runlog.datasets import write_lockstep_log
+from controller.runtime import replay
+from controller.runtime.lockstep import run_lockstep
+from sim.plant.hem import Plant
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 IISMC = FIXTURES / "iismc-sine-0.1hz.mcap"
@@ -47,7 +48,7 @@ def test_a_changed_gain_is_reported_as_different(tmp_path: pathlib.Path) -> None
     cfg = ControllerConfig(kind="pi")
     result = run_lockstep(build_controller(cfg), Plant(seed=1), Reference("sine", 0.1), 4.0)
     changed = dataclasses.replace(cfg, pi=dataclasses.replace(cfg.pi, kp=cfg.pi.kp * 1.01))
-    from controller.log_datasets import controller_config_yaml
+    from controller.runlog.datasets import controller_config_yaml
 
     path = write_lockstep_log(result, tmp_path, name_prefix="pi",
                               config_yaml=controller_config_yaml(changed))
@@ -69,7 +70,7 @@ def test_missing_config_defaults_with_a_warning(tmp_path: pathlib.Path) -> None:
 
 
 def test_openloop_log_replays(tmp_path: pathlib.Path) -> None:
-    from controller.identify_cli import profile_yaml
+    from controller.cli.identify import profile_yaml
 
     prof = StepProfile(3.0, 1.0, 1.0)
     result = run_lockstep(OpenLoop(prof), Plant(seed=0), Reference("constant"), 2.0)

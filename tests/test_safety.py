@@ -1,4 +1,4 @@
-"""controller.safety: the supervisor's state machine, one test per cause and per rule."""
+"""controller.runtime.safety: the supervisor's state machine, one test per cause and per rule."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import replace
 
 import pytest
 
-from controller.daemon_config import SafetyConfig
-from controller.safety import (
+from controller.config.daemon_config import SafetyConfig
+from controller.runtime.safety import (
     Event,
     Inputs,
     Mode,

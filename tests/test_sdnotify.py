@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from controller import sdnotify
-from controller.sdnotify import Notifier, watchdog_interval_s
+from controller.runtime import sdnotify
+from controller.runtime.sdnotify import Notifier, watchdog_interval_s
 
 
 @pytest.fixture

@@ -8,10 +8,10 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
-from drivers import frame as fr
-from drivers.mcu_link import LinkState, McuLink, McuLinkConfig
-from drivers.vectors import load_vectors
-from sim.simavr_mcu import SimavrMcu
+from drivers.mcu import frame as fr
+from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
+from drivers.mcu.vectors import load_vectors
+from sim.devices.simavr_mcu import SimavrMcu
 from tests.fixtures_link import exchange, open_port, reply_mismatches
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
@@ -220,7 +220,7 @@ def test_host_survives_harness_killed_and_restarted(
 
 
 def test_busy_port_is_reported(simavr_factory: Callable[..., SimavrMcu]) -> None:
-    from drivers.mcu_link import PortBusyError
+    from drivers.mcu.link import PortBusyError
 
     sim = simavr_factory(test_build=False)
     other = serial.Serial(sim.link_path, 115200, exclusive=True)
@@ -232,7 +232,7 @@ def test_busy_port_is_reported(simavr_factory: Callable[..., SimavrMcu]) -> None
 
 
 def test_wrapper_reports_harness_errors(simavr_build: dict, link_dir) -> None:
-    from sim.simavr_mcu import SimavrError
+    from sim.devices.simavr_mcu import SimavrError
 
     bad_elf = link_dir / "not-an-elf"
     bad_elf.write_text("hello")
@@ -261,7 +261,7 @@ def test_real_firmware_under_1_percent_corruption(
     output ever showed is one the host sent (duties are multiples of 100, the PWM is within 5)."""
     import random
 
-    from sim.fault_proxy import HOST_TO_MCU, FaultConfig, FaultProxy
+    from sim.devices.fault_proxy import HOST_TO_MCU, FaultConfig, FaultProxy
 
     sim = simavr_factory()
     proxy = fault_proxy_factory(sim.link_path, FaultConfig(corrupt=0.01, seed=4242))

@@ -12,10 +12,10 @@ import numpy as np
 import pyigtl
 import pytest
 
-from controller.geometry import BeamConvention, bending_angle
-from drivers.igtl_tracker import IgtlTracker
-from drivers.tracker import Pose, Tracker, TrackerSample
-from sim.tracker_server import DEFAULT_BASE_POSE_M, TrackerServer
+from controller.core.geometry import BeamConvention, bending_angle
+from drivers.tracker.base import Pose, Tracker, TrackerSample
+from drivers.tracker.igtl import IgtlTracker
+from sim.devices.tracker_server import DEFAULT_BASE_POSE_M, TrackerServer
 
 CONV = BeamConvention(normal_axis=(0.0, 0.0, 1.0), length_m=0.088)
 

@@ -8,9 +8,9 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers import frame as fr
-from drivers.vectors import load_vectors
-from sim.virtual_mcu import McuConfig, McuModel, VirtualMcu
+from drivers.mcu import frame as fr
+from drivers.mcu.vectors import load_vectors
+from sim.devices.virtual_mcu import McuConfig, McuModel, VirtualMcu
 from tests.fixtures_link import exchange, open_port, reply_mismatches
 
 SCENARIOS = load_vectors().scenarios()

@@ -1,0 +1,276 @@
+"""The daemon's config file (`smactl run --config FILE`, `smactl sim --config FILE`).
+
+One YAML file, validated by `controller.config.configfile` before anything starts: an unknown key, a
+wrong type or an out-of-range value is a `ConfigError` whose message starts with
+``"<file>: <dotted.key>: "``. Relative paths (the HRNN model, a CSV reference, the log folder,
+the sim's plant file, the MCU port) resolve against the config file's folder.
+
+Sections (every key optional; defaults in the dataclasses below, the shipped examples are
+`config/sim.yaml` and `config/hardware.yaml`)::
+
+    controller: {kind: iismc, hrnn_model: hrnn-default.json, ...}   # ControllerConfig
+    reference:  {kind: sine, freq_hz: 0.1, low_deg: 5, high_deg: 25, duration_s: 0}
+    loop:       {rate_hz: 50, gc_freeze: true, spin_s: 0}
+    tracker:    {kind: igtl, host: 127.0.0.1, port: 18944, base_device: BaseToTracker,
+                 tip_device: TipToTracker, max_age_s: 0.1, geometry: {tangent_axis: [1,0,0]}}
+    mcu:        {port: /dev/serial/by-id/..., baud: 115200, reply_timeout_s: 0.008,
+                 command_timeout_ms: 200, supply_volts: 5.0}
+    safety:     {max_stale_cycles: 3, angle_min_deg: -10, angle_max_deg: 60, max_jump_deg: 10,
+                 temp_obs_max_c: 110, v_max_volts: 4.5, rearm: auto, rearm_clear_cycles: 25}
+    log:        {folder: logs, flush_period_s: 1.0}
+    sim:        {plant: plant.yaml, step_s: 0.004, ...}   # only read by `smactl sim`
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+from controller.config.configfile import ConfigError, from_mapping, load_yaml
+from controller.config.controller_config import ControllerConfig, resolve_model_path
+from controller.core import references
+from controller.core.geometry import BeamConvention
+
+__all__ = [
+    "ConfigError",
+    "DaemonConfig",
+    "LoadedConfig",
+    "load_daemon_config",
+]
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    kind: Literal["sine", "ramp", "step", "constant", "csv"] = field(
+        default="sine", metadata={"doc": "reference shape"})
+    freq_hz: float = field(default=0.1, metadata={"exclusive_min": 0, "max": 10, "unit": "Hz"})
+    low_deg: float = field(default=5.0, metadata={"min": -90, "max": 90, "unit": "deg"})
+    high_deg: float = field(default=25.0, metadata={"min": -90, "max": 90, "unit": "deg"})
+    step_time_s: float = field(default=1.0, metadata={"min": 0, "unit": "s"})
+    csv: str | None = field(default=None, metadata={"doc": "CSV time_s,angle_deg (kind csv)"})
+    duration_s: float = field(
+        default=0.0, metadata={"min": 0, "unit": "s", "doc": "0: run until stopped"})
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = field(default=50.0, metadata={"min": 1, "max": 1000, "unit": "Hz"})
+    gc_freeze: bool = field(default=True, metadata={"doc": "gc.freeze() after start-up"})
+    spin_s: float = field(
+        default=0.0, metadata={"min": 0, "max": 0.01, "unit": "s", "doc": "busy-wait tail"})
+    warn_period_s: float = field(
+        default=1.0, metadata={"exclusive_min": 0, "unit": "s", "doc": "overrun warning rate"})
+    status_period_s: float = field(
+        default=1.0, metadata={"exclusive_min": 0, "unit": "s", "doc": "sd_notify STATUS="})
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    tangent_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    tip_tangent_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    normal_axis: tuple[float, float, float] | None = field(
+        default=None, metadata={"doc": "bending-plane normal (signed angle); null: unsigned"})
+    length_m: float | None = field(
+        default=None, metadata={"exclusive_min": 0, "unit": "m", "doc": "active beam length"})
+
+    def convention(self) -> BeamConvention:
+        return BeamConvention(self.tangent_axis, self.tip_tangent_axis, self.normal_axis,
+                              self.length_m)
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    kind: Literal["igtl"] = "igtl"
+    host: str = "127.0.0.1"
+    port: int = field(default=18944, metadata={"min": 1, "max": 65535})
+    base_device: str = "BaseToTracker"
+    tip_device: str = "TipToTracker"
+    max_age_s: float = field(default=0.1, metadata={"exclusive_min": 0, "max": 10, "unit": "s"})
+    position_scale: float = field(
+        default=1e-3, metadata={"exclusive_min": 0, "doc": "sender units to m (PLUS: mm, 1e-3)"})
+    connect_timeout_s: float = field(
+        default=10.0, metadata={"exclusive_min": 0, "unit": "s",
+                                "doc": "start-up wait for the first valid sample"})
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+
+
+@dataclass(frozen=True)
+class McuConfig:
+    port: str = field(default="/dev/smactl-mcu", metadata={"doc": "serial port (stable name)"})
+    baud: int = field(default=115200, metadata={"min": 1200, "max": 4_000_000})
+    reply_timeout_s: float = field(
+        default=0.008, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s"})
+    connect_timeout_s: float = field(default=5.0, metadata={"exclusive_min": 0, "unit": "s"})
+    command_timeout_ms: int | None = field(
+        default=200, metadata={"min": 20, "max": 2000, "unit": "ms",
+                               "doc": "MCU command watchdog (SET_TIMEOUT); null: keep"})
+    supply_volts: float = field(
+        default=5.0, metadata={"exclusive_min": 0, "max": 48, "unit": "V",
+                               "doc": "PWM supply: duty = V^2 / Vs^2"})
+    degraded_after: int = field(default=3, metadata={"min": 1, "max": 1000})
+    lost_after: int = field(default=25, metadata={"min": 1, "max": 100000})
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    max_stale_cycles: int = field(
+        default=3, metadata={"min": 0, "max": 1000,
+                             "doc": "bad tracker samples held before zero duty"})
+    angle_min_deg: float = field(default=-10.0, metadata={"min": -180, "max": 180, "unit": "deg"})
+    angle_max_deg: float = field(default=60.0, metadata={"min": -180, "max": 180, "unit": "deg"})
+    max_jump_deg: float = field(
+        default=10.0, metadata={"exclusive_min": 0, "unit": "deg", "doc": "per cycle"})
+    temp_obs_max_c: float = field(default=110.0, metadata={"min": 0, "max": 500, "unit": "C"})
+    v_max_volts: float = field(default=4.5, metadata={"min": 0, "max": 48, "unit": "V"})
+    rearm: Literal["auto", "manual"] = field(
+        default="auto", metadata={"doc": "manual: re-arm on SIGUSR1 once the cause cleared"})
+    rearm_clear_cycles: int = field(
+        default=25, metadata={"min": 1, "max": 100000,
+                              "doc": "clean cycles before re-arming"})
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    folder: str = field(default="logs", metadata={"doc": "relative to the config's folder"})
+    name_prefix: str = "smactl"
+    flush_period_s: float = field(default=1.0, metadata={"exclusive_min": 0, "max": 60})
+    fsync_period_s: float = field(default=5.0, metadata={"min": 0, "max": 600, "doc": "0: off"})
+    compression: Literal["none", "lz4", "zstd"] = "zstd"
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Only `smactl sim` reads this section; the daemon ignores it."""
+
+    plant: str | None = field(default=None, metadata={"doc": "plant YAML; null: shipped"})
+    step_s: float = field(default=0.004, metadata={"min": 0.0005, "max": 0.02, "unit": "s"})
+    tracker_rate_hz: float = field(default=100.0, metadata={"exclusive_min": 0, "max": 1000})
+    position_noise_m: float = field(default=1.4e-3, metadata={"min": 0, "max": 0.1})
+    orientation_noise_deg: float = field(default=0.0, metadata={"min": 0, "max": 20})
+    seed: int = 0
+    mcu: Literal["virtual", "simavr"] = "virtual"
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    mcu: McuConfig = field(default_factory=McuConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+
+@dataclass(frozen=True)
+class LoadedConfig:
+    """A validated config with its paths resolved, plus what the log stores of it."""
+
+    config: DaemonConfig
+    path: pathlib.Path
+    text: str  # the YAML as read (attached to the run log)
+
+    @property
+    def folder(self) -> pathlib.Path:
+        return self.path.parent
+
+    def resolve(self, p: str) -> pathlib.Path:
+        q = pathlib.Path(p).expanduser()
+        return q if q.is_absolute() else self.folder / q
+
+    @property
+    def model_path(self) -> pathlib.Path:
+        return resolve_model_path(self.config.controller, self.folder)
+
+    @property
+    def log_folder(self) -> pathlib.Path:
+        return pathlib.Path(os.path.normpath(self.resolve(self.config.log.folder)))
+
+    @property
+    def mcu_port(self) -> str:
+        return str(self.resolve(self.config.mcu.port))
+
+    @property
+    def plant_path(self) -> pathlib.Path | None:
+        p = self.config.sim.plant
+        return None if p is None else self.resolve(p)
+
+    def reference(self) -> references.Reference:
+        r = self.config.reference
+        if r.kind == "csv":
+            assert r.csv is not None  # checked at load
+            try:
+                return references.from_csv(self.resolve(r.csv))
+            except ValueError as exc:
+                raise ConfigError(f"{self.path}: reference.csv: {exc}") from None
+        return references.Reference(r.kind, r.freq_hz, r.low_deg, r.high_deg, r.step_time_s)
+
+
+def _check(cfg: DaemonConfig, source: str) -> None:
+    """Cross-field rules the per-field ranges cannot say."""
+    s, r = cfg.safety, cfg.reference
+
+    def bad(key: str, why: str) -> ConfigError:
+        return ConfigError(f"{source}: {key}: {why}")
+
+    if s.angle_min_deg >= s.angle_max_deg:
+        raise bad("safety.angle_min_deg",
+                  f"must be < safety.angle_max_deg ({s.angle_min_deg} >= {s.angle_max_deg})")
+    if r.low_deg > r.high_deg:
+        raise bad("reference.low_deg",
+                  f"must be <= reference.high_deg ({r.low_deg} > {r.high_deg})")
+    for key, v in (("reference.low_deg", r.low_deg), ("reference.high_deg", r.high_deg)):
+        if r.kind != "csv" and not s.angle_min_deg <= v <= s.angle_max_deg:
+            raise bad(key, f"{v} lies outside the safety angle range "
+                           f"[{s.angle_min_deg}, {s.angle_max_deg}]")
+    if r.kind == "csv" and not r.csv:
+        raise bad("reference.csv", "required when reference.kind is csv")
+    if cfg.tracker.base_device == cfg.tracker.tip_device:
+        raise bad("tracker.tip_device", f"must differ from tracker.base_device "
+                                        f"({cfg.tracker.tip_device!r})")
+    try:
+        cfg.tracker.geometry.convention()
+    except ValueError as exc:
+        raise bad("tracker.geometry", str(exc)) from None
+    if cfg.controller.v_max_volts > cfg.mcu.supply_volts:
+        raise bad("controller.v_max_volts", f"{cfg.controller.v_max_volts} V exceeds "
+                                            f"mcu.supply_volts {cfg.mcu.supply_volts} V")
+
+
+def parse_daemon_config(data: dict[str, Any], source: str) -> DaemonConfig:
+    cfg = from_mapping(DaemonConfig, data, source=source)
+    _check(cfg, source)
+    return cfg
+
+
+def load_daemon_config(path: str | pathlib.Path, *, check_files: bool = True) -> LoadedConfig:
+    """Read, validate and resolve a daemon config; `ConfigError` names the file and the key.
+
+    With `check_files`, the files it names (the HRNN model for the IISMC, a CSV reference, the
+    sim's plant file) must exist.
+    """
+    p = pathlib.Path(path).expanduser().resolve()
+    data = load_yaml(p)
+    text = p.read_text(encoding="utf-8")
+    loaded = LoadedConfig(parse_daemon_config(data, str(p)), p, text)
+    if check_files:
+        cfg = loaded.config
+        if cfg.controller.kind == "iismc" and not loaded.model_path.is_file():
+            raise ConfigError(f"{p}: controller.hrnn_model: file not found: {loaded.model_path}")
+        if cfg.reference.kind == "csv":
+            loaded.reference()
+        if loaded.plant_path is not None and not loaded.plant_path.is_file():
+            raise ConfigError(f"{p}: sim.plant.hem: file not found: {loaded.plant_path}")
+    return loaded
+
+
+def with_overrides(loaded: LoadedConfig, **sections: dict[str, Any]) -> LoadedConfig:
+    """A copy with some keys of some sections replaced (for the CLI's --duration and tests)."""
+    cfg = loaded.config
+    for name, values in sections.items():
+        cfg = replace(cfg, **{name: replace(getattr(cfg, name), **values)})
+    _check(cfg, str(loaded.path))
+    return LoadedConfig(cfg, loaded.path, loaded.text)

@@ -1,0 +1,133 @@
+"""Sliding mode control law of the IISMC, paper section 2.3, eq 1-10.
+
+    u = [Ṫr − f̂(T) − λP (T − Tr)] / ĝ  −  k sat( [λI ∫(T − Tr) dτ + (T − Tr)] / φ )      (10)
+
+with T the observed temperature To, u = V² (eq 14), V = sqrt(max(u, 0)) clipped to V_max.
+
+Project decisions:
+- **Ṫr** is the backward difference of the reference temperature over one period, optionally
+  smoothed by a first-order filter (``tr_dot_tau_s``; 0 = none, the default).
+- **Anti-windup** (``anti_windup``, on by default): the integral of (T − Tr) is frozen while the
+  voltage is saturated and the error would drive it further into saturation (conditional
+  integration). Without it, the long cooling phases at V = 0 wind the integral up and the
+  tendon overshoots when it re-heats. The paper does not say; ``smactl reproduce`` can run
+  both (``--no-anti-windup``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from controller.core import defaults
+from controller.core.thermal import ThermalModel
+
+
+@dataclass(frozen=True)
+class SmcGains:
+    k_switch: float = field(
+        default=defaults.K_SWITCH_V2, metadata={"min": 0, "unit": "V^2", "doc": "switching gain k"}
+    )
+    phi: float = field(
+        default=defaults.PHI_K,
+        metadata={"exclusive_min": 0, "unit": "K", "doc": "boundary layer φ"},
+    )
+    lambda_p: float = field(
+        default=defaults.LAMBDA_P_PER_S, metadata={"min": 0, "unit": "1/s", "doc": "λP"}
+    )
+    lambda_i: float = field(
+        default=defaults.LAMBDA_I_PER_S, metadata={"min": 0, "unit": "1/s", "doc": "λI"}
+    )
+    anti_windup: bool = field(default=True, metadata={"doc": "conditional integration"})
+    tr_dot_tau_s: float = field(
+        default=0.0, metadata={"min": 0, "unit": "s", "doc": "low-pass on dTr/dt (0 = none)"}
+    )
+
+
+@dataclass(frozen=True)
+class SmcState:
+    integral_k_s: float = 0.0  # ∫ (T − Tr) dτ
+    temp_ref_prev_c: float | None = None
+    tr_dot_k_per_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SmcOutput:
+    u_eq: float  # V², eq (3) with λP
+    u_sw: float  # V², eq (9)
+    s: float  # sliding variable of eq (10), K
+    u: float  # V², before clipping
+    volts: float  # applied, clipped to [0, v_max]
+    tr_dot_k_per_s: float
+
+
+def sat(y: float) -> float:
+    """Eq (9)'s saturation: y inside [−1, 1], sgn(y) outside."""
+    return max(-1.0, min(1.0, y))
+
+
+def smc_step(
+    gains: SmcGains,
+    thermal: ThermalModel,
+    state: SmcState,
+    temp_c: float,
+    temp_ref_c: float,
+    dt_s: float,
+    v_max_volts: float,
+) -> tuple[SmcState, SmcOutput]:
+    """One step of eq (10)."""
+    prev = state.temp_ref_prev_c
+    raw_dot = 0.0 if prev is None else (temp_ref_c - prev) / dt_s  # Ṫr, backward difference
+    if gains.tr_dot_tau_s > 0.0 and state.temp_ref_prev_c is not None:
+        alpha = dt_s / (gains.tr_dot_tau_s + dt_s)
+        tr_dot = state.tr_dot_k_per_s + alpha * (raw_dot - state.tr_dot_k_per_s)
+    else:
+        tr_dot = raw_dot
+    err = temp_c - temp_ref_c
+    integral = state.integral_k_s + err * dt_s
+    u_eq = (tr_dot - thermal.f_hat(temp_c) - gains.lambda_p * err) / thermal.g_hat  # eq (3)
+    s = gains.lambda_i * integral + err  # eq (10)'s surface
+    u_sw = -gains.k_switch * sat(s / gains.phi)  # eq (9)
+    u = u_eq + u_sw
+    u_max = v_max_volts * v_max_volts
+    if gains.anti_windup and ((u > u_max and err < 0.0) or (u < 0.0 and err > 0.0)):
+        integral = state.integral_k_s  # saturated and winding further: hold the integral
+        s = gains.lambda_i * integral + err
+        u_sw = -gains.k_switch * sat(s / gains.phi)
+        u = u_eq + u_sw
+    volts = math.sqrt(min(max(u, 0.0), u_max))  # u = V² (eq 14)
+    return SmcState(integral, temp_ref_c, tr_dot), SmcOutput(u_eq, u_sw, s, u, volts, tr_dot)
+
+
+def reachable_temp_ref(
+    thermal: ThermalModel,
+    temp_ref_prev_c: float | None,
+    temp_obs_c: float,
+    temp_ref_c: float,
+    dt_s: float,
+    v_max_volts: float,
+    slew_fraction: float = 1.0,
+) -> float:
+    """Limit Tr's step to what eq (14) can follow with 0 <= u <= V_max^2 from To.
+
+    The inverse HRNN's Tr jumps by the hysteresis gap (~8 K) at every reversal of θr. No input
+    can follow a step; eq (10) then sees a large error, its integral (λI) winds up during the
+    transient and To overshoots Tr by several kelvin, which the hysteresis makes irreversible
+    (the plant then sits on a minor-loop plateau). Limiting dTr/dt to slew_fraction times the
+    model's fastest cooling f̂(To) and heating f̂(To) + ĝ V_max² keeps Tr reachable, so Ṫr in
+    u_eq is a feasible feed-forward. ``slew_fraction <= 0`` disables the limit.
+    """
+    if slew_fraction <= 0.0 or temp_ref_prev_c is None:
+        return temp_ref_c
+    cool = thermal.f_hat(temp_obs_c)  # u = 0
+    heat = cool + thermal.g_hat * v_max_volts * v_max_volts  # u = V_max²
+    lo = temp_ref_prev_c + dt_s * slew_fraction * cool
+    hi = temp_ref_prev_c + dt_s * slew_fraction * heat
+    return min(max(temp_ref_c, lo), hi)
+
+
+def switching_gain_bound(
+    g_hat: float, big_g: float, big_f: float, eta: float, u_eq_abs_max: float
+) -> float:
+    """Eq (8): the smallest k that keeps s² decreasing, k ≥ ĝ⁻¹ G (F + η) + (G − 1)|u_eq|."""
+    return big_g * (big_f + eta) / g_hat + (big_g - 1.0) * u_eq_abs_max

@@ -1,0 +1,271 @@
+"""`smactl sim --config FILE [--mcu virtual|simavr]`: one process standing in for the bench.
+
+It reads the *daemon's* config (so the pair always agrees) and serves:
+
+- the MCU at `mcu.port` (a symlink to a pty, made where the config says): the Python virtual
+  MCU (`sim.devices.virtual_mcu`) or the real firmware in simavr (`sim.devices.simavr_mcu`);
+- the HEM plant (`sim.plant.hem`, parameters from `sim.plant.params`, `config/plant.yaml`)
+  advanced in real time on absolute deadlines every `sim.step_s`, piecewise per applied duty
+  change: each duty the MCU applies (with its time stamp) is held until the next, converted to
+  the tendon's mean-power voltage `duty_to_volts(duty, mcu.supply_volts)`;
+- an OpenIGTLink server on loopback at `tracker.port` (`sim.devices.tracker_server`) publishing the
+  base and tip poses of the beam at the plant's angle (constant-curvature geometry with the
+  config's axes, the plant's beam length) with `sim.position_noise_m` /
+  `sim.orientation_noise_deg` noise, under the config's device names.
+
+Prints ``ready mcu=<path> tracker=<host>:<port>`` once serving (line-buffered), and with
+``--csv FILE`` writes the plant's true state (t_s since ready, mono_s = time.monotonic(),
+duty, volts, temp_c, angle_deg) every `--csv-period` seconds (for tests and comparison with the
+daemon's log). Fault injection for tests: ``--dropout T0:T1`` (the tracker sends nothing) and
+``--unplug T0:T1`` (the virtual MCU's pty vanishes, then a freshly booted MCU appears behind the
+same link), both in seconds after ready, repeatable. Runs until SIGTERM or SIGINT (exit 0); a
+bad config exits 2, a device failure 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Protocol
+
+from controller.config.configfile import ConfigError
+from controller.config.daemon_config import LoadedConfig, load_daemon_config
+from drivers.mcu import frame as fr
+from sim.devices.tracker_server import TrackerServer
+from sim.devices.virtual_mcu import VirtualMcu
+from sim.plant.hem import Plant, duty_to_volts, load_plant_params
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+class DutySource(Protocol):
+    def drain(self) -> list[tuple[float, float]]:
+        """Duty changes (monotonic time, duty 0..1) since the last call, oldest first."""
+        ...
+
+    def unplug(self) -> None: ...
+
+    def replug(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+class VirtualSource:
+    def __init__(self, link_path: str) -> None:
+        self.mcu = VirtualMcu(link_path)
+        self.mcu.start()
+        self.path = link_path
+
+    def drain(self) -> list[tuple[float, float]]:
+        out = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                ev = self.mcu.duty_queue.get_nowait()
+                out.append((ev.t_s, ev.duty))
+        return out
+
+    def unplug(self) -> None:
+        self.mcu.stop()  # the pty closes and the link vanishes: what a pulled USB cable does
+
+    def replug(self) -> None:
+        self.mcu.reset(fr.ResetCause.PORF)
+        self.mcu.start()
+
+    def stop(self) -> None:
+        self.mcu.close()
+
+
+class SimavrSource:
+    def __init__(self, link_path: str) -> None:
+        from sim.devices.simavr_mcu import FIRMWARE_ELF, SimavrMcu
+
+        self.mcu = SimavrMcu(FIRMWARE_ELF, link_path).start()
+        self._seen = 0
+
+    def drain(self) -> list[tuple[float, float]]:
+        hist = self.mcu.history
+        new = hist[self._seen:]
+        self._seen += len(new)
+        return [(e.host_s, e.duty) for e in new]
+
+    def unplug(self) -> None:
+        raise NotImplementedError("--unplug needs --mcu virtual")
+
+    def replug(self) -> None:
+        raise NotImplementedError("--unplug needs --mcu virtual")
+
+    def stop(self) -> None:
+        self.mcu.stop()
+
+
+def parse_window(text: str) -> tuple[float, float]:
+    """`T0:T1` (seconds after ready) -> (t0, t1)."""
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds, got {text!r}") from None
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"need 0 <= T0 < T1, got {text!r}")
+    return a, b
+
+
+class BenchSim:
+    """Plant + MCU + tracker server; `run(stop)` paces the plant until `stop` is set."""
+
+    def __init__(self, loaded: LoadedConfig, mcu_kind: str | None = None,
+                 csv_file: IO[str] | None = None, csv_period_s: float = 0.02,
+                 dropouts: tuple[tuple[float, float], ...] = (),
+                 unplugs: tuple[tuple[float, float], ...] = ()) -> None:
+        cfg = loaded.config
+        sc, tc = cfg.sim, cfg.tracker
+        if tc.host not in LOOPBACK:
+            raise ConfigError(f"{loaded.path}: tracker.host: the simulator serves on loopback "
+                              f"only, got {tc.host!r}")
+        self.params = load_plant_params(loaded.plant_path)
+        self.plant = Plant(self.params)
+        self.supply_volts = cfg.mcu.supply_volts
+        self.step_s = sc.step_s
+        self.mcu_kind = mcu_kind or sc.mcu
+        self.link_path = loaded.mcu_port
+        Path(self.link_path).parent.mkdir(parents=True, exist_ok=True)
+        self.csv_period_s = csv_period_s
+        self._csv = csv.writer(csv_file) if csv_file is not None else None
+        self._csv_file = csv_file
+        geo = tc.geometry
+        self.tracker = TrackerServer(
+            tc.port, rate_hz=sc.tracker_rate_hz, length_m=self.params.length_m,
+            tangent_axis=geo.tangent_axis, normal_axis=geo.normal_axis or (0.0, 0.0, 1.0),
+            position_noise_m=sc.position_noise_m, orientation_noise_deg=sc.orientation_noise_deg,
+            seed=sc.seed, base_device=tc.base_device, tip_device=tc.tip_device, start=True)
+        self.tracker.set_angle(self.plant.angle_deg)
+        try:
+            self.source: DutySource = (SimavrSource(self.link_path) if self.mcu_kind == "simavr"
+                                       else VirtualSource(self.link_path))
+        except Exception:
+            self.tracker.stop()
+            raise
+        self.duty = 0.0
+        self.steps = 0
+        self.dropouts = dropouts
+        self.unplugs = unplugs
+        self.unplugged = False
+
+    def advance_to(self, t_now: float, t_sim: float) -> float:
+        """Integrate the plant from `t_sim` to `t_now`, piecewise per applied duty."""
+        for t_ev, duty in self.source.drain():
+            if t_ev > t_sim:
+                seg = min(t_ev, t_now) - t_sim
+                if seg > 0:
+                    self.plant.step(duty_to_volts(self.duty, self.supply_volts), seg)
+                    t_sim += seg
+            self.duty = duty
+        if t_now > t_sim:
+            self.plant.step(duty_to_volts(self.duty, self.supply_volts), t_now - t_sim)
+            t_sim = t_now
+        self.tracker.set_angle(self.plant.angle_deg)
+        self.steps += 1
+        return t_sim
+
+    def run(self, stop: threading.Event, on_ready: Callable[[], None] | None = None) -> None:
+        if on_ready is not None:
+            on_ready()
+        t0 = t_sim = time.monotonic()
+        nxt = t0
+        next_csv = t0
+        self.tracker.dropout_at = lambda _t: (
+            ("base", "tip") if any(a <= time.monotonic() - t0 < b for a, b in self.dropouts)
+            else ())
+        while not stop.is_set():
+            rel = time.monotonic() - t0
+            pulled = any(a <= rel < b for a, b in self.unplugs)
+            if pulled != self.unplugged:
+                self.unplugged = pulled
+                (self.source.unplug if pulled else self.source.replug)()
+                print(f"{'unplugged' if pulled else 'replugged'} t_s={rel:.3f}", flush=True)
+            nxt += self.step_s
+            delay = nxt - time.monotonic()
+            if delay > 0:
+                stop.wait(delay)
+            now = time.monotonic()
+            if now - nxt > 0.1:  # far behind (machine stalled): skip ahead, keep integrating
+                nxt = now
+            t_sim = self.advance_to(now, t_sim)
+            if self._csv is not None and now >= next_csv:
+                next_csv += self.csv_period_s
+                v = duty_to_volts(self.duty, self.supply_volts)
+                self._csv.writerow([f"{now - t0:.4f}", f"{now:.4f}", f"{self.duty:.4f}", f"{v:.4f}",
+                                    f"{self.plant.temp_c:.4f}", f"{self.plant.angle_deg:.4f}"])
+
+    def close(self) -> None:
+        self.source.stop()
+        self.tracker.stop()
+        if self._csv_file is not None:
+            self._csv_file.flush()
+
+
+def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
+            csv_path: str | None = None, csv_period_s: float = 0.02,
+            stop: threading.Event | None = None,
+            dropouts: tuple[tuple[float, float], ...] = (),
+            unplugs: tuple[tuple[float, float], ...] = ()) -> int:
+    loaded = load_daemon_config(config_path, check_files=False)
+    stop = stop if stop is not None else threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+    with contextlib.ExitStack() as stack:
+        csv_file = None
+        if csv_path:
+            csv_file = stack.enter_context(open(csv_path, "w", newline="", buffering=1))
+            csv_file.write("t_s,mono_s,duty,volts,temp_c,angle_deg\n")
+        try:
+            sim = BenchSim(loaded, mcu_kind, csv_file, csv_period_s, dropouts, unplugs)
+        except ConfigError:
+            raise
+        except Exception as exc:
+            print(f"smactl sim: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
+        stack.callback(sim.close)
+        tc = loaded.config.tracker
+
+        def ready() -> None:
+            print(f"ready mcu={sim.link_path} tracker={tc.host}:{tc.port} mcu_kind={sim.mcu_kind}",
+                  flush=True)
+
+        sim.run(stop, ready)
+    print("stopped", flush=True)
+    return 0
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    try:
+        return run_sim(args.config, args.mcu, args.csv, args.csv_period,
+                       dropouts=tuple(args.dropout), unplugs=tuple(args.unplug))
+    except ConfigError as exc:
+        print(f"smactl sim: config error: {exc}", file=sys.stderr)
+        return 2
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+    """Add `sim --config FILE [--mcu virtual|simavr] [--csv FILE]` to the smactl CLI."""
+    p = subparsers.add_parser("sim", help="simulated bench: plant + MCU on a pty + tracker server")
+    p.add_argument("--config", required=True, help="the daemon's config (config/sim.yaml)")
+    p.add_argument("--mcu", choices=("virtual", "simavr"), default=None,
+                   help="MCU stand-in (default: the config's sim.mcu)")
+    p.add_argument("--csv", default=None, help="write the plant's true state to this CSV")
+    p.add_argument("--csv-period", type=float, default=0.02, help="CSV row period, s")
+    p.add_argument("--dropout", type=parse_window, action="append", default=[],
+                   metavar="T0:T1", help="tracker sends nothing from T0 to T1 s after ready")
+    p.add_argument("--unplug", type=parse_window, action="append", default=[], metavar="T0:T1",
+                   help="the virtual MCU's port vanishes from T0 to T1 s after ready")
+    p.set_defaults(func=_cmd_sim)
+    return p
