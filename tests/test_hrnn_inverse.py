@@ -116,3 +116,131 @@ def test_inverse_uses_the_given_states() -> None:
     t_heat, _ = hrnn_inverse.inverse_temp_norm(tab, cold, 0.5)
     t_cool, _ = hrnn_inverse.inverse_temp_norm(tab, hot, 0.5)
     assert t_heat - t_cool > 0.2
+
+
+# ---------------------------------------------------------------- safeguarded Newton
+def test_newton_linear_root_and_probe_count() -> None:
+    # exact slope: one Newton step lands on 0.3 (pushed tol/8 past it), the next closes the
+    # bracket [0.3 − ε, 0.3 + tol/8]
+    x, n = hrnn_inverse.newton_increasing(lambda x: (x - 0.3, 1.0), 0.0, 1.0, 1e-6, 0.9)
+    assert abs(x - 0.3) <= 0.5e-6 and n <= 3
+
+
+def test_newton_clamps_to_the_ends_like_bisection() -> None:
+    for shift in (5.0, -5.0, 0.0001, -0.0001):
+        fn = lambda x, s=shift: (x - 0.5 + s - 0.5, 1.0)  # noqa: E731
+        ref = hrnn_inverse.bisect_increasing(lambda x, f=fn: f(x)[0], 0.0, 1.0, 1e-6)[0]
+        x, _ = hrnn_inverse.newton_increasing(fn, 0.0, 1.0, 1e-6, 0.5)
+        assert abs(x - ref) <= 1e-6
+    assert hrnn_inverse.newton_increasing(lambda x: (x + 5.0, 1.0), 0.0, 1.0, 1e-6, 0.5)[0] == 0.0
+    assert hrnn_inverse.newton_increasing(lambda x: (x - 5.0, 1.0), 0.0, 1.0, 1e-6, 0.5)[0] == 1.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    root=st.floats(-0.5, 1.5),
+    x0=st.floats(-1.0, 2.0),
+    sharp=st.floats(1.0, 3000.0),
+    wrong_slope=st.floats(1e-6, 1e6),
+)
+def test_newton_stays_in_bracket_even_with_a_wrong_slope(
+    root: float, x0: float, sharp: float, wrong_slope: float
+) -> None:
+    # a steep logistic (flat tails where Newton overshoots) with a deliberately wrong slope:
+    # the safeguards alone must keep the answer in [lo, hi] and within tol/2 of the root
+    probes: list[float] = []
+
+    def fn(x: float) -> tuple[float, float]:
+        probes.append(x)
+        return float(np.tanh((x - root) * sharp)), wrong_slope
+
+    tol = 1e-6
+    x, n = hrnn_inverse.newton_increasing(fn, 0.0, 1.0, tol, x0)
+    assert all(0.0 <= p <= 1.0 for p in probes) and 0.0 <= x <= 1.0 and n <= 60
+    # tanh rounds to ±1 far from the root, so compare with what bisection resolves; a wrong
+    # slope may exhaust the probe budget (then only the bracket is guaranteed)
+    ref, _ = hrnn_inverse.bisect_increasing(lambda t: fn(t)[0], 0.0, 1.0, tol)
+    assert n == hrnn_inverse.MAX_PROBES or abs(x - ref) <= tol
+
+
+@settings(max_examples=200, deadline=None)
+@given(root=st.floats(-0.5, 1.5), x0=st.floats(-1.0, 2.0), sharp=st.floats(1.0, 300.0))
+def test_newton_with_the_true_slope_is_accurate_and_cheap(
+    root: float, x0: float, sharp: float
+) -> None:
+    def fn(x: float) -> tuple[float, float]:
+        th = float(np.tanh((x - root) * sharp))
+        return th, sharp * (1.0 - th * th)
+
+    tol = 1e-6
+    x, n = hrnn_inverse.newton_increasing(fn, 0.0, 1.0, tol, x0)
+    ref, n_ref = hrnn_inverse.bisect_increasing(lambda t: fn(t)[0], 0.0, 1.0, tol)
+    assert abs(x - ref) <= tol
+    if 0.0 < root < 1.0:
+        assert abs(x - root) <= tol / 2
+    assert n <= n_ref + 8  # never much worse than bisection (22 probes here)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), frac=st.floats(-0.2, 1.2))
+def test_newton_inverse_matches_bisection(seed: int, frac: float) -> None:
+    # the same root as the bisection reference, to its tolerance, over random models, reachable
+    # states and targets (also unreachable ones: frac outside [0, 1] clamps to the same end)
+    rng = np.random.default_rng(seed)
+    m = _random_model(rng)
+    tab = hrnn_inverse.tables(m)
+    f_prev = _random_states(rng, m)
+    lo, hi, tol = hrnn_inverse.SEARCH_LO_NORM, hrnn_inverse.SEARCH_HI_NORM, 1e-4
+    amp = hrnn_inverse.amplitudes(tab, f_prev)
+    a_lo, a_hi = hrnn_inverse.output_at(tab, amp, lo), hrnn_inverse.output_at(tab, amp, hi)
+    angle = a_lo + frac * (a_hi - a_lo)
+    t_new, n_new = hrnn_inverse.inverse_temp_norm(tab, f_prev, angle, tol)
+    t_ref, _ = hrnn_inverse.inverse_temp_norm_bisection(tab, f_prev, angle, tol)
+    assert lo <= t_new <= hi and n_new <= hrnn_inverse.MAX_PROBES
+    if frac < 0.0 or frac > 1.0:
+        assert t_new == t_ref
+    else:
+        # both lie within tol/2 of the root, unless θ̂ is so flat there that float rounding
+        # hides the root (then any t with the same θ̂ to rounding is an answer)
+        same_output = abs(
+            hrnn_inverse.output_at(tab, amp, t_new) - hrnn_inverse.output_at(tab, amp, t_ref)
+        ) <= 1e-12
+        assert abs(t_new - t_ref) <= tol or same_output
+
+
+def test_output_and_slope_matches_finite_difference() -> None:
+    rng = np.random.default_rng(7)
+    m = _random_model(rng)
+    tab = hrnn_inverse.tables(m)
+    amp = hrnn_inverse.amplitudes(tab, _random_states(rng, m))
+    for t in np.linspace(-0.1, 1.1, 41):
+        value, slope = hrnn_inverse.output_and_slope(tab, amp, float(t))
+        assert value == pytest.approx(hrnn_inverse.output_at(tab, amp, float(t)), abs=1e-15)
+        h = 1e-6
+        fd = (
+            hrnn_inverse.output_at(tab, amp, float(t) + h)
+            - hrnn_inverse.output_at(tab, amp, float(t) - h)
+        ) / (2 * h)
+        assert slope == pytest.approx(fd, rel=1e-5, abs=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), temp=st.floats(-0.3, 1.3))
+def test_fast_activation_step_is_bit_identical(seed: int, temp: float) -> None:
+    rng = np.random.default_rng(seed)
+    m = _random_model(rng)
+    tab = hrnn_inverse.tables(m)
+    f_prev = rng.uniform(0, 1, m.n_neurons)
+    np.testing.assert_array_equal(
+        hrnn_inverse.activation_step(tab, f_prev, temp), hrnn.activation_step(m, f_prev, temp)
+    )
+
+
+def test_warm_start_reads_the_previous_temperature() -> None:
+    m = hrnn.initial_model(NORM_20_80)
+    tab = hrnn_inverse.tables(m)
+    for t in (-0.05, 0.1, 0.37, 0.9, 1.05):
+        f = hrnn.activation_step(m, m.initial_state(), t)
+        assert hrnn_inverse.previous_temp_norm(tab, f, 0.5) == pytest.approx(t, abs=1e-9)
+    # no usable neuron: the default
+    assert hrnn_inverse.previous_temp_norm(tab, m.initial_state(), 0.5) == 0.5

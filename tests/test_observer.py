@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.core import hrnn, hrnn_inverse, observer
 from controller.core.thermal import ThermalModel
@@ -125,3 +127,31 @@ def test_observer_converges_on_plant_data(trained_model: hrnn.HrnnModel) -> None
     assert rms_band < 1.6
     assert np.max(np.abs(err[band])) < 8.0
     assert float(np.sqrt(np.mean(err[settled] ** 2))) < 1.5
+
+
+# ---------------------------------------------------------------- Newton step = bisection step
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    temp_obs_c=st.floats(15.0, 90.0),
+    volts=st.floats(0.0, 4.0),
+    angle_deg=st.floats(-5.0, 75.0),
+)
+def test_newton_observer_step_matches_bisection(
+    seed: int, temp_obs_c: float, volts: float, angle_deg: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    m = steep_model() if seed % 2 else make_model(
+        *hrnn.neuron_grid(), rng.dirichlet(np.ones(1580)), chi=300.0
+    )
+    tab = hrnn_inverse.tables(m)
+    f = m.initial_state()
+    for t in rng.uniform(-0.1, 1.1, int(rng.integers(1, 6))):
+        f = hrnn.activation_step(m, f, float(t))
+    st0 = observer.ObserverState(temp_obs_c, f, hrnn.output(m, f))
+    new = observer.observer_step(m, tab, TH, L_GAIN, st0, volts, angle_deg, DT_S)
+    ref = observer.observer_step_bisection(m, tab, TH, L_GAIN, st0, volts, angle_deg, DT_S)
+    # both within tol/2 of the one root of the implicit step
+    assert abs(new.temp_c - ref.temp_c) <= observer.OBSERVER_TOL_C
+    assert new.probes <= ref.probes
+    np.testing.assert_allclose(new.f, ref.f, atol=1e-3)

@@ -1,8 +1,9 @@
 """``smactl bench``: speed of the control core (and ``smactl bench link`` for the serial link).
 
 Measured, never asserted in tests (the machines are shared and noisy):
-- IISMC step time (observer + bisection inverse + SMC) in a closed loop with the shipped model,
-  p50/p99/max in µs; the same for the PI step;
+- IISMC step time (observer + inverse + SMC) in a closed loop with the shipped model,
+  p50/p99/max in µs, and the HRNN probes per step of the inverse and the observer solvers;
+  the same for the PI step;
 - plant speed, × real time;
 - HRNN training time and final cost for LM and for NNLS on the plant's data.
 """
@@ -31,11 +32,15 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
     state = controller.initial_state()
     n = round(seconds / dt_s)
     times = np.empty(n)
+    inverse_probes = np.zeros(n)
+    observer_probes = np.zeros(n)
     angle = plant.angle_deg
     for q in range(n):
         t0 = time.perf_counter()
-        state, volts, _ = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
+        state, volts, diag = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
         times[q] = time.perf_counter() - t0
+        inverse_probes[q] = diag.get("inverse_probes", 0.0)
+        observer_probes[q] = getattr(getattr(state, "observer", None), "probes", 0)
         plant.step(volts, dt_s)
         angle = plant.angle_deg
     us = times * 1e6
@@ -44,25 +49,33 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
         "p99_us": float(np.percentile(us, 99)),
         "max_us": float(us.max()),
         "steps": n,
+        "inverse_probes_mean": float(inverse_probes.mean()),
+        "inverse_probes_max": int(inverse_probes.max()),
+        "observer_probes_mean": float(observer_probes.mean()),
+        "observer_probes_max": int(observer_probes.max()),
     }
 
 
-def bench_core(model_path: pathlib.Path = DEFAULT_MODEL, quick: bool = False) -> dict[str, Any]:
-    from controller.cli.train import train
-    from sim.plant.hem import benchmark_plant
-    from sim.plant.hrnn_data import plant_datasets
-
+def bench_core(
+    model_path: pathlib.Path = DEFAULT_MODEL, quick: bool = False, train: bool = True
+) -> dict[str, Any]:
     model = hrnn.load(model_path)
     cfg = ControllerConfig()
     out: dict[str, Any] = {"neurons": model.n_neurons}
     seconds = 20.0 if quick else 120.0
     out["iismc_step"] = step_times_us(build_controller(cfg, model=model), seconds)
     out["pi_step"] = step_times_us(build_controller(ControllerConfig(kind="pi")), seconds)
+    if not train:
+        return out
+    from controller.cli.train import train as train_model
+    from sim.plant.hem import benchmark_plant
+    from sim.plant.hrnn_data import plant_datasets
+
     out["plant_x_realtime"] = float(benchmark_plant(5.0 if quick else 20.0))
     train_data, test_data = plant_datasets(dt_s=0.02)
     for method in ("nnls", "lm"):
         t0 = time.perf_counter()
-        _, rep = train(train_data, test_data, method)
+        _, rep = train_model(train_data, test_data, method)
         out[f"train_{method}"] = {
             "seconds": time.perf_counter() - t0,
             "epochs": rep.epochs,
@@ -79,10 +92,15 @@ def format_core(r: dict[str, Any]) -> str:
     lines = [
         f"IISMC step ({r['neurons']} neurons, observer + inverse + SMC): p50 {i['p50_us']:.0f} µs"
         f"  p99 {i['p99_us']:.0f} µs  max {i['max_us']:.0f} µs  ({i['steps']} steps;"
-        " target p99 ≤ 500 µs)",
+        " target p99 ≤ 150 µs)",
+        f"  HRNN probes per step: inverse mean {i['inverse_probes_mean']:.2f} max"
+        f" {i['inverse_probes_max']}, observer mean {i['observer_probes_mean']:.2f} max"
+        f" {i['observer_probes_max']}",
         f"PI step: p50 {p['p50_us']:.1f} µs  p99 {p['p99_us']:.1f} µs",
-        f"plant: {r['plant_x_realtime']:.0f}× real time (target ≥ 100×)",
     ]
+    if "plant_x_realtime" not in r:
+        return "\n".join(lines)
+    lines.append(f"plant: {r['plant_x_realtime']:.0f}× real time (target ≥ 100×)")
     for m in ("nnls", "lm"):
         t = r[f"train_{m}"]
         lines.append(
@@ -100,6 +118,8 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("what", nargs="?", choices=("core", "link", "loop"), default="core")
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL)
     p.add_argument("--quick", action="store_true", help="shorter runs")
+    p.add_argument("--steps-only", action="store_true",
+                   help="core: only the controller step times (no plant speed, no training)")
     p.add_argument("--kind", choices=("virtual", "simavr"), default="simavr", help="link: MCU")
     p.add_argument("-n", type=int, default=500, help="link: commands")
     p.add_argument("--minutes", type=float, default=10.0, help="loop: minutes of daemon run")
@@ -120,7 +140,7 @@ def _cli(args: argparse.Namespace) -> int:
         result: dict[str, Any] = bench_link(kind=args.kind, n=args.n)
         print(json.dumps(result, indent=2))
     else:
-        result = bench_core(args.model, args.quick)
+        result = bench_core(args.model, args.quick, train=not args.steps_only)
         print(format_core(result))
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2))

@@ -87,7 +87,7 @@ class Iismc:
         tr_norm, probes = hrnn_inverse.inverse_temp_norm(
             tab, state.f_inverse, ref_norm, self.inverse_tol_norm
         )
-        f_inv = hrnn.activation_step(model, state.f_inverse, tr_norm)
+        f_inv = hrnn_inverse.activation_step(tab, state.f_inverse, tr_norm)
         temp_ref_c = reachable_temp_ref(
             self.thermal,
             state.smc.temp_ref_prev_c,

@@ -14,7 +14,8 @@ Project decisions (the paper is silent):
       x = To + dt [−h (x − T∞) + γ V² + L (θm − θ̂(x; f_prev))]
   for x. The right side decreases in x (θ̂ is monotone in x for fixed previous states), so
   g(x) = x − rhs(x) is strictly increasing with slope ≥ 1 + dt h: one root, found by the same
-  bisection as the inverse HRNN, and the scheme is stable for any step and any L ≥ 0.
+  safeguarded Newton solver as the inverse HRNN (g's slope is closed form, see
+  ``hrnn_inverse.output_and_slope``), and the scheme is stable for any step and any L ≥ 0.
   ``tests/test_observer.py`` shows the forward-Euler step oscillating where this one converges.
 - The HRNN's activation states advance once per step with the new To (eq 16).
 """
@@ -37,6 +38,7 @@ class ObserverState:
     temp_c: float
     f: FloatArray  # the observer's own HRNN activation states
     angle_norm: float  # θo at temp_c
+    probes: int = 0  # HRNN evaluations the step that made this state took (diagnostic)
 
 
 def initial_observer(model: HrnnModel, thermal: ThermalModel) -> ObserverState:
@@ -61,22 +63,65 @@ def observer_step(
     span = model.norm.temp_span_c
     t_min = model.norm.temp_min_c
     drive = thermal.g_hat * volts * volts
+    dfhat_dt = -thermal.h_per_s  # eq (14): f̂ is linear in T
+    temp_prev_c = state.temp_c
+
+    def g(x_c: float) -> tuple[float, float]:
+        """g(x) = x − rhs(x) and its slope 1 − dt (f̂' − L dθ̂/dx) ≥ 1 + dt h."""
+        theta_o, slope_norm = hrnn_inverse.output_and_slope(tab, amp, (x_c - t_min) / span)
+        rhs = temp_prev_c + dt_s * (thermal.f_hat(x_c) + drive + gain_l * (theta_m - theta_o))
+        return x_c - rhs, 1.0 - dt_s * (dfhat_dt - gain_l * slope_norm / span)
+
+    # Bracket: the right side decreases in x, so with step0 = To + dt·rate(To) − To the root
+    # lies between To and To + step0 (g(To) = −step0 and g(To + step0) has the other sign).
+    # Newton starts at To with that same probe; the bracket only guards it.
+    g0 = g(temp_prev_c)
+    step0 = max(-OBSERVER_SEARCH_C, min(OBSERVER_SEARCH_C, -g0[0]))
+    lo, hi = sorted((temp_prev_c, temp_prev_c + step0))
+    # g' ≥ 1 + dt h everywhere (for L ≥ 0), which certifies an answer from a single probe
+    min_slope = 1.0 + dt_s * thermal.h_per_s if gain_l >= 0.0 else 0.0
+    temp_c, probes = hrnn_inverse.newton_increasing(
+        g,
+        lo - OBSERVER_TOL_C,
+        hi + OBSERVER_TOL_C,
+        OBSERVER_TOL_C,
+        temp_prev_c,
+        first=g0,
+        min_slope=min_slope,
+    )
+    f = hrnn_inverse.activation_step(tab, state.f, (temp_c - t_min) / span)
+    return ObserverState(temp_c, f, hrnn.output(model, f), probes + 1)
+
+
+def observer_step_bisection(
+    model: HrnnModel,
+    tab: InverseTables,
+    thermal: ThermalModel,
+    gain_l: float,
+    state: ObserverState,
+    volts: float,
+    angle_measured_deg: float,
+    dt_s: float,
+) -> ObserverState:
+    """The same step by bisection on the same bracket: the reference for tests."""
+    theta_m = float(model.norm.angle_to_norm(angle_measured_deg))
+    amp = hrnn_inverse.amplitudes(tab, state.f)
+    span = model.norm.temp_span_c
+    t_min = model.norm.temp_min_c
+    drive = thermal.g_hat * volts * volts
 
     def g(x_c: float) -> float:
         theta_o = hrnn_inverse.output_at(tab, amp, (x_c - t_min) / span)
         rhs = state.temp_c + dt_s * (thermal.f_hat(x_c) + drive + gain_l * (theta_m - theta_o))
         return x_c - rhs
 
-    # Bracket: the right side decreases in x, so with step0 = To + dt·rate(To) − To the root
-    # lies between To and To + step0 (g(To) = −step0 and g(To + step0) has the other sign).
-    # That bracket is usually a fraction of a kelvin wide: ~8 probes instead of ~18.
-    step0 = -g(state.temp_c)
-    step0 = max(-OBSERVER_SEARCH_C, min(OBSERVER_SEARCH_C, step0))
+    step0 = max(-OBSERVER_SEARCH_C, min(OBSERVER_SEARCH_C, -g(state.temp_c)))
     lo, hi = sorted((state.temp_c, state.temp_c + step0))
-    temp_c, _ = hrnn_inverse.bisect_increasing(g, lo - OBSERVER_TOL_C, hi + OBSERVER_TOL_C,
-                                               OBSERVER_TOL_C)
+    temp_c, probes = hrnn_inverse.bisect_increasing(
+        g, lo - OBSERVER_TOL_C, hi + OBSERVER_TOL_C, OBSERVER_TOL_C
+    )
     f = hrnn.activation_step(model, state.f, (temp_c - t_min) / span)
-    return ObserverState(temp_c, f, hrnn.output(model, f))
+    return ObserverState(temp_c, f, hrnn.output(model, f), probes + 1)
 
 
 def observer_step_forward_euler(
