@@ -19,6 +19,7 @@ import pathlib
 from dataclasses import dataclass, field
 from typing import Literal
 
+from controller.config import shipped
 from controller.config.configfile import ConfigError
 from controller.core import defaults, hrnn
 from controller.core.controllers import Controller, Iismc, Pi
@@ -26,7 +27,7 @@ from controller.core.pi import PiGains
 from controller.core.smc import SmcGains
 from controller.core.thermal import ThermalModel
 
-CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent.parent / "config"
+CONFIG_DIR = shipped.data_dir()  # the shipped defaults (package smactl_data = config/)
 DEFAULT_MODEL = CONFIG_DIR / "hrnn-default.json"
 
 

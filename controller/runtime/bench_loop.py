@@ -42,10 +42,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from controller.config import shipped
 from controller.runlog.mcaplog import Topics, info, read_messages
 
-REPO = pathlib.Path(__file__).resolve().parent.parent.parent
-DEFAULT_CONFIG = REPO / "config" / "sim.yaml"
+REPO = shipped.source_root()  # None for an installed smactl (the children then run from anywhere)
+DEFAULT_CONFIG = shipped.data_file("sim.yaml")
 TARGETS = {"lateness_p99_ms": 1.0, "overruns": 0, "cpu_p99_ms": 2.0, "rss_mb": 150.0}
 
 

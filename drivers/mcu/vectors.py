@@ -116,5 +116,14 @@ def parse_vectors(text: str, source: str = "<string>") -> Vectors:
 
 
 def load_vectors(path: pathlib.Path | str = VECTORS_PATH) -> Vectors:
+    """Read a vectors file (default: the source checkout's firmware/vectors.txt, which only a
+    checkout has: the vectors belong to the firmware sources, not to the installed package)."""
     path = pathlib.Path(path)
-    return parse_vectors(path.read_text(), source=str(path))
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise VectorFileError(
+            f"{path}: protocol test vectors not found (they ship with the source checkout's"
+            " firmware/, not with an installed smactl)"
+        ) from None
+    return parse_vectors(text, source=str(path))

@@ -66,7 +66,16 @@ def toolchain_problem() -> str | None:
 
 
 def build_all(repo: pathlib.Path = REPO, timeout_s: float = 300.0) -> None:
-    """`make -C firmware`, `make -C firmware test-build`, `make -C sim/simavr`."""
+    """`make -C firmware`, `make -C firmware test-build`, `make -C sim/simavr`.
+
+    Needs a source checkout (the firmware and harness sources are not installed with smactl).
+    """
+    for sub in ("firmware/Makefile", "sim/simavr/Makefile"):
+        if not (repo / sub).is_file():
+            raise SimavrError(
+                f"{repo / sub} not found: building the firmware and the simavr harness needs the"
+                " smactl source checkout (an installed smactl does not carry the sources)"
+            )
     for args in (["-C", "firmware"], ["-C", "firmware", "test-build"], ["-C", "sim/simavr"]):
         out = subprocess.run(
             ["make", *args], cwd=repo, capture_output=True, text=True, timeout=timeout_s,

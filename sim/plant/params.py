@@ -13,10 +13,10 @@ import pathlib
 from dataclasses import dataclass, field
 from typing import Literal
 
+from controller.config import shipped
 from controller.config.configfile import ConfigError, load
 
-DEFAULT_PLANT_CONFIG = (pathlib.Path(__file__).resolve().parent.parent.parent / "config"
-                        / "plant.yaml")
+DEFAULT_PLANT_CONFIG = shipped.data_file("plant.yaml")  # package smactl_data (= config/)
 
 
 def _f(default: float, unit: str, doc: str, **limits: float) -> float:

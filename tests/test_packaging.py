@@ -1,0 +1,77 @@
+"""A normal (non-editable) install works: the wheel carries the shipped model and plant defaults
+(package smactl_data) and the installed commands find them through importlib.resources, run
+from a folder outside the repository.
+
+The wheel is built from a copy of the source tree (so the build leaves nothing in the
+checkout) and installed with --no-deps into a fresh venv. Its dependencies come from this test
+environment's site-packages through a .pth file (a path line only: this environment's own
+editable smactl is not activated), so nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import sysconfig
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _run(args: list[str], cwd: pathlib.Path, timeout_s: float = 600.0) -> str:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    out = subprocess.run(
+        args, cwd=cwd, capture_output=True, text=True, timeout=timeout_s, check=False, env=env
+    )
+    assert out.returncode == 0, f"{args} failed:\n{out.stdout}\n{out.stderr}"
+    return out.stdout
+
+
+@pytest.mark.slow
+def test_wheel_install_runs_demo_outside_the_repo(tmp_path: pathlib.Path) -> None:
+    src = tmp_path / "src"
+    shutil.copytree(
+        REPO,
+        src,
+        symlinks=True,
+        ignore=shutil.ignore_patterns(
+            ".git", ".venv", "logs", "build", "dist", "*.egg-info", "__pycache__", ".*_cache",
+            ".hypothesis", "tests",
+        ),
+    )
+    wheels = tmp_path / "wheels"
+    _run([sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "-q", "-w", str(wheels)], src)
+    (wheel,) = wheels.glob("smactl-*.whl")
+
+    venv = tmp_path / "venv"
+    _run([sys.executable, "-m", "venv", str(venv)], tmp_path)
+    py = venv / "bin" / "python"
+    _run([str(py), "-m", "pip", "install", "--no-deps", "--no-index", "-q", str(wheel)], tmp_path)
+    site = _run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                tmp_path).strip()
+    deps = sysconfig.get_paths()["purelib"]  # numpy, scipy, ... of this test environment
+    (pathlib.Path(site) / "smactl-test-deps.pth").write_text(deps + "\n")
+
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    where = json.loads(_run([str(py), "-c", (
+        "import json, controller, smactl_data;"
+        "from controller.config.controller_config import DEFAULT_MODEL;"
+        "from sim.plant.params import DEFAULT_PLANT_CONFIG;"
+        "print(json.dumps([controller.__file__, str(DEFAULT_MODEL), str(DEFAULT_PLANT_CONFIG)]))"
+    )], work))
+    for path in where:  # the installed copy, not the checkout
+        assert pathlib.Path(path).is_relative_to(venv), where
+    assert pathlib.Path(where[1]).is_file() and pathlib.Path(where[2]).is_file()
+
+    smactl = venv / "bin" / "smactl"
+    out = _run([str(smactl), "demo", "--periods", "0.2", "--logs", str(work / "logs"),
+                "--json", str(work / "demo.json")], work)
+    summary = json.loads((work / "demo.json").read_text())
+    assert summary["controller"] == "iismc", out
+    assert list((work / "logs").rglob("*.mcap")), "the demo wrote no MCAP log"
