@@ -244,3 +244,31 @@ def test_warm_start_reads_the_previous_temperature() -> None:
         assert hrnn_inverse.previous_temp_norm(tab, f, 0.5) == pytest.approx(t, abs=1e-9)
     # no usable neuron: the default
     assert hrnn_inverse.previous_temp_norm(tab, m.initial_state(), 0.5) == 0.5
+
+
+# ---------------------------------------------------------------- closed loop (slow)
+@pytest.mark.slow
+def test_closed_loop_matches_a_tight_bisection(
+    trained_model: hrnn.HrnnModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The closed loop is sensitive to where in its tolerance a solver lands (hysteresis
+    # plateaus at reversals): measured on this run, bisection at the default tolerances differs
+    # from bisection at 1000× tighter ones by 0.018° RMS, the Newton solvers at the default
+    # tolerances by < 1e-6°. So the reference here is the tight bisection.
+    from dataclasses import replace
+
+    from controller.cli.reproduce import run_reference, score
+    from controller.config.controller_config import ControllerConfig
+    from controller.core import controllers, observer
+    from sim.plant.hem import load_plant_params
+
+    params = load_plant_params()
+    cfg = ControllerConfig()
+    newton = score(run_reference("sine", 0.1, cfg, trained_model, params), "sine", 0.1)
+    monkeypatch.setattr(hrnn_inverse, "inverse_temp_norm", hrnn_inverse.inverse_temp_norm_bisection)
+    monkeypatch.setattr(controllers, "observer_step", observer.observer_step_bisection)
+    monkeypatch.setattr(observer, "OBSERVER_TOL_C", observer.OBSERVER_TOL_C * 1e-3)
+    tight = replace(cfg, inverse_tol_norm=cfg.inverse_tol_norm * 1e-3)
+    exact = score(run_reference("sine", 0.1, tight, trained_model, params), "sine", 0.1)
+    assert abs(newton.rms_error_deg - exact.rms_error_deg) < 1e-3
+    assert abs(newton.rms_volts - exact.rms_volts) < 1e-3

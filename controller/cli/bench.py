@@ -2,7 +2,8 @@
 
 Measured, never asserted in tests (the machines are shared and noisy):
 - IISMC step time (observer + inverse + SMC) in a closed loop with the shipped model,
-  p50/p99/max in µs, and the HRNN probes per step of the inverse and the observer solvers;
+  p50/p99/max in µs of wall time and p50/p99 of the thread's CPU time (which a busy shared
+  machine inflates much less), and the HRNN probes per step of the inverse and the observer solvers;
   the same for the PI step;
 - plant speed, × real time;
 - HRNN training time and final cost for LM and for NNLS on the plant's data.
@@ -32,19 +33,25 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
     state = controller.initial_state()
     n = round(seconds / dt_s)
     times = np.empty(n)
+    cpu = np.empty(n)
     inverse_probes = np.zeros(n)
     observer_probes = np.zeros(n)
     angle = plant.angle_deg
     for q in range(n):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         state, volts, diag = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
         times[q] = time.perf_counter() - t0
+        cpu[q] = time.thread_time() - c0
         inverse_probes[q] = diag.get("inverse_probes", 0.0)
         observer_probes[q] = getattr(getattr(state, "observer", None), "probes", 0)
         plant.step(volts, dt_s)
         angle = plant.angle_deg
     us = times * 1e6
+    cpu_us = cpu * 1e6
     return {
+        "cpu_p50_us": float(np.percentile(cpu_us, 50)),
+        "cpu_p99_us": float(np.percentile(cpu_us, 99)),
         "p50_us": float(np.percentile(us, 50)),
         "p99_us": float(np.percentile(us, 99)),
         "max_us": float(us.max()),
@@ -93,6 +100,8 @@ def format_core(r: dict[str, Any]) -> str:
         f"IISMC step ({r['neurons']} neurons, observer + inverse + SMC): p50 {i['p50_us']:.0f} µs"
         f"  p99 {i['p99_us']:.0f} µs  max {i['max_us']:.0f} µs  ({i['steps']} steps;"
         " target p99 ≤ 150 µs)",
+        f"  CPU time of the step (this thread only, not counting time the OS gave to other"
+        f" processes): p50 {i['cpu_p50_us']:.0f} µs  p99 {i['cpu_p99_us']:.0f} µs",
         f"  HRNN probes per step: inverse mean {i['inverse_probes_mean']:.2f} max"
         f" {i['inverse_probes_max']}, observer mean {i['observer_probes_mean']:.2f} max"
         f" {i['observer_probes_max']}",
