@@ -24,7 +24,9 @@ from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig,
 from controller.core import hrnn, references
 
 
-def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) -> dict[str, float]:
+def step_times_us(
+    controller: Any, seconds: float = 60.0, dt_s: float = 0.02, repeat: int = 1
+) -> dict[str, float]:
     """Time controller.step in a lockstep loop against the plant on a 0.1 Hz sine."""
     from sim.plant.hem import Plant
 
@@ -37,10 +39,14 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
     inverse_probes = np.zeros(n)
     observer_probes = np.zeros(n)
     angle = plant.angle_deg
+    recorded: list[tuple[Any, float, float]] = []
     for q in range(n):
+        reference = ref.angle_deg(q * dt_s)
+        if repeat > 1:
+            recorded.append((state, angle, reference))
         c0 = time.thread_time()
         t0 = time.perf_counter()
-        state, volts, diag = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
+        state, volts, diag = controller.step(state, angle, reference, dt_s)
         times[q] = time.perf_counter() - t0
         cpu[q] = time.thread_time() - c0
         inverse_probes[q] = diag.get("inverse_probes", 0.0)
@@ -49,7 +55,7 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
         angle = plant.angle_deg
     us = times * 1e6
     cpu_us = cpu * 1e6
-    return {
+    out = {
         "cpu_p50_us": float(np.percentile(cpu_us, 50)),
         "cpu_p99_us": float(np.percentile(cpu_us, 99)),
         "p50_us": float(np.percentile(us, 50)),
@@ -61,17 +67,49 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
         "observer_probes_mean": float(observer_probes.mean()),
         "observer_probes_max": int(observer_probes.max()),
     }
+    if repeat > 1:
+        out.update(_min_of_repeats_us(controller, recorded, repeat, dt_s))
+    return out
+
+
+def _min_of_repeats_us(
+    controller: Any, recorded: list[tuple[Any, float, float]], repeat: int, dt_s: float
+) -> dict[str, float]:
+    """Each recorded step re-timed ``repeat`` times from its own input state, the fastest kept.
+
+    On a shared machine a step's wall time is its own cost plus whatever preemption hit it;
+    the minimum over repeats strips the latter, so its distribution over the run's steps is
+    the controller's intrinsic cost (the steps differ in probes and branches).
+    """
+    best = np.full(len(recorded), np.inf)
+    for _ in range(repeat):
+        for k, (state, angle, reference) in enumerate(recorded):
+            t0 = time.perf_counter()
+            controller.step(state, angle, reference, dt_s)
+            best[k] = min(best[k], time.perf_counter() - t0)
+    us = best * 1e6
+    return {
+        "min_of_repeats": repeat,
+        "min_p50_us": float(np.percentile(us, 50)),
+        "min_p99_us": float(np.percentile(us, 99)),
+        "min_max_us": float(us.max()),
+    }
 
 
 def bench_core(
-    model_path: pathlib.Path = DEFAULT_MODEL, quick: bool = False, train: bool = True
+    model_path: pathlib.Path = DEFAULT_MODEL,
+    quick: bool = False,
+    train: bool = True,
+    repeat: int = 1,
 ) -> dict[str, Any]:
     model = hrnn.load(model_path)
     cfg = ControllerConfig()
     out: dict[str, Any] = {"neurons": model.n_neurons}
     seconds = 20.0 if quick else 120.0
-    out["iismc_step"] = step_times_us(build_controller(cfg, model=model), seconds)
-    out["pi_step"] = step_times_us(build_controller(ControllerConfig(kind="pi")), seconds)
+    out["iismc_step"] = step_times_us(build_controller(cfg, model=model), seconds, repeat=repeat)
+    out["pi_step"] = step_times_us(
+        build_controller(ControllerConfig(kind="pi")), seconds, repeat=repeat
+    )
     if not train:
         return out
     from controller.cli.train import train as train_model
@@ -102,6 +140,15 @@ def format_core(r: dict[str, Any]) -> str:
         " target p99 ≤ 150 µs)",
         f"  CPU time of the step (this thread only, not counting time the OS gave to other"
         f" processes): p50 {i['cpu_p50_us']:.0f} µs  p99 {i['cpu_p99_us']:.0f} µs",
+        *(
+            [
+                f"  fastest of {i['min_of_repeats']} repeats per step (intrinsic cost): p50"
+                f" {i['min_p50_us']:.0f} µs  p99 {i['min_p99_us']:.0f} µs  max"
+                f" {i['min_max_us']:.0f} µs"
+            ]
+            if "min_of_repeats" in i
+            else []
+        ),
         f"  HRNN probes per step: inverse mean {i['inverse_probes_mean']:.2f} max"
         f" {i['inverse_probes_max']}, observer mean {i['observer_probes_mean']:.2f} max"
         f" {i['observer_probes_max']}",
@@ -127,6 +174,9 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("what", nargs="?", choices=("core", "link", "loop"), default="core")
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL)
     p.add_argument("--quick", action="store_true", help="shorter runs")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="core: also re-time every step N times from its input state and report"
+                        " the fastest (the intrinsic cost on a shared machine)")
     p.add_argument("--steps-only", action="store_true",
                    help="core: only the controller step times (no plant speed, no training)")
     p.add_argument("--kind", choices=("virtual", "simavr"), default="simavr", help="link: MCU")
@@ -149,7 +199,8 @@ def _cli(args: argparse.Namespace) -> int:
         result: dict[str, Any] = bench_link(kind=args.kind, n=args.n)
         print(json.dumps(result, indent=2))
     else:
-        result = bench_core(args.model, args.quick, train=not args.steps_only)
+        result = bench_core(args.model, args.quick, train=not args.steps_only,
+                            repeat=args.repeat)
         print(format_core(result))
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2))

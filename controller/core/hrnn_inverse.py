@@ -6,25 +6,27 @@ angle is out of reach; the search range's end is then returned). The inverse kee
 activation states (updated with the temperature it found), separate from the observer's.
 
 Threshold aggregation: for fixed f_prev, θ̂(T̂) = Σ_u A_u σ((T̂ − t_u) χ) where t_u runs over the
-*distinct* thresholds (T_F and T_R values, about 450 on the 1580-neuron grid) and A_u aggregates
-c_i (1 − f_prev,i) on T_F,i and c_i f_prev,i on T_R,i. This is an exact rewriting of eq (16)-(17)
-that makes each probe cost ~450 sigmoids instead of 2 × 1580; neurons with c_i = 0 are dropped.
-Since σ' = σ (1 − σ), the same probe gives the slope dθ̂/dT̂ = χ Σ_u A_u σ_u (1 − σ_u) in closed
-form, for a Newton step.
+*distinct* thresholds of the neurons with c_i > 0 (180 for the shipped model's 223 such
+neurons) and A_u aggregates c_i (1 − f_prev,i) on T_F,i and c_i f_prev,i on T_R,i. This is an
+exact rewriting of eq (16)-(17) that makes each probe cost one short vector of sigmoids instead
+of 2 × 1580. Since σ' = σ (1 − σ), the same probe gives the slope dθ̂/dT̂ = χ Σ_u A_u σ_u (1 − σ_u)
+in closed form, for a Newton step.
 
 Solver decision: a safeguarded Newton iteration (``newton_increasing``) replaces bisection
 (``bisect_increasing``, kept as the reference the tests compare against). It keeps a bracket
-[a, b] around the root, takes the Newton step when it lands inside the bracket and shrinks it
-fast, and bisects otherwise, so it can never leave the search range and never does worse than
-bisection by more than a constant factor. Each Newton target is pushed an eighth of the
-tolerance past the estimate, so the probe after a converged step lands on the root's far side
-and closes the bracket to ≤ tol/2 (the answer is then within tol/2 of the root, as bisection's).
-Out-of-reach roots give the same end of the range as bisection.
+[a, b] around the root and takes the Newton step when that lands inside the bracket and at
+least halves the previous step; otherwise it bisects, or, while one end of the search range is
+still unproven, expands towards it geometrically. It never probes outside the search range and
+out-of-reach roots give the same end of the range as bisection. The answer is within tol/2 of
+the root, as bisection's, certified either by a bracket ≤ tol/2 or by a bound from one probe
+(see ``newton_increasing``): for the inverse, |θ̂''| ≤ χ² Σ|A_u| / (6√3).
 
 Warm start: the inverse has no record of its previous answer, but its states have it. A
 non-hysteretic neuron (T_R = T_F, the grid's j = 0 column) forgets f_prev: after eq (16) at T̂ its
 activation is exactly σ((T̂ − T_F) χ), so T̂ = T_F + logit(f)/χ from the neuron with f nearest ½.
-The new root is then a few 1e-3 away, and Newton needs 2–4 probes instead of bisection's 14.
+The new root is then typically ~1e-3 away: 3–4 probes (measured mean 3.5 on the bench loop,
+up to ~11 at reversals, where the root sits on a nearly flat hysteresis plateau) instead of
+bisection's 16.
 """
 
 from __future__ import annotations
@@ -244,8 +246,9 @@ def activation_step(tab: InverseTables, f_prev: FloatArray, temp_norm: float) ->
     np.subtract(temp_norm, tab.all_thresholds, out=sig)
     sig *= tab.chi
     expit(sig, out=sig)
-    np.take(sig, tab.all_forward_index, out=rise)
-    np.take(sig, tab.all_reverse_index, out=hold)
+    # (the method with mode="clip" skips np.take's buffered copy; the indices are in range)
+    sig.take(tab.all_forward_index, out=rise, mode="clip")
+    sig.take(tab.all_reverse_index, out=hold, mode="clip")
     f = 1.0 - f_prev  # the one allocation: the new state
     f *= rise
     hold *= f_prev
