@@ -272,3 +272,17 @@ def test_closed_loop_matches_a_tight_bisection(
     exact = score(run_reference("sine", 0.1, tight, trained_model, params), "sine", 0.1)
     assert abs(newton.rms_error_deg - exact.rms_error_deg) < 1e-3
     assert abs(newton.rms_volts - exact.rms_volts) < 1e-3
+
+
+@pytest.mark.slow
+def test_bench_loop_probe_counts(trained_model: hrnn.HrnnModel) -> None:
+    # Deterministic (seeded plant, fixed reference): a regression guard on the solvers' work,
+    # not on time. Measured over the 0.1 Hz sine's first 20 s: inverse mean 3.5 (bisection:
+    # 16 every step), observer mean 2.4 including the probe that sets its bracket.
+    from controller.cli.bench import step_times_us
+    from controller.config.controller_config import ControllerConfig, build_controller
+
+    r = step_times_us(build_controller(ControllerConfig(), model=trained_model), 20.0, repeat=2)
+    assert r["steps"] == 1000 and r["min_of_repeats"] == 2
+    assert r["inverse_probes_mean"] < 4.5 and r["inverse_probes_max"] <= 20
+    assert r["observer_probes_mean"] < 3.0 and r["observer_probes_max"] <= 6
