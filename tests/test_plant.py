@@ -384,7 +384,7 @@ def test_parse_perturbation() -> None:
 
 def test_pwm_helpers() -> None:
     assert volts_to_duty(2.5, 5.0) == pytest.approx(0.25)
-    assert volts_to_duty(6.0, 5.0) == 1.0 and volts_to_duty(-1.0, 5.0) == pytest.approx(0.04)
+    assert volts_to_duty(6.0, 5.0) == 1.0 and volts_to_duty(-1.0, 5.0) == 0.0
     assert volts_to_duty(float("nan"), 5.0) == 0.0
     assert duty_to_volts(0.25, 5.0) == pytest.approx(2.5)
     assert duty_to_volts(1.5, 5.0) == 5.0 and duty_to_volts(-0.1, 5.0) == 0.0

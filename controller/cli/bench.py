@@ -34,7 +34,8 @@ def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) ->
     angle = plant.angle_deg
     for q in range(n):
         t0 = time.perf_counter()
-        state, volts, _ = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
+        state, result = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
+        volts = result.volts
         times[q] = time.perf_counter() - t0
         plant.step(volts, dt_s)
         angle = plant.angle_deg

@@ -1,29 +1,29 @@
 """``smactl demo``: a simulated closed-loop IISMC run in lockstep, logged to MCAP and plotted.
 
 The quickest look at the whole control core: the shipped HRNN model, the IISMC with the paper's
-gains and the HEM plant on a simulated clock (no wall-clock waiting), every cycle logged to an
-MCAP file with the same channels the daemon writes, then ``smactl plot``'s Figure-12-style PNG.
+gains and the HEM plant on a simulated clock (no wall-clock waiting), through the daemon's own
+cycle with the simulated tracker and MCU of config/sim.yaml (``controller.cli.simrun``), every
+cycle logged to an MCAP file by the daemon's writer, then ``smactl plot``'s Figure-12-style PNG.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import sys
 from typing import Any
 
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import hrnn, references
-from controller.runlog.datasets import controller_config_yaml, write_lockstep_log
-from controller.runtime.lockstep import run_lockstep
+from controller.core import hrnn, references, registry
 
 
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "demo", help="simulated closed-loop run (lockstep): prints the error, writes MCAP + PNG"
     )
-    p.add_argument("--controller", choices=("iismc", "pi"), default="iismc")
+    p.add_argument("--controller", choices=registry.configurable_kinds(), default="iismc")
     p.add_argument("--reference", choices=("sine", "ramp"), default="sine")
     p.add_argument("--freq", type=float, default=0.05, help="reference frequency, Hz")
     p.add_argument("--periods", type=float, default=2.0)
@@ -36,8 +36,8 @@ def add_cli(subparsers: Any) -> None:
 def _cli(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from controller.cli.simrun import run_sim
     from controller.runlog.plot import plot_run
-    from sim.plant.hem import Plant
 
     model = hrnn.load(args.model)
     cfg = ControllerConfig(kind=args.controller)
@@ -49,26 +49,17 @@ def _cli(args: argparse.Namespace) -> int:
     def progress(done: int, total: int) -> None:
         bar.update(done - bar.n)
 
-    result = run_lockstep(ctrl, Plant(seed=1), ref, duration, 0.02, progress)
+    note: dict[str, Any] = {"controller": args.controller, "reference": args.reference,
+                            "freq_hz": args.freq}
+    result, mcap_path = run_sim(
+        ctrl, ref, duration, progress=progress, log_folder=args.logs, name_prefix="smactl-demo",
+        controller_section=dataclasses.asdict(cfg), model=model, metadata=note)
+    assert mcap_path is not None
     bar.close()
     t0 = (args.periods - 1.0) * ref.period_s if args.periods >= 2 else 0.0
     rms = result.rms_error_deg(t0, duration)
     rms_v = result.rms_volts(t0, duration)
-    note = {
-        "controller": args.controller,
-        "reference": args.reference,
-        "freq_hz": args.freq,
-        "rms_error_deg": rms,
-        "rms_volts": rms_v,
-    }
-    mcap_path = write_lockstep_log(
-        result,
-        args.logs,
-        name_prefix="smactl-demo",
-        config_yaml=controller_config_yaml(cfg, {"loop": {"rate_hz": 50.0}}),
-        model=model,
-        metadata=note,
-    )
+    note.update(rms_error_deg=rms, rms_volts=rms_v, log=str(mcap_path))
     png = mcap_path.with_suffix(".png")
     plot_run(mcap_path, png)
     print(

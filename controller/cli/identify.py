@@ -4,9 +4,10 @@
     smactl identify ramp   --rate 0.0245 --until-deg 20 [--temp-ss-c T] [--h H]
     smactl identify excite [--which train|test]
 
-Each runs an :class:`controller.core.openloop.OpenLoop` profile through the loop — for now in
-lockstep with the simulated plant on a simulated clock (``--sim``, the default) — logs it to
-MCAP (``/angle``, ``/control``, ``/temperature`` with ``true_c``) under ``--logs``, shows a
+Each runs an :class:`controller.core.openloop.OpenLoop` profile through the daemon's cycle —
+in lockstep with the simulated plant, tracker and MCU of config/sim.yaml on a simulated clock
+(``--sim``, the default; ``controller.cli.simrun``) — logs it to MCAP with the daemon's writer
+(``/angle``, ``/control``, ``/temperature`` with ``true_c``, ...) under ``--logs``, shows a
 progress bar, and (step, ramp) reads the log back and identifies h and γ with
 ``controller.ident.identification``. The analysis uses only the log's voltage and angle, so
 ``--from-log FILE`` analyses a hardware log the same way.
@@ -53,7 +54,6 @@ import yaml
 from controller.config.configfile import ConfigError
 from controller.core import defaults
 from controller.core.openloop import (
-    PHASES,
     OpenLoop,
     Profile,
     RampProfile,
@@ -62,8 +62,8 @@ from controller.core.openloop import (
 )
 from controller.core.references import Reference
 from controller.ident import identification as ide
-from controller.runlog.datasets import LoggedRun, read_run, write_lockstep_log
-from controller.runtime.lockstep import RunResult, run_lockstep
+from controller.runlog.datasets import LoggedRun, read_run
+from controller.runtime.lockstep import RunResult
 
 DT_S = 0.02  # the 50 Hz loop
 
@@ -112,26 +112,21 @@ def run_sim(
     params: Any = None,
     dt_s: float = DT_S,
     progress: Any = None,
-) -> RunResult:
-    """Run ``profile`` in lockstep against the simulated plant (noisy tracker, seeded).
+    log_folder: pathlib.Path | None = None,
+    name_prefix: str = "smactl-identify",
+    metadata: dict[str, Any] | None = None,
+) -> tuple[RunResult, pathlib.Path | None]:
+    """Run ``profile`` through the daemon's cycle in lockstep with the simulated devices (noisy
+    tracker, seeded); the run ends when the profile has played out. With ``log_folder`` it is
+    logged (the profile attached as the ``openloop:`` section)."""
+    from controller.cli.simrun import SimOptions
+    from controller.cli.simrun import run_sim as simrun
 
-    A ramp's length is not known beforehand: it runs for its upper bound and is cut where the
-    profile ends (phase "done")."""
-    from sim.plant.hem import Plant
-
-    ctrl = OpenLoop(profile)
     ref = Reference("constant", 0.1)  # ignored by the open loop
-    result = run_lockstep(ctrl, Plant(params, seed=seed), ref, profile.duration_s, dt_s, progress)
-    if isinstance(profile, RampProfile):
-        done = np.flatnonzero(result.diagnostics["phase"] == PHASES["done"])
-        if done.size:
-            k = int(done[0])
-            result = RunResult(
-                result.controller, result.time_s[:k], result.reference_deg[:k],
-                result.measured_deg[:k], result.true_deg[:k], result.temp_true_c[:k],
-                result.volts[:k], {n: v[:k] for n, v in result.diagnostics.items()},
-            )
-    return result
+    return simrun(OpenLoop(profile), ref, profile.duration_s + dt_s,
+                  SimOptions(plant_params=params, seed=seed), dt_s=dt_s, progress=progress,
+                  log_folder=log_folder, name_prefix=name_prefix,
+                  extra_config=yaml.safe_load(profile_yaml(profile, dt_s)), metadata=metadata)
 
 
 def run_and_log(
@@ -152,15 +147,17 @@ def run_and_log(
                disable=not show_progress)
 
     def progress(done: int, n: int) -> None:
-        bar.update(done - bar.n)
+        bar.update(min(done, total) - bar.n)
 
+    meta = {"kind": f"identify-{kind}", "sim": True, "seed": seed, **(extra_metadata or {})}
     try:
-        result = run_sim(profile, seed=seed, params=params, progress=progress)
+        _, path = run_sim(profile, seed=seed, params=params, progress=progress,
+                          log_folder=folder, name_prefix=f"smactl-identify-{kind}",
+                          metadata=meta)
     finally:
         bar.close()
-    meta = {"kind": f"identify-{kind}", "sim": True, "seed": seed, **(extra_metadata or {})}
-    return write_lockstep_log(result, folder, name_prefix=f"smactl-identify-{kind}",
-                              config_yaml=profile_yaml(profile), metadata=meta)
+    assert path is not None
+    return path
 
 
 OPENLOOP_ATTACHMENT = "openloop.yaml"

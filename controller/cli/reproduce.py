@@ -1,7 +1,11 @@
 """``smactl reproduce``: the paper's Table 2 on the simulated plant, IISMC against PI.
 
 Six references (sine and ramp at 0.05, 0.067 and 0.1 Hz, 5°–25°), two periods each from a cold
-beam; the RMS tracking error (reference − true angle) and RMS voltage are taken over the second
+beam, each run through the daemon's own cycle (geometry, safety filter and supervisor, duty
+quantised by the in-process MCU model) with the simulated tracker of config/sim.yaml
+(``controller.cli.simrun``: 1.4 mm position and 0.1° orientation noise at 100 Hz, seed 0;
+``--tracker-noise 0`` turns it off for comparison); the RMS tracking error (reference − true
+angle) and RMS voltage are taken over the second
 period. The controllers keep their nominal model while ``--perturb`` changes the plant (the
 paper's robustness claim). Prints the table beside the paper's hardware figures, writes PNG
 plots in the style of Figures 9, 10, 13 and 14, and optionally a JSON summary.
@@ -26,7 +30,7 @@ from controller.core import defaults, hrnn, references
 from controller.core.hrnn import HrnnModel
 from controller.core.robustness import gain_bound, inverse_error
 from controller.ident.hrnn_train import Dataset
-from controller.runtime.lockstep import RunResult, run_lockstep
+from controller.runtime.lockstep import RunResult
 
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
 
@@ -46,13 +50,14 @@ def run_reference(
     controller_cfg: ControllerConfig,
     model: HrnnModel,
     plant_params: Any,
-    seed: int = 1,
+    tracker_noise: float = 1.0,
 ) -> RunResult:
-    from sim.plant.hem import Plant
+    from controller.cli.simrun import SimOptions, run_sim
 
     ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
     ctrl = build_controller(controller_cfg, model=model)
-    return run_lockstep(ctrl, Plant(plant_params, seed=seed), ref, 2.0 * ref.period_s)
+    opts = SimOptions(plant_params=plant_params, noise=tracker_noise)
+    return run_sim(ctrl, ref, 2.0 * ref.period_s, opts)[0]
 
 
 def score(result: RunResult, kind: str, freq_hz: float) -> RunRow:
@@ -179,6 +184,7 @@ def reproduce(
     plots: bool = True,
     progress: bool = True,
     out: Any = sys.stdout,
+    tracker_noise: float = 1.0,
 ) -> dict[str, Any]:
     from tqdm import tqdm
 
@@ -195,7 +201,7 @@ def reproduce(
     bar = tqdm(jobs, desc="reproduce", unit="run", disable=not progress, file=sys.stderr)
     for kind, f, c in bar:
         bar.set_postfix_str(f"{c} {kind} {f} Hz")
-        res = run_reference(kind, f, replace(cfg, kind=c), model, plant_params)  # type: ignore[arg-type]
+        res = run_reference(kind, f, replace(cfg, kind=c), model, plant_params, tracker_noise)
         results[(kind, f, c)] = res
         rows.append(score(res, kind, f))
     # Model quality on the nominal plant's data (the model is the controller's nominal model).
@@ -227,6 +233,8 @@ def reproduce(
         "inverse_error": {"max_k": inv.max_k, "rms_k": inv.rms_k},
         "switching_gain_bound": bound.as_dict(),
         "perturbation": perturbation or None,
+        "tracker_noise": tracker_noise,
+        "loop": "the daemon's cycle, simulated devices of config/sim.yaml",
     }
     print(format_table(rows), file=out)
     print(
@@ -279,6 +287,8 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument(
         "--no-anti-windup", action="store_true", help="IISMC/PI integrators without anti-windup"
     )
+    p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
+                   help="scale of config/sim.yaml's tracker noise (default 1; 0: none)")
     p.set_defaults(func=_cli)
 
 
@@ -290,5 +300,6 @@ def _cli(args: argparse.Namespace) -> int:
             smc=replace(cfg.smc, anti_windup=False),
             pi=replace(cfg.pi, anti_windup=False),
         )
-    reproduce(args.model, args.perturb, args.out, args.json, cfg, plots=not args.no_plots)
+    reproduce(args.model, args.perturb, args.out, args.json, cfg, plots=not args.no_plots,
+              tracker_noise=args.tracker_noise)
     return 0

@@ -3,7 +3,7 @@
 YAML (validated by controller.config.configfile; every key optional, defaults are the paper's):
 
     controller:
-      kind: iismc            # iismc | pi
+      kind: iismc            # a kind of controller.core.registry: iismc | pi | constant
       v_max_volts: 4.0       # the controller's voltage ceiling
       hrnn_model: hrnn-default.json   # relative to the config file's folder
       observer_l: 2000.0     # eq 15's L, K/s per unit of normalised angle
@@ -11,70 +11,83 @@ YAML (validated by controller.config.configfile; every key optional, defaults ar
       thermal: {h_per_s: 0.637, gamma_k_per_s_v2: 2.47, t_inf_c: 20.0}
       smc: {k_switch: 24, phi: 40, lambda_p: 0, lambda_i: 3, anti_windup: true, tr_dot_tau_s: 0}
       pi: {kp: 4.5, ki: 10, anti_windup: true}
+      constant: {volts: 0.0}
+
+The IISMC's settings are the top-level keys above (the established format); every other
+registered controller's settings are the section its registry entry names. ``ControllerConfig``
+is therefore assembled from the registry (``dataclasses.make_dataclass``): a new controller's
+section appears here without an edit to this file.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import field
+from typing import Any, Literal
 
 from controller.config.configfile import ConfigError
-from controller.core import defaults, hrnn
-from controller.core.controllers import Controller, Iismc, Pi
-from controller.core.pi import PiGains
+from controller.core import defaults, hrnn, registry
+from controller.core.controllers import Controller
 from controller.core.smc import SmcGains
 from controller.core.thermal import ThermalModel
 
 CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent.parent / "config"
 DEFAULT_MODEL = CONFIG_DIR / "hrnn-default.json"
 
+_KINDS = registry.configurable_kinds()
 
-@dataclass(frozen=True)
-class ControllerConfig:
-    kind: Literal["iismc", "pi"] = field(default="iismc", metadata={"doc": "controller"})
-    v_max_volts: float = field(
-        default=4.0, metadata={"exclusive_min": 0, "max": 24, "unit": "V", "doc": "voltage cap"}
-    )
-    hrnn_model: str = field(
-        default=str(DEFAULT_MODEL), metadata={"doc": "HRNN model file (relative to the config)"}
-    )
-    observer_l: float = field(
-        default=defaults.L_OBSERVER, metadata={"min": 0, "unit": "K/s per norm. angle"}
-    )
-    inverse_tol_norm: float = field(default=1e-4, metadata={"exclusive_min": 0, "max": 0.1})
-    thermal: ThermalModel = field(default_factory=ThermalModel)
-    smc: SmcGains = field(default_factory=SmcGains)
-    pi: PiGains = field(default_factory=PiGains)
+_COMMON: list[tuple[str, Any, Any]] = [
+    ("kind", Literal[_KINDS], field(default="iismc",  # type: ignore[valid-type]
+                                    metadata={"doc": "controller (controller.core.registry)"})),
+    ("v_max_volts", float, field(
+        default=4.0, metadata={"exclusive_min": 0, "max": 24, "unit": "V", "doc": "voltage cap"})),
+    ("hrnn_model", str, field(
+        default=str(DEFAULT_MODEL), metadata={"doc": "HRNN model file (relative to the config)"})),
+    ("observer_l", float, field(
+        default=defaults.L_OBSERVER, metadata={"min": 0, "unit": "K/s per norm. angle"})),
+    ("inverse_tol_norm", float, field(default=1e-4, metadata={"exclusive_min": 0, "max": 0.1})),
+    ("thermal", ThermalModel, field(default_factory=ThermalModel)),
+    ("smc", SmcGains, field(default_factory=SmcGains)),
+]
+_SECTIONS: list[tuple[str, Any, Any]] = [
+    (e.section, e.config_type, field(default_factory=e.config_type))
+    for e in registry.CONTROLLERS.values() if e.section is not None and e.config_type is not None
+]
+
+#: The ``controller:`` section (module docstring). Frozen; built from the registry.
+ControllerConfig: Any = dataclasses.make_dataclass(
+    "ControllerConfig", _COMMON + _SECTIONS, frozen=True)
+ControllerConfig.__module__ = __name__
 
 
-def resolve_model_path(cfg: ControllerConfig, config_dir: pathlib.Path | None) -> pathlib.Path:
+def resolve_model_path(cfg: Any, config_dir: pathlib.Path | None) -> pathlib.Path:
     p = pathlib.Path(cfg.hrnn_model)
     if not p.is_absolute() and config_dir is not None:
         p = config_dir / p
     return p
 
 
+def needs_model(cfg: Any) -> bool:
+    """Does the configured controller use the HRNN model file?"""
+    return registry.entry(cfg.kind).needs_model
+
+
 def build_controller(
-    cfg: ControllerConfig,
+    cfg: Any,
     config_dir: pathlib.Path | None = None,
     model: hrnn.HrnnModel | None = None,
     source: str = "<config>",
 ) -> Controller:
-    """The configured controller. ``model`` overrides the model file (replay, tests)."""
-    if cfg.kind == "pi":
-        return Pi(cfg.pi, cfg.v_max_volts)
-    if model is None:
+    """The configured controller, through the registry. ``model`` overrides the model file
+    (replay, tests); it is loaded only for a kind that needs one."""
+    e = registry.entry(cfg.kind)
+    if e.build is None:
+        raise ConfigError(f"{source}: controller.kind: {cfg.kind!r} cannot be configured")
+    if e.needs_model and model is None:
         path = resolve_model_path(cfg, config_dir)
         try:
             model = hrnn.load(path)
         except hrnn.HrnnModelError as exc:
             raise ConfigError(f"{source}: controller.hrnn_model: {exc}") from None
-    return Iismc(
-        model,
-        cfg.thermal,
-        cfg.smc,
-        cfg.observer_l,
-        cfg.v_max_volts,
-        cfg.inverse_tol_norm,
-    )
+    return e.build(cfg, model if e.needs_model else None)

@@ -32,6 +32,9 @@ from controller.config.configfile import ConfigError, from_mapping, load_yaml
 from controller.config.controller_config import ControllerConfig, resolve_model_path
 from controller.core import references
 from controller.core.geometry import BeamConvention
+from drivers.tracker.registry import TRACKERS
+
+TRACKER_KINDS = tuple(TRACKERS)
 
 __all__ = [
     "ConfigError",
@@ -82,7 +85,8 @@ class GeometryConfig:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    kind: Literal["igtl"] = "igtl"
+    kind: Literal[tuple(TRACKER_KINDS)] = field(  # type: ignore[valid-type]
+        default="igtl", metadata={"doc": "tracker driver (drivers.tracker.registry)"})
     host: str = "127.0.0.1"
     port: int = field(default=18944, metadata={"min": 1, "max": 65535})
     base_device: str = "BaseToTracker"

@@ -1,11 +1,20 @@
-"""One ``Controller`` interface for the IISMC and the PI baseline (architecture.md).
+"""The ``Controller`` protocol, its typed ``StepResult``, and the IISMC and PI controllers.
 
-    Controller.step(state, measurement, reference, dt) -> (state, command, diagnostics)
+    Controller.step(state, measurement, reference, dt) -> (state, StepResult)
 
-``measurement`` is the measured bending angle θm (degrees), ``reference`` the reference angle θr
-(degrees), ``command`` the tendon voltage (volts, within [0, v_max]). States are immutable; a
-step never touches a device or a clock, so the daemon, lockstep simulation, replay and
-benchmarks drive both controllers the same way.
+``measurement`` is the bending angle θm the loop's safety filter passed on (degrees),
+``reference`` the reference angle θr (degrees), ``dt`` the time since the previous step
+(seconds). ``StepResult.volts`` is the tendon voltage asked for (within [0, v_max]);
+``temp_obs_c`` the observer's temperature (None for a controller without an observer; the
+safety supervisor's temperature limit judges it); ``temp_ref_c`` the temperature reference
+(None if the controller has none); ``finished`` is True once an open-loop profile has played
+out (the loop stops); ``diagnostics`` a frozen dataclass of floats, one type per controller
+(logged on ``/control``, field by field). States are immutable; a step never touches a device
+or a clock, so the one cycle (``controller.runtime.cycle``) drives every controller the same
+way in the daemon, lockstep simulation and replay.
+
+A controller is one module plus one entry in ``controller.core.registry`` (kind → factory,
+config section, diagnostics type).
 
 IISMC per step (paper Figure 4):
 1. observer (eq 15) with the voltage applied over the last period and θm → To;
@@ -17,7 +26,7 @@ IISMC per step (paper Figure 4):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 from controller.core import defaults, hrnn, hrnn_inverse
 from controller.core.hrnn import FloatArray, HrnnModel
@@ -26,15 +35,51 @@ from controller.core.pi import PiGains, PiState, pi_step
 from controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
 from controller.core.thermal import ThermalModel
 
+D = TypeVar("D")
+
+
+@dataclass(frozen=True)
+class StepResult(Generic[D]):
+    """What one controller step gives the loop (module docstring)."""
+
+    volts: float
+    diagnostics: D
+    temp_obs_c: float | None = None
+    temp_ref_c: float | None = None
+    finished: bool = False
+
 
 class Controller(Protocol):
+    """A controller: immutable state in, (new state, StepResult) out (module docstring)."""
+
     name: str
 
     def initial_state(self) -> Any: ...
 
     def step(
         self, state: Any, measurement: float, reference: float, dt: float
-    ) -> tuple[Any, float, dict[str, float]]: ...
+    ) -> tuple[Any, StepResult[Any]]: ...
+
+
+@dataclass(frozen=True)
+class IismcDiagnostics:
+    temp_obs_c: float  # observer (eq 15)
+    temp_ref_c: float  # inverse HRNN, kept reachable
+    angle_obs_deg: float  # the observer's HRNN angle
+    angle_inv_deg: float  # the inverse HRNN's angle
+    u_eq: float  # eq 10, equivalent part (V²)
+    u_sw: float  # eq 10, switching part (V²)
+    s: float  # sliding surface
+    u: float  # u = V² asked for
+    tr_dot_k_per_s: float
+    inverse_probes: float
+
+
+@dataclass(frozen=True)
+class PiDiagnostics:
+    error_rad: float
+    p_volts: float
+    i_volts: float
 
 
 @dataclass(frozen=True)
@@ -71,7 +116,7 @@ class Iismc:
 
     def step(
         self, state: IismcState, measurement: float, reference: float, dt: float
-    ) -> tuple[IismcState, float, dict[str, float]]:
+    ) -> tuple[IismcState, StepResult[IismcDiagnostics]]:
         model, tab = self.model, self.tables
         obs = observer_step(
             model,
@@ -100,19 +145,20 @@ class Iismc:
         smc_state, out = smc_step(
             self.gains, self.thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts
         )
-        diag = {
-            "temp_obs_c": obs.temp_c,
-            "temp_ref_c": temp_ref_c,
-            "angle_obs_deg": float(model.norm.norm_to_angle(obs.angle_norm)),
-            "angle_inv_deg": float(model.norm.norm_to_angle(hrnn.output(model, f_inv))),
-            "u_eq": out.u_eq,
-            "u_sw": out.u_sw,
-            "s": out.s,
-            "u": out.u,
-            "tr_dot_k_per_s": out.tr_dot_k_per_s,
-            "inverse_probes": float(probes),
-        }
-        return IismcState(obs, f_inv, smc_state, out.volts), out.volts, diag
+        diag = IismcDiagnostics(
+            temp_obs_c=obs.temp_c,
+            temp_ref_c=temp_ref_c,
+            angle_obs_deg=float(model.norm.norm_to_angle(obs.angle_norm)),
+            angle_inv_deg=float(model.norm.norm_to_angle(hrnn.output(model, f_inv))),
+            u_eq=out.u_eq,
+            u_sw=out.u_sw,
+            s=out.s,
+            u=out.u,
+            tr_dot_k_per_s=out.tr_dot_k_per_s,
+            inverse_probes=float(probes),
+        )
+        result = StepResult(out.volts, diag, temp_obs_c=obs.temp_c, temp_ref_c=temp_ref_c)
+        return IismcState(obs, f_inv, smc_state, out.volts), result
 
 
 @dataclass(frozen=True)
@@ -128,10 +174,6 @@ class Pi:
 
     def step(
         self, state: PiState, measurement: float, reference: float, dt: float
-    ) -> tuple[PiState, float, dict[str, float]]:
+    ) -> tuple[PiState, StepResult[PiDiagnostics]]:
         new, out = pi_step(self.gains, state, measurement, reference, dt, self.v_max_volts)
-        return (
-            new,
-            out.volts,
-            {"error_rad": out.error_rad, "p_volts": out.p_volts, "i_volts": out.i_volts},
-        )
+        return new, StepResult(out.volts, PiDiagnostics(out.error_rad, out.p_volts, out.i_volts))

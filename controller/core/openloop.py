@@ -17,7 +17,8 @@ Profiles:
 - :class:`TableProfile` straight lines between breakpoints ``(times_s, volts)``, 0 V after the
   last one (the Figure-6 excitations of ``controller.ident.excitation``).
 
-Diagnostics: ``{"volts_cmd": V, "phase": code}`` with the phase codes of :data:`PHASES`.
+Diagnostics: :class:`OpenLoopDiagnostics` (``volts_cmd``, ``phase`` with the codes of
+:data:`PHASES`); ``StepResult.finished`` turns True once the profile has played out.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from controller.core.controllers import StepResult
 
 #: phase name → the number logged in the diagnostics (diagnostics are floats)
 PHASES: dict[str, float] = {"on": 1.0, "ramp": 2.0, "hold": 3.0, "off": 0.0, "table": 4.0,
@@ -111,6 +114,12 @@ Profile = StepProfile | RampProfile | TableProfile
 
 
 @dataclass(frozen=True)
+class OpenLoopDiagnostics:
+    volts_cmd: float
+    phase: float  # PHASES code
+
+
+@dataclass(frozen=True)
 class OpenLoopState:
     t_s: float = 0.0  # elapsed time at the start of this step
     ramp_volts: float = 0.0  # ramp: the voltage reached (held after the target)
@@ -135,7 +144,7 @@ class OpenLoop:
 
     def step(
         self, state: OpenLoopState, measurement: float, reference: float, dt: float
-    ) -> tuple[OpenLoopState, float, dict[str, float]]:
+    ) -> tuple[OpenLoopState, StepResult[OpenLoopDiagnostics]]:
         t, p = state.t_s, self.profile
         new = state
         if isinstance(p, StepProfile):
@@ -148,11 +157,9 @@ class OpenLoop:
         else:
             new, volts, phase = self._ramp(p, state, measurement)
         volts = min(max(volts, 0.0), self.v_max_volts)
-        return (
-            OpenLoopState(t + dt, new.ramp_volts, new.reached_s),
-            volts,
-            {"volts_cmd": volts, "phase": PHASES[phase]},
-        )
+        after = OpenLoopState(t + dt, new.ramp_volts, new.reached_s)
+        diag = OpenLoopDiagnostics(volts, PHASES[phase])
+        return after, StepResult(volts, diag, finished=self.finished(after))
 
     @staticmethod
     def _ramp(

@@ -1,12 +1,8 @@
-"""Logged runs ↔ arrays: read a run log into per-cycle arrays, write a lockstep run to a log,
-and build HRNN datasets from logged excitation runs (``smactl train LOG…``).
+"""HRNN datasets from logged excitation runs (``smactl train LOG…``).
 
-Reading (:func:`read_run`) works on any run log with the daemon's channels (``Topics``): the
-``/angle``, ``/control`` and ``/temperature`` messages are matched by their ``cycle`` field.
-The angle the controller saw is ``/angle used_deg`` when the daemon logged it (the safety filter
-may hold a sample), else ``measured_deg`` (lockstep logs: the held measurement). The voltage the
-controller asked for is ``/control requested_volts`` when logged (the daemon: before the safety
-supervisor), else ``volts``.
+Logs are read by the one reader, ``controller.runlog.reader.read_run`` (re-exported here with
+``LoggedRun``); lockstep and daemon runs are written by the one writer
+(``controller.runlog.cyclelog``).
 
 Datasets (:func:`datasets_from_logs`): the HRNN maps temperature to angle (paper 2.8). The angle
 is ``/angle measured_deg``. The temperature is
@@ -26,119 +22,23 @@ nearest to 60 % of the run, so that the testing part starts, as the network does
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-import pathlib
-import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import yaml
 
-from controller.config.configfile import ConfigError, from_mapping
-from controller.core import hrnn
+from controller.config.configfile import from_mapping
 from controller.core.thermal import ThermalModel
 from controller.ident.hrnn_train import Dataset
-from controller.runlog.mcaplog import RunLogger, info, read_attachment, read_messages
-from controller.runlog.schema import CONFIG_ATTACHMENT, Topics
-from controller.runtime.clock import SimClock
-from controller.runtime.lockstep import RunResult
+from controller.runlog.reader import LoggedRun, read_run
+from controller.runlog.schema import CONFIG_ATTACHMENT
+
+__all__ = ["LoggedRun", "controller_config_yaml", "datasets_from_logs", "read_run"]
 
 FloatArray = np.ndarray
-
-
-@dataclass(frozen=True)
-class LoggedRun:
-    """One run log as per-cycle arrays (NaN where a value was not logged or was null)."""
-
-    path: str
-    cycle: np.ndarray  # int
-    t_s: FloatArray
-    measured_deg: FloatArray  # /angle measured_deg
-    used_deg: FloatArray  # what the controller saw (used_deg, else measured_deg)
-    reference_deg: FloatArray
-    volts: FloatArray  # /control volts (applied)
-    requested_volts: FloatArray  # the controller's output (requested_volts, else volts)
-    true_c: FloatArray  # /temperature true_c (simulation)
-    observed_c: FloatArray
-    controller: str  # /control controller of the first cycle ("" if absent)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    config_text: str | None = None
-
-    @property
-    def n(self) -> int:
-        return int(self.t_s.size)
-
-    def config(self) -> dict[str, Any] | None:
-        """The attached config YAML as a mapping (None if not attached)."""
-        if self.config_text is None:
-            return None
-        try:
-            data = yaml.safe_load(self.config_text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{self.path}:{CONFIG_ATTACHMENT}: not valid YAML: {exc}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{self.path}:{CONFIG_ATTACHMENT}: top level must be a mapping")
-        return data
-
-
-def _num(v: Any) -> float:
-    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
-
-
-def read_run(path: str | os.PathLike[str]) -> LoggedRun:
-    """Read a run log's angle, control and temperature channels into arrays (by cycle).
-
-    Raises ValueError naming the file if it has no /angle or no /control messages.
-    """
-    p = pathlib.Path(path)
-    if not p.is_file():
-        raise ValueError(f"{p}: no such file")
-    rows: dict[str, dict[int, dict[str, Any]]] = {
-        Topics.ANGLE: {}, Topics.CONTROL: {}, Topics.TEMPERATURE: {},
-    }
-    for topic, _t_ns, payload in read_messages(p, rows):
-        c = payload.get("cycle")
-        if isinstance(c, int) and not payload.get("final"):
-            rows[topic].setdefault(c, payload)
-    for topic in (Topics.ANGLE, Topics.CONTROL):
-        if not rows[topic]:
-            raise ValueError(f"{p}: no {topic} messages with a cycle number: not a run log")
-    cycles = np.array(sorted(set(rows[Topics.ANGLE]) & set(rows[Topics.CONTROL])), dtype=int)
-    if cycles.size == 0:
-        raise ValueError(f"{p}: the /angle and /control messages share no cycle")
-
-    def col(topic: str, key: str, fallback: str | None = None) -> FloatArray:
-        out = np.full(cycles.size, math.nan)
-        for i, c in enumerate(cycles.tolist()):
-            row = rows[topic].get(c)
-            if row is None:
-                continue
-            if key in row:
-                out[i] = _num(row[key])
-            elif fallback is not None:
-                out[i] = _num(row.get(fallback))
-        return out
-
-    first = rows[Topics.CONTROL][int(cycles[0])]
-    cfg = read_attachment(p, CONFIG_ATTACHMENT)
-    return LoggedRun(
-        path=str(p),
-        cycle=cycles,
-        t_s=col(Topics.ANGLE, "t_s"),
-        measured_deg=col(Topics.ANGLE, "measured_deg"),
-        used_deg=col(Topics.ANGLE, "used_deg", "measured_deg"),
-        reference_deg=col(Topics.ANGLE, "reference_deg"),
-        volts=col(Topics.CONTROL, "volts"),
-        requested_volts=col(Topics.CONTROL, "requested_volts", "volts"),
-        true_c=col(Topics.TEMPERATURE, "true_c"),
-        observed_c=col(Topics.TEMPERATURE, "observed_c"),
-        controller=str(first.get("controller", "")),
-        metadata=info(p)["metadata"],
-        config_text=None if cfg is None else cfg.decode("utf-8", errors="replace"),
-    )
 
 
 # --- writing ---------------------------------------------------------------------------------
@@ -149,59 +49,6 @@ def controller_config_yaml(cfg: Any, extra: Mapping[str, Any] | None = None) -> 
     data: dict[str, Any] = {"controller": dataclasses.asdict(cfg)}
     data.update(extra or {})
     return yaml.safe_dump(data, sort_keys=False)
-
-
-def write_lockstep_log(
-    result: RunResult,
-    folder: str | os.PathLike[str],
-    *,
-    name_prefix: str,
-    config_yaml: str | None = None,
-    model: hrnn.HrnnModel | None = None,
-    metadata: Mapping[str, Any] | None = None,
-    wall_epoch_ns: int | None = None,
-    compression: str = "zstd",
-) -> pathlib.Path:
-    """Write a lockstep run to MCAP on a simulated clock, with the daemon's channels.
-
-    ``/angle`` measured_deg is the (held) measurement the controller saw; ``/temperature``
-    true_c the plant's temperature; ``/control`` volts the command. The config YAML and the HRNN
-    model are attached when given, so that the log alone replays the run.
-    """
-    clock = SimClock(wall_epoch_ns=time.time_ns() if wall_epoch_ns is None else wall_epoch_ns)
-    logger = RunLogger(folder, name_prefix=name_prefix, clock=clock, fsync_period_s=None,
-                       compression=compression)
-    try:
-        if config_yaml is not None:
-            logger.attach_config(config_yaml)
-        if model is not None:
-            logger.attach_model(hrnn.to_dict(model))
-        if metadata:
-            logger.metadata("run", {k: str(v) for k, v in metadata.items()})
-        d = result.diagnostics
-
-        def at(key: str, q: int) -> float | None:
-            return float(d[key][q]) if key in d else None
-
-        for q, t in enumerate(result.time_s.tolist()):
-            clock.sleep_until(t)
-            ns = clock.wall_time_ns()
-            base = {"t_s": t, "cycle": q}
-            logger.log(Topics.ANGLE, {**base, "measured_deg": float(result.measured_deg[q]),
-                                      "reference_deg": float(result.reference_deg[q]),
-                                      "valid": True}, ns, q)
-            logger.log(Topics.TEMPERATURE, {**base, "observed_c": at("temp_obs_c", q),
-                                            "reference_c": at("temp_ref_c", q),
-                                            "true_c": float(result.temp_true_c[q])}, ns, q)
-            control = {**base, "u_eq": at("u_eq", q), "u_sw": at("u_sw", q), "s": at("s", q),
-                       "u": at("u", q), "volts": float(result.volts[q]), "duty": None,
-                       "controller": result.controller}
-            if "phase" in d:
-                control["phase"] = at("phase", q)
-            logger.log(Topics.CONTROL, control, ns, q)
-    finally:
-        logger.close()
-    return logger.path
 
 
 # --- datasets --------------------------------------------------------------------------------

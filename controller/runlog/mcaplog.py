@@ -51,6 +51,7 @@ from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from controller.runlog.records import LOG_LEVELS
 from controller.runlog.schema import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
@@ -310,9 +311,17 @@ class RunLogger:
 
     def event(self, level: str, cause: str, message: str, log_time_ns: int | None = None,
               sequence: int = 0, **extra: Any) -> None:
-        """An event on `/events` (level: debug | info | warning | error)."""
+        """An event on `/events` (level: debug | info | warning | error), and the same as a
+        `foxglove.Log` on `/log` (Foxglove's Log panel)."""
+        t = self.clock.wall_time_ns() if log_time_ns is None else int(log_time_ns)
         self.log(Topics.EVENTS, {"level": level, "cause": cause, "message": message, **extra},
-                 log_time_ns=log_time_ns, sequence=sequence)
+                 log_time_ns=t, sequence=sequence)
+        if Topics.LOG in self._channels:
+            self.log(Topics.LOG, {
+                "timestamp": {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000},
+                "level": LOG_LEVELS.get(level, 2), "message": f"{cause}: {message}",
+                "name": f"smactl.{cause}", "file": "", "line": 0,
+            }, log_time_ns=t, sequence=sequence)
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         t = self.clock.wall_time_ns()

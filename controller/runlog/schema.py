@@ -1,34 +1,48 @@
-"""Topic names and JSON schemas of the run log (one place for what the daemon writes).
+"""Topic names and the JSON schemas of the run log, generated from the typed records.
 
-Every channel is JSON (`message_encoding="json"`, `schema encoding="jsonschema"`). The tracker
-poses use Foxglove's own `foxglove.FrameTransform` name and structure so Foxglove's 3-D panel
-draws them; the rest are ours and Foxglove's Plot panel plots any numeric field.
+Every channel is JSON (``message_encoding="json"``, schema ``encoding="jsonschema"``). The
+payload of each topic is a dataclass of ``controller.runlog.records`` (``RECORD_OF_TOPIC``); the
+schema written into every MCAP file is generated from it here (:func:`json_schema`), so the
+schema, the writer and the reader cannot disagree. ``/tracker/base`` and ``/tracker/tip`` use
+Foxglove's ``foxglove.FrameTransform`` (its 3-D panel draws them) and ``/log`` Foxglove's
+``foxglove.Log`` (its Log panel lists the events, which stay on ``/events`` as well); the rest
+are ours, and Foxglove's Plot panel plots any numeric field.
 
-Every 50 Hz payload also carries `t_s` (monotonic seconds of the cycle) and `cycle` (the cycle
-index, also the MCAP `sequence`); the MCAP log time is the wall clock.
-Non-finite floats are written as JSON `null` (JSON has no NaN).
+Every 50 Hz payload carries ``t_s`` (seconds of the cycle on the loop's schedule) and ``cycle``
+(the cycle index, also the MCAP ``sequence``); the MCAP log time is the wall clock.
+Non-finite floats are written as JSON ``null``. :func:`validate` checks a payload against a
+generated schema (the subset of JSON Schema these schemas use; the tests run it on every
+payload a run writes).
 """
 
 from __future__ import annotations
 
-from typing import Any, Final
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, Final, Literal, Union
+
+from controller.runlog import records
 
 
 class Topics:
-    """Topic names and the payload fields the daemon logs on them."""
+    """Topic names (payloads: ``controller.runlog.records``)."""
 
-    TRACKER_BASE: Final = "/tracker/base"  # foxglove.FrameTransform
-    TRACKER_TIP: Final = "/tracker/tip"  # foxglove.FrameTransform
-    TRACKER: Final = "/tracker"  # {valid, age_ms, detail, method, disagreement_deg, ...}
-    ANGLE: Final = "/angle"  # {measured_deg, reference_deg, valid}
-    TEMPERATURE: Final = "/temperature"  # {observed_c, reference_c, true_c (sim only)}
-    CONTROL: Final = "/control"  # {u_eq, u_sw, s, u, volts, duty, controller}
-    MCU: Final = "/mcu"  # {applied_duty, armed, fault, uptime_ms, rtt_ms, link_state, ...}
-    TIMING: Final = "/timing"  # {cycle, lateness_ms, read_ms, control_ms, write_ms, log_ms, ...}
-    EVENTS: Final = "/events"  # {level, cause, message}
+    TRACKER_BASE: Final = "/tracker/base"  # records.FrameTransform
+    TRACKER_TIP: Final = "/tracker/tip"  # records.FrameTransform
+    TRACKER: Final = "/tracker"  # records.TrackerRecord
+    ANGLE: Final = "/angle"  # records.AngleRecord
+    TEMPERATURE: Final = "/temperature"  # records.TemperatureRecord
+    CONTROL: Final = "/control"  # records.ControlRecord (+ the controller's diagnostics)
+    MCU: Final = "/mcu"  # records.McuRecord
+    TIMING: Final = "/timing"  # records.TimingRecord
+    EVENTS: Final = "/events"  # records.EventRecord
+    LOG: Final = "/log"  # records.LogRecord (foxglove.Log)
 
     ALL: Final = (
         TRACKER_BASE, TRACKER_TIP, TRACKER, ANGLE, TEMPERATURE, CONTROL, MCU, TIMING, EVENTS,
+        LOG,
     )
 
 
@@ -36,78 +50,126 @@ class Topics:
 CONFIG_ATTACHMENT: Final = "config.yaml"
 MODEL_ATTACHMENT: Final = "hrnn_model.json"
 
-NUM: Final[dict[str, Any]] = {"type": ["number", "null"]}
-INT: Final[dict[str, Any]] = {"type": "integer"}
-BOOL: Final[dict[str, Any]] = {"type": "boolean"}
-STR: Final[dict[str, Any]] = {"type": "string"}
-
-_CYCLE = {"t_s": NUM, "cycle": INT}
+_DRAFT = "https://json-schema.org/draft/2020-12/schema"
+_SCALAR = {float: "number", int: "integer", bool: "boolean", str: "string"}
 
 
-def _object(title: str, props: dict[str, Any], required: list[str]) -> dict[str, Any]:
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": props,
-        "required": required,
-    }
+def _type_schema(tp: Any) -> dict[str, Any]:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) != 1:
+            return {"type": [_SCALAR[a] for a in rest] + (["null"] if len(rest) < len(args)
+                                                          else [])}
+        inner = _type_schema(rest[0])
+        t = inner["type"]
+        inner["type"] = (t if isinstance(t, list) else [t]) + (["null"] if "null" not in t
+                                                                else [])
+        return inner
+    if origin is Literal:
+        return {"type": _SCALAR[type(args[0])], "enum": list(args)}
+    if dataclasses.is_dataclass(tp):
+        return _object_schema(tp)  # type: ignore[arg-type]
+    if tp is float:
+        return {"type": ["number", "null"]}  # NaN is written as null
+    if tp in _SCALAR:
+        return {"type": _SCALAR[tp]}
+    raise TypeError(f"no JSON schema for field type {tp!r}")
 
 
-def _vec(*names: str) -> dict[str, Any]:
-    return {
-        "type": "object",
-        "properties": {n: {"type": "number"} for n in names},
-        "required": list(names),
-    }
+def _flattened(kind: str) -> dict[str, Any]:
+    if kind == "diagnostics":
+        from controller.core import registry
+
+        props: dict[str, Any] = {}
+        for d in registry.diagnostics_types():
+            for f in dataclasses.fields(d):
+                props.setdefault(f.name, {"type": ["number", "null"],
+                                          "description": f"diagnostics of {d.__name__}"})
+        return props
+    return {}
 
 
-FRAME_TRANSFORM_SCHEMA: Final = _object(
-    "foxglove.FrameTransform",
-    {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {"sec": {"type": "integer", "minimum": 0},
-                           "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
-            "required": ["sec", "nsec"],
-        },
-        "parent_frame_id": STR,
-        "child_frame_id": STR,
-        "translation": _vec("x", "y", "z"),
-        "rotation": _vec("x", "y", "z", "w"),
-    },
-    ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"],
-)
+def _object_schema(cls: type, title: str | None = None) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    props: dict[str, Any] = {}
+    required: list[str] = []
+    for f in dataclasses.fields(cls):
+        if "flatten" in f.metadata:
+            for k, v in _flattened(f.metadata["flatten"]).items():
+                props.setdefault(k, v)
+            continue
+        s = _type_schema(hints[f.name])
+        for key in ("minimum", "maximum", "enum"):
+            if key in f.metadata:
+                s[key] = f.metadata[key]
+        doc = " ".join(x for x in (f.metadata.get("doc", ""),
+                                   f"[{f.metadata['unit']}]" if "unit" in f.metadata else "")
+                       if x)
+        if doc:
+            s["description"] = doc
+        props[f.name] = s
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            required.append(f.name)
+    out: dict[str, Any] = {"type": "object", "properties": props, "required": required}
+    if title is not None:
+        out = {"$schema": _DRAFT, "title": title, **out}
+    return out
 
-#: topic -> (schema name, JSON schema)
-SCHEMAS: Final[dict[str, tuple[str, dict[str, Any]]]] = {
-    Topics.TRACKER_BASE: ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
-    Topics.TRACKER_TIP: ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
-    Topics.TRACKER: ("smactl.Tracker", _object("smactl.Tracker", {
-        **_CYCLE, "valid": BOOL, "age_ms": NUM, "detail": STR, "method": STR,
-        "chord_angle_deg": NUM, "tangent_angle_deg": NUM, "disagreement_deg": NUM,
-    }, ["valid"])),
-    Topics.ANGLE: ("smactl.Angle", _object("smactl.Angle", {
-        **_CYCLE, "measured_deg": NUM, "reference_deg": NUM, "valid": BOOL,
-    }, ["measured_deg", "reference_deg", "valid"])),
-    Topics.TEMPERATURE: ("smactl.Temperature", _object("smactl.Temperature", {
-        **_CYCLE, "observed_c": NUM, "reference_c": NUM, "true_c": NUM,
-    }, ["observed_c", "reference_c"])),
-    Topics.CONTROL: ("smactl.Control", _object("smactl.Control", {
-        **_CYCLE, "u_eq": NUM, "u_sw": NUM, "s": NUM, "u": NUM, "volts": NUM, "duty": NUM,
-        "controller": STR,
-    }, ["volts", "duty"])),
-    Topics.MCU: ("smactl.Mcu", _object("smactl.Mcu", {
-        **_CYCLE, "applied_duty": NUM, "armed": BOOL, "fault": {"type": ["integer", "string"]},
-        "uptime_ms": NUM, "rtt_ms": NUM, "link_state": STR, "crc_errors": INT, "misses": INT,
-    }, ["applied_duty"])),
-    Topics.TIMING: ("smactl.Timing", _object("smactl.Timing", {
-        **_CYCLE, "lateness_ms": NUM, "read_ms": NUM, "control_ms": NUM, "write_ms": NUM,
-        "log_ms": NUM, "overruns": INT,
-    }, ["cycle", "lateness_ms"])),
-    Topics.EVENTS: ("smactl.Event", _object("smactl.Event", {
-        **_CYCLE, "level": {"type": "string", "enum": ["debug", "info", "warning", "error"]},
-        "cause": STR, "message": STR,
-    }, ["level", "cause", "message"])),
-}
+
+def json_schema(record_cls: type) -> dict[str, Any]:
+    """The JSON schema of a record class (module docstring)."""
+    return _object_schema(record_cls, record_cls.SCHEMA_NAME)  # type: ignore[attr-defined]
+
+
+def _schemas() -> dict[str, tuple[str, dict[str, Any]]]:
+    return {topic: (cls.SCHEMA_NAME, json_schema(cls))  # type: ignore[attr-defined]
+            for topic, cls in records.RECORD_OF_TOPIC.items()}
+
+
+#: topic -> (schema name, JSON schema), generated from the records
+SCHEMAS: Final[dict[str, tuple[str, dict[str, Any]]]] = _schemas()
+
+
+def validate(payload: Any, schema: Mapping[str, Any], where: str = "") -> list[str]:
+    """Problems of ``payload`` against ``schema`` (``type``, ``properties``, ``required``,
+    ``enum``, ``minimum``, ``maximum``: what the generated schemas use); [] if it conforms."""
+    problems: list[str] = []
+    types_ = schema.get("type")
+    if types_ is not None:
+        allowed = types_ if isinstance(types_, list) else [types_]
+        if not any(_is(payload, t) for t in allowed):
+            return [f"{where or '<root>'}: {payload!r} is not of type {allowed}"]
+    if "enum" in schema and payload not in schema["enum"]:
+        problems.append(f"{where}: {payload!r} not one of {schema['enum']}")
+    if isinstance(payload, int | float) and not isinstance(payload, bool):
+        if "minimum" in schema and payload < schema["minimum"]:
+            problems.append(f"{where}: {payload} < minimum {schema['minimum']}")
+        if "maximum" in schema and payload > schema["maximum"]:
+            problems.append(f"{where}: {payload} > maximum {schema['maximum']}")
+    if isinstance(payload, dict):
+        for key in schema.get("required", []):
+            if key not in payload:
+                problems.append(f"{where}.{key}: required but missing")
+        for key, sub in schema.get("properties", {}).items():
+            if key in payload:
+                problems += validate(payload[key], sub, f"{where}.{key}")
+    return problems
+
+
+def _is(v: Any, t: str) -> bool:
+    if t == "null":
+        return v is None
+    if t == "boolean":
+        return isinstance(v, bool)
+    if t == "integer":
+        return isinstance(v, int) and not isinstance(v, bool)
+    if t == "number":
+        return isinstance(v, int | float) and not isinstance(v, bool)
+    if t == "string":
+        return isinstance(v, str)
+    if t == "object":
+        return isinstance(v, dict)
+    if t == "array":
+        return isinstance(v, list)
+    return False

@@ -5,10 +5,13 @@ controller; recover unfinished MCAP files in the log folder; open the run log an
 config YAML and the HRNN model; connect the tracker (wait for a valid sample) and the MCU link
 (handshake, arm); `gc.freeze()`; sd_notify `READY=1`.
 
-Each cycle, on absolute deadlines (`Clock.sleep_until`): tracker sample → constant-curvature
-angle → safety filter (hold a bad sample for a few cycles) → controller → safety supervisor →
-`link.command(duty)` with duty = V²/Vs² → log every channel (`mcaplog_schemas.Topics`) →
-`maybe_flush` in the slack. Read, control, write and log are timed separately (the log time of a
+Each cycle, on absolute deadlines (`Clock.sleep_until`): tracker sample → the one cycle
+(`controller.runtime.cycle`: constant-curvature angle → safety filter → controller → safety
+supervisor → duty = V²/Vs²) → `link.command(duty)` → the reply folded back for the next
+cycle's supervisor → log every channel (`controller.runlog.cyclelog.write_cycle`) →
+`maybe_flush` in the slack. The devices come from factories (`controller.runtime.devices`:
+the tracker by `tracker.kind`, the MCU port), the controller from the registry.
+Read, control, write and log are timed separately (the log time of a
 cycle appears in the next cycle's `/timing`, since it is measured after that cycle is logged).
 An overrun is counted and the missed slots are skipped; a warning at most every
 `loop.warn_period_s`. `WATCHDOG=1` from inside the loop at half `WATCHDOG_USEC`; `STATUS=` with
@@ -36,20 +39,25 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from controller.config.configfile import ConfigError
-from controller.config.controller_config import build_controller
+from controller.config.controller_config import build_controller, needs_model
 from controller.config.daemon_config import LoadedConfig, load_daemon_config, with_overrides
 from controller.core.controllers import Controller
-from controller.core.geometry import AngleResult, bending_angle, invalid, matrix_to_quat_wxyz
+from controller.core.pwm import volts_to_duty
+from controller.runlog.cyclelog import mcu_record, write_cycle
 from controller.runlog.mcaplog import RunLogger, Topics, recover_folder
+from controller.runlog.records import TimingRecord, to_payload
+from controller.runtime import cycle as cy
 from controller.runtime import safety
 from controller.runtime.clock import Clock, MonotonicClock
+from controller.runtime.cycle import sample_angle
+from controller.runtime.devices import McuPort, open_mcu, open_tracker
 from controller.runtime.sdnotify import Notifier, watchdog_interval_s
-from drivers.mcu.link import McuLink, McuLinkConfig, McuLinkError, McuStatus, percentile
-from drivers.tracker.base import Tracker, TrackerSample
-from drivers.tracker.igtl import IgtlTracker
+from drivers.mcu.link import McuLinkError, McuStatus, percentile
+from drivers.tracker.base import Tracker
+
+__all__ = ["Daemon", "run_daemon", "sample_angle", "volts_to_duty"]
 
 log = logging.getLogger("smactl.daemon")
 
@@ -58,21 +66,6 @@ EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
 
 class StartupError(RuntimeError):
     """A device did not answer at start-up (message for a person)."""
-
-
-def volts_to_duty(volts: float, supply_volts: float) -> float:
-    """Duty of the PWM switch for a mean-power-equivalent voltage: duty = V²/Vs²."""
-    if not math.isfinite(volts) or volts <= 0.0:
-        return 0.0
-    return min(1.0, (volts / supply_volts) ** 2)
-
-
-def sample_angle(sample: TrackerSample, convention: Any) -> AngleResult:
-    """The bending angle of a tracker sample (invalid, naming why, when it gives none)."""
-    if not sample.valid or sample.base is None or sample.tip is None:
-        return invalid(sample.detail or "tracker sample invalid")
-    return bending_angle(sample.base.position_m, sample.base.rotation, sample.tip.position_m,
-                         sample.tip.rotation, convention)
 
 
 @dataclass
@@ -141,7 +134,7 @@ class Daemon:
         notifier: Notifier | None = None,
         flags: Flags | None = None,
         tracker: Tracker | None = None,
-        link: McuLink | None = None,
+        link: McuPort | None = None,
         controller: Controller | None = None,
         extra_attachments: Mapping[str, bytes] | None = None,
     ) -> None:
@@ -176,7 +169,7 @@ class Daemon:
         logger = RunLogger(folder, lc.name_prefix, self.clock, flush_period_s=lc.flush_period_s,
                            fsync_period_s=lc.fsync_period_s or None, compression=lc.compression)
         logger.attach_config(self.loaded.text)
-        if (self._configured_controller and self.cfg.controller.kind == "iismc"
+        if (self._configured_controller and needs_model(self.cfg.controller)
                 and self.loaded.model_path.is_file()):
             logger.attach_model(self.loaded.model_path.read_bytes())
         for name, data in self.extra_attachments.items():
@@ -192,8 +185,7 @@ class Daemon:
     def connect_tracker(self) -> Tracker:
         tc = self.cfg.tracker
         if self.tracker is None:
-            self.tracker = IgtlTracker(tc.host, tc.port, tc.base_device, tc.tip_device,
-                                       max_age_s=tc.max_age_s, position_scale=tc.position_scale)
+            self.tracker = open_tracker(self.loaded)
         deadline = time.monotonic() + tc.connect_timeout_s
         sample = self.tracker.read()
         while not sample.valid:
@@ -207,13 +199,9 @@ class Daemon:
             sample = self.tracker.read()
         return self.tracker
 
-    def connect_mcu(self) -> McuLink:
-        mc = self.cfg.mcu
+    def connect_mcu(self) -> McuPort:
         if self.link is None:
-            self.link = McuLink(self.loaded.mcu_port, McuLinkConfig(
-                baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
-                connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
-                degraded_after=mc.degraded_after, lost_after=mc.lost_after))
+            self.link = open_mcu(self.loaded)
         try:
             ident = self.link.connect()
         except McuLinkError as exc:
@@ -255,91 +243,71 @@ class Daemon:
             self.shutdown()
         return code
 
-    def _log_events(self, events: tuple[safety.Event, ...], t_ns: int, t_s: float) -> None:
-        assert self.logger is not None
-        for e in events:
-            self.logger.event(e.level, e.cause, e.message, log_time_ns=t_ns, sequence=self.cycle,
-                              t_s=t_s, cycle=self.cycle)
-            if e.level in ("warning", "error"):
-                log.warning("safety: %s: %s", e.cause, e.message)
-
     def loop(self) -> None:
         assert self.tracker is not None and self.link is not None and self.logger is not None
         cfg, clock, logger = self.cfg, self.clock, self.logger
-        tracker, link, controller = self.tracker, self.link, self.controller
+        tracker, link = self.tracker, self.link
         period = 1.0 / cfg.loop.rate_hz
-        supply = cfg.mcu.supply_volts
         duration = cfg.reference.duration_s
         wd = watchdog_interval_s()
         wd_period = wd / 2.0 if wd else math.inf
-        cstate = controller.initial_state()
-        finished = getattr(controller, "finished", None)  # open-loop profiles end by themselves
-        s_state = self.safety_state
-        link_state, mcu_fault = link.state.value, "NONE"
+        ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
+                              cfg.mcu.supply_volts, self.reference)
+        state = cy.initial_state(ccfg, link_state=link.state.value)
         last_log_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
         t0 = clock.now()
+        k = prev_k = 0  # slot index: slot k is due at t0 + k·period, its t_s is k·period
         slot = t0
-        prev_slot = t0 - period
         while not self.flags.stop.is_set():
             clock.sleep_until(slot)
             t_start = clock.now()
             wall_ns = clock.wall_time_ns()
             lateness = t_start - slot
-            t_s = slot - t0  # the reference runs on the schedule, not on wake-up jitter
-            dt = slot - prev_slot
+            t_s = k * period  # the reference runs on the schedule, not on wake-up jitter
+            dt = (k - prev_k) * period if k > prev_k else period
             if duration > 0 and t_s >= duration:
                 self.flags.stop_reason = f"duration {duration:g} s reached"
                 break
-            if finished is not None and finished(cstate):
+            if state.finished:
                 self.flags.stop_reason = "open-loop profile finished"
                 break
-            if self.flags.rearm.is_set():
+            rearm = self.flags.rearm.is_set()
+            if rearm:
                 self.flags.rearm.clear()
-                s_state = safety.request_rearm(s_state)
 
             # read
             sample = tracker.read()
-            angle = sample_angle(sample, self.convention)
             t_read = clock.now()
 
-            # control
-            ref_deg = self.reference.angle_deg(t_s)
-            s_state, meas, ev_meas = safety.filter_measurement(
-                cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail)
-            ran = safety.should_run(s_state, meas)
-            if ran:
-                cstate, req_volts, diag = controller.step(cstate, meas.angle_deg, ref_deg, dt)
-            else:
-                req_volts, diag = 0.0, {}
-            temp_obs = diag.get("temp_obs_c") if ran else None
-            s_state, verdict = safety.supervise(
-                cfg.safety, s_state, req_volts, safety.Inputs(temp_obs, link_state, mcu_fault))
-            if verdict.reinit:
-                cstate = controller.initial_state()
-            duty = volts_to_duty(verdict.volts, supply)
+            # control: the one cycle
+            state, rec = cy.cycle(ccfg, state, cy.CycleInputs(t_s, dt, sample,
+                                                               rearm_request=rearm))
             t_ctrl = clock.now()
 
-            # write
-            status = link.command(duty)
+            # write, and the reply back into the state for the next cycle's supervisor
+            status = link.command(rec.duty)
             link_state = link.state.value
-            if status.fresh:
-                mcu_fault = status.fault_name
-            elif link_state != "ok":
-                mcu_fault = "NONE"  # unknown while the link is down; the link cause covers it
+            state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
             t_write = clock.now()
 
             # log
-            self._log_cycle(wall_ns, t_s, sample, angle, meas, ran, ref_deg, diag, req_volts,
-                            verdict, duty, status, link_state, lateness,
-                            (t_read - t_start, t_ctrl - t_read, t_write - t_ctrl), last_log_ms)
-            self._log_events(ev_meas + verdict.events, wall_ns, t_s)
+            write_cycle(logger, rec, mcu_record(status, link_state, self._misses, rec.cycle, t_s),
+                        wall_ns=wall_ns, timing=TimingRecord(
+                            cycle=rec.cycle, lateness_ms=_ms(lateness), t_s=t_s,
+                            read_ms=_ms(t_read - t_start), control_ms=_ms(t_ctrl - t_read),
+                            write_ms=_ms(t_write - t_ctrl), log_ms=last_log_ms,
+                            overruns=self.stats.overruns))
+            for e in rec.events:
+                if e.level in ("warning", "error"):
+                    log.warning("safety: %s: %s", e.cause, e.message)
             logger.maybe_flush(t_write)
             t_end = clock.now()
             last_log_ms = _ms(t_end - t_write)
-            self.safety_state = s_state
+            self.safety_state = state.safety
+            self.cycle = state.cycle
             st = self.stats
             st.cycles += 1
             st.lateness_s.append(lateness)
@@ -356,15 +324,16 @@ class Daemon:
                 next_status = t_end + cfg.loop.status_period_s
 
             # next slot; on an overrun skip the missed slots
-            self.cycle += 1
-            prev_slot = slot
-            slot += period
+            prev_k = k
+            k += 1
+            slot = t0 + k * period
             now = clock.now()
             if now > slot:
                 missed = math.floor((now - slot) / period) + 1
                 st.overruns += 1
                 st.skipped_slots += missed
-                slot += missed * period
+                k += missed
+                slot = t0 + k * period
                 if now - last_warn >= cfg.loop.warn_period_s:
                     last_warn = now
                     log.warning("overrun at cycle %d: %.1f ms of work, %d slot(s) skipped "
@@ -376,58 +345,6 @@ class Daemon:
         causes = ",".join(sorted(s.causes)) or "-"
         return (f"cycles={self.stats.cycles} overruns={self.stats.overruns} link={link_state} "
                 f"safety={s.mode.value} causes={causes} faults={s.faults}")
-
-    def _log_cycle(
-        self, wall_ns: int, t_s: float, sample: TrackerSample, angle: AngleResult,
-        meas: safety.Measurement, ran: bool, ref_deg: float, diag: dict[str, float],
-        req_volts: float, verdict: safety.Verdict, duty: float, status: McuStatus, link_state: str,
-        lateness: float, times: tuple[float, float, float], last_log_ms: float,
-    ) -> None:
-        assert self.logger is not None
-        lg, c, nan = self.logger, self.cycle, math.nan
-        cyc = {"t_s": t_s, "cycle": c}
-        for topic, child, pose in ((Topics.TRACKER_BASE, "base", sample.base),
-                                   (Topics.TRACKER_TIP, "tip", sample.tip)):
-            if pose is not None and pose.rotation is not None and pose.finite:
-                lg.log_frame_transform(topic, "tracker", child, pose.position_m,
-                                       matrix_to_quat_wxyz(pose.rotation), log_time_ns=wall_ns,
-                                       sequence=c)
-        lg.log(Topics.TRACKER, {
-            **cyc, "valid": angle.valid, "age_ms": _ms(sample.age_s),
-            "detail": angle.detail or sample.detail, "method": angle.method,
-            "chord_angle_deg": angle.chord_angle_deg,
-            "tangent_angle_deg": angle.tangent_angle_deg,
-            "disagreement_deg": angle.disagreement_deg,
-        }, log_time_ns=wall_ns, sequence=c)
-        lg.log(Topics.ANGLE, {
-            **cyc, "measured_deg": angle.angle_deg, "reference_deg": ref_deg,
-            "valid": angle.valid, "used_deg": meas.angle_deg if ran else nan,
-            "held": not meas.fresh,
-        }, log_time_ns=wall_ns, sequence=c)
-        lg.log(Topics.TEMPERATURE, {
-            **cyc, "observed_c": diag.get("temp_obs_c", nan),
-            "reference_c": diag.get("temp_ref_c", nan), "true_c": None,  # sim only
-        }, log_time_ns=wall_ns, sequence=c)
-        lg.log(Topics.CONTROL, {
-            **cyc, "u_eq": diag.get("u_eq", nan), "u_sw": diag.get("u_sw", nan),
-            "s": diag.get("s", nan), "u": diag.get("u", nan), "volts": verdict.volts,
-            "requested_volts": req_volts, "duty": duty, "controller": self.controller.name,
-            "safety": verdict.mode.value,
-        }, log_time_ns=wall_ns, sequence=c)
-        lg.log(Topics.MCU, {
-            **cyc, "applied_duty": status.duty, "armed": status.armed,
-            "fault": status.fault_name, "uptime_ms": status.uptime_ms,
-            "rtt_ms": nan if status.rtt_s is None else _ms(status.rtt_s),
-            "link_state": link_state, "crc_errors": status.crc_errors,
-            "misses": self._misses,
-            "fresh": status.fresh, "ok": status.ok, "error": status.error or "",
-        }, log_time_ns=wall_ns, sequence=c)
-        read_s, ctrl_s, write_s = times
-        lg.log(Topics.TIMING, {
-            **cyc, "lateness_ms": _ms(lateness), "read_ms": _ms(read_s),
-            "control_ms": _ms(ctrl_s), "write_ms": _ms(write_s), "log_ms": last_log_ms,
-            "overruns": self.stats.overruns,
-        }, log_time_ns=wall_ns, sequence=c)
 
     # --- shutdown ----------------------------------------------------------------------------
 
@@ -441,12 +358,9 @@ class Daemon:
                 status = self.link.command(0.0)
             if lg is not None and status is not None:
                 with contextlib.suppress(Exception):
-                    lg.log(Topics.MCU, {
-                        "t_s": math.nan, "cycle": self.cycle, "applied_duty": status.duty,
-                        "armed": status.armed, "fault": status.fault_name,
-                        "link_state": self.link.state.value, "fresh": status.fresh,
-                        "ok": status.ok, "final": True,
-                    }, sequence=self.cycle)
+                    lg.log(Topics.MCU, to_payload(mcu_record(
+                        status, self.link.state.value, self._misses, self.cycle, math.nan,
+                        final=True)), sequence=self.cycle)
             with contextlib.suppress(Exception):
                 self.link.close()
         if self.tracker is not None:
@@ -480,7 +394,7 @@ def run_daemon(
 
     `controller` replaces the configured one (identification runs: an open-loop controller
     through the same loop; the configured HRNN model is then neither required nor attached, and
-    a controller with `finished(state)` stops the loop when that turns true);
+    the loop stops once a step result says `finished`);
     `extra_attachments` (name -> bytes) are stored in the run log.
     """
     # a given controller needs no configured HRNN model file

@@ -1,32 +1,41 @@
-"""Lockstep closed-loop runner on a simulated clock.
+"""Lockstep closed-loop runs on a simulated clock, through the one cycle.
 
-The 50 Hz controller and the plant advance together: each period the controller sees the
-measured angle and the reference, its voltage is held (zero-order hold) while the plant
-integrates the period at its own finer step. No wall clock is involved, so a run is
-deterministic for a given seed and runs as fast as the code allows.
+A lockstep run is the daemon's cycle (``controller.runtime.cycle``: geometry, safety filter,
+controller, supervisor, duty) with simulated devices on a ``SimClock``: a plant, an in-process
+tracker over the same pose model as ``smactl sim``'s tracker server, and an in-process MCU port
+over the virtual MCU's firmware model (real frames, so duty quantisation, the duty ceiling and
+the command watchdog are in the loop). No wall clock is involved: a run is deterministic for a
+given seed and runs as fast as the code allows.
 
-The plant is anything with ``step(volts, dt_s)``, ``measure_angle_deg()`` (None = dropout) and
-``temp_c`` / ``angle_deg`` properties (``sim.plant.hem.Plant``); controller/ does not import sim/.
+Per period [t, t+dt): the cycle at t reads the tracker's newest sample, its duty goes to the MCU
+port, the MCU's reply is folded back (``cycle.after_write``), the cycle is logged if a logger is
+given (``controller.runlog.cyclelog.write_cycle``, the daemon's channels without ``/timing``),
+then the plant integrates to t+dt with the voltage of the duty the MCU *applies*,
+``V = Vs·√duty``, piecewise between the tracker's sample instants, where the tracker observes the
+plant's true angle. A run stops after ``duration_s`` or when an open-loop profile finishes.
+
+controller/ does not import sim/: the devices come in through the protocols below; the CLI
+composes them with sim/ (``controller.cli.simrun``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
 
 import numpy as np
 
-from controller.core.controllers import Controller
 from controller.core.hrnn import FloatArray
-from controller.core.references import Reference
+from controller.core.pwm import duty_to_volts
+from controller.runtime import cycle as cy
+from controller.runtime.clock import SimClock
+from drivers.tracker.base import TrackerSample
 
 
 class PlantLike(Protocol):
     def step(self, volts: float, dt_s: float) -> float: ...
-
-    def measure_angle_deg(self) -> float | None: ...
 
     @property
     def temp_c(self) -> float: ...
@@ -35,16 +44,52 @@ class PlantLike(Protocol):
     def angle_deg(self) -> float: ...
 
 
+class SimTrackerLike(Protocol):
+    sample_period_s: float
+
+    def observe(self, t_s: float, angle_deg: float) -> None: ...
+
+    def read(self) -> TrackerSample: ...
+
+
+class SimMcuLike(Protocol):
+    """The daemon's MCU port (connect, command, state, stats, close) plus what the plant
+    needs: the duty applied at a time."""
+
+    def connect(self) -> Any: ...
+
+    def command(self, duty: float) -> Any: ...
+
+    @property
+    def state(self) -> Any: ...
+
+    def close(self) -> None: ...
+
+    def applied_duty(self, now_s: float) -> float: ...
+
+
+@dataclass(frozen=True)
+class LockstepDevices:
+    plant: PlantLike
+    tracker: SimTrackerLike
+    mcu: SimMcuLike
+    clock: SimClock
+
+
 @dataclass(frozen=True)
 class RunResult:
     controller: str
     time_s: FloatArray
     reference_deg: FloatArray
-    measured_deg: FloatArray
-    true_deg: FloatArray
+    measured_deg: FloatArray  # the geometry's angle of the tracker sample (NaN if invalid)
+    true_deg: FloatArray  # the plant's at the cycle's instant
     temp_true_c: FloatArray
-    volts: FloatArray
-    diagnostics: dict[str, FloatArray]
+    volts: FloatArray  # applied to the plant: Vs·√(the MCU's applied duty) over the period
+    diagnostics: dict[str, FloatArray]  # the controller's, NaN where it did not run
+    requested_volts: FloatArray | None = None  # the controller's output
+    duty: FloatArray | None = None  # commanded
+    safety: tuple[str, ...] = ()  # the supervisor's mode per cycle
+    faults: int = 0
 
     def window(self, t0_s: float, t1_s: float) -> np.ndarray:
         return (self.time_s >= t0_s - 1e-9) & (self.time_s < t1_s - 1e-9)
@@ -58,50 +103,95 @@ class RunResult:
         w = self.window(t0_s, t1_s)
         return float(np.sqrt(np.mean(self.volts[w] ** 2)))
 
+    def truncated(self, n: int) -> RunResult:
+        """The first ``n`` cycles."""
+        def cut(a: Any) -> Any:
+            return None if a is None else a[:n]
+        return RunResult(self.controller, self.time_s[:n], self.reference_deg[:n],
+                         self.measured_deg[:n], self.true_deg[:n], self.temp_true_c[:n],
+                         self.volts[:n], {k: v[:n] for k, v in self.diagnostics.items()},
+                         cut(self.requested_volts), cut(self.duty), self.safety[:n],
+                         self.faults)
+
 
 def run_lockstep(
-    controller: Controller,
-    plant: PlantLike,
-    reference: Reference,
+    cfg: cy.CycleConfig,
+    devices: LockstepDevices,
     duration_s: float,
     dt_s: float = 0.02,
     progress: Callable[[int, int], None] | None = None,
+    on_cycle: Callable[[cy.CycleRecord, Any, float], None] | None = None,
 ) -> RunResult:
-    """Run ``controller`` against ``plant`` for ``duration_s``; returns every sample.
+    """Run the cycle against the simulated devices for ``duration_s`` (module docstring).
 
-    At sample q (time q·dt) the controller sees θm(q) and θr(q) and outputs V(q), which the plant
-    holds over [q·dt, (q+1)·dt). The error is scored on the plant's true angle at the sample
-    instant (the measurement adds only noise). A dropout (None) is held at the last value.
+    ``on_cycle(record, mcu_status, true_temp_c)`` is called after each cycle's write (the
+    logging hook). The error is scored on the plant's true angle at the cycle's instant.
     """
+    plant, tracker, mcu, clock = devices.plant, devices.tracker, devices.mcu, devices.clock
     n = round(duration_s / dt_s)
-    time_s = np.arange(n) * dt_s
-    ref = np.empty(n)
-    meas = np.empty(n)
-    true = np.empty(n)
-    temp = np.empty(n)
-    volts = np.empty(n)
-    diags: dict[str, list[float]] = {}
-    state = controller.initial_state()
-    last = plant.angle_deg
+    sp = tracker.sample_period_s
+    supply = cfg.supply_volts
+    t0 = clock.now()
+    mcu.connect()
+    tracker.observe(t0, plant.angle_deg)
+    next_sample = 1
+    state = cy.initial_state(cfg, link_state=_state_value(mcu.state))
+    rows: list[tuple[float, ...]] = []
+    diags: list[Any] = []
+    modes: list[str] = []
     for q in range(n):
-        m = plant.measure_angle_deg()
-        last = last if m is None or not math.isfinite(m) else m
-        ref[q] = reference.angle_deg(q * dt_s)
-        meas[q], true[q], temp[q] = last, plant.angle_deg, plant.temp_c
-        state, v, d = controller.step(state, last, float(ref[q]), dt_s)
-        volts[q] = v
-        for k, val in d.items():
-            diags.setdefault(k, []).append(val)
-        plant.step(v, dt_s)
+        t = q * dt_s
+        clock.sleep_until(t0 + t)
+        true_deg, temp_c = plant.angle_deg, plant.temp_c
+        state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, tracker.read()))
+        status = mcu.command(rec.duty)
+        state = cy.after_write(state, cy.feedback(status, _state_value(mcu.state)))
+        if on_cycle is not None:
+            on_cycle(rec, status, temp_c)
+        # the plant over [t, t + dt): the applied duty's volts, observed at sample instants
+        t_end, t_seg = t + dt_s, t
+        volts_sq_s = 0.0
+        while True:
+            ts = next_sample * sp
+            seg_end = ts if ts <= t_end + 1e-12 else t_end
+            if seg_end > t_seg:
+                v = duty_to_volts(mcu.applied_duty(t0 + t_seg), supply)
+                plant.step(v, seg_end - t_seg)
+                volts_sq_s += v * v * (seg_end - t_seg)
+                t_seg = seg_end
+            if ts <= t_end + 1e-12:
+                tracker.observe(t0 + ts, plant.angle_deg)
+                next_sample += 1
+                continue
+            break
+        rows.append((t, rec.reference_deg, rec.angle.angle_deg, true_deg, temp_c,
+                     math.sqrt(volts_sq_s / dt_s), rec.requested_volts, rec.duty))
+        diags.append(None if rec.step is None else rec.step.diagnostics)
+        modes.append(rec.mode.value)
         if progress is not None and (q % 250 == 0 or q == n - 1):
             progress(q + 1, n)
+        if state.finished:
+            break
+    clock.sleep_until(t0 + len(rows) * dt_s)
+    mcu.close()
+    arr = np.array(rows, dtype=float).reshape(-1, 8)
     return RunResult(
-        controller.name,
-        time_s,
-        ref,
-        meas,
-        true,
-        temp,
-        volts,
-        {k: np.asarray(v) for k, v in diags.items()},
-    )
+        cfg.controller.name, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
+        _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults)
+
+
+def _state_value(state: Any) -> str:
+    return str(getattr(state, "value", state))
+
+
+def _diagnostic_arrays(diags: list[Any]) -> dict[str, FloatArray]:
+    example = next((d for d in diags if d is not None), None)
+    if example is None:
+        return {}
+    names = [f.name for f in fields(example)]
+    out = {k: np.full(len(diags), math.nan) for k in names}
+    for i, d in enumerate(diags):
+        if d is not None:
+            for k in names:
+                out[k][i] = getattr(d, k)
+    return out

@@ -6,15 +6,22 @@ The controller is rebuilt from the log alone: the config attachment's ``controll
 its ``openloop:`` section. A log without a config (``smactl demo``'s, for now) falls back to
 ``ControllerConfig(kind=<the /control controller field>)`` with a warning.
 
-Per cycle the controller sees what it saw in the run: ``/angle used_deg`` (daemon logs; the
-safety filter's held sample), else ``measured_deg``, and ``reference_deg``; dt is the loop
-period (``loop.rate_hz`` of the config, else the median spacing of ``/angle t_s``), or the
-actual spacing where that differs (an overrun skipped slots). A cycle where the daemon did not
-run the controller (``used_deg`` null) is replayed as 0 V without a step. The recomputed volts
-are compared with the logged command (``/control requested_volts``, else ``volts``):
-"identical" when max |Δ| ≤ the tolerance (1e-9 V: the loop is deterministic). Known limit: a
-controller re-initialised by the safety supervisor mid-run (a fault and re-arm) is not
-reproduced; replay reports the difference from that cycle on.
+Replay runs the logged inputs through the same cycle the run used
+(``controller.runtime.cycle``): per cycle the logged angle (``/angle measured_deg``, ``valid``,
+``/tracker detail``: the geometry's output, so the poses are not recomputed from the logged
+quaternions), the logged reference, the logged ``dt_s`` and manual re-arm request
+(``/control``), and after the cycle the logged MCU reply (``/mcu link_state``, ``fault``,
+``fresh``) folded back as the run did. The safety filter, the supervisor (with the run's
+``safety:`` config from the attachment) and its re-arms and controller re-initialisations are
+therefore reproduced, not approximated. The recomputed requested volts, allowed volts and
+safety mode are compared with the logged ones: "identical" when max |Δ| ≤ the tolerance (default
+1e-9 V; the cycle is deterministic, so ``--tolerance 0`` holds for logs written by this
+version) and every mode agrees.
+
+Logs written before the one cycle (no ``/control dt_s`` or no ``/mcu link_state``) are replayed
+the old way: the controller alone on ``/angle used_deg`` (else ``measured_deg``), dt the loop
+period (``loop.rate_hz``, else the median spacing of ``t_s``) or the actual spacing after an
+overrun, 0 V without a step where ``used_deg`` is null.
 """
 
 from __future__ import annotations
@@ -32,13 +39,16 @@ import numpy as np
 import yaml
 
 from controller.config.configfile import ConfigError, from_mapping
-from controller.config.controller_config import ControllerConfig, build_controller
-from controller.core import hrnn
+from controller.config.controller_config import ControllerConfig, build_controller, needs_model
+from controller.config.daemon_config import McuConfig, SafetyConfig
+from controller.core import hrnn, registry
 from controller.core.controllers import Controller
-from controller.runlog.datasets import LoggedRun, read_run
+from controller.core.geometry import AngleResult, BeamConvention
 from controller.runlog.mcaplog import read_attachment
+from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
-from controller.runtime.clock import SimClock
+from controller.runtime import cycle as cy
+from drivers.tracker.base import TrackerSample
 
 DEFAULT_TOLERANCE_V = 1e-9
 
@@ -56,18 +66,23 @@ class ReplayReport:
     config_source: str  # "attachment" or "default"
     model_source: str  # "attachment", "file <path>" or "none"
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    mode: str = "cycle"  # "cycle" (through the one cycle) or "legacy" (older logs)
+    mode_mismatches: int = 0  # cycles whose recomputed safety mode differs from the logged
+    reinits: int = 0  # controller re-initialisations reproduced (arming, re-arms)
 
     @property
     def identical(self) -> bool:
-        return self.max_abs_diff_volts <= self.tolerance_volts
+        return self.max_abs_diff_volts <= self.tolerance_volts and self.mode_mismatches == 0
 
     def summary(self) -> str:
         verdict = "identical" if self.identical else "DIFFERENT"
         first = "" if self.first_diff_cycle is None else f", first at cycle {self.first_diff_cycle}"
         return (f"{self.path}: {self.controller}, {self.cycles} cycles at dt {self.dt_s:g} s: "
                 f"{verdict} (max |Δ| {self.max_abs_diff_volts:.3g} V, RMS Δ "
-                f"{self.rms_diff_volts:.3g} V, tolerance {self.tolerance_volts:g} V{first}); "
-                f"config from {self.config_source}, model from {self.model_source}")
+                f"{self.rms_diff_volts:.3g} V, tolerance {self.tolerance_volts:g} V{first}; "
+                f"{self.mode_mismatches} safety-mode mismatches, {self.reinits} controller "
+                f"re-inits; {self.mode} replay); config from {self.config_source}, model from "
+                f"{self.model_source}")
 
     def as_dict(self) -> dict[str, Any]:
         return {**asdict(self), "identical": self.identical, "warnings": list(self.warnings)}
@@ -101,14 +116,15 @@ def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]
                            prefix="controller")
         cfg_source = "attachment"
     else:
-        kind = run.controller if run.controller in ("iismc", "pi") else "iismc"
+        known = registry.configurable_kinds()
+        kind = run.controller if run.controller in known else known[0]
         cfg = ControllerConfig(kind=kind)  # type: ignore[arg-type]
         cfg_source = "default"
         notes.append(f"no controller config attached: replaying with ControllerConfig(kind="
                      f"{kind!r}), the defaults")
     model = None
     model_source = "none"
-    if cfg.kind == "iismc":
+    if needs_model(cfg):
         data = read_attachment(run.path, MODEL_ATTACHMENT)
         if data is not None:
             try:
@@ -132,6 +148,21 @@ def _loop_period_s(run: LoggedRun) -> float | None:
     return None
 
 
+def _section(run: LoggedRun, cls: type, name: str) -> Any:
+    data = (run.config() or {}).get(name) or {}
+    return from_mapping(cls, data, source=f"{run.path}:{CONFIG_ATTACHMENT}", prefix=name)
+
+
+def _period_s(run: LoggedRun) -> float:
+    period = _loop_period_s(run)
+    if period is None:
+        # the median spacing, as the rate it was meant to be (0.02000000000000002 → 1/50 Hz)
+        t = run.t_s
+        median = float(np.median(np.diff(t))) if t.size > 1 else 0.02
+        period = 1.0 / round(1.0 / median, 3)
+    return period
+
+
 def replay(path: str | pathlib.Path, tolerance_volts: float = DEFAULT_TOLERANCE_V) -> ReplayReport:
     """Replay one log (module docstring). Raises ValueError / ConfigError for unusable logs."""
     run = read_run(path)
@@ -139,29 +170,21 @@ def replay(path: str | pathlib.Path, tolerance_volts: float = DEFAULT_TOLERANCE_
     t = run.t_s
     if not np.all(np.isfinite(t)) or (t.size > 1 and np.any(np.diff(t) <= 0)):
         raise ValueError(f"{run.path}: /angle t_s is missing or not increasing")
-    period = _loop_period_s(run)
-    if period is None:
-        # the median spacing, as the rate it was meant to be (0.02000000000000002 → 1/50 Hz)
-        median = float(np.median(np.diff(t))) if t.size > 1 else 0.02
-        period = 1.0 / round(1.0 / median, 3)
-    clock = SimClock(start_s=float(t[0]))
-    state = ctrl.initial_state()
-    recomputed = np.zeros(run.n)
-    prev_t = float(t[0]) - period
-    for k in range(run.n):
-        tk = float(t[k])
-        clock.sleep_until(tk)
-        gap = tk - prev_t
-        dt = period if abs(gap - period) <= 1e-6 * period else gap
-        prev_t = tk
-        meas, ref = float(run.used_deg[k]), float(run.reference_deg[k])
-        if not math.isfinite(meas):
-            continue  # the daemon did not run the controller this cycle: 0 V
-        state, volts, _ = ctrl.step(state, meas, ref, dt)
-        recomputed[k] = volts
-    logged = run.requested_volts
-    diff = np.abs(recomputed - np.where(np.isfinite(logged), logged, np.inf))
-    over = np.flatnonzero(diff > tolerance_volts)
+    period = _period_s(run)
+    if run.has_cycle_inputs:
+        rec_req, rec_volts, mismatch, reinits = _replay_cycle(run, ctrl)
+        logged = np.maximum(np.abs(rec_req - run.requested_volts),
+                            np.abs(rec_volts - run.volts))
+        diff = np.where(np.isfinite(logged), logged, np.inf)
+        mode = "cycle"
+    else:
+        notes.append("log without the one cycle's inputs (/control dt_s, /mcu link_state): "
+                     "replaying the controller alone")
+        recomputed = _replay_legacy(run, ctrl, period)
+        logged = run.requested_volts
+        diff = np.abs(recomputed - np.where(np.isfinite(logged), logged, np.inf))
+        mismatch, reinits, mode = np.zeros(run.n, bool), 0, "legacy"
+    over = np.flatnonzero((diff > tolerance_volts) | mismatch)
     for msg in notes:
         warnings.warn(msg, stacklevel=2)
     return ReplayReport(
@@ -176,7 +199,56 @@ def replay(path: str | pathlib.Path, tolerance_volts: float = DEFAULT_TOLERANCE_
         config_source=cfg_source,
         model_source=model_source,
         warnings=tuple(notes),
+        mode=mode,
+        mode_mismatches=int(np.count_nonzero(mismatch)),
+        reinits=reinits,
     )
+
+
+def _replay_cycle(run: LoggedRun,
+                  ctrl: Controller) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The logged inputs through the one cycle: (requested volts, allowed volts, mode
+    mismatch per cycle, controller re-inits)."""
+    assert run.dt_s is not None
+    safety_cfg = _section(run, SafetyConfig, "safety")
+    supply = _section(run, McuConfig, "mcu").supply_volts
+    ccfg = cy.CycleConfig(ctrl, safety_cfg, BeamConvention(), supply, None)
+    state = cy.initial_state(ccfg, link_state="ok")
+    req = np.zeros(run.n)
+    volts = np.zeros(run.n)
+    mismatch = np.zeros(run.n, bool)
+    reinits = 0
+    no_sample = TrackerSample(None, None, math.nan, False)
+    for k in range(run.n):
+        valid = run.valid[k] and math.isfinite(float(run.measured_deg[k]))
+        angle = AngleResult(float(run.measured_deg[k]), valid, "logged", detail=run.detail[k])
+        state, rec = cy.cycle(ccfg, state, cy.CycleInputs(
+            float(run.t_s[k]), float(run.dt_s[k]), no_sample, angle=angle,
+            reference_deg=float(run.reference_deg[k]), rearm_request=run.rearm_request[k]))
+        req[k], volts[k] = rec.requested_volts, rec.volts
+        reinits += rec.reinit
+        mismatch[k] = bool(run.safety[k]) and rec.mode.value != run.safety[k]
+        state = cy.after_write(state, cy.McuFeedback(run.link_state[k], run.mcu_fault[k],
+                                                     run.mcu_fresh[k]))
+    return req, volts, mismatch, reinits
+
+
+def _replay_legacy(run: LoggedRun, ctrl: Controller, period: float) -> np.ndarray:
+    t = run.t_s
+    state = ctrl.initial_state()
+    recomputed = np.zeros(run.n)
+    prev_t = float(t[0]) - period
+    for k in range(run.n):
+        tk = float(t[k])
+        gap = tk - prev_t
+        dt = period if abs(gap - period) <= 1e-6 * period else gap
+        prev_t = tk
+        meas, ref = float(run.used_deg[k]), float(run.reference_deg[k])
+        if not math.isfinite(meas):
+            continue  # the daemon did not run the controller this cycle: 0 V
+        state, step = ctrl.step(state, meas, ref, dt)
+        recomputed[k] = step.volts
+    return recomputed
 
 
 def add_cli(subparsers: Any) -> None:
@@ -184,7 +256,7 @@ def add_cli(subparsers: Any) -> None:
         "replay", help="re-run a log's measurements through its controller; compare the volts")
     p.add_argument("file", type=pathlib.Path, help="an MCAP run log")
     p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_V,
-                   help="max |Δ| in volts still called identical (default 1e-9)")
+                   help="max |Δ| in volts still called identical (default 1e-9; 0: bit-identical)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_cmd_replay)
 

@@ -1,8 +1,9 @@
 """Simulated tracker: an OpenIGTLink server on loopback publishing base and tip TRANSFORMs.
 
 It stands in for PLUS Server + trakSTAR: at `rate_hz` it sends the base sensor's fixed pose and
-the tip pose of a constant-curvature beam at the current angle (`controller.core.geometry.
-beam_tip_pose`), positions in millimetres as PLUS does, with seeded Gaussian noise. The angle
+the tip pose of a constant-curvature beam at the current angle, positions in millimetres as PLUS
+does, with seeded Gaussian noise; the poses come from `sim.devices.tracker_model.TrackerModel`
+(shared with the lockstep runs' in-process tracker). The angle
 comes from `angle_deg_at(t)` (t = seconds since start) or from `set_angle()`.
 
 Noise: `position_noise_m` is the per-axis standard deviation added independently to each
@@ -30,14 +31,12 @@ import pyigtl
 from numpy.typing import ArrayLike, NDArray
 
 from controller.core.defaults import ACTIVE_LENGTH_M
-from controller.core.geometry import axis_angle_matrix, beam_tip_pose
-
-DEFAULT_BASE_POSE_M = np.array([
-    [1.0, 0.0, 0.0, 0.10],
-    [0.0, 1.0, 0.0, -0.05],
-    [0.0, 0.0, 1.0, 0.20],
-    [0.0, 0.0, 0.0, 1.0],
-])
+from sim.devices.tracker_model import (
+    DEFAULT_BASE_POSE_M,
+    DEFAULT_ORIENTATION_NOISE_DEG,
+    DEFAULT_POSITION_NOISE_M,
+    TrackerModel,
+)
 
 
 class TrackerServer:
@@ -51,8 +50,8 @@ class TrackerServer:
         base_pose_m: ArrayLike = DEFAULT_BASE_POSE_M,
         tangent_axis: ArrayLike = (1.0, 0.0, 0.0),
         normal_axis: ArrayLike = (0.0, 0.0, 1.0),
-        position_noise_m: float = 1.4e-3,
-        orientation_noise_deg: float = 0.0,
+        position_noise_m: float = DEFAULT_POSITION_NOISE_M,
+        orientation_noise_deg: float = DEFAULT_ORIENTATION_NOISE_DEG,
         seed: int = 0,
         base_device: str = "BaseToTracker",
         tip_device: str = "TipToTracker",
@@ -64,13 +63,10 @@ class TrackerServer:
         self.port = int(port)
         self.angle_deg_at = angle_deg_at
         self.period_s = 1.0 / rate_hz
-        self.length_m = float(length_m)
-        self.base_pose_m = np.asarray(base_pose_m, dtype=float)
-        self.tangent_axis = np.asarray(tangent_axis, dtype=float)
-        self.normal_axis = np.asarray(normal_axis, dtype=float)
-        self.position_noise_m = float(position_noise_m)
-        self.orientation_noise_deg = float(orientation_noise_deg)
-        self.rng = np.random.default_rng(seed)
+        self.model = TrackerModel(length_m=length_m, base_pose_m=base_pose_m,
+                                  tangent_axis=tangent_axis, normal_axis=normal_axis,
+                                  position_noise_m=position_noise_m,
+                                  orientation_noise_deg=orientation_noise_deg, seed=seed)
         self.base_device = base_device
         self.tip_device = tip_device
         self.dropout_at = dropout_at
@@ -136,19 +132,7 @@ class TrackerServer:
 
     def poses_m(self, angle_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Noisy (base, tip) 4×4 poses in metres for a beam bent to `angle_deg`."""
-        tip = beam_tip_pose(angle_deg, self.length_m, self.base_pose_m,
-                            self.tangent_axis, self.normal_axis)
-        return self._noisy(self.base_pose_m), self._noisy(tip)
-
-    def _noisy(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
-        out = T.copy()
-        if self.position_noise_m > 0:
-            out[:3, 3] += self.rng.normal(scale=self.position_noise_m, size=3)
-        if self.orientation_noise_deg > 0:
-            axis = self.rng.normal(size=3)
-            angle = math.radians(self.rng.normal(scale=self.orientation_noise_deg))
-            out[:3, :3] = axis_angle_matrix(axis, angle) @ out[:3, :3]
-        return out
+        return self.model.poses_m(angle_deg)
 
     def _run(self) -> None:
         nxt = time.monotonic()

@@ -18,7 +18,8 @@ The angle is ``θ = L σ / (a K)`` (eq 30 with ``K = EI/(a² Ac)``).
 
 API: pure functions :func:`initial_state`, :func:`plant_step`, :func:`angle_deg`,
 :func:`simulate` (fast open-loop batch), the stateful convenience class :class:`Plant` (with
-seeded measurement noise), PWM helpers :func:`volts_to_duty` / :func:`duty_to_volts` and
+seeded measurement noise), the PWM helpers :func:`volts_to_duty` / :func:`duty_to_volts`
+(re-exported from ``controller.core.pwm``, the one definition the loop uses too) and
 :func:`benchmark_plant`. Parameters: :mod:`sim.plant.params` (re-exported here).
 """
 
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erfcx
 
+from controller.core.pwm import duty_to_volts, volts_to_duty
 from sim.plant.params import (
     DEFAULT_PLANT_CONFIG,
     NoiseParams,
@@ -358,22 +360,6 @@ class Plant:
         if u_out < noise.outlier_prob:
             value += noise.outlier_sigma_deg * n2
         return value
-
-
-def volts_to_duty(volts: float, supply_volts: float) -> float:
-    """PWM duty giving the same mean heating power as a steady ``volts``: V²/Vs², in [0, 1]."""
-    if supply_volts <= 0:
-        raise ValueError(f"supply_volts must be > 0, got {supply_volts}")
-    if not math.isfinite(volts):
-        return 0.0
-    return min(1.0, max(0.0, (volts / supply_volts) ** 2))
-
-
-def duty_to_volts(duty: float, supply_volts: float) -> float:
-    """Equivalent (mean-power) voltage of PWM duty ``duty`` on supply ``supply_volts``."""
-    if supply_volts <= 0:
-        raise ValueError(f"supply_volts must be > 0, got {supply_volts}")
-    return math.sqrt(min(1.0, max(0.0, duty))) * supply_volts
 
 
 def benchmark_plant(

@@ -1,0 +1,148 @@
+"""Lockstep runs for the CLI: the one cycle composed with the simulated devices of sim/.
+
+``smactl reproduce``, ``smactl demo``, ``smactl identify … --sim``, ``smactl bench`` and the
+test fixtures run here: the daemon's cycle (``controller.runtime.cycle``) with the HEM plant,
+the in-process tracker (``sim.devices.tracker_model``) and the in-process MCU port
+(``sim.devices.inprocess_mcu`` over the virtual MCU's firmware model), on a ``SimClock``.
+
+The devices are set up from a daemon config, by default ``config/sim.yaml`` — the file
+``smactl sim`` and ``smactl run`` read for the simulated bench — so a lockstep run sees what the
+daemon sees there: its ``safety`` limits, ``mcu.supply_volts`` and ``command_timeout_ms``,
+``tracker.max_age_s`` and ``tracker.geometry``, and the ``sim`` section's tracker rate, position
+and orientation noise and seed (config/sim.yaml: 100 Hz, 1.4 mm, 0.1°, seed 0). ``noise`` scales
+the tracker's noise (1: the config's, 0: none; a documented option for comparisons, never the
+default). This module is part of the imperative shell: it imports sim/ lazily.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from controller.config.daemon_config import LoadedConfig, load_daemon_config
+from controller.core import hrnn
+from controller.core.controllers import Controller
+from controller.core.references import Reference
+from controller.runtime import cycle as cy
+from controller.runtime.clock import SimClock
+from controller.runtime.lockstep import LockstepDevices, RunResult, run_lockstep
+
+REPO = pathlib.Path(__file__).resolve().parent.parent.parent
+SIM_CONFIG = REPO / "config" / "sim.yaml"
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    config: pathlib.Path = SIM_CONFIG
+    plant_params: Any = None  # sim.plant.params.PlantParams; None: the config's / shipped
+    noise: float = 1.0  # scale of the config's tracker noise
+    seed: int | None = None  # tracker noise seed; None: sim.seed of the config
+    dropout_at: Callable[[float], Iterable[str]] | None = None  # tracker dropouts (tests)
+    latency_s: float = 0.0
+
+
+def load_sim_config(path: pathlib.Path = SIM_CONFIG) -> LoadedConfig:
+    return load_daemon_config(path, check_files=False)
+
+
+def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> LockstepDevices:
+    from sim.devices.inprocess_mcu import InProcessMcu
+    from sim.devices.tracker_model import SimTracker, TrackerModel
+    from sim.devices.virtual_mcu import McuModel
+    from sim.plant.hem import Plant, load_plant_params
+
+    cfg = loaded.config
+    sc, tc, geo = cfg.sim, cfg.tracker, cfg.tracker.geometry
+    params = opts.plant_params
+    if params is None:
+        params = load_plant_params(loaded.plant_path) if loaded.plant_path else load_plant_params()
+    model = TrackerModel(
+        length_m=params.length_m, tangent_axis=geo.tangent_axis,
+        normal_axis=geo.normal_axis or (0.0, 0.0, 1.0),
+        position_noise_m=sc.position_noise_m * opts.noise,
+        orientation_noise_deg=sc.orientation_noise_deg * opts.noise,
+        seed=sc.seed if opts.seed is None else opts.seed)
+    tracker = SimTracker(model, clock.now, sample_period_s=1.0 / sc.tracker_rate_hz,
+                         latency_s=opts.latency_s, max_age_s=tc.max_age_s,
+                         dropout_at=opts.dropout_at)
+    mcu = InProcessMcu(McuModel(now_s=clock.now()), clock.now,
+                       watchdog_timeout_ms=cfg.mcu.command_timeout_ms)
+    return LockstepDevices(Plant(params), tracker, mcu, clock)
+
+
+def config_yaml(loaded: LoadedConfig, controller_section: Mapping[str, Any] | None = None,
+                extra: Mapping[str, Any] | None = None) -> str:
+    """The YAML attached to a lockstep log (``run_sim``)."""
+    import yaml
+
+    data = yaml.safe_load(loaded.text) or {}
+    if controller_section is not None:
+        data["controller"] = dict(controller_section)
+    data.update(extra or {})
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def cycle_config(loaded: LoadedConfig, controller: Controller,
+                 reference: Reference | None) -> cy.CycleConfig:
+    cfg = loaded.config
+    return cy.CycleConfig(controller, cfg.safety, cfg.tracker.geometry.convention(),
+                          cfg.mcu.supply_volts, reference)
+
+
+def run_sim(
+    controller: Controller,
+    reference: Reference,
+    duration_s: float,
+    opts: SimOptions | None = None,
+    *,
+    dt_s: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    log_folder: pathlib.Path | None = None,
+    name_prefix: str = "smactl-sim",
+    controller_section: Mapping[str, Any] | None = None,
+    extra_config: Mapping[str, Any] | None = None,
+    model: hrnn.HrnnModel | None = None,
+    metadata: Mapping[str, Any] | None = None,
+    attachments: Mapping[str, bytes] | None = None,
+    wall_epoch_ns: int | None = None,
+) -> tuple[RunResult, pathlib.Path | None]:
+    """One lockstep run (module docstring); with ``log_folder``, logged to MCAP like the daemon
+    (its channels without ``/timing``), with the HRNN model and the config attached so that the
+    log alone replays: the sim config with its ``controller:`` section replaced by
+    ``controller_section`` (the controller that ran) and ``extra_config``'s sections added (an
+    open-loop profile). Returns (result, log path)."""
+    opts = opts or SimOptions()
+    loaded = load_sim_config(opts.config)
+    period = dt_s if dt_s is not None else 1.0 / loaded.config.loop.rate_hz
+    clock = SimClock(wall_epoch_ns=time.time_ns() if wall_epoch_ns is None else wall_epoch_ns)
+    devs = devices(loaded, opts, clock)
+    cfg = cycle_config(loaded, controller, reference)
+    if log_folder is None:
+        return run_lockstep(cfg, devs, duration_s, period, progress), None
+
+    from controller.runlog.cyclelog import mcu_record, write_cycle
+    from controller.runlog.mcaplog import RunLogger
+
+    logger = RunLogger(log_folder, name_prefix=name_prefix, clock=clock, fsync_period_s=None)
+    try:
+        logger.attach_config(config_yaml(loaded, controller_section, extra_config))
+        if model is not None:
+            logger.attach_model(hrnn.to_dict(model))
+        for name, data in (attachments or {}).items():
+            logger.attach(name, data)
+        logger.metadata("run", {"controller": controller.name, "lockstep": True,
+                                "sim_config": str(opts.config), "tracker_noise": opts.noise,
+                                **{k: str(v) for k, v in (metadata or {}).items()}})
+
+        def on_cycle(rec: cy.CycleRecord, status: Any, temp_c: float) -> None:
+            ns = clock.wall_time_ns()
+            mcu = mcu_record(status, devs.mcu.state.value, 0, rec.cycle, rec.t_s)
+            write_cycle(logger, rec, mcu, wall_ns=ns, true_c=temp_c)
+
+        result = run_lockstep(cfg, devs, duration_s, period, progress, on_cycle)
+    finally:
+        logger.close()
+    return result, logger.path

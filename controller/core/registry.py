@@ -1,0 +1,82 @@
+"""The controller registry: one entry per controller kind (kind → factory, config section,
+diagnostics type). Every place that needs a controller by name goes through it: the config
+(``controller.kind`` and its sections, ``controller.config.controller_config``), the daemon,
+replay, the CLI's ``--controller`` choices, and the log schema (``/control`` carries the
+diagnostics fields of whichever controller runs).
+
+Adding a controller: write its module (a class implementing ``controllers.Controller``, a
+frozen config dataclass if it has settings, a frozen diagnostics dataclass of floats) and add
+one line to ``CONTROLLERS`` below. Its settings then live under ``controller.<section>`` in the
+YAML config, and ``controller.kind: <kind>`` selects it.
+
+The open-loop profiles of ``smactl identify`` (``controller.core.openloop``) are registered too,
+with no factory: they are built from a profile, not from the ``controller:`` section, so
+``controller.kind`` cannot name them; their entry gives the log schema their diagnostics.
+
+Decision: the registry lives in ``controller.core`` (not ``controller.config``) because it names
+only pure controller code; the config layer reads it to build ``ControllerConfig``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from controller.core import hrnn
+from controller.core.constant import Constant, ConstantConfig, ConstantDiagnostics
+from controller.core.controllers import Controller, Iismc, IismcDiagnostics, Pi, PiDiagnostics
+from controller.core.openloop import OpenLoopDiagnostics
+from controller.core.pi import PiGains
+
+#: (the ControllerConfig, the HRNN model when the entry needs one) -> the controller
+Factory = Callable[[Any, "hrnn.HrnnModel | None"], Controller]
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    kind: str
+    diagnostics: type  # frozen dataclass of floats, logged field by field on /control
+    build: Factory | None = None  # None: not buildable from the controller: section
+    section: str | None = None  # its settings: controller.<section> (a config_type)
+    config_type: type | None = None
+    needs_model: bool = False  # the HRNN model file is loaded (and attached to logs)
+    doc: str = ""
+
+
+def _iismc(cfg: Any, model: hrnn.HrnnModel | None) -> Controller:
+    assert model is not None
+    return Iismc(model, cfg.thermal, cfg.smc, cfg.observer_l, cfg.v_max_volts,
+                 cfg.inverse_tol_norm)
+
+
+CONTROLLERS: Mapping[str, ControllerEntry] = {e.kind: e for e in (
+    ControllerEntry("iismc", IismcDiagnostics, _iismc, needs_model=True,
+                    doc="indirect intelligent sliding mode controller (the paper's)"),
+    ControllerEntry("pi", PiDiagnostics, lambda c, _m: Pi(c.pi, c.v_max_volts), "pi", PiGains,
+                    doc="PI baseline on the angle error"),
+    ControllerEntry("constant", ConstantDiagnostics,
+                    lambda c, _m: Constant(c.constant.volts, c.v_max_volts), "constant",
+                    ConstantConfig, doc="constant volts, open loop (bench check)"),
+    ControllerEntry("openloop", OpenLoopDiagnostics,
+                    doc="identification profiles (smactl identify), built from a profile"),
+)}
+
+
+def configurable_kinds() -> tuple[str, ...]:
+    """The kinds ``controller.kind`` may name (those with a factory), in registry order."""
+    return tuple(k for k, e in CONTROLLERS.items() if e.build is not None)
+
+
+def entry(kind: str) -> ControllerEntry:
+    """The registry entry of ``kind``; KeyError naming the known kinds."""
+    try:
+        return CONTROLLERS[kind]
+    except KeyError:
+        raise KeyError(f"unknown controller kind {kind!r} (known: "
+                       f"{', '.join(CONTROLLERS)})") from None
+
+
+def diagnostics_types() -> tuple[type, ...]:
+    """Every registered diagnostics type (the /control schema carries all their fields)."""
+    return tuple(e.diagnostics for e in CONTROLLERS.values())

@@ -1,0 +1,182 @@
+"""The one control cycle: tracker sample in → duty out + a record of everything logged.
+
+Every run goes through :func:`cycle`: the real-time daemon (``controller.runtime.daemon``), the
+lockstep runner (``controller.runtime.lockstep``: ``smactl reproduce``, ``demo``,
+``identify --sim``, the fixtures), replay (``controller.runtime.replay``) and the identification
+runs through the daemon. They differ only in their clock and their devices.
+
+Per cycle, in order (the daemon's loop as it has always been):
+
+1. geometry: the tracker sample → constant-curvature bending angle
+   (``controller.core.geometry.bending_angle``; replay passes the logged angle instead);
+2. the safety filter (``safety.filter_measurement``: a bad sample is held for a few cycles);
+3. the controller's step, only when ``safety.should_run`` (armed, usable angle);
+4. the safety supervisor (``safety.supervise``) with the step's observed temperature and the
+   MCU link state / MCU fault of the previous write; a re-arm restarts the controller from a
+   fresh state (``Verdict.reinit``);
+5. the duty ``V²/Vs²`` of the allowed volts (``controller.core.pwm.volts_to_duty``).
+
+The MCU write is I/O and stays outside: the caller sends ``record.duty`` to its MCU port, then
+:func:`after_write` folds the reply (``McuFeedback``: link state, MCU fault, freshness) into the
+state, so that the next cycle's supervisor sees it, exactly as the daemon did.
+
+``dt`` is the caller's: the daemon and lockstep give the loop period (times the slots elapsed
+after an overrun), replay gives the logged ``dt_s``. ``t_s`` is the cycle's time on the loop's
+schedule; the reference is evaluated at it unless the caller passes ``reference_deg`` (replay).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from controller.core.controllers import Controller, StepResult
+from controller.core.geometry import AngleResult, BeamConvention, bending_angle, invalid
+from controller.core.pwm import volts_to_duty
+from controller.core.references import Reference
+from controller.runtime import safety
+from drivers.tracker.base import TrackerSample
+
+
+def sample_angle(sample: TrackerSample, convention: BeamConvention) -> AngleResult:
+    """The bending angle of a tracker sample (invalid, naming why, when it gives none)."""
+    if not sample.valid or sample.base is None or sample.tip is None:
+        return invalid(sample.detail or "tracker sample invalid")
+    return bending_angle(sample.base.position_m, sample.base.rotation, sample.tip.position_m,
+                         sample.tip.rotation, convention)
+
+
+@dataclass(frozen=True)
+class CycleConfig:
+    controller: Controller
+    safety: safety.SafetyConfig
+    convention: BeamConvention
+    supply_volts: float
+    reference: Reference | None = None  # None: every CycleInputs carries reference_deg
+
+
+@dataclass(frozen=True)
+class McuFeedback:
+    """What the supervisor needs from the last MCU write."""
+
+    link_state: str = "ok"  # drivers.mcu.link.LinkState value after the write
+    fault_name: str = "NONE"  # the MCU's fault in its reply
+    fresh: bool = True  # the reply was to this write
+
+
+@dataclass(frozen=True)
+class CycleState:
+    controller: Any
+    safety: safety.SafetyState = field(default_factory=safety.SafetyState)
+    link_state: str = "ok"
+    mcu_fault: str = "NONE"
+    cycle: int = 0  # index of the next cycle
+    finished: bool = False  # an open-loop profile has played out
+
+
+def initial_state(cfg: CycleConfig, link_state: str = "ok") -> CycleState:
+    return CycleState(cfg.controller.initial_state(), link_state=link_state)
+
+
+@dataclass(frozen=True)
+class CycleInputs:
+    t_s: float
+    dt_s: float
+    sample: TrackerSample
+    angle: AngleResult | None = None  # replay: the logged angle (geometry not recomputed)
+    reference_deg: float | None = None  # None: cfg.reference at t_s
+    rearm_request: bool = False  # a manual re-arm (SIGUSR1) arrived before this cycle
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """Everything logged for one cycle (the MCU's reply and the timing are the caller's)."""
+
+    cycle: int
+    t_s: float
+    dt_s: float
+    sample: TrackerSample
+    angle: AngleResult
+    reference_deg: float
+    used_deg: float  # what the controller got; NaN when it did not run
+    held: bool  # the safety filter held the last good angle
+    ran: bool  # the controller was stepped
+    step: StepResult[Any] | None  # its result (None when it did not run)
+    requested_volts: float  # the controller's output (0 when it did not run)
+    volts: float  # allowed by the supervisor
+    duty: float  # V²/Vs² of volts, 0..1
+    mode: safety.Mode
+    reinit: bool  # the controller was restarted (re-arm)
+    events: tuple[safety.Event, ...]
+    controller: str
+    rearm_request: bool = False
+
+    @property
+    def temp_obs_c(self) -> float:
+        t = None if self.step is None else self.step.temp_obs_c
+        return math.nan if t is None else t
+
+    @property
+    def temp_ref_c(self) -> float:
+        t = None if self.step is None else self.step.temp_ref_c
+        return math.nan if t is None else t
+
+
+def cycle(cfg: CycleConfig, state: CycleState,
+          inputs: CycleInputs) -> tuple[CycleState, CycleRecord]:
+    """One cycle (module docstring). Pure except for what the controller's step does (none of
+    ours touches anything)."""
+    s_state = state.safety
+    if inputs.rearm_request:
+        s_state = safety.request_rearm(s_state)
+    angle = inputs.angle if inputs.angle is not None else sample_angle(inputs.sample,
+                                                                       cfg.convention)
+    if inputs.reference_deg is not None:
+        ref_deg = inputs.reference_deg
+    else:
+        assert cfg.reference is not None, "CycleConfig.reference or CycleInputs.reference_deg"
+        ref_deg = cfg.reference.angle_deg(inputs.t_s)
+    s_state, meas, ev_meas = safety.filter_measurement(
+        cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail)
+    ran = safety.should_run(s_state, meas)
+    cstate, finished = state.controller, state.finished
+    step: StepResult[Any] | None = None
+    if ran:
+        cstate, step = cfg.controller.step(cstate, meas.angle_deg, ref_deg, inputs.dt_s)
+        req_volts, temp_obs, finished = step.volts, step.temp_obs_c, step.finished
+    else:
+        req_volts, temp_obs = 0.0, None
+    s_state, verdict = safety.supervise(
+        cfg.safety, s_state, req_volts, safety.Inputs(temp_obs, state.link_state,
+                                                      state.mcu_fault))
+    if verdict.reinit:
+        cstate, finished = cfg.controller.initial_state(), False
+    duty = volts_to_duty(verdict.volts, cfg.supply_volts)
+    record = CycleRecord(
+        cycle=state.cycle, t_s=inputs.t_s, dt_s=inputs.dt_s, sample=inputs.sample, angle=angle,
+        reference_deg=ref_deg, used_deg=meas.angle_deg if ran else math.nan,
+        held=not meas.fresh, ran=ran, step=step, requested_volts=req_volts,
+        volts=verdict.volts, duty=duty, mode=verdict.mode, reinit=verdict.reinit,
+        events=ev_meas + verdict.events, controller=cfg.controller.name,
+        rearm_request=inputs.rearm_request)
+    new = replace(state, controller=cstate, safety=s_state, cycle=state.cycle + 1,
+                  finished=finished)
+    return new, record
+
+
+def after_write(state: CycleState, fb: McuFeedback) -> CycleState:
+    """Fold the MCU's reply to this cycle's write into the state (for the next supervisor):
+    a fresh reply gives the MCU's fault; while the link is down the fault is unknown ("NONE":
+    the link cause covers it)."""
+    fault = state.mcu_fault
+    if fb.fresh:
+        fault = fb.fault_name
+    elif fb.link_state != "ok":
+        fault = "NONE"
+    return replace(state, link_state=fb.link_state, mcu_fault=fault)
+
+
+def feedback(status: Any, link_state: str) -> McuFeedback:
+    """McuFeedback of a ``drivers.mcu.link.McuStatus`` and the port's state after the write."""
+    return McuFeedback(link_state, status.fault_name, bool(status.fresh))

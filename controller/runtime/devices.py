@@ -1,0 +1,47 @@
+"""The daemon's devices through interfaces and factories (never by class name in the loop).
+
+- ``McuPort``: what the loop uses of an MCU link (``connect``, ``command(duty) -> McuStatus``,
+  ``state``, ``stats``, ``close``). ``drivers.mcu.link.McuLink`` (serial) is one; lockstep runs
+  use ``sim.devices.inprocess_mcu.InProcessMcu``.
+- :func:`open_mcu`: the configured MCU port (the serial link on ``mcu.port``).
+- :func:`open_tracker`: the configured tracker, by ``tracker.kind`` through
+  ``drivers.tracker.registry``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from controller.config.daemon_config import LoadedConfig
+from drivers.mcu.link import LinkState, McuStatus
+from drivers.tracker import registry as trackers
+from drivers.tracker.base import Tracker
+
+
+class McuPort(Protocol):
+    def connect(self) -> Any: ...
+
+    def command(self, duty: float) -> McuStatus: ...
+
+    @property
+    def state(self) -> LinkState: ...
+
+    def stats(self) -> Any: ...
+
+    def close(self) -> None: ...
+
+
+def open_mcu(loaded: LoadedConfig) -> McuPort:
+    """The serial link to the MCU of ``loaded``'s ``mcu`` section (not yet connected)."""
+    from drivers.mcu import link
+
+    mc = loaded.config.mcu
+    return link.McuLink(loaded.mcu_port, link.McuLinkConfig(
+        baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
+        connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
+        degraded_after=mc.degraded_after, lost_after=mc.lost_after))
+
+
+def open_tracker(loaded: LoadedConfig) -> Tracker:
+    """The tracker of ``loaded``'s ``tracker`` section, by its kind."""
+    return trackers.open_tracker(loaded.config.tracker)
