@@ -8,7 +8,7 @@ import pytest
 
 from controller.core import hrnn, references
 from controller.core.controllers import Iismc, Pi
-from controller.runtime.lockstep import RunResult, run_lockstep
+from controller.runtime.lockstep import RunResult
 from tests.fixtures_control import make_model
 
 V_MAX = 4.0
@@ -22,10 +22,11 @@ def test_iismc_interface_on_synthetic_model() -> None:
     assert state.observer.temp_c == 20.0 and state.volts_prev == 0.0
     volts = []
     for q in range(100):
-        state, v, diag = c.step(state, measurement=2.0, reference=20.0, dt=0.02)
+        state, res = c.step(state, measurement=2.0, reference=20.0, dt=0.02)
+        v, diag = res.volts, vars(res.diagnostics)
         volts.append(v)
         assert 0.0 <= v <= V_MAX and state.volts_prev == v
-        assert {"temp_obs_c", "temp_ref_c", "u_eq", "u_sw", "s", "inverse_probes"} <= set(diag)
+        assert res.temp_obs_c == diag["temp_obs_c"] and res.temp_ref_c == diag["temp_ref_c"]
         assert diag["u"] == pytest.approx(diag["u_eq"] + diag["u_sw"])
         assert v == pytest.approx(np.sqrt(np.clip(diag["u"], 0.0, V_MAX**2)))
         if q == 0:
@@ -37,11 +38,10 @@ def test_iismc_interface_on_synthetic_model() -> None:
 
 
 def _run(model: hrnn.HrnnModel, controller: str, seed: int) -> RunResult:
-    from sim.plant.hem import Plant, load_plant_params
+    from controller.cli.simrun import SimOptions, run_sim
 
     c = Iismc(model, v_max_volts=V_MAX) if controller == "iismc" else Pi(v_max_volts=V_MAX)
-    plant = Plant(load_plant_params(), seed=seed)
-    return run_lockstep(c, plant, references.sine(0.1), duration_s=20.0, dt_s=0.02)
+    return run_sim(c, references.sine(0.1), 20.0, SimOptions(seed=seed), dt_s=0.02)[0]
 
 
 @pytest.mark.slow  # slow only through the trained-model fixture (the run itself takes ~0.3 s)
@@ -51,13 +51,14 @@ def test_iismc_tracks_sine_with_bounded_error(trained_model: hrnn.HrnnModel) -> 
     second = r.window(10.0, 20.0)
     err = r.reference_deg[second] - r.true_deg[second]
     rms = r.rms_error_deg(10.0, 20.0)
-    # Measured (NNLS session model, 0.1 Hz sine 5…25°): RMS 0.75° (seed 1), 0.73° (seed 2),
-    # max 2.5°; the first period, which starts from a cold straight beam, has 7.6°. The bound
+    # Measured before the one cycle (NNLS session model, 0.1 Hz sine 5…25°, 0.05° angle noise):
+    # RMS 0.75° (seed 1), 0.73° (seed 2), max 2.5°; the first period, which starts from a cold
+    # straight beam, has 7.6°. The bound
     # 1.2° sits above the paper's hardware IISMC (0.99° at 0.1 Hz), with margin for the model.
     assert rms < 1.2
     assert np.max(np.abs(err)) < 4.0
     assert r.rms_error_deg(0.0, 10.0) > rms  # it settles
-    assert np.all((r.volts >= 0.0) & (r.volts <= V_MAX))
+    assert np.all((r.volts >= 0.0) & (r.volts <= V_MAX + 1e-9))  # applied: Vs·√duty
     # the observer follows the true temperature in closed loop (measured RMS 0.33 K)
     t_err = r.diagnostics["temp_obs_c"][second] - r.temp_true_c[second]
     assert float(np.sqrt(np.mean(t_err**2))) < 1.0

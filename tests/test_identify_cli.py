@@ -40,8 +40,11 @@ def rel(est: float, true: float) -> float:
 
 def test_step_log_has_the_loop_channels(step_logs: tuple[pathlib.Path, pathlib.Path]) -> None:
     run = read_run(step_logs[0])
-    assert run.n == 2000 and run.controller == "openloop"
-    assert np.all(run.volts[:1000] == 3.4) and np.all(run.volts[1000:] == 0.0)
+    # cycle 0 arms the supervisor (0 V), then the profile's 2000 steps, then it has finished
+    assert run.n == 2001 and run.controller == "openloop"
+    assert run.volts[0] == 0.0
+    assert np.all(run.volts[1:1001] == 3.4) and np.all(run.volts[1001:] == 0.0)
+    assert set(run.safety) == {"armed"} and np.all(run.duty[1:1001] == (3.4 / 5.0) ** 2)
     assert np.all(np.isfinite(run.true_c)) and run.true_c.max() > 60.0
     assert run.config() is not None and run.config()["openloop"]["kind"] == "step"
 

@@ -8,30 +8,25 @@ import numpy as np
 import pytest
 
 from controller import cli
-from controller.cli.identify import run_and_log
-from controller.core.openloop import OpenLoop, TableProfile
-from controller.core.references import Reference
+from controller.cli.identify import run_and_log, run_sim
+from controller.core.openloop import TableProfile
 from controller.core.thermal import ThermalModel
 from controller.runlog.datasets import (
     dataset_from_log,
     datasets_from_logs,
     eq13_temperature,
     read_run,
-    write_lockstep_log,
 )
 from controller.runlog.mcaplog import RunLogger, Topics
-from controller.runtime.lockstep import run_lockstep
-from sim.plant.hem import Plant
 
 SHORT = TableProfile((0.0, 8.0, 20.0, 28.0, 36.0, 40.0, 55.0), (0.0, 2.4, 3.6, 2.4, 0.0, 0.0, 0.0))
 
 
 def short_log(folder: pathlib.Path, drop_true_c: bool = False) -> pathlib.Path:
-    r = run_lockstep(OpenLoop(SHORT), Plant(seed=0), Reference("constant"), SHORT.duration_s)
-    if drop_true_c:
-        r = type(r)(r.controller, r.time_s, r.reference_deg, r.measured_deg, r.true_deg,
-                    np.full_like(r.temp_true_c, np.nan), r.volts, r.diagnostics)
-    return write_lockstep_log(r, folder, name_prefix="short")
+    _, path = run_sim(SHORT, log_folder=folder, name_prefix="short",
+                      log_true_temp=not drop_true_c)
+    assert path is not None
+    return path
 
 
 def test_true_temperature_is_used_when_logged(tmp_path: pathlib.Path) -> None:
@@ -44,8 +39,9 @@ def test_eq13_temperature_when_not_logged_matches_the_plant(tmp_path: pathlib.Pa
     true = read_run(short_log(tmp_path / "a")).true_c
     d = dataset_from_log(short_log(tmp_path / "b", drop_true_c=True))
     assert d.temperature_source == "eq13"
-    # the plant's thermal model is eq 13 with the paper's h, γ (latent heat off): same curve
-    np.testing.assert_allclose(d.dataset.temp_c, true, atol=1e-6)
+    # the plant's thermal model is eq 13 with the paper's h, γ (latent heat off): same curve,
+    # but the plant heats with the MCU's duty (0.01 % steps), the log holds the volts asked for
+    np.testing.assert_allclose(d.dataset.temp_c, true[1:], atol=0.05)
 
 
 def test_eq13_by_hand() -> None:

@@ -81,7 +81,7 @@ def test_round_trip_and_info(tmp_path: Path) -> None:
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
-        assert summary.statistics.message_count == 200 * 3 + 2
+        assert summary.statistics.message_count == 200 * 3 + 2 * 2
         assert summary.statistics.chunk_count >= 7  # 4 s of data, flushed every 0.5 s
         schemas = {s.name for s in summary.schemas.values()}
         assert "foxglove.FrameTransform" in schemas
@@ -99,7 +99,7 @@ def test_round_trip_and_info(tmp_path: Path) -> None:
 
     d = info(path)
     assert d["complete"] and d["readable_to_end"]
-    assert d["messages"] == 602
+    assert d["messages"] == 604  # the 2 events also on /log
     assert d["channels"][Topics.ANGLE]["messages"] == 200
     assert d["channels"][Topics.TRACKER_BASE]["schema"] == "foxglove.FrameTransform"
     assert d["channels"][Topics.CONTROL]["messages"] == 0  # registered, unused

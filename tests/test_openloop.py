@@ -6,9 +6,6 @@ import numpy as np
 import pytest
 
 from controller.core.openloop import PHASES, OpenLoop, RampProfile, StepProfile, TableProfile
-from controller.core.references import Reference
-from controller.runtime.lockstep import run_lockstep
-from sim.plant.hem import Plant
 
 DT = 0.02
 
@@ -17,10 +14,12 @@ def play(ctrl: OpenLoop, angles: list[float]) -> tuple[np.ndarray, np.ndarray]:
     state = ctrl.initial_state()
     volts, phases = [], []
     for a in angles:
-        state, v, d = ctrl.step(state, a, 123.0, DT)
-        assert d["volts_cmd"] == v
+        state, r = ctrl.step(state, a, 123.0, DT)
+        v, d = r.volts, r.diagnostics
+        assert d.volts_cmd == v and r.temp_obs_c is None
+        assert r.finished == ctrl.finished(state)
         volts.append(v)
-        phases.append(d["phase"])
+        phases.append(d.phase)
     return np.array(volts), np.array(phases)
 
 
@@ -70,9 +69,13 @@ def test_v_max_clamps_and_profiles_reject_bad_input() -> None:
         TableProfile((1.0, 2.0), (0.0, 1.0))
 
 
-def test_runs_in_lockstep_like_any_controller() -> None:
-    ctrl = OpenLoop(StepProfile(3.4, hold_s=10.0, off_s=2.0))
-    r = run_lockstep(ctrl, Plant(seed=0), Reference("constant"), ctrl.duration_s, DT)
-    assert r.controller == "openloop" and r.time_s.size == 600
-    assert r.true_deg[499] > 20.0  # the step bent the beam
-    assert np.all(r.volts[500:] == 0.0)
+def test_runs_through_the_cycle_in_lockstep_and_stops_when_finished() -> None:
+    from controller.cli.identify import run_sim
+
+    prof = StepProfile(3.4, hold_s=10.0, off_s=2.0)
+    r, _ = run_sim(prof)
+    # cycle 0 arms the supervisor (0 V); the profile then plays its 600 steps and ends
+    assert r.controller == "openloop" and r.time_s.size == 601
+    assert r.volts[0] == 0.0 and r.true_deg[500] > 20.0  # the step bent the beam
+    np.testing.assert_allclose(r.volts[1:501], 3.4, atol=2e-3)  # MCU duty steps of 0.01 %
+    assert np.all(r.volts[501:] == 0.0)

@@ -52,9 +52,10 @@ def test_pi_controller_interface() -> None:
     state = c.initial_state()
     volts_seen = []
     for _ in range(50):
-        state, v, diag = c.step(state, 10.0, 15.0, 0.02)
-        volts_seen.append(v)
-        assert set(diag) == {"error_rad", "p_volts", "i_volts"}
+        state, r = c.step(state, 10.0, 15.0, 0.02)
+        volts_seen.append(r.volts)
+        assert r.temp_obs_c is None and not r.finished
+        assert r.volts == pytest.approx(r.diagnostics.p_volts + r.diagnostics.i_volts)
     # constant 5° error: the integral grows 0.0872664626·0.02 per step → V rises to
     # 4.5·0.0873 + 10·50·0.0873·0.02 = 0.3927 + 0.8727 = 1.2654 V after 50 steps
     assert volts_seen == sorted(volts_seen)

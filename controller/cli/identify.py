@@ -115,6 +115,7 @@ def run_sim(
     log_folder: pathlib.Path | None = None,
     name_prefix: str = "smactl-identify",
     metadata: dict[str, Any] | None = None,
+    log_true_temp: bool = True,
 ) -> tuple[RunResult, pathlib.Path | None]:
     """Run ``profile`` through the daemon's cycle in lockstep with the simulated devices (noisy
     tracker, seeded); the run ends when the profile has played out. With ``log_folder`` it is
@@ -126,7 +127,8 @@ def run_sim(
     return simrun(OpenLoop(profile), ref, profile.duration_s + dt_s,
                   SimOptions(plant_params=params, seed=seed), dt_s=dt_s, progress=progress,
                   log_folder=log_folder, name_prefix=name_prefix,
-                  extra_config=yaml.safe_load(profile_yaml(profile, dt_s)), metadata=metadata)
+                  extra_config=yaml.safe_load(profile_yaml(profile, dt_s)), metadata=metadata,
+                  log_true_temp=log_true_temp)
 
 
 def run_and_log(

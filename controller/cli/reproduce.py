@@ -208,7 +208,7 @@ def reproduce(
     dt_s = float(model.training.get("sample_period_s", 0.02))
     data = plant_datasets(nominal, dt_s=dt_s)
     inv = inverse_error(model, data[1], cfg.inverse_tol_norm)
-    u_eq_max = max(float(np.max(np.abs(r.diagnostics["u_eq"]))) for r in _iismc(results))
+    u_eq_max = max(float(np.nanmax(np.abs(r.diagnostics["u_eq"]))) for r in _iismc(results))
     bound = gain_bound(cfg.thermal, inv.max_k, u_eq_max, cfg.smc.k_switch)
     fit = model.training.get("fit", {})
     summary: dict[str, Any] = {

@@ -108,6 +108,7 @@ def run_sim(
     metadata: Mapping[str, Any] | None = None,
     attachments: Mapping[str, bytes] | None = None,
     wall_epoch_ns: int | None = None,
+    log_true_temp: bool = True,
 ) -> tuple[RunResult, pathlib.Path | None]:
     """One lockstep run (module docstring); with ``log_folder``, logged to MCAP like the daemon
     (its channels without ``/timing``), with the HRNN model and the config attached so that the
@@ -140,7 +141,7 @@ def run_sim(
         def on_cycle(rec: cy.CycleRecord, status: Any, temp_c: float) -> None:
             ns = clock.wall_time_ns()
             mcu = mcu_record(status, devs.mcu.state.value, 0, rec.cycle, rec.t_s)
-            write_cycle(logger, rec, mcu, wall_ns=ns, true_c=temp_c)
+            write_cycle(logger, rec, mcu, wall_ns=ns, true_c=temp_c if log_true_temp else None)
 
         result = run_lockstep(cfg, devs, duration_s, period, progress, on_cycle)
     finally:

@@ -88,6 +88,12 @@ def eq13_temperature(
 def dataset_from_log(path: str | os.PathLike[str]) -> LoggedDataset:
     """One log's (temperature, angle) sequence; ValueError if the channels are missing."""
     run = read_run(path)
+    if any(run.safety):
+        # a run through the cycle: the dataset starts where the profile did (the first cycle
+        # only arms the supervisor; the controller does not run in it)
+        ran = np.flatnonzero(np.isfinite(run.used_deg))
+        if ran.size and ran[0] > 0:
+            run = _from(run, int(ran[0]))
     angle = run.measured_deg
     if not np.all(np.isfinite(angle)):
         bad = int(np.count_nonzero(~np.isfinite(angle)))
@@ -106,6 +112,15 @@ def dataset_from_log(path: str | os.PathLike[str]) -> LoggedDataset:
     role = run.metadata.get("run", {}).get("excitation", "")
     return LoggedDataset(Dataset(np.asarray(temp, float), np.asarray(angle, float)),
                          run.path, source, role if role in ("train", "test") else "")
+
+
+def _from(run: LoggedRun, k: int) -> LoggedRun:
+    """The run from cycle index ``k`` on (arrays only; what datasets use)."""
+    return dataclasses.replace(
+        run, cycle=run.cycle[k:], t_s=run.t_s[k:], measured_deg=run.measured_deg[k:],
+        used_deg=run.used_deg[k:], reference_deg=run.reference_deg[k:], volts=run.volts[k:],
+        requested_volts=run.requested_volts[k:], true_c=run.true_c[k:],
+        observed_c=run.observed_c[k:])
 
 
 def _concat(parts: Sequence[Dataset]) -> Dataset:
