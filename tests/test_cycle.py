@@ -1,0 +1,170 @@
+"""The one cycle (controller/runtime/cycle.py) in lockstep against the plant, the in-process
+tracker and the in-process MCU model; the controller registry and the constant controller; the
+log records, their generated schemas and the reader's round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+from controller.cli.simrun import SimOptions, run_sim
+from controller.config.configfile import ConfigError, from_mapping
+from controller.config.controller_config import ControllerConfig, build_controller
+from controller.core import pwm, registry
+from controller.core.constant import Constant, ConstantDiagnostics
+from controller.core.references import Reference
+from controller.runlog import records
+from controller.runlog.mcaplog import read_messages
+from controller.runlog.reader import read_cycles, read_run
+from controller.runlog.schema import SCHEMAS, Topics, validate
+from controller.runtime import replay
+
+FIXTURES = pathlib.Path(__file__).parent / "fixtures"
+
+
+def test_one_volts_to_duty_for_loop_and_simulator() -> None:
+    import controller.runtime.daemon as daemon
+    import sim.plant.hem as hem
+
+    assert daemon.volts_to_duty is pwm.volts_to_duty is hem.volts_to_duty
+    assert pwm.volts_to_duty(-1.0, 5.0) == 0.0 and pwm.volts_to_duty(math.inf, 5.0) == 0.0
+    assert pwm.volts_to_duty(2.5, 5.0) == 0.25 and pwm.volts_to_duty(9.0, 5.0) == 1.0
+    assert pwm.duty_to_volts(0.25, 5.0) == 2.5
+
+
+def test_registry_drives_config_and_factory() -> None:
+    assert registry.configurable_kinds() == ("iismc", "pi", "constant")
+    cfg = from_mapping(ControllerConfig, {"kind": "constant", "constant": {"volts": 2.5}},
+                       source="f.yaml", prefix="controller")
+    c = build_controller(cfg)
+    assert isinstance(c, Constant) and c.volts == 2.5
+    with pytest.raises(ConfigError, match=r"f.yaml: controller.kind: must be one of"):
+        from_mapping(ControllerConfig, {"kind": "openloop"}, source="f.yaml", prefix="controller")
+    with pytest.raises(KeyError, match="unknown controller kind"):
+        registry.entry("nope")
+    # every registered diagnostics field is in the /control schema
+    props = SCHEMAS[Topics.CONTROL][1]["properties"]
+    for d in registry.diagnostics_types():
+        assert {f.name for f in dataclasses.fields(d)} <= set(props)
+
+
+def test_constant_controller_step() -> None:
+    c = Constant(5.0, v_max_volts=4.0)
+    state, r = c.step(c.initial_state(), 12.0, 3.0, 0.02)
+    assert r.volts == 4.0 and r.diagnostics == ConstantDiagnostics(5.0)
+    assert r.temp_obs_c is None and not r.finished and state == c.initial_state()
+
+
+def test_constant_controller_through_the_cycle_drives_the_plant_via_the_mcu() -> None:
+    r, _ = run_sim(Constant(3.0), Reference("constant"), 4.0)
+    assert r.volts[0] == 0.0  # the arming cycle
+    # the MCU applies round(duty·10000)/10000 of duty 3²/5² = 0.36 exactly: 3 V back
+    np.testing.assert_allclose(r.volts[1:], 3.0, rtol=1e-12)
+    assert np.all(r.duty[1:] == 0.36) and r.temp_true_c[-1] > 40.0
+
+
+def test_lockstep_cycle_is_deterministic_and_geometry_noise_enters() -> None:
+    ctrl = build_controller(ControllerConfig(kind="pi"))
+    a, _ = run_sim(ctrl, Reference("sine", 0.1), 3.0)
+    b, _ = run_sim(ctrl, Reference("sine", 0.1), 3.0)
+    c, _ = run_sim(ctrl, Reference("sine", 0.1), 3.0, SimOptions(seed=5))
+    q, _ = run_sim(ctrl, Reference("sine", 0.1), 3.0, SimOptions(noise=0.0))
+    np.testing.assert_array_equal(a.measured_deg, b.measured_deg)
+    np.testing.assert_array_equal(a.volts, b.volts)
+    assert not np.array_equal(a.measured_deg, c.measured_deg)
+    noise = a.measured_deg - a.true_deg
+    # config/sim.yaml: 1.4 mm and 0.1° per sensor. The angle comes from the sensors' tangents
+    # (orientations), so the 0.1° orientation noise dominates (measured std 0.076°); the
+    # position noise only moves the chord cross-check
+    assert 0.02 < float(np.std(noise)) < 0.5
+    np.testing.assert_allclose(q.measured_deg, q.true_deg, atol=1e-6)  # no noise: geometry exact
+
+
+def test_tracker_dropout_faults_and_rearms_with_a_fresh_controller() -> None:
+    ctrl = build_controller(ControllerConfig(kind="pi"))
+    r, _ = run_sim(ctrl, Reference("sine", 0.1), 5.0,
+                   SimOptions(dropout_at=lambda t: {"tip"} if 1.0 <= t < 1.4 else set()))
+    modes = r.safety
+    k = modes.index("fault")
+    assert r.faults == 1 and 1.0 < r.time_s[k] < 1.4
+    back = modes.index("armed", k)
+    assert np.all(r.volts[k:back] == 0.0) and r.volts[back + 1:].max() > 0.0
+    # the PI restarted: its integral starts from zero again after the re-arm
+    i_volts = r.diagnostics["i_volts"]
+    assert abs(i_volts[back + 1]) < abs(i_volts[k - 1])
+
+
+def test_mcu_watchdog_is_in_the_loop() -> None:
+    from sim.devices.inprocess_mcu import InProcessMcu
+    from sim.devices.virtual_mcu import McuModel
+
+    t = [0.0]
+    mcu = InProcessMcu(McuModel(), lambda: t[0], watchdog_timeout_ms=100)
+    mcu.connect()
+    assert mcu.command(0.5).ok and mcu.applied_duty(0.05) == 0.5
+    assert mcu.applied_duty(0.2) == 0.0  # no command for > 100 ms: the MCU switched off
+    t[0] = 0.2
+    st = mcu.command(0.5)
+    assert not st.ok and st.fault_name == "COMM_TIMEOUT"
+
+
+def test_every_logged_payload_validates_against_its_generated_schema() -> None:
+    names = {}
+    for path in sorted(FIXTURES.glob("*.mcap")):
+        for topic, _t, payload in read_messages(path):
+            schema_name, schema = SCHEMAS[topic]
+            names[topic] = schema_name
+            problems = validate(payload, schema, topic)
+            assert not problems, (path.name, problems[:3])
+    assert names[Topics.LOG] == "foxglove.Log" and names[Topics.TRACKER_TIP] == \
+        "foxglove.FrameTransform"
+    assert validate({"volts": "x", "duty": 0.1}, SCHEMAS[Topics.CONTROL][1]) != []
+    assert validate({"duty": 0.1}, SCHEMAS[Topics.CONTROL][1]) == [".volts: required but missing"]
+
+
+def test_fixture_channels_and_fields() -> None:
+    path = FIXTURES / "iismc-fault-rearm.mcap"
+    rows = read_cycles(path, Topics.ALL)
+    angle, control = rows[Topics.ANGLE][200], rows[Topics.CONTROL][200]
+    assert {"used_deg", "held"} <= set(angle)
+    assert {"requested_volts", "safety", "dt_s", "u_eq", "u_sw", "temp_obs_c"} <= set(control)
+    events = [p for _, _, p in read_messages(path, [Topics.EVENTS])]
+    logs = [p for _, _, p in read_messages(path, [Topics.LOG])]
+    assert len(events) == len(logs) and any(e["cause"] == "rearm" for e in events)
+    assert {x["level"] for x in logs} <= {1, 2, 3, 4, 5} and 4 in {x["level"] for x in logs}
+    pi = read_cycles(FIXTURES / "pi-sine-0.1hz.mcap", [Topics.CONTROL])[Topics.CONTROL][100]
+    assert {"error_rad", "p_volts", "i_volts"} <= set(pi) and "u_eq" not in pi
+
+
+def test_reader_round_trip_of_records() -> None:
+    path = FIXTURES / "pi-sine-0.1hz.mcap"
+    for topic, _t, payload in read_messages(path):
+        cls = records.RECORD_OF_TOPIC[topic]
+        rec = records.from_payload(cls, payload)
+        again = records.to_payload(rec)
+        for k, v in payload.items():
+            w = again[k]
+            if isinstance(w, float) and math.isnan(w):
+                assert v is None, (topic, k)
+            elif isinstance(v, dict):
+                assert {a: float(b) for a, b in v.items()} == \
+                    {a: float(b) for a, b in w.items()}
+            else:
+                assert w == v, (topic, k)
+    run = read_run(path)
+    assert run.has_cycle_inputs and run.n == 500 and run.dt_s is not None
+    assert np.all(run.dt_s == 0.02) and set(run.link_state) == {"ok"}
+
+
+def test_a_constant_run_log_replays_bit_identically(tmp_path: pathlib.Path) -> None:
+    cfg = from_mapping(ControllerConfig, {"kind": "constant", "constant": {"volts": 2.0}},
+                       source="x", prefix="controller")
+    _, path = run_sim(build_controller(cfg), Reference("constant"), 2.0, log_folder=tmp_path,
+                      controller_section=dataclasses.asdict(cfg))
+    assert path is not None
+    rep = replay.replay(path, tolerance_volts=0.0)
+    assert rep.controller == "constant" and rep.identical, rep.summary()
