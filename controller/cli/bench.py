@@ -14,6 +14,7 @@ import json
 import pathlib
 import sys
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -22,30 +23,45 @@ from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig,
 from controller.core import hrnn, references
 
 
-def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) -> dict[str, float]:
-    """Time controller.step in a lockstep loop against the plant on a 0.1 Hz sine."""
-    from sim.plant.hem import Plant
+@dataclass
+class _Timed:
+    """A controller whose steps are timed (delegates everything to ``inner``)."""
 
-    plant = Plant(seed=3)
-    ref = references.sine(0.1)
-    state = controller.initial_state()
-    n = round(seconds / dt_s)
-    times = np.empty(n)
-    angle = plant.angle_deg
-    for q in range(n):
+    inner: Any
+    times_s: list[float] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return str(self.inner.name)
+
+    def initial_state(self) -> Any:
+        return self.inner.initial_state()
+
+    def step(self, state: Any, measurement: float, reference: float, dt: float) -> Any:
         t0 = time.perf_counter()
-        state, result = controller.step(state, angle, ref.angle_deg(q * dt_s), dt_s)
-        volts = result.volts
-        times[q] = time.perf_counter() - t0
-        plant.step(volts, dt_s)
-        angle = plant.angle_deg
-    us = times * 1e6
-    return {
-        "p50_us": float(np.percentile(us, 50)),
-        "p99_us": float(np.percentile(us, 99)),
-        "max_us": float(us.max()),
-        "steps": n,
-    }
+        out = self.inner.step(state, measurement, reference, dt)
+        self.times_s.append(time.perf_counter() - t0)
+        return out
+
+
+def _pcts_us(seconds: Any) -> dict[str, float]:
+    us = np.asarray(seconds) * 1e6
+    return {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
+            "max_us": float(us.max()), "steps": int(us.size)}
+
+
+def step_times_us(controller: Any, seconds: float = 60.0, dt_s: float = 0.02) -> dict[str, float]:
+    """Time controller.step, and the whole cycle around it, in a lockstep run through the
+    daemon's cycle (``controller.cli.simrun``: plant, tracker model, MCU model) on a 0.1 Hz
+    sine. ``cycle_*`` = geometry + safety + step + supervisor + duty."""
+    from controller.cli.simrun import run_sim
+
+    timed = _Timed(controller)
+    result, _ = run_sim(timed, references.sine(0.1), seconds, dt_s=dt_s)
+    out = _pcts_us(timed.times_s)
+    assert result.cycle_s is not None
+    out.update({f"cycle_{k}": v for k, v in _pcts_us(result.cycle_s).items() if k != "steps"})
+    return out
 
 
 def bench_core(model_path: pathlib.Path = DEFAULT_MODEL, quick: bool = False) -> dict[str, Any]:
@@ -81,6 +97,8 @@ def format_core(r: dict[str, Any]) -> str:
         f"IISMC step ({r['neurons']} neurons, observer + inverse + SMC): p50 {i['p50_us']:.0f} µs"
         f"  p99 {i['p99_us']:.0f} µs  max {i['max_us']:.0f} µs  ({i['steps']} steps;"
         " target p99 ≤ 500 µs)",
+        f"  the whole cycle around it (geometry, safety, step, supervisor, duty): p50"
+        f" {i['cycle_p50_us']:.0f} µs  p99 {i['cycle_p99_us']:.0f} µs",
         f"PI step: p50 {p['p50_us']:.1f} µs  p99 {p['p99_us']:.1f} µs",
         f"plant: {r['plant_x_realtime']:.0f}× real time (target ≥ 100×)",
     ]

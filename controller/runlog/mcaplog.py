@@ -51,7 +51,7 @@ from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from controller.runlog.records import LOG_LEVELS
+from controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_payload
 from controller.runlog.schema import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
@@ -317,11 +317,9 @@ class RunLogger:
         self.log(Topics.EVENTS, {"level": level, "cause": cause, "message": message, **extra},
                  log_time_ns=t, sequence=sequence)
         if Topics.LOG in self._channels:
-            self.log(Topics.LOG, {
-                "timestamp": {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000},
-                "level": LOG_LEVELS.get(level, 2), "message": f"{cause}: {message}",
-                "name": f"smactl.{cause}", "file": "", "line": 0,
-            }, log_time_ns=t, sequence=sequence)
+            self.log(Topics.LOG, to_payload(LogRecord(
+                Time.from_ns(t), LOG_LEVELS.get(level, 2), f"{cause}: {message}",
+                name=f"smactl.{cause}")), log_time_ns=t, sequence=sequence)
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         t = self.clock.wall_time_ns()

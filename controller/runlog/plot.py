@@ -17,7 +17,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from controller.runlog.mcaplog import Topics, read_messages
+from controller.runlog.reader import read_series
+from controller.runlog.schema import Topics
 
 #: (topic, field, label, style) per panel, in the order drawn
 PANELS: list[tuple[str, str, list[tuple[str, str, str, dict[str, Any]]]]] = [
@@ -54,7 +55,7 @@ def load_series(mcap_path: str | os.PathLike[str]) -> tuple[dict[str, dict[str, 
                                                              list[tuple[float, dict[str, Any]]]]:
     """Per topic: {"t": seconds since the first message, field: values}; and events."""
     wanted = {Topics.ANGLE, Topics.CONTROL, Topics.TEMPERATURE, Topics.EVENTS}
-    raw: list[tuple[str, int, dict[str, Any]]] = list(read_messages(mcap_path, wanted))
+    raw: list[tuple[str, int, dict[str, Any]]] = read_series(mcap_path, wanted)
     series: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     events: list[tuple[float, dict[str, Any]]] = []
     if not raw:

@@ -181,11 +181,6 @@ class LogRecord:
     file: str = ""
     line: int = 0
 
-    @classmethod
-    def of_event(cls, e: EventRecord, t_ns: int) -> LogRecord:
-        return cls(Time.from_ns(t_ns), LOG_LEVELS.get(e.level, 2), f"{e.cause}: {e.message}",
-                   name=f"smactl.{e.cause}")
-
 
 # --- payloads ----------------------------------------------------------------------------
 

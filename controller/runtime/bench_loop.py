@@ -42,7 +42,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.runlog.mcaplog import Topics, info, read_messages
+from controller.runlog.mcaplog import info
+from controller.runlog.reader import read_cycles
+from controller.runlog.schema import Topics
 
 REPO = pathlib.Path(__file__).resolve().parent.parent.parent
 DEFAULT_CONFIG = REPO / "config" / "sim.yaml"
@@ -162,13 +164,8 @@ def _col(rows: list[dict[str, Any]], key: str) -> np.ndarray:
 
 def analyse_log(path: pathlib.Path) -> dict[str, Any]:
     """Cycle timing figures (ms) from a daemon log's /timing and /mcu channels."""
-    timing: dict[int, dict[str, Any]] = {}
-    mcu: dict[int, dict[str, Any]] = {}
-    for topic, _t, m in read_messages(path, [Topics.TIMING, Topics.MCU]):
-        c = m.get("cycle")
-        if not isinstance(c, int) or m.get("final"):
-            continue
-        (timing if topic == Topics.TIMING else mcu).setdefault(c, m)
+    rows = read_cycles(path, [Topics.TIMING, Topics.MCU])
+    timing, mcu = rows[Topics.TIMING], rows[Topics.MCU]
     if len(timing) < 2:
         raise ValueError(f"{path}: fewer than two /timing messages")
     cycles = sorted(timing)

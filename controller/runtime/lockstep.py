@@ -21,6 +21,7 @@ composes them with sim/ (``controller.cli.simrun``).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, Protocol
@@ -90,6 +91,7 @@ class RunResult:
     duty: FloatArray | None = None  # commanded
     safety: tuple[str, ...] = ()  # the supervisor's mode per cycle
     faults: int = 0
+    cycle_s: FloatArray | None = None  # wall time of each cycle() call (benchmarks)
 
     def window(self, t0_s: float, t1_s: float) -> np.ndarray:
         return (self.time_s >= t0_s - 1e-9) & (self.time_s < t1_s - 1e-9)
@@ -111,7 +113,7 @@ class RunResult:
                          self.measured_deg[:n], self.true_deg[:n], self.temp_true_c[:n],
                          self.volts[:n], {k: v[:n] for k, v in self.diagnostics.items()},
                          cut(self.requested_volts), cut(self.duty), self.safety[:n],
-                         self.faults)
+                         self.faults, cut(self.cycle_s))
 
 
 def run_lockstep(
@@ -139,11 +141,15 @@ def run_lockstep(
     rows: list[tuple[float, ...]] = []
     diags: list[Any] = []
     modes: list[str] = []
+    cycle_s: list[float] = []
     for q in range(n):
         t = q * dt_s
         clock.sleep_until(t0 + t)
         true_deg, temp_c = plant.angle_deg, plant.temp_c
-        state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, tracker.read()))
+        sample = tracker.read()
+        c0 = time.perf_counter()
+        state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample))
+        cycle_s.append(time.perf_counter() - c0)
         status = mcu.command(rec.duty)
         state = cy.after_write(state, cy.feedback(status, _state_value(mcu.state)))
         if on_cycle is not None:
@@ -177,7 +183,8 @@ def run_lockstep(
     arr = np.array(rows, dtype=float).reshape(-1, 8)
     return RunResult(
         cfg.controller.name, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
-        _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults)
+        _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults,
+        np.asarray(cycle_s))
 
 
 def _state_value(state: Any) -> str:
