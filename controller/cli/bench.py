@@ -1,10 +1,9 @@
 """``smactl bench``: speed of the control core (and ``smactl bench link`` for the serial link).
 
 Measured, never asserted in tests (the machines are shared and noisy):
-- IISMC step time (observer + inverse + SMC) in a closed loop with the shipped model,
-  p50/p99/max in µs of wall time and p50/p99 of the thread's CPU time (which a busy shared
-  machine inflates much less), and the HRNN probes per step of the inverse and the observer solvers;
-  the same for the PI step;
+- IISMC step time (observer + inverse + SMC; inverse and observer by safeguarded Newton) in a
+  closed loop through the daemon's cycle with the shipped model, p50/p99/max in µs, its CPU
+  time, the fastest of N re-timings (``--repeat``) and the HRNN probes; the same for the PI;
 - plant speed, × real time;
 - HRNN training time and final cost for LM and for NNLS on the plant's data.
 """
@@ -16,6 +15,7 @@ import json
 import pathlib
 import sys
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,56 +24,75 @@ from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig,
 from controller.core import hrnn, references
 
 
+@dataclass
+class _Timed:
+    """A controller whose steps are timed (delegates everything to ``inner``): wall time, this
+    thread's CPU time, the HRNN probes of each step, and (for ``repeat``) the step's inputs."""
+
+    inner: Any
+    keep_inputs: bool = False
+    times_s: list[float] = field(default_factory=list)
+    cpu_s: list[float] = field(default_factory=list)
+    inverse_probes: list[float] = field(default_factory=list)
+    observer_probes: list[float] = field(default_factory=list)
+    inputs: list[tuple[Any, float, float, float]] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return str(self.inner.name)
+
+    def initial_state(self) -> Any:
+        return self.inner.initial_state()
+
+    def step(self, state: Any, measurement: float, reference: float, dt: float) -> Any:
+        if self.keep_inputs:
+            self.inputs.append((state, measurement, reference, dt))
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        new_state, result = self.inner.step(state, measurement, reference, dt)
+        self.times_s.append(time.perf_counter() - t0)
+        self.cpu_s.append(time.thread_time() - c0)
+        self.inverse_probes.append(float(getattr(result.diagnostics, "inverse_probes", 0.0)))
+        observer = getattr(new_state, "observer", None)
+        self.observer_probes.append(float(getattr(observer, "probes", 0)))
+        return new_state, result
+
+
+def _pcts_us(seconds: Any) -> dict[str, float]:
+    us = np.asarray(seconds) * 1e6
+    return {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
+            "max_us": float(us.max()), "steps": int(us.size)}
+
+
 def step_times_us(
     controller: Any, seconds: float = 60.0, dt_s: float = 0.02, repeat: int = 1
 ) -> dict[str, float]:
-    """Time controller.step in a lockstep loop against the plant on a 0.1 Hz sine."""
-    from sim.plant.hem import Plant
+    """Time controller.step, and the whole cycle around it, in a lockstep run through the
+    daemon's cycle (``controller.cli.simrun``: plant, tracker model, MCU model) on a 0.1 Hz
+    sine. ``cycle_*`` = geometry + safety + step + supervisor + duty; ``cpu_*`` the step's CPU
+    time on this thread; ``min_*`` (with ``repeat`` > 1) the fastest of ``repeat`` re-timings of
+    each recorded step from its own input state."""
+    from controller.cli.simrun import run_sim
 
-    plant = Plant(seed=3)
-    ref = references.sine(0.1)
-    state = controller.initial_state()
-    n = round(seconds / dt_s)
-    times = np.empty(n)
-    cpu = np.empty(n)
-    inverse_probes = np.zeros(n)
-    observer_probes = np.zeros(n)
-    angle = plant.angle_deg
-    recorded: list[tuple[Any, float, float]] = []
-    for q in range(n):
-        reference = ref.angle_deg(q * dt_s)
-        if repeat > 1:
-            recorded.append((state, angle, reference))
-        c0 = time.thread_time()
-        t0 = time.perf_counter()
-        state, volts, diag = controller.step(state, angle, reference, dt_s)
-        times[q] = time.perf_counter() - t0
-        cpu[q] = time.thread_time() - c0
-        inverse_probes[q] = diag.get("inverse_probes", 0.0)
-        observer_probes[q] = getattr(getattr(state, "observer", None), "probes", 0)
-        plant.step(volts, dt_s)
-        angle = plant.angle_deg
-    us = times * 1e6
-    cpu_us = cpu * 1e6
-    out = {
-        "cpu_p50_us": float(np.percentile(cpu_us, 50)),
-        "cpu_p99_us": float(np.percentile(cpu_us, 99)),
-        "p50_us": float(np.percentile(us, 50)),
-        "p99_us": float(np.percentile(us, 99)),
-        "max_us": float(us.max()),
-        "steps": n,
-        "inverse_probes_mean": float(inverse_probes.mean()),
-        "inverse_probes_max": int(inverse_probes.max()),
-        "observer_probes_mean": float(observer_probes.mean()),
-        "observer_probes_max": int(observer_probes.max()),
-    }
+    timed = _Timed(controller, keep_inputs=repeat > 1)
+    result, _ = run_sim(timed, references.sine(0.1), seconds, dt_s=dt_s)
+    out = _pcts_us(timed.times_s)
+    cpu = _pcts_us(timed.cpu_s)
+    out.update({"cpu_p50_us": cpu["p50_us"], "cpu_p99_us": cpu["p99_us"]})
+    assert result.cycle_s is not None
+    out.update({f"cycle_{k}": v for k, v in _pcts_us(result.cycle_s).items() if k != "steps"})
+    inv, obs = np.asarray(timed.inverse_probes), np.asarray(timed.observer_probes)
+    out.update({
+        "inverse_probes_mean": float(inv.mean()), "inverse_probes_max": int(inv.max()),
+        "observer_probes_mean": float(obs.mean()), "observer_probes_max": int(obs.max()),
+    })
     if repeat > 1:
-        out.update(_min_of_repeats_us(controller, recorded, repeat, dt_s))
+        out.update(_min_of_repeats_us(controller, timed.inputs, repeat))
     return out
 
 
 def _min_of_repeats_us(
-    controller: Any, recorded: list[tuple[Any, float, float]], repeat: int, dt_s: float
+    controller: Any, recorded: list[tuple[Any, float, float, float]], repeat: int
 ) -> dict[str, float]:
     """Each recorded step re-timed ``repeat`` times from its own input state, the fastest kept.
 
@@ -83,7 +102,7 @@ def _min_of_repeats_us(
     """
     best = np.full(len(recorded), np.inf)
     for _ in range(repeat):
-        for k, (state, angle, reference) in enumerate(recorded):
+        for k, (state, angle, reference, dt_s) in enumerate(recorded):
             t0 = time.perf_counter()
             controller.step(state, angle, reference, dt_s)
             best[k] = min(best[k], time.perf_counter() - t0)
@@ -152,6 +171,8 @@ def format_core(r: dict[str, Any]) -> str:
         f"  HRNN probes per step: inverse mean {i['inverse_probes_mean']:.2f} max"
         f" {i['inverse_probes_max']}, observer mean {i['observer_probes_mean']:.2f} max"
         f" {i['observer_probes_max']}",
+        f"  the whole cycle around it (geometry, safety, step, supervisor, duty): p50"
+        f" {i['cycle_p50_us']:.0f} µs  p99 {i['cycle_p99_us']:.0f} µs",
         f"PI step: p50 {p['p50_us']:.1f} µs  p99 {p['p99_us']:.1f} µs",
     ]
     if "plant_x_realtime" not in r:
