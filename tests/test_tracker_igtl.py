@@ -124,8 +124,10 @@ def test_dropout_gives_invalid_samples_then_recovers(
     server, client = pair
     server.set_dropout({"tip"})
     assert wait_for(lambda: not client.read().valid, 1.0)
+    # first the base runs ahead of the last tip (skew), then the tip is also too old (stale)
+    assert "skew" in client.read().detail or "stale" in client.read().detail
+    assert wait_for(lambda: "stale" in client.read().detail, 1.0)
     s = client.read()
-    assert "stale" in s.detail
     assert s.age_s > client.max_age_s
     server.set_dropout()
     assert wait_for(lambda: client.read().valid, 1.0)
@@ -248,3 +250,13 @@ def test_pose_helpers() -> None:
     assert not Pose(np.array([math.nan, 0, 0])).finite
     with pytest.raises(ValueError):
         Pose.from_matrix(np.eye(3))
+
+
+def test_from_config_takes_the_pairing_bound() -> None:
+    from controller.config.daemon_config import TrackerConfig
+
+    tc = TrackerConfig(port=free_port(), max_age_s=0.2, max_pair_skew_s=0.004)
+    c = IgtlTracker.from_config(tc, start=False)
+    assert (c.port, c.max_age_s, c.max_pair_skew_s) == (tc.port, 0.2, 0.004)
+    with pytest.raises(ValueError, match="max_pair_skew_s"):
+        IgtlTracker(max_pair_skew_s=-1.0, start=False)

@@ -88,6 +88,9 @@ class TrackerConfig:
     base_device: str = "BaseToTracker"
     tip_device: str = "TipToTracker"
     max_age_s: float = field(default=0.1, metadata={"exclusive_min": 0, "max": 10, "unit": "s"})
+    max_pair_skew_s: float = field(
+        default=0.025, metadata={"min": 0, "max": 1, "unit": "s",
+                                 "doc": "base/tip sender time stamps paired within this"})
     position_scale: float = field(
         default=1e-3, metadata={"exclusive_min": 0, "doc": "sender units to m (PLUS: mm, 1e-3)"})
     connect_timeout_s: float = field(

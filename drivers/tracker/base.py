@@ -62,6 +62,11 @@ class TrackerSample:
     age_s: float = math.nan
     #: the source's own time stamp of the older pose (OpenIGTLink: Unix seconds), NaN if unknown
     source_time_s: float = math.nan
+    #: the source's time stamps of the base and tip poses in this sample (NaN if unknown)
+    base_source_time_s: float = math.nan
+    tip_source_time_s: float = math.nan
+    #: |tip - base| time stamp difference of the paired poses, seconds (NaN if not both)
+    pair_skew_s: float = math.nan
 
 
 @runtime_checkable
