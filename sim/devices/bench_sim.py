@@ -17,9 +17,11 @@ Prints ``ready mcu=<path> tracker=<host>:<port>`` once serving (line-buffered), 
 ``--csv FILE`` writes the plant's true state (t_s since ready, mono_s = time.monotonic(),
 duty, volts, temp_c, angle_deg) every `--csv-period` seconds (for tests and comparison with the
 daemon's log). Fault injection for tests: ``--dropout T0:T1`` (the tracker sends nothing) and
-``--unplug T0:T1`` (the virtual MCU's pty vanishes, then a freshly booted MCU appears behind the
-same link), both in seconds after ready, repeatable. Runs until SIGTERM or SIGINT (exit 0); a
-bad config exits 2, a device failure 1.
+``--unplug T0:T1`` (the USB cable is pulled: the virtual MCU's pty vanishes *and* its output
+goes to zero at once, since the Uno is powered by the cable; at T1 a freshly booted, disarmed MCU
+appears behind the same link), both in seconds after ready, repeatable. Runs until SIGTERM or
+SIGINT (exit 0); a bad config exits 2, a device failure 1. The tracker server's client
+connects/disconnects are one line each on stderr (``sim: tracker client ... disconnected``).
 """
 
 from __future__ import annotations
@@ -74,9 +76,14 @@ class VirtualSource:
         return out
 
     def unplug(self) -> None:
-        self.mcu.stop()  # the pty closes and the link vanishes: what a pulled USB cable does
+        """A pulled USB cable: the port vanishes and, the board being bus-powered, the output
+        is off at once (the model reboots now, so its duty-0 event is stamped at the unplug;
+        no watchdog delay: there is no power left to run one)."""
+        self.mcu.stop()
+        self.mcu.reset(fr.ResetCause.PORF)
 
     def replug(self) -> None:
+        """Power back: a fresh boot (disarmed, duty 0) behind a new pty at the same link."""
         self.mcu.reset(fr.ResetCause.PORF)
         self.mcu.start()
 
@@ -145,7 +152,8 @@ class BenchSim:
             tc.port, rate_hz=sc.tracker_rate_hz, length_m=self.params.length_m,
             tangent_axis=geo.tangent_axis, normal_axis=geo.normal_axis or (0.0, 0.0, 1.0),
             position_noise_m=sc.position_noise_m, orientation_noise_deg=sc.orientation_noise_deg,
-            seed=sc.seed, base_device=tc.base_device, tip_device=tc.tip_device, start=True)
+            seed=sc.seed, base_device=tc.base_device, tip_device=tc.tip_device,
+            on_event=lambda msg: print(f"sim: {msg}", file=sys.stderr, flush=True), start=True)
         self.tracker.set_angle(self.plant.angle_deg)
         try:
             self.source: DutySource = (SimavrSource(self.link_path) if self.mcu_kind == "simavr"

@@ -11,16 +11,16 @@ sensor's position (default 1.4 mm, the trakSTAR's static position accuracy, RMS)
 Dropouts: `set_dropout({"tip"})` (or "base", or both) stops sending those devices, like a
 sensor out of range; `dropout_at(t) -> set of devices` does it on a schedule.
 
-Transport: `pyigtl.OpenIGTLinkServer` (one client at a time, which is all the daemon needs).
-Its constructor installs its own SIGTERM/SIGINT handlers (to close the socket and re-raise); we
-put the previous handlers back at once so the `smactl sim` process keeps control of its signals
-(`stop()` closes the server). It must therefore be constructed in the main thread.
+Transport: `sim.devices.igtl_transport.IgtlServerTransport` on loopback, one client at a time
+(which is all the daemon needs), messages packed by pyigtl. (`pyigtl.OpenIGTLinkServer` was
+used before: it printed a traceback at every client disconnect and took over SIGTERM/SIGINT.)
+A client's connect and disconnect are one line each through `on_event` (default: logging).
 """
 
 from __future__ import annotations
 
+import logging
 import math
-import signal
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -31,6 +31,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from controller.core.defaults import ACTIVE_LENGTH_M
 from controller.core.geometry import axis_angle_matrix, beam_tip_pose
+from sim.devices.igtl_transport import IgtlServerTransport
+
+log = logging.getLogger(__name__)
 
 DEFAULT_BASE_POSE_M = np.array([
     [1.0, 0.0, 0.0, 0.10],
@@ -57,6 +60,7 @@ class TrackerServer:
         base_device: str = "BaseToTracker",
         tip_device: str = "TipToTracker",
         dropout_at: Callable[[float], Iterable[str]] | None = None,
+        on_event: Callable[[str], None] | None = None,
         start: bool = True,
     ) -> None:
         if rate_hz <= 0:
@@ -79,7 +83,8 @@ class TrackerServer:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._server: pyigtl.OpenIGTLinkServer | None = None
+        self.on_event = on_event or log.info
+        self._server: IgtlServerTransport | None = None
         self._t0 = time.monotonic()
         self.sent = 0
         self.last_true_angle_deg = math.nan
@@ -104,10 +109,7 @@ class TrackerServer:
     def start(self) -> None:
         if self._thread is not None:
             return
-        previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
-        self._server = pyigtl.OpenIGTLinkServer(port=self.port, local_server=True)
-        for sig, handler in previous.items():  # keep the process's own signal handling
-            signal.signal(sig, handler)
+        self._server = IgtlServerTransport(self.port, on_event=self.on_event).start()
         self._t0 = time.monotonic()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="sim-tracker", daemon=True)
@@ -172,11 +174,9 @@ class TrackerServer:
                         continue
                     mm = T.copy()
                     mm[:3, 3] *= 1e3  # PLUS sends millimetres
-                    server.send_message(
-                        pyigtl.TransformMessage(mm, timestamp=stamp, device_name=name),
-                        wait=False,
-                    )
-                    self.sent += 1
+                    if server.send_message(
+                            pyigtl.TransformMessage(mm, timestamp=stamp, device_name=name)):
+                        self.sent += 1
             nxt += self.period_s
             delay = nxt - time.monotonic()
             if delay < 0:  # overrun: skip missed slots
