@@ -78,11 +78,18 @@ class IgtlServerTransport:
 
     def send_message(self, message: Packable) -> bool:
         """Send one message to the client, if any; False if there is none or it went away."""
+        return self.send_messages([message])
+
+    def send_messages(self, messages: list[Packable]) -> bool:
+        """Send messages in one write (one TCP segment for a tracker frame: with TCP_NODELAY
+        set, a write per message would wake the client once per message)."""
+        if not messages:
+            return False
         with self._lock:
             conn = self._conn
             if conn is None:
                 return False
-            data = message.pack()
+            data = b"".join(m.pack() for m in messages)
             try:
                 conn.sendall(data)
             except OSError as exc:  # includes the send timeout

@@ -168,15 +168,16 @@ class TrackerServer:
             server = self._server
             if server is not None and server.is_connected():
                 stamp = time.time()
+                frame = []
                 for key, name, T in (("base", self.base_device, base),
                                      ("tip", self.tip_device, tip)):
                     if key in dropped:
                         continue
                     mm = T.copy()
                     mm[:3, 3] *= 1e3  # PLUS sends millimetres
-                    if server.send_message(
-                            pyigtl.TransformMessage(mm, timestamp=stamp, device_name=name)):
-                        self.sent += 1
+                    frame.append(pyigtl.TransformMessage(mm, timestamp=stamp, device_name=name))
+                if server.send_messages(frame):  # one write per frame, as PLUS does
+                    self.sent += len(frame)
             nxt += self.period_s
             delay = nxt - time.monotonic()
             if delay < 0:  # overrun: skip missed slots
