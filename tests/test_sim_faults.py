@@ -74,9 +74,11 @@ class Sim:
             self.p.send_signal(signal.SIGTERM)
         return self.p.wait(timeout=10)
 
-    def rows(self) -> list[tuple[float, float]]:
+    def rows(self) -> list[tuple[float, float, float]]:
+        """(t_s since ready, time.monotonic(), applied duty) of the plant."""
         with open(self.csv_path, newline="") as f:
-            return [(float(r["t_s"]), float(r["duty"])) for r in csv.DictReader(f)]
+            return [(float(r["t_s"]), float(r["mono_s"]), float(r["duty"]))
+                    for r in csv.DictReader(f)]
 
 
 def test_unplug_zeroes_the_plant_at_once_and_replug_boots_disarmed(
@@ -84,8 +86,10 @@ def test_unplug_zeroes_the_plant_at_once_and_replug_boots_disarmed(
 ) -> None:
     """Was: the plant stayed heated at the last duty (0.23) for the whole unplug window."""
     sim = Sim(tmp_path, "--unplug", f"{UNPLUG[0]}:{UNPLUG[1]}")
-    link = McuLink(sim.config["mcu"]["port"], McuLinkConfig(auto_arm=False, lost_after=5,
-                                                            backoff_max_s=0.2))
+    # a 2 s command watchdog: a stall of this (shared, loaded) machine must not disarm the MCU
+    # before the unplug; the unplug must zero the output by itself
+    link = McuLink(sim.config["mcu"]["port"], McuLinkConfig(
+        auto_arm=False, lost_after=5, backoff_max_s=0.2, watchdog_timeout_ms=2000))
     try:
         link.connect()
         assert link.arm().ok
@@ -95,26 +99,28 @@ def test_unplug_zeroes_the_plant_at_once_and_replug_boots_disarmed(
             link.command(DUTY)
             time.sleep(0.02)
         after_replug = link.command(DUTY)
-        link.arm()  # now arm again: the fresh MCU takes the duty
-        t_armed = time.monotonic() - t_ready
+        # now arm again: the fresh MCU takes the duty
+        assert wait_for(lambda: link.arm().ok and link.command(DUTY).ok, 3.0)
+        armed_mono = time.monotonic()
         for _ in range(25):
             link.command(DUTY)
             time.sleep(0.02)
+        last_mono = time.monotonic()
     finally:
         link.close()
         assert sim.stop() == 0, "".join(sim.err)
     text = "".join(sim.out)
     assert "unplugged" in text and "replugged" in text, text
     rows = sim.rows()
-    before = [d for t, d in rows if 0.5 <= t < UNPLUG[0] - 0.05]
-    during = [d for t, d in rows if UNPLUG[0] + 0.03 <= t < UNPLUG[1]]
-    replugged = [d for t, d in rows if UNPLUG[1] <= t < UNPLUG[1] + 0.9]
-    rearmed = [d for t, d in rows if t_armed + 0.2 <= t]
-    assert before and min(before) == pytest.approx(DUTY, abs=1e-3)  # heated before
+    before = [d for t, _, d in rows if 0.5 <= t < UNPLUG[0] - 0.05]
+    during = [d for t, _, d in rows if UNPLUG[0] + 0.03 <= t < UNPLUG[1]]
+    replugged = [d for t, _, d in rows if UNPLUG[1] <= t < UNPLUG[1] + 0.9]
+    rearmed = [d for _, m, d in rows if armed_mono + 0.05 <= m <= last_mono]
+    assert before and min(before) == pytest.approx(DUTY, abs=1e-3), sorted(set(before))
     assert during and max(during) == 0.0, sorted(set(during))  # USB power gone: zero at once
     assert replugged and max(replugged) == 0.0  # fresh boot: disarmed, commands not applied
     assert not after_replug.ok
-    assert rearmed and min(rearmed) == pytest.approx(DUTY, abs=1e-3)
+    assert rearmed and min(rearmed) == pytest.approx(DUTY, abs=1e-3), sorted(set(rearmed))
     assert "Traceback" not in "".join(sim.err)
 
 
