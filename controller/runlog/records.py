@@ -79,6 +79,12 @@ class TrackerRecord:
     chord_angle_deg: float = NAN
     tangent_angle_deg: float = NAN
     disagreement_deg: float = NAN
+    base_source_time_s: float = field(default=NAN, metadata={
+        "unit": "s", "doc": "the sender's time stamp of the base pose used (Unix seconds)"})
+    tip_source_time_s: float = field(default=NAN, metadata={
+        "unit": "s", "doc": "the sender's time stamp of the tip pose used (Unix seconds)"})
+    pair_skew_ms: float = field(default=NAN, metadata={
+        "unit": "ms", "doc": "base/tip time stamp difference of the pair used"})
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,7 @@ from drivers.tracker.base import Tracker
 def _igtl(tc: Any) -> Tracker:
     from drivers.tracker.igtl import IgtlTracker
 
-    return IgtlTracker(tc.host, tc.port, tc.base_device, tc.tip_device,
-                       max_age_s=tc.max_age_s, position_scale=tc.position_scale)
+    return IgtlTracker.from_config(tc)
 
 
 TRACKERS: Mapping[str, Callable[[Any], Tracker]] = {
