@@ -1,11 +1,21 @@
-# Simulated plant: thermal model (paper eq 13) + HEM SMA tendon + beam.
-# Formulation and defaults: /work/shared/design/sma-plant.md ("paper operating point").
+# Simulated plant: thermal model (paper eq 13, or wire + PTFE sleeve) + HEM SMA tendon + beam.
+# Formulation and defaults: sim/plant/hem.py, sim/plant/thermal.py ("paper operating point").
 # Loaded and validated by sim.plant.params.load_plant_params(); an unknown, missing-typed or
 # out-of-range key is an error naming this file and the key. Units are in the key names.
 
-# --- thermal, eq 13: dT/dt = -h (T - T_inf) + gamma V^2 ---
-h_per_s: 0.637            # convection coefficient h, 1/s (paper 3.1)
-gamma_k_per_s_v2: 2.47    # Joule heating gain gamma, K/(s V^2) (paper 3.1)
+# --- thermal ---
+# single: eq 13, dT/dt = -h (T - T_inf) + gamma V^2 (one node: the wire).
+# sleeve: the paper's bench (section 2.9): the wire inside a PTFE tube, two nodes, calibrated so
+#         that a first-order identification still returns h and gamma below (the paper's values,
+#         identified on the sleeved bench). One key switches: thermal_model: sleeve.
+thermal_model: single
+wire: 0.127mm             # 0.127mm (paper) | 0.25mm | 0.38mm: slower by Flexinol cooling times
+h_per_s: 0.637            # heat-loss coefficient h, 1/s (paper 3.1), as identified
+gamma_k_per_s_v2: 2.47    # power coefficient gamma, K/(s V^2) (paper 3.1), as identified
+sleeve:                   # used with thermal_model: sleeve (the paper gives no tube size)
+  tube_id_m: 0.30e-3      # bore of a typical small PTFE tube for a 0.127 mm wire
+  tube_od_m: 0.76e-3      # outside diameter
+  lag_scale: 1.0          # x tube heat capacity for lag studies (0 = massless = single node)
 t_inf_c: 20.0             # ambient temperature, degC
 latent_heat_k: 0.0        # Lh/c, K per full transformation (0 = off as in the paper; ~29 if on)
 

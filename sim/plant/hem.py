@@ -1,13 +1,15 @@
-"""The simulated plant: lumped thermal model + HEM SMA tendon + beam (``sma-plant.md``).
+"""The simulated plant: lumped thermal model + HEM SMA tendon + beam.
 
-States: tendon temperature ``T`` (°C) and the phase fractions of 288 HEM kernels (tensile
+States: tendon (wire) temperature ``T`` (°C), with ``thermal_model: sleeve`` also the PTFE tube's
+temperature ``Ts`` (:mod:`sim.plant.thermal`), and the phase fractions of 288 HEM kernels (tensile
 martensite ``x+``, and with ``phases: 3`` compressive martensite ``x−``). Input: tendon voltage
 ``V``. Output: bending angle ``θ`` (degrees).
 
 One integration step of length ``dt`` (order as in ``sma-plant.md``):
 
-1. Temperature, paper eq 13 ``Ṫ = −h (T − T∞) + γ V²``, integrated exactly for constant V over
-   the step (zero-order hold): ``T ← T_ss + (T − T_ss) e^{−h dt}``, ``T_ss = T∞ + γ V²/h``.
+1. Temperature, paper eq 13 ``Ṫ = −h (T − T∞) + γ V²`` (or the wire + sleeve pair), integrated
+   exactly for constant V over the step (zero-order hold): ``x ← Ad x + bd V²`` with x the
+   temperatures above T∞ (one node: ``Ad = e^{−h dt}``). The HEM tendon sees the wire's T.
 2. Tendon stress from the previous homogenised fractions X± in closed form (load line eq 27
    eliminated against the SMA stress eq 29; a tendon cannot push, so σ ≥ 0).
 3. Kernel transition rates (Boltzmann likelihoods, ``g(z) = sqrt(2/π)/erfcx(z)``) at the new
@@ -40,6 +42,7 @@ from sim.plant.params import (
     parse_perturbation,
     perturb,
 )
+from sim.plant.thermal import discretise
 
 __all__ = [
     "DEFAULT_PLANT_CONFIG",
@@ -69,10 +72,11 @@ _G0 = math.sqrt(2.0 / math.pi)  # g(z) = sqrt(2/π) / erfcx(z)
 class PlantState:
     """Plant state. ``x_minus`` is None for the 2-phase model. Arrays are read-only."""
 
-    temp_c: float
+    temp_c: float  # the wire's (tendon's) temperature
     x_plus: np.ndarray
     x_minus: np.ndarray | None
     time_s: float = 0.0
+    sleeve_temp_c: float | None = None  # the PTFE tube's (sleeve model only; None: = T∞)
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,7 +143,9 @@ def initial_state(params: PlantParams) -> PlantState:
     x_plus = _frozen(np.full(n, params.initial_x_plus))
     x_minus = _frozen(np.zeros(n)) if params.phases == 3 else None
     assert x_plus is not None
-    return PlantState(temp_c=float(temp_c), x_plus=x_plus, x_minus=x_minus, time_s=0.0)
+    sleeve = float(temp_c) if params.thermal.n_nodes == 2 else None
+    return PlantState(temp_c=float(temp_c), x_plus=x_plus, x_minus=x_minus, time_s=0.0,
+                      sleeve_temp_c=sleeve)
 
 
 def _stress(params: PlantParams, m: _Model, xp: float, xm: float) -> float:
@@ -183,6 +189,11 @@ class _Integrator:
         self.p = params
         self.m = _model(params)
         self.temp_c = state.temp_c
+        self.thermal = params.thermal
+        self.sleeve_c = (
+            (params.t_inf_c if state.sleeve_temp_c is None else state.sleeve_temp_c)
+            if self.thermal.n_nodes == 2 else None
+        )
         self.xp = np.array(state.x_plus, dtype=float)
         self.xm = None if state.x_minus is None else np.array(state.x_minus, dtype=float)
         self.time_s = state.time_s
@@ -193,21 +204,39 @@ class _Integrator:
         self.Xm = 0.0 if self.xm is None else float(self.m.weights @ self.xm)
 
     def state(self) -> PlantState:
-        return PlantState(self.temp_c, _frozen(self.xp), _frozen(self.xm), self.time_s)
+        return PlantState(self.temp_c, _frozen(self.xp), _frozen(self.xm), self.time_s,
+                          self.sleeve_c)
 
     def run(self, volts: float, n_sub: int, dt: float) -> None:
         """Hold ``volts`` for ``n_sub`` steps of ``dt`` seconds."""
         p, m = self.p, self.m
-        t_ss = p.t_inf_c + p.gamma_k_per_s_v2 * volts * volts / p.h_per_s
-        decay = math.exp(-p.h_per_s * dt)
+        ad, bd = discretise(self.thermal, dt)
+        v2 = volts * volts
+        t_inf = p.t_inf_c
         step = self._step2 if self.xm is None else self._step3
+        two = self.sleeve_c is not None
+        if two:
+            a11, a12, a21, a22 = ad
+            b1, b2 = bd[0] * v2, bd[1] * v2
+            ts = self.sleeve_c - t_inf  # type: ignore[operator]
+        else:
+            th = self.thermal
+            decay = ad[0]
+            t_ss = t_inf + th.gamma_w_k_per_s_v2 * v2 / th.h_per_s
         for _ in range(n_sub):
-            self.temp_c = t_ss + (self.temp_c - t_ss) * decay  # eq 13, exact under ZOH
+            if two:  # wire + sleeve, exact under ZOH (thermal.py)
+                tw = self.temp_c - t_inf
+                tw, ts = a11 * tw + a12 * ts + b1, a21 * tw + a22 * ts + b2
+                self.temp_c = tw + t_inf
+            else:
+                self.temp_c = t_ss + (self.temp_c - t_ss) * decay  # eq 13, exact under ZOH
             x_old = self.Xp + self.Xm
             sigma = _stress(p, m, self.Xp, self.Xm)
             step(sigma, dt)
             if p.latent_heat_k:
                 self.temp_c += p.latent_heat_k * (self.Xp + self.Xm - x_old)
+        if two:
+            self.sleeve_c = ts + t_inf
         self.time_s += n_sub * dt
 
     def _step2(self, sigma: float, dt: float) -> None:
@@ -333,6 +362,11 @@ class Plant:
     @property
     def temp_c(self) -> float:
         return self._integ.temp_c
+
+    @property
+    def sleeve_temp_c(self) -> float | None:
+        """The PTFE tube's temperature (sleeve model), else None."""
+        return self._integ.sleeve_c
 
     @property
     def x_martensite(self) -> float:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from controller.config.configfile import ConfigError, load
+from sim.plant import thermal
+from sim.plant.thermal import SleeveGeometry, ThermalModel, ThermalModelName, WireName
 
 DEFAULT_PLANT_CONFIG = (pathlib.Path(__file__).resolve().parent.parent.parent / "config"
                         / "plant.yaml")
@@ -35,12 +37,42 @@ class NoiseParams:
 
 
 @dataclass(frozen=True)
+class SleeveParams:
+    """The PTFE tube around the tendon (paper section 2.9); used with ``thermal_model: sleeve``.
+
+    The paper does not give the tube's size; the defaults are a typical small-bore PTFE tube
+    that takes a 0.127 mm wire (0.3 mm bore, 0.76 mm outside).
+    """
+
+    tube_id_m: float = _f(0.30e-3, "m", "tube inner diameter (> the wire's)", exclusive_min=0)
+    tube_od_m: float = _f(0.76e-3, "m", "tube outer diameter (> tube_id_m)", exclusive_min=0)
+    lag_scale: float = _f(
+        1.0, "1", "multiplies the tube's heat capacity (0: massless = single node)", min=0, max=20
+    )
+
+    @property
+    def geometry(self) -> SleeveGeometry:
+        return SleeveGeometry(self.tube_id_m, self.tube_od_m, self.lag_scale)
+
+
+@dataclass(frozen=True)
 class PlantParams:
     """All parameters of the HEM tendon + beam + thermal plant (SI units unless named)."""
 
-    # Thermal, paper eq 13: dT/dt = -h (T - T_inf) + gamma V^2 (+ latent heat).
-    h_per_s: float = _f(0.637, "1/s", "convection coefficient h (eq 13)", exclusive_min=0)
-    gamma_k_per_s_v2: float = _f(2.47, "K/(s V^2)", "Joule heating gain γ (eq 13)", min=0)
+    # Thermal, paper eq 13: dT/dt = -h (T - T_inf) + gamma V^2 (+ latent heat). With the sleeve
+    # model, h and γ are what a first-order identification of the plant returns (thermal.py).
+    thermal_model: ThermalModelName = field(
+        default="single", metadata={"doc": "single: eq 13; sleeve: wire + PTFE tube (2 nodes)"}
+    )
+    wire: WireName = field(
+        default="0.127mm",
+        metadata={"doc": "Flexinol size; thicker wires are slower (h, γ for 0.127 mm scaled)"},
+    )
+    h_per_s: float = _f(0.637, "1/s", "identified heat-loss coefficient h (eq 13)",
+                        exclusive_min=0)
+    gamma_k_per_s_v2: float = _f(2.47, "K/(s V^2)", "identified power coefficient γ (eq 13)",
+                                 min=0)
+    sleeve: SleeveParams = field(default_factory=SleeveParams)
     t_inf_c: float = _f(20.0, "degC", "ambient temperature T∞", min=-50, max=100)
     latent_heat_k: float = _f(
         0.0, "K", "Lh/c: temperature drop per full M+→A transformation (0 = off, ≈29)", min=0
@@ -81,6 +113,24 @@ class PlantParams:
     noise: NoiseParams = field(default_factory=NoiseParams)
 
     @property
+    def thermal(self) -> ThermalModel:
+        """The thermal model these parameters select (calibrated, cached; :mod:`thermal`)."""
+        return thermal.build(
+            self.thermal_model, self.wire, self.h_per_s, self.gamma_k_per_s_v2,
+            self.sleeve.geometry,
+        )
+
+    @property
+    def h_apparent_per_s(self) -> float:
+        """The h a first-order identification of this plant gives (wire scaling included)."""
+        return self.thermal.h_per_s
+
+    @property
+    def gamma_apparent_k_per_s_v2(self) -> float:
+        """The γ a first-order identification of this plant gives (wire scaling included)."""
+        return self.thermal.gamma_k_per_s_v2
+
+    @property
     def area_m2(self) -> float:
         """Tendon cross-section Ac = π r²."""
         return math.pi * self.tendon_radius_m**2
@@ -95,9 +145,35 @@ def load_plant_params(path: str | pathlib.Path | None = None) -> PlantParams:
     """Load plant parameters from YAML (default: the shipped ``config/plant.yaml``).
 
     Every key must be present (a missing one is an error naming it): a plant file states its
-    whole operating point, and the dataclass defaults only serve code and tests.
+    whole operating point, and the dataclass defaults only serve code and tests. Checks across
+    keys (the tube must fit the wire; the sleeve must be calibratable) name the file and key too.
     """
-    return load(PlantParams, DEFAULT_PLANT_CONFIG if path is None else path, require_all=True)
+    src = DEFAULT_PLANT_CONFIG if path is None else path
+    params = load(PlantParams, src, require_all=True)
+    check_plant_params(params, str(src))
+    return params
+
+
+def check_plant_params(params: PlantParams, source: str = "<plant parameters>") -> None:
+    """Cross-key checks; a :class:`ConfigError` names ``source`` and the offending key."""
+    if params.thermal_model != "sleeve":
+        return
+    sl = params.sleeve
+    wire_d = thermal.WIRES[thermal.REFERENCE_WIRE].diameter_m
+    if sl.tube_id_m <= wire_d:
+        raise ConfigError(
+            f"{source}: sleeve.tube_id_m: must exceed the 0.127 mm wire's diameter "
+            f"({wire_d:g} m), got {sl.tube_id_m:g}"
+        )
+    if sl.tube_od_m <= sl.tube_id_m:
+        raise ConfigError(
+            f"{source}: sleeve.tube_od_m: must exceed sleeve.tube_id_m ({sl.tube_id_m:g} m), "
+            f"got {sl.tube_od_m:g}"
+        )
+    try:
+        _ = params.thermal
+    except thermal.CalibrationError as exc:
+        raise ConfigError(f"{source}: sleeve: {exc}") from None
 
 
 def perturb(
