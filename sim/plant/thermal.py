@@ -189,7 +189,7 @@ def discretise(model: ThermalModel, dt_s: float) -> tuple[tuple[float, ...], tup
 
 _FIT_WINDOW = (0.75, 0.97)  # normalised rise where the tendon moves in a 3.4 V step (10–90 % of θ)
 _FIT_SPAN_TIME_CONSTANTS = 8.0  # of the slowest pole: the rise is past 0.95 by then
-_FIT_POINTS = 2000
+_FIT_POINTS = 8000  # dense: points entering the window make the fit step slightly
 
 
 def normalised_step(model: ThermalModel, t_s: np.ndarray) -> np.ndarray:
@@ -204,7 +204,8 @@ def normalised_step(model: ThermalModel, t_s: np.ndarray) -> np.ndarray:
 
 def first_order_fit_h(model: ThermalModel, h_guess: float) -> float:
     """h of the least-squares fit ``A (1 − e^{−h t})`` (A free) on the window of the rise."""
-    t = np.linspace(0.0, _FIT_SPAN_TIME_CONSTANTS / model.poles_per_s()[0], _FIT_POINTS)
+    poles = model.poles_per_s()
+    t = np.linspace(0.0, _FIT_SPAN_TIME_CONSTANTS / poles[0], _FIT_POINTS)
     y = normalised_step(model, t)
     sel = (y >= _FIT_WINDOW[0]) & (y <= _FIT_WINDOW[1])
     s, ys = t[sel], y[sel]
@@ -214,8 +215,12 @@ def first_order_fit_h(model: ThermalModel, h_guess: float) -> float:
         amp = float(basis @ ys / (basis @ basis))
         return float(np.sum((ys - amp * basis) ** 2))
 
-    lo, hi = math.log(h_guess / 100.0), math.log(h_guess * 100.0)
-    res = minimize_scalar(sse, bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
+    # The SSE can have a second, spurious minimum at h → ∞ (a constant): grid first, then refine.
+    grid = np.linspace(math.log(min(h_guess, poles[0]) / 10.0),
+                       math.log(max(h_guess, poles[-1]) * 10.0), 80)
+    k = int(np.argmin([sse(g) for g in grid]))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    res = minimize_scalar(sse, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
     return math.exp(float(res.x))
 
 
@@ -240,17 +245,18 @@ def calibrate_sleeve(
             f"{h_per_s:.3g} 1/s for the sleeved plant to identify as h (a tighter or thinner tube)"
         )
 
-    def miss(log_h_sa: float) -> float:
-        m = _sleeve(h_ws_per_s, mu, math.exp(log_h_sa), h_per_s, gamma_k_per_s_v2)
+    # Search on g = μ h_sa = G_sa/C_w, the outer loss per unit wire capacity.
+    def miss(log_g: float) -> float:
+        m = _sleeve(h_ws_per_s, mu, math.exp(log_g) / mu, h_per_s, gamma_k_per_s_v2)
         return math.log(first_order_fit_h(m, h_per_s) / h_per_s)
 
-    lo, hi = math.log(h_per_s * 0.05), math.log(h_per_s * 1e2)
+    lo, hi = math.log(h_per_s * 1e-3), math.log(h_per_s * 1e4)
     if miss(lo) * miss(hi) > 0:
         raise CalibrationError(
-            f"no outer loss h_sa in [{math.exp(lo):.3g}, {math.exp(hi):.3g}] 1/s makes the sleeve"
-            f" identify as h = {h_per_s:.3g} 1/s (h_ws = {h_ws_per_s:.3g}, μ = {mu:.3g})"
+            f"no outer loss G_sa/C_w in [{math.exp(lo):.3g}, {math.exp(hi):.3g}] 1/s makes the"
+            f" sleeve identify as h = {h_per_s:.3g} 1/s (h_ws = {h_ws_per_s:.3g}, μ = {mu:.3g})"
         )
-    h_sa = math.exp(brentq(miss, lo, hi, xtol=1e-10))
+    h_sa = math.exp(brentq(miss, lo, hi, xtol=1e-12)) / mu
     return _sleeve(h_ws_per_s, mu, h_sa, h_per_s, gamma_k_per_s_v2)
 
 
