@@ -66,7 +66,7 @@ def ramp(*points: float, rate_k_per_s: float = 0.5, dt_s: float = 0.02) -> np.nd
 
 @pytest.fixture(scope="module")
 def major_loop() -> tuple[np.ndarray, np.ndarray, int]:
-    """Quasi-static sweep 20 → 90 → 30 °C at 0.5 K/s (as in sma-plant.md's table)."""
+    """Quasi-static sweep 20 → 90 → 30 °C at 0.5 K/s (as in the plant design's table)."""
     path = ramp(20.0, 90.0, 30.0)  # free cooling is slower than 0.5 K/s below ~21 °C
     temp, angle, _ = run_temp_path(P10, path)
     np.testing.assert_allclose(temp, path[1:], atol=1e-8)  # the path is followed exactly
@@ -113,7 +113,7 @@ def test_latent_heat_slows_heating_but_not_steady_state() -> None:
 # ---------------------------------------------------------------- hysteresis
 
 
-# sma-plant.md's prototype table (degrees) at T °C; cooling at 90 °C is the sweep's turning point
+# the design's prototype table (degrees) at T °C; cooling at 90 °C is the sweep's turning point
 # and is not compared. Tolerance max(1.5°, 5 %): the prototype's sweep rate and peak are not
 # documented; this implementation (0.5 K/s, peak 90 °C) agrees to within 1.0° everywhere.
 TABLE_T = [40, 45, 50, 55, 60, 65, 70, 80, 90]
@@ -235,7 +235,7 @@ def test_three_phase_option() -> None:
     assert final3.x_minus is not None
     xp, xm = final3.x_plus, final3.x_minus
     assert np.all(xp >= -1e-12) and np.all(xm >= -1e-12) and np.all(xp + xm <= 1 + 1e-12)
-    # sma-plant.md's pitfall: cooling leaves some M− and a residual bend (~12°)
+    # the plant design's pitfall: cooling leaves some M− and a residual bend (~12°)
     assert xm.mean() > 0.05 and 5.0 < a3[-1] < 20.0 and a2[-1] < 0.05
 
 
@@ -411,7 +411,7 @@ def test_shipped_config_is_the_design_operating_point() -> None:
     assert defaults.k_beam_pa == pytest.approx(10.26e9, rel=1e-3)
     assert math.degrees(defaults.length_m / (defaults.offset_a_m * defaults.k_beam_pa)) * 1e6 == (
         pytest.approx(0.491, abs=1e-3)
-    )  # degrees per MPa, sma-plant.md
+    )  # degrees per MPa, the plant design
     assert defaults.noise == NoiseParams()
 
 

@@ -5,7 +5,7 @@ temperature ``Ts`` (:mod:`sim.plant.thermal`), and the phase fractions of 288 HE
 martensite ``x+``, and with ``phases: 3`` compressive martensite ``x−``). Input: tendon voltage
 ``V``. Output: bending angle ``θ`` (degrees).
 
-One integration step of length ``dt`` (order as in ``sma-plant.md``):
+One integration step of length ``dt`` (order fixed by the plant design):
 
 1. Temperature, paper eq 13 ``Ṫ = −h (T − T∞) + γ V²`` (or the wire + sleeve pair), integrated
    exactly for constant V over the step (zero-order hold): ``x ← Ad x + bd V²`` with x the

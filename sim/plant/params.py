@@ -1,6 +1,6 @@
-"""Parameters of the simulated plant (``sma-plant.md``), loaded from ``config/plant.yaml``.
+"""Parameters of the simulated plant, loaded from ``config/plant.yaml``.
 
-Every default here is the "paper operating point" of ``sma-plant.md``; the shipped YAML repeats
+Every default here is the "paper operating point" of the plant design; the shipped YAML repeats
 them so a person can see and change them. Perturbations for robustness studies (scale h, γ; shift
 T∞ and the loop centre T_T) are :func:`perturb` and :func:`parse_perturbation`.
 """
