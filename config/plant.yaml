@@ -16,6 +16,8 @@ sleeve:                   # used with thermal_model: sleeve (the paper gives no 
   tube_id_m: 0.30e-3      # bore of a typical small PTFE tube for a 0.127 mm wire
   tube_od_m: 0.76e-3      # outside diameter
   lag_scale: 1.0          # x tube heat capacity for lag studies (0 = massless = single node)
+  outer_film_w_per_m2_k: null  # null: outer loss calibrated so identification returns h, gamma;
+                          # a number (still air ~30-45): physical loss, h follows (42: h ~0.15)
 t_inf_c: 20.0             # ambient temperature, degC
 latent_heat_k: 0.0        # Lh/c, K per full transformation (0 = off as in the paper; ~29 if on)
 

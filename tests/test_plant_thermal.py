@@ -186,6 +186,18 @@ def test_thicker_wires_are_time_scaled(model: str, wire: str, ratio: float) -> N
     np.testing.assert_allclose(t_thick[k], t_ref, atol=0.05)
 
 
+def test_physical_outer_film_keeps_only_the_steady_state() -> None:
+    p = dataclasses.replace(SLEEVE, sleeve=dataclasses.replace(SLEEVE.sleeve,
+                                                               outer_film_w_per_m2_k=42.0))
+    m, geom = p.thermal, p.sleeve.geometry
+    g_sa = 42.0 * math.pi * geom.tube_od_m
+    assert m.mu * m.h_sa_per_s * thermal.wire_capacity_j_per_m_k(0.127e-3) == pytest.approx(g_sa)
+    assert m.steady_gain_k_per_v2 == pytest.approx(GAMMA / H)
+    assert m.h_per_s == pytest.approx(thermal.first_order_fit_h(m, H), rel=1e-9)
+    assert 0.1 < p.h_apparent_per_s < 0.2  # a free tube in still air is ~4x slower than eq 13
+    assert p.gamma_apparent_k_per_s_v2 == pytest.approx(p.h_apparent_per_s * GAMMA / H)
+
+
 def test_uncalibratable_sleeve_is_a_clear_error() -> None:
     loose = thermal.SleeveGeometry(10e-3, 11e-3, 1.0)  # a wide air gap: h_ws < h
     with pytest.raises(thermal.CalibrationError, match="must exceed h"):
@@ -229,6 +241,7 @@ def test_shipped_config_is_single_node_and_one_key_selects_the_sleeve(tmp_path) 
         ({"sleeve__tube_id_m": "wide"}, "sleeve.tube_id_m", "expected a number"),
         ({"sleeve__lag_scale": None}, "sleeve.lag_scale", "missing required key"),
         ({"sleeve__bore_m": 1e-3}, "sleeve.bore_m", "unknown key"),
+        ({"sleeve__outer_film_w_per_m2_k": 0.0}, "sleeve.outer_film_w_per_m2_k", "must be > 0"),
         ({"thermal_model": "sleeve", "sleeve__tube_id_m": 0.1e-3}, "sleeve.tube_id_m",
          "must exceed the 0.127 mm wire"),
         ({"thermal_model": "sleeve", "sleeve__tube_od_m": 0.3e-3}, "sleeve.tube_od_m",
@@ -261,3 +274,22 @@ def test_identification_of_the_sleeved_plant_gives_the_papers_h_and_gamma(tmp_pa
     assert res.h_method == "heating-branch"
     assert res.h_per_s == pytest.approx(H, rel=0.10)
     assert res.gamma_k_per_s_v2 == pytest.approx(GAMMA, rel=0.10)
+
+
+@pytest.mark.slow
+def test_paper_eq25_reads_the_papers_h_on_a_still_air_sleeve() -> None:
+    """The reading of thermal.py's docstring: a free tube (42 W/(m² K)) is ~4× slower than eq 13,
+    yet the paper's eq 25 (angle decay after a 3.4 V step) returns about the paper's h."""
+    from controller.cli import identify as identify_cli
+    from controller.ident import identification as ide
+
+    p = dataclasses.replace(SLEEVE, sleeve=dataclasses.replace(SLEEVE.sleeve,
+                                                               outer_film_w_per_m2_k=42.0))
+    dt = 0.02
+    v = np.r_[np.full(round(60 / dt), 3.4), np.zeros(round(60 / dt))]
+    _, ang, _ = simulate(p, v, dt)
+    t = dt * np.arange(len(v))
+    branch = identify_cli.sim_heating_curve(SINGLE)  # the material's branch (thermal-free)
+    r = ide.identify_step(t, v, ang, t_inf_c=p.t_inf_c, branch=branch)
+    assert r.h_eq25_per_s == pytest.approx(H, rel=0.15)
+    assert r.h_per_s == pytest.approx(p.h_apparent_per_s, rel=0.10)

@@ -49,10 +49,17 @@ class SleeveParams:
     lag_scale: float = _f(
         1.0, "1", "multiplies the tube's heat capacity (0: massless = single node)", min=0, max=20
     )
+    outer_film_w_per_m2_k: float | None = field(
+        default=None,
+        metadata={"unit": "W/(m^2 K)", "exclusive_min": 0,
+                  "doc": "null: outer loss calibrated so identification gives h; a number: "
+                         "physical outer film coefficient (still air ≈ 30–45)"},
+    )
 
     @property
     def geometry(self) -> SleeveGeometry:
-        return SleeveGeometry(self.tube_id_m, self.tube_od_m, self.lag_scale)
+        return SleeveGeometry(self.tube_id_m, self.tube_od_m, self.lag_scale,
+                              self.outer_film_w_per_m2_k)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,13 @@ convection (it comes out several times larger: see the docs).
 adds a slow tail (the slow pole p1 < h) and a fast initial rise (γ_w > γ), but no phase lag beyond
 the single node's 90°: it is a lead–lag, not a delay.
 
+*outer_film_w_per_m2_k* (optional): instead of calibrating, take the tube's outer loss from a
+film coefficient (still air around a 0.76 mm tube: about 30–45 W/(m² K) with radiation). Only the
+steady state is then tied to the paper (γ/h); the apparent h is whatever this gives (≈ 0.15 1/s
+at 42 W/(m² K)). This is the reading in which the paper's h came from eq 25, which on a hysteretic
+tendon overestimates h several times (controller/ident/identification.py): at 42 W/(m² K) eq 25
+on the simulated step reads ≈ 0.6 1/s, the paper's value.
+
 *lag_scale* multiplies the tube's heat capacity (μ) for lag studies; the calibration is redone
 for each value, so every scale identifies as the same h and γ. ``lag_scale = 0`` is a massless
 tube, i.e. exactly the single-node model.
@@ -58,6 +65,7 @@ step of length dt is exact: ``x ← Ad x + bd V²`` with ``Ad = e^{A dt}`` and
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -112,6 +120,7 @@ class SleeveGeometry:
     tube_id_m: float
     tube_od_m: float
     lag_scale: float = 1.0
+    outer_film_w_per_m2_k: float | None = None  # None: calibrated to the identified h
 
 
 def wire_capacity_j_per_m_k(diameter_m: float) -> float:
@@ -275,7 +284,14 @@ def build(
     c_w = wire_capacity_j_per_m_k(d_w)
     mu = geom.lag_scale * tube_capacity_j_per_m_k(geom) / c_w
     h_ws = wire_tube_conductance_w_per_m_k(d_w, geom) / c_w
-    m = calibrate_sleeve(h_per_s, gamma_k_per_s_v2, h_ws, mu)
+    if geom.outer_film_w_per_m2_k is None:
+        m = calibrate_sleeve(h_per_s, gamma_k_per_s_v2, h_ws, mu)
+    else:  # physical outer loss; only the steady state is the paper's
+        g_sa = geom.outer_film_w_per_m2_k * math.pi * geom.tube_od_m
+        m = _sleeve(h_ws, mu, g_sa / (mu * c_w), h_per_s, gamma_k_per_s_v2)
+        h_app = first_order_fit_h(m, h_per_s)
+        m = dataclasses.replace(m, h_per_s=h_app, gamma_k_per_s_v2=h_app * gamma_k_per_s_v2
+                                / h_per_s)
     return ThermalModel(2, m.h_per_s / r, m.gamma_k_per_s_v2 / r, m.gamma_w_k_per_s_v2 / r,
                         m.h_ws_per_s / r, m.mu, m.h_sa_per_s / r)
 
