@@ -3,14 +3,24 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 import re
 from dataclasses import dataclass, field
 from typing import Literal, Optional
 
 import pytest
+import yaml
 
-from controller.config.configfile import ConfigError, describe, from_mapping, load, load_yaml
+from controller.config.configfile import (
+    ConfigError,
+    check_instance,
+    describe,
+    from_mapping,
+    load,
+    load_yaml,
+    to_mapping,
+)
 
 
 @dataclass(frozen=True)
@@ -167,3 +177,149 @@ def test_require_all() -> None:
     nested = rest | {"inner": {"gain": 1.0}}
     with pytest.raises(ConfigError, match=r"^cfg\.yaml: inner\.count: missing required key$"):
         from_mapping(Outer, nested, source=SRC, require_all=True)
+
+
+# --- hostile input (each of these was a traceback, a hang or a silent acceptance) --------------
+
+@dataclass(frozen=True)
+class Timing:
+    timeout_s: float = field(default=1.0, metadata={"exclusive_min": 0, "max": 3600})
+    gain: float = 1.0
+    count: int = 3
+    axis: tuple[float, float] = (1.0, 0.0)
+    label: str = "x"
+    host: str = field(default="h", metadata={"pattern": r"[a-z]+", "pattern_doc": "lower case"})
+    inner: Inner = field(default_factory=Inner)
+
+
+def load_text(tmp_path: pathlib.Path, text: str | bytes, name: str = "c.yaml") -> Timing:
+    p = tmp_path / name
+    if isinstance(text, str):
+        p.write_text(text, encoding="utf-8")
+    else:
+        p.write_bytes(text)
+    return load(Timing, p)
+
+
+@pytest.mark.parametrize(
+    ("raw", "byte", "offset"),
+    [
+        (b"# r\xe9glage du banc\ntimeout_s: 2\n", 0xE9, 3),  # a Latin-1 comment
+        ("timeout_s: 2\n".encode("utf-16"), 0xFF, 0),  # UTF-16 with its BOM
+        ("timeout_s: 2\n".encode("utf-16-le"), 0x00, 1),  # UTF-16 without: NULs
+        (bytes(range(128, 256)), 0x80, 0),  # binary
+    ],
+)
+def test_not_utf8_is_named_with_the_byte(tmp_path: pathlib.Path, raw: bytes, byte: int,
+                                         offset: int) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_text(tmp_path, raw)
+    assert str(err.value).startswith(
+        f"{tmp_path / 'c.yaml'}: not UTF-8 text (byte 0x{byte:02x} at offset {offset}, line 1)")
+
+
+@pytest.mark.parametrize("text", [".inf", "-.inf", ".nan", ".NaN", "1e999", "-1e400"])
+def test_non_finite_numbers_rejected(tmp_path: pathlib.Path, text: str) -> None:
+    with pytest.raises(ConfigError, match=r": gain: must be a finite number, got (-?inf|nan)$"):
+        load_text(tmp_path, f"gain: {text}\n")
+    with pytest.raises(ConfigError, match=r": axis\[1\]: must be a finite number"):
+        load_text(tmp_path, f"axis: [1, {text}]\n")
+
+
+def test_finite_false_lets_a_field_document_inf() -> None:
+    @dataclass(frozen=True)
+    class C:
+        limit: float = field(default=math.inf, metadata={"finite": False, "doc": "inf: none"})
+
+    assert from_mapping(C, {"limit": math.inf}, source=SRC).limit == math.inf
+
+
+def test_huge_numbers(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(ConfigError, match=r"^.*c\.yaml: gain: number too large \(an integer of"):
+        load_text(tmp_path, f"gain: {10**400}\n")
+    with pytest.raises(ConfigError, match=r": timeout_s: must be <= 3600, got 1e\+308$"):
+        load_text(tmp_path, "timeout_s: 1e308\n")
+
+
+def test_yaml_12_floats_and_ints_stay_ints(tmp_path: pathlib.Path) -> None:
+    cfg = load_text(tmp_path, "gain: 4e-3\ntimeout_s: 1E2\naxis: [1.0e5, -2.5E-1]\ncount: 50\n")
+    assert cfg.gain == 0.004 and cfg.timeout_s == 100.0 and cfg.axis == (1e5, -0.25)
+    assert cfg.count == 50 and type(cfg.count) is int
+    with pytest.raises(ConfigError, match=r": count: expected an integer, got float 100\.0"):
+        load_text(tmp_path, "count: 1e2\n")
+    assert load_yaml_text(tmp_path, "a: 0x1F\nb: 1_000\nc: .5\nd: e5\ne: 1.2.3\n") == {
+        "a": 31, "b": 1000, "c": 0.5, "d": "e5", "e": "1.2.3"}
+    assert yaml.safe_load("a: 4e-3") == {"a": "4e-3"}  # PyYAML's own loader is left alone
+
+
+def load_yaml_text(tmp_path: pathlib.Path, text: str) -> dict:
+    p = tmp_path / "y.yaml"
+    p.write_text(text)
+    return load_yaml(p)
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "lines"),
+    [
+        ("gain: 1\ncount: 2\ngain: 3\n", "gain", (1, 3)),
+        ("inner:\n  gain: 1\n  count: 2\n  gain: 3\n", "inner.gain", (2, 4)),
+        ("inner: {gain: 1, gain: 2}\n", "inner.gain", (1, 1)),
+        ("inner:\n  gain: 1\nlabel: a\ninner:\n  count: 2\n", "inner", (1, 4)),
+    ],
+)
+def test_duplicate_key_named_with_both_lines(tmp_path: pathlib.Path, text: str, key: str,
+                                             lines: tuple[int, int]) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_text(tmp_path, text)
+    assert str(err.value) == (f"{tmp_path / 'c.yaml'}: {key}: duplicate key "
+                              f"(lines {lines[0]} and {lines[1]})")
+
+
+def test_aliases_are_not_duplicates(tmp_path: pathlib.Path) -> None:
+    cfg = load_text(tmp_path, "axis: &a [2, 3]\ninner: {gain: 2}\nlabel: y\n")
+    assert cfg.axis == (2.0, 3.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ('label: "a\\0b"\n', "label: control character U+0000 at index 1"),
+        ('label: "\\e[31m"\n', "label: control character U+001B at index 0"),
+        ('label: "\\ud800"\n', "label: control character U+D800"),
+        (f"label: {'a' * 5000}\n", "label: longer than 4096 characters (5000)"),
+        ("host: ABC\n", "host: lower case, got 'ABC'"),
+        ("[" * 5000 + "]" * 5000 + "\n", "not valid YAML: nested too deeply"),
+        ("- 1\n---\n- 2\n", "not valid YAML: expected a single document"),
+        ("label: !!python/object/apply:os.system ['true']\n", "not valid YAML"),
+        ("\x07label: a\n", "not valid YAML"),
+        ("gian: 1\n", "gian: unknown key (did you mean 'gain'?"),
+        ("1: 2\n", "1: unknown key"),
+    ],
+)
+def test_hostile_text_is_a_config_error(tmp_path: pathlib.Path, text: str, fragment: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_text(tmp_path, text)
+    msg = str(err.value)
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}: "), msg
+    assert fragment in msg, msg
+    assert len(msg) < 400, msg  # one readable line, even for a 5000-character value
+
+
+def test_yaml_errors_name_the_file_not_unicode_string(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_text(tmp_path, "a: [1, 2\n")
+    assert "<unicode string>" not in str(err.value) and "c.yaml" in str(err.value)
+
+
+def test_null_section_means_defaults(tmp_path: pathlib.Path) -> None:
+    assert load_text(tmp_path, "inner:\n  # gain: 2\n").inner == Inner()
+
+
+def test_check_instance_applies_the_file_rules() -> None:
+    good = Timing(timeout_s=2.0)
+    assert check_instance(good, SRC) == good
+    with pytest.raises(ConfigError, match=r"^cfg\.yaml: timeout_s: must be a finite number"):
+        check_instance(dataclasses.replace(good, timeout_s=math.inf), SRC)
+    with pytest.raises(ConfigError, match=r"^cfg\.yaml: inner\.count: must be <= 10"):
+        check_instance(dataclasses.replace(good, inner=Inner(count=11)), SRC)
+    assert to_mapping(good)["axis"] == [1.0, 0.0]

@@ -81,3 +81,31 @@ def test_yaml_section_validated(tmp_path: pathlib.Path) -> None:
     p.write_text("smc: {phi: 0}\n")
     with pytest.raises(configfile.ConfigError, match=r"smc\.phi"):
         configfile.load(ControllerConfig, p)
+
+
+@pytest.mark.parametrize(
+    ("data", "key", "why"),
+    [
+        ({"smc": {"k_switch": float("inf")}}, "controller.smc.k_switch", "finite"),
+        ({"smc": {"k_switch": 1e308}}, "controller.smc.k_switch", "<= 10000"),
+        ({"smc": {"tr_dot_tau_s": 1e9}}, "controller.smc.tr_dot_tau_s", "<= 3600"),
+        ({"thermal": {"h_per_s": float("nan")}}, "controller.thermal.h_per_s", "finite"),
+        ({"pi": {"ki": 1e300}}, "controller.pi.ki", "<= 10000"),
+        ({"observer_l": float("-inf")}, "controller.observer_l", "finite"),
+    ],
+)
+def test_non_finite_and_huge_gains_rejected(data: dict, key: str, why: str) -> None:
+    with pytest.raises(configfile.ConfigError) as err:
+        configfile.from_mapping(ControllerConfig, data, source="c.yaml", prefix="controller")
+    assert str(err.value).startswith(f"c.yaml: {key}: ") and why in str(err.value), err.value
+
+
+def test_string_chi_in_the_model_is_a_config_error(tmp_path: pathlib.Path) -> None:
+    d = hrnn.to_dict(_tiny_model())
+    d["chi"] = "300"
+    p = tmp_path / "m.json"
+    p.write_text(__import__("json").dumps(d))
+    with pytest.raises(configfile.ConfigError) as err:
+        build_controller(ControllerConfig(hrnn_model=str(p)), source="d.yaml")
+    expect = f"d.yaml: controller.hrnn_model: {p}: chi: expected a number, got str '300'"
+    assert str(err.value) == expect

@@ -215,7 +215,7 @@ def _write_model(tmp_path: pathlib.Path, **changes: object) -> pathlib.Path:
     [
         ({"chi": None}, "missing key 'chi'"),
         ({"weights_sq": None}, "missing key 'weights_sq'"),
-        ({"normalisation": {"temp_min_c": 20.0}}, "missing key 'temp_max_c'"),
+        ({"normalisation": {"temp_min_c": 20.0}}, "missing key 'normalisation.temp_max_c'"),
         ({"version": 2}, "unsupported model version 2"),
         ({"format": "other"}, "not an smactl HRNN model file"),
         ({"weights_sq": [0.5]}, "one length"),
@@ -251,3 +251,57 @@ def test_missing_file_rejected(tmp_path: pathlib.Path) -> None:
     with pytest.raises(HrnnModelError, match="not found") as exc:
         hrnn.load(p)
     assert str(p) in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"chi": "300"}, "chi: expected a number, got str '300'"),
+        ({"chi": True}, "chi: expected a number, got bool True"),
+        ({"chi": 1e9}, "chi: must be <= 1e+06"),
+        ({"weights_sq": [0.0, 0.0]}, "weights_sq: all weights are zero"),
+        ({"weights_sq": [0.1, 0.1]}, "weights_sq: sum of w² is 0.2; eq (18) asks 1"),
+        ({"weights_sq": [0.25, "0.75"]}, "weights_sq[1]: expected a number, got str '0.75'"),
+        ({"weights_sq": [[0.25], [0.75]]}, "weights_sq[0]: expected a number, got list"),
+        ({"t_forward": {"a": 1}}, "t_forward: expected a list of numbers, got dict"),
+        ({"normalisation": [1, 2]}, "normalisation: expected an object, got list"),
+        ({"normalisation": {"temp_min_c": "20", "temp_max_c": 80, "angle_min_deg": 0,
+                            "angle_max_deg": 70}},
+         "normalisation.temp_min_c: expected a number, got str '20'"),
+        ({"version": True}, "version: unsupported model version True"),
+        ({"n_neurons": "2"}, "n_neurons: says '2' but the arrays hold 2"),
+        ({"training": "notes"}, "training: expected an object, got str"),
+        ({"chi": 10**400}, "chi: number too large"),
+    ],
+)
+def test_bad_model_values_name_file_and_field(
+    tmp_path: pathlib.Path, changes: dict[str, object], message: str
+) -> None:
+    p = _write_model(tmp_path, **changes)
+    with pytest.raises(HrnnModelError) as exc:
+        hrnn.load(p)
+    assert str(exc.value).startswith(f"{p}: "), exc.value
+    assert message in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [
+        (b'{"format": "smactl-hrnn", "note": "r\xe9glage"}',
+         "not UTF-8 text (byte 0xe9 at offset 36, line 1)"),
+        ('{"format": "smactl-hrnn"}'.encode("utf-16"), "not UTF-8 text (byte 0xff at offset 0"),
+        (b'{"chi": 1, "chi": 2}', "chi: duplicate key in one JSON object"),
+        (b"[" * 100_000 + b"]" * 100_000, "not valid JSON"),
+    ],
+)
+def test_model_file_bytes_rejected(tmp_path: pathlib.Path, raw: bytes, message: str) -> None:
+    p = tmp_path / "m.json"
+    p.write_bytes(raw)
+    with pytest.raises(HrnnModelError) as exc:
+        hrnn.load(p)
+    assert str(exc.value).startswith(f"{p}: ") and message in str(exc.value), exc.value
+
+
+def test_model_file_a_folder_rejected(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(HrnnModelError, match="cannot read the HRNN model file"):
+        hrnn.load(tmp_path)

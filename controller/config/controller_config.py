@@ -40,7 +40,7 @@ class ControllerConfig:
         default=str(DEFAULT_MODEL), metadata={"doc": "HRNN model file (relative to the config)"}
     )
     observer_l: float = field(
-        default=defaults.L_OBSERVER, metadata={"min": 0, "unit": "K/s per norm. angle"}
+        default=defaults.L_OBSERVER, metadata={"min": 0, "max": 1e6, "unit": "K/s per norm. angle"}
     )
     inverse_tol_norm: float = field(default=1e-4, metadata={"exclusive_min": 0, "max": 0.1})
     thermal: ThermalModel = field(default_factory=ThermalModel)

@@ -25,10 +25,16 @@ from __future__ import annotations
 
 import os
 import pathlib
+import tempfile
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-from controller.config.configfile import ConfigError, from_mapping, load_yaml
+from controller.config.configfile import (
+    ConfigError,
+    check_instance,
+    from_mapping,
+    load_yaml_and_text,
+)
 from controller.config.controller_config import ControllerConfig, resolve_model_path
 from controller.core import references
 from controller.core.geometry import BeamConvention
@@ -38,7 +44,28 @@ __all__ = [
     "DaemonConfig",
     "LoadedConfig",
     "load_daemon_config",
+    "require_writable_log_folder",
 ]
+
+# Upper bounds for keys that are times (project decision): a start-up wait or a period beyond an
+# hour is a typo (or `.inf`), and waiting that long prints nothing; a run lasts at most 30 days.
+HOUR_S = 3600.0
+DAY_S = 86400.0
+MAX_RUN_S = 30 * DAY_S
+# Axis components: directions, normalised by BeamConvention; a huge component is a typo.
+AXIS_LIMITS: dict[str, Any] = {"min": -1000, "max": 1000}
+# A host name (labels of 1-63 characters, as DNS and Python's idna codec require), an IPv4 or an
+# IPv6 address; internationalised names are not supported (write the punycode form).
+HOST_RULE: dict[str, Any] = {
+    "max_len": 253,
+    "pattern": r"(?:[A-Za-z0-9_-]{1,63}\.)*[A-Za-z0-9_-]{1,63}|[0-9A-Fa-f:.]{2,45}",
+    "pattern_doc": "must be a host name (ASCII labels of 1-63 characters) or an IP address",
+}
+# OpenIGTLink's header holds the device name in 20 bytes; printable ASCII, no space at the ends.
+IGTL_NAME_RULE: dict[str, Any] = {
+    "pattern": r"[!-~](?:[ -~]{0,18}[!-~])?",
+    "pattern_doc": "must be an OpenIGTLink device name: 1-20 printable ASCII characters",
+}
 
 
 @dataclass(frozen=True)
@@ -48,10 +75,11 @@ class ReferenceConfig:
     freq_hz: float = field(default=0.1, metadata={"exclusive_min": 0, "max": 10, "unit": "Hz"})
     low_deg: float = field(default=5.0, metadata={"min": -90, "max": 90, "unit": "deg"})
     high_deg: float = field(default=25.0, metadata={"min": -90, "max": 90, "unit": "deg"})
-    step_time_s: float = field(default=1.0, metadata={"min": 0, "unit": "s"})
+    step_time_s: float = field(default=1.0, metadata={"min": 0, "max": DAY_S, "unit": "s"})
     csv: str | None = field(default=None, metadata={"doc": "CSV time_s,angle_deg (kind csv)"})
     duration_s: float = field(
-        default=0.0, metadata={"min": 0, "unit": "s", "doc": "0: run until stopped"})
+        default=0.0, metadata={"min": 0, "max": MAX_RUN_S, "unit": "s",
+                               "doc": "0: run until stopped"})
 
 
 @dataclass(frozen=True)
@@ -61,19 +89,25 @@ class LoopConfig:
     spin_s: float = field(
         default=0.0, metadata={"min": 0, "max": 0.01, "unit": "s", "doc": "busy-wait tail"})
     warn_period_s: float = field(
-        default=1.0, metadata={"exclusive_min": 0, "unit": "s", "doc": "overrun warning rate"})
+        default=1.0, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
+                               "doc": "overrun warning rate"})
     status_period_s: float = field(
-        default=1.0, metadata={"exclusive_min": 0, "unit": "s", "doc": "sd_notify STATUS="})
+        default=1.0, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
+                               "doc": "sd_notify STATUS="})
 
 
 @dataclass(frozen=True)
 class GeometryConfig:
-    tangent_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
-    tip_tangent_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    tangent_axis: tuple[float, float, float] = field(
+        default=(1.0, 0.0, 0.0), metadata=AXIS_LIMITS)
+    tip_tangent_axis: tuple[float, float, float] = field(
+        default=(1.0, 0.0, 0.0), metadata=AXIS_LIMITS)
     normal_axis: tuple[float, float, float] | None = field(
-        default=None, metadata={"doc": "bending-plane normal (signed angle); null: unsigned"})
+        default=None, metadata={**AXIS_LIMITS,
+                                "doc": "bending-plane normal (signed angle); null: unsigned"})
     length_m: float | None = field(
-        default=None, metadata={"exclusive_min": 0, "unit": "m", "doc": "active beam length"})
+        default=None, metadata={"exclusive_min": 0, "max": 10, "unit": "m",
+                                "doc": "active beam length"})
 
     def convention(self) -> BeamConvention:
         return BeamConvention(self.tangent_axis, self.tip_tangent_axis, self.normal_axis,
@@ -83,15 +117,16 @@ class GeometryConfig:
 @dataclass(frozen=True)
 class TrackerConfig:
     kind: Literal["igtl"] = "igtl"
-    host: str = "127.0.0.1"
+    host: str = field(default="127.0.0.1", metadata=HOST_RULE)
     port: int = field(default=18944, metadata={"min": 1, "max": 65535})
-    base_device: str = "BaseToTracker"
-    tip_device: str = "TipToTracker"
+    base_device: str = field(default="BaseToTracker", metadata=IGTL_NAME_RULE)
+    tip_device: str = field(default="TipToTracker", metadata=IGTL_NAME_RULE)
     max_age_s: float = field(default=0.1, metadata={"exclusive_min": 0, "max": 10, "unit": "s"})
     position_scale: float = field(
-        default=1e-3, metadata={"exclusive_min": 0, "doc": "sender units to m (PLUS: mm, 1e-3)"})
+        default=1e-3, metadata={"exclusive_min": 0, "max": 1000,
+                                "doc": "sender units to m (PLUS: mm, 1e-3)"})
     connect_timeout_s: float = field(
-        default=10.0, metadata={"exclusive_min": 0, "unit": "s",
+        default=10.0, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
                                 "doc": "start-up wait for the first valid sample"})
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
 
@@ -102,7 +137,8 @@ class McuConfig:
     baud: int = field(default=115200, metadata={"min": 1200, "max": 4_000_000})
     reply_timeout_s: float = field(
         default=0.008, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s"})
-    connect_timeout_s: float = field(default=5.0, metadata={"exclusive_min": 0, "unit": "s"})
+    connect_timeout_s: float = field(
+        default=5.0, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s"})
     command_timeout_ms: int | None = field(
         default=200, metadata={"min": 20, "max": 2000, "unit": "ms",
                                "doc": "MCU command watchdog (SET_TIMEOUT); null: keep"})
@@ -121,7 +157,8 @@ class SafetyConfig:
     angle_min_deg: float = field(default=-10.0, metadata={"min": -180, "max": 180, "unit": "deg"})
     angle_max_deg: float = field(default=60.0, metadata={"min": -180, "max": 180, "unit": "deg"})
     max_jump_deg: float = field(
-        default=10.0, metadata={"exclusive_min": 0, "unit": "deg", "doc": "per cycle"})
+        default=10.0, metadata={"exclusive_min": 0, "max": 360, "unit": "deg",
+                                "doc": "per cycle"})
     temp_obs_max_c: float = field(default=110.0, metadata={"min": 0, "max": 500, "unit": "C"})
     v_max_volts: float = field(default=4.5, metadata={"min": 0, "max": 48, "unit": "V"})
     rearm: Literal["auto", "manual"] = field(
@@ -134,9 +171,14 @@ class SafetyConfig:
 @dataclass(frozen=True)
 class LogConfig:
     folder: str = field(default="logs", metadata={"doc": "relative to the config's folder"})
-    name_prefix: str = "smactl"
-    flush_period_s: float = field(default=1.0, metadata={"exclusive_min": 0, "max": 60})
-    fsync_period_s: float = field(default=5.0, metadata={"min": 0, "max": 600, "doc": "0: off"})
+    name_prefix: str = field(
+        default="smactl", metadata={"pattern": r"[A-Za-z0-9._-]{1,64}",
+                                    "pattern_doc": "must be 1-64 of A-Z a-z 0-9 . _ - "
+                                                   "(a file-name prefix)"})
+    flush_period_s: float = field(
+        default=1.0, metadata={"exclusive_min": 0, "max": 60, "unit": "s"})
+    fsync_period_s: float = field(
+        default=5.0, metadata={"min": 0, "max": 600, "unit": "s", "doc": "0: off"})
     compression: Literal["none", "lz4", "zstd"] = "zstd"
 
 
@@ -146,10 +188,12 @@ class SimConfig:
 
     plant: str | None = field(default=None, metadata={"doc": "plant YAML; null: shipped"})
     step_s: float = field(default=0.004, metadata={"min": 0.0005, "max": 0.02, "unit": "s"})
-    tracker_rate_hz: float = field(default=100.0, metadata={"exclusive_min": 0, "max": 1000})
-    position_noise_m: float = field(default=1.4e-3, metadata={"min": 0, "max": 0.1})
-    orientation_noise_deg: float = field(default=0.0, metadata={"min": 0, "max": 20})
-    seed: int = 0
+    tracker_rate_hz: float = field(
+        default=100.0, metadata={"min": 1, "max": 1000, "unit": "Hz"})
+    position_noise_m: float = field(default=1.4e-3, metadata={"min": 0, "max": 0.1, "unit": "m"})
+    orientation_noise_deg: float = field(
+        default=0.0, metadata={"min": 0, "max": 20, "unit": "deg"})
+    seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1})
     mcu: Literal["virtual", "simavr"] = "virtual"
 
 
@@ -204,7 +248,10 @@ class LoadedConfig:
             assert r.csv is not None  # checked at load
             try:
                 return references.from_csv(self.resolve(r.csv))
-            except ValueError as exc:
+            except UnicodeDecodeError as exc:
+                raise ConfigError(f"{self.path}: reference.csv: {self.resolve(r.csv)}: not UTF-8 "
+                                  f"text (byte at offset {exc.start})") from None
+            except (OSError, ValueError) as exc:
                 raise ConfigError(f"{self.path}: reference.csv: {exc}") from None
         return references.Reference(r.kind, r.freq_hz, r.low_deg, r.high_deg, r.step_time_s)
 
@@ -253,24 +300,71 @@ def load_daemon_config(path: str | pathlib.Path, *, check_files: bool = True) ->
     sim's plant file) must exist.
     """
     p = pathlib.Path(path).expanduser().resolve()
-    data = load_yaml(p)
-    text = p.read_text(encoding="utf-8")
+    data, text = load_yaml_and_text(p)
     loaded = LoadedConfig(parse_daemon_config(data, str(p)), p, text)
     if check_files:
         cfg = loaded.config
-        if cfg.controller.kind == "iismc" and not loaded.model_path.is_file():
-            raise ConfigError(f"{p}: controller.hrnn_model: file not found: {loaded.model_path}")
+        if cfg.controller.kind == "iismc":
+            _require_file(p, "controller.hrnn_model", loaded.model_path)
         if cfg.reference.kind == "csv":
-            loaded.reference()
-        if loaded.plant_path is not None and not loaded.plant_path.is_file():
-            raise ConfigError(f"{p}: sim.plant.hem: file not found: {loaded.plant_path}")
+            _check_csv_reference(loaded)
+        if loaded.plant_path is not None:
+            _require_file(p, "sim.plant", loaded.plant_path)
     return loaded
 
 
+def _require_file(config: pathlib.Path, key: str, path: pathlib.Path) -> None:
+    try:
+        if path.is_file():
+            return
+        why = "not a file" if path.exists() else "file not found"
+    except (OSError, ValueError) as exc:  # a name too long, a loop of symlinks, ...
+        why = f"cannot use: {getattr(exc, 'strerror', None) or exc}"
+    raise ConfigError(f"{config}: {key}: {why}: {path}")
+
+
+def _check_csv_reference(loaded: LoadedConfig) -> None:
+    """A CSV reference must stay inside the safety angle range, as the others must (_check)."""
+    ref = loaded.reference()
+    s = loaded.config.safety
+    if ref.angles_deg is None:
+        return
+    lo, hi = float(ref.angles_deg.min()), float(ref.angles_deg.max())
+    if lo < s.angle_min_deg or hi > s.angle_max_deg:
+        raise ConfigError(f"{loaded.path}: reference.csv: angles [{lo:g}, {hi:g}] deg lie outside "
+                          f"the safety angle range [{s.angle_min_deg:g}, {s.angle_max_deg:g}]")
+
+
+def require_writable_log_folder(loaded: LoadedConfig) -> pathlib.Path:
+    """Make sure the daemon can write its run log before anything starts; returns the folder.
+
+    The folder is created if missing (the run log would create it a moment later anyway) and a
+    temporary file is made and removed in it: a real write catches what a permission check
+    cannot (a read-only file system, a name too long, a file where a folder should be).
+    ConfigError: ``<file>: log.folder: <path>: not writable (<reason>)``.
+    """
+    folder = loaded.log_folder
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise NotADirectoryError(f"{folder} is not a folder")
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except (OSError, ValueError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+        raise ConfigError(f"{loaded.path}: log.folder: {folder}: not writable ({why})") from None
+    return folder
+
+
 def with_overrides(loaded: LoadedConfig, **sections: dict[str, Any]) -> LoadedConfig:
-    """A copy with some keys of some sections replaced (for the CLI's --duration and tests)."""
+    """A copy with some keys of some sections replaced (for the CLI's --duration and tests).
+
+    The result is validated as a file would be (types, ranges, finite numbers, cross-field
+    rules), so ``--duration inf`` is the same clear error as ``duration_s: .inf``.
+    """
     cfg = loaded.config
     for name, values in sections.items():
         cfg = replace(cfg, **{name: replace(getattr(cfg, name), **values)})
+    cfg = check_instance(cfg, str(loaded.path))
     _check(cfg, str(loaded.path))
     return LoadedConfig(cfg, loaded.path, loaded.text)

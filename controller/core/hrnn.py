@@ -234,46 +234,98 @@ def to_dict(model: HrnnModel) -> dict[str, Any]:
     }
 
 
+# Loading checks beyond the model's own (``HrnnModel.__post_init__``), project decisions:
+# eq (18) asks Σ w² = 1; training keeps it within 1e-6. A file whose Σ w² lies outside
+# [SUM_W2_MIN, SUM_W2_MAX] cannot reach (or overshoots) half its angle range: it is a broken or
+# hand-edited model, not a trained one. χ beyond MAX_CHI makes every neuron a step (the inverse
+# then jumps between grid points).
+SUM_W2_MIN, SUM_W2_MAX = 0.5, 2.0
+MAX_CHI = 1e6
+
+
 def from_dict(data: Any, source: str = "<model>") -> HrnnModel:
-    def need(key: str, mapping: Any = None) -> Any:
+    """Validate a decoded model file; HrnnModelError ``"<source>: <field>: <why>"``.
+
+    Every number must be a JSON number (``"300"`` or ``true`` is not one), every array a list
+    of numbers, and the weights must satisfy eq (18) to within [SUM_W2_MIN, SUM_W2_MAX].
+    """
+
+    def bad(key: str, why: str) -> HrnnModelError:
+        return HrnnModelError(f"{source}: {key}: {why}")
+
+    def need(key: str, mapping: Any = None, where: str = "") -> Any:
         m = data if mapping is None else mapping
-        if not isinstance(m, dict) or key not in m:
-            raise HrnnModelError(f"{source}: missing key '{key}'")
+        if key not in m:
+            raise HrnnModelError(f"{source}: missing key '{where}{key}'")
         return m[key]
+
+    def number(value: Any, key: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise bad(key, f"expected a number, got {_describe(value)}")
+        try:
+            return float(value)
+        except OverflowError:
+            raise bad(key, "number too large") from None
+
+    def number_array(value: Any, key: str) -> FloatArray:
+        if not isinstance(value, list):
+            raise bad(key, f"expected a list of numbers, got {_describe(value)}")
+        for i, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise bad(f"{key}[{i}]", f"expected a number, got {_describe(v)}")
+        try:
+            return np.asarray(value, dtype=float)
+        except OverflowError:
+            raise bad(key, "number too large") from None
 
     if not isinstance(data, dict) or data.get("format") != FORMAT_NAME:
         raise HrnnModelError(f"{source}: not an smactl HRNN model file (format != '{FORMAT_NAME}')")
-    if need("version") != FORMAT_VERSION:
+    version = need("version")
+    if isinstance(version, bool) or version != FORMAT_VERSION:
         raise HrnnModelError(
-            f"{source}: version: unsupported model version {data['version']!r}"
+            f"{source}: version: unsupported model version {version!r}"
             f" (this smactl reads {FORMAT_VERSION})"
         )
     n_norm = need("normalisation")
+    if not isinstance(n_norm, dict):
+        raise bad("normalisation", f"expected an object, got {_describe(n_norm)}")
+    norm_values = [
+        number(need(k, n_norm, "normalisation."), f"normalisation.{k}")
+        for k in ("temp_min_c", "temp_max_c", "angle_min_deg", "angle_max_deg")
+    ]
+    arrays = {k: number_array(need(k), k) for k in ("t_forward", "t_reverse", "weights_sq")}
+    chi = number(need("chi"), "chi")
+    if chi > MAX_CHI:
+        raise bad("chi", f"must be <= {MAX_CHI:g}, got {chi:g}")
+    training = data.get("training", {})
+    if not isinstance(training, dict):
+        raise bad("training", f"expected an object, got {_describe(training)}")
     try:
-        norm = Normalisation(
-            float(need("temp_min_c", n_norm)),
-            float(need("temp_max_c", n_norm)),
-            float(need("angle_min_deg", n_norm)),
-            float(need("angle_max_deg", n_norm)),
-        )
-        arrays = {
-            k: np.asarray(need(k), dtype=float) for k in ("t_forward", "t_reverse", "weights_sq")
-        }
-        model = HrnnModel(
-            arrays["t_forward"],
-            arrays["t_reverse"],
-            arrays["weights_sq"],
-            norm,
-            float(need("chi")),
-            dict(data.get("training", {})),
-        )
-    except (TypeError, ValueError) as exc:
-        raise HrnnModelError(f"{source}: {exc}") from exc
-    if "n_neurons" in data and data["n_neurons"] != model.n_neurons:
+        norm = Normalisation(*norm_values)
+        model = HrnnModel(arrays["t_forward"], arrays["t_reverse"], arrays["weights_sq"], norm,
+                          chi, dict(training))
+    except HrnnModelError as exc:
+        raise HrnnModelError(f"{source}: {exc}") from None
+    if "n_neurons" in data and (isinstance(data["n_neurons"], bool)
+                                or data["n_neurons"] != model.n_neurons):
         raise HrnnModelError(
-            f"{source}: n_neurons: says {data['n_neurons']} but the arrays hold {model.n_neurons}"
+            f"{source}: n_neurons: says {data['n_neurons']!r} but the arrays hold "
+            f"{model.n_neurons}"
         )
+    total = model.constraint_sum
+    if total == 0.0:
+        raise bad("weights_sq", "all weights are zero (the model's angle is the same at every "
+                                "temperature)")
+    if not SUM_W2_MIN <= total <= SUM_W2_MAX:
+        raise bad("weights_sq", f"sum of w² is {total:.4g}; eq (18) asks 1 (a model file must "
+                                f"lie within [{SUM_W2_MIN:g}, {SUM_W2_MAX:g}])")
     return model
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    text = text if len(text) <= 40 else text[:40] + "..."
+    return "null" if value is None else f"{type(value).__name__} {text}"
 
 
 def save(model: HrnnModel, path: str | pathlib.Path) -> None:
@@ -285,13 +337,43 @@ def save(model: HrnnModel, path: str | pathlib.Path) -> None:
 
 
 def load(path: str | pathlib.Path) -> HrnnModel:
+    """Read and validate a model file (:func:`from_dict`); HrnnModelError naming the file.
+
+    The file must be UTF-8 JSON with no key twice in one object (``json`` keeps the last one
+    silently, so a hand edit could be overridden unseen).
+    """
     p = pathlib.Path(path)
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise HrnnModelError(f"{p}: HRNN model file not found") from None
+    except (OSError, ValueError) as exc:
+        raise HrnnModelError(f"{p}: cannot read the HRNN model file: {exc}") from None
     try:
-        data = json.loads(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise HrnnModelError(f"{p}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                             f"{exc.start}, line {line})") from None
+    try:
+        data = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise HrnnModelError(f"{p}: not valid JSON ({exc})") from None
+    except _DuplicateKeyError as exc:
+        raise HrnnModelError(f"{p}: {exc.args[0]}: duplicate key in one JSON object") from None
+    except RecursionError:
+        raise HrnnModelError(f"{p}: not valid JSON (nested too deeply)") from None
     return from_dict(data, str(p))
+
+
+class _DuplicateKeyError(Exception):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKeyError(k)
+        out[k] = v
+    return out

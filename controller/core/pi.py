@@ -18,8 +18,10 @@ from controller.core import defaults
 
 @dataclass(frozen=True)
 class PiGains:
-    kp: float = field(default=defaults.KP_V_PER_RAD, metadata={"min": 0, "unit": "V/rad"})
-    ki: float = field(default=defaults.KI_V_PER_RAD_S, metadata={"min": 0, "unit": "V/(rad s)"})
+    kp: float = field(
+        default=defaults.KP_V_PER_RAD, metadata={"min": 0, "max": 1e4, "unit": "V/rad"})
+    ki: float = field(
+        default=defaults.KI_V_PER_RAD_S, metadata={"min": 0, "max": 1e4, "unit": "V/(rad s)"})
     anti_windup: bool = True
 
 

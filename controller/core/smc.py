@@ -25,22 +25,26 @@ from controller.core.thermal import ThermalModel
 
 @dataclass(frozen=True)
 class SmcGains:
+    # Upper bounds (config validation): k beyond 1e4 V² (100 V) is a relay at any V_max the
+    # config allows (24 V, 576 V²); rates beyond 1e3 1/s are faster than any 50 Hz loop.
     k_switch: float = field(
-        default=defaults.K_SWITCH_V2, metadata={"min": 0, "unit": "V^2", "doc": "switching gain k"}
+        default=defaults.K_SWITCH_V2,
+        metadata={"min": 0, "max": 1e4, "unit": "V^2", "doc": "switching gain k"},
     )
     phi: float = field(
         default=defaults.PHI_K,
-        metadata={"exclusive_min": 0, "unit": "K", "doc": "boundary layer φ"},
+        metadata={"exclusive_min": 0, "max": 1e4, "unit": "K", "doc": "boundary layer φ"},
     )
     lambda_p: float = field(
-        default=defaults.LAMBDA_P_PER_S, metadata={"min": 0, "unit": "1/s", "doc": "λP"}
+        default=defaults.LAMBDA_P_PER_S, metadata={"min": 0, "max": 1e3, "unit": "1/s", "doc": "λP"}
     )
     lambda_i: float = field(
-        default=defaults.LAMBDA_I_PER_S, metadata={"min": 0, "unit": "1/s", "doc": "λI"}
+        default=defaults.LAMBDA_I_PER_S, metadata={"min": 0, "max": 1e3, "unit": "1/s", "doc": "λI"}
     )
     anti_windup: bool = field(default=True, metadata={"doc": "conditional integration"})
     tr_dot_tau_s: float = field(
-        default=0.0, metadata={"min": 0, "unit": "s", "doc": "low-pass on dTr/dt (0 = none)"}
+        default=0.0,
+        metadata={"min": 0, "max": 3600, "unit": "s", "doc": "low-pass on dTr/dt (0 = none)"},
     )
 
 

@@ -15,11 +15,13 @@ from controller.core import defaults
 @dataclass(frozen=True)
 class ThermalModel:
     h_per_s: float = field(
-        default=defaults.H_PER_S, metadata={"exclusive_min": 0, "unit": "1/s", "doc": "heat loss h"}
+        default=defaults.H_PER_S,
+        metadata={"exclusive_min": 0, "max": 1e3, "unit": "1/s", "doc": "heat loss h"},
     )
     gamma_k_per_s_v2: float = field(
         default=defaults.GAMMA_K_PER_S_V2,
-        metadata={"exclusive_min": 0, "unit": "K/(s V^2)", "doc": "power coefficient γ"},
+        metadata={"exclusive_min": 0, "max": 1e4, "unit": "K/(s V^2)",
+                  "doc": "power coefficient γ"},
     )
     t_inf_c: float = field(
         default=defaults.T_INF_C, metadata={"min": -40, "max": 80, "unit": "degC", "doc": "T∞"}

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.config.configfile import ConfigError, from_mapping
+from controller.config.configfile import ConfigError, from_mapping, parse_yaml
 from controller.core import hrnn
 from controller.core.thermal import ThermalModel
 from controller.ident.hrnn_train import Dataset
@@ -75,10 +75,9 @@ class LoggedRun:
         """The attached config YAML as a mapping (None if not attached)."""
         if self.config_text is None:
             return None
-        try:
-            data = yaml.safe_load(self.config_text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{self.path}:{CONFIG_ATTACHMENT}: not valid YAML: {exc}") from None
+        # The daemon's own YAML dialect (YAML 1.2 floats such as 4e-3), so a config the daemon
+        # accepted reads back the same.
+        data = parse_yaml(self.config_text, f"{self.path}:{CONFIG_ATTACHMENT}")
         if not isinstance(data, dict):
             raise ConfigError(f"{self.path}:{CONFIG_ATTACHMENT}: top level must be a mapping")
         return data

@@ -40,7 +40,12 @@ from typing import Any
 
 from controller.config.configfile import ConfigError
 from controller.config.controller_config import build_controller
-from controller.config.daemon_config import LoadedConfig, load_daemon_config, with_overrides
+from controller.config.daemon_config import (
+    LoadedConfig,
+    load_daemon_config,
+    require_writable_log_folder,
+    with_overrides,
+)
 from controller.core.controllers import Controller
 from controller.core.geometry import AngleResult, bending_angle, invalid, matrix_to_quat_wxyz
 from controller.runlog.mcaplog import RunLogger, Topics, recover_folder
@@ -487,6 +492,7 @@ def run_daemon(
     loaded = load_daemon_config(config_path, check_files=controller is None)
     if duration_s is not None:
         loaded = with_overrides(loaded, reference={"duration_s": float(duration_s)})
+    require_writable_log_folder(loaded)  # exit 2 naming log.folder, before any device opens
     flags = flags if flags is not None else Flags()
     daemon = Daemon(loaded, clock=clock, notifier=notifier, flags=flags, controller=controller,
                     extra_attachments=extra_attachments)

@@ -27,11 +27,13 @@ def _f(default: float, unit: str, doc: str, **limits: float) -> float:
 class NoiseParams:
     """Measurement noise on the bending angle (the tracker's view), all seeded."""
 
-    seed: int = field(default=0, metadata={"min": 0, "doc": "numpy Generator seed"})
-    angle_sigma_deg: float = _f(0.05, "deg", "Gaussian noise std on measured angle", min=0)
+    seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1,
+                                           "doc": "numpy Generator seed"})
+    angle_sigma_deg: float = _f(0.05, "deg", "Gaussian noise std on measured angle", min=0,
+                                max=90)
     dropout_prob: float = _f(0.0, "1", "probability a measurement is missing", min=0, max=1)
     outlier_prob: float = _f(0.0, "1", "probability of an outlier", min=0, max=1)
-    outlier_sigma_deg: float = _f(5.0, "deg", "std of an outlier's extra error", min=0)
+    outlier_sigma_deg: float = _f(5.0, "deg", "std of an outlier's extra error", min=0, max=360)
 
 
 @dataclass(frozen=True)
@@ -39,43 +41,55 @@ class PlantParams:
     """All parameters of the HEM tendon + beam + thermal plant (SI units unless named)."""
 
     # Thermal, paper eq 13: dT/dt = -h (T - T_inf) + gamma V^2 (+ latent heat).
-    h_per_s: float = _f(0.637, "1/s", "convection coefficient h (eq 13)", exclusive_min=0)
-    gamma_k_per_s_v2: float = _f(2.47, "K/(s V^2)", "Joule heating gain γ (eq 13)", min=0)
+    h_per_s: float = _f(0.637, "1/s", "convection coefficient h (eq 13)", exclusive_min=0,
+                        max=1e3)
+    gamma_k_per_s_v2: float = _f(2.47, "K/(s V^2)", "Joule heating gain γ (eq 13)", min=0,
+                                 max=1e4)
     t_inf_c: float = _f(20.0, "degC", "ambient temperature T∞", min=-50, max=100)
     latent_heat_k: float = _f(
-        0.0, "K", "Lh/c: temperature drop per full M+→A transformation (0 = off, ≈29)", min=0
+        0.0, "K", "Lh/c: temperature drop per full M+→A transformation (0 = off, ≈29)", min=0,
+        max=500,
     )
     # Tendon material (HEM kernels).
-    e_a_pa: float = _f(60e9, "Pa", "austenite modulus E_A", exclusive_min=0)
-    e_m_pa: float = _f(30e9, "Pa", "martensite modulus E_M", exclusive_min=0)
+    e_a_pa: float = _f(60e9, "Pa", "austenite modulus E_A", exclusive_min=0, max=1e12)
+    e_m_pa: float = _f(30e9, "Pa", "martensite modulus E_M", exclusive_min=0, max=1e12)
     eps_t: float = _f(0.04, "1", "transformation strain εT", min=0, max=0.2)
     eps_p: float = _f(0.04, "1", "pre-strain εP (Table 1)", min=0, max=0.2)
-    c_t_pa_per_k: float = _f(7e6, "Pa/K", "Clausius–Clapeyron slope C_T", exclusive_min=0)
+    c_t_pa_per_k: float = _f(7e6, "Pa/K", "Clausius–Clapeyron slope C_T", exclusive_min=0,
+                             max=1e9)
     t_t_c: float = _f(50.0, "degC", "loop centre T_T at zero stress", min=-50, max=200)
-    sigma_r_median_pa: float = _f(45e6, "Pa", "median loop half-width σ̄_R", exclusive_min=0)
-    c_r: float = _f(0.2, "1", "log-normal shape of σ_R", min=0)
-    s_i_pa: float = _f(15e6, "Pa", "std of interaction stress σ_I", min=0)
-    kernel_volume_m3: float = _f(5e-23, "m^3", "kernel volume Vol", exclusive_min=0)
-    tau_s: float = _f(0.02, "s", "relaxation time τ", exclusive_min=0)
+    sigma_r_median_pa: float = _f(45e6, "Pa", "median loop half-width σ̄_R", exclusive_min=0,
+                                  max=1e10)
+    c_r: float = _f(0.2, "1", "log-normal shape of σ_R", min=0, max=5)
+    s_i_pa: float = _f(15e6, "Pa", "std of interaction stress σ_I", min=0, max=1e10)
+    kernel_volume_m3: float = _f(5e-23, "m^3", "kernel volume Vol", exclusive_min=0, max=1e-18)
+    tau_s: float = _f(0.02, "s", "relaxation time τ", exclusive_min=0, max=100)
     phases: Literal[2, 3] = field(
         default=2, metadata={"doc": "2: M+/A kernels (default); 3: M+/A/M- kernels"}
     )
     # Homogenisation grid: σ_I points over ±span_i·s_I; σ_R = σ̄_R e^(c_R u), |u| ≤ span_r.
-    n_sigma_i: int = field(default=24, metadata={"min": 1, "doc": "σ_I grid points"})
-    sigma_i_span: float = _f(3.5, "std", "σ_I grid half-width in units of s_I", exclusive_min=0)
-    n_sigma_r: int = field(default=12, metadata={"min": 1, "doc": "σ_R grid points"})
-    sigma_r_span: float = _f(3.0, "std", "σ_R grid half-width in units of c_R", exclusive_min=0)
+    # Grid sizes are capped: the plant's cost grows with n_sigma_i * n_sigma_r (the default 288
+    # kernels; 200 x 200 would make the simulator a thousand times slower than real time).
+    n_sigma_i: int = field(default=24, metadata={"min": 1, "max": 200, "doc": "σ_I grid points"})
+    sigma_i_span: float = _f(3.5, "std", "σ_I grid half-width in units of s_I", exclusive_min=0,
+                             max=10)
+    n_sigma_r: int = field(default=12, metadata={"min": 1, "max": 200, "doc": "σ_R grid points"})
+    sigma_r_span: float = _f(3.0, "std", "σ_R grid half-width in units of c_R", exclusive_min=0,
+                             max=10)
     # Beam (Table 1).
-    ei_nm2: float = _f(1.30e-4, "N m^2", "beam bending stiffness EI", exclusive_min=0)
-    tendon_radius_m: float = _f(0.0635e-3, "m", "tendon radius r", exclusive_min=0)
-    offset_a_m: float = _f(1.0e-3, "m", "tendon offset a from the neutral axis", exclusive_min=0)
-    length_m: float = _f(88.0e-3, "m", "active length L", exclusive_min=0)
+    ei_nm2: float = _f(1.30e-4, "N m^2", "beam bending stiffness EI", exclusive_min=0, max=1e3)
+    tendon_radius_m: float = _f(0.0635e-3, "m", "tendon radius r", exclusive_min=0, max=0.01)
+    offset_a_m: float = _f(1.0e-3, "m", "tendon offset a from the neutral axis", exclusive_min=0,
+                           max=0.1)
+    length_m: float = _f(88.0e-3, "m", "active length L", exclusive_min=0, max=10)
     # Integration and supply.
-    dt_s: float = _f(0.005, "s", "internal integration step", exclusive_min=0, max=0.1)
-    supply_volts: float = _f(5.0, "V", "bench supply voltage Vs switched by PWM", exclusive_min=0)
+    dt_s: float = _f(0.005, "s", "internal integration step", min=1e-4, max=0.1)
+    supply_volts: float = _f(5.0, "V", "bench supply voltage Vs switched by PWM", exclusive_min=0,
+                             max=48)
     # Initial state.
     initial_temp_c: float | None = field(
-        default=None, metadata={"unit": "degC", "doc": "initial temperature (null: T∞)"}
+        default=None,
+        metadata={"min": -50, "max": 300, "unit": "degC", "doc": "initial temperature (null: T∞)"},
     )
     initial_x_plus: float = _f(1.0, "1", "initial tensile-martensite fraction", min=0, max=1)
     noise: NoiseParams = field(default_factory=NoiseParams)
