@@ -160,7 +160,7 @@ def m_unicode(tree: Tree, rng: random.Random) -> str:
 def m_huge_string(tree: Tree, rng: random.Random) -> str:
     path = rng.choice(leaves(tree))
     n = rng.choice([300, 5000, 1_000_000])
-    _set(tree, path, rng.choice("a/é.") * n)
+    _set(tree, path, _Text('"' + rng.choice("a/é.") * n + '"'))  # as text: the emitter is slow
     return f"{'.'.join(map(str, path))} = huge string ({n})"
 
 

@@ -323,3 +323,8 @@ def test_check_instance_applies_the_file_rules() -> None:
     with pytest.raises(ConfigError, match=r"^cfg\.yaml: inner\.count: must be <= 10"):
         check_instance(dataclasses.replace(good, inner=Inner(count=11)), SRC)
     assert to_mapping(good)["axis"] == [1.0, 0.0]
+
+
+def test_a_file_too_large_is_refused_before_parsing(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(ConfigError, match=r"c\.yaml: too large for a config file \(2000008 bytes"):
+        load_text(tmp_path, "label: " + "a" * 2_000_000 + "\n")

@@ -50,6 +50,7 @@ import yaml
 T = TypeVar("T")
 
 MAX_STR_LEN = 4096  # PATH_MAX on Linux: no string in a config is meaningfully longer
+MAX_FILE_BYTES = 1 << 20  # a config is a few kB; PyYAML (pure Python) needs ~1 s per MB
 
 _RANGE_CHECKS = {
     "min": (lambda v, b: v >= b, ">="),
@@ -91,11 +92,15 @@ def read_text(path: str | pathlib.Path) -> str:
     """A file's text, strictly UTF-8; ConfigError naming the file (and the first bad byte)."""
     path = pathlib.Path(path)
     try:
-        raw = path.read_bytes()
+        size = path.stat().st_size
+        raw = path.read_bytes() if size <= MAX_FILE_BYTES else b""
     except FileNotFoundError:
         raise ConfigError(f"{path}: file not found") from None
     except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
         raise ConfigError(f"{path}: cannot read: {exc}") from None
+    if size > MAX_FILE_BYTES:
+        raise ConfigError(f"{path}: too large for a config file ({size} bytes; the limit is "
+                          f"{MAX_FILE_BYTES})")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

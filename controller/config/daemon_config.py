@@ -133,7 +133,8 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class McuConfig:
-    port: str = field(default="/dev/smactl-mcu", metadata={"doc": "serial port (stable name)"})
+    port: str = field(default="/dev/smactl-mcu", metadata={
+        "pattern": r".+", "pattern_doc": "must not be empty", "doc": "serial port (stable name)"})
     baud: int = field(default=115200, metadata={"min": 1200, "max": 4_000_000})
     reply_timeout_s: float = field(
         default=0.008, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s"})
