@@ -6,11 +6,13 @@ starts with the file's name (`smactl run`/`sim` exit 2 with it). The in-process 
 all mutants through `load_daemon_config`; the slow part runs a sample as real `smactl run` and
 `smactl sim` processes, where a valid config may also exit 1 with a clear message (no tracker
 or MCU answers: the mutants' base uses short connect timeouts and a port nobody serves).
-Reproduce a failure with SMACTL_FUZZ_SEED=<seed> and the mutant's index in the message.
+Reproduce a failure with SMACTL_FUZZ_SEED=<seed> and the mutant's index in the message; hunt
+longer with SMACTL_FUZZ_MUTANTS / SMACTL_FUZZ_PROCESSES.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import pathlib
 import signal
@@ -37,8 +39,8 @@ from tests.config_fuzz import mutants
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SEED = int(os.environ.get("SMACTL_FUZZ_SEED", "20261216"))
-N_MUTANTS = 240
-N_PROCESSES = 20
+N_MUTANTS = int(os.environ.get("SMACTL_FUZZ_MUTANTS", "240"))  # more for a longer hunt
+N_PROCESSES = int(os.environ.get("SMACTL_FUZZ_PROCESSES", "20"))
 
 
 def _free_port() -> int:
@@ -204,3 +206,78 @@ def test_sample_as_real_processes(fuzzed: list[Outcome], tmp_path: pathlib.Path)
     print(f"config fuzz seed {SEED}, processes: " + "; ".join(
         f"{cmd}: " + ", ".join(f"exit {c} x{v.count(c)}" for c in sorted(set(v)))
         for cmd, v in codes.items()))
+
+
+def test_plant_file_mutants(tmp_path: pathlib.Path) -> None:
+    """config/plant.yaml mutants: a ConfigError naming the file, or parameters with which the
+    plant runs and stays finite (every key is bounded, so no accepted value can blow it up)."""
+    from sim.plant.hem import Plant
+
+    base = yaml.safe_load((REPO / "config" / "plant.yaml").read_text(encoding="utf-8"))
+    accepted = 0
+    for i, (name, data) in enumerate(mutants(base, SEED + 1, 120)):
+        path = tmp_path / f"plant-{i:03d}.yaml"
+        path.write_bytes(data)
+        what = f"seed {SEED + 1} plant mutant {name}"
+        try:
+            params = load_plant_params(path)
+        except ConfigError as exc:
+            assert str(exc).startswith(f"{path}: "), (what, str(exc)[:300])
+            continue
+        accepted += 1
+        plant = Plant(params)
+        for volts in (params.supply_volts, 0.0):
+            for _ in range(25):
+                plant.step(volts, 0.02)
+            assert all(map(math.isfinite, (plant.temp_c, plant.angle_deg))), what
+    assert accepted >= 3
+
+
+def _bounds(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], float]]:
+    """(key path, value) at each numeric key's lower and upper bound (exclusive ones nudged)."""
+    import dataclasses
+    import typing
+
+    out = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            out += _bounds(hints[f.name], (*prefix, f.name))
+            continue
+        m = f.metadata
+        upper = m.get("max", m.get("exclusive_max", 1.0))
+        for key in ("min", "exclusive_min", "max", "exclusive_max"):
+            if key not in m:
+                continue
+            v = m[key]
+            if key == "exclusive_min":  # just inside: a millionth of the range above 0
+                v = upper * 1e-6 if v == 0 else v + abs(v) * 1e-9
+            elif key == "exclusive_max":
+                v = v - abs(v) * 1e-9
+            out.append(((*prefix, f.name), int(v) if hints[f.name] is int else float(v)))
+    return out
+
+
+def test_plant_runs_at_every_bound(tmp_path: pathlib.Path) -> None:
+    """Each plant key at its lower and its upper bound (the others nominal): accepted, and the
+    plant runs and stays finite at full and zero voltage."""
+    from sim.plant.hem import Plant
+    from sim.plant.params import PlantParams
+
+    base = yaml.safe_load((REPO / "config" / "plant.yaml").read_text(encoding="utf-8"))
+    cases = _bounds(PlantParams)
+    assert len(cases) > 50
+    for i, (key, value) in enumerate(cases):
+        data = yaml.safe_load(yaml.safe_dump(base))
+        target = data
+        for k in key[:-1]:
+            target = target[k]
+        target[key[-1]] = value
+        path = tmp_path / f"bound-{i:03d}.yaml"
+        path.write_text(yaml.safe_dump(data), encoding="utf-8")
+        params = load_plant_params(path)
+        plant = Plant(params)
+        for volts in (params.supply_volts, 0.0):
+            for _ in range(25):
+                plant.step(volts, 0.02)
+            assert all(map(math.isfinite, (plant.temp_c, plant.angle_deg))), (key, value)

@@ -68,12 +68,12 @@ class PlantParams:
         default=2, metadata={"doc": "2: M+/A kernels (default); 3: M+/A/M- kernels"}
     )
     # Homogenisation grid: σ_I points over ±span_i·s_I; σ_R = σ̄_R e^(c_R u), |u| ≤ span_r.
-    # Grid sizes are capped: the plant's cost grows with n_sigma_i * n_sigma_r (the default 288
-    # kernels; 200 x 200 would make the simulator a thousand times slower than real time).
-    n_sigma_i: int = field(default=24, metadata={"min": 1, "max": 200, "doc": "σ_I grid points"})
+    # Grid sizes are capped: the plant's cost grows with n_sigma_i * n_sigma_r (288 kernels by
+    # default; at the caps 16 times more, beyond them `smactl sim` falls behind real time).
+    n_sigma_i: int = field(default=24, metadata={"min": 1, "max": 96, "doc": "σ_I grid points"})
     sigma_i_span: float = _f(3.5, "std", "σ_I grid half-width in units of s_I", exclusive_min=0,
                              max=10)
-    n_sigma_r: int = field(default=12, metadata={"min": 1, "max": 200, "doc": "σ_R grid points"})
+    n_sigma_r: int = field(default=12, metadata={"min": 1, "max": 48, "doc": "σ_R grid points"})
     sigma_r_span: float = _f(3.0, "std", "σ_R grid half-width in units of c_R", exclusive_min=0,
                              max=10)
     # Beam (Table 1).
