@@ -235,7 +235,7 @@ def test_csv_reference_checked(tmp_path: pathlib.Path) -> None:
         load_daemon_config(write(tmp_path, data))
     (tmp_path / "latin.csv").write_bytes(b"# r\xe9f\ntime_s,angle_deg\n0,5\n10,25\n")
     data["reference"]["csv"] = "latin.csv"
-    with pytest.raises(ConfigError, match=r"reference\.csv: .*latin\.csv: not UTF-8 text"):
+    with pytest.raises(ConfigError, match=r"latin\.csv: not UTF-8 text \(byte 0xe9"):
         load_daemon_config(write(tmp_path, data))
     data["reference"]["csv"] = "."
     with pytest.raises(ConfigError, match=r"^.*d\.yaml: reference\.csv: "):

@@ -250,8 +250,9 @@ class LoadedConfig:
             try:
                 return references.from_csv(self.resolve(r.csv))
             except UnicodeDecodeError as exc:
+                bad = exc.object[exc.start]  # offset within the chunk the reader decoded
                 raise ConfigError(f"{self.path}: reference.csv: {self.resolve(r.csv)}: not UTF-8 "
-                                  f"text (byte at offset {exc.start})") from None
+                                  f"text (byte 0x{bad:02x})") from None
             except (OSError, ValueError) as exc:
                 raise ConfigError(f"{self.path}: reference.csv: {exc}") from None
         return references.Reference(r.kind, r.freq_hz, r.low_deg, r.high_deg, r.step_time_s)
