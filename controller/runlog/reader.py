@@ -20,9 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import yaml
 
-from controller.config.configfile import ConfigError
+from controller.config.configfile import ConfigError, parse_yaml
 from controller.runlog.mcaplog import info, read_attachment, read_messages
 from controller.runlog.schema import CONFIG_ATTACHMENT, Topics
 
@@ -92,10 +91,9 @@ class LoggedRun:
         """The attached config YAML as a mapping (None if not attached)."""
         if self.config_text is None:
             return None
-        try:
-            data = yaml.safe_load(self.config_text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{self.path}:{CONFIG_ATTACHMENT}: not valid YAML: {exc}") from None
+        # The daemon's own YAML dialect (YAML 1.2 floats such as 4e-3), so a config the daemon
+        # accepted reads back the same.
+        data = parse_yaml(self.config_text, f"{self.path}:{CONFIG_ATTACHMENT}")
         if not isinstance(data, dict):
             raise ConfigError(f"{self.path}:{CONFIG_ATTACHMENT}: top level must be a mapping")
         return data
