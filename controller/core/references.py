@@ -1,7 +1,7 @@
 """Reference bending-angle trajectories.
 
 The paper gives no amplitudes; the project's standard references swing between 5° and 25°
-(equations.md): sine 15 + 10 sin(2π f t) and a triangle ("ramp") wave between 5° and 25°
+(docs/control.md): sine 15 + 10 sin(2π f t) and a triangle ("ramp") wave between 5° and 25°
 starting at its bottom, both evaluated over one full period after one period of settling.
 """
 

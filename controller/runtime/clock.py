@@ -2,7 +2,7 @@
 gets it from a Clock").
 
 - `MonotonicClock`: the daemon's. `sleep_until` sleeps to an *absolute* monotonic deadline, so
-  periods do not drift (daemon-and-logging.md: relative sleeps drifted 673 ms in 20 s). An
+  periods do not drift (docs/logging.md: relative sleeps drifted 673 ms in 20 s). An
   optional busy-wait tail (`spin_s`, default 0 = off) trades CPU for lateness: it sleeps until
   `deadline - spin_s` and spins the rest.
 - `SimClock`: for lockstep runs, replay and tests. `sleep_until` jumps the time forward; nothing
