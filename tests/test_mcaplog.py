@@ -140,16 +140,18 @@ def test_maybe_flush_is_timed(tmp_path: Path) -> None:
         assert lg.maybe_flush(1.0)
         assert not lg.maybe_flush(1.9)
         assert lg.maybe_flush(2.0)
-        assert lg.flushes == 2
+    assert lg.flushes == 2  # done by the writer thread; close() waited for them
 
 
-def test_fsync_thread_runs_and_stops(tmp_path: Path) -> None:
+def test_writer_thread_fsyncs_and_stops(tmp_path: Path) -> None:
     lg = RunLogger(tmp_path, fsync_period_s=0.05)
     time.sleep(0.3)
     lg.close()
     assert lg.fsyncs >= 2
-    assert lg._fsyncer is not None and not lg._fsyncer.is_alive()
+    assert not lg._thread.is_alive()
     lg.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        lg.log(Topics.ANGLE, {"cycle": 0})
 
 
 def test_unflushed_file_recovers_to_empty_valid_file(tmp_path: Path) -> None:
@@ -179,7 +181,7 @@ def reference_bytes(tmp_path: Path) -> bytes:
     return _REFERENCE[0]
 
 
-def check_cut(tmp_path: Path, data: bytes, cut: int, name: str) -> int:
+def check_cut(tmp_path: Path, data: bytes, cut: int, name: str, flipped: bool = False) -> int:
     p = tmp_path / name
     p.write_bytes(data[:cut])
     r = recover(p, keep_partial=False, force=True)  # force: a flipped byte may keep the magic
@@ -188,7 +190,10 @@ def check_cut(tmp_path: Path, data: bytes, cut: int, name: str) -> int:
         msgs = list(make_reader(f).iter_messages())
     assert len(msgs) == r.total_messages
     seq = [m.sequence for _, ch, m in msgs if ch.topic == Topics.ANGLE]
-    assert seq == list(range(len(seq)))  # a prefix of what was written, in order
+    if not flipped or not r.damage:
+        assert seq == list(range(len(seq)))  # a prefix of what was written, in order
+    else:  # a damaged chunk is skipped, the ones after it are kept, in order
+        assert seq == sorted(set(seq)) and set(seq) <= set(range(150))
     p.unlink()
     return len(seq)
 
@@ -211,7 +216,7 @@ def test_recover_file_cut_or_corrupted_hypothesis(tmp_path: Path, frac: float, f
     mutated = bytearray(data[:cut])
     if flip and len(mutated) > 40:
         mutated[len(mutated) // 2] ^= 0xFF  # a damaged byte mid-file, not just a cut
-    check_cut(tmp_path, bytes(mutated), len(mutated), "hyp.mcap")
+    check_cut(tmp_path, bytes(mutated), len(mutated), "hyp.mcap", flipped=flip)
 
 
 def test_recover_keeps_partial_and_folder_scan(tmp_path: Path) -> None:

@@ -41,6 +41,7 @@ def synthetic_run(folder: Path, seconds: float = 40.0, with_control: bool = True
             if i == 900:
                 lg.event("warning", "tracker_dropout", "tip stale for 10 cycles")
             clock.sleep_until((i + 1) * 0.02)
+            lg.maybe_flush()
         return lg.path
 
 
@@ -69,8 +70,10 @@ def test_missing_topics_degrade_gracefully(tmp_path: Path) -> None:
     non_trivial_png(out)
     empty = tmp_path / "empty"
     with RunLogger(empty, clock=SimClock(), fsync_period_s=None) as lg:
-        pass
-    non_trivial_png(plot_run(lg.path, tmp_path / "empty.png"))
+        lg.event("info", "start", "events only")
+    with pytest.raises(ValueError, match="no cycles"):  # not an empty figure
+        plot_run(lg.path, tmp_path / "empty.png")
+    assert not (tmp_path / "empty.png").exists()
 
 
 def test_crashed_log_plots_readable_part(tmp_path: Path) -> None:
@@ -89,3 +92,39 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert log.with_suffix(".png").is_file()
     args = parser.parse_args(["plot", str(tmp_path / "nope.mcap")])
     assert args.func(args) == 2
+
+
+def test_cli_bad_input_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser(prog="smactl")
+    add_cli(parser.add_subparsers(dest="command", required=True))
+    png = tmp_path / "figure.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00" * 100)
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    for path, text in ((png, "not an MCAP file"), (empty, "no cycles")):
+        args = parser.parse_args(["plot", str(path), "-o", str(tmp_path / "out.png")])
+        assert args.func(args) == 2
+        err = capsys.readouterr().err
+        assert str(path) in err and text in err
+    assert not (tmp_path / "out.png").exists()
+
+
+def test_damaged_log_plots_intact_chunks_and_says_what_was_lost(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.reader import make_reader
+
+    log = synthetic_run(tmp_path, seconds=10.0)
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) > 3
+    c = summary.chunk_indexes[2]
+    data = bytearray(log.read_bytes())
+    data[c.chunk_start_offset + c.chunk_length - 50] ^= 0x04
+    log.write_bytes(bytes(data))
+    parser = argparse.ArgumentParser(prog="smactl")
+    add_cli(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["plot", str(log)])
+    assert args.func(args) == 0
+    err = capsys.readouterr().err
+    assert "warning" in err and "messages lost" in err
+    non_trivial_png(log.with_suffix(".png"))

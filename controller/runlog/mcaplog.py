@@ -37,32 +37,41 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime as dt
+import fcntl
 import json
 import math
 import os
+import sys
 import threading
 import time
+import warnings
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from controller.runlog.folderlock import FileInUseError, FolderLock, holder, locked_file
+from controller.runlog.mcapscan import MAGIC, Damage, DamagedLogError, NotMcapError, ScanEnd, scan
 from controller.runlog.schema import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
     SCHEMAS,
     Topics,
 )
-from controller.runtime.clock import Clock, MonotonicClock
+from controller.runtime.clock import Clock, MonotonicClock, SimClock
 
 __all__ = [
     "CONFIG_ATTACHMENT",
     "MAGIC",
     "MODEL_ATTACHMENT",
+    "DamagedLogError",
+    "FileInUseError",
+    "LogDamageWarning",
+    "NotMcapError",
     "RecoverReport",
     "RunLogger",
     "Topics",
@@ -76,7 +85,6 @@ __all__ = [
     "recover_folder",
 ]
 
-MAGIC = b"\x89MCAP0\r\n"
 PARTIAL_SUFFIX = ".partial"
 _COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4,
                 "zstd": CompressionType.ZSTD}
@@ -181,27 +189,48 @@ def run_file_name(prefix: str, wall_time_ns: int) -> str:
     return f"{prefix}-{stamp}.mcap"
 
 
-class _Fsyncer(threading.Thread):
-    """Non-real-time thread: fsync the log's fd every `period_s` (never in the loop)."""
-
-    def __init__(self, fd: int, period_s: float) -> None:
-        super().__init__(name="mcap-fsync", daemon=True)
-        self.fd = fd
-        self.period_s = period_s
-        self.stop_event = threading.Event()
-        self.count = 0
-
-    def run(self) -> None:
-        while not self.stop_event.wait(self.period_s):
-            try:
-                os.fsync(self.fd)
-                self.count += 1
-            except OSError:
-                return
+# queue items: (kind, ...) tuples; the loop only builds the tuple and appends it
+_MSG, _TF, _FLUSH, _ATTACH, _META, _REG, _STOP = range(7)
+QUEUE_BOUND = 20_000
+"""Queue bound in messages: 40 s of the daemon's ~9 channels at 50 Hz (~450 messages/s), about
+20 MB of queued payload dicts at most. The writer normally keeps the queue under one cycle's worth
+(it drains right after every cycle); only a stalled disk can fill it."""
 
 
 class RunLogger:
-    """One MCAP file for one run. Not thread-safe: log from the loop's thread only."""
+    """One MCAP file for one run, written by a writer thread (the caller never does I/O).
+
+    `log`, `log_frame_transform`, `event`, `attach*`, `metadata` and `register` validate their
+    arguments in the caller's thread (an unknown topic is a KeyError at once) and append a tuple
+    to a bounded queue (~1 µs); a writer thread ("mcap-writer") encodes the JSON, builds the
+    records, closes chunks (compression), flushes and fsyncs. They may be called from any thread;
+    messages are written in the order they were queued. A payload must not be mutated after
+    `log()` (the daemon builds a fresh dict per message).
+
+    - **When the writer runs.** `maybe_flush()` (the loop calls it at the end of each cycle) wakes
+      the writer, so the encoding runs in the cycle's slack, not during the next cycle: JSON
+      encoding holds the GIL (zstd compression releases it), and a writer busy when the loop
+      wakes would delay the loop by up to the interpreter's switch interval. Without
+      `maybe_flush` calls the writer wakes every `poll_s` by itself.
+    - **Flushes.** `maybe_flush(now_s)` queues a flush marker at most every `flush_period_s`
+      (clock time), so chunk boundaries fall exactly where the caller asked (deterministic on a
+      `SimClock`). The writer also flushes by itself if `flush_period_s` of real time passed
+      with data pending (a caller that never calls `maybe_flush` keeps the crash bound).
+      A `kill -9` loses what was not flushed: about `flush_period_s` plus the queue (~1 cycle).
+    - **fsync** every `fsync_period_s` (None or 0: never) from the writer thread.
+    - **Full queue** (`on_full`): "drop" discards the new message, counts it in `dropped` and the
+      writer writes a warning event `log_dropped` on `/events` with the count once it catches
+      up: the loop never blocks. "block" waits for room (nothing is ever lost). The default
+      (None) is "block" on a `SimClock` (offline producers, faster than real time, must lose
+      nothing) and "drop" otherwise (a real-time loop must never wait on the disk).
+      Control records (flush, attachments, metadata, registrations) are never dropped.
+    - **Errors.** If the writer fails (disk full, a payload that is not JSON-able), the next
+      `log()` raises that error in the caller (the daemon then stops with zero duty), as the
+      synchronous writer did, one cycle later.
+    - **`close()`** writes everything queued before it, finishes the file (chunk, summary,
+      indexes, closing magic), fsyncs it and closes it, then returns; idempotent. It re-raises a
+      writer failure after closing the file.
+    """
 
     def __init__(
         self,
@@ -214,12 +243,21 @@ class RunLogger:
         compression: str = "zstd",
         chunk_size: int = 8 * 1024 * 1024,
         register_defaults: bool = True,
+        queue_bound: int = QUEUE_BOUND,
+        on_full: str | None = None,
+        poll_s: float = 0.1,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(
                 f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}"
             )
+        if on_full not in (None, "drop", "block"):
+            raise ValueError(f"on_full must be 'drop' or 'block', got {on_full!r}")
         self.clock: Clock = clock if clock is not None else MonotonicClock()
+        if on_full is None:
+            on_full = "block" if isinstance(self.clock, SimClock) else "drop"
+        self.on_full = on_full
+        self.queue_bound = int(queue_bound)
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         name = run_file_name(name_prefix, self.clock.wall_time_ns())
@@ -229,42 +267,75 @@ class RunLogger:
             path = self.folder / f"{name[:-5]}-{n}.mcap"
             n += 1
         self.path = path
-        self._file: IO[bytes] = open(path, "xb")  # noqa: SIM115 - closed in close()
+        self._file: IO[bytes] = open(path, "xb")  # noqa: SIM115 - closed by the writer thread
+        # the file itself is locked while open, so that recovery in another process skips it
+        fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=_COMPRESSION[compression])
+                              compression=_COMPRESSION[compression], enable_data_crcs=True)
         self._writer.start(profile="", library="smactl")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._reg_lock = threading.Lock()
         self.flush_period_s = flush_period_s
+        self.fsync_period_s = fsync_period_s if fsync_period_s and fsync_period_s > 0 else None
+        self.poll_s = poll_s
         self._last_flush_s = self.clock.now()
+        self._q: deque[tuple[Any, ...]] = deque()
+        self._wake = threading.Event()
+        self._failure: BaseException | None = None  # the writer died (I/O): raised on
+        self._bad_payload: Exception | None = None  # a payload JSON rejected: raised once
+        self._closed = False
+        # figures (written by the writer thread; read them after close() or as a snapshot)
         self.messages_written = 0
+        self.dropped = 0
+        self.bad_payloads = 0
+        self.max_queued = 0
         self.flushes = 0
+        self.fsyncs = 0
         self.last_flush_ms = 0.0
         self.max_flush_ms = 0.0
-        self._closed = False
-        self._fsyncer: _Fsyncer | None = None
-        if fsync_period_s is not None and fsync_period_s > 0:
-            self._fsyncer = _Fsyncer(self._file.fileno(), fsync_period_s)
-            self._fsyncer.start()
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
         if register_defaults:
             for topic, (schema_name, schema) in SCHEMAS.items():
                 self.register(topic, schema_name, schema)
 
-    # --- registration and writing ----------------------------------------------------------
+    # --- the caller's side: validate, enqueue ------------------------------------------------
+
+    def _put(self, item: tuple[Any, ...], control: bool = False) -> bool:
+        if self._failure is not None:
+            raise self._failure
+        if self._bad_payload is not None:  # raised once, in the caller, then cleared
+            exc, self._bad_payload = self._bad_payload, None
+            raise exc
+        if self._closed:
+            raise RuntimeError(f"{self.path}: the log is closed")
+        q = self._q
+        if len(q) >= self.queue_bound and not control:
+            if self.on_full == "drop":
+                self.dropped += 1
+                return False
+            self._wake.set()
+            while len(q) >= self.queue_bound and self._thread.is_alive():
+                time.sleep(0.0005)
+            if self._failure is not None:
+                raise self._failure
+        q.append(item)
+        return True
 
     def register(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> int:
         """Register a JSON channel (idempotent per topic); returns the channel id."""
-        if topic in self._channels:
-            return self._channels[topic]
-        if schema_name not in self._schemas:
-            self._schemas[schema_name] = self._writer.register_schema(
-                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
-            )
-        cid = self._writer.register_channel(
-            topic=topic, message_encoding="json", schema_id=self._schemas[schema_name]
-        )
-        self._channels[topic] = cid
-        return cid
+        with self._reg_lock:
+            if topic in self._channels:
+                return self._channels[topic]
+            new_schema = schema_name not in self._schemas
+            if new_schema:
+                self._schemas[schema_name] = len(self._schemas) + 1  # as mcap numbers them
+            cid = len(self._channels) + 1
+            self._channels[topic] = cid
+            self._put((_REG, topic, schema_name, json.dumps(schema).encode() if new_schema
+                       else None, self._schemas[schema_name], cid), control=True)
+            return cid
 
     def log(
         self,
@@ -273,20 +344,14 @@ class RunLogger:
         log_time_ns: int | None = None,
         sequence: int = 0,
         publish_time_ns: int | None = None,
-    ) -> None:
-        """Write one message; `log_time_ns` defaults to the clock's wall time."""
-        self._add(topic, encode_json(payload), log_time_ns, sequence, publish_time_ns)
-
-    def _add(self, topic: str, data: bytes, log_time_ns: int | None, sequence: int,
-             publish_time_ns: int | None) -> None:
+    ) -> bool:
+        """Queue one message; `log_time_ns` defaults to the clock's wall time now. False if it
+        was dropped (queue full, `on_full="drop"`)."""
         cid = self._channels.get(topic)
         if cid is None:
-            known = sorted(self._channels)
-            raise KeyError(f"topic {topic!r} is not registered (known: {known})")
-        t = self.clock.wall_time_ns() if log_time_ns is None else int(log_time_ns)
-        self._writer.add_message(cid, t, data, t if publish_time_ns is None
-                                 else int(publish_time_ns), int(sequence) & 0xFFFFFFFF)
-        self.messages_written += 1
+            raise KeyError(f"topic {topic!r} is not registered (known: {sorted(self._channels)})")
+        t = self.clock.wall_time_ns() if log_time_ns is None else log_time_ns
+        return self._put((_MSG, cid, payload, t, publish_time_ns, sequence))
 
     def log_frame_transform(
         self,
@@ -298,26 +363,26 @@ class RunLogger:
         log_time_ns: int | None = None,
         sequence: int = 0,
         stamp_ns: int | None = None,
-    ) -> None:
+    ) -> bool:
         """A `foxglove.FrameTransform` (translation in metres, rotation as x, y, z, w)."""
-        t = self.clock.wall_time_ns() if log_time_ns is None else int(log_time_ns)
-        stamp = t if stamp_ns is None else int(stamp_ns)
-        x, y, z = _floats(position_m, 3, "position_m")
-        qw, qx, qy, qz = _floats(quat_wxyz, 4, "quat_wxyz")
-        data = _frame_transform_json(stamp, str(parent_frame_id), str(child_frame_id),
-                                     (x, y, z), (qx, qy, qz, qw))
-        self._add(topic, data, t, sequence, None)
+        cid = self._channels.get(topic)
+        if cid is None:
+            raise KeyError(f"topic {topic!r} is not registered (known: {sorted(self._channels)})")
+        t = self.clock.wall_time_ns() if log_time_ns is None else log_time_ns
+        xyz = _floats(position_m, 3, "position_m")
+        wxyz = _floats(quat_wxyz, 4, "quat_wxyz")
+        return self._put((_TF, cid, (t if stamp_ns is None else stamp_ns, parent_frame_id,
+                                     child_frame_id, xyz, wxyz), t, None, sequence))
 
     def event(self, level: str, cause: str, message: str, log_time_ns: int | None = None,
-              sequence: int = 0, **extra: Any) -> None:
+              sequence: int = 0, **extra: Any) -> bool:
         """An event on `/events` (level: debug | info | warning | error)."""
-        self.log(Topics.EVENTS, {"level": level, "cause": cause, "message": message, **extra},
-                 log_time_ns=log_time_ns, sequence=sequence)
+        return self.log(Topics.EVENTS, {"level": level, "cause": cause, "message": message,
+                                        **extra}, log_time_ns=log_time_ns, sequence=sequence)
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
-        t = self.clock.wall_time_ns()
-        self._writer.add_attachment(create_time=t, log_time=t, name=name,
-                                    media_type=media_type, data=bytes(data))
+        self._put((_ATTACH, name, bytes(data), media_type, self.clock.wall_time_ns()),
+                  control=True)
 
     def attach_config(self, yaml_text: str) -> None:
         """The run's config (YAML text) as attachment `config.yaml`."""
@@ -329,45 +394,49 @@ class RunLogger:
         self.attach(MODEL_ATTACHMENT, data, "application/json")
 
     def metadata(self, name: str, data: Mapping[str, Any]) -> None:
-        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+        self._put((_META, name, {str(k): str(v) for k, v in data.items()}), control=True)
 
     # --- crash safety ------------------------------------------------------------------------
 
     def maybe_flush(self, now_s: float | None = None) -> bool:
-        """Flush if `flush_period_s` has passed since the last flush; True if it flushed."""
+        """End of a cycle: wake the writer; queue a flush if `flush_period_s` has passed since
+        the last one (True then). Never waits."""
         now = self.clock.now() if now_s is None else now_s
-        if now - self._last_flush_s < self.flush_period_s:
-            return False
-        self._last_flush_s = now
-        self.flush()
-        return True
+        flush = now - self._last_flush_s >= self.flush_period_s
+        if flush:
+            self._last_flush_s = now
+            self._put((_FLUSH, None), control=True)
+        self._wake.set()
+        return flush
 
-    def flush(self) -> None:
-        """Close the open chunk and write everything out (no fsync)."""
-        t0 = time.perf_counter()
-        self._writer.flush()
-        self.last_flush_ms = (time.perf_counter() - t0) * 1e3
-        self.max_flush_ms = max(self.max_flush_ms, self.last_flush_ms)
-        self.flushes += 1
-
-    @property
-    def fsyncs(self) -> int:
-        return 0 if self._fsyncer is None else self._fsyncer.count
+    def flush(self, timeout_s: float | None = 30.0) -> None:
+        """Write everything queued so far and close the open chunk (no fsync); waits for it.
+        For callers outside the loop (the loop uses `maybe_flush`)."""
+        done = threading.Event()
+        self._put((_FLUSH, done), control=True)
+        self._wake.set()
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not done.wait(0.05):
+            if not self._thread.is_alive() or (deadline and time.monotonic() > deadline):
+                break
+        if self._failure is not None:
+            raise self._failure
 
     def close(self) -> None:
-        """Finish the file (summary, indexes, closing magic), fsync and close. Idempotent."""
+        """Write what is queued, finish the file (summary, indexes, closing magic), fsync and
+        close it. Idempotent. Re-raises a writer failure (after closing the file)."""
         if self._closed:
             return
+        if self._failure is None:
+            self._put((_STOP,), control=True)
         self._closed = True
-        if self._fsyncer is not None:
-            self._fsyncer.stop_event.set()
-            self._fsyncer.join(timeout=5.0)
-        try:
-            self._writer.finish()
-            self._file.flush()
-            os.fsync(self._file.fileno())
-        finally:
-            self._file.close()
+        self._wake.set()
+        self._thread.join()
+        if not self._file.closed:  # the writer failed before finishing: close what we have
+            with contextlib.suppress(OSError):
+                self._file.close()
+        if self._failure is not None:
+            raise self._failure
 
     def __enter__(self) -> RunLogger:
         return self
@@ -375,12 +444,140 @@ class RunLogger:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    # --- the writer thread -------------------------------------------------------------------
+
+    def _run(self) -> None:
+        now = time.monotonic
+        last_flush = last_fsync = now()
+        pending = False  # messages since the last flush
+        reported_drops = 0
+        poll = self.poll_s
+        if self.fsync_period_s is not None:
+            poll = min(poll, self.fsync_period_s)
+        last_kick = -math.inf
+        try:
+            while True:
+                kicked = self._wake.wait(poll)
+                self._wake.clear()
+                t = now()
+                if kicked:
+                    last_kick = t
+                elif t - last_kick < 1.0:
+                    # the caller wakes us after each cycle: do not start encoding in the middle
+                    # of one (it would contend for the GIL); only the fsync timer runs here
+                    if self.fsync_period_s is not None and t - last_fsync >= self.fsync_period_s:
+                        os.fsync(self._file.fileno())
+                        self.fsyncs += 1
+                        last_fsync = t
+                    continue
+                stop, flushed, wrote = self._drain()
+                pending = (pending or wrote) and not flushed
+                t = now()
+                if flushed:
+                    last_flush = t
+                if self.dropped != reported_drops and Topics.EVENTS in self._channels:
+                    n, reported_drops = self.dropped, self.dropped
+                    self._write_json(self._channels[Topics.EVENTS], {
+                        "level": "warning", "cause": "log_dropped",
+                        "message": f"log queue full: {n} messages dropped so far",
+                        "dropped": n}, self.clock.wall_time_ns(), None, 0)
+                    pending = True
+                if stop:
+                    self._finish()
+                    return
+                if pending and t - last_flush >= self.flush_period_s:
+                    self._do_flush()
+                    last_flush, pending = t, False
+                if self.fsync_period_s is not None and t - last_fsync >= self.fsync_period_s:
+                    os.fsync(self._file.fileno())
+                    self.fsyncs += 1
+                    last_fsync = t
+        except BaseException as exc:  # handed to the caller's next call
+            self._failure = exc
+            with contextlib.suppress(Exception):
+                self._file.close()
+
+    def _drain(self) -> tuple[bool, bool, bool]:
+        """Write every queued item; (stop seen, flushed at the end, any message written)."""
+        q, w = self._q, self._writer
+        flushed = wrote = False
+        self.max_queued = max(self.max_queued, len(q))
+        while True:
+            try:
+                item = q.popleft()
+            except IndexError:
+                return False, flushed, wrote
+            kind = item[0]
+            if kind == _MSG:
+                _, cid, payload, t, pub, seq = item
+                self._write_json(cid, payload, t, pub, seq)
+                wrote, flushed = True, False
+            elif kind == _TF:
+                _, cid, (stamp, parent, child, xyz, wxyz), t, _pub, seq = item
+                qw, qx, qy, qz = wxyz
+                data = _frame_transform_json(int(stamp), str(parent), str(child), xyz,
+                                             (qx, qy, qz, qw))
+                t = int(t)
+                w.add_message(cid, t, data, t, int(seq) & 0xFFFFFFFF)
+                self.messages_written += 1
+                wrote, flushed = True, False
+            elif kind == _FLUSH:
+                self._do_flush()
+                flushed = True
+                if item[1] is not None:
+                    item[1].set()
+            elif kind == _REG:
+                _, topic, schema_name, schema_data, sid, cid = item
+                if schema_data is not None:
+                    got = w.register_schema(name=schema_name, encoding="jsonschema",
+                                            data=schema_data)
+                    assert got == sid, (got, sid)
+                got = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+                assert got == cid, (got, cid)
+            elif kind == _ATTACH:
+                _, name, data, media_type, t = item
+                w.add_attachment(create_time=t, log_time=t, name=name, media_type=media_type,
+                                 data=data)
+            elif kind == _META:
+                w.add_metadata(item[1], item[2])
+            elif kind == _STOP:
+                return True, flushed, wrote
+
+    def _write_json(self, cid: int, payload: Mapping[str, Any], t: int, pub: int | None,
+                    seq: int) -> None:
+        try:
+            data = encode_json(payload)
+        except (TypeError, ValueError, RecursionError) as exc:  # a caller's bug, not the disk's
+            self.bad_payloads += 1
+            self._bad_payload = type(exc)(f"payload not written: {exc}")
+            return
+        t = int(t)
+        self._writer.add_message(cid, t, data, t if pub is None else int(pub),
+                                 int(seq) & 0xFFFFFFFF)
+        self.messages_written += 1
+
+    def _do_flush(self) -> None:
+        t0 = time.perf_counter()
+        self._writer.flush()
+        self.last_flush_ms = (time.perf_counter() - t0) * 1e3
+        self.max_flush_ms = max(self.max_flush_ms, self.last_flush_ms)
+        self.flushes += 1
+
+    def _finish(self) -> None:
+        try:
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+
 
 # --- reading ---------------------------------------------------------------------------------
 
 
 def is_complete(path: str | os.PathLike[str]) -> bool:
-    """True if the file ends with the MCAP magic (it was closed properly)."""
+    """True if the file ends with the MCAP magic (it was closed properly; says nothing about
+    damage inside: `info()` checks every chunk)."""
     p = Path(path)
     try:
         size = p.stat().st_size
@@ -393,121 +590,189 @@ def is_complete(path: str | os.PathLike[str]) -> bool:
         return False
 
 
+class LogDamageWarning(UserWarning):
+    """A reader met damaged chunks and went on with the intact ones (`on_damage="warn"`)."""
+
+
 @dataclass
 class _Scan:
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
-    messages: list[Message] = field(default_factory=list)
     attachments: list[Attachment] = field(default_factory=list)
     metadata: list[Metadata] = field(default_factory=list)
-    error: str = ""
-    reached_end: bool = False
+    damage: list[Damage] = field(default_factory=list)
+    counts: dict[int, int] = field(default_factory=dict)  # messages per channel id
+    orphans: dict[int, int] = field(default_factory=dict)  # messages whose channel is unknown
+    start_ns: int = 0
+    end_ns: int = 0
+    end: ScanEnd = field(default_factory=lambda: ScanEnd(False, None, ""))
+
+    def topics(self) -> dict[int, str]:
+        return {cid: ch.topic for cid, ch in self.channels.items()}
+
+    def all_damage(self) -> list[Damage]:
+        """The damaged regions, plus messages lost because their channel record was lost."""
+        if not self.orphans:
+            return list(self.damage)
+        n = sum(self.orphans.values())
+        return [*self.damage, Damage(0, 0, "channel records", "in a damaged chunk", None, None,
+                                     n, dict(self.orphans))]
+
+    def error(self, path: Path) -> DamagedLogError | None:
+        dmg = self.all_damage()
+        return DamagedLogError(str(path), dmg, self.topics()) if dmg else None
 
 
-def _records(path: Path) -> Iterator[Any]:
-    """Records of the data section in file order; stops quietly at the first error.
-
-    Yields a final `str` describing the error, if any.
-    """
-    with open(path, "rb") as f:
-        reader = StreamReader(f, validate_crcs=True, record_size_limit=256 * 2**20)
-        it = iter(reader.records)
-        while True:
-            try:
-                rec = next(it)
-            except StopIteration:
-                return
-            except Exception as exc:  # any corruption or truncation ends the readable part
-                yield f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-                return
-            if isinstance(rec, DataEnd | Footer):
-                return
-            yield rec
+def _walk(path: Path, s: _Scan, on_message: Callable[[Message, Channel], None] | None = None,
+          on_record: Callable[[Any], None] | None = None) -> _Scan:
+    """One pass over the file filling `s`; calls `on_message` for each interpretable message
+    and `on_record` for schemas, channels, attachments and metadata, in file order."""
+    for _ in _steps(path, s, on_message, on_record):
+        pass
+    return s
 
 
-def _scan(path: Path, keep_messages: bool = True) -> tuple[_Scan, dict[int, int], list[int]]:
-    s = _Scan()
-    counts: dict[int, int] = {}
-    span: list[int] = []  # [min, max] log time
-    for rec in _records(path):
-        if isinstance(rec, str):
-            s.error = rec
-        elif isinstance(rec, Schema):
-            s.schemas.setdefault(rec.id, rec)
-        elif isinstance(rec, Channel):
-            s.channels.setdefault(rec.id, rec)
-        elif isinstance(rec, Message):
-            counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
-            if span:
-                span[0] = min(span[0], rec.log_time)
-                span[1] = max(span[1], rec.log_time)
-            else:
-                span[:] = [rec.log_time, rec.log_time]
-            if keep_messages:
-                s.messages.append(rec)
-        elif isinstance(rec, Attachment):
-            s.attachments.append(rec)
-        elif isinstance(rec, Metadata):
-            s.metadata.append(rec)
-    s.reached_end = not s.error
-    return s, counts, span
+def _steps(path: Path, s: _Scan, on_message: Callable[[Message, Channel], None] | None = None,
+           on_record: Callable[[Any], None] | None = None) -> Iterator[None]:
+    """`_walk`, one step per scanned record (lets `read_messages` stream)."""
+    first = True
+    for rec in scan(path):
+        if isinstance(rec, Message):
+            ch = s.channels.get(rec.channel_id)
+            if ch is None:
+                s.orphans[rec.channel_id] = s.orphans.get(rec.channel_id, 0) + 1
+                continue
+            s.counts[rec.channel_id] = s.counts.get(rec.channel_id, 0) + 1
+            if first:
+                s.start_ns = s.end_ns = rec.log_time
+                first = False
+            elif rec.log_time < s.start_ns:
+                s.start_ns = rec.log_time
+            elif rec.log_time > s.end_ns:
+                s.end_ns = rec.log_time
+            if on_message is not None:
+                on_message(rec, ch)
+        elif isinstance(rec, Damage):
+            s.damage.append(rec)
+        elif isinstance(rec, ScanEnd):
+            s.end = rec
+        else:
+            if isinstance(rec, Schema):
+                if rec.id in s.schemas:
+                    continue
+                s.schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                if rec.id in s.channels:
+                    continue
+                s.channels[rec.id] = rec
+            elif isinstance(rec, Attachment):
+                s.attachments.append(rec)
+            elif isinstance(rec, Metadata):
+                s.metadata.append(rec)
+            if on_record is not None:
+                on_record(rec)
+        yield None
+
+
+def _on_damage(err: DamagedLogError | None, on_damage: str) -> None:
+    if err is None or on_damage == "ignore":
+        return
+    if on_damage == "raise":
+        raise err
+    warnings.warn(LogDamageWarning(str(err)), stacklevel=3)
 
 
 def read_messages(
-    path: str | os.PathLike[str], topics: Iterable[str] | None = None
+    path: str | os.PathLike[str], topics: Iterable[str] | None = None, *,
+    on_damage: str = "raise",
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """(topic, log_time_ns, payload) in file order. Works on complete and crashed files alike
-    (a crashed file yields what is readable). Messages that are not JSON are skipped."""
+    """(topic, log_time_ns, payload) in file order. Messages that are not JSON are skipped.
+
+    A crashed (unfinished) file yields what was flushed before the crash (its cut tail is not
+    damage). Damaged chunks are never silently skipped: every intact message is yielded, then
+    `on_damage` decides: "raise" (default) raises `DamagedLogError` naming what was lost, "warn"
+    issues a `LogDamageWarning` with the same text, "ignore" does neither. A file that is not
+    MCAP raises `NotMcapError` (both are ValueErrors naming the file).
+    """
+    if on_damage not in ("raise", "warn", "ignore"):
+        raise ValueError(f"on_damage must be raise | warn | ignore, got {on_damage!r}")
+    p = Path(path)
     wanted = None if topics is None else set(topics)
-    channels: dict[int, Channel] = {}
-    for rec in _records(Path(path)):
-        if isinstance(rec, Channel):
-            channels.setdefault(rec.id, rec)
-        elif isinstance(rec, Message):
-            ch = channels.get(rec.channel_id)
-            if ch is None or (wanted is not None and ch.topic not in wanted):
-                continue
-            if ch.message_encoding != "json":
-                continue
-            try:
-                payload = json.loads(rec.data)
-            except ValueError:
-                continue
-            yield ch.topic, rec.log_time, payload
+    s = _Scan()
+    out: deque[tuple[str, int, dict[str, Any]]] = deque()
+
+    def on_message(rec: Message, ch: Channel) -> None:
+        if (wanted is not None and ch.topic not in wanted) or ch.message_encoding != "json":
+            return
+        try:
+            out.append((ch.topic, rec.log_time, json.loads(rec.data)))
+        except ValueError:
+            return
+
+    # the walk is a generator underneath: drain `out` as it fills, so memory stays small
+    for _ in _steps(p, s, on_message):
+        while out:
+            yield out.popleft()
+    while out:
+        yield out.popleft()
+    _on_damage(s.error(p), on_damage)
 
 
 def read_attachment(path: str | os.PathLike[str], name: str) -> bytes | None:
-    """The data of the first attachment called `name`, or None."""
-    for rec in _records(Path(path)):
+    """The data of the first attachment called `name`, or None if there is none. Raises
+    DamagedLogError if it is missing and an attachment was damaged (it may have been that one),
+    NotMcapError if the file is not MCAP."""
+    p = Path(path)
+    damaged: list[Damage] = []
+    for rec in scan(p):
         if isinstance(rec, Attachment) and rec.name == name:
             return bytes(rec.data)
+        if isinstance(rec, Damage) and rec.what in ("attachment", "records"):
+            damaged.append(rec)
+    if damaged:
+        raise DamagedLogError(str(p), damaged)
     return None
 
 
+def _damage_dict(d: Damage, topics: dict[int, str]) -> dict[str, Any]:
+    return {"offset": d.offset, "length": d.length, "what": d.what, "reason": d.reason,
+            "start_ns": d.start_ns, "end_ns": d.end_ns, "messages_lost": d.messages,
+            "by_topic": {topics.get(c, f"channel {c}"): n for c, n in d.by_channel.items()},
+            "text": d.describe(topics)}
+
+
 def info(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Channels, message counts, time span, attachments and metadata (any file, complete or not)."""
+    """Channels, message counts, time span, attachments, metadata, and damage: every chunk's CRC
+    is checked; `damage` lists what was lost (messages, time range) and `intact` is False if
+    anything was. Any file, complete or not. Raises NotMcapError for a file that is not MCAP."""
     p = Path(path)
-    s, counts, span = _scan(p, keep_messages=False)
+    s = _walk(p, _Scan())
+    topics = s.topics()
     by_topic: dict[str, dict[str, Any]] = {}
     for cid, ch in s.channels.items():
         schema = s.schemas.get(ch.schema_id)
         by_topic[ch.topic] = {
             "schema": schema.name if schema else "",
             "message_encoding": ch.message_encoding,
-            "messages": counts.get(cid, 0),
+            "messages": s.counts.get(cid, 0),
         }
-    start, end = (span[0], span[1]) if span else (0, 0)
+    damage = s.all_damage()
+    known = [d.messages for d in damage if d.messages is not None]
     return {
         "path": str(p),
         "size_bytes": p.stat().st_size,
         "complete": is_complete(p),
-        "readable_to_end": s.reached_end,
-        "error": s.error,
+        "readable_to_end": s.end.reached_end,
+        "error": s.end.detail,
+        "intact": not damage,
+        "damage": [_damage_dict(d, topics) for d in damage],
+        "messages_lost": sum(known),
+        "messages_lost_unknown": len(known) < len(damage),
         "channels": by_topic,
-        "messages": sum(counts.values()),
-        "start_ns": start,
-        "end_ns": end,
-        "duration_s": (end - start) / 1e9,
+        "messages": sum(s.counts.values()),
+        "start_ns": s.start_ns,
+        "end_ns": s.end_ns,
+        "duration_s": (s.end_ns - s.start_ns) / 1e9,
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "size_bytes": len(a.data)}
             for a in s.attachments
@@ -531,6 +796,9 @@ class RecoverReport:
     attachments: int
     original_size_bytes: int
     error: str  # what stopped the scan ("" if it read to the end)
+    damage: tuple[str, ...] = ()  # what was lost in damaged chunks, one line each
+    messages_lost: int = 0  # known count (see `damage` for regions of unknown size)
+    skipped: str = ""  # why the file was left untouched ("" if it was handled)
 
     @property
     def total_messages(self) -> int:
@@ -541,95 +809,158 @@ class RecoverReport:
         return (self.end_ns - self.start_ns) / 1e9
 
     def summary(self) -> str:
-        if self.was_complete:
-            return f"{self.path}: complete, nothing to do"
+        if self.skipped:
+            return f"{self.path}: left untouched: {self.skipped}"
+        lost = "".join(f"\n  {line}" for line in self.damage)
+        if self.was_complete and not self.recovered:
+            return f"{self.path}: complete, every chunk intact, nothing to do"
         kept = ", ".join(f"{t} {n}" for t, n in sorted(self.messages.items())) or "none"
+        state = ("complete but DAMAGED: rewritten with every intact chunk" if self.was_complete
+                 else "recovered")
         return (
-            f"{self.path}: recovered {self.total_messages} messages over {self.duration_s:.2f} s "
-            f"({kept}); {self.attachments} attachments; stopped at: {self.error or 'end of file'}"
-            + (f"; original kept as {self.partial_path}" if self.partial_path else "")
+            f"{self.path}: {state}: {self.total_messages} messages kept over "
+            f"{self.duration_s:.2f} s ({kept}); {self.attachments} attachments; "
+            f"scan ended at: {self.error or 'end of data'}"
+            + (f"; {len(self.damage)} damaged region(s), {self.messages_lost} messages lost"
+               f"{lost}" if self.damage else "")
+            + (f"\n  original kept as {self.partial_path}" if self.partial_path else "")
         )
+
+
+def _free_name(p: Path) -> Path:
+    """`<p>.partial`, or `<p>.partial-N` if that exists (an earlier recovery's copy stays)."""
+    q = Path(str(p) + PARTIAL_SUFFIX)
+    n = 1
+    while q.exists():
+        q = Path(f"{p}{PARTIAL_SUFFIX}-{n}")
+        n += 1
+    return q
+
+
+def _check_magic(p: Path) -> None:
+    with open(p, "rb") as f:
+        head = f.read(len(MAGIC))
+    if head != MAGIC[:len(head)]:
+        raise NotMcapError(f"{p}: not an MCAP file (it does not start with the MCAP magic); "
+                           f"left untouched")
+
+
+def _report(p: Path, s: _Scan, complete: bool, recovered: bool, partial: str | None,
+            size: int, kept: dict[str, int] | None = None) -> RecoverReport:
+    topics = s.topics()
+    damage = s.all_damage()
+    counts = kept if kept is not None else {topics[c]: n for c, n in s.counts.items()}
+    return RecoverReport(str(p), complete, recovered, partial, counts, s.start_ns, s.end_ns,
+                         len(s.attachments), size, s.end.detail,
+                         tuple(d.describe(topics) for d in damage),
+                         sum(d.messages or 0 for d in damage))
 
 
 def recover(path: str | os.PathLike[str], keep_partial: bool = True,
             force: bool = False) -> RecoverReport:
-    """Rewrite a crashed MCAP file into a valid indexed one (see the module docstring).
+    """Rewrite a crashed or damaged MCAP file into a valid indexed one (module docstring).
 
-    A complete file is left alone unless `force`. Never raises for a damaged file (only for
-    I/O errors such as a missing file or a read-only folder).
+    Every intact chunk and message is kept; damaged chunks are reported (messages lost, time
+    range). A complete file with every chunk intact is left alone unless `force`. Raises
+    NotMcapError (the file is left untouched) for a file that is not MCAP, FileInUseError for a
+    file another process is writing, OSError for I/O errors.
     """
     p = Path(path)
-    size = p.stat().st_size
-    complete = is_complete(p)
-    if complete and not force:
-        s, counts, span = _scan(p, keep_messages=False)
-        return RecoverReport(str(p), True, False, None,
-                             {s.channels[c].topic: n for c, n in counts.items() if c in s.channels},
-                             span[0] if span else 0, span[1] if span else 0,
-                             len(s.attachments), size, s.error)
-    s, counts, span = _scan(p)
-    tmp = p.with_name(p.name + ".recovering")
+    _check_magic(p)
+    with locked_file(p):
+        size = p.stat().st_size
+        complete = is_complete(p)
+        if complete and not force:
+            s = _walk(p, _Scan())
+            if not s.all_damage():
+                return _report(p, s, True, False, None, size)
+        s = _Scan()
+        tmp = p.with_name(p.name + ".recovering")
+        try:
+            kept = _rewrite(p, tmp, s, size)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
+        partial: str | None = None
+        if keep_partial:
+            partial_path = _free_name(p)
+            os.link(p, partial_path)
+            partial = str(partial_path)
+        os.replace(tmp, p)
+        with contextlib.suppress(OSError):  # make the rename durable
+            dfd = os.open(p.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+    return _report(p, s, complete, True, partial, size, kept)
+
+
+def _rewrite(p: Path, tmp: Path, s: _Scan, size: int) -> dict[str, int]:
+    """Stream every intact record of `p` into a new file `tmp`; returns messages kept per
+    topic (`s` is filled as the scan goes)."""
+    kept: dict[str, int] = {}
     with open(tmp, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
+        w = Writer(f, compression=CompressionType.ZSTD, enable_data_crcs=True)
         w.start(profile="", library="smactl recover")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
-        for sid, sc in s.schemas.items():
-            schema_ids[sid] = w.register_schema(sc.name, sc.encoding, sc.data)
-        for cid, ch in s.channels.items():
-            channel_ids[cid] = w.register_channel(
-                ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), dict(ch.metadata)
-            )
-        for a in s.attachments:
-            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        for m in s.metadata:
-            w.add_metadata(m.name, dict(m.metadata))
-        kept: dict[str, int] = {}
-        for msg in s.messages:
-            new_id = channel_ids.get(msg.channel_id)
-            if new_id is None:  # message before its channel record: cannot be interpreted
-                continue
-            w.add_message(new_id, msg.log_time, msg.data, msg.publish_time, msg.sequence)
-            topic = s.channels[msg.channel_id].topic
-            kept[topic] = kept.get(topic, 0) + 1
+
+        def on_record(rec: Any) -> None:
+            if isinstance(rec, Schema):
+                schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel):
+                channel_ids[rec.id] = w.register_channel(
+                    rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0),
+                    dict(rec.metadata))
+            elif isinstance(rec, Attachment):
+                w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type,
+                                 rec.data)
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, dict(rec.metadata))
+
+        def on_message(msg: Message, ch: Channel) -> None:
+            w.add_message(channel_ids[msg.channel_id], msg.log_time, msg.data, msg.publish_time,
+                          msg.sequence)
+            kept[ch.topic] = kept.get(ch.topic, 0) + 1
+
+        _walk(p, s, on_message, on_record)
+        damage = s.all_damage()
         w.add_metadata("smactl.recovered", {
-            "original_size_bytes": str(size), "stopped_at": s.error or "end of data",
+            "original_size_bytes": str(size),
+            "stopped_at": s.end.detail or "end of data",
+            "damaged_regions": str(len(damage)),
+            "messages_lost": str(sum(d.messages or 0 for d in damage)),
+            "damage": " | ".join(d.describe(s.topics()) for d in damage)[:4000],
             "recovered_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         })
         w.finish()
         f.flush()
         os.fsync(f.fileno())
-    partial: str | None = None
-    if keep_partial:
-        partial_path = Path(str(p) + PARTIAL_SUFFIX)
-        with contextlib.suppress(FileNotFoundError):
-            partial_path.unlink()
-        os.link(p, partial_path)
-        partial = str(partial_path)
-    os.replace(tmp, p)
-    with contextlib.suppress(OSError):  # make the rename durable
-        dfd = os.open(p.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    return RecoverReport(str(p), complete, True, partial, kept,
-                         span[0] if span else 0, span[1] if span else 0,
-                         len(s.attachments), size, s.error)
+    return kept
 
 
 def recover_folder(
     folder: str | os.PathLike[str], keep_partial: bool = True
 ) -> list[RecoverReport]:
     """Recover every `*.mcap` in `folder` that is not complete (for daemon start-up, before
-    its own RunLogger opens). Returns one report per recovered file."""
-    out = []
+    its own RunLogger opens). Returns one report per file recovered or left untouched (a file
+    another process is writing, or one that is not MCAP: `skipped` says why); never raises
+    for one file's sake. Complete files are not scanned (start-up stays fast): `smactl log
+    info` or `recover FILE` checks their chunks."""
+    out: list[RecoverReport] = []
     d = Path(folder)
     if not d.is_dir():
         return out
     for p in sorted(d.glob("*.mcap")):
-        if p.is_file() and not is_complete(p):
+        if not p.is_file() or is_complete(p):
+            continue
+        try:
             out.append(recover(p, keep_partial=keep_partial))
+        except (NotMcapError, FileInUseError) as exc:
+            out.append(RecoverReport(str(p), False, False, None, {}, 0, 0, 0,
+                                     p.stat().st_size, "", skipped=str(exc)))
     return out
 
 
@@ -639,23 +970,36 @@ def recover_folder(
 def _cmd_recover(args: argparse.Namespace) -> int:
     target = Path(args.file)
     if not target.exists():
-        print(f"smactl log recover: {target}: no such file")
+        print(f"smactl log recover: {target}: no such file", file=sys.stderr)
         return 2
-    reports = (recover_folder(target, keep_partial=not args.no_keep) if target.is_dir()
-               else [recover(target, keep_partial=not args.no_keep)])
+    try:
+        if target.is_dir():
+            if FolderLock.is_held(target):
+                print(f"note: {target} is in use by {holder(target) or 'a running daemon'}; "
+                      f"its live log is left alone", file=sys.stderr)
+            reports = recover_folder(target, keep_partial=not args.no_keep)
+        else:
+            reports = [recover(target, keep_partial=not args.no_keep, force=args.force)]
+    except (NotMcapError, FileInUseError) as exc:
+        print(f"smactl log recover: {exc}", file=sys.stderr)
+        return 2
     if not reports:
         print(f"{target}: no unfinished logs")
     for r in reports:
         print(r.summary())
-    return 0
+    return 2 if any(r.skipped.startswith(str(r.path) + ": not an MCAP") for r in reports) else 0
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
     p = Path(args.file)
     if not p.is_file():
-        print(f"smactl log info: {p}: no such file")
+        print(f"smactl log info: {p}: no such file", file=sys.stderr)
         return 2
-    d = info(p)
+    try:
+        d = info(p)
+    except NotMcapError as exc:
+        print(f"smactl log info: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(d, indent=2))
         return 0
@@ -664,6 +1008,14 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"file:      {d['path']} ({d['size_bytes']} bytes)")
     state = "complete" if d["complete"] else "NOT complete (run `smactl log recover`)"
     print(f"state:     {state}" + (f"; scan stopped: {d['error']}" if d["error"] else ""))
+    if d["damage"]:
+        unknown = " (and an unknown number)" if d["messages_lost_unknown"] else ""
+        print(f"DAMAGED:   {len(d['damage'])} region(s), {d['messages_lost']} messages "
+              f"lost{unknown}; `smactl log recover --force {p}` keeps every intact chunk")
+        for dm in d["damage"]:
+            print(f"  {dm['text']}")
+    else:
+        print("integrity: every chunk's CRC checks out")
     print(f"start:     {start}")
     print(f"duration:  {d['duration_s']:.3f} s")
     print(f"messages:  {d['messages']}")
@@ -681,12 +1033,15 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser: 
     """Add `log recover FILE|FOLDER` and `log info FILE` to the smactl CLI."""
     log = subparsers.add_parser("log", help="inspect and recover MCAP run logs")
     sub = log.add_subparsers(dest="log_command", required=True)
-    rec = sub.add_parser("recover", help="rewrite an unfinished (crashed) log into a valid one")
+    rec = sub.add_parser("recover", help="rewrite an unfinished (crashed) or damaged log into a "
+                         "valid one, keeping every intact chunk")
     rec.add_argument("file", help="an .mcap file, or a folder: recover every unfinished log in it")
     rec.add_argument("--no-keep", action="store_true",
                      help="do not keep the original bytes as <file>.partial")
+    rec.add_argument("--force", action="store_true",
+                     help="rewrite a complete file even if every chunk is intact")
     rec.set_defaults(func=_cmd_recover)
-    inf = sub.add_parser("info", help="channels, message counts, duration, attachments")
+    inf = sub.add_parser("info", help="channels, message counts, duration, attachments, damage")
     inf.add_argument("file")
     inf.add_argument("--json", action="store_true", help="print the info as JSON")
     inf.set_defaults(func=_cmd_info)

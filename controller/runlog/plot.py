@@ -6,6 +6,11 @@ switching control contributions u_eq and u_sw. Warning and error events are draw
 vertical lines on every panel; samples marked invalid leave a gap in the measured angle. A
 missing topic leaves its panel empty with a note instead of failing; a crashed (unfinished) log
 plots what is readable.
+
+Bad input is an error, not an empty figure: a file that is not MCAP, or a log with no cycle on
+any plotted topic, raises ValueError naming the file (`smactl plot` exits 2 with it). A log with
+damaged chunks is plotted from its intact chunks (the gap shows) with a warning naming what was
+lost: a plot is for looking, and the damage is said, not hidden.
 """
 
 from __future__ import annotations
@@ -13,11 +18,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
+import warnings
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from controller.runlog.mcaplog import Topics, read_messages
+from controller.runlog.mcaplog import LogDamageWarning, Topics, read_messages
 
 #: (topic, field, label, style) per panel, in the order drawn
 PANELS: list[tuple[str, str, list[tuple[str, str, str, dict[str, Any]]]]] = [
@@ -50,11 +57,15 @@ def _num(v: Any) -> float:
         return math.nan
 
 
-def load_series(mcap_path: str | os.PathLike[str]) -> tuple[dict[str, dict[str, list[float]]],
-                                                             list[tuple[float, dict[str, Any]]]]:
-    """Per topic: {"t": seconds since the first message, field: values}; and events."""
+def load_series(mcap_path: str | os.PathLike[str], on_damage: str = "warn"
+                ) -> tuple[dict[str, dict[str, list[float]]], list[tuple[float, dict[str, Any]]]]:
+    """Per topic: {"t": seconds since the first message, field: values}; and events.
+
+    Raises NotMcapError (a ValueError) for a file that is not MCAP; damaged chunks: see
+    `read_messages(on_damage=...)` (default here: a LogDamageWarning, intact chunks plotted)."""
     wanted = {Topics.ANGLE, Topics.CONTROL, Topics.TEMPERATURE, Topics.EVENTS}
-    raw: list[tuple[str, int, dict[str, Any]]] = list(read_messages(mcap_path, wanted))
+    raw: list[tuple[str, int, dict[str, Any]]] = list(
+        read_messages(mcap_path, wanted, on_damage=on_damage))
     series: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     events: list[tuple[float, dict[str, Any]]] = []
     if not raw:
@@ -89,8 +100,12 @@ def rms_error_deg(series: dict[str, dict[str, list[float]]]) -> float:
 
 def plot_run(mcap_path: str | os.PathLike[str], png_path: str | os.PathLike[str],
              title: str | None = None) -> Path:
-    """Write the four-panel PNG of a run log; returns the PNG path."""
+    """Write the four-panel PNG of a run log; returns the PNG path. ValueError (naming the file)
+    if it is not MCAP or has no cycle on any plotted topic."""
     series, events = load_series(mcap_path)
+    if not series:
+        topics = ", ".join(sorted({tp for _, _, lines in PANELS for tp, _, _, _ in lines}))
+        raise ValueError(f"{mcap_path}: no cycles: no message on {topics} (nothing to plot)")
     # matplotlib is imported here, not at module level: the daemon loads this module for its
     # CLI and should not carry a plotting library in its memory.
     import matplotlib
@@ -135,10 +150,18 @@ def plot_run(mcap_path: str | os.PathLike[str], png_path: str | os.PathLike[str]
 def _cmd_plot(args: argparse.Namespace) -> int:
     src = Path(args.file)
     if not src.is_file():
-        print(f"smactl plot: {src}: no such file")
+        print(f"smactl plot: {src}: no such file", file=sys.stderr)
         return 2
     out = Path(args.output) if args.output else src.with_suffix(".png")
-    plot_run(src, out)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LogDamageWarning)
+        try:
+            plot_run(src, out)
+        except ValueError as exc:  # not MCAP, no cycles
+            print(f"smactl plot: {exc}", file=sys.stderr)
+            return 2
+    for w in caught:
+        print(f"smactl plot: warning: {w.message}", file=sys.stderr)
     print(out)
     return 0
 
