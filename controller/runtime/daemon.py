@@ -18,7 +18,8 @@ Stop: SIGTERM/SIGINT (or `reference.duration_s` / `--duration` reached) → `STO
 duty commanded (and logged), the port closed (the link sends SET_DUTY 0 and DISARM), the log
 finished, exit 0. SIGUSR1 requests a re-arm when `safety.rearm` is manual.
 
-Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config.
+Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config or
+the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from controller.config.controller_config import build_controller
 from controller.config.daemon_config import LoadedConfig, load_daemon_config, with_overrides
 from controller.core.controllers import Controller
 from controller.core.geometry import AngleResult, bending_angle, invalid, matrix_to_quat_wxyz
+from controller.runlog.folderlock import FolderLock, FolderLockedError
 from controller.runlog.mcaplog import RunLogger, Topics, recover_folder
 from controller.runtime import safety
 from controller.runtime.clock import Clock, MonotonicClock
@@ -160,6 +162,7 @@ class Daemon:
         self.tracker = tracker
         self.link = link
         self.logger: RunLogger | None = None
+        self.folder_lock: FolderLock | None = None
         self.stats = LoopStats()
         self.safety_state = safety.SafetyState()
         self.last_status: McuStatus | None = None
@@ -170,6 +173,8 @@ class Daemon:
 
     def open_log(self) -> RunLogger:
         folder = self.loaded.log_folder
+        # one daemon per log folder, taken before recovery touches anything in it
+        self.folder_lock = FolderLock.acquire(folder, self.loaded.path)
         for report in recover_folder(folder):
             log.warning("recovered an unfinished log: %s", report.summary())
         lc = self.cfg.log
@@ -227,7 +232,12 @@ class Daemon:
         """Start up, loop until stopped, shut down. Returns the exit code."""
         try:
             logger = self.open_log()
+        except FolderLockedError as exc:
+            log.error("%s", exc)
+            return EXIT_CONFIG
         except OSError as exc:
+            if self.folder_lock is not None:
+                self.folder_lock.release()
             log.error("cannot open the log folder %s: %s", self.loaded.log_folder, exc)
             return EXIT_FAILURE
         code = EXIT_OK
@@ -462,6 +472,8 @@ class Daemon:
                          sequence=self.cycle, **summary)
             with contextlib.suppress(Exception):
                 lg.close()
+        if self.folder_lock is not None:
+            self.folder_lock.release()
         self.notifier.close()
 
 
