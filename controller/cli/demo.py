@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import sys
 from typing import Any
 
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
@@ -34,8 +33,7 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from controller.cli.progress import Progress
     from controller.runlog.plot import plot_run
     from sim.plant.hem import Plant
 
@@ -44,10 +42,10 @@ def _cli(args: argparse.Namespace) -> int:
     ctrl = build_controller(cfg, model=model)
     ref = references.Reference(args.reference, args.freq)
     duration = args.periods * ref.period_s
-    bar = tqdm(total=round(duration / 0.02), desc="simulating", unit="cycle", file=sys.stderr)
+    bar = Progress(round(duration / 0.02), "simulating", "cycle")
 
     def progress(done: int, total: int) -> None:
-        bar.update(done - bar.n)
+        bar.set(done)
 
     result = run_lockstep(ctrl, Plant(seed=1), ref, duration, 0.02, progress)
     bar.close()

@@ -145,14 +145,13 @@ def run_and_log(
     extra_metadata: dict[str, Any] | None = None,
 ) -> pathlib.Path:
     """Run in simulation with a progress bar and write the MCAP log; returns its path."""
-    from tqdm import tqdm
+    from controller.cli.progress import Progress
 
     total = round(profile.duration_s / DT_S)
-    bar = tqdm(total=total, desc=f"identify {kind} (sim)", unit="cycle", file=sys.stderr,
-               disable=not show_progress)
+    bar = Progress(total, f"identify {kind} (sim)", "cycle", enabled=show_progress)
 
     def progress(done: int, n: int) -> None:
-        bar.update(done - bar.n)
+        bar.set(done)
 
     try:
         result = run_sim(profile, seed=seed, params=params, progress=progress)
@@ -177,22 +176,21 @@ def run_daemon_and_log(
     """Run ``profile`` through the daemon loop (``smactl run``'s) with the devices of
     ``config``; returns the MCAP log's path. ConfigError for a bad config, ValueError (for a
     person) if the run failed."""
-    from tqdm import tqdm
-
+    from controller.cli.progress import Progress
     from controller.config.daemon_config import load_daemon_config
     from controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
 
     rate_hz = load_daemon_config(config, check_files=False).config.loop.rate_hz  # ConfigError
     dt_s = 1.0 / rate_hz
-    bar = tqdm(total=round(profile.duration_s / dt_s), desc=f"identify {kind}", unit="cycle",
-               file=sys.stderr, disable=not show_progress)
+    bar = Progress(round(profile.duration_s / dt_s), f"identify {kind}", "cycle",
+                   enabled=show_progress)
     started: list[Daemon] = []
     done = threading.Event()
 
     def watch() -> None:  # progress from a thread: the loop itself never waits on the bar
         while not done.wait(0.5):
             if started:
-                bar.update(min(started[0].cycle, bar.total) - bar.n)
+                bar.set(started[0].cycle)
 
     if not logging.getLogger().handlers:  # the daemon's messages (as `smactl run` shows them)
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,

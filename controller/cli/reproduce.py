@@ -180,8 +180,7 @@ def reproduce(
     progress: bool = True,
     out: Any = sys.stdout,
 ) -> dict[str, Any]:
-    from tqdm import tqdm
-
+    from controller.cli.progress import progress_iter
     from sim.plant.hem import load_plant_params, parse_perturbation, perturb
     from sim.plant.hrnn_data import plant_datasets
 
@@ -192,9 +191,8 @@ def reproduce(
     results: dict[tuple[str, float, str], RunResult] = {}
     rows: list[RunRow] = []
     jobs = [(k, f, c) for k, f in REFERENCES for c in ("iismc", "pi")]
-    bar = tqdm(jobs, desc="reproduce", unit="run", disable=not progress, file=sys.stderr)
-    for kind, f, c in bar:
-        bar.set_postfix_str(f"{c} {kind} {f} Hz")
+    for bar, (kind, f, c) in progress_iter(jobs, "reproduce", "run", enabled=progress):
+        bar.note(f"{c} {kind} {f} Hz")
         res = run_reference(kind, f, replace(cfg, kind=c), model, plant_params)  # type: ignore[arg-type]
         results[(kind, f, c)] = res
         rows.append(score(res, kind, f))

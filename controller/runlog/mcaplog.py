@@ -1,35 +1,43 @@
 """Crash-safe MCAP run logs: writing, recovery, inspection, and the `smactl log` CLI.
 
 Writing (`RunLogger`): one file per run, `<prefix>-YYYYmmddTHHMMSSZ.mcap` (UTC), JSON messages
-with jsonschema schemas (topics and schemas in `controller.runlog.schema`). Crash safety
-follows daemon-and-logging.md:
+with jsonschema schemas (topics and schemas in `controller.runlog.schema`). The caller's thread
+only validates and queues (a tuple append); a writer thread does the JSON encoding, the mcap
+records, chunk compression, flushes and fsyncs (see `RunLogger`). Crash safety:
 
-- `maybe_flush(now_s)` closes the open chunk and writes it out at most every `flush_period_s`
-  (1 s), so a `kill -9` loses at most about a second. Call it in the cycle's slack. The chunk
-  size is large (8 MiB) so chunks close only on these timed flushes, never inside `log()`.
-- A daemon thread `fsync`s the file every `fsync_period_s` (5 s), bounding the loss on a power
-  cut; the loop itself never fsyncs.
-- `close()` writes the summary and index and the closing magic.
+- `maybe_flush(now_s)`, called at the end of each cycle, wakes the writer and queues a chunk
+  flush at most every `flush_period_s` (1 s), so a `kill -9` loses about a second. The chunk
+  size is large (8 MiB) so chunks close only on these timed flushes.
+- The writer `fsync`s the file every `fsync_period_s` (5 s), bounding the loss on a power cut.
+- `close()` drains the queue and writes the summary, the index and the closing magic.
+- The file is `flock`ed while open, so that recovery (in any process) leaves it alone.
 
-Cost in the loop (measured on the 2-vCPU VM; `smactl bench loop` re-measures it in the daemon).
-A message costs ~12 µs when the loop runs back to back but ~35 µs at 50 Hz, where each cycle
-starts with cold caches after an 18 ms sleep; about half of it is `mcap`'s own `add_message`
-(record building in Python), half the JSON encoding. The encoding is kept cheap: the C encoder
-is built once (`json.dumps` with options builds two encoders per call), a payload is cleaned
-(NaN → null, numpy scalars → numbers) only when the encoder rejects it, a flat one in one pass,
-and `log_frame_transform` formats its fixed structure directly (byte-identical output). The
-timed flush closes a chunk of ~400 messages: at 50 Hz it took (cold) ~1.1 ms with zstd,
-~0.6 ms with lz4 and ~0.6 ms uncompressed (the message index records dominate then); the log
-of a simulated run is ~115 MB/h with zstd, ~175 MB/h with lz4 and ~400 MB/h uncompressed
+Why a thread: with the synchronous writer, the 1 s flush (closing a chunk of ~450 messages:
+message index records in Python plus zstd) ran inside a cycle and put the per-cycle CPU p99 of
+`smactl bench loop` at 2.2-2.4 ms. zstd's one-shot compression releases the GIL (checked: a
+second thread kept ticking through a 49 ms `zstandard.compress`); the JSON encoding and mcap's
+record building do not, which is why the writer runs right after the cycle (woken by
+`maybe_flush`) and not at arbitrary times. The encoding itself is kept cheap: the C encoder is
+built once, a payload is cleaned (NaN -> null, numpy scalars -> numbers) only when the encoder
+rejects it, and frame transforms are formatted directly (byte-identical output). The log of a
+simulated run is ~100-115 MB/h with zstd, ~175 MB/h with lz4, ~400 MB/h uncompressed
 (`log.compression` in the daemon config chooses).
 
-Recovery (`recover`): a crashed file lacks the closing magic and does not open with the
-indexed reader. A linear `StreamReader` scan that stops at the first error keeps every record
-written before it; these are rewritten into a new, indexed, valid file. **Choice:** the
-recovered file takes the original name (atomically, by `os.replace` of a fully written and
-fsynced temporary) and the original bytes are kept beside it as `<name>.mcap.partial` (a hard
-link made before the replace, so the original name always holds either the old or the new
-file). `keep_partial=False` drops the original instead.
+Reading (`read_messages`, `info`, `read_attachment`) goes through `controller.runlog.mcapscan`,
+which checks every chunk's CRC, skips a damaged chunk and says what it held; readers raise
+`DamagedLogError` (or warn) rather than silently truncating, and `NotMcapError` for a file that
+is not MCAP.
+
+Recovery (`recover`): a crashed file lacks the closing magic and does not open with the indexed
+reader; a damaged one has a chunk whose CRC fails. Every intact record (all intact chunks, also
+those after a damaged one) is rewritten into a new, indexed, valid file, and what was lost is
+reported (messages per topic, time range) and stored as metadata `smactl.recovered`.
+**Choice:** the recovered file takes the original name (atomically, by `os.replace` of a fully
+written and fsynced temporary) and the original bytes are kept beside it as
+`<name>.mcap.partial` (`.partial-N` if that exists: an earlier copy is never overwritten; a
+hard link made before the replace, so the original name always holds either the old or the new
+file). `keep_partial=False` drops the original instead. A file that is not MCAP is refused and
+left untouched; a file another process has open for writing is skipped.
 """
 
 from __future__ import annotations

@@ -19,8 +19,10 @@ second. Afterwards the figures come from the MCAP log alone:
   over-counts; the process CPU time from ``/proc`` (all threads, per cycle, mean) bounds it;
 - peak RSS (VmHWM, and the largest VmRSS sample) and the log size per hour.
 
-Targets (issue 4): lateness p99 ≤ 1 ms and no overruns over 10 minutes; per-cycle CPU p99 ≤ 2 ms;
-RSS ≤ 150 MB. Measured, never asserted (the machine is shared): the load average is reported.
+Targets: lateness p99 ≤ 0.5 ms and no overruns over 10 minutes; per-cycle CPU p99 ≤ 1 ms (the
+log's encoding, compression, flush and fsync run on the RunLogger's writer thread, so the loop's
+``log_ms`` is only the hand-off); RSS ≤ 150 MB. Measured, never asserted (the machine is
+shared): the load average is reported. Progress goes through ``controller.cli.progress``.
 """
 
 from __future__ import annotations
@@ -42,11 +44,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from controller.cli.progress import Progress
 from controller.runlog.mcaplog import Topics, info, read_messages
 
 REPO = pathlib.Path(__file__).resolve().parent.parent.parent
 DEFAULT_CONFIG = REPO / "config" / "sim.yaml"
-TARGETS = {"lateness_p99_ms": 1.0, "overruns": 0, "cpu_p99_ms": 2.0, "rss_mb": 150.0}
+TARGETS = {"lateness_p99_ms": 0.5, "overruns": 0, "cpu_p99_ms": 1.0, "rss_mb": 150.0}
 
 
 def _free_port() -> int:
@@ -234,20 +237,18 @@ def bench_loop(
             sampler.start()
             t0 = time.monotonic()
             cpu_at_start: float | None = None  # CPU time when the loop started (after imports)
+            bar = Progress(round(60.0 * minutes), "bench loop", "s", enabled=progress)
             try:
                 while daemon.poll() is None:
                     time.sleep(1.0)
                     if cpu_at_start is None and "running " in daemon_err.read_text():
                         sampler.sample()
                         cpu_at_start = sampler.cpu_s
-                    if progress and int(time.monotonic() - t0) % 10 == 0:
-                        print(f"\rbench loop: {(time.monotonic() - t0) / 60:.1f} of "
-                              f"{minutes:g} min", end="", file=sys.stderr, flush=True)
+                    bar.set(round(time.monotonic() - t0))
             finally:
+                bar.close()
                 _stop(daemon, 15.0)
                 sampler.stop()
-                if progress:
-                    print(file=sys.stderr)
         sim_sampler.stop()
     finally:
         _stop(sim)
@@ -304,9 +305,10 @@ def format_loop(r: dict[str, Any]) -> str:
     return "\n".join([
         f"bench loop: {r['minutes']:g} min, {r['cycles']} cycles, {r['overruns']} overruns "
         f"(target 0: {mark('overruns')}); {r['mcu_replies_missing']} MCU replies missing",
-        p("lateness", "lateness_ms") + f"   (target p99 ≤ 1 ms: {mark('lateness')})",
+        p("lateness", "lateness_ms")
+        + f"   (target p99 ≤ {TARGETS['lateness_p99_ms']:g} ms: {mark('lateness')})",
         p("CPU read+control+write+log", "cpu_ms")
-        + f"   (target p99 ≤ 2 ms: {mark('cpu')}; write excl. MCU wait)",
+        + f"   (target p99 ≤ {TARGETS['cpu_p99_ms']:g} ms: {mark('cpu')}; write excl. MCU wait)",
         p("  read", "read_ms"),
         p("  control", "control_ms"),
         p("  write excl. MCU wait", "write_excl_mcu_wait_ms"),
