@@ -373,3 +373,38 @@ def test_encode_json_fast_path_matches_plain_clean_and_dump(flat: dict, nested: 
     for payload in (flat, {**flat, "nested": {"list": nested}}):
         expected = json.dumps(_clean(payload), separators=(",", ":"), allow_nan=False).encode()
         assert encode_json(payload) == expected
+
+
+def test_full_queue_drops_with_a_counter_and_an_event(tmp_path: Path) -> None:
+    # poll_s long and no maybe_flush: the writer sleeps, so exactly `queue_bound` fit
+    lg = RunLogger(tmp_path, fsync_period_s=None, queue_bound=40, on_full="drop", poll_s=30.0)
+    queued = sum(lg.log(Topics.TIMING, {"cycle": i}, sequence=i) for i in range(100))
+    assert lg.dropped == 100 - queued and lg.dropped > 0
+    lg.close()
+    timing = [p["cycle"] for _, _, p in read_messages(lg.path, [Topics.TIMING])]
+    assert timing == list(range(len(timing))) and len(timing) == queued
+    (ev,) = [p for _, _, p in read_messages(lg.path, [Topics.EVENTS])]
+    assert ev["cause"] == "log_dropped" and ev["dropped"] == lg.dropped
+
+
+def test_block_mode_loses_nothing(tmp_path: Path) -> None:
+    lg = RunLogger(tmp_path, fsync_period_s=None, queue_bound=8, on_full="block", poll_s=30.0)
+    with RunLogger(tmp_path / "sim", clock=SimClock(), fsync_period_s=None) as offline:
+        assert offline.on_full == "block"  # offline producers never lose a message
+    for i in range(500):
+        assert lg.log(Topics.TIMING, {"cycle": i}, sequence=i)
+    lg.close()
+    assert lg.dropped == 0
+    assert [p["cycle"] for _, _, p in read_messages(lg.path, [Topics.TIMING])] == list(range(500))
+
+
+def test_a_bad_payload_is_raised_in_the_caller_and_the_file_still_finishes(tmp_path: Path) -> None:
+    lg = RunLogger(tmp_path, fsync_period_s=None)
+    lg.log(Topics.TIMING, {"cycle": 0, "bad": object()})
+    lg.flush()  # the writer has met it
+    with pytest.raises(TypeError, match="payload not written"):
+        lg.log(Topics.TIMING, {"cycle": 1})
+    lg.log(Topics.TIMING, {"cycle": 2})
+    lg.close()
+    assert is_complete(lg.path) and lg.bad_payloads == 1
+    assert [p["cycle"] for _, _, p in read_messages(lg.path, [Topics.TIMING])] == [2]
