@@ -331,25 +331,29 @@ def test_cli_info_and_recover(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 
 
 def test_logging_cost_benchmark(tmp_path: Path) -> None:
-    """Benchmark (reported, not asserted): cost of a 50 Hz cycle's log calls and of a flush."""
-    clock = SimClock()
-    with RunLogger(tmp_path, clock=clock, fsync_period_s=None) as lg:
-        n = 500
-        t0 = time.perf_counter()
+    """Benchmark (reported, not asserted): the caller's cost of a 50 Hz cycle's log calls (the
+    hand-off to the writer thread), paced like the loop so the writer works in the slack."""
+    n = 150
+    per_cycle_us: list[float] = []
+    with RunLogger(tmp_path, fsync_period_s=None, flush_period_s=1.0) as lg:
+        nxt = time.monotonic()
         for i in range(n):
+            t0 = time.perf_counter()
             for topic in (Topics.ANGLE, Topics.TEMPERATURE, Topics.CONTROL, Topics.MCU,
                           Topics.TIMING, Topics.TRACKER):
                 lg.log(topic, {"cycle": i, "t_s": i * 0.02, "a": 1.0, "b": 2.0, "c": 3.0,
                                "valid": True}, sequence=i)
             lg.log_frame_transform(Topics.TRACKER_BASE, "tracker", "base", (1, 2, 3), (1, 0, 0, 0))
             lg.log_frame_transform(Topics.TRACKER_TIP, "tracker", "tip", (1, 2, 3), (1, 0, 0, 0))
-            if i % 50 == 49:
-                lg.flush()
-        dt_us = (time.perf_counter() - t0) / (n * 8) * 1e6
-    size = lg.path.stat().st_size
-    print(f"log: {dt_us:.1f} µs/message, max flush {lg.max_flush_ms:.2f} ms, "
-          f"{size / n * 50 * 3600 / 1e6:.1f} MB/h at 8 channels × 50 Hz")
-    assert lg.messages_written == n * 8
+            lg.maybe_flush()
+            per_cycle_us.append((time.perf_counter() - t0) * 1e6)
+            nxt += 0.02
+            time.sleep(max(0.0, nxt - time.monotonic()))
+    v = np.array(per_cycle_us)
+    print(f"log (caller side, 8 messages + maybe_flush): p50 {np.percentile(v, 50):.0f} µs, "
+          f"p99 {np.percentile(v, 99):.0f} µs per cycle; writer: max flush "
+          f"{lg.max_flush_ms:.2f} ms, max queued {lg.max_queued}")
+    assert lg.messages_written == n * 8 and lg.dropped == 0
 
 
 # The fast encode path (C encoder first, cleaning only on rejection) must give exactly the bytes

@@ -199,6 +199,7 @@ def run_file_name(prefix: str, wall_time_ns: int) -> str:
 
 # queue items: (kind, ...) tuples; the loop only builds the tuple and appends it
 _MSG, _TF, _FLUSH, _ATTACH, _META, _REG, _STOP = range(7)
+SWITCH_INTERVAL_S = 0.0005  # see RunLogger ("The GIL")
 QUEUE_BOUND = 20_000
 """Queue bound in messages: 40 s of the daemon's ~9 channels at 50 Hz (~450 messages/s), about
 20 MB of queued payload dicts at most. The writer normally keeps the queue under one cycle's worth
@@ -235,6 +236,12 @@ class RunLogger:
     - **Errors.** If the writer fails (disk full, a payload that is not JSON-able), the next
       `log()` raises that error in the caller (the daemon then stops with zero duty), as the
       synchronous writer did, one cycle later.
+    - **The GIL.** On a real-time clock (not a `SimClock`) the logger lowers the interpreter's
+      switch interval to `SWITCH_INTERVAL_S` (0.5 ms; CPython's default is 5 ms) unless it was
+      already lower: if the writer still holds the GIL when the loop wakes (it was descheduled
+      on a loaded machine, or a flush ran long), the loop then waits at most about that long
+      for it instead of up to 5 ms. A process-wide setting, made deliberately: the process that
+      runs a real-time RunLogger is the daemon.
     - **`close()`** writes everything queued before it, finishes the file (chunk, summary,
       indexes, closing magic), fsyncs it and closes it, then returns; idempotent. It re-raises a
       writer failure after closing the file.
@@ -302,6 +309,8 @@ class RunLogger:
         self.fsyncs = 0
         self.last_flush_ms = 0.0
         self.max_flush_ms = 0.0
+        if not isinstance(self.clock, SimClock) and sys.getswitchinterval() > SWITCH_INTERVAL_S:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
         if register_defaults:
@@ -359,7 +368,13 @@ class RunLogger:
         if cid is None:
             raise KeyError(f"topic {topic!r} is not registered (known: {sorted(self._channels)})")
         t = self.clock.wall_time_ns() if log_time_ns is None else log_time_ns
-        return self._put((_MSG, cid, payload, t, publish_time_ns, sequence))
+        item = (_MSG, cid, payload, t, publish_time_ns, sequence)
+        q = self._q
+        if (len(q) < self.queue_bound and self._failure is None and self._bad_payload is None
+                and not self._closed):
+            q.append(item)  # the common case, inline: this is the loop's whole cost
+            return True
+        return self._put(item)
 
     def log_frame_transform(
         self,
