@@ -480,7 +480,9 @@ class RunLogger:
         last_kick = -math.inf
         try:
             while True:
-                kicked = self._wake.wait(poll)
+                # woken after each cycle by maybe_flush: no timed wake-ups then (each would
+                # take the GIL in the middle of a cycle); `poll` only for callers that never kick
+                kicked = self._wake.wait(poll if now() - last_kick >= 1.0 else 1.0)
                 self._wake.clear()
                 t = now()
                 if kicked:
