@@ -85,4 +85,4 @@ def test_cli_json_and_bad_file(tmp_path: pathlib.Path, capsys: pytest.CaptureFix
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"not an mcap")
     assert cli.main(["replay", str(bad)]) == 2
-    assert "not a run log" in capsys.readouterr().err
+    assert "not an MCAP file" in capsys.readouterr().err  # the reader names the cause
