@@ -140,16 +140,18 @@ def test_maybe_flush_is_timed(tmp_path: Path) -> None:
         assert lg.maybe_flush(1.0)
         assert not lg.maybe_flush(1.9)
         assert lg.maybe_flush(2.0)
-        assert lg.flushes == 2
+    assert lg.flushes == 2  # done by the writer thread; close() waited for them
 
 
-def test_fsync_thread_runs_and_stops(tmp_path: Path) -> None:
+def test_writer_thread_fsyncs_and_stops(tmp_path: Path) -> None:
     lg = RunLogger(tmp_path, fsync_period_s=0.05)
     time.sleep(0.3)
     lg.close()
     assert lg.fsyncs >= 2
-    assert lg._fsyncer is not None and not lg._fsyncer.is_alive()
+    assert not lg._thread.is_alive()
     lg.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        lg.log(Topics.ANGLE, {"cycle": 0})
 
 
 def test_unflushed_file_recovers_to_empty_valid_file(tmp_path: Path) -> None:
@@ -179,7 +181,7 @@ def reference_bytes(tmp_path: Path) -> bytes:
     return _REFERENCE[0]
 
 
-def check_cut(tmp_path: Path, data: bytes, cut: int, name: str) -> int:
+def check_cut(tmp_path: Path, data: bytes, cut: int, name: str, flipped: bool = False) -> int:
     p = tmp_path / name
     p.write_bytes(data[:cut])
     r = recover(p, keep_partial=False, force=True)  # force: a flipped byte may keep the magic
@@ -188,7 +190,10 @@ def check_cut(tmp_path: Path, data: bytes, cut: int, name: str) -> int:
         msgs = list(make_reader(f).iter_messages())
     assert len(msgs) == r.total_messages
     seq = [m.sequence for _, ch, m in msgs if ch.topic == Topics.ANGLE]
-    assert seq == list(range(len(seq)))  # a prefix of what was written, in order
+    if not flipped or not r.damage:
+        assert seq == list(range(len(seq)))  # a prefix of what was written, in order
+    else:  # a damaged chunk is skipped, the ones after it are kept, in order
+        assert seq == sorted(set(seq)) and set(seq) <= set(range(150))
     p.unlink()
     return len(seq)
 
@@ -211,7 +216,7 @@ def test_recover_file_cut_or_corrupted_hypothesis(tmp_path: Path, frac: float, f
     mutated = bytearray(data[:cut])
     if flip and len(mutated) > 40:
         mutated[len(mutated) // 2] ^= 0xFF  # a damaged byte mid-file, not just a cut
-    check_cut(tmp_path, bytes(mutated), len(mutated), "hyp.mcap")
+    check_cut(tmp_path, bytes(mutated), len(mutated), "hyp.mcap", flipped=flip)
 
 
 def test_recover_keeps_partial_and_folder_scan(tmp_path: Path) -> None:
@@ -326,25 +331,29 @@ def test_cli_info_and_recover(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 
 
 def test_logging_cost_benchmark(tmp_path: Path) -> None:
-    """Benchmark (reported, not asserted): cost of a 50 Hz cycle's log calls and of a flush."""
-    clock = SimClock()
-    with RunLogger(tmp_path, clock=clock, fsync_period_s=None) as lg:
-        n = 500
-        t0 = time.perf_counter()
+    """Benchmark (reported, not asserted): the caller's cost of a 50 Hz cycle's log calls (the
+    hand-off to the writer thread), paced like the loop so the writer works in the slack."""
+    n = 150
+    per_cycle_us: list[float] = []
+    with RunLogger(tmp_path, fsync_period_s=None, flush_period_s=1.0) as lg:
+        nxt = time.monotonic()
         for i in range(n):
+            t0 = time.perf_counter()
             for topic in (Topics.ANGLE, Topics.TEMPERATURE, Topics.CONTROL, Topics.MCU,
                           Topics.TIMING, Topics.TRACKER):
                 lg.log(topic, {"cycle": i, "t_s": i * 0.02, "a": 1.0, "b": 2.0, "c": 3.0,
                                "valid": True}, sequence=i)
             lg.log_frame_transform(Topics.TRACKER_BASE, "tracker", "base", (1, 2, 3), (1, 0, 0, 0))
             lg.log_frame_transform(Topics.TRACKER_TIP, "tracker", "tip", (1, 2, 3), (1, 0, 0, 0))
-            if i % 50 == 49:
-                lg.flush()
-        dt_us = (time.perf_counter() - t0) / (n * 8) * 1e6
-    size = lg.path.stat().st_size
-    print(f"log: {dt_us:.1f} µs/message, max flush {lg.max_flush_ms:.2f} ms, "
-          f"{size / n * 50 * 3600 / 1e6:.1f} MB/h at 8 channels × 50 Hz")
-    assert lg.messages_written == n * 8
+            lg.maybe_flush()
+            per_cycle_us.append((time.perf_counter() - t0) * 1e6)
+            nxt += 0.02
+            time.sleep(max(0.0, nxt - time.monotonic()))
+    v = np.array(per_cycle_us)
+    print(f"log (caller side, 8 messages + maybe_flush): p50 {np.percentile(v, 50):.0f} µs, "
+          f"p99 {np.percentile(v, 99):.0f} µs per cycle; writer: max flush "
+          f"{lg.max_flush_ms:.2f} ms, max queued {lg.max_queued}")
+    assert lg.messages_written == n * 8 and lg.dropped == 0
 
 
 # The fast encode path (C encoder first, cleaning only on rejection) must give exactly the bytes
@@ -368,3 +377,38 @@ def test_encode_json_fast_path_matches_plain_clean_and_dump(flat: dict, nested: 
     for payload in (flat, {**flat, "nested": {"list": nested}}):
         expected = json.dumps(_clean(payload), separators=(",", ":"), allow_nan=False).encode()
         assert encode_json(payload) == expected
+
+
+def test_full_queue_drops_with_a_counter_and_an_event(tmp_path: Path) -> None:
+    # poll_s long and no maybe_flush: the writer sleeps, so exactly `queue_bound` fit
+    lg = RunLogger(tmp_path, fsync_period_s=None, queue_bound=40, on_full="drop", poll_s=30.0)
+    queued = sum(lg.log(Topics.TIMING, {"cycle": i}, sequence=i) for i in range(100))
+    assert lg.dropped == 100 - queued and lg.dropped > 0
+    lg.close()
+    timing = [p["cycle"] for _, _, p in read_messages(lg.path, [Topics.TIMING])]
+    assert timing == list(range(len(timing))) and len(timing) == queued
+    (ev,) = [p for _, _, p in read_messages(lg.path, [Topics.EVENTS])]
+    assert ev["cause"] == "log_dropped" and ev["dropped"] == lg.dropped
+
+
+def test_block_mode_loses_nothing(tmp_path: Path) -> None:
+    lg = RunLogger(tmp_path, fsync_period_s=None, queue_bound=8, on_full="block", poll_s=30.0)
+    with RunLogger(tmp_path / "sim", clock=SimClock(), fsync_period_s=None) as offline:
+        assert offline.on_full == "block"  # offline producers never lose a message
+    for i in range(500):
+        assert lg.log(Topics.TIMING, {"cycle": i}, sequence=i)
+    lg.close()
+    assert lg.dropped == 0
+    assert [p["cycle"] for _, _, p in read_messages(lg.path, [Topics.TIMING])] == list(range(500))
+
+
+def test_a_bad_payload_is_raised_in_the_caller_and_the_file_still_finishes(tmp_path: Path) -> None:
+    lg = RunLogger(tmp_path, fsync_period_s=None)
+    lg.log(Topics.TIMING, {"cycle": 0, "bad": object()})
+    lg.flush()  # the writer has met it
+    with pytest.raises(TypeError, match="payload not written"):
+        lg.log(Topics.TIMING, {"cycle": 1})
+    lg.log(Topics.TIMING, {"cycle": 2})
+    lg.close()
+    assert is_complete(lg.path) and lg.bad_payloads == 1
+    assert [p["cycle"] for _, _, p in read_messages(lg.path, [Topics.TIMING])] == [2]

@@ -39,10 +39,11 @@ def read_cycles(path: str | os.PathLike[str],
     return rows
 
 
-def read_series(path: str | os.PathLike[str],
-                topics: Iterable[str]) -> list[tuple[str, int, dict[str, Any]]]:
-    """(topic, log time ns, payload) of every message of ``topics``, in file order."""
-    return list(read_messages(path, set(topics)))
+def read_series(path: str | os.PathLike[str], topics: Iterable[str],
+                on_damage: str = "raise") -> list[tuple[str, int, dict[str, Any]]]:
+    """(topic, log time ns, payload) of every message of ``topics``, in file order; a damaged
+    chunk raises, warns or is ignored per ``on_damage`` (``mcaplog.read_messages``)."""
+    return list(read_messages(path, set(topics), on_damage=on_damage))
 
 
 def _num(v: Any) -> float:

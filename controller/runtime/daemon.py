@@ -21,7 +21,8 @@ Stop: SIGTERM/SIGINT (or `reference.duration_s` / `--duration` reached) → `STO
 duty commanded (and logged), the port closed (the link sends SET_DUTY 0 and DISARM), the log
 finished, exit 0. SIGUSR1 requests a re-arm when `safety.rearm` is manual.
 
-Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config.
+Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config or
+the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from controller.config.daemon_config import (
 from controller.core.controllers import Controller
 from controller.core.pwm import volts_to_duty
 from controller.runlog.cyclelog import mcu_record, write_cycle
+from controller.runlog.folderlock import FolderLock, FolderLockedError
 from controller.runlog.mcaplog import RunLogger, Topics, recover_folder
 from controller.runlog.records import TimingRecord, to_payload
 from controller.runtime import cycle as cy
@@ -158,6 +160,7 @@ class Daemon:
         self.tracker = tracker
         self.link = link
         self.logger: RunLogger | None = None
+        self.folder_lock: FolderLock | None = None
         self.stats = LoopStats()
         self.safety_state = safety.SafetyState()
         self.last_status: McuStatus | None = None
@@ -168,6 +171,8 @@ class Daemon:
 
     def open_log(self) -> RunLogger:
         folder = self.loaded.log_folder
+        # one daemon per log folder, taken before recovery touches anything in it
+        self.folder_lock = FolderLock.acquire(folder, self.loaded.path)
         for report in recover_folder(folder):
             log.warning("recovered an unfinished log: %s", report.summary())
         lc = self.cfg.log
@@ -220,7 +225,12 @@ class Daemon:
         """Start up, loop until stopped, shut down. Returns the exit code."""
         try:
             logger = self.open_log()
+        except FolderLockedError as exc:
+            log.error("%s", exc)
+            return EXIT_CONFIG
         except OSError as exc:
+            if self.folder_lock is not None:
+                self.folder_lock.release()
             log.error("cannot open the log folder %s: %s", self.loaded.log_folder, exc)
             return EXIT_FAILURE
         code = EXIT_OK
@@ -381,6 +391,8 @@ class Daemon:
                          sequence=self.cycle, **summary)
             with contextlib.suppress(Exception):
                 lg.close()
+        if self.folder_lock is not None:
+            self.folder_lock.release()
         self.notifier.close()
 
 
