@@ -1,0 +1,60 @@
+"""What the link reports each call: its state and the MCU's last status."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from drivers.mcu import frame as fr
+
+
+class LinkState(enum.Enum):
+    CLOSED = "closed"
+    OK = "ok"
+    DEGRADED = "degraded"
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class McuStatus:
+    """What the MCU reported (or, when `fresh` is False, the last thing it reported)."""
+
+    ok: bool  # a fresh STATUS: no fault, the commanded duty (after the ceiling) is applied
+    duty: float  # applied duty 0..1
+    armed: bool
+    fault: int
+    fault_name: str
+    clamped: bool
+    uptime_ms: int
+    frames_ok: int
+    crc_errors: int
+    framing_errors: int
+    cmd_timeouts: int
+    reset_cause: int
+    rtt_s: float | None  # round trip of this call's request, None when no reply came
+    seq: int | None
+    fresh: bool  # the fields come from this call's reply
+    error: str | None  # why `ok` is False, in words
+    link_state: LinkState
+
+    @classmethod
+    def unknown(cls, state: LinkState, error: str) -> McuStatus:
+        return cls(
+            ok=False, duty=0.0, armed=False, fault=0, fault_name="NONE", clamped=False,
+            uptime_ms=0, frames_ok=0, crc_errors=0, framing_errors=0, cmd_timeouts=0,
+            reset_cause=0, rtt_s=None, seq=None, fresh=False, error=error, link_state=state,
+        )
+
+    @classmethod
+    def from_status(
+        cls, st: fr.Status, *, ok: bool, rtt_s: float | None, seq: int, state: LinkState,
+        error: str | None = None,
+    ) -> McuStatus:
+        return cls(
+            ok=ok, duty=st.duty / fr.DUTY_FULL, armed=st.armed, fault=st.fault,
+            fault_name=fr.code_name(fr.FaultCode, st.fault), clamped=st.clamped,
+            uptime_ms=st.uptime_ms, frames_ok=st.frames_ok, crc_errors=st.crc_errors,
+            framing_errors=st.framing_errors, cmd_timeouts=st.cmd_timeouts,
+            reset_cause=st.reset_cause, rtt_s=rtt_s, seq=seq, fresh=True, error=error,
+            link_state=state,
+        )
