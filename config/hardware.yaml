@@ -38,7 +38,7 @@ mcu:
   port: /dev/smactl-mcu          # udev SYMLINK from config/99-smactl.rules, or
                                  # /dev/serial/by-id/usb-Arduino__www.arduino.cc__0043_XXXXXXXX-if00
   baud: 115200
-  reply_timeout_s: 0.008
+  reply_timeout_s: 0.004        # wait per try; up to 3 tries within 12 ms
   connect_timeout_s: 5.0         # includes the Uno's bootloader reset
   command_timeout_ms: 200        # the MCU zeroes its output if the host goes silent this long
   supply_volts: 5.0              # the bench supply switched by the PWM MOSFET

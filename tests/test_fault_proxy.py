@@ -118,14 +118,18 @@ def test_link_degrades_when_replies_are_dropped(
     virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
 ) -> None:
     proxy = fault_proxy_factory(virtual_mcu.link_path)
-    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000))
+    link = McuLink(proxy.host_link, McuLinkConfig(lost_after_s=30.0))
     link.connect()
     try:
         assert link.command(0.25).ok
         proxy.set_config(FaultConfig(drop=1.0, directions=(MCU_TO_HOST,)))
-        for _ in range(4):
+        t0 = time.monotonic()
+        while link.state is LinkState.OK and time.monotonic() - t0 < 2.0:
             st = link.command(0.3)
+            time.sleep(0.02)
+        # DEGRADED after half the MCU's 200 ms command timeout of silence, not per miss
         assert not st.ok and link.state is LinkState.DEGRADED
+        assert 0.09 <= time.monotonic() - t0 <= 0.5
         assert virtual_mcu.duty == 0.3  # commands still arrive; only the replies are lost
     finally:
         link.close()
@@ -158,7 +162,7 @@ def test_10000_commands_under_1_percent_corruption(
     """Bit flips at 1 % of bytes both ways: the MCU never applies a duty the host did not send,
     and the host never reports a status for a duty other than the one it sent."""
     proxy = fault_proxy_factory(virtual_mcu.link_path, FaultConfig(corrupt=0.01, seed=12345))
-    link = McuLink(proxy.host_link, McuLinkConfig(reply_timeout_s=0.003, lost_after=1000))
+    link = McuLink(proxy.host_link, McuLinkConfig(reply_timeout_s=0.003, lost_after_s=30.0))
     link.connect()
     rng = random.Random(99)
     sent: list[tuple[float, float]] = []  # (time.monotonic() before the send, duty)

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import random
+from collections.abc import Callable
+
 import pytest
 
 from drivers.mcu import frame as fr
 from drivers.mcu.errors import WrongFirmwareError
-from drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase
+from drivers.mcu.machine import LinkMachine, McuLinkConfig
 from drivers.mcu.status import LinkState
+from sim.devices.fault_proxy import HOST_TO_MCU, MCU_TO_HOST, FaultConfig, _Lane, apply_faults
 from sim.devices.virtual_mcu import McuConfig, McuModel
 from tests.link_harness import Wire, command, connect
 
@@ -37,21 +41,144 @@ def test_set_timeout_at_handshake() -> None:
     assert wire.model.timeout_ms == 500
 
 
-def test_lost_replies_degrade_then_lose_the_link() -> None:
-    wire, m = make(degraded_after=3, lost_after=6)
+def test_lost_replies_degrade_on_time_then_lose_the_link() -> None:
+    """Replies lost, commands still arriving: DEGRADED after half the MCU timeout of silence,
+    LOST after 2.5 timeouts (SET_DUTY 0 and DISARM sent first), back by itself afterwards."""
+    wire, m = make()
     connect(wire, m)
-    wire.to_host = lambda data: b""  # replies lost; commands still arrive
-    states = []
-    for _ in range(6):
+    assert m.degraded_after_s == pytest.approx(0.1) and m.lost_after_s == pytest.approx(0.5)
+    assert command(wire, m, 0.3).ok
+    wire.to_host = lambda data: b""
+    t0 = wire.now_s
+    seen: dict[LinkState, float] = {}
+    for _ in range(40):
+        wire.advance(PERIOD_S)
         st = command(wire, m, 0.3)
         assert not st.ok and not st.fresh
-        states.append(m.state)
+        seen.setdefault(m.state, wire.now_s - t0)
+        if m.state is LinkState.OK:
+            assert wire.model.duty == 3000  # commands arrive: the MCU applies them
+    assert 0.08 <= seen[LinkState.DEGRADED] <= 0.14, seen
+    assert 0.5 <= seen[LinkState.LOST] <= 0.56, seen
+    assert wire.model.duty == 0 and not wire.model.armed  # zeroed and disarmed on LOST
+    assert m.stats().losses == 1
+    wire.to_host = lambda data: data
+    wire.advance(PERIOD_S)
+    assert command(wire, m, 0.3).ok  # HELLO, ARM, SET_DUTY within one call's budget
+    assert m.state is LinkState.OK and wire.model.duty == 3000
+
+
+def test_one_lost_reply_is_retried_with_a_new_seq() -> None:
+    wire, m = make()
+    connect(wire, m)
+    drops = iter([True, False])
+    wire.to_host = lambda data: b"" if next(drops, False) else data
+    n_sent = len(wire.sent)
+    st = command(wire, m, 0.25)
+    assert st.ok and m.state is LinkState.OK
+    tries = [fr.FrameParser().feed(b, 0.0)[0] for b in wire.sent[n_sent:]]
+    assert [f.type for f in tries] == [fr.MsgType.SET_DUTY] * 2
+    assert tries[1].seq == (tries[0].seq + 1) & 0xFF
+    assert m.stats().retries == 1 and m.stats().misses == 0
+
+
+def test_command_stays_within_its_budget_when_nothing_answers() -> None:
+    wire, m = make()
+    connect(wire, m)
+    wire.to_host = lambda data: b""
+    t0 = wire.now_s
+    st = command(wire, m, 0.25)
+    assert not st.ok and wire.now_s - t0 <= m.config.command_budget_s + 1e-9
+    assert m.stats().retries == m.config.max_tries and m.stats().misses == 1
+
+
+def test_watchdog_expiry_is_reported_not_armed_and_rearmed_when_allowed() -> None:
+    """Regression: after a host stall the MCU's command watchdog disarmed it; the link went on
+    reporting OK while every SET_DUTY got NOT_ARMED, and nothing re-armed it."""
+    wire, m = make()
+    connect(wire, m)
+    assert command(wire, m, 0.3).ok
+    wire.advance(0.3)  # the host stalls longer than the MCU's 200 ms watchdog
+    assert wire.model.fault == fr.FaultCode.COMM_TIMEOUT and not wire.model.armed
+    for _ in range(5):
+        st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=False)).result
+        assert st is not None
+        assert m.state is LinkState.NOT_ARMED and st.link_state is LinkState.NOT_ARMED
+        assert not st.ok and st.fresh and not st.armed and st.fault_name == "COMM_TIMEOUT"
+        assert st.error is not None and "COMM_TIMEOUT" in st.error and "not allowed" in st.error
+        assert wire.model.duty == 0 and not wire.model.armed
         wire.advance(PERIOD_S)
-    assert states[:2] == [LinkState.OK, LinkState.OK]
-    assert states[2:5] == [LinkState.DEGRADED] * 3 and states[5] is LinkState.LOST
-    # losing the link sent SET_DUTY 0 and DISARM first
-    assert wire.model.duty == 0 and not wire.model.armed
-    assert m.phase is Phase.CLOSED
+    st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=True)).result
+    assert st is not None and st.ok and st.duty == 0.3 and m.state is LinkState.OK
+    assert wire.model.armed and wire.model.duty == 3000
+
+
+def test_mcu_reset_is_rehandshaken_and_rearmed_when_allowed() -> None:
+    wire, m = make()
+    connect(wire, m)
+    assert command(wire, m, 0.5).ok
+    wire.advance(PERIOD_S)
+    wire.model.boot(wire.now_s, fr.ResetCause.EXTRF)
+    st = wire.drive(m, m.command(0.5, wire.now_s, allow_arm=False)).result
+    assert st is not None and not st.ok and m.state is LinkState.NOT_ARMED
+    assert m.stats().mcu_resets == 1 and "reset" in (st.error or "")
+    wire.advance(PERIOD_S)
+    assert command(wire, m, 0.5).ok and wire.model.duty == 5000
+
+
+def noisy(rate: float, seed: int) -> tuple[Callable[[bytes], bytes], Callable[[bytes], bytes]]:
+    """Byte corruption as the fault proxy does it (one bit flipped per corrupted byte)."""
+    cfg = FaultConfig(corrupt=rate, seed=seed)
+    rng = random.Random(seed)
+
+    def lane(name: str) -> Callable[[bytes], bytes]:
+        lane_ = _Lane(name, True)
+
+        def pass_(data: bytes) -> bytes:
+            apply_faults(data, 0.0, lane_, cfg, rng)
+            out = bytes(b for _, b in lane_.queue)
+            lane_.queue.clear()
+            return out
+
+        return pass_
+
+    return lane(HOST_TO_MCU), lane(MCU_TO_HOST)
+
+
+def run_noisy(wire: Wire, m: LinkMachine, seconds: float) -> dict[LinkState, int]:
+    counts: dict[LinkState, int] = {}
+    for i in range(round(seconds / PERIOD_S)):
+        t0 = wire.now_s
+        command(wire, m, 0.2 + 0.1 * (i % 5))
+        counts[m.state] = counts.get(m.state, 0) + 1
+        wire.advance(max(0.0, PERIOD_S - (wire.now_s - t0)))
+    return counts
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_one_percent_byte_corruption_never_degrades(seed: int) -> None:
+    """Regression: at 0.5-1 % corrupted bytes a lost reply counted as a lost link (3 in a row:
+    DEGRADED, a safety fault). 60 s at 50 Hz: never DEGRADED, never LOST."""
+    wire, m = make()
+    connect(wire, m)
+    wire.latency_s = 0.002
+    wire.to_mcu, wire.to_host = noisy(0.01, seed)
+    counts = run_noisy(wire, m, 60.0)
+    assert counts == {LinkState.OK: 3000}, counts
+    assert m.stats().retries > 300  # the noise was real: ~1 exchange in 4 broken
+
+
+def test_five_percent_corruption_recovers_by_itself() -> None:
+    wire, m = make()
+    connect(wire, m)
+    wire.latency_s = 0.002
+    wire.to_mcu, wire.to_host = noisy(0.05, 7)
+    counts = run_noisy(wire, m, 20.0)
+    assert counts.get(LinkState.OK, 0) > 0 and counts.get(LinkState.DEGRADED, 0) > 0
+    wire.to_mcu = wire.to_host = lambda data: data
+    wire.advance(PERIOD_S)
+    run_noisy(wire, m, 0.1)
+    assert m.state is LinkState.OK and command(wire, m, 0.4).ok and wire.model.duty == 4000
 
 
 def test_stale_reply_with_another_seq_is_not_taken() -> None:

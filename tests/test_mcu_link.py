@@ -72,7 +72,7 @@ def test_commands_at_50hz_reach_the_mcu(
         st = link.command(duty)
         assert st.ok and st.fresh and st.armed, st
         assert st.duty == duty and virtual_mcu.duty == duty
-        assert st.rtt_s is not None and st.rtt_s <= link.config.reply_timeout_s
+        assert st.rtt_s is not None and st.rtt_s <= link.config.command_budget_s
         time.sleep(max(0.0, PERIOD_S - (time.monotonic() - t0)))
     s = link.stats()
     assert s.misses == 0 and s.state is LinkState.OK and s.commands == 50
@@ -92,42 +92,64 @@ def test_set_timeout_and_ceiling(
     assert st.ok and st.clamped and st.duty == 0.5 and mcu.duty == 0.5
 
 
-def test_command_watchdog_disarms_until_arm(
+def test_command_watchdog_expiry_is_not_armed_until_allowed(
     virtual_mcu: VirtualMcu, link_to: Callable[..., McuLink]
 ) -> None:
+    """Regression: after the MCU's command watchdog fired (a 0.3 s host stall) the link said OK
+    while 584 SET_DUTY in a row got NOT_ARMED and nothing re-armed. Now the state is
+    NOT_ARMED, the status says why, and the link re-arms as soon as the caller allows it."""
     link = link_to(virtual_mcu)
     link.connect()
     assert link.command(0.3).ok and virtual_mcu.duty == 0.3
     time.sleep(0.3)  # host stall longer than the MCU's 200 ms command watchdog
     assert virtual_mcu.duty == 0.0
     for _ in range(5):
-        st = link.command(0.3)
-        assert not st.ok and st.duty == 0.0 and virtual_mcu.duty == 0.0
-    st = link.command(0.0)
-    assert st.fault_name == "COMM_TIMEOUT" and st.cmd_timeouts == 1 and not st.ok
+        st = link.command(0.3, allow_arm=False)
+        assert link.state is LinkState.NOT_ARMED and st.link_state is LinkState.NOT_ARMED
+        assert not st.ok and st.fresh and st.duty == 0.0 and virtual_mcu.duty == 0.0
+        assert st.fault_name == "COMM_TIMEOUT" and st.cmd_timeouts == 1
+        assert st.error is not None and "COMM_TIMEOUT" in st.error
+        time.sleep(PERIOD_S)
+    st = link.command(0.3, allow_arm=True)
+    assert st.ok and st.armed and st.fault == 0 and virtual_mcu.duty == 0.3
+    assert link.state is LinkState.OK
+
+
+def test_explicit_arm_after_expiry(
+    virtual_mcu: VirtualMcu, link_to: Callable[..., McuLink]
+) -> None:
+    link = link_to(virtual_mcu, allow_arm=False)
+    link.connect()
+    assert link.command(0.3).ok
+    time.sleep(0.3)
+    assert not link.command(0.3).ok and link.state is LinkState.NOT_ARMED
     st = link.arm()
-    assert st.armed and st.fault == 0
-    st = link.command(0.3)
-    assert st.ok and virtual_mcu.duty == 0.3
+    assert st.armed and st.fault == 0 and link.state is LinkState.OK
+    assert link.command(0.3).ok and virtual_mcu.duty == 0.3
 
 
-def test_command_never_blocks_past_bounded_wait(
+def test_command_never_blocks_past_its_budget(
     virtual_mcu_factory: Callable[..., VirtualMcu], link_to: Callable[..., McuLink]
 ) -> None:
     mcu = virtual_mcu_factory(McuConfig(test_build=True, hw_watchdog_s=30.0))
-    link = link_to(mcu, reply_timeout_s=0.005, lost_after=1000)
+    link = link_to(mcu, lost_after_s=30.0)
     link.connect()
     link.send_test_hang()
     worst = 0.0
-    for i in range(10):
+    t_hang = time.monotonic()
+    for _ in range(15):
         t0 = time.monotonic()
         st = link.command(0.1)
         worst = max(worst, time.monotonic() - t0)
         assert not st.ok and not st.fresh
-        if i >= 2:
+        silent_s = time.monotonic() - t_hang
+        if silent_s > 0.15:
             assert link.state is LinkState.DEGRADED
-    assert worst < 0.005 + 0.015  # the wait plus scheduling slack on a shared machine
-    assert link.stats().misses == 10
+        elif silent_s < 0.09:
+            assert link.state is LinkState.OK
+    assert worst < link.config.command_budget_s + 0.015  # plus scheduling slack
+    assert link.stats().misses == 15
+    assert 15 * 2 <= link.stats().retries <= 15 * link.config.max_tries  # tries cut by time
 
 
 def test_hardware_watchdog_reset_and_rehandshake(
@@ -138,7 +160,7 @@ def test_hardware_watchdog_reset_and_rehandshake(
     link.connect()
     assert link.command(0.2).ok
     link.send_test_hang()
-    run_until(link, 0.2, lambda: link.state is LinkState.DEGRADED, 10)
+    run_until(link, 0.2, lambda: link.state is LinkState.DEGRADED, 15)
     run_until(link, 0.2, lambda: mcu.resets != [] or mcu.model.reset_cause == 8, 30)
     n = run_until(link, 0.2, lambda: link.command(0.2).ok, 20)
     assert n >= 1 and mcu.duty == 0.2
@@ -187,9 +209,12 @@ def test_mcu_reset_on_same_port_is_detected(
     time.sleep(0.05)
     virtual_mcu.reset(fr.ResetCause.EXTRF)
     assert virtual_mcu.duty == 0.0
-    run_until(link, 0.5, lambda: link.state is not LinkState.OK, 5)
-    run_until(link, 0.5, lambda: link.command(0.5).ok, 20)
-    assert link.stats().mcu_resets == 1 and virtual_mcu.duty == 0.5
+    st = link.command(0.5, allow_arm=False)
+    assert not st.ok and link.state is LinkState.NOT_ARMED and virtual_mcu.duty == 0.0
+    assert link.stats().mcu_resets == 1
+    run_until(link, 0.5, lambda: link.state is LinkState.OK, 3)  # re-armed once allowed
+    assert link.command(0.5).ok and virtual_mcu.duty == 0.5
+    assert link.stats().mcu_resets == 1
 
 
 def test_connect_polls_hello_through_bootloader(

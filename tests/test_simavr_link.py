@@ -33,6 +33,7 @@ def connect(sim: SimavrMcu, links: list[McuLink], **cfg: object) -> McuLink:
     # These tests check behaviour, not latency (`smactl bench link` measures that): a reply
     # that a loaded CI machine delivers after the daemon's 8 ms bound still counts here.
     cfg.setdefault("reply_timeout_s", 0.018)
+    cfg.setdefault("command_budget_s", 0.054)
     link = McuLink(sim.link_path, McuLinkConfig(**cfg))  # type: ignore[arg-type]
     links.append(link)
     link.connect()
@@ -268,7 +269,8 @@ def test_real_firmware_under_1_percent_corruption(
     assert isinstance(proxy, FaultProxy)
     # A generous reply wait: this test is about corrupted bytes, not scheduling, so a reply
     # that a busy machine delivers late must not count as lost (the 8 ms bound is benchmarked).
-    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000, reply_timeout_s=0.05))
+    link = McuLink(proxy.host_link, McuLinkConfig(lost_after_s=30.0, reply_timeout_s=0.05,
+                                                     command_budget_s=0.15))
     links.append(link)
     link.connect()
     rng = random.Random(5)

@@ -19,7 +19,9 @@ TARGET_P99_S = 0.010
 
 
 def _measure(port: str, n: int, period_s: float, reply_timeout_s: float) -> dict[str, Any]:
-    link = McuLink(port, McuLinkConfig(reply_timeout_s=reply_timeout_s, lost_after=10 * n))
+    # One try per command with the whole wait: the round trip is measured, not retried.
+    link = McuLink(port, McuLinkConfig(reply_timeout_s=reply_timeout_s, max_tries=1,
+                                       command_budget_s=reply_timeout_s, lost_after_s=3600.0))
     link.connect()
     rtts: list[float] = []
     misses = 0

@@ -101,7 +101,8 @@ class McuConfig:
     port: str = field(default="/dev/smactl-mcu", metadata={"doc": "serial port (stable name)"})
     baud: int = field(default=115200, metadata={"min": 1200, "max": 4_000_000})
     reply_timeout_s: float = field(
-        default=0.008, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s"})
+        default=0.004, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s",
+                                 "doc": "wait per try; up to 3 tries within 12 ms"})
     connect_timeout_s: float = field(default=5.0, metadata={"exclusive_min": 0, "unit": "s"})
     command_timeout_ms: int | None = field(
         default=200, metadata={"min": 20, "max": 2000, "unit": "ms",
@@ -109,8 +110,6 @@ class McuConfig:
     supply_volts: float = field(
         default=5.0, metadata={"exclusive_min": 0, "max": 48, "unit": "V",
                                "doc": "PWM supply: duty = V^2 / Vs^2"})
-    degraded_after: int = field(default=3, metadata={"min": 1, "max": 1000})
-    lost_after: int = field(default=25, metadata={"min": 1, "max": 100000})
 
 
 @dataclass(frozen=True)

@@ -212,8 +212,7 @@ class Daemon:
         if self.link is None:
             self.link = McuLink(self.loaded.mcu_port, McuLinkConfig(
                 baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
-                connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
-                degraded_after=mc.degraded_after, lost_after=mc.lost_after))
+                connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms))
         try:
             ident = self.link.connect()
         except McuLinkError as exc:
@@ -322,7 +321,9 @@ class Daemon:
             t_ctrl = clock.now()
 
             # write
-            status = link.command(duty)
+            # the link may re-arm the MCU after a fault: safety.rearm auto, or manual + SIGUSR1
+            status = link.command(duty, allow_arm=cfg.safety.rearm == "auto"
+                                  or s_state.rearm_requested)
             link_state = link.state.value
             if status.fresh:
                 mcu_fault = status.fault_name

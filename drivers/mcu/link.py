@@ -1,17 +1,40 @@
 """`McuLink`: the host end of the serial link to the tendon-driver MCU (firmware/PROTOCOL.md).
 
-The daemon calls `link.command(duty)` once per 50 Hz cycle. Each call sends exactly one request
-(one SET_DUTY with a new SEQ while the link is up; one step of the handshake while it is
-recovering) and waits at most `reply_timeout_s` for the reply with that SEQ; stale replies are
-dropped and nothing is ever resent. The call never blocks longer than that bounded wait, and it
-never raises for a transient problem: the returned `McuStatus` says whether the MCU is applying
-what was asked (`ok`), and `link.state` is OK, DEGRADED (a few consecutive misses: the daemon
-zeroes its duty) or LOST (port vanished, too many misses, MCU reset: being re-established in the
-background of the following calls with back-off). Only a wrong firmware raises from `command`.
+The daemon calls `link.command(duty, allow_arm=...)` once per 50 Hz cycle. A call never blocks
+longer than `command_budget_s` (12 ms by default, well inside the 20 ms period) and never
+raises for a transient problem; the returned `McuStatus` says whether the MCU is applying what
+was asked (`ok`) and, when not, why (`error`).
+
+Retries. Each try is a new request with a new SEQ (never the same SEQ twice); a try waits
+`reply_timeout_s` for its reply, and a reply to an earlier try of the same request in the same
+call is taken too (they ask the same duty). At most `max_tries` tries without a reply per call.
+A lost reply is not a lost link: the MCU holds the last duty for its command timeout.
+
+States (`link.state`), judged on time, not on consecutive misses:
+- OK: answering and armed.
+- DEGRADED: no request has got its reply for `degraded_after_s` (default half the MCU's command
+  timeout): the daemon zeroes its duty; the MCU is about to do the same.
+- LOST: silent for `lost_after_s` (default 2.5 x the MCU timeout), the port failed, or the MCU
+  was reset: being re-established by the following calls (SET_DUTY 0 and DISARM are sent
+  first in case our frames still arrive; HELLO again on the same port, since reopening an Uno's
+  port resets it; a failed port is reopened with back-off).
+- NOT_ARMED: handshaken and answering, but the MCU is not armed: its command watchdog expired
+  (COMM_TIMEOUT), it was reset, it was disarmed. `McuStatus.error` says which.
+- CLOSED: before connect() / after close().
+
+Arm policy. `connect()` arms (`auto_arm`). After that the link never arms on its own
+initiative: every ARM after a fault, a reset or a reconnect is part of the recovery of a
+`command()` call whose caller allowed it (`allow_arm=True`, default `McuLinkConfig.allow_arm`),
+or an explicit `arm()`. The call that finds the MCU disarmed never re-arms it: it reports
+NOT_ARMED (with the MCU's fault) so the caller sees the fault once; the next allowed call arms.
+Until then the link stays NOT_ARMED and each call sends GET_STATUS (the
+report stays fresh, the fault visible). The daemon passes its safety mode: `rearm: auto` ->
+allowed; `rearm: manual` -> allowed only once SIGUSR1 asked for a re-arm. Arming only enables
+the MCU's output at duty 0; the duty the caller sends is its own (safety) decision.
 
 `connect()` is the blocking start-up: open the port (plain errors for a missing, busy or
 forbidden port), poll HELLO through the Uno's bootloader reset, check the protocol version,
-optionally SET_TIMEOUT, ARM.
+optionally SET_TIMEOUT, ARM. Only a wrong firmware raises from `command`.
 
 The parts (this module composes them and re-exports their names):
 - `drivers.mcu.machine`: `LinkMachine`, the protocol logic, I/O-free (bytes and time in, bytes
@@ -94,17 +117,18 @@ class McuLink:
         m.start(self._clock())
         deadline = self._clock() + cfg.connect_timeout_s
         heard = False
-        while m.phase is not Phase.RUN:
+        while not m.ready(cfg.auto_arm):
             if self._clock() > deadline:
                 self._close_port()
-                what = "HELLO" if not heard else m.phase.value
+                what = "HELLO" if not heard else (m.phase.value if m.phase is not Phase.RUN
+                                                  else "ARM")
                 raise NoReplyError(
                     f"no reply to {what} from {self.port} within {cfg.connect_timeout_s:g} s: "
                     f"is the smactl firmware flashed and the baud rate {cfg.baud}? (wrong "
                     f"firmware or protocol version, or not an smactl MCU)"
                 )
             try:
-                self._drive(m.recover(cfg.hello_wait_s, self._clock()))
+                self._drive(m.recover(cfg.hello_wait_s, self._clock(), cfg.auto_arm))
             except _PortGoneError as exc:
                 self._close_port()
                 raise McuLinkError(f"serial port {self.port} failed during connect: {exc}") from exc
@@ -112,13 +136,14 @@ class McuLink:
         assert m.ident is not None
         return m.ident
 
-    def command(self, duty: float) -> McuStatus:
-        """Send one SET_DUTY (duty 0..1) and wait a bounded time for its STATUS."""
+    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus:
+        """SET_DUTY (duty 0..1) with retries within the budget; `allow_arm`: may this call ARM
+        the MCU if it finds it not armed (None: `McuLinkConfig.allow_arm`)."""
         if not (math.isfinite(duty) and 0.0 <= duty <= 1.0):
             raise ValueError(f"duty {duty!r} outside 0..1")
         if not self.machine.started:
             raise McuLinkError("McuLink.command() before connect()")
-        return self._result(self.machine.command(duty, self._clock()))
+        return self._result(self.machine.command(duty, self._clock(), allow_arm))
 
     def arm(self) -> McuStatus:
         """ARM (clears a latched fault; duty stays 0). One request, bounded wait."""

@@ -30,7 +30,7 @@ from __future__ import annotations
 import enum
 import logging
 from collections import deque
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, replace
 
 from drivers.mcu import frame as fr
@@ -44,15 +44,17 @@ log = logging.getLogger("drivers.mcu.link")
 @dataclass(frozen=True)
 class McuLinkConfig:
     baud: int = 115200
-    reply_timeout_s: float = 0.008  # bounded wait per command(), well inside a 20 ms period
+    reply_timeout_s: float = 0.004  # wait per try before the next try (a new SEQ)
+    command_budget_s: float = 0.012  # the whole command(): tries and recovery steps
+    max_tries: int = 3  # requests without a reply per command()
     connect_timeout_s: float = 5.0  # total for connect(), Uno bootloader included
     hello_wait_s: float = 0.1  # wait per HELLO while connect() polls
     watchdog_timeout_ms: int | None = None  # SET_TIMEOUT at connect (20..2000), None: keep
-    auto_arm: bool = True  # ARM at connect and after a reconnect / MCU reset
-    rearm_after_comm_timeout: bool = False  # a command-watchdog expiry needs arm() by default
-    degraded_after: int = 3  # consecutive misses -> DEGRADED
-    lost_after: int = 25  # consecutive misses -> LOST (close, back off, reopen)
-    backoff_initial_s: float = 0.1
+    auto_arm: bool = True  # ARM in connect()
+    allow_arm: bool = True  # command(allow_arm=None): may the link ARM when it finds it needed
+    degraded_after_s: float | None = None  # silence -> DEGRADED; None: 0.5 x MCU timeout
+    lost_after_s: float | None = None  # silence -> LOST (re-handshake); None: 2.5 x timeout
+    backoff_initial_s: float = 0.1  # reopening a port that failed
     backoff_max_s: float = 2.0
     rtt_window: int = 500
     inter_byte_timeout_s: float = fr.INTER_BYTE_TIMEOUT_S
@@ -63,8 +65,13 @@ class McuLinkConfig:
             raise ValueError(
                 f"watchdog_timeout_ms={t} outside {fr.TIMEOUT_MIN_MS}..{fr.TIMEOUT_MAX_MS}"
             )
-        if self.reply_timeout_s <= 0 or self.degraded_after < 1 or self.lost_after < 1:
-            raise ValueError("reply_timeout_s, degraded_after and lost_after must be positive")
+        if self.reply_timeout_s <= 0 or self.command_budget_s <= 0 or self.max_tries < 1:
+            raise ValueError("reply_timeout_s, command_budget_s and max_tries must be positive")
+        d, lost = self.degraded_after_s, self.lost_after_s
+        if (d is not None and d <= 0) or (lost is not None and lost <= 0):
+            raise ValueError("degraded_after_s and lost_after_s must be positive")
+        if d is not None and lost is not None and lost < d:
+            raise ValueError(f"lost_after_s={lost} is shorter than degraded_after_s={d}")
 
 
 class _PortGoneError(Exception):
@@ -75,9 +82,8 @@ class Phase(enum.Enum):
     CLOSED = "closed"  # port closed, reopen after the back-off
     HELLO = "hello"
     TIMEOUT = "set_timeout"
-    ARM = "arm"
     PROBE = "probe"  # an unexpected NOT_ARMED: GET_STATUS to learn why
-    RUN = "run"
+    RUN = "run"  # handshaken; armed or not is `LinkMachine.armed`
 
 
 # --- what an operation asks of the outside ------------------------------------------------
@@ -88,6 +94,7 @@ class _Req:
     data: bytes
     seq: int
     wait_s: float
+    kind: object  # tries of one request share a kind: a late reply to an earlier try counts
 
 
 @dataclass(frozen=True)
@@ -106,8 +113,11 @@ class _Close:
 
 
 _Need = _Req | _Write | _Open | _Close
-_Reply = tuple[fr.Reply | None, float | None]
+_Reply = tuple[fr.Reply | None, float | None, int]
 Op = Generator[_Need, object, McuStatus | None]
+
+MAX_REQUESTS_PER_CALL = 8  # hard stop besides the time budget
+MIN_TRY_S = 0.001  # no new try with less time than this left in the budget
 
 
 @dataclass(frozen=True)
@@ -133,18 +143,47 @@ class LinkMachine:
         self.ident: fr.Ident | None = None
         self.phase = Phase.CLOSED
         self.started = False
+        self.armed = False  # what the host believes: the MCU was armed by us and not since lost
+        self.why_not_armed = "not armed yet"
+        self.disarm_news = False  # this call found the MCU disarmed: report it, ARM next call
         self._seq = 0
         self._now = 0.0
         self._next_open_s = 0.0
         self._backoff_s = self.config.backoff_initial_s
         self._last_status: fr.Status | None = None
         self._last_report: McuStatus | None = None
-        self._expect_armed = False
+        self._last_through_s = 0.0  # the last time a request of ours got its reply
         self._op: Op | None = None
         self._pending: _Req | None = None
-        self._pending_sent_s = 0.0
+        self._accepted: dict[int, float] = {}  # SEQ -> send time of the tries of one request
+        self._accepted_kind: object = None
+        self._call_end_s = 0.0
+        self._try_wait_s = self.config.reply_timeout_s
+        self._tries_left = 0
+        self._requests_left = 0
 
     # -- state -----------------------------------------------------------------------------
+
+    @property
+    def timeout_s(self) -> float:
+        """The MCU's command timeout: the one we set, else the one it reported."""
+        ms = self.config.watchdog_timeout_ms or (self.ident.timeout_ms if self.ident else 200)
+        return ms / 1000.0
+
+    @property
+    def degraded_after_s(self) -> float:
+        d = self.config.degraded_after_s
+        return d if d is not None else 0.5 * self.timeout_s
+
+    @property
+    def lost_after_s(self) -> float:
+        lost = self.config.lost_after_s
+        return lost if lost is not None else 2.5 * self.timeout_s
+
+    @property
+    def silent_s(self) -> float:
+        """How long no request of ours has got a reply."""
+        return self._now - self._last_through_s
 
     @property
     def state(self) -> LinkState:
@@ -152,8 +191,10 @@ class LinkMachine:
             return LinkState.CLOSED
         if self.phase is not Phase.RUN:
             return LinkState.LOST
-        if self.counts.consecutive_misses >= self.config.degraded_after:
+        if self.silent_s > self.degraded_after_s:
             return LinkState.DEGRADED
+        if not self.armed:
+            return LinkState.NOT_ARMED
         return LinkState.OK
 
     @property
@@ -177,31 +218,39 @@ class LinkMachine:
         self.started = True
         self._after_open()
 
-    def command(self, duty: float, now_s: float) -> Step:
-        """One SET_DUTY (duty 0..1, already validated) or one step of recovery."""
-        return self._begin(self._op_command(duty), now_s)
+    def ready(self, arm: bool) -> bool:
+        """Handshaken (and armed, if `arm`): what connect() waits for."""
+        return self.phase is Phase.RUN and (self.armed or not arm)
+
+    def command(self, duty: float, now_s: float, allow_arm: bool | None = None) -> Step:
+        """SET_DUTY (duty 0..1, already validated), with the retries and recovery steps that
+        fit the budget; `allow_arm` None: the config's `allow_arm`."""
+        allow = self.config.allow_arm if allow_arm is None else allow_arm
+        return self._begin(self._op_command(duty, allow), now_s)
 
     def simple(self, type_: int, now_s: float) -> Step:
-        """ARM, DISARM or GET_STATUS: one request, bounded wait."""
+        """ARM, DISARM or GET_STATUS, with retries within the budget."""
         return self._begin(self._op_simple(type_), now_s)
 
-    def recover(self, wait_s: float, now_s: float) -> Step:
-        """One bounded step of (re)establishing the link (connect() polls this)."""
-        return self._begin(self._op_recover(wait_s), now_s)
+    def recover(self, wait_s: float, now_s: float, allow_arm: bool = True) -> Step:
+        """One request of (re)establishing the link, waiting up to `wait_s` (connect())."""
+        return self._begin(self._op_recover(allow_arm), now_s, budget_s=wait_s, tries=1,
+                           try_wait_s=wait_s)
 
     def close(self, now_s: float) -> Step:
         """SET_DUTY 0 and DISARM, best effort, then close the port."""
-        return self._begin(self._op_close(), now_s)
+        return self._begin(self._op_close(), now_s, tries=2)
 
     # -- events from the driver ------------------------------------------------------------
 
     def receive(self, data: bytes, now_s: float) -> Step | None:
         """Bytes read from the port at `now_s`. A Step when they end the wait, else None."""
         self._now = now_s
-        pending = self._pending
+        waiting = self._pending is not None
         matched: _Reply | None = None
         for f in self.parser.feed(data, now_s):
-            if pending is None or matched is not None or f.seq != pending.seq or f.type < 0x80:
+            sent_s = self._accepted.get(f.seq)
+            if not waiting or matched is not None or sent_s is None or f.type < 0x80:
                 self.counts.stale_replies += 1
                 continue
             try:
@@ -209,10 +258,10 @@ class LinkMachine:
             except fr.FrameError as exc:
                 log.debug("undecodable reply: %s", exc)
                 continue
-            rtt = now_s - self._pending_sent_s
+            rtt = now_s - sent_s
             self.counts.replies += 1
             self.counts.rtts.append(rtt)
-            matched = (reply, rtt)
+            matched = (reply, rtt, f.seq)
         if matched is None:
             return None
         return self._advance(matched)
@@ -221,7 +270,7 @@ class LinkMachine:
         """The wait of the current Step is over with no reply."""
         self._now = now_s
         if self._pending is not None:
-            return self._advance((None, None))
+            return self._advance((None, None, self._pending.seq))
         return self._advance(None)
 
     def resume(self, now_s: float) -> Step:
@@ -241,12 +290,23 @@ class LinkMachine:
 
     # -- the driver of the generators ------------------------------------------------------
 
-    def _begin(self, op: Op, now_s: float) -> Step:
+    def _begin(
+        self, op: Op, now_s: float, budget_s: float | None = None, tries: int | None = None,
+        try_wait_s: float | None = None,
+    ) -> Step:
         if self._op is not None:
             self._op.close()
+        cfg = self.config
         self._now = now_s
         self._op = op
         self._pending = None
+        self._accepted = {}
+        self._accepted_kind = None
+        self._call_end_s = now_s + (cfg.command_budget_s if budget_s is None else budget_s)
+        self._tries_left = cfg.max_tries if tries is None else tries
+        self._try_wait_s = cfg.reply_timeout_s if try_wait_s is None else try_wait_s
+        self._requests_left = MAX_REQUESTS_PER_CALL
+        self.disarm_news = False
         return self._advance(None, first=True)
 
     def _advance(self, value: object, first: bool = False) -> Step:
@@ -268,8 +328,10 @@ class LinkMachine:
             self._op = None
             raise
         if isinstance(need, _Req):
+            if need.kind != self._accepted_kind:
+                self._accepted, self._accepted_kind = {}, need.kind
+            self._accepted[need.seq] = self._now
             self._pending = need
-            self._pending_sent_s = self._now
             return Step(send=need.data, wait_until_s=self._now + need.wait_s)
         if isinstance(need, _Write):
             return Step(send=need.data)
@@ -277,32 +339,194 @@ class LinkMachine:
             return Step(open_port=True)
         return Step(close_port=True)
 
+    # -- exchanges -------------------------------------------------------------------------
+
+    def _can_try(self) -> bool:
+        return (self._tries_left > 0 and self._requests_left > 0
+                and self._call_end_s - self._now >= min(MIN_TRY_S, self._try_wait_s))
+
+    def _exchange(
+        self, make: Callable[[int], bytes], kind: object
+    ) -> Generator[_Need, object, _Reply]:
+        """One try: a request with a new SEQ; (reply or None, rtt, seq). A reply to an earlier
+        try of the same `kind` in this call is taken too (they ask the same thing)."""
+        seq = self.next_seq()
+        wait_s = max(0.0, min(self._try_wait_s, self._call_end_s - self._now))
+        self._requests_left -= 1
+        answer = yield _Req(make(seq), seq, wait_s, kind)
+        assert isinstance(answer, tuple)
+        reply, rtt, got_seq = answer
+        if reply is None:
+            self._tries_left -= 1
+            self.counts.retries += 1
+        else:
+            self._last_through_s = self._now
+        return reply, rtt, got_seq
+
     # -- operation bodies ------------------------------------------------------------------
 
-    def _op_command(self, duty: float) -> Op:
+    def _op_command(self, duty: float, allow_arm: bool) -> Op:
         self.counts.commands += 1
-        if self.phase is not Phase.RUN:
-            try:
-                yield from self._recover_step(self.config.reply_timeout_s)
-            except _PortGoneError as exc:
-                yield from self._lose(f"port failed: {exc}")
-            return self._not_running()
         raw = round(duty * fr.DUTY_FULL)
-        seq = self.next_seq()
+        sent_duty = False
         try:
-            reply, rtt = yield from self._request(fr.encode_set_duty(seq, raw), seq,
-                                                  self.config.reply_timeout_s)
+            while True:
+                yield from self._check_silence()
+                if self.phase is Phase.CLOSED:
+                    if not (yield from self._reopen()):
+                        return self._not_running()
+                    continue
+                if not self._can_try():
+                    break
+                if self.phase is not Phase.RUN:
+                    yield from self._handshake_step()
+                    continue
+                if not self.armed:
+                    if allow_arm and not self.disarm_news:
+                        yield from self._arm_step()
+                        continue
+                    return (yield from self._not_armed_status())
+                sent_duty = True
+                reply, rtt, seq = yield from self._exchange(
+                    lambda s: fr.encode_set_duty(s, raw), ("SET_DUTY", raw))
+                if reply is None or isinstance(reply, fr.Ident):
+                    continue
+                if isinstance(reply, fr.ErrorReply):
+                    self._on_error(reply)
+                    continue
+                self.counts.consecutive_misses = 0
+                return self._duty_report(reply, raw, rtt, seq)
         except _PortGoneError as exc:
-            yield from self._lose(f"port failed: {exc}")
+            yield from self._lose_port(f"port failed: {exc}")
             return self._not_running()
+        if sent_duty and self.phase is Phase.RUN:
+            c = self.counts
+            c.misses += 1
+            c.consecutive_misses += 1
+            tries = self.config.max_tries - self._tries_left
+            return self._stale(f"no reply to SET_DUTY ({tries} tries)")
+        return self._not_running()
+
+    def _op_simple(self, type_: int) -> Op:
+        if self.phase is Phase.CLOSED:
+            return self._not_running()
+        name = fr.MsgType(type_).name
+        try:
+            while self._can_try():
+                reply, rtt, seq = yield from self._exchange(lambda s: fr.encode(s, type_), name)
+                if not isinstance(reply, fr.Status):
+                    continue
+                if self._mcu_reset_seen(reply):
+                    return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
+                if type_ == fr.MsgType.ARM and reply.armed:
+                    self._armed_now()
+                elif type_ == fr.MsgType.DISARM:
+                    self.armed = False
+                    self.why_not_armed = "disarmed by the host"
+                return self._report(reply, ok=reply.fault == 0, rtt=rtt, seq=seq, error=None)
+        except _PortGoneError as exc:
+            yield from self._lose_port(f"port failed: {exc}")
+            return self._not_running()
+        return self._stale(f"no STATUS for {name}")
+
+    def _op_recover(self, allow_arm: bool) -> Op:
+        if self.phase is Phase.CLOSED:
+            yield from self._reopen()
+        elif self.phase is not Phase.RUN:
+            yield from self._handshake_step()
+        elif not self.armed and allow_arm:
+            yield from self._arm_step()
+        return None
+
+    def _op_close(self) -> Op:
+        if self.phase is not Phase.CLOSED:
+            for make, kind in ((lambda s: fr.encode_set_duty(s, 0), "zero"),
+                               (fr.encode_disarm, "disarm")):
+                self._call_end_s = self._now + self._try_wait_s
+                try:
+                    yield from self._exchange(make, kind)
+                except _PortGoneError:
+                    break
+        yield _Close()
+        self.started = False
+        self.armed = False
+        self.phase = Phase.CLOSED
+        return None
+
+    # -- steps -----------------------------------------------------------------------------
+
+    def _handshake_step(self) -> Generator[_Need, object, None]:
+        """HELLO, SET_TIMEOUT or (PROBE) GET_STATUS: one try."""
+        cfg = self.config
+        phase = self.phase
+        make: Callable[[int], bytes] = {
+            Phase.HELLO: fr.encode_hello,
+            Phase.TIMEOUT: lambda s: fr.encode_set_timeout(s, cfg.watchdog_timeout_ms or 200),
+            Phase.PROBE: fr.encode_get_status,
+        }[phase]
+        reply, rtt, seq = yield from self._exchange(make, phase)
         if reply is None:
-            return (yield from self._miss(seq))
-        self.counts.consecutive_misses = 0
+            return
         if isinstance(reply, fr.ErrorReply):
-            assert rtt is not None
-            return self._on_error(reply, seq, rtt)
+            self.counts.error_replies += 1
+            return
+        if phase is Phase.HELLO and isinstance(reply, fr.Ident):
+            self._on_ident(reply)
+        elif isinstance(reply, fr.Status):
+            if phase is Phase.PROBE and self._mcu_reset_seen(reply, probing=True):
+                return
+            self._report(reply, ok=False, rtt=rtt, seq=seq, error=phase.value)
+            if phase is Phase.TIMEOUT:
+                self.phase = Phase.RUN
+            elif phase is Phase.PROBE:
+                self.phase = Phase.RUN
+                if reply.armed:
+                    self._armed_now()
+                else:
+                    fault = fr.code_name(fr.FaultCode, reply.fault)
+                    self.why_not_armed = f"the MCU disarmed itself (fault {fault})"
+                    log.warning("MCU not armed: %s", self.why_not_armed)
+
+    def _arm_step(self) -> Generator[_Need, object, None]:
+        reply, rtt, seq = yield from self._exchange(fr.encode_arm, "ARM")
         if not isinstance(reply, fr.Status):
-            return (yield from self._miss(seq))  # IDENT for a SET_DUTY: not ours
+            if isinstance(reply, fr.ErrorReply):
+                self.counts.error_replies += 1
+            return
+        if self._mcu_reset_seen(reply):
+            return
+        self._report(reply, ok=False, rtt=rtt, seq=seq, error="arming")
+        if reply.armed:
+            self._armed_now()
+
+    def _not_armed_status(self) -> Generator[_Need, object, McuStatus]:
+        """Not armed and the caller does not allow arming: GET_STATUS so the report is fresh."""
+        why = f"MCU not armed ({self.why_not_armed}); arming not allowed by the caller"
+        while self._can_try():
+            reply, rtt, seq = yield from self._exchange(fr.encode_get_status, "GET_STATUS")
+            if not isinstance(reply, fr.Status):
+                continue
+            if self._mcu_reset_seen(reply):
+                return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
+            if reply.armed:
+                self._armed_now()  # armed by arm() meanwhile: the next call sends the duty
+            return self._report(reply, ok=False, rtt=rtt, seq=seq, error=why)
+        return self._stale(why)
+
+    def _armed_now(self) -> None:
+        if not self.armed:
+            log.info("MCU armed on %s", self.port_name)
+        self.armed = True
+        self.why_not_armed = ""
+        self._backoff_s = self.config.backoff_initial_s
+        if self.phase is Phase.PROBE:
+            self.phase = Phase.RUN
+
+    # -- replies ---------------------------------------------------------------------------
+
+    def _duty_report(
+        self, reply: fr.Status, raw: int, rtt: float | None, seq: int
+    ) -> McuStatus:
         if self._mcu_reset_seen(reply):
             return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
         expected = min(raw, self.ident.duty_max if self.ident else fr.DUTY_FULL)
@@ -314,52 +538,6 @@ class LinkMachine:
         elif reply.duty != expected:
             error = f"MCU applies duty {reply.duty}, commanded {expected}"
         return self._report(reply, ok=ok, rtt=rtt, seq=seq, error=error)
-
-    def _op_simple(self, type_: int) -> Op:
-        if self.phase is Phase.CLOSED:
-            return self._not_running()
-        seq = self.next_seq()
-        try:
-            reply, rtt = yield from self._request(fr.encode(seq, type_), seq,
-                                                  self.config.reply_timeout_s)
-        except _PortGoneError as exc:
-            yield from self._lose(f"port failed: {exc}")
-            return self._not_running()
-        if not isinstance(reply, fr.Status):
-            return self._stale(f"no STATUS for {fr.MsgType(type_).name}")
-        if self._mcu_reset_seen(reply):
-            return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
-        if type_ == fr.MsgType.ARM and reply.armed:
-            self._expect_armed = True
-            if self.phase is Phase.PROBE:
-                self.phase = Phase.RUN
-        elif type_ == fr.MsgType.DISARM:
-            self._expect_armed = False
-        return self._report(reply, ok=reply.fault == 0, rtt=rtt, seq=seq, error=None)
-
-    def _op_recover(self, wait_s: float) -> Op:
-        yield from self._recover_step(wait_s)
-        return None
-
-    def _op_close(self) -> Op:
-        if self.phase is not Phase.CLOSED:
-            for make in (lambda s: fr.encode_set_duty(s, 0), fr.encode_disarm):
-                seq = self.next_seq()
-                try:
-                    yield from self._request(make(seq), seq, self.config.reply_timeout_s)
-                except _PortGoneError:
-                    break
-        yield _Close()
-        self.started = False
-        self.phase = Phase.CLOSED
-        return None
-
-    def _request(self, data: bytes, seq: int, wait_s: float) -> Generator[_Need, object, _Reply]:
-        answer = yield _Req(data, seq, wait_s)
-        assert isinstance(answer, tuple)
-        return answer  # type: ignore[return-value]
-
-    # -- replies ---------------------------------------------------------------------------
 
     def _report(
         self, st: fr.Status, *, ok: bool, rtt: float | None, seq: int, error: str | None
@@ -383,35 +561,23 @@ class LinkMachine:
             return self._stale(f"link lost, reopening {self.port_name} in {wait_s:.2f} s")
         return self._stale(f"link recovering ({self.phase.value})")
 
-    def _miss(self, seq: int) -> Generator[_Need, object, McuStatus]:
-        c = self.counts
-        c.misses += 1
-        c.consecutive_misses += 1
-        if c.consecutive_misses == self.config.degraded_after:
-            log.warning("MCU link degraded: %d consecutive misses", c.consecutive_misses)
-        if c.consecutive_misses >= self.config.lost_after:
-            yield from self._lose(f"{c.consecutive_misses} consecutive misses", zero_first=True)
-        return self._stale(f"no reply to SET_DUTY seq {seq}")
-
-    def _on_error(self, reply: fr.ErrorReply, seq: int, rtt: float) -> McuStatus:
+    def _on_error(self, reply: fr.ErrorReply) -> None:
         self.counts.error_replies += 1
-        name = fr.code_name(fr.ErrorCode, reply.code)
-        if reply.code == fr.ErrorCode.NOT_ARMED and self._expect_armed:
+        if reply.code == fr.ErrorCode.NOT_ARMED:
             # We believed it armed: a command-watchdog expiry or an MCU reset. Find out.
             log.warning("MCU answered NOT_ARMED while armed: probing its status")
+            self.armed = False
+            self.disarm_news = True
+            self.why_not_armed = "it refused a duty"
             self.phase = Phase.PROBE
-        if reply.code == fr.ErrorCode.NOT_ARMED:
-            self._expect_armed = False
-            last = self._stale(f"MCU error {name}")
-            return replace(last, duty=0.0, armed=False, rtt_s=rtt, seq=seq)
-        return replace(self._stale(f"MCU error {name}"), rtt_s=rtt, seq=seq)
 
     def _on_fault(self, st: fr.Status) -> None:
-        if st.fault == fr.FaultCode.COMM_TIMEOUT and self._expect_armed:
-            log.warning("MCU command watchdog expired (no frame for its timeout): disarmed")
-            self._expect_armed = False
-            if self.config.rearm_after_comm_timeout:
-                self.phase = Phase.ARM
+        if st.fault and not st.armed:
+            name = fr.code_name(fr.FaultCode, st.fault)
+            log.warning("MCU reports fault %s and is disarmed", name)
+            self.armed = False
+            self.disarm_news = True
+            self.why_not_armed = f"the MCU disarmed itself (fault {name})"
 
     def _mcu_reset_seen(self, st: fr.Status, probing: bool = False) -> bool:
         """Uptime going back or a latched WATCHDOG_RESET means the MCU rebooted; so does an
@@ -420,94 +586,70 @@ class LinkMachine:
         last = self._last_status
         went_back = last is not None and st.uptime_ms < last.uptime_ms
         silent_reboot = probing and not st.armed and st.fault == fr.FaultCode.NONE
-        if went_back or silent_reboot or st.fault == fr.FaultCode.WATCHDOG_RESET:
+        latched = st.fault == fr.FaultCode.WATCHDOG_RESET and (
+            last is None or last.fault != fr.FaultCode.WATCHDOG_RESET or self.armed)
+        if went_back or silent_reboot or latched:
             self.counts.mcu_resets += 1
             log.warning(
                 "MCU reset detected (uptime %s -> %d ms, reset cause 0x%02x, fault %s): "
                 "handshaking again", last.uptime_ms if last else None, st.uptime_ms,
                 st.reset_cause, fr.code_name(fr.FaultCode, st.fault),
             )
-            self._expect_armed = False
+            self.armed = False
+            self.disarm_news = True
+            self.why_not_armed = "the MCU was reset"
             self.phase = Phase.HELLO
-            self._last_status = None
+            self._last_status = st  # the new boot's first status
             return True
         return False
 
     # -- recovery --------------------------------------------------------------------------
 
-    def _lose(self, reason: str, zero_first: bool = False) -> Generator[_Need, object, None]:
+    def _check_silence(self) -> Generator[_Need, object, None]:
+        """No reply for `lost_after_s`: LOST. Zero and disarm the MCU in case our frames still
+        reach it, then handshake again on the same port (reopening an Uno's port resets it;
+        only a failing port is closed and reopened)."""
+        if self.phase in (Phase.CLOSED, Phase.HELLO) or self.silent_s <= self.lost_after_s:
+            return
+        log.warning("MCU link lost: no reply for %.0f ms", 1e3 * self.silent_s)
+        for make in (lambda s: fr.encode_set_duty(s, 0), fr.encode_disarm):
+            yield _Write(make(self.next_seq()))
+        self.counts.losses += 1
+        self.phase = Phase.HELLO
+        self.armed = False
+        self.disarm_news = True
+        self.why_not_armed = "the link was lost"
+        self._last_through_s = self._now
+
+    def _lose_port(self, reason: str) -> Generator[_Need, object, None]:
         log.warning("MCU link lost: %s", reason)
-        if zero_first:
-            # If our frames still reach the MCU, do not leave it driving the last duty.
-            for make in (lambda s: fr.encode_set_duty(s, 0), fr.encode_disarm):
-                try:
-                    yield _Write(make(self.next_seq()))
-                except _PortGoneError:
-                    break
         yield _Close()
+        self.counts.losses += 1
         self.phase = Phase.CLOSED
-        self._expect_armed = False
-        self.counts.consecutive_misses = 0
+        self.armed = False
+        self.why_not_armed = "the port was lost"
         self._next_open_s = self._now + self._backoff_s
         self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
+
+    def _reopen(self) -> Generator[_Need, object, bool]:
+        if self._now < self._next_open_s:
+            return False
+        ok = yield _Open()
+        if not ok:
+            self._next_open_s = self._now + self._backoff_s
+            self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
+            return False
+        log.info("reopened %s", self.port_name)
+        self.counts.reconnects += 1
+        self._after_open()
+        return True
 
     def _after_open(self) -> None:
         self.parser.reset()
         self.phase = Phase.HELLO
-        self.counts.recovery_misses = 0
+        self.armed = False
         self._last_status = None
-
-    def _recover_step(self, wait_s: float) -> Generator[_Need, object, None]:
-        """One bounded step of (re)establishing the link: at most one request."""
-        cfg = self.config
-        if self.phase is Phase.CLOSED:
-            if self._now < self._next_open_s:
-                return
-            ok = yield _Open()
-            if not ok:
-                self._next_open_s = self._now + self._backoff_s
-                self._backoff_s = min(self._backoff_s * 2.0, cfg.backoff_max_s)
-                return
-            log.info("reopened %s", self.port_name)
-            self.counts.reconnects += 1
-            self._after_open()
-            return
-        phase = self.phase
-        seq = self.next_seq()
-        request = {
-            Phase.HELLO: lambda: fr.encode_hello(seq),
-            Phase.TIMEOUT: lambda: fr.encode_set_timeout(seq, cfg.watchdog_timeout_ms or 200),
-            Phase.ARM: lambda: fr.encode_arm(seq),
-            Phase.PROBE: lambda: fr.encode_get_status(seq),
-        }[phase]()
-        reply, _ = yield from self._request(request, seq, wait_s)
-        if reply is None or isinstance(reply, fr.ErrorReply):
-            self.counts.recovery_misses += 1
-            if self.counts.recovery_misses >= cfg.lost_after * 4 and phase is not Phase.HELLO:
-                yield from self._lose(f"no progress in {phase.value}")
-            return
-        self.counts.recovery_misses = 0
-        if phase is Phase.HELLO and isinstance(reply, fr.Ident):
-            self._on_ident(reply)
-        elif isinstance(reply, fr.Status):
-            if phase is Phase.PROBE and self._mcu_reset_seen(reply, probing=True):
-                return
-            self._last_status = reply
-            self._last_report = McuStatus.from_status(
-                reply, ok=False, rtt_s=None, seq=seq, state=LinkState.LOST, error=phase.value
-            )
-            if phase is Phase.TIMEOUT:
-                self.phase = Phase.ARM if cfg.auto_arm else Phase.RUN
-            elif phase is Phase.ARM and reply.armed:
-                self._expect_armed = True
-                self._backoff_s = cfg.backoff_initial_s
-                self.phase = Phase.RUN
-                log.info("MCU armed on %s", self.port_name)
-            elif phase is Phase.PROBE:
-                fault = fr.code_name(fr.FaultCode, reply.fault)
-                log.warning("MCU disarmed itself (fault %s): needs arm()", fault)
-                rearm = reply.fault == fr.FaultCode.COMM_TIMEOUT and cfg.rearm_after_comm_timeout
-                self.phase = Phase.ARM if rearm else Phase.RUN
+        self._last_through_s = self._now
 
     def _on_ident(self, ident: fr.Ident) -> None:
         if ident.protocol_version != fr.PROTOCOL_VERSION:
@@ -526,8 +668,6 @@ class LinkMachine:
             ident.timeout_ms, ident.duty_max, "+".join(causes),
         )
         self.ident = ident
-        cfg = self.config
-        if cfg.watchdog_timeout_ms is not None:
-            self.phase = Phase.TIMEOUT
-        else:
-            self.phase = Phase.ARM if cfg.auto_arm else Phase.RUN
+        self.armed = False
+        self.why_not_armed = self.why_not_armed or "not armed since the handshake"
+        self.phase = Phase.TIMEOUT if self.config.watchdog_timeout_ms is not None else Phase.RUN

@@ -24,11 +24,12 @@ class LinkCounters:
     replies: int = 0
     misses: int = 0
     consecutive_misses: int = 0
-    recovery_misses: int = 0
     stale_replies: int = 0
     error_replies: int = 0
     reconnects: int = 0
     mcu_resets: int = 0
+    retries: int = 0  # tries that got no reply (a new SEQ followed)
+    losses: int = 0  # LOST: silence past lost_after_s, or the port failed
     rtts: deque[float] = field(default_factory=deque)
 
 
@@ -45,6 +46,8 @@ class LinkStats:
     framing_errors: int  # host-side parser
     reconnects: int
     mcu_resets: int
+    retries: int
+    losses: int
     rtt_last_s: float | None
     rtt_p50_s: float | None
     rtt_p99_s: float | None
@@ -61,7 +64,8 @@ def snapshot(
         state=state, commands=c.commands, replies=c.replies, misses=c.misses,
         consecutive_misses=c.consecutive_misses, stale_replies=c.stale_replies,
         error_replies=c.error_replies, crc_errors=crc_errors, framing_errors=framing_errors,
-        reconnects=c.reconnects, mcu_resets=c.mcu_resets, rtt_last_s=rtts[-1] if rtts else None,
+        reconnects=c.reconnects, mcu_resets=c.mcu_resets, retries=c.retries, losses=c.losses,
+         rtt_last_s=rtts[-1] if rtts else None,
         rtt_p50_s=percentile(rtts, 50) if rtts else None,
         rtt_p99_s=percentile(rtts, 99) if rtts else None,
         rtt_max_s=max(rtts) if rtts else None, mcu=mcu,

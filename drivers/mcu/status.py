@@ -13,6 +13,7 @@ class LinkState(enum.Enum):
     OK = "ok"
     DEGRADED = "degraded"
     LOST = "lost"
+    NOT_ARMED = "not_armed"  # handshaken and answering, but the MCU is not armed
 
 
 @dataclass(frozen=True)
