@@ -216,3 +216,36 @@ def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
         out, _ = proc.communicate(timeout=5)
     assert proc.returncode == 0
     assert "host_to_mcu" in out and not os.path.exists(host)
+
+
+@pytest.mark.slow
+def test_heavy_noise_then_clean_recovers_by_itself(
+    virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
+) -> None:
+    """5 % of bytes corrupted both ways for 3 s: commands often cannot get through; the link
+    says so (DEGRADED/LOST, never OK for a duty the MCU does not apply) and, once the noise
+    stops, is OK again by itself within a second."""
+    proxy = fault_proxy_factory(virtual_mcu.link_path)
+    link = McuLink(proxy.host_link)
+    link.connect()
+    try:
+        proxy.set_config(FaultConfig(corrupt=0.05, seed=5))
+        seen: set[LinkState] = set()
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            t0 = time.monotonic()
+            st = link.command(0.35)
+            seen.add(link.state)
+            if st.ok:
+                assert st.fresh and virtual_mcu.duty == 0.35
+            time.sleep(max(0.0, 0.02 - (time.monotonic() - t0)))
+        assert seen - {LinkState.OK}, seen  # the noise was heavy enough to show
+        proxy.set_config(FaultConfig())
+        t_clean = time.monotonic()
+        while link.state is not LinkState.OK or not link.command(0.35).ok:
+            assert time.monotonic() - t_clean < 1.0, link.stats()
+            link.command(0.35)
+            time.sleep(0.02)
+        assert virtual_mcu.duty == 0.35
+    finally:
+        link.close()

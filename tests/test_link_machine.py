@@ -226,3 +226,17 @@ def test_close_zeroes_and_disarms() -> None:
     assert command(wire, m, 0.7).ok
     wire.drive(m, m.close(wire.now_s))
     assert wire.model.duty == 0 and not wire.model.armed and m.state is LinkState.CLOSED
+
+
+def test_a_host_stall_is_not_a_lost_link() -> None:
+    """The host away for 0.6 s (past lost_after_s) between two calls: the link did not fail,
+    the MCU's watchdog did its job; the next call finds NOT_ARMED, not LOST."""
+    wire, m = make()
+    connect(wire, m)
+    assert command(wire, m, 0.3).ok
+    wire.advance(0.6)
+    st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=True)).result
+    assert st is not None and st.fault_name == "COMM_TIMEOUT"
+    assert m.state is LinkState.NOT_ARMED and m.stats().losses == 0
+    wire.advance(PERIOD_S)
+    assert command(wire, m, 0.3).ok and m.state is LinkState.OK

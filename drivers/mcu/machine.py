@@ -152,7 +152,11 @@ class LinkMachine:
         self._backoff_s = self.config.backoff_initial_s
         self._last_status: fr.Status | None = None
         self._last_report: McuStatus | None = None
-        self._last_through_s = 0.0  # the last time a request of ours got its reply
+        # Silence: from the first request that got no reply (since the last reply) to the end
+        # of the latest unanswered try. Time the host itself spent elsewhere between calls
+        # (a stall) is not counted against the link: the MCU's watchdog judges that one.
+        self._silent_since_s: float | None = None
+        self._silent_until_s = 0.0
         self._op: Op | None = None
         self._pending: _Req | None = None
         self._accepted: dict[int, float] = {}  # SEQ -> send time of the tries of one request
@@ -182,8 +186,10 @@ class LinkMachine:
 
     @property
     def silent_s(self) -> float:
-        """How long no request of ours has got a reply."""
-        return self._now - self._last_through_s
+        """How long our requests have gone unanswered (0 when the latest got its reply)."""
+        if self._silent_since_s is None:
+            return 0.0
+        return self._silent_until_s - self._silent_since_s
 
     @property
     def state(self) -> LinkState:
@@ -359,8 +365,11 @@ class LinkMachine:
         if reply is None:
             self._tries_left -= 1
             self.counts.retries += 1
+            if self._silent_since_s is None:
+                self._silent_since_s = self._accepted.get(seq, self._now)
+            self._silent_until_s = self._now
         else:
-            self._last_through_s = self._now
+            self._silent_since_s = None
         return reply, rtt, got_seq
 
     # -- operation bodies ------------------------------------------------------------------
@@ -619,7 +628,7 @@ class LinkMachine:
         self.armed = False
         self.disarm_news = True
         self.why_not_armed = "the link was lost"
-        self._last_through_s = self._now
+        self._silent_since_s = None
 
     def _lose_port(self, reason: str) -> Generator[_Need, object, None]:
         log.warning("MCU link lost: %s", reason)
@@ -649,7 +658,7 @@ class LinkMachine:
         self.phase = Phase.HELLO
         self.armed = False
         self._last_status = None
-        self._last_through_s = self._now
+        self._silent_since_s = None
 
     def _on_ident(self, ident: fr.Ident) -> None:
         if ident.protocol_version != fr.PROTOCOL_VERSION:
