@@ -102,6 +102,9 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--quick", action="store_true", help="shorter runs")
     p.add_argument("--kind", choices=("virtual", "simavr"), default="simavr", help="link: MCU")
     p.add_argument("-n", type=int, default=500, help="link: commands")
+    p.add_argument("--corrupt", type=float, default=None,
+                   help="link: per-byte corruption through the fault proxy (virtual MCU, 50 Hz)")
+    p.add_argument("--seconds", type=float, default=60.0, help="link --corrupt: duration")
     p.add_argument("--minutes", type=float, default=10.0, help="loop: minutes of daemon run")
     p.add_argument("--config", type=pathlib.Path, default=None,
                    help="loop: daemon config (default config/sim.yaml)")
@@ -115,9 +118,12 @@ def _cli(args: argparse.Namespace) -> int:
 
         return run_cli(args.minutes, args.config, args.json)
     if args.what == "link":
-        from controller.cli.bench_link import bench_link
+        from controller.cli.bench_link import bench_link, bench_link_noise
 
-        result: dict[str, Any] = bench_link(kind=args.kind, n=args.n)
+        if args.corrupt is not None:
+            result: dict[str, Any] = bench_link_noise(args.corrupt, args.seconds)
+        else:
+            result = bench_link(kind=args.kind, n=args.n)
         print(json.dumps(result, indent=2))
     else:
         result = bench_core(args.model, args.quick)

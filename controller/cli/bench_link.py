@@ -3,6 +3,12 @@
 `bench_link("virtual")` runs against the Python virtual MCU on a pty, `bench_link("simavr")`
 against the real firmware ELF in the simavr harness (built first if needed). Target for the
 real firmware: p99 <= 10 ms. Command line: ``smactl bench link --kind simavr``.
+
+`bench_link_noise(corrupt)` runs the link as the daemon does (retries, windows) through the
+fault proxy at a per-byte corruption rate, both ways, and counts what the daemon would see:
+ok cycles, cycles per link state, the longest run of cycles without an ok, and how often the
+MCU's command watchdog fired (zero duty within its timeout when commands cannot get through).
+``smactl bench link --corrupt 0.01``.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from drivers.mcu.link import McuLink, McuLinkConfig, percentile
+from drivers.mcu.link import LinkState, McuLink, McuLinkConfig, percentile
 
 TARGET_P99_S = 0.010
 
@@ -77,4 +83,62 @@ def bench_link(
     result.update(kind=kind, baud=115200, period_s=period_s, target_p99_ms=1e3 * TARGET_P99_S)
     if "rtt_p99_ms" in result:
         result["meets_target"] = result["rtt_p99_ms"] <= 1e3 * TARGET_P99_S
+    return result
+
+
+def _noise_run(port: str, seconds: float, period_s: float) -> dict[str, Any]:
+    link = McuLink(port, McuLinkConfig())
+    link.connect()
+    n = round(seconds / period_s)
+    states: dict[str, int] = {}
+    ok = worst_gap = gap = 0
+    work: list[float] = []
+    try:
+        next_s = time.monotonic()
+        for i in range(n):
+            duty = 0.2 + 0.1 * (i % 5)
+            t0 = time.monotonic()
+            st = link.command(duty)
+            work.append(time.monotonic() - t0)
+            states[link.state.value] = states.get(link.state.value, 0) + 1
+            if st.ok:
+                ok += 1
+                gap = 0
+            else:
+                gap += 1
+                worst_gap = max(worst_gap, gap)
+            next_s += period_s
+            time.sleep(max(0.0, next_s - time.monotonic()))
+        final_ok = link.state is LinkState.OK
+        s = link.stats()
+    finally:
+        link.close()
+    return {
+        "cycles": n, "ok_pct": 100.0 * ok / n, "states": states,
+        "longest_not_ok_cycles": worst_gap, "retries": s.retries, "losses": s.losses,
+        "command_p99_ms": 1e3 * percentile(work, 99), "command_max_ms": 1e3 * max(work),
+        "ok_at_end": final_ok,
+    }
+
+
+def bench_link_noise(
+    corrupt: float, seconds: float = 60.0, period_s: float = 0.020, seed: int = 1
+) -> dict[str, Any]:
+    """The link at 50 Hz through the fault proxy with `corrupt` of the bytes bit-flipped."""
+    from sim.devices.fault_proxy import FaultConfig, FaultProxy
+    from sim.devices.virtual_mcu import VirtualMcu
+
+    with tempfile.TemporaryDirectory(prefix="smactl-bench-") as tmp:
+        mcu_path, host_path = str(Path(tmp) / "mcu"), str(Path(tmp) / "host")
+        with VirtualMcu(mcu_path) as mcu, FaultProxy(
+            mcu_path, host_path, FaultConfig(corrupt=corrupt, seed=seed)
+        ) as proxy:
+            result = _noise_run(host_path, seconds, period_s)
+            timeout_s = mcu.model.timeout_ms / 1000.0
+            # Expiries of the MCU's command watchdog: each one zeroed the duty within
+            # timeout_ms of the last command that got through.
+            result["mcu_cmd_timeouts"] = mcu.model.cmd_timeouts
+            result["mcu_timeout_ms"] = 1e3 * timeout_s
+            result["corrupted_bytes"] = sum(st.corrupted for st in proxy.stats.values())
+    result.update(kind="virtual", corrupt=corrupt, seconds=seconds, period_s=period_s)
     return result
