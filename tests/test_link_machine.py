@@ -240,3 +240,16 @@ def test_a_host_stall_is_not_a_lost_link() -> None:
     assert m.state is LinkState.NOT_ARMED and m.stats().losses == 0
     wire.advance(PERIOD_S)
     assert command(wire, m, 0.3).ok and m.state is LinkState.OK
+
+
+def test_late_replies_keep_the_link_out_of_degraded() -> None:
+    """Replies that come after the call's budget (a slow, loaded line) are not taken for that
+    call, but they show the commands get through: never DEGRADED."""
+    wire, m = make()
+    connect(wire, m)
+    wire.latency_s = 0.015  # every reply after the 12 ms budget, before the next call
+    for _ in range(50):
+        st = command(wire, m, 0.3)
+        assert not st.ok and m.state is LinkState.OK
+        wire.advance(PERIOD_S)
+    assert wire.model.duty == 3000 and m.stats().stale_replies >= 49

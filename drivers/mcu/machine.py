@@ -258,6 +258,10 @@ class LinkMachine:
             sent_s = self._accepted.get(f.seq)
             if not waiting or matched is not None or sent_s is None or f.type < 0x80:
                 self.counts.stale_replies += 1
+                if f.type >= 0x80:
+                    # A late reply (an earlier call's): the MCU got that command and answers;
+                    # only the MCU sends reply types, so the link is not silent.
+                    self._silent_since_s = None
                 continue
             try:
                 reply = fr.decode_reply(f)
