@@ -11,7 +11,7 @@
 
 MCU      ?= atmega328p
 F_CPU    ?= 16000000UL
-BAUD     ?= 115200
+BAUD     ?= 250000
 DUTY_MAX ?= 10000
 RESET_CAUSE_R2 ?= 0
 PORT     ?= /dev/ttyACM0
@@ -79,9 +79,14 @@ $(BUILD)/host/fuzz_proto: test/fuzz_proto.c $(TEST_SRC) $(TEST_HDR) Makefile
 	@mkdir -p $(dir $@)
 	$(HOST_CC) $(HOST_CFLAGS) -DTEST_HANG=1 test/fuzz_proto.c $(TEST_SRC) -o $@
 
-host-test: $(BUILD)/host/test_proto $(BUILD)/host/test_proto_testbuild
+$(BUILD)/host/test_proto_6005: test/test_proto.c $(TEST_SRC) $(TEST_HDR) Makefile
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(HOST_CFLAGS) -DTEST_HANG=0 -DDUTY_MAX=6005u test/test_proto.c $(TEST_SRC) -o $@
+
+host-test: $(BUILD)/host/test_proto $(BUILD)/host/test_proto_testbuild $(BUILD)/host/test_proto_6005
 	$(BUILD)/host/test_proto vectors.txt
 	$(BUILD)/host/test_proto_testbuild vectors.txt
+	$(BUILD)/host/test_proto_6005 vectors.txt
 
 fuzz: $(BUILD)/host/fuzz_proto
 	$(BUILD)/host/fuzz_proto vectors.txt $(FUZZ_N) $(FUZZ_SEED)

@@ -1,4 +1,4 @@
-/* smactl serial protocol v1: framing, CRC and command handling.  See proto.h and PROTOCOL.md. */
+/* smactl serial protocol v2: framing, CRC and command handling.  See proto.h and PROTOCOL.md. */
 #include "proto.h"
 
 #include <string.h>
@@ -94,6 +94,10 @@ static void scan(proto_parser_t *p, proto_frame_cb cb, void *ctx)
             drop_front(p, 1); /* rescan from the byte after the false 0x7E */
             continue;
         }
+        if ((p->buf[3] & PROTO_REPLY_BIT) && !p->accept_replies) {
+            drop_front(p, total); /* a reply TYPE: an echo of our own output, ignored (v2) */
+            continue;
+        }
         proto_frame_t f;
         f.len = len;
         f.seq = p->buf[2];
@@ -107,18 +111,21 @@ static void scan(proto_parser_t *p, proto_frame_cb cb, void *ctx)
     }
 }
 
-void proto_parser_tick(proto_parser_t *p, uint32_t now_ms)
+void proto_parser_tick(proto_parser_t *p, uint32_t now_ms, proto_frame_cb cb, void *ctx)
 {
-    if (p->n > 0 && (uint32_t)(now_ms - p->last_byte_ms) > PROTO_INTERBYTE_TIMEOUT_MS) {
+    /* Each pass drops one stale false start and rescans what followed it; what is left is as
+     * old, so a half frame behind it goes the same way (one framing error each). */
+    while (p->n > 0 && (uint32_t)(now_ms - p->last_byte_ms) > PROTO_INTERBYTE_TIMEOUT_MS) {
         p->framing_errors++;
-        p->n = 0;
+        drop_front(p, 1);
+        scan(p, cb, ctx);
     }
 }
 
 void proto_parser_feed(proto_parser_t *p, uint8_t byte, uint32_t now_ms, proto_frame_cb cb,
                        void *ctx)
 {
-    proto_parser_tick(p, now_ms);
+    proto_parser_tick(p, now_ms, cb, ctx);
     p->last_byte_ms = now_ms;
     if (p->n == 0 && byte != PROTO_START) {
         return; /* HUNT */
@@ -130,15 +137,34 @@ void proto_parser_feed(proto_parser_t *p, uint8_t byte, uint32_t now_ms, proto_f
 
 /* ---- device ------------------------------------------------------------------------------ */
 
-void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t now_ms)
+void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint32_t now_ms)
 {
     memset(d, 0, sizeof *d);
     d->reset_cause = reset_cause;
+    d->board_id = board_id;
     d->timeout_ms = PROTO_TIMEOUT_DEFAULT_MS;
     d->last_rx_ms = now_ms;
     if (reset_cause & PROTO_RESET_WDRF) {
         d->fault = PROTO_FAULT_WATCHDOG_RESET;
     }
+}
+
+uint32_t proto_board_id(uint32_t stored, uint32_t entropy)
+{
+    if (stored != 0u && stored != 0xFFFFFFFFu) {
+        return stored;
+    }
+    /* A 32-bit finaliser (xorshift-multiply) spreads weak entropy over all bits. */
+    uint32_t x = entropy ^ 0x9E3779B9u;
+    x ^= x >> 16;
+    x *= 0x7FEB352Du;
+    x ^= x >> 15;
+    x *= 0x846CA68Bu;
+    x ^= x >> 16;
+    if (x == 0u || x == 0xFFFFFFFFu) {
+        x = 0x5A5A5A5Au;
+    }
+    return x;
 }
 
 static void put_u16(uint8_t *b, uint16_t v)
@@ -174,6 +200,8 @@ static size_t reply_status(const proto_dev_t *d, const proto_parser_t *p, uint8_
     put_u16(&pl[12], p ? p->framing_errors : 0u);
     put_u16(&pl[14], d->cmd_timeouts);
     pl[16] = d->reset_cause;
+    put_u16(&pl[17], d->tx_dropped);
+    put_u16(&pl[19], d->rx_errors);
     return proto_encode(reply, PROTO_MAX_FRAME, seq, PROTO_REPLY_STATUS, pl, sizeof pl);
 }
 
@@ -187,6 +215,7 @@ static size_t reply_ident(const proto_dev_t *d, uint8_t seq, uint8_t *reply)
     put_u16(&pl[4], d->timeout_ms);
     put_u16(&pl[6], (uint16_t)DUTY_MAX);
     pl[8] = d->reset_cause;
+    put_u32(&pl[9], d->board_id);
     return proto_encode(reply, PROTO_MAX_FRAME, seq, PROTO_REPLY_IDENT, pl, sizeof pl);
 }
 
@@ -217,24 +246,11 @@ static int expected_len(uint8_t type)
     }
 }
 
-size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
-                    uint32_t now_ms, uint8_t *reply, uint8_t *effects)
+/* Executes a known command of the right length (SEQ already checked). */
+static size_t execute(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
+                      uint32_t now_ms, uint8_t *reply, uint8_t *effects)
 {
-    *effects = 0;
-    d->last_rx_ms = now_ms; /* any CRC-valid frame feeds the command watchdog */
-
-    int want = expected_len(f->type);
-    if (want < 0) {
-        return reply_error(f->seq, PROTO_ERR_UNKNOWN_CMD, f->type, reply);
-    }
-    if (f->len != (uint8_t)want) {
-        return reply_error(f->seq, PROTO_ERR_BAD_LENGTH, f->type, reply);
-    }
-
     switch (f->type) {
-    case PROTO_CMD_HELLO:
-        return reply_ident(d, f->seq, reply);
-
     case PROTO_CMD_SET_DUTY: {
         uint16_t duty = get_u16(f->payload);
         if (duty > PROTO_DUTY_FULL) {
@@ -243,23 +259,25 @@ size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t
         if (duty > 0 && (!d->armed || d->fault != PROTO_FAULT_NONE)) {
             return reply_error(f->seq, PROTO_ERR_NOT_ARMED, f->type, reply);
         }
-        d->clamped = 0;
-        if (duty > (uint16_t)DUTY_MAX) {
+        d->clamped = duty > (uint16_t)DUTY_MAX;
+        if (d->clamped) {
             duty = (uint16_t)DUTY_MAX;
-            d->clamped = 1;
         }
-        d->duty = duty;
-        return reply_status(d, p, f->seq, now_ms, reply);
+        d->pwm_ticks = proto_duty_to_ticks(duty);
+        d->duty = proto_ticks_to_duty(d->pwm_ticks); /* what the pin does, never > DUTY_MAX */
+        break;
     }
 
     case PROTO_CMD_GET_STATUS:
-        return reply_status(d, p, f->seq, now_ms, reply);
+        break;
 
     case PROTO_CMD_ARM:
         d->fault = PROTO_FAULT_NONE;
         d->armed = 1;
+        d->clamped = 0;
+        d->pwm_ticks = 0;
         d->duty = 0;
-        return reply_status(d, p, f->seq, now_ms, reply);
+        break;
 
     case PROTO_CMD_SET_TIMEOUT: {
         uint16_t t = get_u16(f->payload);
@@ -267,13 +285,14 @@ size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t
             return reply_error(f->seq, PROTO_ERR_BAD_ARG, f->type, reply);
         }
         d->timeout_ms = t;
-        return reply_status(d, p, f->seq, now_ms, reply);
+        break;
     }
 
-    case PROTO_CMD_DISARM:
+    case PROTO_CMD_DISARM: /* an orderly stop; a latched fault stays latched (only ARM clears) */
         d->armed = 0;
+        d->pwm_ticks = 0;
         d->duty = 0;
-        return reply_status(d, p, f->seq, now_ms, reply);
+        break;
 
 #if TEST_HANG
     case PROTO_CMD_TEST_HANG:
@@ -284,6 +303,39 @@ size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t
     default: /* unreachable: expected_len() rejected it */
         return reply_error(f->seq, PROTO_ERR_UNKNOWN_CMD, f->type, reply);
     }
+    (void)effects;
+    d->last_rx_ms = now_ms; /* an accepted command: the only thing that feeds the watchdog */
+    return reply_status(d, p, f->seq, now_ms, reply);
+}
+
+size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
+                    uint32_t now_ms, uint8_t *reply, uint8_t *effects)
+{
+    *effects = 0;
+    if (f->type & PROTO_REPLY_BIT) {
+        return 0; /* a reply TYPE (the parser drops these already): no reply, no effect */
+    }
+    int want = expected_len(f->type);
+    if (want < 0) {
+        return reply_error(f->seq, PROTO_ERR_UNKNOWN_CMD, f->type, reply);
+    }
+    if (f->len != (uint8_t)want) {
+        return reply_error(f->seq, PROTO_ERR_BAD_LENGTH, f->type, reply);
+    }
+    if (f->type == PROTO_CMD_HELLO) {
+        d->seq_valid = 0; /* a (re)started host may begin at any SEQ */
+        d->last_rx_ms = now_ms;
+        return reply_ident(d, f->seq, reply);
+    }
+    /* Freshness: (seq - last_seq) mod 256 in 1..127 is newer; 0 (a duplicate) or 128..255
+     * (an older one replayed) is STALE and has no effect. */
+    uint8_t ahead = (uint8_t)(f->seq - d->last_seq);
+    if (d->seq_valid && (ahead == 0u || ahead >= 128u)) {
+        return reply_error(f->seq, PROTO_ERR_STALE, f->type, reply);
+    }
+    d->last_seq = f->seq;
+    d->seq_valid = 1;
+    return execute(d, p, f, now_ms, reply, effects);
 }
 
 uint8_t proto_dev_tick(proto_dev_t *d, uint32_t now_ms)
@@ -292,21 +344,24 @@ uint8_t proto_dev_tick(proto_dev_t *d, uint32_t now_ms)
         return 0;
     }
     d->armed = 0;
+    d->pwm_ticks = 0;
     d->duty = 0;
     d->fault = PROTO_FAULT_COMM_TIMEOUT;
     d->cmd_timeouts++;
     return 1;
 }
 
-uint16_t proto_duty_to_ocr(uint16_t duty, uint16_t top)
+uint16_t proto_duty_to_ticks(uint16_t duty)
 {
-    uint32_t ticks = ((uint32_t)duty * ((uint32_t)top + 1u) + PROTO_DUTY_FULL / 2u) /
-                     PROTO_DUTY_FULL; /* high ticks per period */
-    if (ticks < 1u) {
-        ticks = 1u;
+    uint32_t ticks = ((uint32_t)duty * PROTO_PWM_STEPS + PROTO_DUTY_FULL / 2u) / PROTO_DUTY_FULL;
+    if (ticks > PROTO_TICKS_MAX) {
+        ticks = PROTO_TICKS_MAX; /* rounding up past the ceiling: one tick less */
     }
-    if (ticks > (uint32_t)top + 1u) {
-        ticks = (uint32_t)top + 1u;
-    }
-    return (uint16_t)(ticks - 1u);
+    return (uint16_t)ticks;
+}
+
+uint16_t proto_ticks_to_duty(uint16_t ticks)
+{
+    return (uint16_t)(((uint32_t)ticks * PROTO_DUTY_FULL + PROTO_PWM_STEPS / 2u) /
+                      PROTO_PWM_STEPS);
 }

@@ -1,5 +1,5 @@
 /*
- * smactl serial protocol v1: framing, CRC and command handling (see PROTOCOL.md).
+ * smactl serial protocol v2: framing, CRC and command handling (see PROTOCOL.md).
  *
  * Plain C99, no hardware access, no dynamic memory: the same file is compiled into the AVR
  * firmware (avr-gcc) and into the host unit tests and fuzzer (gcc, sanitizers).  Time enters
@@ -25,9 +25,9 @@ extern "C" {
 #define TEST_HANG 0 /* 1 only in the test build: enables the TEST_HANG command */
 #endif
 
-#define PROTO_VERSION 1u
+#define PROTO_VERSION 2u
 #define PROTO_FW_MAJOR 0u
-#define PROTO_FW_MINOR 1u
+#define PROTO_FW_MINOR 2u
 #define PROTO_CHANNELS 1u
 
 /* ---- wire format ---------------------------------------------------------------------- */
@@ -36,7 +36,12 @@ extern "C" {
 #define PROTO_MAX_PAYLOAD 32u
 #define PROTO_OVERHEAD 6u /* start, LEN, SEQ, TYPE, CRC_HI, CRC_LO */
 #define PROTO_MAX_FRAME (PROTO_MAX_PAYLOAD + PROTO_OVERHEAD)
-#define PROTO_INTERBYTE_TIMEOUT_MS 5u
+#define PROTO_INTERBYTE_TIMEOUT_MS 5u /* a half frame is dropped when now - last byte > 5 ticks */
+
+/* PWM: Timer1 fast PWM with TOP 1023, the pin high for `ticks` of 1024 clocks per period. */
+#define PROTO_PWM_STEPS 1024u
+/* The most ticks whose duty does not exceed DUTY_MAX: floor(DUTY_MAX * 1024 / 10000). */
+#define PROTO_TICKS_MAX ((uint16_t)(((uint32_t)DUTY_MAX * PROTO_PWM_STEPS) / 10000u))
 
 #define PROTO_DUTY_FULL 10000u
 #define PROTO_TIMEOUT_DEFAULT_MS 200u
@@ -56,8 +61,9 @@ extern "C" {
 #define PROTO_REPLY_IDENT 0x81u
 #define PROTO_REPLY_STATUS 0x82u
 #define PROTO_REPLY_ERROR 0xFFu
-#define PROTO_IDENT_LEN 9u
-#define PROTO_STATUS_LEN 17u
+#define PROTO_REPLY_BIT 0x80u /* TYPE >= 0x80: a reply; the MCU ignores such frames */
+#define PROTO_IDENT_LEN 13u
+#define PROTO_STATUS_LEN 21u
 #define PROTO_ERROR_LEN 2u
 
 /* STATUS flags */
@@ -70,6 +76,7 @@ extern "C" {
 #define PROTO_ERR_BAD_LENGTH 2u
 #define PROTO_ERR_BAD_ARG 3u
 #define PROTO_ERR_NOT_ARMED 4u
+#define PROTO_ERR_STALE 5u /* the freshness rule: SEQ not newer than the last command's */
 
 /* fault codes */
 #define PROTO_FAULT_NONE 0u
@@ -113,8 +120,10 @@ size_t proto_encode(uint8_t *out, size_t cap, uint8_t seq, uint8_t type, const u
  * A byte-by-byte receiver.  It holds the bytes of the frame being received, starting at its
  * 0x7E; the state (HUNT, LEN, SEQ, TYPE, PAYLOAD, CRC_HI, CRC_LO) is the number of bytes held.
  * When LEN > 32 or the CRC fails it drops the 0x7E and rescans the bytes it holds from the next
- * one, so a real frame that began inside a broken one is still found.  Only CRC-valid frames
- * reach the callback, which may be called more than once per byte. */
+ * one, so a real frame that began inside a broken one is still found; so does an inter-byte
+ * timeout (protocol v2).  Only CRC-valid frames with a command TYPE (0x00-0x7F) reach the
+ * callback and count in frames_ok: a reply-typed frame (an echo of the MCU's own output) is
+ * dropped without a trace.  The callback may be called more than once per byte or tick. */
 
 typedef void (*proto_frame_cb)(void *ctx, const proto_frame_t *frame);
 
@@ -125,13 +134,15 @@ typedef struct {
     uint16_t frames_ok;
     uint16_t crc_errors;
     uint16_t framing_errors;
+    uint8_t accept_replies; /* 0 (the MCU, set by init): reply TYPEs dropped; 1: a host decoder */
 } proto_parser_t;
 
 void proto_parser_init(proto_parser_t *p);
 void proto_parser_feed(proto_parser_t *p, uint8_t byte, uint32_t now_ms, proto_frame_cb cb,
                        void *ctx);
-/* Drops a half frame idle for more than 5 ms (framing error).  Call it regularly. */
-void proto_parser_tick(proto_parser_t *p, uint32_t now_ms);
+/* Drops a half frame idle for more than 5 ms (framing error) and rescans the bytes held after
+ * its 0x7E, which may complete frames (hence the callback).  Call it every tick. */
+void proto_parser_tick(proto_parser_t *p, uint32_t now_ms, proto_frame_cb cb, void *ctx);
 
 /* ---- device ------------------------------------------------------------------------------ */
 
@@ -140,29 +151,46 @@ typedef struct {
     uint8_t fault;
     uint8_t clamped;
     uint8_t reset_cause;
-    uint16_t duty;       /* duty to apply now, 0..DUTY_MAX, in 0.01 % */
+    uint8_t seq_valid;   /* the freshness rule: last_seq holds the last command's SEQ */
+    uint8_t last_seq;
+    uint16_t pwm_ticks;  /* PWM high ticks of 1024 to apply now, 0..PROTO_TICKS_MAX */
+    uint16_t duty;       /* the duty those ticks give, 0..DUTY_MAX, in 0.01 % (STATUS) */
     uint16_t timeout_ms; /* command watchdog period */
-    uint32_t last_rx_ms; /* time of the last CRC-valid frame */
+    uint32_t last_rx_ms; /* time of the last accepted command (it feeds the watchdog) */
     uint16_t cmd_timeouts;
+    uint16_t tx_dropped; /* kept by the hardware glue: replies the full TX ring refused */
+    uint16_t rx_errors;  /* kept by the hardware glue: UART framing/overrun errors */
+    uint32_t board_id;
 } proto_dev_t;
 
 /* Boot state: disarmed, duty 0; WATCHDOG_RESET latched if reset_cause has WDRF. */
-void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t now_ms);
+void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint32_t now_ms);
+
+/* The board id to keep: `stored` (EEPROM bytes 0-3) unless it is erased (0xFFFFFFFF) or 0;
+ * then one made from `entropy`, never 0 or 0xFFFFFFFF.  The caller writes back a changed id. */
+uint32_t proto_board_id(uint32_t stored, uint32_t entropy);
 
 /* Handles one CRC-valid frame: updates d, writes the reply frame into reply (>= 38 bytes) and
  * returns its length (0: no reply).  *effects gets PROTO_EFFECT_* bits.  The parser supplies the
- * link counters for STATUS (it may be NULL: counters read as 0). */
+ * link counters for STATUS (it may be NULL: counters read as 0).  Order of the checks: a reply
+ * TYPE is ignored (no reply, no effect); unknown TYPE -> UNKNOWN_CMD, wrong LEN -> BAD_LENGTH
+ * (neither touches the SEQ state); HELLO -> IDENT and forgets the last SEQ; any other command
+ * whose SEQ is not newer than the last command's -> STALE; else it is executed and its SEQ
+ * remembered.  Only a command answered by something other than ERROR feeds the watchdog. */
 size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
                     uint32_t now_ms, uint8_t *reply, uint8_t *effects);
 
-/* Command watchdog: armed and no CRC-valid frame for more than timeout_ms -> duty 0, disarm,
+/* Command watchdog: armed and no accepted command for more than timeout_ms -> duty 0, disarm,
  * latch COMM_TIMEOUT.  Returns 1 when it tripped on this call. */
 uint8_t proto_dev_tick(proto_dev_t *d, uint32_t now_ms);
 
-/* Timer1 compare value for a duty in fast PWM with TOP = top (non-inverting).  The output is
- * high for OCR + 1 of TOP + 1 ticks, so duty d maps to OCR = round(d * (TOP+1) / 10000) - 1,
- * at least 0.  Duty 0 is not representable this way: the caller disconnects the output. */
-uint16_t proto_duty_to_ocr(uint16_t duty, uint16_t top);
+/* PWM quantisation.  A commanded duty d (0.01 %, already <= DUTY_MAX) gives
+ * ticks = min(round(d * 1024 / 10000), PROTO_TICKS_MAX), so 1..4 give 0 ticks (off) and the
+ * applied duty never exceeds DUTY_MAX.  The applied duty reported in STATUS is
+ * round(ticks * 10000 / 1024).  Ticks 0: the caller disconnects OC1A and drives the pin low;
+ * otherwise OCR1A = ticks - 1 (the pin is high for OCR1A + 1 of 1024 clocks). */
+uint16_t proto_duty_to_ticks(uint16_t duty);
+uint16_t proto_ticks_to_duty(uint16_t ticks);
 
 #ifdef __cplusplus
 }

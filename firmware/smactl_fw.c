@@ -5,12 +5,19 @@
  *   PWM    OC1A = PB1 = Arduino pin 9, Timer1 fast PWM 10-bit (mode 7, TOP 0x3FF), no prescaler:
  *          16 MHz / 1024 = 15.625 kHz, 1024 steps.  Duty 0: OC1A disconnected, PB1 driven low.
  *   clock  Timer0 CTC, /64, OCR0A 249: a 1 kHz tick -> millis.
- *   UART0  115200 8N1 (U2X, UBRR 16) or BAUD=250000 (exact), 64-byte RX and TX rings, interrupts.
- *   WDT    250 ms, reset only in loop(); MCUSR saved and the WDT disabled in .init3.
+ *   UART0  250000 8N1 (U2X, UBRR 7: exact at 16 MHz) or BAUD=115200 (UBRR 16, +2.1 %, outside
+ *          the datasheet's +-1.5 %), 64-byte RX and TX rings, interrupts.  FE0/DOR0 and a full
+ *          RX ring count in rx_errors; a reply the full TX ring cannot take counts in tx_dropped.
+ *   WDT    250 ms, reset in loop() only when the 1 kHz tick has advanced (a dead clock ISR
+ *          resets the MCU); MCUSR saved and the WDT disabled in .init3.
+ *   pin    PB1 driven low in .init1, the first code after the reset vector (before the stack
+ *          and the C runtime): it floats only from reset to there (and through a bootloader).
+ *   EEPROM bytes 0-3: the board id (little-endian), made at the first boot (proto_board_id).
  *
  * The protocol itself (framing, CRC, commands, command watchdog) is proto.c, shared with the
  * host tests.  This file only moves bytes and applies the duty.
  */
+#include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include <avr/sleep.h>
@@ -23,13 +30,25 @@
 #error "F_CPU must be defined (16000000UL on the Uno)"
 #endif
 #ifndef BAUD
-#define BAUD 115200UL
+#define BAUD 250000UL
 #endif
 
 #define PWM_TOP 0x3FFu
 #define PWM_PIN_BIT PB1 /* OC1A, Arduino pin 9 */
 #define RING_SIZE 64u   /* power of two */
 #define RING_MASK (RING_SIZE - 1u)
+
+/* ---- the output pin: low at the earliest point this program controls ---------------------- */
+
+/* .init1 runs right after the reset vector's jump, before .init2 sets up the stack and r1: two
+ * single-instruction I/O writes that need neither.  PORTB is 0 after reset; cbi keeps it so. */
+void pin_low_at_reset(void) __attribute__((naked, used, section(".init1")));
+void pin_low_at_reset(void)
+{
+    __asm__ __volatile__("cbi %0, %1\n\t"
+                         "sbi %2, %1" ::"I"(_SFR_IO_ADDR(PORTB)),
+                         "I"(PB1), "I"(_SFR_IO_ADDR(DDRB)));
+}
 
 /* ---- reset cause: read before the C runtime, WDT off so a watchdog reset cannot loop ------ */
 
@@ -82,14 +101,21 @@ static volatile uint8_t rx_buf[RING_SIZE];
 static volatile uint8_t rx_head, rx_tail; /* ISR writes head, loop reads tail */
 static volatile uint8_t tx_buf[RING_SIZE];
 static volatile uint8_t tx_head, tx_tail; /* loop writes head, ISR reads tail */
+static volatile uint16_t rx_errors;       /* ISR only; read by the loop with interrupts off */
 
 ISR(USART_RX_vect)
 {
+    uint8_t status = UCSR0A; /* FE0 and DOR0 belong to the byte in UDR0: read them first */
     uint8_t b = UDR0;
+    if (status & (_BV(FE0) | _BV(DOR0))) {
+        rx_errors++; /* the byte is kept: the CRC rejects the frame it belongs to */
+    }
     uint8_t next = (uint8_t)((rx_head + 1u) & RING_MASK);
-    if (next != rx_tail) { /* full: drop the byte; the CRC rejects the frame it belonged to */
+    if (next != rx_tail) {
         rx_buf[rx_head] = b;
         rx_head = next;
+    } else {
+        rx_errors++; /* ring full: the byte is lost, an overrun like DOR0 */
     }
 }
 
@@ -113,18 +139,19 @@ static int rx_pop(void)
     return b;
 }
 
-/* Queues a whole reply, or drops it if the ring lacks room: never waits. */
-static void tx_write(const uint8_t *b, uint8_t n)
+/* Queues a whole reply, or drops it (and counts it) if the ring lacks room: never waits. */
+static uint8_t tx_write(const uint8_t *b, uint8_t n)
 {
     uint8_t used = (uint8_t)((tx_head - tx_tail) & RING_MASK);
     if ((uint8_t)(RING_SIZE - 1u - used) < n) {
-        return;
+        return 0;
     }
     for (uint8_t i = 0; i < n; i++) {
         tx_buf[tx_head] = b[i];
         tx_head = (uint8_t)((tx_head + 1u) & RING_MASK);
     }
     UCSR0B |= _BV(UDRIE0);
+    return 1;
 }
 
 static void uart_init(void)
@@ -137,7 +164,7 @@ static void uart_init(void)
 
 /* ---- PWM ---------------------------------------------------------------------------------- */
 
-static uint16_t g_applied;
+static uint16_t g_applied; /* PWM high ticks of 1024 now on the pin */
 
 static void pwm_off(void)
 {
@@ -148,7 +175,7 @@ static void pwm_off(void)
 
 static void pwm_init(void)
 {
-    PORTB &= (uint8_t)~_BV(PWM_PIN_BIT);
+    PORTB &= (uint8_t)~_BV(PWM_PIN_BIT); /* already so since .init1; kept for clarity */
     DDRB |= _BV(PWM_PIN_BIT);
     TCCR1A = _BV(WGM11) | _BV(WGM10); /* mode 7: fast PWM, 10-bit, TOP 0x3FF */
     TCCR1B = _BV(WGM12) | _BV(CS10);  /* clk/1 */
@@ -156,18 +183,18 @@ static void pwm_init(void)
     g_applied = 0;
 }
 
-static void pwm_apply(uint16_t duty)
+static void pwm_apply(uint16_t ticks)
 {
-    if (duty == g_applied) {
+    if (ticks == g_applied) {
         return;
     }
-    if (duty == 0) {
+    if (ticks == 0) {
         pwm_off();
     } else {
-        OCR1A = proto_duty_to_ocr(duty, PWM_TOP); /* double-buffered: next period */
-        TCCR1A |= _BV(COM1A1);                    /* non-inverting */
+        OCR1A = (uint16_t)(ticks - 1u); /* high for OCR1A + 1 of 1024; double-buffered */
+        TCCR1A |= _BV(COM1A1);          /* non-inverting */
     }
-    g_applied = duty;
+    g_applied = ticks;
 }
 
 /* ---- protocol glue ------------------------------------------------------------------------ */
@@ -178,7 +205,7 @@ static uint32_t g_now;
 
 static void sync_output(void)
 {
-    pwm_apply(g_dev.armed ? g_dev.duty : 0u); /* disarmed is always off */
+    pwm_apply(g_dev.armed ? g_dev.pwm_ticks : 0u); /* disarmed is always off */
 }
 
 static void on_frame(void *ctx, const proto_frame_t *f)
@@ -188,8 +215,8 @@ static void on_frame(void *ctx, const proto_frame_t *f)
     uint8_t effects;
     size_t n = proto_handle(&g_dev, &g_parser, f, g_now, reply, &effects);
     sync_output(); /* the reply reports the output as applied */
-    if (n > 0) {
-        tx_write(reply, (uint8_t)n);
+    if (n > 0 && !tx_write(reply, (uint8_t)n)) {
+        g_dev.tx_dropped++; /* reported in STATUS (wraps) */
     }
 #if TEST_HANG
     if (effects & PROTO_EFFECT_HANG) {
@@ -202,6 +229,43 @@ static void on_frame(void *ctx, const proto_frame_t *f)
 #endif
 }
 
+/* ---- board identity ------------------------------------------------------------------------ */
+
+/* Never zeroed by the C runtime: at power-up SRAM holds a board-specific pattern. */
+static uint8_t g_entropy_pool[32] __attribute__((section(".noinit")));
+
+/* Weak entropy, enough to tell boards apart (the id is an identity, not a secret): the
+ * power-up SRAM pattern, the LSBs of 16 ADC reads of the internal temperature sensor and the
+ * free-running Timer0 count.  Used only when EEPROM holds no id yet. */
+static uint32_t gather_entropy(void)
+{
+    uint32_t e = 0;
+    for (uint8_t i = 0; i < sizeof g_entropy_pool; i++) {
+        e = (e << 5) ^ (e >> 27) ^ g_entropy_pool[i];
+    }
+    ADMUX = _BV(REFS1) | _BV(REFS0) | 0x08u; /* 1.1 V reference, temperature sensor */
+    ADCSRA = _BV(ADEN) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
+    for (uint8_t i = 0; i < 16; i++) {
+        ADCSRA |= _BV(ADSC);
+        while (ADCSRA & _BV(ADSC)) {
+        }
+        e = (e << 3) ^ (e >> 29) ^ ADCW ^ TCNT0;
+    }
+    ADCSRA = 0; /* ADC off again */
+    return e;
+}
+
+static uint32_t board_id(void)
+{
+    uint32_t stored = eeprom_read_dword((const uint32_t *)0);
+    uint32_t id = proto_board_id(stored, stored == 0u || stored == 0xFFFFFFFFu ? gather_entropy()
+                                                                              : 0u);
+    if (id != stored) {
+        eeprom_write_dword((uint32_t *)0, id); /* ~14 ms, once per board, before the WDT */
+    }
+    return id;
+}
+
 static void setup(void)
 {
     pwm_init(); /* output off before anything else */
@@ -211,7 +275,7 @@ static void setup(void)
     TIMSK0 = _BV(OCIE0A);
     uart_init();
     proto_parser_init(&g_parser);
-    proto_dev_init(&g_dev, (uint8_t)(mcusr_at_boot & 0x0Fu), 0);
+    proto_dev_init(&g_dev, (uint8_t)(mcusr_at_boot & 0x0Fu), board_id(), 0);
     set_sleep_mode(SLEEP_MODE_IDLE);
     sei();
     wdt_enable(WDTO_250MS);
@@ -219,13 +283,21 @@ static void setup(void)
 
 static void loop(void)
 {
-    wdt_reset();
+    static uint32_t wdt_fed_ms;
     g_now = millis();
+    if (g_now != wdt_fed_ms) { /* only while the 1 kHz clock runs: a dead tick ISR resets us */
+        wdt_reset();
+        wdt_fed_ms = g_now;
+    }
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+    {
+        g_dev.rx_errors = rx_errors;
+    }
     int c;
     while ((c = rx_pop()) >= 0) {
         proto_parser_feed(&g_parser, (uint8_t)c, g_now, on_frame, NULL);
     }
-    proto_parser_tick(&g_parser, g_now);
+    proto_parser_tick(&g_parser, g_now, on_frame, NULL);
     proto_dev_tick(&g_dev, g_now);
     sync_output();
     /* Idle until the next interrupt (the 1 kHz tick at the latest); race-free with RX. */

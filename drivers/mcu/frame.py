@@ -1,4 +1,4 @@
-"""Frame codec of the smactl serial protocol v1 (the spec is `firmware/PROTOCOL.md`).
+"""Frame codec of the smactl serial protocol v2 (the spec is `firmware/PROTOCOL.md`).
 
 Wire format: ``0x7E | LEN | SEQ | TYPE | PAYLOAD[LEN] | CRC_HI | CRC_LO``. Multi-byte payload
 fields are little-endian; the CRC-16/CCITT-FALSE over LEN..PAYLOAD is big-endian.
@@ -14,15 +14,19 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+DEFAULT_BAUD = 250000  # exact at 16 MHz with U2X (115200 is +2.1 % off: a build option only)
 START = 0x7E
+REPLY_BIT = 0x80  # TYPE >= 0x80 is a reply; the MCU ignores reply-typed frames (echo loops)
 MAX_PAYLOAD = 32
 HEADER_LEN = 4  # START, LEN, SEQ, TYPE
 CRC_LEN = 2
 MIN_FRAME_LEN = HEADER_LEN + CRC_LEN
 MAX_FRAME_LEN = MIN_FRAME_LEN + MAX_PAYLOAD
 INTER_BYTE_TIMEOUT_S = 0.005
+INTER_BYTE_TIMEOUT_MS = 5  # the MCU: dropped when its 1 ms clock has advanced by more than 5
 DUTY_FULL = 10000  # SET_DUTY / STATUS duty units: 0.01 %
+PWM_STEPS = 1024  # the firmware's PWM: the pin is high for `ticks` of 1024 clocks
 TIMEOUT_MIN_MS = 20
 TIMEOUT_MAX_MS = 2000
 
@@ -45,6 +49,7 @@ class ErrorCode(IntEnum):
     BAD_LENGTH = 2
     BAD_ARG = 3
     NOT_ARMED = 4
+    STALE = 5  # the freshness rule: SEQ not newer than the last command's
 
 
 class FaultCode(IntEnum):
@@ -80,6 +85,33 @@ COMMAND_PAYLOAD_LEN: dict[int, int] = {
 
 class FrameError(ValueError):
     """A frame or payload that does not follow PROTOCOL.md."""
+
+
+def pwm_ticks(duty: int, duty_max: int = DUTY_FULL) -> int:
+    """PWM high ticks (of 1024) the firmware applies for a commanded duty (0.01 %).
+
+    min(duty, duty_max) rounded to the nearest tick, then lowered to the most ticks whose duty
+    does not exceed `duty_max` (floor(duty_max * 1024 / 10000)). Duty 1..4 gives 0 (off)."""
+    duty = min(max(duty, 0), duty_max, DUTY_FULL)
+    ticks = (duty * PWM_STEPS + DUTY_FULL // 2) // DUTY_FULL
+    return min(ticks, duty_max * PWM_STEPS // DUTY_FULL)
+
+
+def ticks_duty(ticks: int) -> int:
+    """The duty (0.01 %) that `ticks` of 1024 give, rounded: what STATUS reports."""
+    return (ticks * DUTY_FULL + PWM_STEPS // 2) // PWM_STEPS
+
+
+def applied_duty(duty: int, duty_max: int = DUTY_FULL) -> int:
+    """The duty STATUS reports after SET_DUTY `duty` (ceiling and quantisation applied); never
+    above `duty_max`. The host compares a STATUS with this, not with what it sent."""
+    return ticks_duty(pwm_ticks(duty, duty_max))
+
+
+def seq_is_fresh(seq: int, last_seq: int | None) -> bool:
+    """The freshness rule: `seq` is newer than `last_seq` when (seq - last_seq) mod 256 is in
+    1..127. `last_seq` None: no command since boot or the last HELLO (anything is fresh)."""
+    return last_seq is None or 0 < (seq - last_seq) % 256 < 128
 
 
 def crc16(body: bytes) -> int:
@@ -142,22 +174,34 @@ class FrameParser:
         self._buf.clear()
         self._last_s = None
 
-    def expire(self, now_s: float) -> None:
-        """Drop a half frame whose next byte is overdue (call when idle)."""
-        if (
+    def expire(self, now_s: float) -> list[Frame]:
+        """Drop a half frame whose next byte is overdue (call when idle) and rescan the bytes
+        held after its false 0x7E (protocol v2): returns the frames that completes. What is
+        left is as old, so a half frame behind it is dropped too (one framing error each)."""
+        frames: list[Frame] = []
+        while (
             self._buf
             and self._last_s is not None
             and now_s - self._last_s > self.inter_byte_timeout_s
         ):
             self.counters.framing_errors += 1
+            held = bytes(self._buf[1:])
             self._buf.clear()
+            frames += self._scan(bytearray(held))
+        return frames
 
     def feed(self, data: bytes, now_s: float) -> list[Frame]:
-        self.expire(now_s)
+        """The frames completed by `data` (received at `now_s`), after any the inter-byte
+        timeout's rescan completes first. The clock's unit is the caller's, the same as
+        `inter_byte_timeout_s`: seconds on the host, integer milliseconds in the MCU model."""
+        frames = self.expire(now_s)
         if data:
             self._last_s = now_s
+        frames += self._scan(bytearray(data))
+        return frames
+
+    def _scan(self, pending: bytearray) -> list[Frame]:
         frames: list[Frame] = []
-        pending = bytearray(data)
         pos = 0
         while pos < len(pending):
             byte = pending[pos]
@@ -189,8 +233,8 @@ class FrameParser:
 
 # --- typed messages -----------------------------------------------------------------------
 
-_IDENT = struct.Struct("<BBBBHHB")
-_STATUS = struct.Struct("<BBHIHHHHB")
+_IDENT = struct.Struct("<BBBBHHBI")
+_STATUS = struct.Struct("<BBHIHHHHBHH")
 _ERROR = struct.Struct("<BB")
 _U16 = struct.Struct("<H")
 
@@ -204,11 +248,12 @@ class Ident:
     timeout_ms: int
     duty_max: int
     reset_cause: int
+    board_id: int = 0  # u32 from the MCU's EEPROM, never 0 or 0xFFFFFFFF on real firmware
 
     def payload(self) -> bytes:
         return _IDENT.pack(
             self.protocol_version, self.fw_major, self.fw_minor, self.channels,
-            self.timeout_ms, self.duty_max, self.reset_cause,
+            self.timeout_ms, self.duty_max, self.reset_cause, self.board_id,
         )
 
 
@@ -216,13 +261,15 @@ class Ident:
 class Status:
     flags: int
     fault: int
-    duty: int  # 0..10000
+    duty: int  # applied (ceiling and PWM quantisation), 0..duty_max
     uptime_ms: int
-    frames_ok: int
+    frames_ok: int  # CRC-valid command frames (reply-typed ones are not counted)
     crc_errors: int
     framing_errors: int
     cmd_timeouts: int
     reset_cause: int
+    tx_dropped: int = 0  # replies dropped because the MCU's TX ring was full (wraps)
+    rx_errors: int = 0  # UART framing/overrun errors (FE0/DOR0, RX ring full) (wraps)
 
     @property
     def armed(self) -> bool:
@@ -240,6 +287,7 @@ class Status:
         return _STATUS.pack(
             self.flags, self.fault, self.duty, self.uptime_ms, self.frames_ok,
             self.crc_errors, self.framing_errors, self.cmd_timeouts, self.reset_cause,
+            self.tx_dropped, self.rx_errors,
         )
 
 

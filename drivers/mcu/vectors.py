@@ -2,7 +2,7 @@
 
 One vector a line, `#` starts a comment, fields separated by ` | `:
 ``frame | NAME | HEX | TYPE SEQ PAYLOADHEX``, ``reject | NAME | HEX | REASON`` and
-``exchange | SCENARIO.STEP | HEX | REPLYTYPE FIELD=VALUE ...``.
+``exchange | SCENARIO.STEP | HEX | REPLYTYPE FIELD=VALUE ...`` (REPLYTYPE NONE: no reply).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 VECTORS_PATH = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware" / "vectors.txt"
 REJECT_REASONS = ("crc", "len", "truncated")
-REPLY_TYPES = ("IDENT", "STATUS", "ERROR")
+REPLY_TYPES = ("IDENT", "STATUS", "ERROR", "NONE")  # NONE: the request gets no reply
 
 
 class VectorFileError(ValueError):

@@ -78,10 +78,11 @@ typedef struct {
     ref_frame_t f[OUT_MAX];
     int n;
     unsigned crc_errors, framing_errors;
-    int incomplete; /* bytes left held at the end of the segment */
+    int incomplete;        /* bytes left held at the end of the segment */
+    size_t incomplete_pos; /* ... from this 0x7E on */
 } ref_out_t;
 
-static void ref_decode(const uint8_t *b, size_t n, ref_out_t *o)
+static void ref_decode_x(const uint8_t *b, size_t n, ref_out_t *o, int accept_replies)
 {
     memset(o, 0, sizeof *o);
     size_t s = 0;
@@ -94,6 +95,7 @@ static void ref_decode(const uint8_t *b, size_t n, ref_out_t *o)
         }
         if (s + 1 >= n) {
             o->incomplete = 1;
+            o->incomplete_pos = s;
             return;
         }
         unsigned len = b[s + 1];
@@ -104,12 +106,17 @@ static void ref_decode(const uint8_t *b, size_t n, ref_out_t *o)
         }
         if (s + len + 6 > n) {
             o->incomplete = 1;
+            o->incomplete_pos = s;
             return;
         }
         uint16_t want = (uint16_t)((b[s + 4 + len] << 8) | b[s + 5 + len]);
         if (ref_crc(&b[s + 1], len + 3) != want) {
             o->crc_errors++;
             s++;
+            continue;
+        }
+        if ((b[s + 3] & 0x80) && !accept_replies) { /* a reply TYPE: the MCU drops it (v2) */
+            s += len + 6;
             continue;
         }
         if (o->n < OUT_MAX) {
@@ -122,6 +129,38 @@ static void ref_decode(const uint8_t *b, size_t n, ref_out_t *o)
         }
         o->n++;
         s += len + 6;
+    }
+}
+
+static void ref_decode(const uint8_t *b, size_t n, ref_out_t *o) /* as the MCU */
+{
+    ref_decode_x(b, n, o, 0);
+}
+
+/* What the inter-byte timeout does to bytes held from a 0x7E on (v2): drop that 0x7E (one
+ * framing error), decode the rest, and again for any half frame left behind.  Frames found
+ * are appended to o (positions are offsets in held). */
+static void ref_flush(const uint8_t *held, size_t n, ref_out_t *o)
+{
+    memset(o, 0, sizeof *o);
+    size_t base = 0;
+    while (n > 0) {
+        ref_out_t part;
+        o->framing_errors++;
+        ref_decode(held + base + 1, n - 1, &part);
+        o->crc_errors += part.crc_errors;
+        o->framing_errors += part.framing_errors;
+        for (int i = 0; i < part.n && o->n < OUT_MAX; i++) {
+            o->f[o->n] = part.f[i];
+            o->f[o->n].pos += base + 1;
+            o->n++;
+        }
+        if (!part.incomplete) {
+            return;
+        }
+        size_t next = base + 1 + part.incomplete_pos;
+        n -= next - base;
+        base = next;
     }
 }
 
@@ -167,7 +206,7 @@ static size_t gen_valid(uint8_t *out, size_t cap)
 }
 
 /* Appends one item (valid, mutated or garbage); returns bytes written, sets *kind. */
-enum { K_VALID, K_MUTATED, K_GARBAGE };
+enum { K_VALID, K_MUTATED, K_GARBAGE, K_VALID_REPLY /* valid, reply TYPE: the MCU drops it */ };
 
 static size_t gen_item(uint8_t *out, size_t cap, int allow_damage, int *kind)
 {
@@ -175,7 +214,7 @@ static size_t gen_item(uint8_t *out, size_t cap, int allow_damage, int *kind)
     size_t n = gen_valid(fr, PROTO_MAX_FRAME);
     uint32_t r = allow_damage ? rnd_below(10) : 0;
     if (r < 5) {
-        *kind = K_VALID;
+        *kind = (fr[3] & 0x80) ? K_VALID_REPLY : K_VALID;
     } else if (r < 9) {
         *kind = K_MUTATED;
         switch (rnd_below(6)) {
@@ -266,7 +305,7 @@ static void on_frame(void *ctx, const proto_frame_t *f)
     if (n > 0) {
         t->replies++;
         ref_out_t o;
-        ref_decode(reply, n, &o);
+        ref_decode_x(reply, n, &o, 1);
         if (n > PROTO_MAX_FRAME || o.n != 1 || o.f[0].seq != f->seq || o.f[0].type < 0x80) {
             t->reply_failures++;
         }
@@ -311,80 +350,96 @@ int main(int argc, char **argv)
 
     static dut_t t;
     proto_parser_init(&t.p);
-    proto_dev_init(&t.d, PROTO_RESET_PORF, 0);
+    proto_dev_init(&t.d, PROTO_RESET_PORF, 0x12345678u, 0);
     t.now = 1000;
 
     unsigned long items = 0, valid = 0, mutated = 0, garbage = 0, segments = 0, bytes = 0;
     unsigned long accepted = 0, mismatches = 0, bad_crc_accepted = 0, clean_lost = 0;
     unsigned long exp_crc = 0, exp_framing = 0, chance_accepts = 0;
     static uint8_t seg[SEG_MAX];
+    static uint8_t held[SEG_MAX]; /* what the parser holds from the last segment: a half frame */
+    size_t held_n = 0;
+    static ref_frame_t want[2 * OUT_MAX];
     while (items < target) {
-        /* a pause: any half frame is dropped (and counted) on the next byte */
-        int held = t.p.n > 0;
+        /* a pause: a half frame held is dropped (a framing error) and the bytes after its 0x7E
+         * rescanned, by the tick or by the next byte (v2) */
         t.now += PROTO_INTERBYTE_TIMEOUT_MS + 1 + rnd_below(300);
-        int ticked = (int)rnd_below(2); /* else the next byte finds the timeout */
-        if (ticked) {
-            proto_parser_tick(&t.p, t.now);
-        }
-        exp_framing += (unsigned long)held;
+        t.ngot = 0;
 
         int clean = rnd_below(5) == 0; /* a segment of intact frames only */
         size_t n = 0;
-        int n_items = 1 + (int)rnd_below(12), n_valid = 0;
+        int n_items = 1 + (int)rnd_below(12), n_cmd = 0;
         for (int i = 0; i < n_items; i++) {
             int kind;
             size_t k = gen_item(&seg[n], SEG_MAX - n, !clean, &kind);
             n += k;
             items++;
-            valid += kind == K_VALID;
-            n_valid += kind == K_VALID;
+            valid += kind == K_VALID || kind == K_VALID_REPLY;
+            n_cmd += kind == K_VALID;
             mutated += kind == K_MUTATED;
             garbage += kind == K_GARBAGE;
         }
         segments++;
         bytes += n;
+        int ticked = n == 0 || rnd_below(2); /* else the next byte finds the timeout */
 
-        if (!ticked && n == 0) {
-            exp_framing -= (unsigned long)held; /* no byte came: still pending */
-        }
-        ref_out_t ref;
+        ref_out_t fl, ref;
+        ref_flush(held, held_n, &fl);
         ref_decode(seg, n, &ref);
-        exp_crc += ref.crc_errors;
-        exp_framing += ref.framing_errors;
-        t.ngot = 0;
+        exp_crc += fl.crc_errors + ref.crc_errors;
+        exp_framing += fl.framing_errors + ref.framing_errors;
+        if (ticked) {
+            proto_parser_tick(&t.p, t.now, on_frame, &t);
+        }
         for (size_t i = 0; i < n; i++) {
             proto_parser_feed(&t.p, seg[i], t.now, on_frame, &t);
         }
-        accepted += (unsigned long)t.ngot;
-        if (ref.n > n_valid) {
-            chance_accepts += (unsigned long)(ref.n - n_valid); /* e.g. a byte appended */
+        held_n = ref.incomplete ? n - ref.incomplete_pos : 0;
+        if (held_n > 0) {
+            memcpy(held, &seg[ref.incomplete_pos], held_n);
         }
-        if (t.ngot != ref.n) {
+        if (t.p.n != held_n) {
+            mismatches++; /* the parser must hold exactly the reference's half frame */
+        }
+        int n_want = 0;
+        for (int i = 0; i < fl.n && i < OUT_MAX; i++) {
+            want[n_want++] = fl.f[i];
+        }
+        for (int i = 0; i < ref.n && i < OUT_MAX; i++) {
+            const ref_frame_t *f = &ref.f[i];
+            uint16_t crc = (uint16_t)((seg[f->pos + 4 + f->len] << 8) | seg[f->pos + 5 + f->len]);
+            if (ref_crc(&seg[f->pos + 1], f->len + 3u) != crc) {
+                bad_crc_accepted++;
+            }
+            want[n_want++] = *f;
+        }
+        accepted += (unsigned long)t.ngot;
+        if (ref.n > n_cmd) {
+            chance_accepts += (unsigned long)(ref.n - n_cmd); /* e.g. a byte appended */
+        }
+        if (t.ngot != n_want) {
             mismatches++;
             if (getenv("FUZZ_DEBUG")) {
-                fprintf(stderr, "segment %lu: parser %d frames, reference %d; held_before %d:", segments, t.ngot, ref.n, held);
+                fprintf(stderr, "segment %lu: parser %d frames, reference %d (%d by the flush):",
+                        segments, t.ngot, n_want, fl.n);
                 for (size_t i = 0; i < n; i++) fprintf(stderr, " %02x", seg[i]);
                 fputc('\n', stderr);
             }
         } else {
-            for (int i = 0; i < ref.n && i < OUT_MAX; i++) {
-                const ref_frame_t *f = &ref.f[i];
-                if (!same_frame(&t.got[i], f)) {
+            for (int i = 0; i < n_want && i < OUT_MAX; i++) {
+                if (!same_frame(&t.got[i], &want[i])) {
                     mismatches++;
-                }
-                uint16_t want = (uint16_t)((seg[f->pos + 4 + f->len] << 8) | seg[f->pos + 5 + f->len]);
-                if (ref_crc(&seg[f->pos + 1], f->len + 3u) != want) {
-                    bad_crc_accepted++;
                 }
             }
         }
-        if (clean && t.ngot != n_items) {
-            clean_lost++;
+        if (clean && ref.n != n_cmd) {
+            clean_lost++; /* every intact command frame of a clean segment is received */
         }
         if (t.p.crc_errors != (uint16_t)exp_crc || t.p.framing_errors != (uint16_t)exp_framing) {
             mismatches++;
             if (getenv("FUZZ_DEBUG")) {
-                fprintf(stderr, "segment %lu: counters crc %u/%lu framing %u/%lu held_before %d:", segments, t.p.crc_errors, exp_crc, t.p.framing_errors, exp_framing, held);
+                fprintf(stderr, "segment %lu: counters crc %u/%lu framing %u/%lu:", segments,
+                        t.p.crc_errors, exp_crc, t.p.framing_errors, exp_framing);
                 for (size_t i = 0; i < n; i++) fprintf(stderr, " %02x", seg[i]);
                 fputc('\n', stderr);
             }

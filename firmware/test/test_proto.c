@@ -1,10 +1,12 @@
 /*
- * Host unit tests of proto.c: the shared test vectors (firmware/vectors.txt) plus the parser's
- * resync and timeout rules, the command watchdog, the duty ceiling and the PWM mapping.
+ * Host unit tests of proto.c (protocol v2): the shared test vectors (firmware/vectors.txt) plus
+ * the parser's resync and timeout rules, the command watchdog and what feeds it, the freshness
+ * rule, reply-typed frames, the duty ceiling and PWM quantisation, the board id.
  *
  *   test_proto VECTORS_FILE      exit 0 when every check passed
  *
- * Built twice by the Makefile: the release configuration, and DUTY_MAX=6000 TEST_HANG=1.
+ * Built three times by the Makefile: the release configuration, DUTY_MAX=6000 TEST_HANG=1, and
+ * DUTY_MAX=6005 (a ceiling between two PWM steps).
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -89,11 +91,13 @@ static void mcu_on_frame(void *ctx, const proto_frame_t *f)
     }
 }
 
+#define TEST_BOARD_ID 0x12345678u
+
 static void mcu_boot(mcu_t *m, uint8_t reset_cause, uint32_t now)
 {
     memset(m, 0, sizeof *m);
     proto_parser_init(&m->p);
-    proto_dev_init(&m->d, reset_cause, now);
+    proto_dev_init(&m->d, reset_cause, TEST_BOARD_ID, now);
     m->now = now;
 }
 
@@ -123,6 +127,7 @@ static int mcu_cmd(mcu_t *m, uint8_t type, const uint8_t *pl, uint8_t len, uint3
     proto_parser_t dec;
     got_t g = {0};
     proto_parser_init(&dec);
+    dec.accept_replies = 1;
     feed_all(&dec, m->reply[0], m->reply_len[0], now, &g);
     if (g.n != 1 || g.f[0].seq != seq) {
         return 0;
@@ -160,12 +165,13 @@ typedef struct {
 
 static const field_t IDENT_FIELDS[] = {
     {"protocol_version", 0, 1}, {"fw_major", 1, 1}, {"fw_minor", 2, 1}, {"channels", 3, 1},
-    {"timeout_ms", 4, 2},       {"duty_max", 6, 2}, {"reset_cause", 8, 1}, {NULL, 0, 0}};
+    {"timeout_ms", 4, 2},       {"duty_max", 6, 2}, {"reset_cause", 8, 1}, {"board_id", 9, 4},
+    {NULL, 0, 0}};
 static const field_t STATUS_FIELDS[] = {
     {"flags", 0, 1},           {"fault", 1, 1},           {"duty", 2, 2},
     {"uptime_ms", 4, 4},       {"frames_ok", 8, 2},       {"crc_errors", 10, 2},
     {"framing_errors", 12, 2}, {"cmd_timeouts", 14, 2},   {"reset_cause", 16, 1},
-    {NULL, 0, 0}};
+    {"tx_dropped", 17, 2},     {"rx_errors", 19, 2},      {NULL, 0, 0}};
 static const field_t ERROR_FIELDS[] = {{"code", 0, 1}, {"request_type", 1, 1}, {NULL, 0, 0}};
 
 static void test_frame_vector(const vector_t *v)
@@ -186,8 +192,15 @@ static void test_frame_vector(const vector_t *v)
     proto_parser_t p;
     got_t g = {0};
     proto_parser_init(&p);
+    p.accept_replies = 1; /* decode as the host does; the MCU's parser drops reply TYPEs */
     feed_all(&p, v->bytes, v->nbytes, 0, &g);
     check(g.n == 1, v->name, "decoded %d frames, want 1", g.n);
+    proto_parser_t mcu;
+    got_t gm = {0};
+    proto_parser_init(&mcu);
+    feed_all(&mcu, v->bytes, v->nbytes, 0, &gm);
+    check(gm.n == (type < 0x80 ? 1 : 0) && mcu.frames_ok == gm.n, v->name,
+          "MCU parser: %d frames for TYPE 0x%02lx", gm.n, type);
     if (g.n == 1) {
         check(g.f[0].type == type && g.f[0].seq == seq && g.f[0].len == pl_n &&
                   memcmp(g.f[0].payload, pl, (size_t)pl_n) == 0,
@@ -284,6 +297,10 @@ static void test_exchange_vectors(const vector_t *v, int n)
         }
         now += 20;
         int nr = mcu_send(&m, v[i].bytes, v[i].nbytes, now);
+        if (strcmp(v[i].expect, "NONE") == 0) {
+            check(nr == 0, v[i].name, "%d replies, want none", nr);
+            continue;
+        }
         check(nr == 1, v[i].name, "%d replies, want 1", nr);
         if (nr != 1) {
             continue;
@@ -291,6 +308,7 @@ static void test_exchange_vectors(const vector_t *v, int n)
         proto_parser_t dec;
         got_t g = {0};
         proto_parser_init(&dec);
+        dec.accept_replies = 1;
         feed_all(&dec, m.reply[0], m.reply_len[0], now, &g);
         check(g.n == 1, v[i].name, "reply does not decode");
         if (g.n == 1) {
@@ -362,11 +380,11 @@ static void test_interbyte_timeout(void)
     check(g.n == 1 && p.framing_errors == 1, "timeout", "6 ms gap: frames %d framing %u", g.n,
           p.framing_errors);
     feed_all(&p, HELLO, 2, 3000, &g);
-    proto_parser_tick(&p, 3005);
+    proto_parser_tick(&p, 3005, collect, &g);
     check(p.n == 2, "tick", "tick at 5 ms dropped the half frame");
-    proto_parser_tick(&p, 3006);
+    proto_parser_tick(&p, 3006, collect, &g);
     check(p.n == 0 && p.framing_errors == 2, "tick", "tick at 6 ms kept the half frame");
-    proto_parser_tick(&p, 9000);
+    proto_parser_tick(&p, 9000, collect, &g);
     check(p.framing_errors == 2, "tick", "idle parser counted an error");
     feed_all(&p, HELLO, sizeof HELLO, 0xFFFFFFFEu, &g); /* clock wrap inside a frame is fine */
     check(g.n == 2, "tick", "frame across the clock wrap lost");
@@ -397,15 +415,48 @@ static void test_command_watchdog(void)
               field(&r, 1, 1) == 0,
           "cmdwd", "ARM clears the fault");
     check(set_duty(&m, 5000, 100550, &r) && field(&r, 2, 2) == 5000, "cmdwd", "duty after ARM");
-    /* Any CRC-valid frame, even one answered by ERROR, feeds the watchdog. */
+    /* v2: only an accepted command feeds the watchdog.  A frame answered by ERROR does not. */
     uint8_t unknown[PROTO_MAX_FRAME];
     size_t n = proto_encode(unknown, sizeof unknown, 9, 0x33, NULL, 0);
     mcu_send(&m, unknown, n, 100700);
-    check(proto_dev_tick(&m.d, 100850) == 0, "cmdwd", "ERROR-answered frame did not feed it");
-    /* A bad-CRC frame does not. */
+    check(proto_dev_tick(&m.d, 100750) == 0 && proto_dev_tick(&m.d, 100751) == 1, "cmdwd",
+          "ERROR-answered frame fed the watchdog");
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 10, &r);
+    mcu_send(&m, unknown, n, 200); /* UNKNOWN_CMD */
+    uint8_t badlen[PROTO_MAX_FRAME], pl1[1] = {0};
+    mcu_send(&m, badlen, proto_encode(badlen, sizeof badlen, 20, PROTO_CMD_ARM, pl1, 1), 201);
+    set_duty(&m, 10001, 202, &r); /* BAD_ARG */
+    check(r.type == PROTO_REPLY_ERROR, "cmdwd", "10001 not refused");
+    check(proto_dev_tick(&m.d, 211) == 1, "cmdwd", "UNKNOWN/BAD_LENGTH/BAD_ARG fed it");
+    /* NOT_ARMED and STALE do not feed it either; a bad-CRC frame neither. */
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 10, &r);
+    uint8_t dup[PROTO_MAX_FRAME];
+    size_t dn = proto_encode(dup, sizeof dup, r.seq, PROTO_CMD_GET_STATUS, NULL, 0);
+    check(mcu_send(&m, dup, dn, 200) == 1 && m.reply[0][3] == PROTO_REPLY_ERROR &&
+              m.reply[0][4] == PROTO_ERR_STALE,
+          "cmdwd", "duplicate SEQ not STALE");
     unknown[n - 1] ^= 1;
-    mcu_send(&m, unknown, n, 100890);
-    check(proto_dev_tick(&m.d, 100901) == 1, "cmdwd", "bad-CRC frame fed the watchdog");
+    mcu_send(&m, unknown, n, 205);
+    check(proto_dev_tick(&m.d, 211) == 1, "cmdwd", "STALE or bad-CRC frame fed the watchdog");
+    check(set_duty(&m, 100, 220, &r) && field(&r, 0, 1) == PROTO_ERR_NOT_ARMED, "cmdwd",
+          "NOT_ARMED");
+    check(mcu_cmd(&m, PROTO_CMD_GET_STATUS, NULL, 0, 230, &r) && field(&r, 1, 1) == 1, "cmdwd",
+          "COMM_TIMEOUT latched");
+    /* A reply-typed frame (an echo) feeds nothing, gets nothing, counts nowhere. */
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 10, &r);
+    uint8_t echo[PROTO_MAX_FRAME];
+    size_t en = proto_encode(echo, sizeof echo, r.seq, PROTO_REPLY_STATUS, r.payload, r.len);
+    uint16_t ok_before = m.p.frames_ok;
+    for (uint32_t t = 20; t <= 400; t += 10) {
+        check(mcu_send(&m, echo, en, t) == 0, "echo", "a reply to an echoed STATUS");
+        proto_dev_tick(&m.d, t);
+    }
+    check(!m.d.armed && m.d.fault == PROTO_FAULT_COMM_TIMEOUT && m.d.cmd_timeouts == 1, "echo",
+          "an echoing line kept the MCU armed");
+    check(m.p.frames_ok == ok_before && m.p.crc_errors == 0, "echo", "echoes were counted");
     /* SET_TIMEOUT bounds */
     mcu_boot(&m, PROTO_RESET_PORF, 0);
     const uint16_t tv[] = {19, 20, 2000, 2001, 0, 65535};
@@ -419,6 +470,110 @@ static void test_command_watchdog(void)
     mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1000, &r);
     check(proto_dev_tick(&m.d, 3000) == 0 && proto_dev_tick(&m.d, 3001) == 1, "set_timeout",
           "2000 ms period not applied");
+}
+
+static void test_disarm_keeps_fault_arm_clears(void)
+{
+    mcu_t m;
+    proto_frame_t r;
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 0, &r);
+    proto_dev_tick(&m.d, 1000); /* COMM_TIMEOUT */
+    check(mcu_cmd(&m, PROTO_CMD_DISARM, NULL, 0, 1001, &r) && field(&r, 1, 1) == 1 &&
+              field(&r, 0, 1) == PROTO_FLAG_FAULT,
+          "disarm", "DISARM cleared the latched fault");
+    check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1002, &r) && field(&r, 1, 1) == 0 &&
+              field(&r, 0, 1) == PROTO_FLAG_ARMED,
+          "disarm", "ARM did not clear the fault");
+}
+
+static void test_freshness(void)
+{
+    mcu_t m;
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    uint8_t fr[PROTO_MAX_FRAME];
+    /* every distance 0..255 from the last SEQ: 1..127 fresh, 0 and 128..255 stale */
+    for (unsigned dist = 0; dist < 256; dist++) {
+        mcu_boot(&m, PROTO_RESET_PORF, 0);
+        uint8_t base = (uint8_t)(dist * 7u);
+        mcu_send(&m, fr, proto_encode(fr, sizeof fr, base, PROTO_CMD_GET_STATUS, NULL, 0), 1);
+        mcu_send(&m, fr,
+                 proto_encode(fr, sizeof fr, (uint8_t)(base + dist), PROTO_CMD_GET_STATUS, NULL, 0),
+                 2);
+        int stale = m.reply[0][3] == PROTO_REPLY_ERROR && m.reply[0][4] == PROTO_ERR_STALE;
+        check(stale == (dist == 0 || dist >= 128), "fresh", "distance %u: stale %d", dist, stale);
+    }
+    /* a duplicated SET_DUTY is not applied twice; an old one replayed does not re-apply */
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    uint8_t pl[2] = {0x88, 0x13}; /* 5000 */
+    mcu_send(&m, fr, proto_encode(fr, sizeof fr, 1, PROTO_CMD_ARM, NULL, 0), 1);
+    size_t n5000 = proto_encode(fr, sizeof fr, 2, PROTO_CMD_SET_DUTY, pl, 2);
+    uint8_t old5000[PROTO_MAX_FRAME];
+    memcpy(old5000, fr, n5000);
+    mcu_send(&m, fr, n5000, 2);
+    pl[0] = 0xC4, pl[1] = 0x09; /* 2500 */
+    mcu_send(&m, fr, proto_encode(fr, sizeof fr, 3, PROTO_CMD_SET_DUTY, pl, 2), 3);
+    check(m.d.duty == 2500, "fresh", "2500 not applied");
+    mcu_send(&m, old5000, n5000, 4);
+    check(m.d.duty == 2500 && m.reply[0][4] == PROTO_ERR_STALE, "fresh", "old SEQ re-applied");
+    /* HELLO forgets: after it the same old SEQ is fresh again */
+    mcu_send(&m, fr, proto_encode(fr, sizeof fr, 200, PROTO_CMD_HELLO, NULL, 0), 5);
+    check(!m.d.seq_valid && m.reply[0][3] == PROTO_REPLY_IDENT, "fresh", "HELLO");
+    mcu_send(&m, old5000, n5000, 6);
+    check(m.d.duty == 5000, "fresh", "after HELLO a restarted host's SEQ 2 refused");
+}
+
+static void test_timeout_rescans_false_start(void)
+{
+    /* A false start claiming LEN 20 swallows a whole HELLO; after the gap it must be found. */
+    uint8_t b[2 + sizeof HELLO + 3];
+    b[0] = 0x7e;
+    b[1] = 20;
+    memcpy(&b[2], HELLO, sizeof HELLO);
+    memcpy(&b[2 + sizeof HELLO], HELLO, 3); /* and a half frame behind it */
+    proto_parser_t p;
+    got_t g = {0};
+    proto_parser_init(&p);
+    feed_all(&p, b, sizeof b, 500, &g);
+    check(g.n == 0, "rescan", "frame before the timeout");
+    proto_parser_tick(&p, 505, collect, &g);
+    check(g.n == 0 && p.n == sizeof b, "rescan", "dropped at 5 ms");
+    proto_parser_tick(&p, 506, collect, &g);
+    check(g.n == 1 && is_hello(&g.f[0]), "rescan", "queued HELLO lost: %d frames", g.n);
+    check(p.n == 0 && p.framing_errors == 2, "rescan", "n %u framing %u (want 0, 2)", p.n,
+          p.framing_errors);
+    /* the same when the timeout is found by the next byte rather than a tick */
+    proto_parser_init(&p);
+    g.n = 0;
+    feed_all(&p, b, 2 + sizeof HELLO, 500, &g);
+    feed_all(&p, HELLO, sizeof HELLO, 520, &g);
+    check(g.n == 2 && p.framing_errors == 1, "rescan", "via feed: %d frames, framing %u", g.n,
+          p.framing_errors);
+}
+
+static void test_board_id(void)
+{
+    check(proto_board_id(0xCAFEF00Du, 1) == 0xCAFEF00Du, "board_id", "stored id not kept");
+    uint32_t seen[64];
+    for (uint32_t e = 0; e < 64; e++) {
+        uint32_t a = proto_board_id(0xFFFFFFFFu, e), b = proto_board_id(0, e);
+        check(a == b && a != 0 && a != 0xFFFFFFFFu, "board_id", "entropy %u -> 0x%08x", e, a);
+        seen[e] = a;
+        for (uint32_t k = 0; k < e; k++) {
+            check(seen[k] != a, "board_id", "entropy %u and %u give one id", k, e);
+        }
+    }
+    mcu_t m;
+    proto_frame_t r;
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    check(mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 1, &r) && r.len == PROTO_IDENT_LEN &&
+              field(&r, 9, 4) == TEST_BOARD_ID && field(&r, 0, 1) == 2,
+          "board_id", "IDENT: len %u board_id 0x%08x", r.len, (unsigned)field(&r, 9, 4));
+    m.d.tx_dropped = 513;
+    m.d.rx_errors = 7;
+    check(mcu_cmd(&m, PROTO_CMD_GET_STATUS, NULL, 0, 2, &r) && r.len == PROTO_STATUS_LEN &&
+              field(&r, 17, 2) == 513 && field(&r, 19, 2) == 7,
+          "status", "tx_dropped/rx_errors not reported");
 }
 
 static void test_watchdog_reset_boot(void)
@@ -435,7 +590,8 @@ static void test_watchdog_reset_boot(void)
               field(&r, 0, 1) == PROTO_ERR_NOT_ARMED,
           "wdrf", "duty accepted after a watchdog reset");
     check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 4, &r) && field(&r, 1, 1) == 0, "wdrf", "ARM");
-    check(set_duty(&m, 100, 5, &r) && field(&r, 2, 2) == 100, "wdrf", "duty after ARM");
+    check(set_duty(&m, 100, 5, &r) && field(&r, 2, 2) == proto_ticks_to_duty(10), "wdrf",
+          "duty after ARM");
 }
 
 static void test_duty_rules(void)
@@ -445,26 +601,45 @@ static void test_duty_rules(void)
     mcu_boot(&m, PROTO_RESET_PORF, 0);
     mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1, &r);
     check(set_duty(&m, 10000, 2, &r) && r.type == PROTO_REPLY_STATUS, "duty", "10000 refused");
-    uint16_t want = DUTY_MAX < 10000 ? DUTY_MAX : 10000;
-    check(field(&r, 2, 2) == want && m.d.duty == want, "duty", "applied %u, want %u",
-          (unsigned)field(&r, 2, 2), want);
+    /* the ceiling's applied duty: the most 1/1024 steps not above DUTY_MAX */
+    uint16_t want_ticks = (uint16_t)((uint32_t)DUTY_MAX * 1024u / 10000u);
+    uint16_t want = (uint16_t)(((uint32_t)want_ticks * 10000u + 512u) / 1024u);
+    check(field(&r, 2, 2) == want && m.d.duty == want && m.d.pwm_ticks == want_ticks &&
+              want <= DUTY_MAX,
+          "duty", "applied %u (ticks %u), want %u", (unsigned)field(&r, 2, 2), m.d.pwm_ticks,
+          want);
+    /* just below the ceiling: rounding up must not pass it */
+    check(set_duty(&m, (uint16_t)DUTY_MAX, 2, &r) && field(&r, 2, 2) <= DUTY_MAX &&
+              (field(&r, 0, 1) & PROTO_FLAG_CLAMPED) == 0,
+          "duty", "SET_DUTY DUTY_MAX applied %u", (unsigned)field(&r, 2, 2));
+    check(set_duty(&m, 10000, 2, &r), "duty", "10000 again");
     check(((field(&r, 0, 1) & PROTO_FLAG_CLAMPED) != 0) == (DUTY_MAX < 10000), "duty",
           "CLAMPED flag %u with DUTY_MAX %u", (unsigned)field(&r, 0, 1), DUTY_MAX);
     check(set_duty(&m, 10001, 3, &r) && field(&r, 0, 1) == PROTO_ERR_BAD_ARG && m.d.duty == want,
           "duty", "10001 not refused or changed the output");
     check(set_duty(&m, 1000, 4, &r) && field(&r, 0, 1) == PROTO_FLAG_ARMED &&
-              field(&r, 2, 2) == 1000,
+              field(&r, 2, 2) == proto_ticks_to_duty(proto_duty_to_ticks(1000)),
           "duty", "CLAMPED not cleared by an in-range duty");
     check(set_duty(&m, 0, 5, &r) && field(&r, 2, 2) == 0, "duty", "0");
+    check(set_duty(&m, 4, 5, &r) && field(&r, 2, 2) == 0 && m.d.pwm_ticks == 0, "duty",
+          "SET_DUTY 4 must round to off, STATUS %u", (unsigned)field(&r, 2, 2));
+    check(set_duty(&m, 5, 5, &r) && field(&r, 2, 2) == 10 && m.d.pwm_ticks == 1, "duty",
+          "SET_DUTY 5 -> one tick, STATUS %u", (unsigned)field(&r, 2, 2));
+#if DUTY_MAX < 10000
+    check(set_duty(&m, 10000, 5, &r) && (field(&r, 0, 1) & PROTO_FLAG_CLAMPED), "duty", "clamp");
+    check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 5, &r) && field(&r, 0, 1) == PROTO_FLAG_ARMED, "duty",
+          "ARM did not clear CLAMPED");
+#endif
     mcu_cmd(&m, PROTO_CMD_DISARM, NULL, 0, 6, &r);
     check(field(&r, 0, 1) == 0 && field(&r, 1, 1) == 0, "duty", "DISARM latched a fault");
     check(set_duty(&m, 0, 7, &r) && r.type == PROTO_REPLY_STATUS, "duty", "0 disarmed refused");
     /* STATUS counters come from the parser */
     uint8_t bad[] = {0x7e, 0x00, 0x01, 0x01, 0xef, 0x8d, 0x7e, 0x40};
     mcu_send(&m, bad, sizeof bad, 8);
+    uint16_t ok_before = m.p.frames_ok;
     int got = mcu_cmd(&m, PROTO_CMD_GET_STATUS, NULL, 0, 1234, &r);
     check(got && field(&r, 10, 2) == 1 && field(&r, 12, 2) == 1 && field(&r, 4, 4) == 1234 &&
-              field(&r, 8, 2) == 8, /* 8 good frames so far, this one included */
+              field(&r, 8, 2) == ok_before + 1u, /* this request included */
           "status", "counters crc %u framing %u uptime %u frames_ok %u",
           (unsigned)field(&r, 10, 2), (unsigned)field(&r, 12, 2), (unsigned)field(&r, 4, 4),
           (unsigned)field(&r, 8, 2));
@@ -486,22 +661,26 @@ static void test_test_hang(void)
 #endif
 }
 
-static void test_duty_to_ocr(void)
+static void test_duty_to_ticks(void)
 {
-    const uint16_t top = 0x3FF;
-    check(proto_duty_to_ocr(10000, top) == top, "ocr", "10000 -> %u", proto_duty_to_ocr(10000, top));
-    check(proto_duty_to_ocr(1, top) == 0, "ocr", "1 -> %u", proto_duty_to_ocr(1, top));
-    check(proto_duty_to_ocr(5000, top) == 511, "ocr", "5000 -> %u", proto_duty_to_ocr(5000, top));
+    check(proto_duty_to_ticks(0) == 0 && proto_duty_to_ticks(4) == 0, "ticks", "0..4 not off");
+    check(proto_duty_to_ticks(5) == 1, "ticks", "5 -> %u", proto_duty_to_ticks(5));
+    check(proto_duty_to_ticks(5000) == (DUTY_MAX >= 5000 ? 512 : PROTO_TICKS_MAX), "ticks",
+          "5000 -> %u", proto_duty_to_ticks(5000));
+    check(proto_ticks_to_duty(1024) == 10000 && proto_ticks_to_duty(0) == 0, "ticks", "ends");
     uint16_t prev = 0;
-    for (uint32_t d = 1; d <= 10000; d++) {
-        uint16_t o = proto_duty_to_ocr((uint16_t)d, top);
-        double applied = (o + 1) * 10000.0 / (top + 1);
-        double err = applied - (double)d;
-        if (o < prev || o > top || (d >= 5 && (err > 4.9 || err < -4.9))) {
-            check(0, "ocr", "duty %u -> OCR %u (applied %.1f)", d, o, applied);
+    for (uint32_t d = 0; d <= DUTY_MAX; d++) {
+        uint16_t t = proto_duty_to_ticks((uint16_t)d);
+        uint16_t applied = proto_ticks_to_duty(t);
+        int32_t err = (int32_t)applied - (int32_t)d;
+        /* within half a step (4.9 in 0.01 %) of the command, except where the ceiling cut it */
+        int cut = t == PROTO_TICKS_MAX && d > applied;
+        if (t < prev || t > PROTO_TICKS_MAX || applied > DUTY_MAX ||
+            (!cut && (err > 5 || err < -5)) || (cut && d - applied > 10)) {
+            check(0, "ticks", "duty %u -> ticks %u (applied %u)", d, t, applied);
             break;
         }
-        prev = o;
+        prev = t;
     }
 }
 
@@ -541,7 +720,11 @@ int main(int argc, char **argv)
     test_watchdog_reset_boot();
     test_duty_rules();
     test_test_hang();
-    test_duty_to_ocr();
+    test_duty_to_ticks();
+    test_disarm_keeps_fault_arm_clears();
+    test_freshness();
+    test_timeout_rescans_false_start();
+    test_board_id();
     printf("test_proto (DUTY_MAX=%u TEST_HANG=%d): %d frame, %d reject, %d exchange vectors; "
            "%d checks, %d failures\n",
            DUTY_MAX, TEST_HANG, counts[0], counts[1], counts[2], g_checks, g_failures);
