@@ -47,9 +47,12 @@ def virtual_mcu(virtual_mcu_factory: Callable[..., VirtualMcu]) -> VirtualMcu:
 
 
 def open_port(path: str) -> serial.Serial:
-    port = serial.Serial(path, 115200, timeout=0, exclusive=True)
+    port = serial.Serial(path, fr.DEFAULT_BAUD, timeout=0, exclusive=True)
     port.reset_input_buffer()
     return port
+
+
+NO_REPLY_WAIT_S = 0.05  # how long a step that expects no reply (NONE) listens
 
 
 def exchange(port: serial.Serial, request: bytes, wait_s: float = REPLY_WAIT_S) -> fr.Frame | None:
@@ -71,6 +74,8 @@ def exchange(port: serial.Serial, request: bytes, wait_s: float = REPLY_WAIT_S) 
 
 def reply_mismatches(expected_type: str, fields: dict[str, int], got: fr.Frame | None) -> list[str]:
     """Differences between an `exchange` vector's expectation and the reply frame got."""
+    if expected_type == "NONE":
+        return [] if got is None else [f"expected no reply, got {got}"]
     if got is None:
         return ["no reply"]
     try:

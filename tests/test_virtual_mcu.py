@@ -11,7 +11,7 @@ import pytest
 from drivers.mcu import frame as fr
 from drivers.mcu.vectors import load_vectors
 from sim.devices.virtual_mcu import McuConfig, McuModel, VirtualMcu
-from tests.fixtures_link import exchange, open_port, reply_mismatches
+from tests.fixtures_link import NO_REPLY_WAIT_S, REPLY_WAIT_S, exchange, open_port, reply_mismatches
 
 SCENARIOS = load_vectors().scenarios()
 
@@ -41,10 +41,12 @@ def test_model_command_watchdog() -> None:
     model = McuModel(now_s=0.0)
     model_exchange(model, fr.encode_arm(1), 0.0)
     st = model_exchange(model, fr.encode_set_duty(2, 4000), 0.010)
-    assert isinstance(st, fr.Status) and st.duty == 4000
-    model.tick(0.209)
-    assert model.duty == 4000 and model.armed
-    model.tick(0.2101)
+    assert isinstance(st, fr.Status) and st.duty == fr.applied_duty(4000) == 4004
+    # As the firmware's 1 ms clock: the SET_DUTY landed in ms 10; the watchdog trips when the
+    # clock has advanced by more than 200 ticks, i.e. at ms 211.
+    model.tick(0.2109)
+    assert model.duty == 4004 and model.armed
+    model.tick(0.211)
     assert model.duty == 0 and not model.armed and model.fault == fr.FaultCode.COMM_TIMEOUT
     err = model_exchange(model, fr.encode_set_duty(3, 4000), 0.3)
     assert err == fr.ErrorReply(fr.ErrorCode.NOT_ARMED, fr.MsgType.SET_DUTY)
@@ -54,13 +56,62 @@ def test_model_command_watchdog() -> None:
     assert isinstance(st, fr.Status) and st.armed and st.fault == 0 and st.duty == 0
 
 
-def test_model_error_reply_refreshes_watchdog() -> None:
+@pytest.mark.parametrize(
+    "request_",
+    [
+        fr.encode(3, 0x33),  # UNKNOWN_CMD
+        fr.encode(3, fr.MsgType.SET_DUTY, b"\x01"),  # BAD_LENGTH
+        fr.encode_set_duty(3, 10001),  # BAD_ARG
+        fr.encode_set_duty(2, 500),  # STALE (the SEQ of the last command)
+        fr.encode_reply(3, fr.Status(1, 0, 0, 1, 1, 0, 0, 0, 1)),  # an echoed reply
+    ],
+    ids=["unknown", "bad_length", "bad_arg", "stale", "echoed_reply"],
+)
+def test_model_only_accepted_commands_feed_watchdog(request_: bytes) -> None:
     model = McuModel(now_s=0.0)
     model_exchange(model, fr.encode_arm(1), 0.0)
     model_exchange(model, fr.encode_set_duty(2, 100), 0.0)
-    model_exchange(model, fr.encode(3, 0x33), 0.15)  # UNKNOWN_CMD, but CRC-valid
+    model.receive(request_, 0.15)
+    model.tick(0.202)
+    assert not model.armed and model.duty == 0 and model.fault == fr.FaultCode.COMM_TIMEOUT
+
+
+def test_model_accepted_command_feeds_watchdog() -> None:
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    model_exchange(model, fr.encode_set_duty(2, 100), 0.0)
+    model_exchange(model, fr.encode_get_status(3), 0.15)
     model.tick(0.30)
-    assert model.armed and model.duty == 100
+    assert model.armed and model.duty == fr.applied_duty(100)
+
+
+def test_model_echoing_line_turns_output_off() -> None:
+    """Every reply looped back (an echoing line, no host): the output goes off on time."""
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    pending = model.receive(fr.encode_set_duty(2, 5000), 0.001)
+    t = 0.001
+    while pending and t < 1.0:
+        t += 0.001
+        pending = model.receive(pending, t)
+    model.tick(0.2019)  # the SET_DUTY landed in ms 1: off when the clock reaches 202
+    assert model.duty == 5000
+    model.tick(0.202)
+    assert model.duty == 0 and model.fault == fr.FaultCode.COMM_TIMEOUT
+    assert model.status(0.3).frames_ok == 2
+
+
+def test_model_duplicate_and_replayed_seq_change_nothing() -> None:
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    old = fr.encode_set_duty(2, 8000)
+    model_exchange(model, old, 0.01)
+    model_exchange(model, fr.encode_set_duty(3, 2000), 0.02)
+    for t in (0.03, 0.04):
+        assert model_exchange(model, old, t) == fr.ErrorReply(fr.ErrorCode.STALE, 2)
+    assert model.duty == fr.applied_duty(2000)
+    assert model_exchange(model, fr.encode_set_duty(3, 9000), 0.05) == fr.ErrorReply(5, 2)
+    assert model.duty == fr.applied_duty(2000)
 
 
 def test_model_bad_crc_does_not_refresh_watchdog() -> None:
@@ -78,9 +129,58 @@ def test_model_duty_ceiling_clamps() -> None:
     model = McuModel(McuConfig(duty_max=6000), now_s=0.0)
     model_exchange(model, fr.encode_arm(1), 0.0)
     st = model_exchange(model, fr.encode_set_duty(2, 9000), 0.001)
-    assert isinstance(st, fr.Status) and st.duty == 6000 and st.clamped
-    st = model_exchange(model, fr.encode_set_duty(3, 5000), 0.002)
+    # 6000 is 614.4 of 1024 steps: 614 applied, 59.96 % reported, never above the ceiling
+    assert isinstance(st, fr.Status) and st.duty == 5996 and st.clamped
+    st = model_exchange(model, fr.encode_arm(3), 0.002)
+    assert isinstance(st, fr.Status) and not st.clamped  # ARM clears CLAMPED
+    model_exchange(model, fr.encode_set_duty(4, 9000), 0.003)
+    st = model_exchange(model, fr.encode_set_duty(5, 5000), 0.004)
     assert isinstance(st, fr.Status) and st.duty == 5000 and not st.clamped
+
+
+def test_model_ceiling_between_pwm_steps() -> None:
+    model = McuModel(McuConfig(duty_max=6005), now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    st = model_exchange(model, fr.encode_set_duty(2, 6005), 0.001)
+    assert isinstance(st, fr.Status) and st.duty == 5996 and not st.clamped
+    st = model_exchange(model, fr.encode_set_duty(3, 3), 0.002)
+    assert isinstance(st, fr.Status) and st.duty == 0 and model.ticks == 0
+
+
+def test_model_disarm_keeps_latched_fault() -> None:
+    model = McuModel(now_s=0.0)
+    model_exchange(model, fr.encode_arm(1), 0.0)
+    model.tick(0.5)
+    st = model_exchange(model, fr.encode_disarm(2), 0.6)
+    assert isinstance(st, fr.Status) and st.fault == fr.FaultCode.COMM_TIMEOUT and not st.armed
+
+
+def test_model_tx_ring_drops_and_counts() -> None:
+    """Eight GET_STATUS in one write: replies (27 bytes) outgrow the requests (6 bytes) on a
+    63-byte ring; what does not fit is dropped whole and counted."""
+    model = McuModel(now_s=0.0)
+    burst = b"".join(fr.encode_get_status(s) for s in range(1, 9))
+    out = model.receive(burst, 0.0)
+    got = fr.FrameParser().feed(out, 0.0)
+    st = model.status(0.1)
+    assert st.tx_dropped > 0 and len(got) + st.tx_dropped == 8
+    assert all(f.encode() in out for f in got) and len(out) == 27 * len(got)
+
+
+def test_model_ident_board_id() -> None:
+    model = McuModel(McuConfig(board_id=0xCAFE0001), now_s=0.0)
+    ident = model_exchange(model, fr.encode_hello(1), 0.0)
+    assert isinstance(ident, fr.Ident) and ident.board_id == 0xCAFE0001
+    assert ident.protocol_version == fr.PROTOCOL_VERSION == 2
+
+
+def test_model_timeout_rescan_finds_frame_behind_false_start() -> None:
+    model = McuModel(now_s=0.0)
+    out = model.receive(bytes((0x7E, 20)) + fr.encode_hello(9), 0.0)
+    assert out == b""
+    out = model.tick(0.010)
+    frames = fr.FrameParser().feed(out, 0.0)
+    assert [f.seq for f in frames] == [9] and model.status(0.01).framing_errors == 1
 
 
 def test_model_test_hang_only_in_test_build() -> None:
@@ -96,7 +196,7 @@ def test_model_hardware_watchdog_resets_hung_mcu() -> None:
     assert model_exchange(model, fr.encode_test_hang(3), 0.05) is None
     assert model_exchange(model, fr.encode_hello(4), 0.1) is None  # spinning: deaf
     model.tick(0.29)
-    assert model.duty == 3000  # the PWM hardware keeps running until the reset
+    assert model.duty == fr.applied_duty(3000)  # the PWM keeps running until the reset
     model.tick(0.30)
     assert model.duty == 0 and not model.armed
     ident = model_exchange(model, fr.encode_hello(5), 0.31)
@@ -126,7 +226,8 @@ def test_pty_passes_exchange_vectors(
     port = open_port(mcu.link_path)
     try:
         for step in SCENARIOS[scenario]:
-            got = exchange(port, step.data)
+            wait_s = NO_REPLY_WAIT_S if step.reply_type == "NONE" else REPLY_WAIT_S
+            got = exchange(port, step.data, wait_s)
             assert reply_mismatches(step.reply_type, step.fields, got) == [], step.name
     finally:
         port.close()

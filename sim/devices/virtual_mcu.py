@@ -1,9 +1,23 @@
-"""A virtual tendon-driver MCU speaking protocol v1 (`firmware/PROTOCOL.md`) on a real pty.
+"""A virtual tendon-driver MCU speaking protocol v2 (`firmware/PROTOCOL.md`) on a real pty.
 
 Two parts:
 - `McuModel`: the firmware's behaviour as a pure state machine (bytes and a time in, reply
-  bytes out; no I/O, no clock). Arming, the duty ceiling, the command watchdog, the hardware
-  watchdog behind TEST_HANG, counters, uptime and the reset cause.
+  bytes out; no I/O, no clock). It follows `firmware/proto.c` and the glue of
+  `firmware/smactl_fw.c` step for step, and a differential test (tests/test_mcu_differential.py)
+  holds it to the real code byte for byte:
+  - a 1 ms clock as the firmware's Timer0 tick: times become integer milliseconds since boot,
+    the inter-byte timeout drops a half frame when that clock has advanced by more than 5, the
+    command watchdog trips when it has advanced by more than `timeout_ms` since the last
+    accepted command, and both are checked at every tick, as `loop()` does;
+  - the wire: the bytes of one `receive` arrive one UART byte time (10 bits at `baud`) apart,
+    each handled (frame, reply) when it arrives, counters per frame;
+  - the TX ring: a reply is queued whole or dropped (counted in `tx_dropped`) when the 64-byte
+    ring (63 usable) lacks room; the UART drains it one byte time per byte, and the byte being
+    sent and the one waiting in UDR0 have left the ring;
+  - the RX ring cannot overflow here: the firmware's loop empties it far faster than 250000
+    baud fills it, and a pty has no framing errors, so `rx_errors` stays 0 (as under simavr).
+  Arming, the duty ceiling and PWM quantisation, the freshness rule, reply-typed frames, the
+  hardware watchdog behind TEST_HANG, the board id, uptime and the reset cause are modelled too.
 - `VirtualMcu`: a pty server around the model in a thread. The slave side is put in raw mode
   and reached through a symlink at a path the caller chooses, so the host talks to it with
   pyserial exactly as to a USB serial port. The applied duty is exposed (`duty`, `events`, a
@@ -32,29 +46,40 @@ from drivers.mcu import frame as fr
 
 log = logging.getLogger(__name__)
 
+NS_PER_MS = 1_000_000
+TX_RING_BYTES = 63  # the firmware's 64-byte ring keeps one slot free
+DEFAULT_BOARD_ID = 0x5EED0001
+
 
 @dataclass(frozen=True)
 class McuConfig:
     protocol_version: int = fr.PROTOCOL_VERSION
     fw_major: int = 0
-    fw_minor: int = 1
+    fw_minor: int = 2
     channels: int = 1
     duty_max: int = fr.DUTY_FULL  # compile-time ceiling, 0..10000
     timeout_ms: int = 200  # command watchdog at boot
     test_build: bool = False  # TEST_HANG answered (spins) instead of UNKNOWN_CMD
     hw_watchdog_s: float = 0.250
     boot_delay_s: float = 0.0  # bootloader time after a reset during which input is lost
+    board_id: int = DEFAULT_BOARD_ID  # IDENT board_id (the firmware's EEPROM bytes 0-3)
+    baud: int = fr.DEFAULT_BAUD  # wire time of a byte: 10 bits (8N1)
+    tx_ring_bytes: int = TX_RING_BYTES
 
+    def __post_init__(self) -> None:
+        if not 0 <= self.board_id <= 0xFFFFFFFF:
+            raise ValueError(f"board_id {self.board_id:#x} does not fit u32")
+        if self.baud <= 0:
+            raise ValueError(f"baud {self.baud} must be > 0")
 
-@dataclass
-class _Counters:
-    crc_errors: int = 0
-    framing_errors: int = 0
-    cmd_timeouts: int = 0
+    @property
+    def byte_ns(self) -> int:
+        return round(10 * 1e9 / self.baud)
 
 
 class McuModel:
-    """The firmware as a pure state machine. Times are seconds on any monotonic clock."""
+    """The firmware as a pure state machine. Times are seconds on any monotonic clock (or
+    integer nanoseconds with the `_ns` methods, as the differential test uses)."""
 
     def __init__(
         self, config: McuConfig | None = None, now_s: float = 0.0,
@@ -66,30 +91,47 @@ class McuModel:
     # -- state ------------------------------------------------------------------------------
 
     def boot(self, now_s: float, reset_cause: int) -> None:
+        self.boot_ns_(_ns(now_s), reset_cause)
+
+    def boot_ns_(self, now_ns: int, reset_cause: int) -> None:
         """(Re)boot: output off, disarmed; a watchdog reset latches WATCHDOG_RESET."""
-        self.boot_s = now_s
+        self.boot_ns = now_ns
+        self.now_ns = now_ns  # how far the model has run
         self.reset_cause = reset_cause & 0xFF
-        self.parser = fr.FrameParser()
+        self.parser = fr.FrameParser(inter_byte_timeout_s=fr.INTER_BYTE_TIMEOUT_MS)  # ms clock
+        self.last_byte_ms = 0
+        self.frames_ok = 0  # command frames only: reply-typed ones are dropped uncounted
         self.armed = False
-        self.duty = 0
+        self.ticks = 0  # PWM high ticks of 1024
+        self.duty = 0  # what those ticks give, 0.01 %
         self.clamped = False
         self.fault = (
             fr.FaultCode.WATCHDOG_RESET if reset_cause & fr.ResetCause.WDRF else fr.FaultCode.NONE
         )
         self.timeout_ms = self.config.timeout_ms
         self.cmd_timeouts = 0
-        self.last_frame_s = now_s
-        self.hung_since_s: float | None = None
-        self.listening_s = now_s + self.config.boot_delay_s
+        self.last_rx_ms = 0
+        self.last_seq: int | None = None  # None: no command since boot or the last HELLO
+        self.tx_dropped = 0
+        self.rx_errors = 0
+        self.tx_busy_until_ns = now_ns
+        self.hung_since_ns: int | None = None
+        self.listening_ns = now_ns + _ns(self.config.boot_delay_s)
 
     @property
     def hung(self) -> bool:
-        return self.hung_since_s is not None
+        return self.hung_since_ns is not None
+
+    def _ms(self, t_ns: int) -> int:
+        return (t_ns - self.boot_ns) // NS_PER_MS
 
     def uptime_ms(self, now_s: float) -> int:
-        return int((now_s - self.boot_s) * 1000.0) & 0xFFFFFFFF
+        return self._ms(_ns(now_s)) & 0xFFFFFFFF
 
     def status(self, now_s: float) -> fr.Status:
+        return self._status(self._ms(_ns(now_s)))
+
+    def _status(self, now_ms: int) -> fr.Status:
         flags = (
             (fr.FLAG_ARMED if self.armed else 0)
             | (fr.FLAG_FAULT if self.fault else 0)
@@ -98,9 +140,10 @@ class McuModel:
         c = self.parser.counters
         return fr.Status(
             flags=flags, fault=int(self.fault), duty=self.duty,
-            uptime_ms=self.uptime_ms(now_s), frames_ok=c.frames_ok & 0xFFFF,
+            uptime_ms=now_ms & 0xFFFFFFFF, frames_ok=self.frames_ok & 0xFFFF,
             crc_errors=c.crc_errors & 0xFFFF, framing_errors=c.framing_errors & 0xFFFF,
             cmd_timeouts=self.cmd_timeouts & 0xFFFF, reset_cause=self.reset_cause,
+            tx_dropped=self.tx_dropped & 0xFFFF, rx_errors=self.rx_errors & 0xFFFF,
         )
 
     def ident(self) -> fr.Ident:
@@ -108,58 +151,137 @@ class McuModel:
         return fr.Ident(
             protocol_version=cfg.protocol_version, fw_major=cfg.fw_major,
             fw_minor=cfg.fw_minor, channels=cfg.channels, timeout_ms=self.timeout_ms,
-            duty_max=cfg.duty_max, reset_cause=self.reset_cause,
+            duty_max=cfg.duty_max, reset_cause=self.reset_cause, board_id=cfg.board_id,
         )
+
+    def _next_tick_ms(self) -> int | None:
+        """The next tick of the 1 ms clock at which `loop()` would do something."""
+        due = []
+        if self.parser.in_frame:
+            due.append(self.last_byte_ms + fr.INTER_BYTE_TIMEOUT_MS + 1)
+        if self.armed:
+            due.append(self.last_rx_ms + self.timeout_ms + 1)
+        return min(due) if due else None
 
     def next_deadline_s(self) -> float | None:
         """When `tick` next has something to do (None: nothing pending)."""
-        deadlines = []
-        if self.hung_since_s is not None:
-            deadlines.append(self.hung_since_s + self.config.hw_watchdog_s)
-        elif self.armed:
-            deadlines.append(self.last_frame_s + self.timeout_ms / 1000.0)
-        return min(deadlines) if deadlines else None
+        if self.hung_since_ns is not None:
+            return (self.hung_since_ns + _ns(self.config.hw_watchdog_s)) / 1e9
+        ms = self._next_tick_ms()
+        return None if ms is None else (self.boot_ns + ms * NS_PER_MS) / 1e9
 
     # -- inputs ----------------------------------------------------------------------------
 
-    def tick(self, now_s: float) -> None:
-        """Run the watchdogs up to `now_s`."""
-        if self.hung_since_s is not None:
-            if now_s - self.hung_since_s >= self.config.hw_watchdog_s:
-                self.boot(now_s, fr.ResetCause.WDRF)
-            return
-        if self.armed and now_s - self.last_frame_s > self.timeout_ms / 1000.0:
-            self.duty = 0
+    def tick(self, now_s: float) -> bytes:
+        """Run the clock up to `now_s`; returns replies this produced (a frame completed by the
+        inter-byte timeout's rescan)."""
+        return self.advance_ns(_ns(now_s))
+
+    def receive(self, data: bytes, now_s: float) -> bytes:
+        """Bytes from the host, written at `now_s`; returns the reply bytes to send."""
+        return self.receive_ns(data, _ns(now_s))
+
+    def advance_ns(self, t_ns: int) -> bytes:
+        """Every tick of the 1 ms clock up to `t_ns`, as `loop()` runs them: the parser's
+        inter-byte timeout, then the command watchdog; and the hardware watchdog if hung."""
+        out = bytearray()
+        while True:
+            if self.hung_since_ns is not None:
+                reset_ns = self.hung_since_ns + _ns(self.config.hw_watchdog_s)
+                if t_ns < reset_ns:
+                    break
+                self.boot_ns_(reset_ns, fr.ResetCause.WDRF)
+                continue
+            due = self._next_tick_ms()
+            if due is None or self.boot_ns + due * NS_PER_MS > t_ns:
+                break
+            out += self._loop_tick(due, self.boot_ns + due * NS_PER_MS)
+        self.now_ns = max(self.now_ns, t_ns)
+        return bytes(out)
+
+    def _loop_tick(self, now_ms: int, now_ns: int) -> bytes:
+        out = bytearray()
+        for f in self.parser.expire(now_ms):
+            out += self._on_frame(f, now_ms, now_ns)
+            if self.hung:
+                return bytes(out)
+        self._watchdog(now_ms)
+        return bytes(out)
+
+    def _watchdog(self, now_ms: int) -> None:
+        if self.armed and now_ms - self.last_rx_ms > self.timeout_ms:
+            self.ticks = self.duty = 0
             self.armed = False
             self.fault = fr.FaultCode.COMM_TIMEOUT
             self.cmd_timeouts += 1
 
-    def receive(self, data: bytes, now_s: float) -> bytes:
-        """Bytes from the host at `now_s`; returns the reply bytes to send."""
-        self.tick(now_s)
-        if self.hung or now_s < self.listening_s:
-            return b""  # a spinning CPU or the bootloader: the bytes are lost
+    def receive_ns(self, data: bytes, t_ns: int) -> bytes:
+        """Bytes written at `t_ns`: byte i has arrived one UART byte time after byte i - 1
+        (the first one byte time after `t_ns`)."""
         out = bytearray()
-        for f in self.parser.feed(data, now_s):
-            self.last_frame_s = now_s  # any CRC-valid frame refreshes the command watchdog
-            reply = self._handle(f, now_s)
-            if reply is not None:
-                out += fr.encode_reply(f.seq, reply)
-            if self.hung:
-                break
+        start = max(t_ns, self.now_ns)
+        byte_ns = self.config.byte_ns
+        for i, byte in enumerate(data):
+            at_ns = start + (i + 1) * byte_ns
+            out += self.advance_ns(at_ns)
+            if self.hung or at_ns < self.listening_ns:
+                continue  # a spinning CPU or the bootloader: the byte is lost
+            now_ms = self._ms(at_ns)
+            self.last_byte_ms = now_ms
+            for f in self.parser.feed(bytes((byte,)), now_ms):
+                out += self._on_frame(f, now_ms, at_ns)
+                if self.hung:
+                    break
+            if not self.hung:
+                self._watchdog(now_ms)
         return bytes(out)
 
-    def _handle(self, f: fr.Frame, now_s: float) -> fr.Reply | None:
-        known = f.type in fr.COMMAND_PAYLOAD_LEN and (
-            f.type != fr.MsgType.TEST_HANG or self.config.test_build
+    def _on_frame(self, f: fr.Frame, now_ms: int, now_ns: int) -> bytes:
+        if f.type & fr.REPLY_BIT:
+            return b""  # an echo of our own output: no reply, no effect, not counted
+        self.frames_ok += 1
+        reply = self._handle(f, now_ms)
+        if reply is None:
+            return b""
+        data = fr.encode_reply(f.seq, reply)
+        return data if self._tx_queue(len(data), now_ns) else b""
+
+    def _tx_queue(self, n: int, now_ns: int) -> bool:
+        """The TX ring: room for the whole reply, or it is dropped and counted."""
+        byte_ns = self.config.byte_ns
+        waiting = 0
+        if self.tx_busy_until_ns > now_ns:
+            unsent = -(-(self.tx_busy_until_ns - now_ns) // byte_ns)  # ceil
+            waiting = max(0, unsent - 2)  # one in the shift register, one in UDR0
+        if self.config.tx_ring_bytes - waiting < n:
+            self.tx_dropped += 1
+            return False
+        self.tx_busy_until_ns = max(self.tx_busy_until_ns, now_ns) + n * byte_ns
+        return True
+
+    def _handle(self, f: fr.Frame, now_ms: int) -> fr.Reply | None:
+        t = f.type
+        known = t in fr.COMMAND_PAYLOAD_LEN and (
+            t != fr.MsgType.TEST_HANG or self.config.test_build
         )
         if not known:
-            return fr.ErrorReply(fr.ErrorCode.UNKNOWN_CMD, f.type)
-        if len(f.payload) != fr.COMMAND_PAYLOAD_LEN[f.type]:
-            return fr.ErrorReply(fr.ErrorCode.BAD_LENGTH, f.type)
-        t = f.type
+            return fr.ErrorReply(fr.ErrorCode.UNKNOWN_CMD, t)
+        if len(f.payload) != fr.COMMAND_PAYLOAD_LEN[t]:
+            return fr.ErrorReply(fr.ErrorCode.BAD_LENGTH, t)
         if t == fr.MsgType.HELLO:
+            self.last_seq = None  # a (re)started host may begin at any SEQ
+            self.last_rx_ms = now_ms
             return self.ident()
+        if not fr.seq_is_fresh(f.seq, self.last_seq):
+            return fr.ErrorReply(fr.ErrorCode.STALE, t)
+        self.last_seq = f.seq
+        reply = self._execute(f, now_ms)
+        if isinstance(reply, fr.Status):
+            self.last_rx_ms = now_ms  # only an accepted command feeds the watchdog
+        return reply
+
+    def _execute(self, f: fr.Frame, now_ms: int) -> fr.Reply | None:
+        t = f.type
         if t == fr.MsgType.SET_DUTY:
             duty = fr.decode_u16_arg(f)
             if duty > fr.DUTY_FULL:
@@ -167,23 +289,29 @@ class McuModel:
             if duty > 0 and (not self.armed or self.fault):
                 return fr.ErrorReply(fr.ErrorCode.NOT_ARMED, t)
             self.clamped = duty > self.config.duty_max
-            self.duty = min(duty, self.config.duty_max)
+            self.ticks = fr.pwm_ticks(duty, self.config.duty_max)
+            self.duty = fr.ticks_duty(self.ticks)
         elif t == fr.MsgType.ARM:
             self.fault = fr.FaultCode.NONE
             self.armed = True
-            self.duty = 0  # as the firmware: armed, but off until the next SET_DUTY
+            self.clamped = False
+            self.ticks = self.duty = 0  # as the firmware: armed, but off until SET_DUTY
         elif t == fr.MsgType.SET_TIMEOUT:
             timeout_ms = fr.decode_u16_arg(f)
             if not fr.TIMEOUT_MIN_MS <= timeout_ms <= fr.TIMEOUT_MAX_MS:
                 return fr.ErrorReply(fr.ErrorCode.BAD_ARG, t)
             self.timeout_ms = timeout_ms
-        elif t == fr.MsgType.DISARM:
-            self.duty = 0
+        elif t == fr.MsgType.DISARM:  # a latched fault stays latched (only ARM clears it)
+            self.ticks = self.duty = 0
             self.armed = False
         elif t == fr.MsgType.TEST_HANG:
-            self.hung_since_s = now_s
+            self.hung_since_ns = self.boot_ns + now_ms * NS_PER_MS
             return None
-        return self.status(now_s)
+        return self._status(now_ms)
+
+
+def _ns(t_s: float) -> int:
+    return round(t_s * 1e9)
 
 
 # --- pty server ---------------------------------------------------------------------------
@@ -360,11 +488,17 @@ class VirtualMcu:
                     return
             with self._lock:
                 self.bytes_in += len(data)
-                out = self.model.receive(data, now) if data else b""
-                if not data:
-                    self.model.tick(now)
+                out = self.model.receive(data, now) if data else self.model.tick(now)
                 self._record_duty(now)
             if out:
+                # Like the UART: the reply is out when its last byte has been sent (the model's
+                # TX ring drains at the baud rate; a pty would deliver it at once and let a
+                # host answer faster than any wire, filling the modelled ring).
+                with self._lock:
+                    done_s = self.model.tx_busy_until_ns / 1e9
+                delay_s = done_s - time.monotonic()
+                if delay_s > 0:
+                    self._stop.wait(delay_s)
                 self._send(pty.master, out)
 
     def _send(self, fd: int, out: bytes) -> None:
@@ -383,10 +517,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--protocol-version", type=int, default=fr.PROTOCOL_VERSION)
     ap.add_argument("--duty-max", type=int, default=fr.DUTY_FULL)
     ap.add_argument("--test-build", action="store_true", help="answer TEST_HANG")
+    ap.add_argument("--board-id", type=lambda v: int(v, 0), default=DEFAULT_BOARD_ID,
+                    help="IDENT board_id (u32, e.g. 0x5EED0002)")
     args = ap.parse_args(argv)
     cfg = McuConfig(
         protocol_version=args.protocol_version, duty_max=args.duty_max,
-        test_build=args.test_build,
+        test_build=args.test_build, board_id=args.board_id,
     )
     mcu = VirtualMcu(args.link, cfg, on_duty=lambda t, d: print(f"pwm t_s={t:.6f} duty={d:.4f}",
                                                                 flush=True))
