@@ -4,9 +4,11 @@
 #   make test-build            build/smactl_fw_test.elf + .hex (TEST_HANG=1, for simavr tests)
 #   make host-test             unit tests of proto.c on the host (gcc, ASan/UBSan), vectors.txt
 #   make fuzz [FUZZ_N=...]     seeded random/mutated frames into the parser under ASan/UBSan
+#   make diff-driver           build/host/diff_proto: proto.c as the firmware drives it, for the
+#                              differential test against the Python virtual MCU
 #   make upload PORT=/dev/ttyACM0    flash the Uno with avrdude (Optiboot, 115200)
 #
-# Options (make VAR=value): BAUD (115200 or 250000), DUTY_MAX (duty ceiling, 0..10000 in
+# Options (make VAR=value): BAUD (250000, exact at 16 MHz; 115200 is +2.1 % off), DUTY_MAX (duty ceiling, 0..10000 in
 # 0.01 %), RESET_CAUSE_R2 (1 with Optiboot >= 5: see smactl_fw.c), FUZZ_N, FUZZ_SEED.  Packages: gcc-avr avr-libc (firmware), gcc (host), avrdude.
 
 MCU      ?= atmega328p
@@ -34,7 +36,7 @@ HOST_CFLAGS := -std=c99 -O1 -g -Wall -Wextra -Werror -fno-omit-frame-pointer \
 FW_SRC := smactl_fw.c proto.c
 FW_HDR := proto.h
 
-.PHONY: all test-build host-test fuzz upload clean size FORCE
+.PHONY: all test-build host-test fuzz diff-driver upload clean size FORCE
 
 all: $(BUILD)/smactl_fw.hex size
 
@@ -87,6 +89,13 @@ host-test: $(BUILD)/host/test_proto $(BUILD)/host/test_proto_testbuild $(BUILD)/
 	$(BUILD)/host/test_proto vectors.txt
 	$(BUILD)/host/test_proto_testbuild vectors.txt
 	$(BUILD)/host/test_proto_6005 vectors.txt
+
+# The differential test's C side: proto.c driven as smactl_fw.c drives it (tests/test_mcu_differential.py)
+$(BUILD)/host/diff_proto: test/diff_proto.c $(TEST_SRC) $(TEST_HDR) Makefile
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(HOST_CFLAGS) -DTEST_HANG=0 -DDUTY_MAX=$(DUTY_MAX)u test/diff_proto.c $(TEST_SRC) -o $@
+
+diff-driver: $(BUILD)/host/diff_proto
 
 fuzz: $(BUILD)/host/fuzz_proto
 	$(BUILD)/host/fuzz_proto vectors.txt $(FUZZ_N) $(FUZZ_SEED)

@@ -247,7 +247,9 @@ static uint32_t gather_entropy(void)
     ADCSRA = _BV(ADEN) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
     for (uint8_t i = 0; i < 16; i++) {
         ADCSRA |= _BV(ADSC);
-        while (ADCSRA & _BV(ADSC)) {
+        /* ~104 us per conversion at clk/128; bounded so a missing ADC (simavr models no
+         * temperature channel) cannot hang the boot, which runs before the watchdog. */
+        for (uint16_t k = 0; k < 4000u && (ADCSRA & _BV(ADSC)); k++) {
         }
         e = (e << 3) ^ (e >> 29) ^ ADCW ^ TCNT0;
     }

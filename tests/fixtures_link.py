@@ -46,9 +46,15 @@ def virtual_mcu(virtual_mcu_factory: Callable[..., VirtualMcu]) -> VirtualMcu:
     return virtual_mcu_factory()
 
 
+PTY_SETTLE_S = 0.05
+
+
 def open_port(path: str) -> serial.Serial:
+    """Open a pty port raw. It then settles PTY_SETTLE_S: simavr 1.6's uart_pty lost the first
+    write right after the slave was opened in about 1 of 15 starts (0 of 25 with the pause)."""
     port = serial.Serial(path, fr.DEFAULT_BAUD, timeout=0, exclusive=True)
     port.reset_input_buffer()
+    time.sleep(PTY_SETTLE_S)
     return port
 
 
@@ -128,12 +134,17 @@ def simavr_build(repo_root: pathlib.Path) -> dict[str, pathlib.Path]:
 def simavr_factory(
     simavr_build: dict[str, pathlib.Path], link_dir: pathlib.Path
 ) -> Iterator[Callable[..., simavr_mcu.SimavrMcu]]:
-    """`factory(test_build=True, name="sim")` -> a started harness on `link_dir/name`."""
+    """`factory(test_build=True, name="sim", board_id=None)` -> a started harness on
+    `link_dir/name` (`board_id`: preloaded into its EEPROM)."""
     made: list[simavr_mcu.SimavrMcu] = []
 
-    def factory(test_build: bool = True, name: str = "sim") -> simavr_mcu.SimavrMcu:
+    def factory(
+        test_build: bool = True, name: str = "sim", board_id: int | None = None
+    ) -> simavr_mcu.SimavrMcu:
         elf = simavr_build["test_elf" if test_build else "elf"]
-        mcu = simavr_mcu.SimavrMcu(elf, link_dir / name, simavr_build["harness"])
+        mcu = simavr_mcu.SimavrMcu(
+            elf, link_dir / name, simavr_build["harness"], board_id=board_id
+        )
         made.append(mcu.start())
         return mcu
 

@@ -52,7 +52,7 @@ def _make(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[s
 def test_host_unit_tests_pass() -> None:
     out = _make("-C", str(FIRMWARE), "host-test").stdout
     summaries = re.findall(r"test_proto \(.*?\): .*?(\d+) checks, (\d+) failures", out)
-    assert len(summaries) == 2, out  # release and test-build configurations
+    assert len(summaries) == 3, out  # release, test build (DUTY_MAX 6000), DUTY_MAX 6005
     for checks, failures in summaries:
         assert int(checks) > 100 and int(failures) == 0, out
 
@@ -140,7 +140,13 @@ def test_harness_smoke(harness_build: pathlib.Path, tmp_path: pathlib.Path) -> N
         assert m is not None, ready
         assert m.group(2) == str(link) and link.is_symlink()
         assert os.readlink(link) == m.group(1)
-        assert lines.next(2.0) == "pwm t_us=0 duty=0"  # boots with the output off
+        # Power-up: PB1 is an input (the gate pull-down holds the MOSFET off) until .init1
+        # drives it low, a few cycles in; then the harness reports it low.
+        assert lines.next(2.0) == "pwm t_us=0 duty=0 drive=float"
+        driven = lines.next(2.0)
+        m = re.fullmatch(r"driven t_us=0 cycles=(\d+) level=low", driven)
+        assert m is not None and int(m.group(1)) < 32, driven
+        assert re.fullmatch(r"pwm t_us=\d+ duty=0 drive=low", lines.next(2.0))
 
         fd = os.open(link, os.O_RDWR | os.O_NOCTTY)
         try:
@@ -152,16 +158,18 @@ def test_harness_smoke(harness_build: pathlib.Path, tmp_path: pathlib.Path) -> N
             os.write(fd, _frame(5, 0x01))
             reply = b""
             deadline = time.monotonic() + 2.0
-            while len(reply) < 15 and time.monotonic() < deadline:
+            while len(reply) < 19 and time.monotonic() < deadline:
                 r, _, _ = select.select([fd], [], [], 0.1)
                 if r:
                     reply += os.read(fd, 64)
         finally:
             os.close(fd)
-        # IDENT: LEN 9, SEQ echoed, CRC computed by avr-libc's _crc_xmodem_update on the MCU
-        assert reply[:4] == bytes([0x7E, 9, 5, 0x81]), reply.hex()
-        assert binascii.crc_hqx(reply[1:13], 0xFFFF) == struct.unpack(">H", reply[13:15])[0]
-        assert reply[4] == 1 and reply[7] == 1  # protocol version 1, one channel
+        # IDENT: LEN 13, SEQ echoed, CRC computed by avr-libc's _crc_xmodem_update on the MCU
+        assert reply[:4] == bytes([0x7E, 13, 5, 0x81]), reply.hex()
+        assert binascii.crc_hqx(reply[1:17], 0xFFFF) == struct.unpack(">H", reply[17:19])[0]
+        assert reply[4] == 2 and reply[7] == 1  # protocol version 2, one channel
+        board_id = struct.unpack("<I", reply[13:17])[0]
+        assert board_id not in (0, 0xFFFFFFFF)  # made at first boot from an erased EEPROM
     finally:
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=5.0)

@@ -12,7 +12,7 @@ from drivers.mcu import frame as fr
 from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
 from drivers.mcu.vectors import load_vectors
 from sim.devices.simavr_mcu import SimavrMcu
-from tests.fixtures_link import exchange, open_port, reply_mismatches
+from tests.fixtures_link import NO_REPLY_WAIT_S, REPLY_WAIT_S, exchange, open_port, reply_mismatches
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
 
@@ -55,7 +55,7 @@ def near(raw: int) -> Callable[[int], bool]:
 def test_handshake(simavr_factory: Callable[..., SimavrMcu], links: list[McuLink]) -> None:
     sim = simavr_factory(test_build=False)
     link = connect(sim, links)
-    assert link.ident is not None and link.ident.protocol_version == 1
+    assert link.ident is not None and link.ident.protocol_version == 2
     assert link.ident.channels == 1 and link.ident.timeout_ms == 200
     assert link.ident.reset_cause & fr.ResetCause.PORF
     assert link.state is LinkState.OK and sim.duty_raw == 0
@@ -67,7 +67,8 @@ def test_exchange_vectors(simavr_factory: Callable[..., SimavrMcu], scenario: st
     port = open_port(sim.link_path)
     try:
         for step in VECTORS.scenarios()[scenario]:
-            got = exchange(port, step.data)
+            got = exchange(port, step.data, NO_REPLY_WAIT_S if step.reply_type == "NONE"
+                           else REPLY_WAIT_S)
             assert reply_mismatches(step.reply_type, step.fields, got) == [], step.name
     finally:
         port.close()
@@ -181,7 +182,7 @@ def test_garbage_truncated_oversized_frames_never_change_output(
         for i, bad in enumerate(bad_frames()):
             port.write(bad)
             # Wire time, then > 5 ms: the MCU drops a half frame before the next one comes.
-            time.sleep(len(bad) * 10 / 115200 + 0.008)
+            time.sleep(len(bad) * 10 / fr.DEFAULT_BAUD + 0.008)
             if i % 10 == 9:  # keep the command watchdog fed with a good frame
                 got = exchange(port, fr.encode_get_status((4 + i) & 0xFF))
                 assert got is not None
@@ -223,7 +224,7 @@ def test_busy_port_is_reported(simavr_factory: Callable[..., SimavrMcu]) -> None
     from drivers.mcu.link import PortBusyError
 
     sim = simavr_factory(test_build=False)
-    other = serial.Serial(sim.link_path, 115200, exclusive=True)
+    other = serial.Serial(sim.link_path, fr.DEFAULT_BAUD, exclusive=True)
     try:
         with pytest.raises(PortBusyError):
             McuLink(sim.link_path).connect()

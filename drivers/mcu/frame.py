@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import binascii
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -156,12 +157,20 @@ class FrameParser:
 
     `feed(data, now_s)` returns the frames completed by `data`. All bytes of one call share the
     timestamp `now_s`; a gap of more than `inter_byte_timeout_s` between two bytes of one frame
-    drops the half frame (framing error). A CRC mismatch rescans from the byte after the false
-    start, so a real frame that began inside the broken one is still found.
+    drops the half frame (framing error). A CRC mismatch, LEN > 32 or (v2) that timeout rescans
+    from the byte after the false start, so a real frame that began inside the broken one is
+    still found.
+
+    `on_frame`, if given, is called with each frame the moment it is found, with the counters
+    as they are then (what the firmware's callback sees: the MCU model replies from it).
     """
 
-    def __init__(self, inter_byte_timeout_s: float = INTER_BYTE_TIMEOUT_S) -> None:
+    def __init__(
+        self, inter_byte_timeout_s: float = INTER_BYTE_TIMEOUT_S,
+        on_frame: Callable[[Frame], None] | None = None,
+    ) -> None:
         self.inter_byte_timeout_s = inter_byte_timeout_s
+        self.on_frame = on_frame
         self.counters = ParserCounters()
         self._buf = bytearray()  # bytes of the frame in progress, from its 0x7E on
         self._last_s: float | None = None
@@ -222,8 +231,11 @@ class FrameParser:
                 body = bytes(buf[1:-CRC_LEN])
                 if crc16(body) == int.from_bytes(buf[-CRC_LEN:], "big"):
                     self.counters.frames_ok += 1
-                    frames.append(Frame(seq=buf[2], type=buf[3], payload=bytes(buf[4:-CRC_LEN])))
+                    f = Frame(seq=buf[2], type=buf[3], payload=bytes(buf[4:-CRC_LEN]))
+                    frames.append(f)
                     buf.clear()
+                    if self.on_frame is not None:
+                        self.on_frame(f)
                 else:
                     self.counters.crc_errors += 1
                     pending[pos:pos] = buf[1:]

@@ -1,13 +1,17 @@
 """Python wrapper around the simavr harness that runs the real firmware ELF (`sim/simavr/`).
 
-The harness `sim/simavr/build/smactl-simavr ELF LINK_PATH` connects the simulated ATmega328P's
-UART0 to a pty behind LINK_PATH, paces the simulation to the wall clock, and prints, line
-buffered: ``ready pty=<slave> link=<LINK_PATH>`` once, ``pwm t_us=<sim µs> duty=<0..10000>`` at
-every change of the applied duty and ``reset t_us=<µs>`` on an MCU reset. SIGTERM/SIGINT: exit 0;
+The harness `sim/simavr/build/smactl-simavr [--board-id ID] ELF LINK_PATH` connects the
+simulated ATmega328P's UART0 to a pty behind LINK_PATH, paces the simulation to the wall clock,
+and prints, line buffered: ``ready pty=<slave> link=<LINK_PATH>`` once,
+``pwm t_us=<sim µs> duty=<0..10000> drive=<float|low|high|pwm>`` at every change of the applied
+duty or of how the pin is driven (float: PB1 is an input, only the gate pull-down holds the
+MOSFET off), ``driven t_us=<µs> cycles=<n> level=<low|high>`` when PB1 first becomes an output
+after power-up or a reset, and ``reset t_us=<µs>`` on an MCU reset. `--board-id` preloads the
+EEPROM's board id (two instances with different ids are two boards). SIGTERM/SIGINT: exit 0;
 errors: exit 2 with a message on stderr.
 
-`SimavrMcu(elf, link_path).start()` runs it and keeps the duty history (simulated and host
-times) so tests, benchmarks and a plant can follow the PWM output.
+`SimavrMcu(elf, link_path, board_id=...).start()` runs it and keeps the duty history (simulated
+and host times) so tests, benchmarks and a plant can follow the PWM output.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ HARNESS = REPO / "sim" / "simavr" / "build" / "smactl-simavr"
 FIRMWARE_ELF = REPO / "firmware" / "build" / "smactl_fw.elf"
 FIRMWARE_TEST_ELF = REPO / "firmware" / "build" / "smactl_fw_test.elf"
 DUTY_FULL = 10000
+SETUP_S = 0.03  # start() returns this long after the firmware's first instructions
 
 
 class SimavrError(RuntimeError):
@@ -37,12 +42,27 @@ class SimavrError(RuntimeError):
 @dataclass(frozen=True)
 class PwmEvent:
     t_us: int  # simulated time
-    duty_raw: int  # 0..10000
+    duty_raw: int  # 0..10000 (0 while the pin floats)
     host_s: float  # time.monotonic() when the line was read
+    drive: str = "low"  # float (an input), low, high or pwm
 
     @property
     def duty(self) -> float:
         return self.duty_raw / DUTY_FULL
+
+    @property
+    def floating(self) -> bool:
+        return self.drive == "float"
+
+
+@dataclass(frozen=True)
+class DrivenEvent:
+    """PB1 became an output `cycles` CPU cycles after power-up or a reset, at `level`."""
+
+    t_us: int
+    cycles: int
+    level: str
+    host_s: float
 
 
 @dataclass(frozen=True)
@@ -80,7 +100,11 @@ class SimavrMcu:
     def __init__(
         self, elf: str | os.PathLike[str], link_path: str | os.PathLike[str],
         harness: str | os.PathLike[str] = HARNESS, env: dict[str, str] | None = None,
+        board_id: int | None = None,
     ) -> None:
+        if board_id is not None and not 0 <= board_id <= 0xFFFFFFFF:
+            raise SimavrError(f"board_id {board_id:#x} does not fit u32")
+        self.board_id = board_id
         self.elf = str(elf)
         self.link_path = str(link_path)
         self.harness = str(harness)
@@ -88,6 +112,7 @@ class SimavrMcu:
         self.pty_path: str | None = None
         self.history: list[PwmEvent] = []
         self.resets: list[ResetEvent] = []
+        self.driven: list[DrivenEvent] = []
         self.other_lines: list[str] = []
         self._stderr: list[str] = []
         self._proc: subprocess.Popen[str] | None = None
@@ -107,8 +132,9 @@ class SimavrMcu:
         self._ready = False
         self.pty_path = None
         env = dict(os.environ, **self.env) if self.env else None
+        id_args = [] if self.board_id is None else ["--board-id", f"{self.board_id:#x}"]
         self._proc = subprocess.Popen(
-            [self.harness, self.elf, self.link_path], stdout=subprocess.PIPE,
+            [self.harness, *id_args, self.elf, self.link_path], stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True, bufsize=1, env=env,
         )
         self._threads = [
@@ -129,6 +155,16 @@ class SimavrMcu:
             self.kill()
             why = "exited" if ok else f"not ready within {timeout_s:g} s"
             raise SimavrError(f"smactl-simavr {why}: {self.stderr.strip()[-2000:]}")
+        # "ready" comes before the first instruction: bytes written before setup() has enabled
+        # the UART are lost (as in a bootloader). Wait for the firmware's first instructions
+        # (PB1 driven) and then SETUP_S, far more than setup() takes.
+        with self._cond:
+            self._cond.wait_for(
+                lambda: bool(self.driven) or (self._proc is not None
+                                              and self._proc.poll() is not None),
+                timeout=timeout_s,
+            )
+        time.sleep(SETUP_S)
         return self
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
@@ -222,9 +258,14 @@ class SimavrMcu:
                         self.pty_path = fields.get("pty")
                         self._ready = True
                     elif words and words[0] == "pwm":
-                        self.history.append(
-                            PwmEvent(int(fields["t_us"]), int(fields["duty"]), now)
-                        )
+                        self.history.append(PwmEvent(
+                            int(fields["t_us"]), int(fields["duty"]), now,
+                            fields.get("drive", "low"),
+                        ))
+                    elif words and words[0] == "driven":
+                        self.driven.append(DrivenEvent(
+                            int(fields["t_us"]), int(fields["cycles"]), fields["level"], now
+                        ))
                     elif words and words[0] == "reset":
                         self.resets.append(ResetEvent(int(fields["t_us"]), now))
                     else:

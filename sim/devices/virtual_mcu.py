@@ -98,7 +98,11 @@ class McuModel:
         self.boot_ns = now_ns
         self.now_ns = now_ns  # how far the model has run
         self.reset_cause = reset_cause & 0xFF
-        self.parser = fr.FrameParser(inter_byte_timeout_s=fr.INTER_BYTE_TIMEOUT_MS)  # ms clock
+        # The 1 ms clock (integer ms); frames are handled from the callback, the moment the
+        # parser finds them, as in the firmware (the counters in a reply are those of then).
+        self.parser = fr.FrameParser(fr.INTER_BYTE_TIMEOUT_MS, on_frame=self._on_frame)
+        self._at: tuple[int, int] = (0, now_ns)  # (ms, ns) of the byte or tick being handled
+        self._out = bytearray()
         self.last_byte_ms = 0
         self.frames_ok = 0  # command frames only: reply-typed ones are dropped uncounted
         self.armed = False
@@ -200,13 +204,12 @@ class McuModel:
         return bytes(out)
 
     def _loop_tick(self, now_ms: int, now_ns: int) -> bytes:
-        out = bytearray()
-        for f in self.parser.expire(now_ms):
-            out += self._on_frame(f, now_ms, now_ns)
-            if self.hung:
-                return bytes(out)
-        self._watchdog(now_ms)
-        return bytes(out)
+        self._at = (now_ms, now_ns)
+        self._out.clear()
+        self.parser.expire(now_ms)
+        if not self.hung:
+            self._watchdog(now_ms)
+        return bytes(self._out)
 
     def _watchdog(self, now_ms: int) -> None:
         if self.armed and now_ms - self.last_rx_ms > self.timeout_ms:
@@ -228,23 +231,26 @@ class McuModel:
                 continue  # a spinning CPU or the bootloader: the byte is lost
             now_ms = self._ms(at_ns)
             self.last_byte_ms = now_ms
-            for f in self.parser.feed(bytes((byte,)), now_ms):
-                out += self._on_frame(f, now_ms, at_ns)
-                if self.hung:
-                    break
+            self._at = (now_ms, at_ns)
+            self._out.clear()
+            self.parser.feed(bytes((byte,)), now_ms)
+            out += self._out
             if not self.hung:
                 self._watchdog(now_ms)
         return bytes(out)
 
-    def _on_frame(self, f: fr.Frame, now_ms: int, now_ns: int) -> bytes:
-        if f.type & fr.REPLY_BIT:
-            return b""  # an echo of our own output: no reply, no effect, not counted
+    def _on_frame(self, f: fr.Frame) -> None:
+        """The parser's callback (the firmware's on_frame)."""
+        if self.hung or f.type & fr.REPLY_BIT:
+            return  # spinning; or an echo of our own output: no reply, no effect, not counted
+        now_ms, now_ns = self._at
         self.frames_ok += 1
         reply = self._handle(f, now_ms)
         if reply is None:
-            return b""
+            return
         data = fr.encode_reply(f.seq, reply)
-        return data if self._tx_queue(len(data), now_ns) else b""
+        if self._tx_queue(len(data), now_ns):
+            self._out += data
 
     def _tx_queue(self, n: int, now_ns: int) -> bool:
         """The TX ring: room for the whole reply, or it is dropped and counted."""

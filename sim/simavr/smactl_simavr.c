@@ -2,16 +2,26 @@
  * smactl-simavr: runs the real smactl firmware ELF in simavr (Debian libsimavr 1.6), paced to
  * wall-clock time, with UART0 on a pty and the applied PWM duty on stdout.
  *
- * Usage:  smactl-simavr ELF LINK_PATH
+ * Usage:  smactl-simavr [--board-id ID] ELF LINK_PATH
  *
  *   Loads ELF for an atmega328p at 16 MHz, connects UART0 to a pty (simavr's uart_pty part) and
  *   makes LINK_PATH a symlink to the pty slave (replacing whatever file is there; simavr's own
  *   /tmp/simavr-uart0 link is removed if it points to our pty).  Open LINK_PATH with pyserial.
+ *   --board-id ID (u32, decimal or 0x hex): EEPROM bytes 0-3 hold ID (little-endian) at power-up,
+ *   so the firmware reports it in IDENT; without it the EEPROM is erased (0xFF) and the firmware
+ *   makes its id at first boot (the same in every run: simavr's SRAM and ADC are deterministic).
+ *   Two instances with different ids stand in for two boards.
  *
  * stdout, line-buffered, one event a line:
  *   ready pty=<slave path> link=<LINK_PATH>     once, when the link exists and the MCU runs
- *   pwm t_us=<µs> duty=<0..10000>                once right after ready (t_us=0), then every
- *                                                time the applied duty on OC1A (Uno pin 9) changes
+ *   pwm t_us=<µs> duty=<0..10000> drive=<d>      once right after ready (t_us=0), then every
+ *                                                time the applied duty on OC1A (Uno pin 9) or the
+ *                                                pin's drive changes.  drive: float (PB1 an input:
+ *                                                only the gate pull-down holds the MOSFET off; duty
+ *                                                then reads 0), low, high, pwm
+ *   driven t_us=<µs> cycles=<n> level=<low|high> after power-up and after every reset: the
+ *                                                instruction cycles until PB1 became an output,
+ *                                                and its level then (checked every instruction)
  *   reset t_us=<µs>                              the MCU reset (watchdog); it reboots at once
  * t_us is simulated time since start (it keeps counting across resets).  duty is in 0.01 %
  * units, computed from Timer1's registers: 0 when OC1A is disconnected and the pin low, or the
@@ -40,6 +50,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "avr_eeprom.h"
 #include "avr_ioport.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
@@ -64,6 +75,8 @@
 #define PB_PWM 1 /* PB1 = OC1A = Arduino pin 9 */
 
 static volatile sig_atomic_t g_stop;
+static const char *const DRIVE_NAMES[] = {"float", "low", "high", "pwm"};
+enum { DRIVE_FLOAT, DRIVE_LOW, DRIVE_HIGH, DRIVE_PWM };
 static const char *g_link;
 static avr_t *g_avr;
 static void (*g_mcu_reset)(avr_t *avr);
@@ -139,14 +152,34 @@ static uint16_t reg16(uint16_t lo)
     return (uint16_t)(g_avr->data[lo] | ((uint16_t)g_avr->data[lo + 1] << 8));
 }
 
-/* Duty on OC1A in 0.01 % units from the Timer1 and port B registers. */
-static int applied_duty(void)
+/* Duty on OC1A in 0.01 % units from the Timer1 and port B registers; *drive gets how the pin
+ * is driven (an input floats: the gate pull-down alone holds the MOSFET off). */
+static int applied_duty_drive(int *drive);
+static int applied_duty_raw(void);
+
+static int applied_duty_drive(int *drive)
+{
+    int duty = applied_duty_raw();
+    const uint8_t *d = g_avr->data;
+    if (!((d[A_DDRB] >> PB_PWM) & 1)) {
+        *drive = DRIVE_FLOAT;
+    } else if (duty == 0) {
+        *drive = DRIVE_LOW;
+    } else if (duty == 10000) {
+        *drive = DRIVE_HIGH;
+    } else {
+        *drive = DRIVE_PWM;
+    }
+    return duty;
+}
+
+static int applied_duty_raw(void)
 {
     const uint8_t *d = g_avr->data;
     int is_output = (d[A_DDRB] >> PB_PWM) & 1;
     int port_high = (d[A_PORTB] >> PB_PWM) & 1;
     if (!is_output) {
-        return 0; /* input: the gate pull-down holds the MOSFET off */
+        return 0; /* input: reported as drive=float; the gate pull-down holds it off */
     }
     uint8_t a = d[A_TCCR1A], b = d[A_TCCR1B];
     int com = (a >> 6) & 3;
@@ -232,8 +265,24 @@ static void quit(void)
 
 int main(int argc, char **argv)
 {
+    int have_id = 0;
+    uint32_t board_id = 0;
+    if (argc == 5 && strcmp(argv[1], "--board-id") == 0) {
+        char *end = NULL;
+        errno = 0;
+        unsigned long long v = strtoull(argv[2], &end, 0);
+        if (errno != 0 || end == argv[2] || *end != '\0' || v > 0xFFFFFFFFull) {
+            fprintf(stderr, "smactl-simavr: --board-id %s: expected a u32 (e.g. 0x5EED0002)\n",
+                    argv[2]);
+            return 2;
+        }
+        board_id = (uint32_t)v;
+        have_id = 1;
+        argv += 2;
+        argc -= 2;
+    }
     if (argc != 3) {
-        fprintf(stderr, "usage: %s ELF LINK_PATH\n", argv[0]);
+        fprintf(stderr, "usage: %s [--board-id ID] ELF LINK_PATH\n", argv[0]);
         return 2;
     }
     const char *elf = argv[1];
@@ -259,6 +308,20 @@ int main(int argc, char **argv)
     g_avr->log = LOG_WARNING;
     avr_load_firmware(g_avr, &fw);
     g_avr->frequency = (uint32_t)MCU_HZ; /* after loading: the ELF may carry its own */
+    if (have_id) {
+        uint8_t ee[4] = {(uint8_t)board_id, (uint8_t)(board_id >> 8), (uint8_t)(board_id >> 16),
+                         (uint8_t)(board_id >> 24)};
+        avr_eeprom_desc_t desc = {ee, 0, sizeof ee};
+        /* simavr 1.6's avr_ioctl() reports -1 even when the EEPROM module did the work: read
+         * the bytes back instead. */
+        avr_ioctl(g_avr, AVR_IOCTL_EEPROM_SET, &desc);
+        uint8_t back[4] = {0, 0, 0, 0};
+        avr_eeprom_desc_t check = {back, 0, sizeof back};
+        avr_ioctl(g_avr, AVR_IOCTL_EEPROM_GET, &check);
+        if (check.ee == NULL || memcmp(check.ee, ee, sizeof ee) != 0) {
+            fail("cannot preload the EEPROM with the board id");
+        }
+    }
     g_avr->sleep = no_sleep;
     g_mcu_reset = g_avr->reset;
     g_avr->reset = on_reset;
@@ -303,24 +366,36 @@ int main(int argc, char **argv)
     uint64_t wall0 = mono_ns();
     uint64_t last_cycle = g_avr->cycle;
     uint64_t next_pinstats = PINSTATS_CYCLES, window_start = 0;
-    int duty = applied_duty();
-    int pending = duty; /* the previous sample's duty (see the debounce below) */
+    int drive;
+    int duty = applied_duty_drive(&drive);
+    int state = duty * 4 + drive; /* duty and drive, reported together */
+    int pending = state;          /* the previous sample's (see the debounce below) */
     unsigned long transients = 0;
     int resets_seen = 0;
-    printf("pwm t_us=0 duty=%d\n", duty);
+    printf("pwm t_us=0 duty=%d drive=%s\n", duty, DRIVE_NAMES[drive]);
+    int waiting_drive = 1;          /* until PB1 is an output after power-up or a reset */
+    uint64_t reset_cycle = now_cycles();
 
     while (!g_stop) {
         uint64_t slice_end = now_cycles() + SLICE_CYCLES;
         while (now_cycles() < slice_end) {
-            int state = avr_run(g_avr);
+            int cpu = avr_run(g_avr);
             if (g_avr->cycle < last_cycle) { /* some simavr versions restart cycle on reset */
                 g_base_cycles += last_cycle;
             }
             last_cycle = g_avr->cycle;
-            if (state == cpu_Done || state == cpu_Crashed) {
+            if (cpu == cpu_Done || cpu == cpu_Crashed) {
                 fail("the MCU stopped (state %d, pc 0x%04x): firmware crashed or slept with "
                      "interrupts off",
-                     state, (unsigned)g_avr->pc);
+                     cpu, (unsigned)g_avr->pc);
+            }
+            if (waiting_drive && ((g_avr->data[A_DDRB] >> PB_PWM) & 1)) {
+                uint64_t c = now_cycles();
+                printf("driven t_us=%llu cycles=%llu level=%s\n",
+                       (unsigned long long)(c * 1000000ull / MCU_HZ),
+                       (unsigned long long)(c - reset_cycle),
+                       ((g_avr->data[A_PORTB] >> PB_PWM) & 1) ? "high" : "low");
+                waiting_drive = 0;
             }
             if (g_resets != resets_seen) {
                 break;
@@ -331,21 +406,25 @@ int main(int argc, char **argv)
         if (g_resets != resets_seen) {
             resets_seen = g_resets;
             printf("reset t_us=%llu\n", (unsigned long long)t_us);
+            waiting_drive = 1;
+            reset_cycle = cyc;
         }
         /* A 16-bit OCR1A write reaches simavr's register image one byte at a time (the chip
          * itself writes both bytes at once through its TEMP register), so a sample can catch a
          * half-written value that the real timer never uses. A change is reported only once
          * two consecutive samples (one slice apart) agree; a value seen once is a transient,
          * counted and described on stderr so it is never silently hidden. */
-        int d = applied_duty();
-        if (pending != duty && d != pending) {
+        int d = applied_duty_drive(&drive) * 4 + drive;
+        if (pending != state && d != pending) {
             transients++;
-            fprintf(stderr, "smactl-simavr: transient duty %d before t_us=%llu not reported"
-                    " (%lu so far)\n", pending, (unsigned long long)t_us, transients);
+            fprintf(stderr, "smactl-simavr: transient duty %d drive %s before t_us=%llu not "
+                    "reported (%lu so far)\n", pending / 4, DRIVE_NAMES[pending % 4],
+                    (unsigned long long)t_us, transients);
         }
-        if (d != duty && d == pending) {
-            duty = d;
-            printf("pwm t_us=%llu duty=%d\n", (unsigned long long)t_us, duty);
+        if (d != state && d == pending) {
+            state = d;
+            printf("pwm t_us=%llu duty=%d drive=%s\n", (unsigned long long)t_us, state / 4,
+                   DRIVE_NAMES[state % 4]);
         }
         pending = d;
         if (pinstats && cyc >= next_pinstats) {

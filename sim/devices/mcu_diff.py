@@ -1,0 +1,323 @@
+"""Differential testing of the virtual MCU (`McuModel`) against the real firmware code.
+
+One seeded generator makes a script of steps (bytes written at a time), the same script goes
+into the model and into the firmware, and the replies of every step are compared byte for byte.
+Two firmware sides:
+
+- `run_host_build`: `firmware/build/host/diff_proto`, the firmware's own `proto.c` driven as
+  `smactl_fw.c` drives it, with exact times (bulk runs: thousands of steps in seconds; any
+  timing, including the 5/6 ms inter-byte boundary, watchdog expiries to the millisecond and a
+  full TX ring).
+- `run_simavr`: the release ELF in the simavr harness over its pty, paced in real time. The
+  host cannot place a byte at an exact simulated millisecond, so `generate(robust=True)` keeps
+  every timing decision clear of its boundary (gaps are 0 or >= 15 ms, nothing within 12 ms of a
+  watchdog expiry, at most two requests per write so the TX ring never fills). STATUS
+  `uptime_ms` is masked there (the firmware's clock starts at its own boot); the CRCs of both
+  sides are checked instead.
+
+Step kinds: valid commands (fresh SEQ), duplicates and replayed older SEQs, multi-frame writes,
+corrupted and truncated frames, reply-typed frames (echoes), unknown TYPEs and wrong lengths,
+garbage, false starts with a frame behind them, frames split across a gap, and gaps long
+enough for the command watchdog.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import random
+import select
+import subprocess
+import termios
+import time
+import tty
+from dataclasses import dataclass, replace
+
+from drivers.mcu import frame as fr
+from sim.devices.virtual_mcu import NS_PER_MS, McuConfig, McuModel
+
+REPO = pathlib.Path(__file__).resolve().parent.parent.parent
+DIFF_DRIVER = REPO / "firmware" / "build" / "host" / "diff_proto"
+ROBUST_MIN_GAP_NS = 15 * NS_PER_MS
+ROBUST_GUARD_NS = 12 * NS_PER_MS
+
+
+@dataclass(frozen=True)
+class Step:
+    t_ns: int  # when the bytes are written (ns since the MCU booted)
+    data: bytes
+    what: str  # for messages
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    index: int
+    step: Step
+    model: bytes
+    firmware: bytes
+
+    def __str__(self) -> str:
+        return (f"step {self.index} ({self.step.what}, t={self.step.t_ns / 1e6:.3f} ms, "
+                f"{self.step.data.hex()}): model {self.model.hex() or '-'} "
+                f"firmware {self.firmware.hex() or '-'}")
+
+
+# --- generator ----------------------------------------------------------------------------
+
+
+class _Gen:
+    def __init__(self, seed: int, robust: bool, config: McuConfig) -> None:
+        self.rng = random.Random(seed)
+        self.robust = robust
+        self.seq = self.rng.randrange(256)
+        self.history: list[bytes] = []
+        self.shadow = McuModel(config, 0.0)  # to keep robust steps clear of the watchdog
+
+    def fresh(self) -> int:
+        self.seq = (self.seq + 1) & 0xFF
+        return self.seq
+
+    def command(self) -> bytes:
+        r = self.rng.random()
+        seq = self.fresh()
+        if r < 0.35:
+            duty = self.rng.choice(
+                [0, 1, 4, 5, 100, 2500, 3000, 5000, 6005, 9999, 10000, 10001, 65535]
+                + [self.rng.randrange(10001) for _ in range(4)]
+            )
+            out = fr.encode_set_duty(seq, duty)
+        elif r < 0.5:
+            out = fr.encode_get_status(seq)
+        elif r < 0.65:
+            out = fr.encode_arm(seq)
+        elif r < 0.72:
+            out = fr.encode_disarm(seq)
+        elif r < 0.8:
+            low = 50 if self.robust else 0
+            ms = self.rng.choice([0, 19, 20, 21, 40, 2000, 2001, 200, self.rng.randrange(2100)])
+            out = fr.encode_set_timeout(seq, ms if ms >= low or ms < 20 else 200)
+        elif r < 0.86:
+            out = fr.encode_hello(seq)
+        elif r < 0.92:
+            out = fr.encode(seq, self.rng.choice([0x00, 0x07, 0x33, 0x7E, 0x7F]))
+        else:
+            t = self.rng.choice([1, 2, 3, 4, 5, 6])
+            out = fr.encode(seq, t, bytes(self.rng.choice([0, 1, 3, 32])))
+        self.history.append(out)
+        return out
+
+    def reply_frame(self) -> bytes:
+        seq = self.rng.randrange(256)
+        kind = self.rng.randrange(4)
+        if kind == 0:
+            st = fr.Status(1, 0, 5000, self.rng.randrange(1 << 32), 3, 0, 0, 0, 1)
+            return fr.encode_reply(seq, st)
+        if kind == 1:
+            return fr.encode_reply(seq, fr.Ident(2, 0, 2, 1, 200, 10000, 1, 77))
+        if kind == 2:
+            return fr.encode_reply(seq, fr.ErrorReply(1, 0x33))
+        return fr.encode(seq, 0x80 + self.rng.randrange(0x80), bytes(self.rng.randrange(4)))
+
+    def corrupt(self, frame: bytes) -> bytes:
+        b = bytearray(frame)
+        k = self.rng.randrange(4)
+        if k == 0:
+            pos = self.rng.randrange(1, len(b))
+            b[pos] ^= 1 << self.rng.randrange(8)
+        elif k == 1:
+            return bytes(b[: self.rng.randrange(1, len(b))])
+        elif k == 2:
+            b[1] = self.rng.choice([33, 0x7E, 255, self.rng.randrange(33)])
+        else:
+            b.insert(self.rng.randrange(1, len(b)), self.rng.randrange(256))
+        return bytes(b)
+
+    def item(self) -> tuple[bytes, str]:
+        r = self.rng.random()
+        if r < 0.5:
+            return self.command(), "cmd"
+        if r < 0.58 and self.history:
+            return self.history[-1], "duplicate"
+        if r < 0.64 and len(self.history) > 2:
+            return self.rng.choice(self.history[-40:-1]), "replayed"
+        if r < 0.72:
+            return self.reply_frame(), "reply-typed"
+        if r < 0.84:
+            return self.corrupt(self.command()), "corrupt"
+        if r < 0.90:
+            n = self.rng.randrange(1, 24)
+            garbage = bytes(self.rng.choice([0x7E, self.rng.randrange(256)]) for _ in range(n))
+            return garbage, "garbage"
+        # a false start claiming a long LEN with a whole frame behind it
+        return bytes((0x7E, self.rng.randrange(8, 33))) + self.command(), "false-start"
+
+    def gap_ns(self) -> int:
+        if self.robust:
+            r = self.rng.random()
+            if r < 0.8:
+                return self.rng.randrange(ROBUST_MIN_GAP_NS, 40 * NS_PER_MS)
+            if r < 0.95:
+                return self.rng.randrange(40 * NS_PER_MS, 150 * NS_PER_MS)
+            return self.rng.randrange(200 * NS_PER_MS, 450 * NS_PER_MS)
+        r = self.rng.random()
+        if r < 0.3:
+            return self.rng.randrange(50_000, 2 * NS_PER_MS)
+        if r < 0.5:  # around the inter-byte timeout's boundary
+            return self.rng.choice([4, 5, 6, 7]) * NS_PER_MS + self.rng.randrange(-200_000, 200_000)
+        if r < 0.9:
+            return self.rng.randrange(2 * NS_PER_MS, 60 * NS_PER_MS)
+        return self.rng.randrange(60 * NS_PER_MS, 450 * NS_PER_MS)
+
+    def clear_of_deadlines(self, t_ns: int) -> int:
+        """Robust mode: move `t_ns` out of the window around the shadow's watchdog expiry."""
+        m = self.shadow
+        if not m.armed:
+            return t_ns
+        expiry = m.boot_ns + (m.last_rx_ms + m.timeout_ms + 1) * NS_PER_MS
+        if abs(t_ns - expiry) < ROBUST_GUARD_NS:
+            return expiry + ROBUST_GUARD_NS
+        return t_ns
+
+
+def generate(
+    seed: int, n_steps: int, robust: bool = False, config: McuConfig | None = None,
+    start_ns: int = 100 * NS_PER_MS,
+) -> list[Step]:
+    """`n_steps` steps from a seeded generator (see the module docstring)."""
+    config = config or McuConfig()
+    g = _Gen(seed, robust, config)
+    steps: list[Step] = []
+    t = start_ns
+    split_rest: bytes | None = None
+    while len(steps) < n_steps:
+        if split_rest is not None:
+            data, what, split_rest = split_rest, "split-rest", None
+        else:
+            n_items = 1
+            r = g.rng.random()
+            if r < 0.15:
+                n_items = 2 if robust else g.rng.randrange(2, 9)  # multi-frame write
+            parts = [g.item() for _ in range(n_items)]
+            if robust:  # at most two requests that get a reply: the TX ring never fills
+                parts = parts[:2]
+            data = b"".join(p for p, _ in parts)
+            what = "+".join(w for _, w in parts)
+            if not robust and g.rng.random() < 0.06 and len(data) > 3:
+                cut = g.rng.randrange(1, len(data))
+                data, split_rest, what = data[:cut], data[cut:], what + " (split)"
+        if robust:
+            t = g.clear_of_deadlines(t)
+        steps.append(Step(t, data, what))
+        g.shadow.receive_ns(data, t)
+        t += g.gap_ns()
+        if robust:
+            g.shadow.advance_ns(t - 1)
+    return steps
+
+
+# --- runners ------------------------------------------------------------------------------
+
+
+def _ends(steps: list[Step], tail_ns: int) -> list[int]:
+    return [s.t_ns - 1 for s in steps[1:]] + [steps[-1].t_ns + tail_ns]
+
+
+def run_model(steps: list[Step], config: McuConfig | None = None,
+              tail_ns: int = 50 * NS_PER_MS) -> list[bytes]:
+    """The replies of each step from the Python model (booted at time 0)."""
+    model = McuModel(config or McuConfig(), 0.0)
+    out = []
+    for step, end in zip(steps, _ends(steps, tail_ns), strict=True):
+        got = model.receive_ns(step.data, step.t_ns) + model.advance_ns(end)
+        out.append(got)
+    return out
+
+
+def run_host_build(steps: list[Step], config: McuConfig | None = None,
+                   driver: pathlib.Path = DIFF_DRIVER,
+                   tail_ns: int = 50 * NS_PER_MS) -> list[bytes]:
+    """The replies of each step from proto.c in `diff_proto` (make -C firmware diff-driver)."""
+    config = config or McuConfig()
+    lines = [
+        f"{s.t_ns} {s.data.hex() or '-'} {end}\n"
+        for s, end in zip(steps, _ends(steps, tail_ns), strict=True)
+    ]
+    proc = subprocess.run(
+        [str(driver), str(config.byte_ns), str(config.board_id)], input="".join(lines),
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"{driver} failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    got = proc.stdout.splitlines()
+    if len(got) != len(steps):
+        raise RuntimeError(f"{driver}: {len(got)} reply lines for {len(steps)} steps")
+    return [b"" if line == "-" else bytes.fromhex(line) for line in got]
+
+
+def run_pty(steps: list[Step], link_path: str, tail_ns: int = 50 * NS_PER_MS) -> list[bytes]:
+    """Write each step's bytes to the pty at its time (relative to now) and collect what comes
+    back until the next step: the replies of each step from the MCU behind `link_path`."""
+    fd = os.open(link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        tty.setraw(fd)
+        termios.tcflush(fd, termios.TCIOFLUSH)
+        time.sleep(0.05)  # simavr's uart_pty can lose a write right after the open
+        t0 = time.monotonic() - steps[0].t_ns / 1e9
+        out: list[bytes] = []
+        for step, end in zip(steps, _ends(steps, tail_ns), strict=True):
+            _sleep_until(t0 + step.t_ns / 1e9)
+            if step.data:
+                os.write(fd, step.data)
+            got = bytearray()
+            end_s = t0 + end / 1e9
+            while (left := end_s - time.monotonic()) > 0:
+                ready, _, _ = select.select([fd], [], [], left)
+                if ready:
+                    got += os.read(fd, 4096)
+            out.append(bytes(got))
+        return out
+    finally:
+        os.close(fd)
+
+
+def _sleep_until(t_s: float) -> None:
+    while (left := t_s - time.monotonic()) > 0:
+        time.sleep(min(left, 0.01))
+
+
+# --- comparison ---------------------------------------------------------------------------
+
+
+def mask_uptime(data: bytes) -> bytes:
+    """`data` with every STATUS `uptime_ms` zeroed (CRC recomputed). Raises ValueError when the
+    bytes are not a clean sequence of CRC-valid replies."""
+    parser = fr.FrameParser()
+    frames = parser.feed(data, 0.0)
+    if b"".join(f.encode() for f in frames) != data:
+        raise ValueError(f"not a clean sequence of valid frames: {data.hex()}")
+    out = bytearray()
+    for f in frames:
+        if f.type == fr.MsgType.STATUS:
+            st = fr.decode_reply(f)
+            assert isinstance(st, fr.Status)
+            f = fr.Frame(f.seq, f.type, replace(st, uptime_ms=0).payload())
+        out += f.encode()
+    return bytes(out)
+
+
+def compare(
+    steps: list[Step], model: list[bytes], firmware: list[bytes], mask: bool = False
+) -> list[Mismatch]:
+    """Steps whose replies differ (byte for byte; with `mask`, STATUS uptime ignored)."""
+    bad = []
+    for i, (step, a, b) in enumerate(zip(steps, model, firmware, strict=True)):
+        if mask:
+            try:
+                a_cmp, b_cmp = mask_uptime(a), mask_uptime(b)
+            except ValueError:
+                a_cmp, b_cmp = a, b + b"!"  # not clean: a mismatch
+        else:
+            a_cmp, b_cmp = a, b
+        if a_cmp != b_cmp:
+            bad.append(Mismatch(i, step, a, b))
+    return bad

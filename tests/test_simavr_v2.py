@@ -1,0 +1,176 @@
+"""Protocol v2 against the real firmware ELF in simavr: an echoing line, board identity, the
+pin at reset, the TX ring's drop counter, and the differential test against the virtual MCU."""
+
+from __future__ import annotations
+
+import os
+import select
+import termios
+import time
+import tty
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from drivers.mcu import frame as fr
+from sim.devices import mcu_diff
+from sim.devices.simavr_mcu import SimavrMcu
+from sim.devices.virtual_mcu import McuConfig
+from tests.fixtures_link import exchange, open_port
+
+pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
+
+ECHO_MARGIN_US = 2000  # the target: output off within timeout_ms + 2 ms of the last command
+
+
+@pytest.fixture
+def raw_fd(request: pytest.FixtureRequest) -> Iterator[Callable[[str], int]]:
+    opened: list[int] = []
+
+    def open_raw(path: str) -> int:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(fd)
+        termios.tcflush(fd, termios.TCIOFLUSH)
+        time.sleep(0.05)  # as tests.fixtures_link.open_port: let simavr's uart_pty settle
+        opened.append(fd)
+        return fd
+
+    yield open_raw
+    for fd in opened:
+        os.close(fd)
+
+
+def read_for(fd: int, seconds: float) -> bytes:
+    got = bytearray()
+    end = time.monotonic() + seconds
+    while (left := end - time.monotonic()) > 0:
+        ready, _, _ = select.select([fd], [], [], left)
+        if ready:
+            got += os.read(fd, 4096)
+    return bytes(got)
+
+
+def test_echoing_line_turns_the_output_off(
+    simavr_factory: Callable[..., SimavrMcu], raw_fd: Callable[[str], int]
+) -> None:
+    """The host sends ARM and one SET_DUTY, then vanishes while the line loops every byte the
+    MCU sends back into it. v1 kept the heater on for ever (each echo fed the watchdog and drew
+    an ERROR that was echoed again); v2 ignores reply-typed frames."""
+    sim = simavr_factory(test_build=False)
+    fd = raw_fd(sim.link_path)
+    os.write(fd, fr.encode_arm(1))
+    got = read_for(fd, 0.05)
+    assert fr.FrameParser().feed(got, 0.0), "no STATUS for ARM"
+    os.write(fd, fr.encode_set_duty(2, 5000))  # the host's last word
+    echoed = 0
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:  # the loop-back: every byte out goes back in
+        ready, _, _ = select.select([fd], [], [], 0.005)
+        if ready:
+            data = os.read(fd, 4096)
+            echoed += len(data)
+            os.write(fd, data)
+    assert echoed >= 27  # the SET_DUTY's STATUS was looped back at least
+    on = [e for e in sim.history if e.duty_raw == 5000]
+    assert on, sim.history
+    off = [e for e in sim.history if e.t_us > on[0].t_us and e.duty_raw == 0]
+    assert off, f"output still on with an echoing line: {sim.history[-3:]}"
+    # pwm lines carry the simulation slice's time (250 us) and need two agreeing samples;
+    # both edges carry the same delay, so the difference is the MCU's: <= 200 ms + 2 ms.
+    delay_us = off[0].t_us - on[0].t_us
+    assert 200_000 < delay_us <= 200_000 + ECHO_MARGIN_US, delay_us
+
+
+def test_two_instances_report_their_own_board_ids(
+    simavr_factory: Callable[..., SimavrMcu],
+) -> None:
+    ids = {}
+    for name, board_id in (("a", 0x5EED0001), ("b", 0x5EED0002)):
+        sim = simavr_factory(test_build=False, name=name, board_id=board_id)
+        port = open_port(sim.link_path)
+        try:
+            got = exchange(port, fr.encode_hello(7))
+        finally:
+            port.close()
+        assert got is not None
+        ident = fr.decode_reply(got)
+        assert isinstance(ident, fr.Ident) and ident.protocol_version == 2
+        ids[name] = ident.board_id
+    assert ids == {"a": 0x5EED0001, "b": 0x5EED0002}
+
+
+def test_board_id_survives_a_watchdog_reset(simavr_factory: Callable[..., SimavrMcu]) -> None:
+    sim = simavr_factory(test_build=True)  # erased EEPROM: the firmware makes its id
+    port = open_port(sim.link_path)
+    try:
+        first = fr.decode_reply(exchange(port, fr.encode_hello(1)))  # type: ignore[arg-type]
+        port.write(fr.encode_test_hang(2))
+        assert sim.wait_for(lambda: bool(sim.resets), 1.0)
+        time.sleep(0.05)
+        second = fr.decode_reply(exchange(port, fr.encode_hello(3)))  # type: ignore[arg-type]
+    finally:
+        port.close()
+    assert isinstance(first, fr.Ident) and isinstance(second, fr.Ident)
+    assert first.board_id == second.board_id and first.board_id not in (0, 0xFFFFFFFF)
+    assert second.reset_cause & fr.ResetCause.WDRF
+
+
+def test_pin_never_floats_after_the_firmware_starts(
+    simavr_factory: Callable[..., SimavrMcu],
+) -> None:
+    """PB1 is an input only from power-up (or a reset) to the firmware's first instructions:
+    .init1 drives it low within a few cycles, before the C runtime. A firmware that left it
+    for setup() would float for the C runtime's start (and ~1 s of Optiboot on a real Uno)."""
+    sim = simavr_factory(test_build=True)
+    port = open_port(sim.link_path)
+    try:
+        assert exchange(port, fr.encode_arm(1)) is not None
+        assert exchange(port, fr.encode_set_duty(2, 4000)) is not None
+        port.write(fr.encode_test_hang(3))  # a watchdog reset: the pin floats again, briefly
+        assert sim.wait_for(lambda: len(sim.driven) >= 2, 1.5), (sim.driven, sim.resets)
+    finally:
+        port.close()
+    assert len(sim.driven) == 1 + len(sim.resets)
+    for d in sim.driven:
+        assert d.level == "low" and d.cycles < 32, d  # the reset vector's jmp + 2 instructions
+    floats = [e for e in sim.history if e.floating]
+    assert [e.t_us for e in floats] == [0], floats  # only the power-up state, before any code
+    assert any(e.duty_raw > 0 for e in sim.history)  # the PWM did run in between
+
+
+def test_tx_ring_overflow_is_counted(
+    simavr_factory: Callable[..., SimavrMcu], raw_fd: Callable[[str], int]
+) -> None:
+    """Ten GET_STATUS in one write: each 6-byte request draws a 27-byte reply, the 63-byte TX
+    ring overflows, and every reply that was dropped is counted in STATUS tx_dropped."""
+    sim = simavr_factory(test_build=False)
+    fd = raw_fd(sim.link_path)
+    burst = b"".join(fr.encode_get_status(s) for s in range(1, 11))
+    os.write(fd, burst)
+    got = fr.FrameParser().feed(read_for(fd, 0.1), 0.0)
+    os.write(fd, fr.encode_get_status(11))
+    final = fr.FrameParser().feed(read_for(fd, 0.1), 0.0)
+    assert len(final) == 1
+    st = fr.decode_reply(final[0])
+    assert isinstance(st, fr.Status)
+    assert 0 < st.tx_dropped == 10 - len(got), (st, len(got))
+    assert st.frames_ok == 11 and st.rx_errors == 0
+
+
+@pytest.mark.slow
+def test_differential_against_the_virtual_mcu(
+    simavr_factory: Callable[..., SimavrMcu],
+) -> None:
+    """The same seeded steps into the real firmware (simavr, paced) and into McuModel: every
+    step's replies equal byte for byte, STATUS uptime masked (robust timing, see mcu_diff)."""
+    board_id = 0x5EED0003
+    sim = simavr_factory(test_build=False, board_id=board_id)
+    config = McuConfig(board_id=board_id)
+    steps = mcu_diff.generate(seed=11, n_steps=150, robust=True, config=config)
+    time.sleep(0.1)  # past the firmware's setup()
+    firmware = mcu_diff.run_pty(steps, sim.link_path)
+    model = mcu_diff.run_model(steps, config)
+    bad = mcu_diff.compare(steps, model, firmware, mask=True)
+    replies = sum(1 for out in firmware if out)
+    assert replies > 60, replies
+    assert not bad, "\n".join(str(b) for b in bad[:10])
