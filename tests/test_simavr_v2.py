@@ -1,5 +1,5 @@
 """Protocol v2 against the real firmware ELF in simavr: an echoing line, board identity, the
-pin at reset, the TX ring's drop counter, and the differential test against the virtual MCU."""
+pin at reset, the TX ring's drop counter (the differential test is test_mcu_differential.py)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,7 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from drivers.mcu import frame as fr
-from sim.devices import mcu_diff
 from sim.devices.simavr_mcu import SimavrMcu
-from sim.devices.virtual_mcu import McuConfig
 from tests.fixtures_link import exchange, open_port
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
@@ -155,22 +153,3 @@ def test_tx_ring_overflow_is_counted(
     assert isinstance(st, fr.Status)
     assert 0 < st.tx_dropped == 10 - len(got), (st, len(got))
     assert st.frames_ok == 11 and st.rx_errors == 0
-
-
-@pytest.mark.slow
-def test_differential_against_the_virtual_mcu(
-    simavr_factory: Callable[..., SimavrMcu],
-) -> None:
-    """The same seeded steps into the real firmware (simavr, paced) and into McuModel: every
-    step's replies equal byte for byte, STATUS uptime masked (robust timing, see mcu_diff)."""
-    board_id = 0x5EED0003
-    sim = simavr_factory(test_build=False, board_id=board_id)
-    config = McuConfig(board_id=board_id)
-    steps = mcu_diff.generate(seed=11, n_steps=150, robust=True, config=config)
-    time.sleep(0.1)  # past the firmware's setup()
-    firmware = mcu_diff.run_pty(steps, sim.link_path)
-    model = mcu_diff.run_model(steps, config)
-    bad = mcu_diff.compare(steps, model, firmware, mask=True)
-    replies = sum(1 for out in firmware if out)
-    assert replies > 60, replies
-    assert not bad, "\n".join(str(b) for b in bad[:10])

@@ -8,12 +8,15 @@ Two firmware sides:
   `smactl_fw.c` drives it, with exact times (bulk runs: thousands of steps in seconds; any
   timing, including the 5/6 ms inter-byte boundary, watchdog expiries to the millisecond and a
   full TX ring).
-- `run_simavr`: the release ELF in the simavr harness over its pty, paced in real time. The
-  host cannot place a byte at an exact simulated millisecond, so `generate(robust=True)` keeps
-  every timing decision clear of its boundary (gaps are 0 or >= 15 ms, nothing within 12 ms of a
-  watchdog expiry, at most two requests per write so the TX ring never fills). STATUS
-  `uptime_ms` is masked there (the firmware's clock starts at its own boot); the CRCs of both
-  sides are checked instead.
+- `run_simavr_script`: the release ELF in simavr, lock-step (`smactl-simavr --script`): each
+  byte injected into UART0 at its exact simulated time, flat out, deterministic on any machine
+  load. The whole firmware runs (ISRs, rings, the real UART model), so its timing differs from
+  the model's by microseconds: the main loop handles a byte some cycles after it arrived and
+  batches bytes that arrive meanwhile, simavr's UART pacing, a reply written to UDR0 byte by
+  byte. So this run uses `generate(robust=True)`, which keeps every timing decision clear of its
+  boundary (gaps >= 15 ms, nothing within 12 ms of a watchdog expiry, at most two requests per
+  write so the TX ring never fills), and masks STATUS `uptime_ms` (a reply can fall either side
+  of a millisecond tick); the CRCs of both sides are still checked.
 
 Step kinds: valid commands (fresh SEQ), duplicates and replayed older SEQs, multi-frame writes,
 corrupted and truncated frames, reply-typed frames (echoes), unknown TYPEs and wrong lengths,
@@ -23,14 +26,9 @@ enough for the command watchdog.
 
 from __future__ import annotations
 
-import os
 import pathlib
 import random
-import select
 import subprocess
-import termios
-import time
-import tty
 from dataclasses import dataclass, replace
 
 from drivers.mcu import frame as fr
@@ -209,7 +207,8 @@ def generate(
             t = g.clear_of_deadlines(t)
         steps.append(Step(t, data, what))
         g.shadow.receive_ns(data, t)
-        t += g.gap_ns()
+        # the next write starts after this one is on the wire (steps never overlap)
+        t += max(g.gap_ns(), (len(data) + 1) * config.byte_ns + 100_000)
         if robust:
             g.shadow.advance_ns(t - 1)
     return steps
@@ -254,35 +253,27 @@ def run_host_build(steps: list[Step], config: McuConfig | None = None,
     return [b"" if line == "-" else bytes.fromhex(line) for line in got]
 
 
-def run_pty(steps: list[Step], link_path: str, tail_ns: int = 50 * NS_PER_MS) -> list[bytes]:
-    """Write each step's bytes to the pty at its time (relative to now) and collect what comes
-    back until the next step: the replies of each step from the MCU behind `link_path`."""
-    fd = os.open(link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-    try:
-        tty.setraw(fd)
-        termios.tcflush(fd, termios.TCIOFLUSH)
-        time.sleep(0.05)  # simavr's uart_pty can lose a write right after the open
-        t0 = time.monotonic() - steps[0].t_ns / 1e9
-        out: list[bytes] = []
-        for step, end in zip(steps, _ends(steps, tail_ns), strict=True):
-            _sleep_until(t0 + step.t_ns / 1e9)
-            if step.data:
-                os.write(fd, step.data)
-            got = bytearray()
-            end_s = t0 + end / 1e9
-            while (left := end_s - time.monotonic()) > 0:
-                ready, _, _ = select.select([fd], [], [], left)
-                if ready:
-                    got += os.read(fd, 4096)
-            out.append(bytes(got))
-        return out
-    finally:
-        os.close(fd)
-
-
-def _sleep_until(t_s: float) -> None:
-    while (left := t_s - time.monotonic()) > 0:
-        time.sleep(min(left, 0.01))
+def run_simavr_script(
+    steps: list[Step], elf: pathlib.Path, harness: pathlib.Path, board_id: int,
+    tail_ns: int = 50 * NS_PER_MS, timeout_s: float = 600.0,
+) -> list[bytes]:
+    """The replies of each step from the real firmware ELF in simavr, lock-step
+    (`smactl-simavr --script`): every byte injected at its exact simulated time, so any timing
+    is compared, on any machine load. Times count from the firmware's Timer0 start."""
+    lines = [
+        f"{s.t_ns} {s.data.hex() or '-'} {end}\n"
+        for s, end in zip(steps, _ends(steps, tail_ns), strict=True)
+    ]
+    proc = subprocess.run(
+        [str(harness), "--script", "--board-id", f"{board_id:#x}", str(elf)],
+        input="".join(lines), capture_output=True, text=True, timeout=timeout_s, check=False,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"{harness} --script failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    got = proc.stdout.splitlines()
+    if len(got) != len(steps):
+        raise RuntimeError(f"{harness} --script: {len(got)} reply lines for {len(steps)} steps")
+    return [b"" if line == "-" else bytes.fromhex(line) for line in got]
 
 
 # --- comparison ---------------------------------------------------------------------------

@@ -3,6 +3,7 @@
  * wall-clock time, with UART0 on a pty and the applied PWM duty on stdout.
  *
  * Usage:  smactl-simavr [--board-id ID] ELF LINK_PATH
+ *         smactl-simavr --script [--board-id ID] ELF      (lock-step, for the differential test)
  *
  *   Loads ELF for an atmega328p at 16 MHz, connects UART0 to a pty (simavr's uart_pty part) and
  *   makes LINK_PATH a symlink to the pty slave (replacing whatever file is there; simavr's own
@@ -28,6 +29,13 @@
  * pin is an input; (OCR1A+1)/(TOP+1) in fast PWM (non-inverting); OCR1A/TOP in phase-correct
  * modes; the pin level (0 or 10000) otherwise.  The registers are sampled every 250 µs of
  * simulated time, so a change is reported at most 250 µs late.
+ *
+ * --script: no pty and no pacing.  stdin has one step a line, `T_NS HEX END_NS` (HEX "-": no
+ *   bytes; times in ns from the moment the firmware starts Timer0, its millisecond clock); the
+ *   harness injects byte i into UART0 at exactly T_NS + i * (byte time) of simulated time (UART0
+ *   then receives it one byte time later, as over a wire), runs to END_NS, and prints the bytes
+ *   the firmware wrote to UDR0 meanwhile as one HEX line ("-": none).  Runs flat out: the same
+ *   script gives the same output on any machine, however loaded.
  *
  * SIGTERM / SIGINT: removes LINK_PATH and exits with status 0 via _exit() (uart_pty_stop() can
  * hang in simavr 1.6).  Errors (missing ELF, bad link path, simavr failure): message on
@@ -263,26 +271,170 @@ static void quit(void)
     _exit(0);
 }
 
+/* ---- --script: lock-step byte injection ------------------------------------------------- */
+
+static uint8_t g_tx[1u << 16];
+static size_t g_tx_n;
+static const uint8_t *g_inject;
+static size_t g_inject_n, g_inject_i;
+static avr_irq_t *g_uart_in;
+static avr_cycle_count_t g_byte_cycles;
+
+static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    if (g_tx_n < sizeof g_tx) {
+        g_tx[g_tx_n++] = (uint8_t)value;
+    }
+}
+
+static avr_cycle_count_t inject_next(avr_t *avr, avr_cycle_count_t when, void *param)
+{
+    (void)avr;
+    (void)param;
+    if (g_inject_i >= g_inject_n) {
+        return 0;
+    }
+    avr_raise_irq(g_uart_in, g_inject[g_inject_i++]);
+    return g_inject_i < g_inject_n ? when + g_byte_cycles : 0; /* re-armed for the next byte */
+}
+
+static avr_cycle_count_t stop_here(avr_t *avr, avr_cycle_count_t when, void *param)
+{
+    (void)avr;
+    (void)when;
+    (void)param;
+    return 0; /* only makes avr_run() stop at this cycle (a sleeping core jumps to timers) */
+}
+
+static void run_until(avr_cycle_count_t cycle)
+{
+    if (g_avr->cycle < cycle) {
+        avr_cycle_timer_register(g_avr, cycle - g_avr->cycle, stop_here, NULL);
+    }
+    while (g_avr->cycle < cycle) {
+        int cpu = avr_run(g_avr);
+        if (cpu == cpu_Done || cpu == cpu_Crashed) {
+            fail("the MCU stopped (state %d, pc 0x%04x)", cpu, (unsigned)g_avr->pc);
+        }
+    }
+}
+
+static avr_cycle_count_t ns_to_cycles(unsigned long long ns)
+{
+    return (avr_cycle_count_t)(ns * (MCU_HZ / 1000000ull) / 1000ull);
+}
+
+static int run_script(void)
+{
+    avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                            on_uart_out, NULL);
+    g_uart_in = avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    uint32_t flags = 0;
+    avr_ioctl(g_avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~(uint32_t)AVR_UART_FLAG_STDIO;
+    avr_ioctl(g_avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    /* The origin: Timer0 started (TCCR0B clock select set in setup()). */
+    while ((g_avr->data[0x45] & 7) == 0) {
+        if (g_avr->cycle > MCU_HZ) {
+            fail("the firmware did not start Timer0 within 1 s");
+        }
+        run_until(g_avr->cycle + 1);
+    }
+    avr_cycle_count_t origin = g_avr->cycle;
+    /* One UART byte (10 bits) from the firmware's own UBRR0 and U2X0, once setup() set them. */
+    while ((g_avr->data[0xC1] & 0x10) == 0) { /* UCSR0B RXEN0 */
+        if (g_avr->cycle > origin + MCU_HZ) {
+            fail("the firmware did not enable UART0 within 1 s of Timer0");
+        }
+        run_until(g_avr->cycle + 1);
+    }
+    uint32_t ubrr = (uint32_t)(g_avr->data[0xC4] | ((g_avr->data[0xC5] & 0x0F) << 8));
+    g_byte_cycles = 10u * ((g_avr->data[0xC0] & 0x02) ? 8u : 16u) * (ubrr + 1u);
+    fprintf(stderr, "smactl-simavr: script origin at cycle %llu, %llu cycles per UART byte\n",
+            (unsigned long long)origin, (unsigned long long)g_byte_cycles);
+    static char line[1 << 14];
+    static uint8_t bytes[1 << 13];
+    int lineno = 0;
+    while (fgets(line, sizeof line, stdin) != NULL) {
+        lineno++;
+        unsigned long long t_ns, end_ns;
+        static char hex[1 << 14];
+        if (sscanf(line, "%llu %16383s %llu", &t_ns, hex, &end_ns) != 3) {
+            fail("stdin line %d: expected 'T_NS HEX END_NS'", lineno);
+        }
+        size_t n = 0;
+        if (strcmp(hex, "-") != 0) {
+            size_t len = strlen(hex);
+            if (len % 2 != 0 || len / 2 > sizeof bytes) {
+                fail("stdin line %d: bad hex", lineno);
+            }
+            for (size_t i = 0; i < len / 2; i++) {
+                unsigned v;
+                if (sscanf(&hex[2 * i], "%2x", &v) != 1) {
+                    fail("stdin line %d: bad hex", lineno);
+                }
+                bytes[n++] = (uint8_t)v;
+            }
+        }
+        g_tx_n = 0;
+        run_until(origin + ns_to_cycles(t_ns));
+        if (n > 0) {
+            g_inject = bytes;
+            g_inject_n = n;
+            g_inject_i = 0;
+            inject_next(g_avr, g_avr->cycle, NULL);
+            if (n > 1) {
+                avr_cycle_timer_register(g_avr, g_byte_cycles, inject_next, NULL);
+            }
+        }
+        run_until(origin + ns_to_cycles(end_ns));
+        if (g_inject_i < g_inject_n) {
+            fail("stdin line %d: END_NS before the last byte was sent", lineno);
+        }
+        if (g_tx_n == 0) {
+            fputs("-", stdout);
+        }
+        for (size_t i = 0; i < g_tx_n; i++) {
+            printf("%02x", g_tx[i]);
+        }
+        fputc('\n', stdout);
+        fflush(stdout);
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
-    int have_id = 0;
+    const char *prog = argv[0];
+    int script = 0, have_id = 0;
     uint32_t board_id = 0;
-    if (argc == 5 && strcmp(argv[1], "--board-id") == 0) {
-        char *end = NULL;
-        errno = 0;
-        unsigned long long v = strtoull(argv[2], &end, 0);
-        if (errno != 0 || end == argv[2] || *end != '\0' || v > 0xFFFFFFFFull) {
-            fprintf(stderr, "smactl-simavr: --board-id %s: expected a u32 (e.g. 0x5EED0002)\n",
-                    argv[2]);
+    int a = 1;
+    for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
+        if (strcmp(argv[a], "--script") == 0) {
+            script = 1;
+        } else if (strcmp(argv[a], "--board-id") == 0 && a + 1 < argc) {
+            char *end = NULL;
+            errno = 0;
+            unsigned long long v = strtoull(argv[++a], &end, 0);
+            if (errno != 0 || end == argv[a] || *end != '\0' || v > 0xFFFFFFFFull) {
+                fprintf(stderr, "smactl-simavr: --board-id %s: expected a u32 (e.g. 0x5EED0002)\n",
+                        argv[a]);
+                return 2;
+            }
+            board_id = (uint32_t)v;
+            have_id = 1;
+        } else {
+            fprintf(stderr, "smactl-simavr: unknown option %s\n", argv[a]);
             return 2;
         }
-        board_id = (uint32_t)v;
-        have_id = 1;
-        argv += 2;
-        argc -= 2;
     }
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s [--board-id ID] ELF LINK_PATH\n", argv[0]);
+    argv += a - 1;
+    argc -= a - 1;
+    if (argc != (script ? 2 : 3)) {
+        fprintf(stderr, "usage: %s [--board-id ID] ELF LINK_PATH\n"
+                        "       %s --script [--board-id ID] ELF < steps\n", prog, prog);
         return 2;
     }
     const char *elf = argv[1];
@@ -325,6 +477,11 @@ int main(int argc, char **argv)
     g_avr->sleep = no_sleep;
     g_mcu_reset = g_avr->reset;
     g_avr->reset = on_reset;
+
+    if (script) {
+        setvbuf(stdout, NULL, _IOFBF, 1 << 16);
+        return run_script();
+    }
 
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
