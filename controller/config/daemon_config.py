@@ -151,6 +151,9 @@ class SimConfig:
     orientation_noise_deg: float = field(default=0.0, metadata={"min": 0, "max": 20})
     seed: int = 0
     mcu: Literal["virtual", "simavr"] = "virtual"
+    board_id: int | None = field(default=None, metadata={
+        "min": 1, "max": 0xFFFFFFFE,
+        "doc": "the simulated board's IDENT board_id; null: the stand-in's own"})
 
 
 @dataclass(frozen=True)

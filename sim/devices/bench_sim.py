@@ -41,7 +41,7 @@ from controller.config.configfile import ConfigError
 from controller.config.daemon_config import LoadedConfig, load_daemon_config
 from drivers.mcu import frame as fr
 from sim.devices.tracker_server import TrackerServer
-from sim.devices.virtual_mcu import VirtualMcu
+from sim.devices.virtual_mcu import McuConfig, VirtualMcu
 from sim.plant.hem import Plant, duty_to_volts, load_plant_params
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -60,8 +60,9 @@ class DutySource(Protocol):
 
 
 class VirtualSource:
-    def __init__(self, link_path: str) -> None:
-        self.mcu = VirtualMcu(link_path)
+    def __init__(self, link_path: str, board_id: int | None = None) -> None:
+        config = McuConfig() if board_id is None else McuConfig(board_id=board_id)
+        self.mcu = VirtualMcu(link_path, config)
         self.mcu.start()
         self.path = link_path
 
@@ -85,10 +86,10 @@ class VirtualSource:
 
 
 class SimavrSource:
-    def __init__(self, link_path: str) -> None:
+    def __init__(self, link_path: str, board_id: int | None = None) -> None:
         from sim.devices.simavr_mcu import FIRMWARE_ELF, SimavrMcu
 
-        self.mcu = SimavrMcu(FIRMWARE_ELF, link_path).start()
+        self.mcu = SimavrMcu(FIRMWARE_ELF, link_path, board_id=board_id).start()
         self._seen = 0
 
     def drain(self) -> list[tuple[float, float]]:
@@ -148,8 +149,9 @@ class BenchSim:
             seed=sc.seed, base_device=tc.base_device, tip_device=tc.tip_device, start=True)
         self.tracker.set_angle(self.plant.angle_deg)
         try:
-            self.source: DutySource = (SimavrSource(self.link_path) if self.mcu_kind == "simavr"
-                                       else VirtualSource(self.link_path))
+            self.source: DutySource = (
+                SimavrSource(self.link_path, sc.board_id) if self.mcu_kind == "simavr"
+                else VirtualSource(self.link_path, sc.board_id))
         except Exception:
             self.tracker.stop()
             raise
