@@ -179,20 +179,22 @@ def test_garbage_truncated_oversized_frames_never_change_output(
         assert sim.wait_duty(near(3000), 0.1)
         before = len(sim.history)
         before_st = fr.decode_reply(exchange(port, fr.encode_get_status(3)))  # type: ignore[arg-type]
+        seq = 3  # v2: every request a fresh SEQ
         for i, bad in enumerate(bad_frames()):
             port.write(bad)
             # Wire time, then > 5 ms: the MCU drops a half frame before the next one comes.
             time.sleep(len(bad) * 10 / fr.DEFAULT_BAUD + 0.008)
             if i % 10 == 9:  # keep the command watchdog fed with a good frame
-                got = exchange(port, fr.encode_get_status((4 + i) & 0xFF))
+                seq = (seq + 1) & 0xFF
+                got = exchange(port, fr.encode_get_status(seq))
                 assert got is not None
                 st = fr.decode_reply(got)
-                assert isinstance(st, fr.Status) and st.duty == 3000 and st.armed
-        st = fr.decode_reply(exchange(port, fr.encode_get_status(5)))  # type: ignore[arg-type]
+                assert isinstance(st, fr.Status) and st.duty == fr.applied_duty(3000) and st.armed
+        st = fr.decode_reply(exchange(port, fr.encode_get_status((seq + 1) & 0xFF)))  # type: ignore[arg-type]
     finally:
         port.close()
     assert isinstance(st, fr.Status) and isinstance(before_st, fr.Status)
-    assert st.duty == 3000 and st.armed and st.fault == 0
+    assert st.duty == fr.applied_duty(3000) and st.armed and st.fault == 0
     assert st.crc_errors > before_st.crc_errors + 50
     assert st.framing_errors > before_st.framing_errors + 4
     assert len(sim.history) == before  # the PWM output never changed
