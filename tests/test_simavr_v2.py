@@ -153,3 +153,42 @@ def test_tx_ring_overflow_is_counted(
     assert isinstance(st, fr.Status)
     assert 0 < st.tx_dropped == 10 - len(got), (st, len(got))
     assert st.frames_ok == 11 and st.rx_errors == 0
+
+
+def test_dead_clock_interrupt_lets_the_hardware_watchdog_reset(
+    simavr_build: dict, link_dir,
+) -> None:
+    """loop() feeds the hardware watchdog only when the 1 ms tick has advanced: with Timer0's
+    interrupt dead (the harness clears TIMSK0 at 300 ms) the MCU is reset ~250 ms later and
+    reports WDRF, instead of running on with a frozen clock (and a frozen command watchdog).
+    Bytes keep arriving meanwhile, so loop() keeps waking: a loop that fed the watchdog at every
+    pass (v1) would never be reset."""
+    sim = SimavrMcu(simavr_build["elf"], link_dir / "clock", simavr_build["harness"],
+                    env={"SMACTL_SIMAVR_STOP_TIMER0_MS": "300"})
+    sim.start()
+    try:
+        port = open_port(sim.link_path)
+        try:
+            deadline = time.monotonic() + 2.0
+            while not sim.resets and time.monotonic() < deadline:
+                port.write(fr.encode_get_status(0))  # wakes loop() (its replies are ignored)
+                time.sleep(0.01)
+        finally:
+            port.close()
+        assert sim.resets, sim.stderr
+        reset = sim.resets[0]
+        assert 300_000 + 200_000 <= reset.t_us <= 300_000 + 320_000, reset
+        time.sleep(0.05)
+        port = open_port(sim.link_path)
+        try:
+            ident = None
+            for seq in range(1, 6):  # the firmware reboots; poll as a host does
+                got = exchange(port, fr.encode_hello(seq), 0.2)
+                if got is not None:
+                    ident = fr.decode_reply(got)
+                    break
+        finally:
+            port.close()
+        assert isinstance(ident, fr.Ident) and ident.reset_cause & fr.ResetCause.WDRF
+    finally:
+        sim.stop()

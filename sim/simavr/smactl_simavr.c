@@ -36,6 +36,9 @@
  *   then receives it one byte time later, as over a wire), runs to END_NS, and prints the bytes
  *   the firmware wrote to UDR0 meanwhile as one HEX line ("-": none).  Runs flat out: the same
  *   script gives the same output on any machine, however loaded.
+ * SMACTL_SIMAVR_STOP_TIMER0_MS=<ms> (test hook): at that simulated time the harness clears
+ *   TIMSK0, as if the firmware's clock interrupt had died; the firmware must then stop feeding
+ *   its hardware watchdog and be reset by it.
  *
  * SIGTERM / SIGINT: removes LINK_PATH and exits with status 0 via _exit() (uart_pty_stop() can
  * hang in simavr 1.6).  Errors (missing ELF, bad link path, simavr failure): message on
@@ -531,6 +534,8 @@ int main(int argc, char **argv)
     int resets_seen = 0;
     printf("pwm t_us=0 duty=%d drive=%s\n", duty, DRIVE_NAMES[drive]);
     int waiting_drive = 1;          /* until PB1 is an output after power-up or a reset */
+    const char *stop_env = getenv("SMACTL_SIMAVR_STOP_TIMER0_MS");
+    uint64_t stop_timer0_us = stop_env ? strtoull(stop_env, NULL, 10) * 1000ull : 0;
     uint64_t reset_cycle = now_cycles();
 
     while (!g_stop) {
@@ -595,6 +600,12 @@ int main(int argc, char **argv)
             g_pin_since = cyc;
             window_start = cyc;
             next_pinstats = cyc + PINSTATS_CYCLES;
+        }
+        if (stop_timer0_us != 0 && t_us >= stop_timer0_us) {
+            g_avr->data[0x6E] = 0; /* TIMSK0: the clock interrupt dies (test hook) */
+            fprintf(stderr, "smactl-simavr: Timer0 interrupt disabled at t_us=%llu\n",
+                    (unsigned long long)t_us);
+            stop_timer0_us = 0;
         }
         /* Pace: simulated time must not run ahead of the wall clock. */
         uint64_t sim_ns = cyc * 1000000000ull / MCU_HZ;
