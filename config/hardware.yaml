@@ -37,11 +37,13 @@ tracker:
 mcu:
   port: /dev/smactl-mcu          # udev SYMLINK from config/99-smactl.rules, or
                                  # /dev/serial/by-id/usb-Arduino__www.arduino.cc__0043_XXXXXXXX-if00
-  baud: 115200
+  baud: 250000                  # protocol v2 default: exact at 16 MHz (115200 is +2.1 % off)
   reply_timeout_s: 0.004        # wait per try; up to 3 tries within 12 ms
   connect_timeout_s: 5.0         # includes the Uno's bootloader reset
   command_timeout_ms: 200        # the MCU zeroes its output if the host goes silent this long
   supply_volts: 5.0              # the bench supply switched by the PWM MOSFET
+  board_id: null                # the board id the daemon logs at start-up (e.g. 0x1a2b3c4d): pin it
+                                 # here and no other board that answers on the port is armed
 
 safety:
   max_stale_cycles: 3

@@ -35,7 +35,7 @@ tracker:
 
 mcu:
   port: /tmp/smactl-sim/mcu      # the simulator makes this symlink to its pty
-  baud: 115200
+  baud: 250000                  # protocol v2 default: exact at 16 MHz (115200 is +2.1 % off)
   reply_timeout_s: 0.004        # wait per try; up to 3 tries within 12 ms
   command_timeout_ms: 200
   supply_volts: 5.0              # must match the plant's supply (config/plant.yaml)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from drivers.mcu import frame as fr
 from drivers.mcu.machine import LinkMachine, Step
 from drivers.mcu.status import McuStatus
 from sim.devices.virtual_mcu import McuModel
@@ -81,3 +82,9 @@ def connect(wire: Wire, machine: LinkMachine, max_steps: int = 50) -> None:
         if machine.state.value == "ok":
             return
     raise AssertionError(f"no handshake in {max_steps} steps: {machine.stats()}")
+
+
+def applied(duty: float, duty_max: int = fr.DUTY_FULL) -> float:
+    """The duty (0..1) an MCU reports and applies for a commanded `duty` (protocol v2: the
+    ceiling, then the PWM's 1/1024 steps)."""
+    return fr.applied_duty(round(duty * fr.DUTY_FULL), duty_max) / fr.DUTY_FULL

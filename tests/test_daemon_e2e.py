@@ -386,7 +386,9 @@ def test_tracks_a_sine_with_the_real_firmware_in_simavr(
     assert rms < RMS_BOUND_DEG
     ctrl, mcu = msgs[Topics.CONTROL], msgs[Topics.MCU][: len(msgs[Topics.CONTROL])]
     fresh = column(mcu, "fresh") == 1.0
-    assert fresh.mean() > 0.9, fresh.mean()  # replies within the daemon's 8 ms bound
+    assert fresh.mean() > 0.9, fresh.mean()  # replies within the link's 12 ms budget
     diff = np.abs(column(ctrl, "duty") - column(mcu, "applied_duty"))[fresh]
-    assert np.max(diff) <= 0.5e-4 + 1e-9  # the firmware applied what the daemon commanded
+    # the firmware applied what the daemon commanded, to its PWM's step (protocol v2 reports
+    # the applied, quantised duty)
+    assert np.max(diff) <= 1.0 / 1024 + 1e-9
     assert b.truth()[-1, 2] == 0.0  # and the plant ends unheated

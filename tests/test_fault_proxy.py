@@ -26,6 +26,7 @@ from sim.devices.fault_proxy import (
 )
 from sim.devices.virtual_mcu import VirtualMcu
 from tests.fixtures_link import exchange, open_port, reply_mismatches
+from tests.link_harness import applied
 
 SCENARIOS = load_vectors().scenarios()
 
@@ -130,7 +131,7 @@ def test_link_degrades_when_replies_are_dropped(
         # DEGRADED after half the MCU's 200 ms command timeout of silence, not per miss
         assert not st.ok and link.state is LinkState.DEGRADED
         assert 0.09 <= time.monotonic() - t0 <= 0.5
-        assert virtual_mcu.duty == 0.3  # commands still arrive; only the replies are lost
+        assert virtual_mcu.duty == applied(0.3)  # commands still arrive; only the replies are lost
     finally:
         link.close()
 
@@ -149,7 +150,7 @@ def test_proxy_reopens_a_restarted_mcu(
                 ok = True
                 break
             time.sleep(0.02)
-        assert ok and proxy.mcu_reopens >= 1 and virtual_mcu.duty == 0.2
+        assert ok and proxy.mcu_reopens >= 1 and virtual_mcu.duty == applied(0.2)
         assert link.stats().mcu_resets == 1
     finally:
         link.close()
@@ -174,7 +175,7 @@ def test_10000_commands_under_1_percent_corruption(
             st = link.command(duty)
             if st.ok:
                 ok += 1
-                assert st.fresh and st.duty == duty
+                assert st.fresh and st.duty == applied(duty)
             if not st.armed and st.fresh and link.state is LinkState.OK:
                 link.arm()  # a corrupted stream may starve the command watchdog: re-arm
     finally:
@@ -182,10 +183,10 @@ def test_10000_commands_under_1_percent_corruption(
     # Every duty the MCU applied is one of the last few the host had sent by then (a corrupted
     # frame accepted would show a value never sent, or sent long before: 3 in 10 000 chances).
     times = [t for t, _ in sent]
-    applied = [e for e in virtual_mcu.events if e.duty != 0.0]
-    for event in applied:
+    applied_events = [e for e in virtual_mcu.events if e.duty != 0.0]
+    for event in applied_events:
         i = bisect.bisect_right(times, event.t_s)
-        recent = {d for _, d in sent[max(0, i - 3) : i]}
+        recent = {applied(d) for _, d in sent[max(0, i - 3) : i]}
         assert event.duty in recent, (event, sent[max(0, i - 3) : i])
     mcu_status = virtual_mcu.status()
     stats = link.stats()
@@ -194,7 +195,7 @@ def test_10000_commands_under_1_percent_corruption(
     assert mcu_status.crc_errors + mcu_status.framing_errors > 300
     assert stats.crc_errors + stats.framing_errors > 500
     assert ok > 6000  # ~0.99**32 of the exchanges survive intact
-    assert len(applied) > 5000
+    assert len(applied_events) > 5000
 
 
 def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
@@ -237,7 +238,7 @@ def test_heavy_noise_then_clean_recovers_by_itself(
             st = link.command(0.35)
             seen.add(link.state)
             if st.ok:
-                assert st.fresh and virtual_mcu.duty == 0.35
+                assert st.fresh and virtual_mcu.duty == applied(0.35)
             time.sleep(max(0.0, 0.02 - (time.monotonic() - t0)))
         assert seen - {LinkState.OK}, seen  # the noise was heavy enough to show
         proxy.set_config(FaultConfig())
@@ -246,6 +247,6 @@ def test_heavy_noise_then_clean_recovers_by_itself(
             assert time.monotonic() - t_clean < 1.0, link.stats()
             link.command(0.35)
             time.sleep(0.02)
-        assert virtual_mcu.duty == 0.35
+        assert virtual_mcu.duty == applied(0.35)
     finally:
         link.close()

@@ -13,7 +13,7 @@ from drivers.mcu.machine import LinkMachine, McuLinkConfig
 from drivers.mcu.status import LinkState
 from sim.devices.fault_proxy import HOST_TO_MCU, MCU_TO_HOST, FaultConfig, _Lane, apply_faults
 from sim.devices.virtual_mcu import McuConfig, McuModel
-from tests.link_harness import Wire, command, connect
+from tests.link_harness import Wire, applied, command, connect
 
 PERIOD_S = 0.020
 
@@ -30,7 +30,8 @@ def test_handshake_then_duty() -> None:
     assert m.ident is not None
     assert wire.model.armed and m.state is LinkState.OK
     st = command(wire, m, 0.42)
-    assert st.ok and st.fresh and st.duty == 0.42 and wire.model.duty == 4200
+    assert st.ok and st.fresh and st.duty == applied(0.42)
+    assert wire.model.duty == fr.applied_duty(4200)
     assert st.rtt_s == pytest.approx(wire.latency_s)
     assert m.stats().replies >= 3 and m.stats().misses == 0
 
@@ -57,7 +58,7 @@ def test_lost_replies_degrade_on_time_then_lose_the_link() -> None:
         assert not st.ok and not st.fresh
         seen.setdefault(m.state, wire.now_s - t0)
         if m.state is LinkState.OK:
-            assert wire.model.duty == 3000  # commands arrive: the MCU applies them
+            assert wire.model.duty == fr.applied_duty(3000)  # commands arrive: the MCU applies them
     assert 0.08 <= seen[LinkState.DEGRADED] <= 0.14, seen
     assert 0.5 <= seen[LinkState.LOST] <= 0.56, seen
     assert wire.model.duty == 0 and not wire.model.armed  # zeroed and disarmed on LOST
@@ -65,7 +66,7 @@ def test_lost_replies_degrade_on_time_then_lose_the_link() -> None:
     wire.to_host = lambda data: data
     wire.advance(PERIOD_S)
     assert command(wire, m, 0.3).ok  # HELLO, ARM, SET_DUTY within one call's budget
-    assert m.state is LinkState.OK and wire.model.duty == 3000
+    assert m.state is LinkState.OK and wire.model.duty == fr.applied_duty(3000)
 
 
 def test_one_lost_reply_is_retried_with_a_new_seq() -> None:
@@ -109,8 +110,8 @@ def test_watchdog_expiry_is_reported_not_armed_and_rearmed_when_allowed() -> Non
         assert wire.model.duty == 0 and not wire.model.armed
         wire.advance(PERIOD_S)
     st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=True)).result
-    assert st is not None and st.ok and st.duty == 0.3 and m.state is LinkState.OK
-    assert wire.model.armed and wire.model.duty == 3000
+    assert st is not None and st.ok and st.duty == applied(0.3) and m.state is LinkState.OK
+    assert wire.model.armed and wire.model.duty == fr.applied_duty(3000)
 
 
 def test_mcu_reset_is_rehandshaken_and_rearmed_when_allowed() -> None:
@@ -123,7 +124,7 @@ def test_mcu_reset_is_rehandshaken_and_rearmed_when_allowed() -> None:
     assert st is not None and not st.ok and m.state is LinkState.NOT_ARMED
     assert m.stats().mcu_resets == 1 and "reset" in (st.error or "")
     wire.advance(PERIOD_S)
-    assert command(wire, m, 0.5).ok and wire.model.duty == 5000
+    assert command(wire, m, 0.5).ok and wire.model.duty == fr.applied_duty(5000)
 
 
 def noisy(rate: float, seed: int) -> tuple[Callable[[bytes], bytes], Callable[[bytes], bytes]]:
@@ -178,7 +179,8 @@ def test_five_percent_corruption_recovers_by_itself() -> None:
     wire.to_mcu = wire.to_host = lambda data: data
     wire.advance(PERIOD_S)
     run_noisy(wire, m, 0.1)
-    assert m.state is LinkState.OK and command(wire, m, 0.4).ok and wire.model.duty == 4000
+    assert m.state is LinkState.OK and command(wire, m, 0.4).ok
+    assert wire.model.duty == fr.applied_duty(4000)
 
 
 def test_stale_reply_with_another_seq_is_not_taken() -> None:
@@ -216,7 +218,7 @@ def test_port_gone_then_back() -> None:
         wire.advance(PERIOD_S)
         if command(wire, m, 0.3).ok:
             break
-    assert m.state is LinkState.OK and wire.model.duty == 3000
+    assert m.state is LinkState.OK and wire.model.duty == fr.applied_duty(3000)
     assert m.stats().reconnects == 1
 
 
@@ -252,4 +254,15 @@ def test_late_replies_keep_the_link_out_of_degraded() -> None:
         st = command(wire, m, 0.3)
         assert not st.ok and m.state is LinkState.OK
         wire.advance(PERIOD_S)
-    assert wire.model.duty == 3000 and m.stats().stale_replies >= 49
+    assert wire.model.duty == fr.applied_duty(3000) and m.stats().stale_replies >= 49
+
+
+def test_expiry_before_the_first_command_is_rearmed_at_once() -> None:
+    """connect() armed, then the caller took longer than the MCU timeout to send its first
+    command (a slow start-up): nothing was lost (duty 0), so the same call re-arms."""
+    wire, m = make()
+    connect(wire, m)
+    wire.advance(0.3)
+    assert wire.model.fault == fr.FaultCode.COMM_TIMEOUT
+    st = command(wire, m, 0.3)
+    assert st.ok and m.state is LinkState.OK and wire.model.duty == fr.applied_duty(3000)

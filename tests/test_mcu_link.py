@@ -23,6 +23,7 @@ from drivers.mcu.link import (
     percentile,
 )
 from sim.devices.virtual_mcu import McuConfig, VirtualMcu
+from tests.link_harness import applied
 
 PERIOD_S = 0.020
 
@@ -56,7 +57,7 @@ def test_handshake_arms(virtual_mcu: VirtualMcu, link_to: Callable[..., McuLink]
     link = link_to(virtual_mcu)
     assert link.state is LinkState.CLOSED
     ident = link.connect()
-    assert ident.protocol_version == 1 and ident.channels == 1
+    assert ident.protocol_version == fr.PROTOCOL_VERSION and ident.channels == 1
     assert link.state is LinkState.OK
     assert virtual_mcu.status().armed and virtual_mcu.duty == 0.0
 
@@ -71,14 +72,14 @@ def test_commands_at_50hz_reach_the_mcu(
         t0 = time.monotonic()
         st = link.command(duty)
         assert st.ok and st.fresh and st.armed, st
-        assert st.duty == duty and virtual_mcu.duty == duty
+        assert st.duty == applied(duty) and virtual_mcu.duty == applied(duty)
         assert st.rtt_s is not None and st.rtt_s <= link.config.command_budget_s
         time.sleep(max(0.0, PERIOD_S - (time.monotonic() - t0)))
     s = link.stats()
     assert s.misses == 0 and s.state is LinkState.OK and s.commands == 50
     assert s.rtt_p50_s is not None and s.rtt_p99_s is not None and s.rtt_p50_s <= s.rtt_p99_s
     assert s.mcu is not None and s.mcu.frames_ok >= 50
-    assert [e.duty for e in virtual_mcu.events] == duties
+    assert [e.duty for e in virtual_mcu.events] == [applied(d) for d in duties]
 
 
 def test_set_timeout_and_ceiling(
@@ -89,7 +90,7 @@ def test_set_timeout_and_ceiling(
     assert link.connect().duty_max == 5000
     assert mcu.model.timeout_ms == 500
     st = link.command(0.8)
-    assert st.ok and st.clamped and st.duty == 0.5 and mcu.duty == 0.5
+    assert st.ok and st.clamped and st.duty == applied(0.5) and mcu.duty == applied(0.5)
 
 
 def test_command_watchdog_expiry_is_not_armed_until_allowed(
@@ -100,7 +101,7 @@ def test_command_watchdog_expiry_is_not_armed_until_allowed(
     NOT_ARMED, the status says why, and the link re-arms as soon as the caller allows it."""
     link = link_to(virtual_mcu)
     link.connect()
-    assert link.command(0.3).ok and virtual_mcu.duty == 0.3
+    assert link.command(0.3).ok and virtual_mcu.duty == applied(0.3)
     time.sleep(0.3)  # host stall longer than the MCU's 200 ms command watchdog
     assert virtual_mcu.duty == 0.0
     for _ in range(5):
@@ -111,7 +112,7 @@ def test_command_watchdog_expiry_is_not_armed_until_allowed(
         assert st.error is not None and "COMM_TIMEOUT" in st.error
         time.sleep(PERIOD_S)
     st = link.command(0.3, allow_arm=True)
-    assert st.ok and st.armed and st.fault == 0 and virtual_mcu.duty == 0.3
+    assert st.ok and st.armed and st.fault == 0 and virtual_mcu.duty == applied(0.3)
     assert link.state is LinkState.OK
 
 
@@ -125,7 +126,7 @@ def test_explicit_arm_after_expiry(
     assert not link.command(0.3).ok and link.state is LinkState.NOT_ARMED
     st = link.arm()
     assert st.armed and st.fault == 0 and link.state is LinkState.OK
-    assert link.command(0.3).ok and virtual_mcu.duty == 0.3
+    assert link.command(0.3).ok and virtual_mcu.duty == applied(0.3)
 
 
 def test_command_never_blocks_past_its_budget(
@@ -163,7 +164,7 @@ def test_hardware_watchdog_reset_and_rehandshake(
     run_until(link, 0.2, lambda: link.state is LinkState.DEGRADED, 15)
     run_until(link, 0.2, lambda: mcu.resets != [] or mcu.model.reset_cause == 8, 30)
     n = run_until(link, 0.2, lambda: link.command(0.2).ok, 20)
-    assert n >= 1 and mcu.duty == 0.2
+    assert n >= 1 and mcu.duty == applied(0.2)
     assert link.stats().mcu_resets == 1
     assert mcu.model.reset_cause == fr.ResetCause.WDRF
 
@@ -178,7 +179,7 @@ def test_reconnect_after_mcu_restart(
     st = link.command(0.4)
     assert not st.ok and link.state is LinkState.LOST
     cycles = run_until(link, 0.4, lambda: link.state is LinkState.OK, 100)
-    assert link.command(0.4).ok and virtual_mcu.duty == 0.4
+    assert link.command(0.4).ok and virtual_mcu.duty == applied(0.4)
     assert link.stats().reconnects == 1
     assert cycles < 50
 
@@ -213,7 +214,7 @@ def test_mcu_reset_on_same_port_is_detected(
     assert not st.ok and link.state is LinkState.NOT_ARMED and virtual_mcu.duty == 0.0
     assert link.stats().mcu_resets == 1
     run_until(link, 0.5, lambda: link.state is LinkState.OK, 3)  # re-armed once allowed
-    assert link.command(0.5).ok and virtual_mcu.duty == 0.5
+    assert link.command(0.5).ok and virtual_mcu.duty == applied(0.5)
     assert link.stats().mcu_resets == 1
 
 
@@ -272,9 +273,9 @@ def test_error_port_busy(virtual_mcu: VirtualMcu) -> None:
 
 
 def test_error_wrong_protocol_version(virtual_mcu_factory: Callable[..., VirtualMcu]) -> None:
-    mcu = virtual_mcu_factory(McuConfig(protocol_version=2))
+    mcu = virtual_mcu_factory(McuConfig(protocol_version=1))
     link = McuLink(mcu.link_path)
-    with pytest.raises(WrongFirmwareError, match=r"wrong firmware or protocol version.*2"):
+    with pytest.raises(WrongFirmwareError, match=r"wrong firmware or protocol version.*1"):
         link.connect()
     assert link.state is LinkState.CLOSED
     assert not mcu.status().armed

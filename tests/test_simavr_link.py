@@ -88,7 +88,7 @@ def test_duty_at_50hz_reaches_the_pwm_output(
         raw = round(duty * fr.DUTY_FULL)
         if st.ok:
             ok += 1
-            assert st.duty == raw / fr.DUTY_FULL
+            assert st.duty == fr.applied_duty(raw) / fr.DUTY_FULL  # v2: the applied duty
         assert sim.wait_duty(near(raw), 0.2), (duty, sim.history[-3:], link.stats())
         time.sleep(max(0.0, PERIOD_S - (time.monotonic() - t0)))
     # A reply later than the 8 ms bound (simavr lagging on a busy machine) is a miss; a few are
@@ -103,7 +103,7 @@ def test_command_watchdog_zeroes_output_and_refuses_until_arm(
     simavr_factory: Callable[..., SimavrMcu], links: list[McuLink]
 ) -> None:
     sim = simavr_factory()
-    link = connect(sim, links)
+    link = connect(sim, links, allow_arm=False)  # re-arming is the caller's decision
     assert link.command(0.6).ok
     assert sim.wait_duty(near(6000), 0.1)
     on = sim.history[-1]
@@ -113,7 +113,7 @@ def test_command_watchdog_zeroes_output_and_refuses_until_arm(
     # (pwm lines carry the time of the simulation slice they were seen in: +-0.5 ms)
     assert 0.195 <= (off.t_us - on.t_us) / 1e6 <= 0.200 + PERIOD_S
     for st in paced(link, 0.6, 5):
-        assert not st.ok
+        assert not st.ok and link.state is LinkState.NOT_ARMED
     assert sim.duty_raw == 0 and sim.history[-1] is off
     st = link.get_status()
     assert st.fault_name == "COMM_TIMEOUT" and not st.armed and st.cmd_timeouts == 1

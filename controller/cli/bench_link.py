@@ -1,4 +1,4 @@
-"""Benchmark of the serial link: SET_DUTY -> STATUS round trip at 115200 baud, 50 Hz pacing.
+"""Benchmark of the serial link: SET_DUTY -> STATUS round trip, 50 Hz pacing.
 
 `bench_link("virtual")` runs against the Python virtual MCU on a pty, `bench_link("simavr")`
 against the real firmware ELF in the simavr harness (built first if needed). Target for the
@@ -80,7 +80,8 @@ def bench_link(
                 simavr_mcu.build_all()
             with simavr_mcu.SimavrMcu(simavr_mcu.FIRMWARE_ELF, link_path):
                 result = _measure(link_path, n, period_s, reply_timeout_s)
-    result.update(kind=kind, baud=115200, period_s=period_s, target_p99_ms=1e3 * TARGET_P99_S)
+    result.update(kind=kind, baud=McuLinkConfig().baud, period_s=period_s,
+                  target_p99_ms=1e3 * TARGET_P99_S)
     if "rtt_p99_ms" in result:
         result["meets_target"] = result["rtt_p99_ms"] <= 1e3 * TARGET_P99_S
     return result

@@ -99,7 +99,7 @@ class TrackerConfig:
 @dataclass(frozen=True)
 class McuConfig:
     port: str = field(default="/dev/smactl-mcu", metadata={"doc": "serial port (stable name)"})
-    baud: int = field(default=115200, metadata={"min": 1200, "max": 4_000_000})
+    baud: int = field(default=250000, metadata={"min": 1200, "max": 4_000_000})
     reply_timeout_s: float = field(
         default=0.004, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s",
                                  "doc": "wait per try; up to 3 tries within 12 ms"})
@@ -110,6 +110,10 @@ class McuConfig:
     supply_volts: float = field(
         default=5.0, metadata={"exclusive_min": 0, "max": 48, "unit": "V",
                                "doc": "PWM supply: duty = V^2 / Vs^2"})
+    board_id: int | None = field(
+        default=None, metadata={"min": 1, "max": 0xFFFFFFFE,
+                                "doc": "the MCU's board id (IDENT), int or hex string; null: the "
+                                       "board seen at start-up"})
 
 
 @dataclass(frozen=True)
@@ -242,8 +246,22 @@ def _check(cfg: DaemonConfig, source: str) -> None:
                                             f"mcu.supply_volts {cfg.mcu.supply_volts} V")
 
 
+def _board_id_from_hex(data: dict[str, Any], source: str) -> dict[str, Any]:
+    """`mcu.board_id` may be written as a hex string ("0x1a2b3c4d" or "1a2b3c4d"): to int."""
+    mcu = data.get("mcu")
+    if not (isinstance(mcu, dict) and isinstance(mcu.get("board_id"), str)):
+        return data
+    text = mcu["board_id"].strip()
+    try:
+        value = int(text, 16)
+    except ValueError:
+        raise ConfigError(f"{source}: mcu.board_id: expected an integer or a hex string like "
+                          f"0x1a2b3c4d, got {text!r}") from None
+    return {**data, "mcu": {**mcu, "board_id": value}}
+
+
 def parse_daemon_config(data: dict[str, Any], source: str) -> DaemonConfig:
-    cfg = from_mapping(DaemonConfig, data, source=source)
+    cfg = from_mapping(DaemonConfig, _board_id_from_hex(data, source), source=source)
     _check(cfg, source)
     return cfg
 

@@ -212,7 +212,8 @@ class Daemon:
         if self.link is None:
             self.link = McuLink(self.loaded.mcu_port, McuLinkConfig(
                 baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
-                connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms))
+                connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
+                board_id=mc.board_id))
         try:
             ident = self.link.connect()
         except McuLinkError as exc:
@@ -275,6 +276,7 @@ class Daemon:
         finished = getattr(controller, "finished", None)  # open-loop profiles end by themselves
         s_state = self.safety_state
         link_state, mcu_fault = link.state.value, "NONE"
+        mcu_arm_pending = False
         last_log_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
@@ -297,6 +299,7 @@ class Daemon:
             if self.flags.rearm.is_set():
                 self.flags.rearm.clear()
                 s_state = safety.request_rearm(s_state)
+                mcu_arm_pending = True  # manual: SIGUSR1 also lets the link re-arm the MCU
 
             # read
             sample = tracker.read()
@@ -322,9 +325,12 @@ class Daemon:
 
             # write
             # the link may re-arm the MCU after a fault: safety.rearm auto, or manual + SIGUSR1
-            status = link.command(duty, allow_arm=cfg.safety.rearm == "auto"
-                                  or s_state.rearm_requested)
+            status = link.command(duty, allow_arm=cfg.safety.rearm == "auto" or mcu_arm_pending)
             link_state = link.state.value
+            if mcu_arm_pending and link_state == "ok":
+                # the request was dropped while the link was a cause: it stands for this fault
+                mcu_arm_pending = False
+                s_state = safety.request_rearm(s_state)
             if status.fresh:
                 mcu_fault = status.fault_name
             elif link_state != "ok":

@@ -25,3 +25,7 @@ class WrongFirmwareError(McuLinkError):
 
 class NoReplyError(McuLinkError):
     pass
+
+
+class WrongBoardError(McuLinkError):
+    """Another board (IDENT board_id) answers on the port: it is never armed."""

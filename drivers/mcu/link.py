@@ -20,13 +20,28 @@ States (`link.state`), judged on time, not on consecutive misses:
   port resets it; a failed port is reopened with back-off).
 - NOT_ARMED: handshaken and answering, but the MCU is not armed: its command watchdog expired
   (COMM_TIMEOUT), it was reset, it was disarmed. `McuStatus.error` says which.
+- WRONG_BOARD: another board answers on the port (IDENT `board_id` is not `mcu.board_id`, or
+  not the board seen at the first connect): it is never armed nor commanded; the port is closed
+  and looked at again after the back-off. `McuStatus.error` names both ids. In connect() this
+  is a `WrongBoardError`.
 - CLOSED: before connect() / after close().
+
+Protocol v2 (firmware/PROTOCOL.md). HELLO refuses a firmware of another protocol version
+(`WrongFirmwareError`, saying what to flash). SEQ goes up by one per request, so a retry is a
+new SEQ; an ERROR STALE (the MCU saw a SEQ not newer than its last: replayed or reordered
+frames) is counted (`stats().stale_errors`) and answered with a HELLO, which resets the MCU's
+SEQ without touching its arming, before the retry. STATUS reports the applied duty (ceiling
+and PWM quantisation); `ok` wants it within one PWM step (1/1024) of `frame.applied_duty` of
+what was sent, and never above the MCU's DUTY_MAX.
 
 Arm policy. `connect()` arms (`auto_arm`). After that the link never arms on its own
 initiative: every ARM after a fault, a reset or a reconnect is part of the recovery of a
 `command()` call whose caller allowed it (`allow_arm=True`, default `McuLinkConfig.allow_arm`),
-or an explicit `arm()`. The call that finds the MCU disarmed never re-arms it: it reports
-NOT_ARMED (with the MCU's fault) so the caller sees the fault once; the next allowed call arms.
+or an explicit `arm()`, and only of a board whose IDENT was checked. The call that finds the
+MCU disarmed never re-arms it: it reports NOT_ARMED (with the MCU's fault) so the caller sees
+the fault once; the next allowed call arms. One exception: an expiry before any duty was
+applied since the ARM (the caller's start-up took longer than the MCU timeout between
+connect() and its first command) lost nothing and is re-armed within the same call.
 Until then the link stays NOT_ARMED and each call sends GET_STATUS (the
 report stays fresh, the fault visible). The daemon passes its safety mode: `rearm: auto` ->
 allowed; `rearm: manual` -> allowed only once SIGUSR1 asked for a re-arm. Arming only enables
@@ -65,6 +80,7 @@ from drivers.mcu.errors import (
     PortBusyError,
     PortNotFoundError,
     PortPermissionError,
+    WrongBoardError,
     WrongFirmwareError,
 )
 from drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, Step, _PortGoneError
@@ -75,7 +91,8 @@ from drivers.mcu.status import LinkState, McuStatus
 __all__ = [
     "IO_ERRORS", "LinkMachine", "LinkState", "LinkStats", "McuLink", "McuLinkConfig",
     "McuLinkError", "McuStatus", "NoReplyError", "PortBusyError", "PortNotFoundError",
-    "PortPermissionError", "WrongFirmwareError", "candidate_ports", "open_serial", "percentile",
+    "PortPermissionError", "WrongBoardError", "WrongFirmwareError", "candidate_ports",
+    "open_serial", "percentile",
 ]
 
 log = logging.getLogger(__name__)
@@ -132,6 +149,10 @@ class McuLink:
             except _PortGoneError as exc:
                 self._close_port()
                 raise McuLinkError(f"serial port {self.port} failed during connect: {exc}") from exc
+            if m.wrong_board is not None:
+                self._close_port()
+                m.started = False
+                raise WrongBoardError(m.wrong_board)
             heard = heard or m.ident is not None
         assert m.ident is not None
         return m.ident

@@ -10,7 +10,7 @@ An operation (`command`, `simple`, `recover`, `close`) is written as a generator
 what it needs from the outside (`_Req`: a request and its wait; `_Write`: bytes to write without
 waiting; `_Open`/`_Close`: the port) and gets the answer back. The driver loop is:
 
-    step = machine.command(duty, now)
+    step = machine.command(duty, now, allow_arm)
     while not step.finished:
         if step.close_port: close it
         if step.open_port: try to open it -> step = machine.opened(ok, now); continue
@@ -43,13 +43,14 @@ log = logging.getLogger("drivers.mcu.link")
 
 @dataclass(frozen=True)
 class McuLinkConfig:
-    baud: int = 115200
+    baud: int = fr.DEFAULT_BAUD
     reply_timeout_s: float = 0.004  # wait per try before the next try (a new SEQ)
     command_budget_s: float = 0.012  # the whole command(): tries and recovery steps
     max_tries: int = 3  # requests without a reply per command()
     connect_timeout_s: float = 5.0  # total for connect(), Uno bootloader included
     hello_wait_s: float = 0.1  # wait per HELLO while connect() polls
     watchdog_timeout_ms: int | None = None  # SET_TIMEOUT at connect (20..2000), None: keep
+    board_id: int | None = None  # the board to arm (IDENT); None: the one seen at first connect
     auto_arm: bool = True  # ARM in connect()
     allow_arm: bool = True  # command(allow_arm=None): may the link ARM when it finds it needed
     degraded_after_s: float | None = None  # silence -> DEGRADED; None: 0.5 x MCU timeout
@@ -116,6 +117,7 @@ _Need = _Req | _Write | _Open | _Close
 _Reply = tuple[fr.Reply | None, float | None, int]
 Op = Generator[_Need, object, McuStatus | None]
 
+DUTY_TOLERANCE = -(-fr.DUTY_FULL // fr.PWM_STEPS)  # one PWM step in duty units (0.01 %), 10
 MAX_REQUESTS_PER_CALL = 8  # hard stop besides the time budget
 MIN_TRY_S = 0.001  # no new try with less time than this left in the budget
 
@@ -134,6 +136,16 @@ class Step:
     result: McuStatus | None = None
 
 
+def _foreign_ident(f: fr.Frame) -> fr.Ident | None:
+    """An IDENT of another protocol version (v1's is 9 bytes): its first 4 bytes, so that the
+    handshake refuses it by version with a message instead of hearing nothing."""
+    p = f.payload
+    if f.type != fr.MsgType.IDENT or len(p) < 4 or p[0] == fr.PROTOCOL_VERSION:
+        return None
+    return fr.Ident(protocol_version=p[0], fw_major=p[1], fw_minor=p[2], channels=p[3],
+                    timeout_ms=0, duty_max=0, reset_cause=0, board_id=0)
+
+
 class LinkMachine:
     def __init__(self, config: McuLinkConfig | None = None, port_name: str = "the MCU port"):
         self.config = config or McuLinkConfig()
@@ -146,6 +158,13 @@ class LinkMachine:
         self.armed = False  # what the host believes: the MCU was armed by us and not since lost
         self.why_not_armed = "not armed yet"
         self.disarm_news = False  # this call found the MCU disarmed: report it, ARM next call
+        # A duty was applied since the last ARM. A command-watchdog expiry before that (the
+        # caller took longer than the timeout between connect() and its first command) lost
+        # nothing (the output was at 0) and is re-armed in the same call, not reported.
+        self._applied_since_arm = False
+        self.board_id: int | None = self.config.board_id  # None until the first IDENT
+        self.wrong_board: str | None = None  # why the board on the port is refused
+        self._resync = False  # an ERROR STALE: HELLO (resets the MCU's SEQ) before the retry
         self._seq = 0
         self._now = 0.0
         self._next_open_s = 0.0
@@ -195,6 +214,8 @@ class LinkMachine:
     def state(self) -> LinkState:
         if not self.started:
             return LinkState.CLOSED
+        if self.wrong_board is not None:
+            return LinkState.WRONG_BOARD
         if self.phase is not Phase.RUN:
             return LinkState.LOST
         if self.silent_s > self.degraded_after_s:
@@ -266,8 +287,11 @@ class LinkMachine:
             try:
                 reply = fr.decode_reply(f)
             except fr.FrameError as exc:
-                log.debug("undecodable reply: %s", exc)
-                continue
+                foreign = _foreign_ident(f)
+                if foreign is None:
+                    log.debug("undecodable reply: %s", exc)
+                    continue
+                reply = foreign  # refused by its version in _check_version
             rtt = now_s - sent_s
             self.counts.replies += 1
             self.counts.rtts.append(rtt)
@@ -394,6 +418,9 @@ class LinkMachine:
                 if self.phase is not Phase.RUN:
                     yield from self._handshake_step()
                     continue
+                if self._resync:
+                    yield from self._resync_step()
+                    continue
                 if not self.armed:
                     if allow_arm and not self.disarm_news:
                         yield from self._arm_step()
@@ -406,7 +433,10 @@ class LinkMachine:
                     continue
                 if isinstance(reply, fr.ErrorReply):
                     self._on_error(reply)
-                    continue
+                    if reply.code == fr.ErrorCode.BAD_ARG:  # a retry would get the same
+                        return replace(self._stale("MCU error BAD_ARG for SET_DUTY"),
+                                       rtt_s=rtt, seq=seq)
+                    continue  # NOT_ARMED: probe; STALE: resync; a mangled frame: retry
                 self.counts.consecutive_misses = 0
                 return self._duty_report(reply, raw, rtt, seq)
         except _PortGoneError as exc:
@@ -421,8 +451,8 @@ class LinkMachine:
         return self._not_running()
 
     def _op_simple(self, type_: int) -> Op:
-        if self.phase is Phase.CLOSED:
-            return self._not_running()
+        if self.phase is Phase.CLOSED or (type_ == fr.MsgType.ARM and self.phase is not Phase.RUN):
+            return self._not_running()  # never ARM a board whose IDENT we have not checked
         name = fr.MsgType(type_).name
         try:
             while self._can_try():
@@ -485,6 +515,8 @@ class LinkMachine:
             return
         if phase is Phase.HELLO and isinstance(reply, fr.Ident):
             self._on_ident(reply)
+            if self.wrong_board is not None:
+                yield from self._refuse_board()
         elif isinstance(reply, fr.Status):
             if phase is Phase.PROBE and self._mcu_reset_seen(reply, probing=True):
                 return
@@ -499,6 +531,29 @@ class LinkMachine:
                     fault = fr.code_name(fr.FaultCode, reply.fault)
                     self.why_not_armed = f"the MCU disarmed itself (fault {fault})"
                     log.warning("MCU not armed: %s", self.why_not_armed)
+
+    def _resync_step(self) -> Generator[_Need, object, None]:
+        """After ERROR STALE: HELLO makes the MCU take any next SEQ (it keeps armed and duty);
+        the IDENT must still be ours."""
+        reply, _rtt, _seq = yield from self._exchange(fr.encode_hello, "RESYNC")
+        if isinstance(reply, fr.Ident):
+            self._resync = False
+            self._check_version(reply)
+            self._check_board(reply)
+            if self.wrong_board is not None:
+                yield from self._refuse_board()
+
+    def _refuse_board(self) -> Generator[_Need, object, None]:
+        """Another board answers on our port: never arm it, do not hold its port; look again
+        after the back-off (the right board may come back behind the name)."""
+        log.error("%s", self.wrong_board)
+        self.counts.wrong_board += 1
+        self.armed = False
+        self.why_not_armed = "another board answers on the port"
+        yield _Close()
+        self.phase = Phase.CLOSED
+        self._next_open_s = self._now + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
 
     def _arm_step(self) -> Generator[_Need, object, None]:
         reply, rtt, seq = yield from self._exchange(fr.encode_arm, "ARM")
@@ -530,6 +585,7 @@ class LinkMachine:
         if not self.armed:
             log.info("MCU armed on %s", self.port_name)
         self.armed = True
+        self._applied_since_arm = False
         self.why_not_armed = ""
         self._backoff_s = self.config.backoff_initial_s
         if self.phase is Phase.PROBE:
@@ -542,8 +598,15 @@ class LinkMachine:
     ) -> McuStatus:
         if self._mcu_reset_seen(reply):
             return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
-        expected = min(raw, self.ident.duty_max if self.ident else fr.DUTY_FULL)
-        ok = reply.fault == fr.FaultCode.NONE and reply.duty == expected
+        duty_max = self.ident.duty_max if self.ident else fr.DUTY_FULL
+        expected = fr.applied_duty(raw, duty_max)
+        # STATUS reports the applied duty (ceiling, then the PWM's 1/1024 steps). Within one
+        # PWM step of what the firmware would apply counts as applied: an MCU that reports the
+        # exact duty (the simulator) is as right as one that reports its quantised ticks.
+        ok = (reply.fault == fr.FaultCode.NONE and reply.duty <= duty_max
+              and abs(reply.duty - expected) <= DUTY_TOLERANCE)
+        if reply.armed and not reply.fault:
+            self._applied_since_arm = True
         error = None
         if reply.fault:
             error = fr.code_name(fr.FaultCode, reply.fault)
@@ -569,6 +632,10 @@ class LinkMachine:
                        link_state=self.state)
 
     def _not_running(self) -> McuStatus:
+        if self.wrong_board is not None:
+            wait_s = max(0.0, self._next_open_s - self._now)
+            return replace(self._stale(f"{self.wrong_board} (looking again in {wait_s:.2f} s)"),
+                           armed=False, duty=0.0)
         if self.phase is Phase.CLOSED:
             wait_s = max(0.0, self._next_open_s - self._now)
             return self._stale(f"link lost, reopening {self.port_name} in {wait_s:.2f} s")
@@ -576,11 +643,17 @@ class LinkMachine:
 
     def _on_error(self, reply: fr.ErrorReply) -> None:
         self.counts.error_replies += 1
+        if reply.code == fr.ErrorCode.STALE:
+            # The MCU saw a SEQ not newer than its last: a replayed or reordered frame, or its
+            # SEQ ahead of ours. Count it; HELLO resets its SEQ, then retry with a new one.
+            self.counts.stale_errors += 1
+            log.warning("MCU answered STALE to SEQ: resynchronising with HELLO")
+            self._resync = True
         if reply.code == fr.ErrorCode.NOT_ARMED:
             # We believed it armed: a command-watchdog expiry or an MCU reset. Find out.
             log.warning("MCU answered NOT_ARMED while armed: probing its status")
             self.armed = False
-            self.disarm_news = True
+            self.disarm_news = self._applied_since_arm
             self.why_not_armed = "it refused a duty"
             self.phase = Phase.PROBE
 
@@ -589,7 +662,7 @@ class LinkMachine:
             name = fr.code_name(fr.FaultCode, st.fault)
             log.warning("MCU reports fault %s and is disarmed", name)
             self.armed = False
-            self.disarm_news = True
+            self.disarm_news = self._applied_since_arm
             self.why_not_armed = f"the MCU disarmed itself (fault {name})"
 
     def _mcu_reset_seen(self, st: fr.Status, probing: bool = False) -> bool:
@@ -664,7 +737,7 @@ class LinkMachine:
         self._last_status = None
         self._silent_since_s = None
 
-    def _on_ident(self, ident: fr.Ident) -> None:
+    def _check_version(self, ident: fr.Ident) -> None:
         if ident.protocol_version != fr.PROTOCOL_VERSION:
             self.started = False
             self.phase = Phase.CLOSED
@@ -672,15 +745,45 @@ class LinkMachine:
                 f"wrong firmware or protocol version on {self.port_name}: the MCU speaks "
                 f"protocol version {ident.protocol_version} (firmware {ident.fw_major}."
                 f"{ident.fw_minor}), this host speaks version {fr.PROTOCOL_VERSION}; flash the "
-                f"matching firmware (make -C firmware upload PORT=...)"
+                f"firmware of protocol version {fr.PROTOCOL_VERSION} from this repository "
+                f"(make -C firmware upload PORT={self.port_name})"
             )
+
+    def _check_board(self, ident: fr.Ident) -> None:
+        """Sets `wrong_board` (a message naming both ids) unless the IDENT is our board's."""
+        got = ident.board_id
+        if self.board_id is None:
+            self.board_id = got
+            log.info("MCU board id 0x%08x on %s (first seen: set mcu.board_id: 0x%08x in the "
+                     "config to arm no other)", got, self.port_name, got)
+        if got == self.board_id:
+            if self.wrong_board is not None:
+                log.info("board 0x%08x is back on %s", got, self.port_name)
+            self.wrong_board = None
+            return
+        source = ("mcu.board_id in the config" if self.config.board_id is not None
+                  else "the board seen at the first connect")
+        self.wrong_board = (
+            f"refusing to arm the MCU on {self.port_name}: board id 0x{got:08x} answers, "
+            f"expected 0x{self.board_id:08x} ({source}); another board is behind this port "
+            f"name (a reused port number behind a stale link?). Plug in the right board, or "
+            f"set mcu.board_id: 0x{got:08x} if this board replaced it"
+        )
+
+    def _on_ident(self, ident: fr.Ident) -> None:
+        self._check_version(ident)
         causes = [c.name for c in fr.ResetCause if ident.reset_cause & c] or ["none"]
         log.info(
-            "MCU on %s: protocol %d, firmware %d.%d, timeout %d ms, duty_max %d, reset cause %s",
-            self.port_name, ident.protocol_version, ident.fw_major, ident.fw_minor,
-            ident.timeout_ms, ident.duty_max, "+".join(causes),
+            "MCU on %s: protocol %d, firmware %d.%d, board id 0x%08x, timeout %d ms, "
+            "duty_max %d, reset cause %s", self.port_name, ident.protocol_version,
+            ident.fw_major, ident.fw_minor, ident.board_id, ident.timeout_ms, ident.duty_max,
+            "+".join(causes),
         )
+        self._check_board(ident)
+        if self.wrong_board is not None:
+            return
         self.ident = ident
+        self._resync = False
         self.armed = False
         self.why_not_armed = self.why_not_armed or "not armed since the handshake"
         self.phase = Phase.TIMEOUT if self.config.watchdog_timeout_ms is not None else Phase.RUN

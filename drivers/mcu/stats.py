@@ -30,6 +30,8 @@ class LinkCounters:
     mcu_resets: int = 0
     retries: int = 0  # tries that got no reply (a new SEQ followed)
     losses: int = 0  # LOST: silence past lost_after_s, or the port failed
+    stale_errors: int = 0  # ERROR STALE from the MCU (a reply/ordering problem)
+    wrong_board: int = 0  # IDENTs of another board refused
     rtts: deque[float] = field(default_factory=deque)
 
 
@@ -48,6 +50,8 @@ class LinkStats:
     mcu_resets: int
     retries: int
     losses: int
+    stale_errors: int
+    wrong_board: int
     rtt_last_s: float | None
     rtt_p50_s: float | None
     rtt_p99_s: float | None
@@ -65,7 +69,8 @@ def snapshot(
         consecutive_misses=c.consecutive_misses, stale_replies=c.stale_replies,
         error_replies=c.error_replies, crc_errors=crc_errors, framing_errors=framing_errors,
         reconnects=c.reconnects, mcu_resets=c.mcu_resets, retries=c.retries, losses=c.losses,
-         rtt_last_s=rtts[-1] if rtts else None,
+        stale_errors=c.stale_errors, wrong_board=c.wrong_board,
+        rtt_last_s=rtts[-1] if rtts else None,
         rtt_p50_s=percentile(rtts, 50) if rtts else None,
         rtt_p99_s=percentile(rtts, 99) if rtts else None,
         rtt_max_s=max(rtts) if rtts else None, mcu=mcu,

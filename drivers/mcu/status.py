@@ -14,6 +14,7 @@ class LinkState(enum.Enum):
     DEGRADED = "degraded"
     LOST = "lost"
     NOT_ARMED = "not_armed"  # handshaken and answering, but the MCU is not armed
+    WRONG_BOARD = "wrong_board"  # another board (IDENT board_id) answers: never armed
 
 
 @dataclass(frozen=True)
