@@ -207,13 +207,14 @@ def test_tracks_a_sine_over_pty_and_socket(bench: Bench) -> None:
     assert overruns <= 0.01 * cycles, "overrun storm"
     ctrl = msgs[Topics.CONTROL]
     assert {m["safety"] for m in ctrl[1:]} == {"armed"}  # no fault in a clean run
-    # the MCU applies the commanded duty (to its 1e-4 resolution) whenever it answered in time
+    # the MCU applies the commanded duty (to its PWM's 1/1024 step: protocol v2 reports the
+    # applied, quantised duty) whenever it answered in time
     mcu = msgs[Topics.MCU][: len(ctrl)]
     fresh = column(mcu, "fresh") == 1.0
     print(f"MCU replies in time: {fresh.sum()} of {fresh.size}")
     assert fresh.mean() > 0.98
     diff = np.abs(column(ctrl, "duty") - column(mcu, "applied_duty"))[fresh]
-    assert np.max(diff) <= 0.5e-4 + 1e-9
+    assert np.max(diff) <= 1.0 / 1024 + 1e-9
     assert np.max(column(ctrl, "duty")) > 0.2  # it did heat
     # the plant (truth CSV of the other process) ends unheated: zero duty was applied last
     truth = bench.truth()
