@@ -62,8 +62,12 @@ def test_constant_controller_step() -> None:
 def test_constant_controller_through_the_cycle_drives_the_plant_via_the_mcu() -> None:
     r, _ = run_sim(Constant(3.0), Reference("constant"), 4.0)
     assert r.volts[0] == 0.0  # the arming cycle
-    # the MCU applies round(duty·10000)/10000 of duty 3²/5² = 0.36 exactly: 3 V back
-    np.testing.assert_allclose(r.volts[1:], 3.0, rtol=1e-12)
+    # the MCU applies duty 3²/5² = 0.36 on its PWM's 1/1024 grid (protocol v2: STATUS and the
+    # output report the applied duty), so the plant gets 5 V · sqrt(that), not exactly 3 V
+    from drivers.mcu import frame as fr
+    applied = fr.applied_duty(3600) / fr.DUTY_FULL
+    assert applied != 0.36
+    np.testing.assert_allclose(r.volts[1:], 5.0 * np.sqrt(applied), rtol=1e-12)
     assert np.all(r.duty[1:] == 0.36) and r.temp_true_c[-1] > 40.0
 
 

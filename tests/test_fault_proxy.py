@@ -26,6 +26,7 @@ from sim.devices.fault_proxy import (
 )
 from sim.devices.virtual_mcu import VirtualMcu
 from tests.fixtures_link import exchange, open_port, reply_mismatches
+from tests.link_harness import applied
 
 SCENARIOS = load_vectors().scenarios()
 
@@ -118,15 +119,19 @@ def test_link_degrades_when_replies_are_dropped(
     virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
 ) -> None:
     proxy = fault_proxy_factory(virtual_mcu.link_path)
-    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000))
+    link = McuLink(proxy.host_link, McuLinkConfig(lost_after_s=30.0))
     link.connect()
     try:
         assert link.command(0.25).ok
         proxy.set_config(FaultConfig(drop=1.0, directions=(MCU_TO_HOST,)))
-        for _ in range(4):
+        t0 = time.monotonic()
+        while link.state is LinkState.OK and time.monotonic() - t0 < 2.0:
             st = link.command(0.3)
+            time.sleep(0.02)
+        # DEGRADED after half the MCU's 200 ms command timeout of silence, not per miss
         assert not st.ok and link.state is LinkState.DEGRADED
-        assert virtual_mcu.duty == 0.3  # commands still arrive; only the replies are lost
+        assert 0.09 <= time.monotonic() - t0 <= 0.5
+        assert virtual_mcu.duty == applied(0.3)  # commands still arrive; only the replies are lost
     finally:
         link.close()
 
@@ -145,7 +150,7 @@ def test_proxy_reopens_a_restarted_mcu(
                 ok = True
                 break
             time.sleep(0.02)
-        assert ok and proxy.mcu_reopens >= 1 and virtual_mcu.duty == 0.2
+        assert ok and proxy.mcu_reopens >= 1 and virtual_mcu.duty == applied(0.2)
         assert link.stats().mcu_resets == 1
     finally:
         link.close()
@@ -158,7 +163,7 @@ def test_10000_commands_under_1_percent_corruption(
     """Bit flips at 1 % of bytes both ways: the MCU never applies a duty the host did not send,
     and the host never reports a status for a duty other than the one it sent."""
     proxy = fault_proxy_factory(virtual_mcu.link_path, FaultConfig(corrupt=0.01, seed=12345))
-    link = McuLink(proxy.host_link, McuLinkConfig(reply_timeout_s=0.003, lost_after=1000))
+    link = McuLink(proxy.host_link, McuLinkConfig(reply_timeout_s=0.003, lost_after_s=30.0))
     link.connect()
     rng = random.Random(99)
     sent: list[tuple[float, float]] = []  # (time.monotonic() before the send, duty)
@@ -170,7 +175,7 @@ def test_10000_commands_under_1_percent_corruption(
             st = link.command(duty)
             if st.ok:
                 ok += 1
-                assert st.fresh and st.duty == duty
+                assert st.fresh and st.duty == applied(duty)
             if not st.armed and st.fresh and link.state is LinkState.OK:
                 link.arm()  # a corrupted stream may starve the command watchdog: re-arm
     finally:
@@ -178,10 +183,10 @@ def test_10000_commands_under_1_percent_corruption(
     # Every duty the MCU applied is one of the last few the host had sent by then (a corrupted
     # frame accepted would show a value never sent, or sent long before: 3 in 10 000 chances).
     times = [t for t, _ in sent]
-    applied = [e for e in virtual_mcu.events if e.duty != 0.0]
-    for event in applied:
+    applied_events = [e for e in virtual_mcu.events if e.duty != 0.0]
+    for event in applied_events:
         i = bisect.bisect_right(times, event.t_s)
-        recent = {d for _, d in sent[max(0, i - 3) : i]}
+        recent = {applied(d) for _, d in sent[max(0, i - 3) : i]}
         assert event.duty in recent, (event, sent[max(0, i - 3) : i])
     mcu_status = virtual_mcu.status()
     stats = link.stats()
@@ -190,7 +195,7 @@ def test_10000_commands_under_1_percent_corruption(
     assert mcu_status.crc_errors + mcu_status.framing_errors > 300
     assert stats.crc_errors + stats.framing_errors > 500
     assert ok > 6000  # ~0.99**32 of the exchanges survive intact
-    assert len(applied) > 5000
+    assert len(applied_events) > 5000
 
 
 def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
@@ -212,3 +217,36 @@ def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
         out, _ = proc.communicate(timeout=5)
     assert proc.returncode == 0
     assert "host_to_mcu" in out and not os.path.exists(host)
+
+
+@pytest.mark.slow
+def test_heavy_noise_then_clean_recovers_by_itself(
+    virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
+) -> None:
+    """5 % of bytes corrupted both ways for 3 s: commands often cannot get through; the link
+    says so (DEGRADED/LOST, never OK for a duty the MCU does not apply) and, once the noise
+    stops, is OK again by itself within a second."""
+    proxy = fault_proxy_factory(virtual_mcu.link_path)
+    link = McuLink(proxy.host_link)
+    link.connect()
+    try:
+        proxy.set_config(FaultConfig(corrupt=0.05, seed=5))
+        seen: set[LinkState] = set()
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            t0 = time.monotonic()
+            st = link.command(0.35)
+            seen.add(link.state)
+            if st.ok:
+                assert st.fresh and virtual_mcu.duty == applied(0.35)
+            time.sleep(max(0.0, 0.02 - (time.monotonic() - t0)))
+        assert seen - {LinkState.OK}, seen  # the noise was heavy enough to show
+        proxy.set_config(FaultConfig())
+        t_clean = time.monotonic()
+        while link.state is not LinkState.OK or not link.command(0.35).ok:
+            assert time.monotonic() - t_clean < 1.0, link.stats()
+            link.command(0.35)
+            time.sleep(0.02)
+        assert virtual_mcu.duty == applied(0.35)
+    finally:
+        link.close()

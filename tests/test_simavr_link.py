@@ -12,7 +12,7 @@ from drivers.mcu import frame as fr
 from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
 from drivers.mcu.vectors import load_vectors
 from sim.devices.simavr_mcu import SimavrMcu
-from tests.fixtures_link import exchange, open_port, reply_mismatches
+from tests.fixtures_link import NO_REPLY_WAIT_S, REPLY_WAIT_S, exchange, open_port, reply_mismatches
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
 
@@ -33,6 +33,7 @@ def connect(sim: SimavrMcu, links: list[McuLink], **cfg: object) -> McuLink:
     # These tests check behaviour, not latency (`smactl bench link` measures that): a reply
     # that a loaded CI machine delivers after the daemon's 8 ms bound still counts here.
     cfg.setdefault("reply_timeout_s", 0.018)
+    cfg.setdefault("command_budget_s", 0.054)
     link = McuLink(sim.link_path, McuLinkConfig(**cfg))  # type: ignore[arg-type]
     links.append(link)
     link.connect()
@@ -55,7 +56,7 @@ def near(raw: int) -> Callable[[int], bool]:
 def test_handshake(simavr_factory: Callable[..., SimavrMcu], links: list[McuLink]) -> None:
     sim = simavr_factory(test_build=False)
     link = connect(sim, links)
-    assert link.ident is not None and link.ident.protocol_version == 1
+    assert link.ident is not None and link.ident.protocol_version == 2
     assert link.ident.channels == 1 and link.ident.timeout_ms == 200
     assert link.ident.reset_cause & fr.ResetCause.PORF
     assert link.state is LinkState.OK and sim.duty_raw == 0
@@ -67,7 +68,8 @@ def test_exchange_vectors(simavr_factory: Callable[..., SimavrMcu], scenario: st
     port = open_port(sim.link_path)
     try:
         for step in VECTORS.scenarios()[scenario]:
-            got = exchange(port, step.data)
+            got = exchange(port, step.data, NO_REPLY_WAIT_S if step.reply_type == "NONE"
+                           else REPLY_WAIT_S)
             assert reply_mismatches(step.reply_type, step.fields, got) == [], step.name
     finally:
         port.close()
@@ -86,7 +88,7 @@ def test_duty_at_50hz_reaches_the_pwm_output(
         raw = round(duty * fr.DUTY_FULL)
         if st.ok:
             ok += 1
-            assert st.duty == raw / fr.DUTY_FULL
+            assert st.duty == fr.applied_duty(raw) / fr.DUTY_FULL  # v2: the applied duty
         assert sim.wait_duty(near(raw), 0.2), (duty, sim.history[-3:], link.stats())
         time.sleep(max(0.0, PERIOD_S - (time.monotonic() - t0)))
     # A reply later than the 8 ms bound (simavr lagging on a busy machine) is a miss; a few are
@@ -101,7 +103,7 @@ def test_command_watchdog_zeroes_output_and_refuses_until_arm(
     simavr_factory: Callable[..., SimavrMcu], links: list[McuLink]
 ) -> None:
     sim = simavr_factory()
-    link = connect(sim, links)
+    link = connect(sim, links, allow_arm=False)  # re-arming is the caller's decision
     assert link.command(0.6).ok
     assert sim.wait_duty(near(6000), 0.1)
     on = sim.history[-1]
@@ -111,7 +113,7 @@ def test_command_watchdog_zeroes_output_and_refuses_until_arm(
     # (pwm lines carry the time of the simulation slice they were seen in: +-0.5 ms)
     assert 0.195 <= (off.t_us - on.t_us) / 1e6 <= 0.200 + PERIOD_S
     for st in paced(link, 0.6, 5):
-        assert not st.ok
+        assert not st.ok and link.state is LinkState.NOT_ARMED
     assert sim.duty_raw == 0 and sim.history[-1] is off
     st = link.get_status()
     assert st.fault_name == "COMM_TIMEOUT" and not st.armed and st.cmd_timeouts == 1
@@ -178,20 +180,22 @@ def test_garbage_truncated_oversized_frames_never_change_output(
         assert sim.wait_duty(near(3000), 0.1)
         before = len(sim.history)
         before_st = fr.decode_reply(exchange(port, fr.encode_get_status(3)))  # type: ignore[arg-type]
+        seq = 3  # v2: every request a fresh SEQ
         for i, bad in enumerate(bad_frames()):
             port.write(bad)
             # Wire time, then > 5 ms: the MCU drops a half frame before the next one comes.
-            time.sleep(len(bad) * 10 / 115200 + 0.008)
+            time.sleep(len(bad) * 10 / fr.DEFAULT_BAUD + 0.008)
             if i % 10 == 9:  # keep the command watchdog fed with a good frame
-                got = exchange(port, fr.encode_get_status((4 + i) & 0xFF))
+                seq = (seq + 1) & 0xFF
+                got = exchange(port, fr.encode_get_status(seq))
                 assert got is not None
                 st = fr.decode_reply(got)
-                assert isinstance(st, fr.Status) and st.duty == 3000 and st.armed
-        st = fr.decode_reply(exchange(port, fr.encode_get_status(5)))  # type: ignore[arg-type]
+                assert isinstance(st, fr.Status) and st.duty == fr.applied_duty(3000) and st.armed
+        st = fr.decode_reply(exchange(port, fr.encode_get_status((seq + 1) & 0xFF)))  # type: ignore[arg-type]
     finally:
         port.close()
     assert isinstance(st, fr.Status) and isinstance(before_st, fr.Status)
-    assert st.duty == 3000 and st.armed and st.fault == 0
+    assert st.duty == fr.applied_duty(3000) and st.armed and st.fault == 0
     assert st.crc_errors > before_st.crc_errors + 50
     assert st.framing_errors > before_st.framing_errors + 4
     assert len(sim.history) == before  # the PWM output never changed
@@ -223,7 +227,7 @@ def test_busy_port_is_reported(simavr_factory: Callable[..., SimavrMcu]) -> None
     from drivers.mcu.link import PortBusyError
 
     sim = simavr_factory(test_build=False)
-    other = serial.Serial(sim.link_path, 115200, exclusive=True)
+    other = serial.Serial(sim.link_path, fr.DEFAULT_BAUD, exclusive=True)
     try:
         with pytest.raises(PortBusyError):
             McuLink(sim.link_path).connect()
@@ -268,7 +272,8 @@ def test_real_firmware_under_1_percent_corruption(
     assert isinstance(proxy, FaultProxy)
     # A generous reply wait: this test is about corrupted bytes, not scheduling, so a reply
     # that a busy machine delivers late must not count as lost (the 8 ms bound is benchmarked).
-    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000, reply_timeout_s=0.05))
+    link = McuLink(proxy.host_link, McuLinkConfig(lost_after_s=30.0, reply_timeout_s=0.05,
+                                                     command_budget_s=0.15))
     links.append(link)
     link.connect()
     rng = random.Random(5)

@@ -62,9 +62,9 @@ from typing import IO, Any
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_payload
 from controller.runlog.folderlock import FileInUseError, FolderLock, holder, locked_file
 from controller.runlog.mcapscan import MAGIC, Damage, DamagedLogError, NotMcapError, ScanEnd, scan
+from controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_payload
 from controller.runlog.schema import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,

@@ -269,6 +269,8 @@ class Daemon:
         ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
                               cfg.mcu.supply_volts, self.reference)
         state = cy.initial_state(ccfg, link_state=link.state.value)
+        mcu_arm_pending = False  # manual mode: SIGUSR1 also lets the link re-arm the MCU
+        rearm_next = False  # a manual request made again once the link is back (below)
         last_log_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
@@ -288,9 +290,10 @@ class Daemon:
             if state.finished:
                 self.flags.stop_reason = "open-loop profile finished"
                 break
-            rearm = self.flags.rearm.is_set()
-            if rearm:
+            rearm, rearm_next = self.flags.rearm.is_set() or rearm_next, False
+            if self.flags.rearm.is_set():
                 self.flags.rearm.clear()
+                mcu_arm_pending = True
 
             # read
             sample = tracker.read()
@@ -301,9 +304,16 @@ class Daemon:
                                                                rearm_request=rearm))
             t_ctrl = clock.now()
 
-            # write, and the reply back into the state for the next cycle's supervisor
-            status = link.command(rec.duty)
+            # write, and the reply back into the state for the next cycle's supervisor; the link
+            # may re-arm the MCU after a fault: safety.rearm auto, or manual after SIGUSR1
+            status = link.command(rec.duty,
+                                  allow_arm=cfg.safety.rearm == "auto" or mcu_arm_pending)
             link_state = link.state.value
+            if mcu_arm_pending and link_state == "ok":
+                # the supervisor drops a request while the link is a cause: it stands for this
+                # fault, so it is made again (logged as an input, for replay) next cycle
+                mcu_arm_pending = False
+                rearm_next = True
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
             t_write = clock.now()

@@ -21,7 +21,7 @@ from drivers.tracker.base import Tracker
 class McuPort(Protocol):
     def connect(self) -> Any: ...
 
-    def command(self, duty: float) -> McuStatus: ...
+    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus: ...
 
     @property
     def state(self) -> LinkState: ...
@@ -39,7 +39,7 @@ def open_mcu(loaded: LoadedConfig) -> McuPort:
     return link.McuLink(loaded.mcu_port, link.McuLinkConfig(
         baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
         connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
-        degraded_after=mc.degraded_after, lost_after=mc.lost_after))
+        board_id=mc.board_id))
 
 
 def open_tracker(loaded: LoadedConfig) -> Tracker:

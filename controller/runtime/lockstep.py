@@ -59,7 +59,7 @@ class SimMcuLike(Protocol):
 
     def connect(self) -> Any: ...
 
-    def command(self, duty: float) -> Any: ...
+    def command(self, duty: float, allow_arm: bool | None = None) -> Any: ...
 
     @property
     def state(self) -> Any: ...
@@ -150,7 +150,8 @@ def run_lockstep(
         c0 = time.perf_counter()
         state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample))
         cycle_s.append(time.perf_counter() - c0)
-        status = mcu.command(rec.duty)
+        # the link may re-arm the MCU after a fault only in auto mode (no SIGUSR1 in lockstep)
+        status = mcu.command(rec.duty, allow_arm=cfg.safety.rearm == "auto")
         state = cy.after_write(state, cy.feedback(status, _state_value(mcu.state)))
         if on_cycle is not None:
             on_cycle(rec, status, temp_c)

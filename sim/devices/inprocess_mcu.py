@@ -1,129 +1,149 @@
-"""`InProcessMcu`: the daemon's MCU port over the virtual MCU's model, in process, no pty.
+"""The host's own link state machine against the firmware's model, in process: no pty, no sleep.
 
-Lockstep runs (``smactl reproduce``, ``demo``, ``identify --sim``, the replay fixtures) talk to
-the MCU through this adapter: every call encodes real protocol-v1 frames
-(``drivers.mcu.frame``), hands them to ``sim.devices.virtual_mcu.McuModel.receive(bytes, now)``
-at the run's clock time and decodes the reply frames, so the duty quantisation (0.01 % steps),
-the firmware's duty ceiling and its command watchdog are in the loop exactly as on the bench.
-There is no transport, so every request is answered at once (``rtt_s`` 0) and the link is OK
-from ``connect()`` to ``close()``.
+Lockstep runs (``smactl reproduce``, ``demo``, ``identify --sim``, ``tune``, the replay fixtures)
+talk to the MCU exactly as the daemon does, through ``drivers.mcu.machine.LinkMachine`` — the
+I/O-free half of ``McuLink``: handshake, version and board checks, SEQ freshness, retries, the
+DEGRADED/LOST windows, NOT_ARMED and the arm policy — whose bytes go over a :class:`Wire` into
+``sim.devices.virtual_mcu.McuModel``, the Python twin of the firmware (kept byte-identical to
+it by the differential tests). So the duty ceiling, the PWM's quantisation, the command
+watchdog and a fault's re-arm are in the loop as on the bench.
 
-It implements what the daemon uses of a port (``connect()``, ``command(duty) -> McuStatus``,
-``state``, ``stats()``, ``close()``) with the link's own ``McuStatus``/``LinkState`` types. An
-MCU that disarmed itself (its command watchdog, a reset) answers NOT_ARMED to a non-zero duty:
-that is reported as a not-ok status with the MCU's fault, as the serial link does; this adapter
-does not re-arm by itself (nor does the link after a watchdog expiry, by default).
+:class:`Wire` is the cable in virtual time: the host's bytes reach the model at once, its
+replies come back after ``latency_s``, each direction through an optional byte filter (drop,
+corrupt) for fault studies. Waiting for a reply advances the wire's own clock, never backwards;
+each port call starts at the lockstep clock's ``now()`` or the wire's time, whichever is later.
 
-``applied_duty(now)`` is what the plant sees: the model's duty after its watchdogs ran to
-``now`` (the lockstep runner calls it at every integration boundary).
+:class:`InProcessMcu` implements what the daemon uses of a port (``connect()``,
+``command(duty, allow_arm) -> McuStatus``, ``state``, ``stats()``, ``close()``) with the link's
+own types; ``applied_duty(now)`` is what the plant sees (the model's duty after its watchdogs
+ran to ``now``; the lockstep runner calls it at every integration boundary).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, field
 
 from drivers.mcu import frame as fr
-from drivers.mcu.link import LinkState, LinkStats, McuStatus
+from drivers.mcu.machine import LinkMachine, McuLinkConfig, Step
+from drivers.mcu.stats import LinkStats
+from drivers.mcu.status import LinkState, McuStatus
 from sim.devices.virtual_mcu import McuModel
+
+Filter = Callable[[bytes], bytes]
+
+
+def passthrough(data: bytes) -> bytes:
+    return data
+
+
+@dataclass
+class Wire:
+    model: McuModel
+    now_s: float = 0.0
+    latency_s: float = 0.001
+    to_mcu: Filter = passthrough
+    to_host: Filter = passthrough
+    port_ok: bool = True  # False: the device vanished (open fails, I/O raises)
+    opens: int = 0
+    sent: list[bytes] = field(default_factory=list)
+    keep_sent: bool = True  # tests inspect what went out; long runs turn it off
+    _inbox: list[tuple[float, bytes]] = field(default_factory=list)
+
+    def advance(self, dt_s: float) -> None:
+        self.now_s += dt_s
+        self.model.tick(self.now_s)
+
+    def advance_to(self, t_s: float) -> None:
+        if t_s > self.now_s:
+            self.now_s = t_s
+        self.model.tick(self.now_s)
+
+    def drive(self, machine: LinkMachine, step: Step) -> Step:
+        """Carry out Steps until the operation is finished (the driver loop of McuLink)."""
+        while not step.finished:
+            step = self._carry_out(machine, step)
+        return step
+
+    def _carry_out(self, m: LinkMachine, step: Step) -> Step:
+        if step.close_port:
+            self._inbox.clear()
+        if step.open_port:
+            self.opens += 1
+            return m.opened(self.port_ok, self.now_s)
+        if step.send:
+            if not self.port_ok:
+                return m.port_failed("device gone", self.now_s)
+            if self.keep_sent:
+                self.sent.append(step.send)
+            reply = self.model.receive(self.to_mcu(step.send), self.now_s)
+            if reply:
+                self._inbox.append((self.now_s + self.latency_s, self.to_host(reply)))
+        if step.wait_until_s is None:
+            return m.resume(self.now_s)
+        while self._inbox and self._inbox[0][0] <= step.wait_until_s:
+            t, data = self._inbox.pop(0)
+            self.now_s = max(self.now_s, t)
+            got = m.receive(data, self.now_s)
+            if got is not None:
+                return got
+        self.now_s = max(self.now_s, step.wait_until_s)
+        self.model.tick(self.now_s)
+        return m.expire(self.now_s)
 
 
 class InProcessMcu:
     def __init__(self, model: McuModel, now: Callable[[], float],
-                 watchdog_timeout_ms: int | None = 200) -> None:
+                 watchdog_timeout_ms: int | None = 200, latency_s: float = 0.0,
+                 config: McuLinkConfig | None = None, max_connect_steps: int = 50) -> None:
         self.model = model
         self.now = now
-        self.watchdog_timeout_ms = watchdog_timeout_ms
-        self._parser = fr.FrameParser()
-        self._seq = 0
-        self._connected = False
-        self._last: McuStatus | None = None
+        self.config = config or McuLinkConfig(watchdog_timeout_ms=watchdog_timeout_ms)
+        self.machine = LinkMachine(self.config, "the in-process MCU")
+        self.wire = Wire(model, now_s=now(), latency_s=latency_s, keep_sent=False)
+        self.max_connect_steps = max_connect_steps
         self.ident: fr.Ident | None = None
-        self.commands = 0
-        self.replies = 0
-        self.error_replies = 0
 
-    # -- transport: real frames into the model, reply frames back --------------------------
-
-    def _request(self, data_of_seq: Callable[[int], bytes]) -> fr.Reply | None:
-        self._seq = (self._seq + 1) & 0xFF
-        seq = self._seq
-        now = self.now()
-        out = self.model.receive(data_of_seq(seq), now)
-        for f in self._parser.feed(out, now):
-            if f.seq == seq and f.type >= 0x80:
-                self.replies += 1
-                return fr.decode_reply(f)
-        return None
-
-    def _status(self, reply: fr.Reply | None, *, expected: int | None, what: str) -> McuStatus:
-        state = self.state
-        if isinstance(reply, fr.Status):
-            ok = reply.fault == fr.FaultCode.NONE and (expected is None or reply.duty == expected)
-            error = None
-            if reply.fault:
-                error = fr.code_name(fr.FaultCode, reply.fault)
-            elif not ok:
-                error = f"MCU applies duty {reply.duty}, commanded {expected}"
-            st = McuStatus.from_status(reply, ok=ok, rtt_s=0.0, seq=self._seq, state=state,
-                                       error=error)
-            self._last = st
-            return st
-        if isinstance(reply, fr.ErrorReply):
-            self.error_replies += 1
-            name = fr.code_name(fr.ErrorCode, reply.code)
-            base = self._last or McuStatus.unknown(state, name)
-            if reply.code == fr.ErrorCode.NOT_ARMED:
-                # the MCU disarmed itself: its status says why (as the link's probe learns)
-                probe = self._request(fr.encode_get_status)
-                if isinstance(probe, fr.Status):
-                    base = McuStatus.from_status(probe, ok=False, rtt_s=0.0, seq=self._seq,
-                                                 state=state, error=f"MCU error {name}")
-                    self._last = base
-            return replace(base, ok=False, error=f"MCU error {name}", link_state=state)
-        return McuStatus.unknown(state, f"no reply to {what}")
+    def _result(self, step: Step) -> McuStatus:
+        report = self.wire.drive(self.machine, step).result
+        assert report is not None
+        return report
 
     # -- the port interface ------------------------------------------------------------------
 
     def connect(self) -> fr.Ident:
-        reply = self._request(fr.encode_hello)
-        if not isinstance(reply, fr.Ident):
-            raise RuntimeError(f"in-process MCU: no IDENT for HELLO (got {reply!r})")
-        self.ident = reply
-        if self.watchdog_timeout_ms is not None:
-            self._request(lambda s: fr.encode_set_timeout(s, int(self.watchdog_timeout_ms or 0)))
-        self._connected = True
-        self._status(self._request(fr.encode_arm), expected=None, what="ARM")
-        return reply
+        m, w = self.machine, self.wire
+        w.advance_to(self.now())
+        m.start(w.now_s)
+        for _ in range(self.max_connect_steps):
+            if m.ready(self.config.auto_arm):
+                break
+            w.drive(m, m.recover(self.config.hello_wait_s, w.now_s, self.config.auto_arm))
+        else:
+            raise RuntimeError(f"in-process MCU: no handshake in {self.max_connect_steps} steps "
+                               f"({m.stats()})")
+        self.ident = m.ident
+        return m.ident
 
-    def command(self, duty: float) -> McuStatus:
+    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus:
         if not 0.0 <= duty <= 1.0:
             raise ValueError(f"duty {duty!r} outside 0..1")
-        self.commands += 1
-        raw = round(duty * fr.DUTY_FULL)
-        expected = min(raw, self.ident.duty_max if self.ident else fr.DUTY_FULL)
-        return self._status(self._request(lambda s: fr.encode_set_duty(s, raw)),
-                            expected=expected, what="SET_DUTY")
+        self.wire.advance_to(self.now())
+        return self._result(self.machine.command(duty, self.wire.now_s, allow_arm))
 
     @property
     def state(self) -> LinkState:
-        return LinkState.OK if self._connected else LinkState.CLOSED
+        return self.machine.state
 
     def stats(self) -> LinkStats:
-        return LinkStats(
-            state=self.state, commands=self.commands, replies=self.replies, misses=0,
-            consecutive_misses=0, stale_replies=0, error_replies=self.error_replies,
-            crc_errors=self._parser.counters.crc_errors,
-            framing_errors=self._parser.counters.framing_errors, reconnects=0, mcu_resets=0,
-            rtt_last_s=0.0, rtt_p50_s=0.0, rtt_p99_s=0.0, rtt_max_s=0.0, mcu=self._last)
+        return self.machine.stats()
 
     def close(self) -> None:
-        if self._connected:
-            self._request(lambda s: fr.encode_set_duty(s, 0))
-            self._request(fr.encode_disarm)
-        self._connected = False
+        if self.machine.started:
+            self.wire.advance_to(self.now())
+            self.wire.drive(self.machine, self.machine.close(self.wire.now_s))
 
     def applied_duty(self, now_s: float) -> float:
         """The duty the MCU applies at ``now_s`` (its watchdogs run first), 0..1."""
-        self.model.tick(now_s)
+        self.model.tick(max(now_s, self.wire.now_s))
         return self.model.duty / fr.DUTY_FULL

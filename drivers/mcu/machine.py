@@ -1,0 +1,789 @@
+"""`LinkMachine`: the host side of the MCU protocol as an I/O-free state machine.
+
+No port, no clock, no sleeping: the machine is driven by its caller (`McuLink`, or a test)
+with the bytes received and the time they came, and it answers with a `Step` saying what to do
+next: bytes to write, until when to wait for a reply, to open or close the port, or that the
+operation is done (with the `McuStatus` to report). It is the host's twin of the firmware's
+proto.c and of the simulator's McuModel.
+
+An operation (`command`, `simple`, `recover`, `close`) is written as a generator that yields
+what it needs from the outside (`_Req`: a request and its wait; `_Write`: bytes to write without
+waiting; `_Open`/`_Close`: the port) and gets the answer back. The driver loop is:
+
+    step = machine.command(duty, now, allow_arm)
+    while not step.finished:
+        if step.close_port: close it
+        if step.open_port: try to open it -> step = machine.opened(ok, now); continue
+        if step.send: write it (failure -> step = machine.port_failed(reason, now); continue)
+        if step.wait_until_s is None: step = machine.resume(now); continue
+        wait for bytes until step.wait_until_s:
+            bytes -> step = machine.receive(data, now) (None: keep waiting)
+            time up -> step = machine.expire(now)
+
+Only `WrongFirmwareError` escapes an operation (from `receive`, when IDENT names another
+protocol version); `_PortGoneError` escapes `port_failed` only from `recover` (connect()
+reports it).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from collections import deque
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, replace
+
+from drivers.mcu import frame as fr
+from drivers.mcu.errors import WrongFirmwareError
+from drivers.mcu.stats import LinkCounters, LinkStats, snapshot
+from drivers.mcu.status import LinkState, McuStatus
+
+log = logging.getLogger("drivers.mcu.link")
+
+
+@dataclass(frozen=True)
+class McuLinkConfig:
+    baud: int = fr.DEFAULT_BAUD
+    reply_timeout_s: float = 0.004  # wait per try before the next try (a new SEQ)
+    command_budget_s: float = 0.012  # the whole command(): tries and recovery steps
+    max_tries: int = 3  # requests without a reply per command()
+    connect_timeout_s: float = 5.0  # total for connect(), Uno bootloader included
+    hello_wait_s: float = 0.1  # wait per HELLO while connect() polls
+    watchdog_timeout_ms: int | None = None  # SET_TIMEOUT at connect (20..2000), None: keep
+    board_id: int | None = None  # the board to arm (IDENT); None: the one seen at first connect
+    auto_arm: bool = True  # ARM in connect()
+    allow_arm: bool = True  # command(allow_arm=None): may the link ARM when it finds it needed
+    degraded_after_s: float | None = None  # silence -> DEGRADED; None: 0.5 x MCU timeout
+    lost_after_s: float | None = None  # silence -> LOST (re-handshake); None: 2.5 x timeout
+    backoff_initial_s: float = 0.1  # reopening a port that failed
+    backoff_max_s: float = 2.0
+    rtt_window: int = 500
+    inter_byte_timeout_s: float = fr.INTER_BYTE_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        t = self.watchdog_timeout_ms
+        if t is not None and not fr.TIMEOUT_MIN_MS <= t <= fr.TIMEOUT_MAX_MS:
+            raise ValueError(
+                f"watchdog_timeout_ms={t} outside {fr.TIMEOUT_MIN_MS}..{fr.TIMEOUT_MAX_MS}"
+            )
+        if self.reply_timeout_s <= 0 or self.command_budget_s <= 0 or self.max_tries < 1:
+            raise ValueError("reply_timeout_s, command_budget_s and max_tries must be positive")
+        d, lost = self.degraded_after_s, self.lost_after_s
+        if (d is not None and d <= 0) or (lost is not None and lost <= 0):
+            raise ValueError("degraded_after_s and lost_after_s must be positive")
+        if d is not None and lost is not None and lost < d:
+            raise ValueError(f"lost_after_s={lost} is shorter than degraded_after_s={d}")
+
+
+class _PortGoneError(Exception):
+    pass
+
+
+class Phase(enum.Enum):
+    CLOSED = "closed"  # port closed, reopen after the back-off
+    HELLO = "hello"
+    TIMEOUT = "set_timeout"
+    PROBE = "probe"  # an unexpected NOT_ARMED: GET_STATUS to learn why
+    RUN = "run"  # handshaken; armed or not is `LinkMachine.armed`
+
+
+# --- what an operation asks of the outside ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Req:
+    data: bytes
+    seq: int
+    wait_s: float
+    kind: object  # tries of one request share a kind: a late reply to an earlier try counts
+
+
+@dataclass(frozen=True)
+class _Write:
+    data: bytes
+
+
+@dataclass(frozen=True)
+class _Open:
+    pass
+
+
+@dataclass(frozen=True)
+class _Close:
+    pass
+
+
+_Need = _Req | _Write | _Open | _Close
+_Reply = tuple[fr.Reply | None, float | None, int]
+Op = Generator[_Need, object, McuStatus | None]
+
+DUTY_TOLERANCE = -(-fr.DUTY_FULL // fr.PWM_STEPS)  # one PWM step in duty units (0.01 %), 10
+MAX_REQUESTS_PER_CALL = 8  # hard stop besides the time budget
+MIN_TRY_S = 0.001  # no new try with less time than this left in the budget
+
+
+@dataclass(frozen=True)
+class Step:
+    """What the driver does next (in this order): close the port, open it, write `send`, wait
+    until `wait_until_s` (None: call `resume` at once). `finished`: the operation is over and
+    `result` is its report (None for `recover` and `close`)."""
+
+    send: bytes = b""
+    wait_until_s: float | None = None
+    open_port: bool = False
+    close_port: bool = False
+    finished: bool = False
+    result: McuStatus | None = None
+
+
+def _foreign_ident(f: fr.Frame) -> fr.Ident | None:
+    """An IDENT of another protocol version (v1's is 9 bytes): its first 4 bytes, so that the
+    handshake refuses it by version with a message instead of hearing nothing."""
+    p = f.payload
+    if f.type != fr.MsgType.IDENT or len(p) < 4 or p[0] == fr.PROTOCOL_VERSION:
+        return None
+    return fr.Ident(protocol_version=p[0], fw_major=p[1], fw_minor=p[2], channels=p[3],
+                    timeout_ms=0, duty_max=0, reset_cause=0, board_id=0)
+
+
+class LinkMachine:
+    def __init__(self, config: McuLinkConfig | None = None, port_name: str = "the MCU port"):
+        self.config = config or McuLinkConfig()
+        self.port_name = port_name
+        self.parser = fr.FrameParser(self.config.inter_byte_timeout_s)
+        self.counts = LinkCounters(rtts=deque(maxlen=self.config.rtt_window))
+        self.ident: fr.Ident | None = None
+        self.phase = Phase.CLOSED
+        self.started = False
+        self.armed = False  # what the host believes: the MCU was armed by us and not since lost
+        self.why_not_armed = "not armed yet"
+        self.disarm_news = False  # this call found the MCU disarmed: report it, ARM next call
+        # A duty was applied since the last ARM. A command-watchdog expiry before that (the
+        # caller took longer than the timeout between connect() and its first command) lost
+        # nothing (the output was at 0) and is re-armed in the same call, not reported.
+        self._applied_since_arm = False
+        self.board_id: int | None = self.config.board_id  # None until the first IDENT
+        self.wrong_board: str | None = None  # why the board on the port is refused
+        self._resync = False  # an ERROR STALE: HELLO (resets the MCU's SEQ) before the retry
+        self._seq = 0
+        self._now = 0.0
+        self._next_open_s = 0.0
+        self._backoff_s = self.config.backoff_initial_s
+        self._last_status: fr.Status | None = None
+        self._last_report: McuStatus | None = None
+        # Silence: from the first request that got no reply (since the last reply) to the end
+        # of the latest unanswered try. Time the host itself spent elsewhere between calls
+        # (a stall) is not counted against the link: the MCU's watchdog judges that one.
+        self._silent_since_s: float | None = None
+        self._silent_until_s = 0.0
+        self._op: Op | None = None
+        self._pending: _Req | None = None
+        self._accepted: dict[int, float] = {}  # SEQ -> send time of the tries of one request
+        self._accepted_kind: object = None
+        self._call_end_s = 0.0
+        self._try_wait_s = self.config.reply_timeout_s
+        self._tries_left = 0
+        self._requests_left = 0
+
+    # -- state -----------------------------------------------------------------------------
+
+    @property
+    def timeout_s(self) -> float:
+        """The MCU's command timeout: the one we set, else the one it reported."""
+        ms = self.config.watchdog_timeout_ms or (self.ident.timeout_ms if self.ident else 200)
+        return ms / 1000.0
+
+    @property
+    def degraded_after_s(self) -> float:
+        d = self.config.degraded_after_s
+        return d if d is not None else 0.5 * self.timeout_s
+
+    @property
+    def lost_after_s(self) -> float:
+        lost = self.config.lost_after_s
+        return lost if lost is not None else 2.5 * self.timeout_s
+
+    @property
+    def silent_s(self) -> float:
+        """How long our requests have gone unanswered (0 when the latest got its reply)."""
+        if self._silent_since_s is None:
+            return 0.0
+        return self._silent_until_s - self._silent_since_s
+
+    @property
+    def state(self) -> LinkState:
+        if not self.started:
+            return LinkState.CLOSED
+        if self.wrong_board is not None:
+            return LinkState.WRONG_BOARD
+        if self.phase is not Phase.RUN:
+            return LinkState.LOST
+        if self.silent_s > self.degraded_after_s:
+            return LinkState.DEGRADED
+        if not self.armed:
+            return LinkState.NOT_ARMED
+        return LinkState.OK
+
+    @property
+    def busy(self) -> bool:
+        return self._op is not None
+
+    def stats(self) -> LinkStats:
+        pc = self.parser.counters
+        return snapshot(self.counts, self.state, pc.crc_errors, pc.framing_errors,
+                        self._last_report)
+
+    def next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFF
+        return self._seq
+
+    # -- operations (each returns its first Step) ------------------------------------------
+
+    def start(self, now_s: float) -> None:
+        """The port was opened by connect(): handshake from HELLO."""
+        self._now = now_s
+        self.started = True
+        self._after_open()
+
+    def ready(self, arm: bool) -> bool:
+        """Handshaken (and armed, if `arm`): what connect() waits for."""
+        return self.phase is Phase.RUN and (self.armed or not arm)
+
+    def command(self, duty: float, now_s: float, allow_arm: bool | None = None) -> Step:
+        """SET_DUTY (duty 0..1, already validated), with the retries and recovery steps that
+        fit the budget; `allow_arm` None: the config's `allow_arm`."""
+        allow = self.config.allow_arm if allow_arm is None else allow_arm
+        return self._begin(self._op_command(duty, allow), now_s)
+
+    def simple(self, type_: int, now_s: float) -> Step:
+        """ARM, DISARM or GET_STATUS, with retries within the budget."""
+        return self._begin(self._op_simple(type_), now_s)
+
+    def recover(self, wait_s: float, now_s: float, allow_arm: bool = True) -> Step:
+        """One request of (re)establishing the link, waiting up to `wait_s` (connect())."""
+        return self._begin(self._op_recover(allow_arm), now_s, budget_s=wait_s, tries=1,
+                           try_wait_s=wait_s)
+
+    def close(self, now_s: float) -> Step:
+        """SET_DUTY 0 and DISARM, best effort, then close the port."""
+        return self._begin(self._op_close(), now_s, tries=2)
+
+    # -- events from the driver ------------------------------------------------------------
+
+    def receive(self, data: bytes, now_s: float) -> Step | None:
+        """Bytes read from the port at `now_s`. A Step when they end the wait, else None."""
+        self._now = now_s
+        waiting = self._pending is not None
+        matched: _Reply | None = None
+        for f in self.parser.feed(data, now_s):
+            sent_s = self._accepted.get(f.seq)
+            if not waiting or matched is not None or sent_s is None or f.type < 0x80:
+                self.counts.stale_replies += 1
+                if f.type >= 0x80:
+                    # A late reply (an earlier call's): the MCU got that command and answers;
+                    # only the MCU sends reply types, so the link is not silent.
+                    self._silent_since_s = None
+                continue
+            try:
+                reply = fr.decode_reply(f)
+            except fr.FrameError as exc:
+                foreign = _foreign_ident(f)
+                if foreign is None:
+                    log.debug("undecodable reply: %s", exc)
+                    continue
+                reply = foreign  # refused by its version in _check_version
+            rtt = now_s - sent_s
+            self.counts.replies += 1
+            self.counts.rtts.append(rtt)
+            matched = (reply, rtt, f.seq)
+        if matched is None:
+            return None
+        return self._advance(matched)
+
+    def expire(self, now_s: float) -> Step:
+        """The wait of the current Step is over with no reply."""
+        self._now = now_s
+        if self._pending is not None:
+            return self._advance((None, None, self._pending.seq))
+        return self._advance(None)
+
+    def resume(self, now_s: float) -> Step:
+        """A Step without a wait was carried out (bytes written, port closed)."""
+        self._now = now_s
+        return self._advance(None)
+
+    def opened(self, ok: bool, now_s: float) -> Step:
+        """The port the Step asked for was opened (`ok`) or could not be."""
+        self._now = now_s
+        return self._advance(ok)
+
+    def port_failed(self, reason: str, now_s: float) -> Step:
+        """Writing or reading the port failed (device gone)."""
+        self._now = now_s
+        return self._advance(_PortGoneError(reason))
+
+    # -- the driver of the generators ------------------------------------------------------
+
+    def _begin(
+        self, op: Op, now_s: float, budget_s: float | None = None, tries: int | None = None,
+        try_wait_s: float | None = None,
+    ) -> Step:
+        if self._op is not None:
+            self._op.close()
+        cfg = self.config
+        self._now = now_s
+        self._op = op
+        self._pending = None
+        self._accepted = {}
+        self._accepted_kind = None
+        self._call_end_s = now_s + (cfg.command_budget_s if budget_s is None else budget_s)
+        self._tries_left = cfg.max_tries if tries is None else tries
+        self._try_wait_s = cfg.reply_timeout_s if try_wait_s is None else try_wait_s
+        self._requests_left = MAX_REQUESTS_PER_CALL
+        self.disarm_news = False
+        return self._advance(None, first=True)
+
+    def _advance(self, value: object, first: bool = False) -> Step:
+        op = self._op
+        if op is None:
+            return Step(finished=True)
+        self._pending = None
+        try:
+            if first:
+                need = next(op)
+            elif isinstance(value, _PortGoneError):
+                need = op.throw(value)
+            else:
+                need = op.send(value)
+        except StopIteration as stop:
+            self._op = None
+            return Step(finished=True, result=stop.value)
+        except BaseException:
+            self._op = None
+            raise
+        if isinstance(need, _Req):
+            if need.kind != self._accepted_kind:
+                self._accepted, self._accepted_kind = {}, need.kind
+            self._accepted[need.seq] = self._now
+            self._pending = need
+            return Step(send=need.data, wait_until_s=self._now + need.wait_s)
+        if isinstance(need, _Write):
+            return Step(send=need.data)
+        if isinstance(need, _Open):
+            return Step(open_port=True)
+        return Step(close_port=True)
+
+    # -- exchanges -------------------------------------------------------------------------
+
+    def _can_try(self) -> bool:
+        return (self._tries_left > 0 and self._requests_left > 0
+                and self._call_end_s - self._now >= min(MIN_TRY_S, self._try_wait_s))
+
+    def _exchange(
+        self, make: Callable[[int], bytes], kind: object
+    ) -> Generator[_Need, object, _Reply]:
+        """One try: a request with a new SEQ; (reply or None, rtt, seq). A reply to an earlier
+        try of the same `kind` in this call is taken too (they ask the same thing)."""
+        seq = self.next_seq()
+        wait_s = max(0.0, min(self._try_wait_s, self._call_end_s - self._now))
+        self._requests_left -= 1
+        answer = yield _Req(make(seq), seq, wait_s, kind)
+        assert isinstance(answer, tuple)
+        reply, rtt, got_seq = answer
+        if reply is None:
+            self._tries_left -= 1
+            self.counts.retries += 1
+            if self._silent_since_s is None:
+                self._silent_since_s = self._accepted.get(seq, self._now)
+            self._silent_until_s = self._now
+        else:
+            self._silent_since_s = None
+        return reply, rtt, got_seq
+
+    # -- operation bodies ------------------------------------------------------------------
+
+    def _op_command(self, duty: float, allow_arm: bool) -> Op:
+        self.counts.commands += 1
+        raw = round(duty * fr.DUTY_FULL)
+        sent_duty = False
+        try:
+            while True:
+                yield from self._check_silence()
+                if self.phase is Phase.CLOSED:
+                    if not (yield from self._reopen()):
+                        return self._not_running()
+                    continue
+                if not self._can_try():
+                    break
+                if self.phase is not Phase.RUN:
+                    yield from self._handshake_step()
+                    continue
+                if self._resync:
+                    yield from self._resync_step()
+                    continue
+                if not self.armed:
+                    if allow_arm and not self.disarm_news:
+                        yield from self._arm_step()
+                        continue
+                    return (yield from self._not_armed_status())
+                sent_duty = True
+                reply, rtt, seq = yield from self._exchange(
+                    lambda s: fr.encode_set_duty(s, raw), ("SET_DUTY", raw))
+                if reply is None or isinstance(reply, fr.Ident):
+                    continue
+                if isinstance(reply, fr.ErrorReply):
+                    self._on_error(reply)
+                    if reply.code == fr.ErrorCode.BAD_ARG:  # a retry would get the same
+                        return replace(self._stale("MCU error BAD_ARG for SET_DUTY"),
+                                       rtt_s=rtt, seq=seq)
+                    continue  # NOT_ARMED: probe; STALE: resync; a mangled frame: retry
+                self.counts.consecutive_misses = 0
+                return self._duty_report(reply, raw, rtt, seq)
+        except _PortGoneError as exc:
+            yield from self._lose_port(f"port failed: {exc}")
+            return self._not_running()
+        if sent_duty and self.phase is Phase.RUN:
+            c = self.counts
+            c.misses += 1
+            c.consecutive_misses += 1
+            tries = self.config.max_tries - self._tries_left
+            return self._stale(f"no reply to SET_DUTY ({tries} tries)")
+        return self._not_running()
+
+    def _op_simple(self, type_: int) -> Op:
+        if self.phase is Phase.CLOSED or (type_ == fr.MsgType.ARM and self.phase is not Phase.RUN):
+            return self._not_running()  # never ARM a board whose IDENT we have not checked
+        name = fr.MsgType(type_).name
+        try:
+            while self._can_try():
+                reply, rtt, seq = yield from self._exchange(lambda s: fr.encode(s, type_), name)
+                if not isinstance(reply, fr.Status):
+                    continue
+                if self._mcu_reset_seen(reply):
+                    return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
+                if type_ == fr.MsgType.ARM and reply.armed:
+                    self._armed_now()
+                elif type_ == fr.MsgType.DISARM:
+                    self.armed = False
+                    self.why_not_armed = "disarmed by the host"
+                return self._report(reply, ok=reply.fault == 0, rtt=rtt, seq=seq, error=None)
+        except _PortGoneError as exc:
+            yield from self._lose_port(f"port failed: {exc}")
+            return self._not_running()
+        return self._stale(f"no STATUS for {name}")
+
+    def _op_recover(self, allow_arm: bool) -> Op:
+        if self.phase is Phase.CLOSED:
+            yield from self._reopen()
+        elif self.phase is not Phase.RUN:
+            yield from self._handshake_step()
+        elif not self.armed and allow_arm:
+            yield from self._arm_step()
+        return None
+
+    def _op_close(self) -> Op:
+        if self.phase is not Phase.CLOSED:
+            for make, kind in ((lambda s: fr.encode_set_duty(s, 0), "zero"),
+                               (fr.encode_disarm, "disarm")):
+                self._call_end_s = self._now + self._try_wait_s
+                try:
+                    yield from self._exchange(make, kind)
+                except _PortGoneError:
+                    break
+        yield _Close()
+        self.started = False
+        self.armed = False
+        self.phase = Phase.CLOSED
+        return None
+
+    # -- steps -----------------------------------------------------------------------------
+
+    def _handshake_step(self) -> Generator[_Need, object, None]:
+        """HELLO, SET_TIMEOUT or (PROBE) GET_STATUS: one try."""
+        cfg = self.config
+        phase = self.phase
+        make: Callable[[int], bytes] = {
+            Phase.HELLO: fr.encode_hello,
+            Phase.TIMEOUT: lambda s: fr.encode_set_timeout(s, cfg.watchdog_timeout_ms or 200),
+            Phase.PROBE: fr.encode_get_status,
+        }[phase]
+        reply, rtt, seq = yield from self._exchange(make, phase)
+        if reply is None:
+            return
+        if isinstance(reply, fr.ErrorReply):
+            self.counts.error_replies += 1
+            return
+        if phase is Phase.HELLO and isinstance(reply, fr.Ident):
+            self._on_ident(reply)
+            if self.wrong_board is not None:
+                yield from self._refuse_board()
+        elif isinstance(reply, fr.Status):
+            if phase is Phase.PROBE and self._mcu_reset_seen(reply, probing=True):
+                return
+            self._report(reply, ok=False, rtt=rtt, seq=seq, error=phase.value)
+            if phase is Phase.TIMEOUT:
+                self.phase = Phase.RUN
+            elif phase is Phase.PROBE:
+                self.phase = Phase.RUN
+                if reply.armed:
+                    self._armed_now()
+                else:
+                    fault = fr.code_name(fr.FaultCode, reply.fault)
+                    self.why_not_armed = f"the MCU disarmed itself (fault {fault})"
+                    log.warning("MCU not armed: %s", self.why_not_armed)
+
+    def _resync_step(self) -> Generator[_Need, object, None]:
+        """After ERROR STALE: HELLO makes the MCU take any next SEQ (it keeps armed and duty);
+        the IDENT must still be ours."""
+        reply, _rtt, _seq = yield from self._exchange(fr.encode_hello, "RESYNC")
+        if isinstance(reply, fr.Ident):
+            self._resync = False
+            self._check_version(reply)
+            self._check_board(reply)
+            if self.wrong_board is not None:
+                yield from self._refuse_board()
+
+    def _refuse_board(self) -> Generator[_Need, object, None]:
+        """Another board answers on our port: never arm it, do not hold its port; look again
+        after the back-off (the right board may come back behind the name)."""
+        log.error("%s", self.wrong_board)
+        self.counts.wrong_board += 1
+        self.armed = False
+        self.why_not_armed = "another board answers on the port"
+        yield _Close()
+        self.phase = Phase.CLOSED
+        self._next_open_s = self._now + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
+
+    def _arm_step(self) -> Generator[_Need, object, None]:
+        reply, rtt, seq = yield from self._exchange(fr.encode_arm, "ARM")
+        if not isinstance(reply, fr.Status):
+            if isinstance(reply, fr.ErrorReply):
+                self.counts.error_replies += 1
+            return
+        if self._mcu_reset_seen(reply):
+            return
+        self._report(reply, ok=False, rtt=rtt, seq=seq, error="arming")
+        if reply.armed:
+            self._armed_now()
+
+    def _not_armed_status(self) -> Generator[_Need, object, McuStatus]:
+        """Not armed and the caller does not allow arming: GET_STATUS so the report is fresh."""
+        why = f"MCU not armed ({self.why_not_armed}); arming not allowed by the caller"
+        while self._can_try():
+            reply, rtt, seq = yield from self._exchange(fr.encode_get_status, "GET_STATUS")
+            if not isinstance(reply, fr.Status):
+                continue
+            if self._mcu_reset_seen(reply):
+                return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
+            if reply.armed:
+                self._armed_now()  # armed by arm() meanwhile: the next call sends the duty
+            return self._report(reply, ok=False, rtt=rtt, seq=seq, error=why)
+        return self._stale(why)
+
+    def _armed_now(self) -> None:
+        if not self.armed:
+            log.info("MCU armed on %s", self.port_name)
+        self.armed = True
+        self._applied_since_arm = False
+        self.why_not_armed = ""
+        self._backoff_s = self.config.backoff_initial_s
+        if self.phase is Phase.PROBE:
+            self.phase = Phase.RUN
+
+    # -- replies ---------------------------------------------------------------------------
+
+    def _duty_report(
+        self, reply: fr.Status, raw: int, rtt: float | None, seq: int
+    ) -> McuStatus:
+        if self._mcu_reset_seen(reply):
+            return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
+        duty_max = self.ident.duty_max if self.ident else fr.DUTY_FULL
+        expected = fr.applied_duty(raw, duty_max)
+        # STATUS reports the applied duty (ceiling, then the PWM's 1/1024 steps). Within one
+        # PWM step of what the firmware would apply counts as applied: an MCU that reports the
+        # exact duty (the simulator) is as right as one that reports its quantised ticks.
+        ok = (reply.fault == fr.FaultCode.NONE and reply.duty <= duty_max
+              and abs(reply.duty - expected) <= DUTY_TOLERANCE)
+        if reply.armed and not reply.fault:
+            self._applied_since_arm = True
+        error = None
+        if reply.fault:
+            error = fr.code_name(fr.FaultCode, reply.fault)
+            self._on_fault(reply)
+        elif reply.duty != expected:
+            error = f"MCU applies duty {reply.duty}, commanded {expected}"
+        return self._report(reply, ok=ok, rtt=rtt, seq=seq, error=error)
+
+    def _report(
+        self, st: fr.Status, *, ok: bool, rtt: float | None, seq: int, error: str | None
+    ) -> McuStatus:
+        self._last_status = st
+        report = McuStatus.from_status(st, ok=ok, rtt_s=rtt, seq=seq, state=self.state,
+                                       error=error)
+        self._last_report = report
+        return report
+
+    def _stale(self, error: str) -> McuStatus:
+        last = self._last_report
+        if last is None:
+            return McuStatus.unknown(self.state, error)
+        return replace(last, ok=False, rtt_s=None, seq=None, fresh=False, error=error,
+                       link_state=self.state)
+
+    def _not_running(self) -> McuStatus:
+        if self.wrong_board is not None:
+            wait_s = max(0.0, self._next_open_s - self._now)
+            return replace(self._stale(f"{self.wrong_board} (looking again in {wait_s:.2f} s)"),
+                           armed=False, duty=0.0)
+        if self.phase is Phase.CLOSED:
+            wait_s = max(0.0, self._next_open_s - self._now)
+            return self._stale(f"link lost, reopening {self.port_name} in {wait_s:.2f} s")
+        return self._stale(f"link recovering ({self.phase.value})")
+
+    def _on_error(self, reply: fr.ErrorReply) -> None:
+        self.counts.error_replies += 1
+        if reply.code == fr.ErrorCode.STALE:
+            # The MCU saw a SEQ not newer than its last: a replayed or reordered frame, or its
+            # SEQ ahead of ours. Count it; HELLO resets its SEQ, then retry with a new one.
+            self.counts.stale_errors += 1
+            log.warning("MCU answered STALE to SEQ: resynchronising with HELLO")
+            self._resync = True
+        if reply.code == fr.ErrorCode.NOT_ARMED:
+            # We believed it armed: a command-watchdog expiry or an MCU reset. Find out.
+            log.warning("MCU answered NOT_ARMED while armed: probing its status")
+            self.armed = False
+            self.disarm_news = self._applied_since_arm
+            self.why_not_armed = "it refused a duty"
+            self.phase = Phase.PROBE
+
+    def _on_fault(self, st: fr.Status) -> None:
+        if st.fault and not st.armed:
+            name = fr.code_name(fr.FaultCode, st.fault)
+            log.warning("MCU reports fault %s and is disarmed", name)
+            self.armed = False
+            self.disarm_news = self._applied_since_arm
+            self.why_not_armed = f"the MCU disarmed itself (fault {name})"
+
+    def _mcu_reset_seen(self, st: fr.Status, probing: bool = False) -> bool:
+        """Uptime going back or a latched WATCHDOG_RESET means the MCU rebooted; so does an
+        MCU found disarmed with no fault after it refused a duty we sent while armed (only a
+        reboot or a DISARM, which we did not send, disarms without a fault)."""
+        last = self._last_status
+        went_back = last is not None and st.uptime_ms < last.uptime_ms
+        silent_reboot = probing and not st.armed and st.fault == fr.FaultCode.NONE
+        latched = st.fault == fr.FaultCode.WATCHDOG_RESET and (
+            last is None or last.fault != fr.FaultCode.WATCHDOG_RESET or self.armed)
+        if went_back or silent_reboot or latched:
+            self.counts.mcu_resets += 1
+            log.warning(
+                "MCU reset detected (uptime %s -> %d ms, reset cause 0x%02x, fault %s): "
+                "handshaking again", last.uptime_ms if last else None, st.uptime_ms,
+                st.reset_cause, fr.code_name(fr.FaultCode, st.fault),
+            )
+            self.armed = False
+            self.disarm_news = True
+            self.why_not_armed = "the MCU was reset"
+            self.phase = Phase.HELLO
+            self._last_status = st  # the new boot's first status
+            return True
+        return False
+
+    # -- recovery --------------------------------------------------------------------------
+
+    def _check_silence(self) -> Generator[_Need, object, None]:
+        """No reply for `lost_after_s`: LOST. Zero and disarm the MCU in case our frames still
+        reach it, then handshake again on the same port (reopening an Uno's port resets it;
+        only a failing port is closed and reopened)."""
+        if self.phase in (Phase.CLOSED, Phase.HELLO) or self.silent_s <= self.lost_after_s:
+            return
+        log.warning("MCU link lost: no reply for %.0f ms", 1e3 * self.silent_s)
+        for make in (lambda s: fr.encode_set_duty(s, 0), fr.encode_disarm):
+            yield _Write(make(self.next_seq()))
+        self.counts.losses += 1
+        self.phase = Phase.HELLO
+        self.armed = False
+        self.disarm_news = True
+        self.why_not_armed = "the link was lost"
+        self._silent_since_s = None
+
+    def _lose_port(self, reason: str) -> Generator[_Need, object, None]:
+        log.warning("MCU link lost: %s", reason)
+        yield _Close()
+        self.counts.losses += 1
+        self.phase = Phase.CLOSED
+        self.armed = False
+        self.why_not_armed = "the port was lost"
+        self._next_open_s = self._now + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
+
+    def _reopen(self) -> Generator[_Need, object, bool]:
+        if self._now < self._next_open_s:
+            return False
+        ok = yield _Open()
+        if not ok:
+            self._next_open_s = self._now + self._backoff_s
+            self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
+            return False
+        log.info("reopened %s", self.port_name)
+        self.counts.reconnects += 1
+        self._after_open()
+        return True
+
+    def _after_open(self) -> None:
+        self.parser.reset()
+        self.phase = Phase.HELLO
+        self.armed = False
+        self._last_status = None
+        self._silent_since_s = None
+
+    def _check_version(self, ident: fr.Ident) -> None:
+        if ident.protocol_version != fr.PROTOCOL_VERSION:
+            self.started = False
+            self.phase = Phase.CLOSED
+            raise WrongFirmwareError(
+                f"wrong firmware or protocol version on {self.port_name}: the MCU speaks "
+                f"protocol version {ident.protocol_version} (firmware {ident.fw_major}."
+                f"{ident.fw_minor}), this host speaks version {fr.PROTOCOL_VERSION}; flash the "
+                f"firmware of protocol version {fr.PROTOCOL_VERSION} from this repository "
+                f"(make -C firmware upload PORT={self.port_name})"
+            )
+
+    def _check_board(self, ident: fr.Ident) -> None:
+        """Sets `wrong_board` (a message naming both ids) unless the IDENT is our board's."""
+        got = ident.board_id
+        if self.board_id is None:
+            self.board_id = got
+            log.info("MCU board id 0x%08x on %s (first seen: set mcu.board_id: 0x%08x in the "
+                     "config to arm no other)", got, self.port_name, got)
+        if got == self.board_id:
+            if self.wrong_board is not None:
+                log.info("board 0x%08x is back on %s", got, self.port_name)
+            self.wrong_board = None
+            return
+        source = ("mcu.board_id in the config" if self.config.board_id is not None
+                  else "the board seen at the first connect")
+        self.wrong_board = (
+            f"refusing to arm the MCU on {self.port_name}: board id 0x{got:08x} answers, "
+            f"expected 0x{self.board_id:08x} ({source}); another board is behind this port "
+            f"name (a reused port number behind a stale link?). Plug in the right board, or "
+            f"set mcu.board_id: 0x{got:08x} if this board replaced it"
+        )
+
+    def _on_ident(self, ident: fr.Ident) -> None:
+        self._check_version(ident)
+        causes = [c.name for c in fr.ResetCause if ident.reset_cause & c] or ["none"]
+        log.info(
+            "MCU on %s: protocol %d, firmware %d.%d, board id 0x%08x, timeout %d ms, "
+            "duty_max %d, reset cause %s", self.port_name, ident.protocol_version,
+            ident.fw_major, ident.fw_minor, ident.board_id, ident.timeout_ms, ident.duty_max,
+            "+".join(causes),
+        )
+        self._check_board(ident)
+        if self.wrong_board is not None:
+            return
+        self.ident = ident
+        self._resync = False
+        self.armed = False
+        self.why_not_armed = self.why_not_armed or "not armed since the handshake"
+        self.phase = Phase.TIMEOUT if self.config.watchdog_timeout_ms is not None else Phase.RUN
