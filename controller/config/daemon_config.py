@@ -18,6 +18,7 @@ Sections (every key optional; defaults in the dataclasses below, the shipped exa
     safety:     {max_stale_cycles: 3, angle_min_deg: -10, angle_max_deg: 60, max_jump_deg: 10,
                  temp_obs_max_c: 110, v_max_volts: 4.5, rearm: auto, rearm_clear_cycles: 25}
     log:        {folder: logs, flush_period_s: 1.0}
+    live:       {enabled: false, host: 127.0.0.1, port: 8765}   # Foxglove WebSocket view
     sim:        {plant: plant.yaml, step_s: 0.004, ...}   # only read by `smactl sim`
 """
 
@@ -191,6 +192,17 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class LiveConfig:
+    """The Foxglove WebSocket server of `smactl run` (``controller.runtime.live``): off by
+    default; read-only (clients can subscribe, not publish or set anything), so a host other
+    than loopback only exposes the telemetry, and the daemon says so at start-up."""
+
+    enabled: bool = field(default=False, metadata={"doc": "serve the run live to Foxglove"})
+    host: str = field(default="127.0.0.1", metadata=HOST_RULE)
+    port: int = field(default=8765, metadata={"min": 1, "max": 65535})
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """Only `smactl sim` reads this section; the daemon ignores it."""
 
@@ -214,6 +226,7 @@ class DaemonConfig:
     mcu: McuConfig = field(default_factory=McuConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    live: LiveConfig = field(default_factory=LiveConfig)
     sim: SimConfig = field(default_factory=SimConfig)
 
 

@@ -58,6 +58,7 @@ from controller.runtime import safety
 from controller.runtime.clock import Clock, MonotonicClock
 from controller.runtime.cycle import sample_angle
 from controller.runtime.devices import McuPort, open_mcu, open_tracker
+from controller.runtime.live import LivePublisher, start_live
 from controller.runtime.sdnotify import Notifier, watchdog_interval_s
 from drivers.mcu.link import McuLinkError, McuStatus, percentile
 from drivers.tracker.base import Tracker
@@ -162,6 +163,7 @@ class Daemon:
         self.safety_state = safety.SafetyState()
         self.last_status: McuStatus | None = None
         self.cycle = 0
+        self.live: LivePublisher | None = None  # the Foxglove view (live.enabled)
         self._misses = 0  # link statistics, refreshed once a second (stats() sorts RTTs)
 
     # --- start-up ----------------------------------------------------------------------------
@@ -226,6 +228,7 @@ class Daemon:
         code = EXIT_OK
         try:
             logger.event("info", "start", f"smactl run {self.loaded.path}")
+            self.live = start_live(self.cfg.live, self.convention, event=logger.event)
             self.connect_tracker()
             self.connect_mcu()
             if self.cfg.loop.gc_freeze:
@@ -298,13 +301,15 @@ class Daemon:
             self.last_status = status
             t_write = clock.now()
 
-            # log
-            write_cycle(logger, rec, mcu_record(status, link_state, self._misses, rec.cycle, t_s),
-                        wall_ns=wall_ns, timing=TimingRecord(
-                            cycle=rec.cycle, lateness_ms=_ms(lateness), t_s=t_s,
-                            read_ms=_ms(t_read - t_start), control_ms=_ms(t_ctrl - t_read),
-                            write_ms=_ms(t_write - t_ctrl), log_ms=last_log_ms,
-                            overruns=self.stats.overruns))
+            # log (and the live view: a hand-off, timed with the log)
+            mcu_rec = mcu_record(status, link_state, self._misses, rec.cycle, t_s)
+            timing = TimingRecord(
+                cycle=rec.cycle, lateness_ms=_ms(lateness), t_s=t_s,
+                read_ms=_ms(t_read - t_start), control_ms=_ms(t_ctrl - t_read),
+                write_ms=_ms(t_write - t_ctrl), log_ms=last_log_ms, overruns=self.stats.overruns)
+            write_cycle(logger, rec, mcu_rec, wall_ns=wall_ns, timing=timing)
+            if self.live is not None:
+                self.live.publish_cycle(rec, mcu_rec, timing, wall_ns=wall_ns)
             for e in rec.events:
                 if e.level in ("warning", "error"):
                     log.warning("safety: %s: %s", e.cause, e.message)
@@ -372,6 +377,9 @@ class Daemon:
             with contextlib.suppress(Exception):
                 self.tracker.close()
         summary = self.stats.summary()
+        if self.live is not None:
+            self.live.close()
+            summary.update(self.live.stats())
         reason = self.flags.stop_reason or "stopped"
         parts = (f"{k}={v}" if isinstance(v, int) else f"{k}={v:.3g}" for k, v in summary.items())
         log.info("stopped (%s): %s", reason, ", ".join(parts))
