@@ -1,8 +1,8 @@
 """The live Foxglove view (controller/runtime/live.py) with a real WebSocket client
-(tests/foxglove_client.py, protocol foxglove.sdk.v1): a lockstep run published to a real
+(controller/runtime/live_client.py, protocol foxglove.sdk.v1): a lockstep run published to a real
 server; nothing handed over without a client; the drop counter; only subscribed channels
 encoded; the beam's arc; the LiveConfig section; the shipped layout; and (slow, realtime) a real
-`smactl run` beside `smactl sim` with `live.enabled`."""
+`smactl run` with `live.enabled` beside `smactl sim --live`."""
 
 from __future__ import annotations
 
@@ -26,8 +26,8 @@ from controller.runlog.cyclelog import mcu_record
 from controller.runlog.schema import SCHEMAS, Topics, validate
 from controller.runtime import live as lv
 from controller.runtime.clock import SimClock
+from controller.runtime.live_client import SUBPROTOCOL, FoxgloveClient
 from controller.runtime.lockstep import run_lockstep
-from tests.foxglove_client import SUBPROTOCOL, FoxgloveClient
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 DROPOUT_S = (1.0, 1.2)  # tracker dropout in the lockstep run: tracker_hold events
@@ -239,8 +239,17 @@ def test_shipped_layout_is_generated_and_names_real_fields() -> None:
 def test_smactl_run_serves_foxglove_beside_smactl_sim(tmp_path: pathlib.Path) -> None:
     from tests.test_daemon_e2e import PY, Proc, free_port, start_bench
 
-    bench = start_bench(tmp_path, "--dropout", "5:5.3")
+    sim_port = free_port()
+    bench = start_bench(tmp_path, "--dropout", "5:5.3", "--live", str(sim_port))
     try:
+        with FoxgloveClient(f"ws://127.0.0.1:{sim_port}") as sim_client:  # the plant's truth
+            sim_client.wait_subscribed(10.0)
+            assert sim_client.wait_for(lambda c: c.count("/sim/plant") >= 10, 10.0)
+            plant = sim_client.json_of("/sim/plant")
+        assert [ch["topic"] for ch in sim_client.channels.values()] == ["/sim/plant"]
+        assert {"t_s", "angle_deg", "temp_c", "duty", "volts", "unplugged", "dropout"} <= set(
+            plant[-1])
+        assert all(math.isfinite(p["angle_deg"]) and math.isfinite(p["temp_c"]) for p in plant)
         port = free_port()
         cfg = yaml.safe_load(bench.config.read_text())
         cfg["live"] = {"enabled": True, "port": port}

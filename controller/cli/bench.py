@@ -192,7 +192,7 @@ def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "bench", help="benchmarks: control core (default) or the serial link"
     )
-    p.add_argument("what", nargs="?", choices=("core", "link", "loop"), default="core")
+    p.add_argument("what", nargs="?", choices=("core", "link", "loop", "live"), default="core")
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL)
     p.add_argument("--quick", action="store_true", help="shorter runs")
     p.add_argument("--repeat", type=int, default=1,
@@ -204,12 +204,21 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("-n", type=int, default=500, help="link: commands")
     p.add_argument("--minutes", type=float, default=10.0, help="loop: minutes of daemon run")
     p.add_argument("--config", type=pathlib.Path, default=None,
-                   help="loop: daemon config (default config/sim.yaml)")
+                   help="loop, live: daemon config (default config/sim.yaml)")
+    p.add_argument("--rounds", type=int, default=2,
+                   help="live: rounds of the three cases (off, on, client)")
+    p.add_argument("--processes", action="store_true",
+                   help="live: smactl sim + smactl run processes (wall clock) instead of the "
+                        "in-process paced loop")
     p.add_argument("--json", type=pathlib.Path, default=None)
     p.set_defaults(func=_cli)
 
 
 def _cli(args: argparse.Namespace) -> int:
+    if args.what == "live":
+        from controller.runtime.bench_live import run_cli as run_live
+
+        return run_live(args.minutes, args.rounds, args.config, args.json, args.processes)
     if args.what == "loop":
         from controller.runtime.bench_loop import run_cli
 

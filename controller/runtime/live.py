@@ -123,8 +123,10 @@ def beam_arc(rec: CycleRecord, convention: BeamConvention,
     if tip is not None and np.all(np.isfinite(tip.position_m)):
         chord = R_b.T @ (np.asarray(tip.position_m, dtype=float) - base.position_m)
     theta = math.radians(a.angle_deg)
-    if convention.n is not None:
-        d = np.cross(convention.n, t)
+    nv = convention.n
+    if nv is not None:
+        d = np.array([nv[1] * t[2] - nv[2] * t[1], nv[2] * t[0] - nv[0] * t[2],
+                      nv[0] * t[1] - nv[1] * t[0]])  # n × t (np.cross: tens of µs for one pair)
     else:
         ref = chord
         if ref is None and tip is not None and tip.rotation is not None:
@@ -290,7 +292,8 @@ _STOP = object()
 
 
 class LivePublisher:
-    """The Foxglove WebSocket server and its worker (module docstring)."""
+    """The Foxglove WebSocket server and its worker (module docstring). ``channels`` (topic ->
+    (schema name, JSON schema)) replaces the run log's channels (``smactl sim``'s plant)."""
 
     def __init__(
         self,
@@ -299,7 +302,7 @@ class LivePublisher:
         *,
         convention: BeamConvention | None = None,
         name: str = "smactl",
-        extra_schemas: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
+        channels: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
         queue_cycles: int = 50,
         handoff_delay_s: float = 0.002,
         backlog_messages: int = 1024,
@@ -315,7 +318,7 @@ class LivePublisher:
         self._listener = _Listener()
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
-        for topic, (_name, schema) in {**LIVE_SCHEMAS, **(extra_schemas or {})}.items():
+        for topic, (_name, schema) in (LIVE_SCHEMAS if channels is None else channels).items():
             self._channels[topic] = foxglove.Channel(topic, schema=schema,
                                                      context=self._context).base
         try:
@@ -348,7 +351,7 @@ class LivePublisher:
             self._put(CycleItem(rec, mcu, timing, wall_ns, true_c))
 
     def publish(self, topic: str, payload: Mapping[str, Any], *, wall_ns: int) -> None:
-        """Hand one JSON payload over for ``topic`` (one of ``extra_schemas``; ``smactl sim``)."""
+        """Hand one JSON payload over for ``topic`` (``smactl sim``'s own ``channels``)."""
         if self._listener.subscriptions > 0:
             self._put((topic, payload, wall_ns))
 

@@ -19,8 +19,11 @@ duty, volts, temp_c, angle_deg) every `--csv-period` seconds (for tests and comp
 daemon's log). Fault injection for tests: ``--dropout T0:T1`` (the tracker sends nothing) and
 ``--unplug T0:T1`` (the USB cable is pulled: the virtual MCU's pty vanishes *and* its output
 goes to zero at once, since the Uno is powered by the cable; at T1 a freshly booted, disarmed MCU
-appears behind the same link), both in seconds after ready, repeatable. Runs until SIGTERM or
-SIGINT (exit 0); a bad config exits 2, a device failure 1. The tracker server's client
+appears behind the same link), both in seconds after ready, repeatable. ``--live PORT`` serves
+the plant's true state (`/sim/plant`: angle, temperature, duty, volts, unplugged, tracker
+dropout) to Foxglove at 50 Hz on 127.0.0.1:PORT (``controller.runtime.live``; the daemon's own
+view is at ``live.port``, so give the simulator another). Runs until SIGTERM or SIGINT (exit
+0); a bad config exits 2, a device failure 1. The tracker server's client
 connects/disconnects are one line each on stderr (``sim: tracker client ... disconnected``).
 """
 
@@ -36,8 +39,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Protocol
+from typing import IO, Any, ClassVar, Protocol
 
 from controller.config.configfile import ConfigError
 from controller.config.daemon_config import LoadedConfig, load_daemon_config
@@ -47,6 +51,22 @@ from sim.devices.virtual_mcu import VirtualMcu
 from sim.plant.hem import Plant, duty_to_volts, load_plant_params
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
+LIVE_TOPIC = "/sim/plant"
+LIVE_PERIOD_S = 0.02
+
+
+@dataclass(frozen=True)
+class SimPlantRecord:
+    """``/sim/plant`` of ``smactl sim --live``: the simulated plant's true state."""
+
+    SCHEMA_NAME: ClassVar[str] = "smactl.SimPlant"
+    t_s: float  # since ready
+    angle_deg: float
+    temp_c: float
+    duty: float
+    volts: float
+    unplugged: bool
+    dropout: bool
 
 
 class DutySource(Protocol):
@@ -131,7 +151,8 @@ class BenchSim:
     def __init__(self, loaded: LoadedConfig, mcu_kind: str | None = None,
                  csv_file: IO[str] | None = None, csv_period_s: float = 0.02,
                  dropouts: tuple[tuple[float, float], ...] = (),
-                 unplugs: tuple[tuple[float, float], ...] = ()) -> None:
+                 unplugs: tuple[tuple[float, float], ...] = (),
+                 live_port: int | None = None) -> None:
         cfg = loaded.config
         sc, tc = cfg.sim, cfg.tracker
         if tc.host not in LOOPBACK:
@@ -166,6 +187,18 @@ class BenchSim:
         self.dropouts = dropouts
         self.unplugs = unplugs
         self.unplugged = False
+        self.live: Any = None
+        if live_port is not None:
+            from controller.runlog.schema import json_schema
+            from controller.runtime.live import LivePublisher
+
+            try:
+                self.live = LivePublisher("127.0.0.1", live_port, name="smactl sim", channels={
+                    LIVE_TOPIC: (SimPlantRecord.SCHEMA_NAME, json_schema(SimPlantRecord))})
+            except Exception:
+                self.source.stop()
+                self.tracker.stop()
+                raise
 
     def advance_to(self, t_now: float, t_sim: float) -> float:
         """Integrate the plant from `t_sim` to `t_now`, piecewise per applied duty."""
@@ -188,7 +221,7 @@ class BenchSim:
             on_ready()
         t0 = t_sim = time.monotonic()
         nxt = t0
-        next_csv = t0
+        next_csv = next_live = t0
         self.tracker.dropout_at = lambda _t: (
             ("base", "tip") if any(a <= time.monotonic() - t0 < b for a, b in self.dropouts)
             else ())
@@ -212,8 +245,24 @@ class BenchSim:
                 v = duty_to_volts(self.duty, self.supply_volts)
                 self._csv.writerow([f"{now - t0:.4f}", f"{now:.4f}", f"{self.duty:.4f}", f"{v:.4f}",
                                     f"{self.plant.temp_c:.4f}", f"{self.plant.angle_deg:.4f}"])
+            if self.live is not None and now >= next_live:
+                next_live += LIVE_PERIOD_S
+                self.publish_live(now - t0, any(a <= now - t0 < b for a, b in self.dropouts))
+
+    def publish_live(self, t_s: float, dropout: bool) -> None:
+        """The plant's true state to the live view (nothing without a subscriber)."""
+        if self.live is None or not self.live.subscribed:
+            return
+        from controller.runlog.records import to_payload
+
+        rec = SimPlantRecord(t_s, self.plant.angle_deg, self.plant.temp_c, self.duty,
+                             duty_to_volts(self.duty, self.supply_volts), self.unplugged,
+                             dropout)
+        self.live.publish(LIVE_TOPIC, to_payload(rec), wall_ns=time.time_ns())
 
     def close(self) -> None:
+        if self.live is not None:
+            self.live.close()
         self.source.stop()
         self.tracker.stop()
         if self._csv_file is not None:
@@ -224,7 +273,8 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
             csv_path: str | None = None, csv_period_s: float = 0.02,
             stop: threading.Event | None = None,
             dropouts: tuple[tuple[float, float], ...] = (),
-            unplugs: tuple[tuple[float, float], ...] = ()) -> int:
+            unplugs: tuple[tuple[float, float], ...] = (),
+            live_port: int | None = None) -> int:
     loaded = load_daemon_config(config_path, check_files=False)
     stop = stop if stop is not None else threading.Event()
     if threading.current_thread() is threading.main_thread():
@@ -236,7 +286,8 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
             csv_file = stack.enter_context(open(csv_path, "w", newline="", buffering=1))
             csv_file.write("t_s,mono_s,duty,volts,temp_c,angle_deg\n")
         try:
-            sim = BenchSim(loaded, mcu_kind, csv_file, csv_period_s, dropouts, unplugs)
+            sim = BenchSim(loaded, mcu_kind, csv_file, csv_period_s, dropouts, unplugs,
+                           live_port)
         except ConfigError:
             raise
         except Exception as exc:
@@ -246,8 +297,9 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
         tc = loaded.config.tracker
 
         def ready() -> None:
-            print(f"ready mcu={sim.link_path} tracker={tc.host}:{tc.port} mcu_kind={sim.mcu_kind}",
-                  flush=True)
+            live = f" live=ws://127.0.0.1:{sim.live.port}" if sim.live is not None else ""
+            print(f"ready mcu={sim.link_path} tracker={tc.host}:{tc.port} mcu_kind={sim.mcu_kind}"
+                  f"{live}", flush=True)
 
         sim.run(stop, ready)
     print("stopped", flush=True)
@@ -257,7 +309,8 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
 def _cmd_sim(args: argparse.Namespace) -> int:
     try:
         return run_sim(args.config, args.mcu, args.csv, args.csv_period,
-                       dropouts=tuple(args.dropout), unplugs=tuple(args.unplug))
+                       dropouts=tuple(args.dropout), unplugs=tuple(args.unplug),
+                       live_port=args.live)
     except ConfigError as exc:
         print(f"smactl sim: config error: {exc}", file=sys.stderr)
         return 2
@@ -275,5 +328,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser: 
                    metavar="T0:T1", help="tracker sends nothing from T0 to T1 s after ready")
     p.add_argument("--unplug", type=parse_window, action="append", default=[], metavar="T0:T1",
                    help="the virtual MCU's port vanishes from T0 to T1 s after ready")
+    p.add_argument("--live", type=int, default=None, metavar="PORT",
+                   help="serve the plant's true state to Foxglove on 127.0.0.1:PORT")
     p.set_defaults(func=_cmd_sim)
     return p

@@ -1,8 +1,9 @@
-"""A small Foxglove WebSocket client for the tests (the ``websockets`` package, protocol
+"""A small Foxglove WebSocket client (the ``websockets`` package, protocol
 ``foxglove.sdk.v1``): connects, reads ``serverInfo`` and the ``advertise``d channels, subscribes
 and collects the binary ``messageData`` frames (opcode 1: u32 subscription id, u64 log time
 in ns, payload; little-endian) by topic. It runs its own asyncio loop on a thread, so a test
-can drive a blocking run meanwhile."""
+or a benchmark can drive a blocking run meanwhile. Used by ``tests/test_live.py`` and
+``smactl bench live``; it needs ``websockets`` (the ``test`` extra), the server does not."""
 
 from __future__ import annotations
 
@@ -22,8 +23,12 @@ MESSAGE_DATA = 0x01
 
 
 class FoxgloveClient:
-    def __init__(self, url: str, topics: set[str] | None = None, connect_timeout_s: float = 20.0):
+    def __init__(self, url: str, topics: set[str] | None = None, connect_timeout_s: float = 20.0,
+                 keep: bool = True) -> None:
         self.url = url
+        self.keep = keep  # False: count the messages only (long benchmarks)
+        self.counts: defaultdict[str, int] = defaultdict(int)
+        self.first_cycle: int | None = None  # of the first /angle message (with keep or not)
         self.want = topics  # None: every advertised topic
         self.connect_timeout_s = connect_timeout_s
         self.server_info: dict[str, Any] = {}
@@ -72,7 +77,7 @@ class FoxgloveClient:
             return [json.loads(p) for _, p in self.messages.get(topic, [])]
 
     def count(self, topic: str) -> int:
-        return len(self.messages.get(topic, []))
+        return self.counts.get(topic, 0)
 
     # --- the protocol ----------------------------------------------------------------------
 
@@ -126,7 +131,32 @@ class FoxgloveClient:
                     topic = self.subscribed.get(sub_id)
                     if topic is not None:
                         with self._lock:
-                            self.messages[topic].append((log_ns, bytes(frame[13:])))
+                            self.counts[topic] += 1
+                            if self.first_cycle is None and topic == "/angle":
+                                self.first_cycle = int(json.loads(frame[13:])["cycle"])
+                            if self.keep:
+                                self.messages[topic].append((log_ns, bytes(frame[13:])))
         finally:
             with contextlib.suppress(Exception):
                 await ws.close()
+
+
+def main(argv: list[str]) -> int:
+    """``python -m controller.runtime.live_client URL``: subscribe to every channel until
+    SIGINT/SIGTERM, then print the message counts by topic as one JSON line."""
+    import signal
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with FoxgloveClient(argv[0], connect_timeout_s=60.0, keep=False) as client:
+        client.wait_subscribed(60.0)
+        stop.wait()
+    print(json.dumps(dict(client.counts)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main(sys.argv[1:]))
