@@ -57,3 +57,8 @@ log:
   folder: /var/lib/smactl/logs   # StateDirectory=smactl in the unit
   flush_period_s: 1.0
   fsync_period_s: 5.0
+
+live:                            # Foxglove WebSocket view of the run (config/foxglove-layout.json)
+  enabled: false
+  host: 127.0.0.1                # read-only telemetry; another host exposes it to the network
+  port: 8765

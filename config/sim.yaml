@@ -54,6 +54,11 @@ log:
   folder: ../logs
   flush_period_s: 1.0
 
+live:                            # Foxglove WebSocket view of the run (config/foxglove-layout.json)
+  enabled: false
+  host: 127.0.0.1                # read-only telemetry; another host exposes it to the network
+  port: 8765
+
 sim:
   plant: plant.yaml
   step_s: 0.004
