@@ -129,6 +129,7 @@ def test_lockstep_run_reaches_a_real_client(publisher: lv.LivePublisher) -> None
             assert np.allclose(pts[0], [base["x"], base["y"], base["z"]], atol=1e-9)
             # float32 on the simulated wire: within 0.1 mm of the tip sensor
             assert np.allclose(pts[-1], [tip["x"], tip["y"], tip["z"]], atol=1e-4)
+        assert client.wait_for(lambda _: publisher.published_cycles == n, 5.0)
     assert publisher.dropped_cycles == 0 and publisher.encode_errors == 0
     assert publisher.published_cycles == n
 
@@ -136,7 +137,7 @@ def test_lockstep_run_reaches_a_real_client(publisher: lv.LivePublisher) -> None
 def test_no_client_nothing_is_handed_over(publisher: lv.LivePublisher) -> None:
     n = lockstep_run(publisher, duration_s=1.0)
     assert n == 50 and not publisher.subscribed
-    assert publisher._queue.qsize() == 0
+    assert len(publisher._pending) == 0
     assert publisher.published_cycles == publisher.messages_sent == publisher.dropped_cycles == 0
 
 

@@ -18,11 +18,15 @@ What it costs the loop (the loop must not pay for a viewer):
 
 - no client subscribed to anything: :meth:`LivePublisher.publish_cycle` reads one integer and
   returns (the SDK's listener keeps the count of subscriptions);
-- a client subscribed: the loop puts a reference to the cycle's (frozen) records on a bounded
-  queue and returns; a worker thread turns them into JSON, only for the channels that have a
-  subscriber (``Channel.has_sinks``), and hands the bytes to the SDK, whose own threads send
-  them. The worker waits ``handoff_delay_s`` (2 ms) after each hand-off before it encodes, so
-  that it runs while the loop sleeps instead of competing with the loop for the GIL;
+- a client subscribed: the loop appends a tuple of references to the cycle's (frozen) records
+  to a bounded deque and returns: no lock, no wake-up of another thread (``bench live``
+  measured a ``queue.Queue`` hand-off, which wakes the consumer, at 30-170 µs of the loop's
+  CPU on this loaded machine). A worker thread polls the deque every ``poll_s`` (5 ms), takes a
+  cycle only ``handoff_delay_s`` (2 ms) after its hand-off, so that it encodes while the loop
+  sleeps, turns it into JSON only for the channels that have a subscriber
+  (``Channel.has_sinks``) and hands the bytes to the SDK, whose own threads send them. Between
+  messages it yields the GIL (``time.sleep(0)``), so a loop that wakes meanwhile waits for one
+  message's encoding at most, not for the whole cycle's;
 - the worker behind by more than ``queue_cycles`` cycles: the newest cycle is dropped and
   counted (``dropped_cycles``; the daemon logs the count at the end). A slow *client* never
   blocks the worker: the SDK queues at most ``backlog_messages`` messages per client and drops
@@ -43,9 +47,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -288,9 +292,6 @@ class LiveError(RuntimeError):
     """The live server could not start (message for a person)."""
 
 
-_STOP = object()
-
-
 class LivePublisher:
     """The Foxglove WebSocket server and its worker (module docstring). ``channels`` (topic ->
     (schema name, JSON schema)) replaces the run log's channels (``smactl sim``'s plant)."""
@@ -305,12 +306,14 @@ class LivePublisher:
         channels: Mapping[str, tuple[str, dict[str, Any]]] | None = None,
         queue_cycles: int = 50,
         handoff_delay_s: float = 0.002,
+        poll_s: float = 0.005,
         backlog_messages: int = 1024,
     ) -> None:
         import foxglove  # here: a daemon without live never loads the SDK
 
         self.convention = convention or BeamConvention()
         self.handoff_delay_s = handoff_delay_s
+        self.poll_s = poll_s
         self.dropped_cycles = 0
         self.published_cycles = 0
         self.messages_sent = 0
@@ -331,7 +334,11 @@ class LivePublisher:
                     ch.close()
             raise LiveError(f"cannot serve Foxglove on {host}:{port}: {exc}") from None
         self.host, self.port = host, int(self._server.port)
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_cycles)
+        # appended by the loop: (monotonic_ns, rec, mcu, timing, wall_ns, true_c) of a cycle, or
+        # (monotonic_ns, topic, payload, wall_ns) of one message
+        self._pending: deque[tuple[Any, ...]] = deque()
+        self._max_pending = queue_cycles
+        self._stop = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="smactl-live", daemon=True)
         self._thread.start()
@@ -348,18 +355,18 @@ class LivePublisher:
                       true_c: float | None = None) -> None:
         """Hand a cycle over (module docstring: nothing at all without a subscriber)."""
         if self._listener.subscriptions > 0:
-            self._put(CycleItem(rec, mcu, timing, wall_ns, true_c))
+            if len(self._pending) >= self._max_pending:
+                self.dropped_cycles += 1
+            else:  # deque.append is atomic: the worker pops from the other end
+                self._pending.append((time.monotonic_ns(), rec, mcu, timing, wall_ns, true_c))
 
     def publish(self, topic: str, payload: Mapping[str, Any], *, wall_ns: int) -> None:
         """Hand one JSON payload over for ``topic`` (``smactl sim``'s own ``channels``)."""
         if self._listener.subscriptions > 0:
-            self._put((topic, payload, wall_ns))
-
-    def _put(self, item: Any) -> None:
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            self.dropped_cycles += 1
+            if len(self._pending) >= self._max_pending:
+                self.dropped_cycles += 1
+            else:
+                self._pending.append((time.monotonic_ns(), topic, payload, wall_ns))
 
     # --- the worker --------------------------------------------------------------------
 
@@ -370,21 +377,26 @@ class LivePublisher:
     def _send(self, topic: str, payload: Mapping[str, Any], wall_ns: int) -> None:
         self._channels[topic].log(encode_json(payload), wall_ns)
         self.messages_sent += 1
+        time.sleep(0)  # yield the GIL between messages (module docstring)
 
     def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is _STOP:
-                return
-            if self.handoff_delay_s > 0:
-                time.sleep(self.handoff_delay_s)
+        delay_ns = int(self.handoff_delay_s * 1e9)
+        while not self._stop.is_set():
+            if not self._pending:
+                time.sleep(self.poll_s)
+                continue
+            wait_ns = self._pending[0][0] + delay_ns - time.monotonic_ns()
+            if wait_ns > 0:
+                time.sleep(wait_ns / 1e9)
+            item = self._pending.popleft()
             try:
-                if isinstance(item, CycleItem):
-                    for topic, payload in cycle_messages(item, self.convention, self._wanted):
-                        self._send(topic, payload, item.wall_ns)
+                if len(item) == 6:
+                    cyc = CycleItem(*item[1:])
+                    for topic, payload in cycle_messages(cyc, self.convention, self._wanted):
+                        self._send(topic, payload, cyc.wall_ns)
                     self.published_cycles += 1
                 else:
-                    topic, payload, wall_ns = item
+                    _, topic, payload, wall_ns = item
                     if self._wanted(topic):
                         self._send(topic, payload, wall_ns)
             except Exception:  # a bad payload must not end the view (nor the loop)
@@ -403,11 +415,7 @@ class LivePublisher:
         if self._closed:
             return
         self._closed = True
-        with contextlib.suppress(Exception):
-            while True:  # make room for the stop marker: what is queued is not sent any more
-                self._queue.get_nowait()
-        with contextlib.suppress(Exception):
-            self._queue.put_nowait(_STOP)
+        self._stop.set()  # what is still pending is not sent any more
         self._thread.join(timeout_s)
         with contextlib.suppress(Exception):
             self._server.stop()
