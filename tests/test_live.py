@@ -263,13 +263,14 @@ def test_smactl_run_serves_foxglove_beside_smactl_sim(tmp_path: pathlib.Path) ->
                 assert client.wait_for(lambda c: any(
                     b"tracker_hold" in m for _, m in c.messages[Topics.LOG]), 20.0), \
                     f"no tracker_hold on /log; stderr: {''.join(daemon.err)[-2000:]}"
+                assert client.wait_for(lambda c: c.count(Topics.ANGLE) > 150, 20.0)
                 timing = client.json_of(Topics.TIMING)
                 angles = client.json_of(Topics.ANGLE)
                 mcu = client.json_of(Topics.MCU)
                 beams = client.json_of(lv.BEAM_TOPIC)
             assert timing and {"lateness_ms", "read_ms", "control_ms", "write_ms"} <= set(
                 timing[-1])
-            assert len(angles) > 100 and sum(a["valid"] for a in angles) > 100
+            assert sum(a["valid"] for a in angles) > 100
             cycles = [a["cycle"] for a in angles]
             assert cycles == sorted(cycles) and len(set(cycles)) == len(cycles)
             assert mcu and mcu[-1]["link_state"] == "ok"
