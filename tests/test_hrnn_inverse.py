@@ -283,6 +283,7 @@ def test_bench_loop_probe_counts(trained_model: hrnn.HrnnModel) -> None:
     from controller.config.controller_config import ControllerConfig, build_controller
 
     r = step_times_us(build_controller(ControllerConfig(), model=trained_model), 20.0, repeat=2)
-    assert r["steps"] == 1000 and r["min_of_repeats"] == 2
+    # through the daemon's cycle: the first of the 1000 cycles arms (0 V, no step)
+    assert r["steps"] == 999 and r["min_of_repeats"] == 2
     assert r["inverse_probes_mean"] < 4.5 and r["inverse_probes_max"] <= 20
     assert r["observer_probes_mean"] < 3.0 and r["observer_probes_max"] <= 6
