@@ -118,14 +118,18 @@ def test_link_degrades_when_replies_are_dropped(
     virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
 ) -> None:
     proxy = fault_proxy_factory(virtual_mcu.link_path)
-    link = McuLink(proxy.host_link, McuLinkConfig(lost_after=1000))
+    link = McuLink(proxy.host_link, McuLinkConfig(lost_after_s=30.0))
     link.connect()
     try:
         assert link.command(0.25).ok
         proxy.set_config(FaultConfig(drop=1.0, directions=(MCU_TO_HOST,)))
-        for _ in range(4):
+        t0 = time.monotonic()
+        while link.state is LinkState.OK and time.monotonic() - t0 < 2.0:
             st = link.command(0.3)
+            time.sleep(0.02)
+        # DEGRADED after half the MCU's 200 ms command timeout of silence, not per miss
         assert not st.ok and link.state is LinkState.DEGRADED
+        assert 0.09 <= time.monotonic() - t0 <= 0.5
         assert virtual_mcu.duty == 0.3  # commands still arrive; only the replies are lost
     finally:
         link.close()
@@ -158,7 +162,7 @@ def test_10000_commands_under_1_percent_corruption(
     """Bit flips at 1 % of bytes both ways: the MCU never applies a duty the host did not send,
     and the host never reports a status for a duty other than the one it sent."""
     proxy = fault_proxy_factory(virtual_mcu.link_path, FaultConfig(corrupt=0.01, seed=12345))
-    link = McuLink(proxy.host_link, McuLinkConfig(reply_timeout_s=0.003, lost_after=1000))
+    link = McuLink(proxy.host_link, McuLinkConfig(reply_timeout_s=0.003, lost_after_s=30.0))
     link.connect()
     rng = random.Random(99)
     sent: list[tuple[float, float]] = []  # (time.monotonic() before the send, duty)
@@ -212,3 +216,36 @@ def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
         out, _ = proc.communicate(timeout=5)
     assert proc.returncode == 0
     assert "host_to_mcu" in out and not os.path.exists(host)
+
+
+@pytest.mark.slow
+def test_heavy_noise_then_clean_recovers_by_itself(
+    virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
+) -> None:
+    """5 % of bytes corrupted both ways for 3 s: commands often cannot get through; the link
+    says so (DEGRADED/LOST, never OK for a duty the MCU does not apply) and, once the noise
+    stops, is OK again by itself within a second."""
+    proxy = fault_proxy_factory(virtual_mcu.link_path)
+    link = McuLink(proxy.host_link)
+    link.connect()
+    try:
+        proxy.set_config(FaultConfig(corrupt=0.05, seed=5))
+        seen: set[LinkState] = set()
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            t0 = time.monotonic()
+            st = link.command(0.35)
+            seen.add(link.state)
+            if st.ok:
+                assert st.fresh and virtual_mcu.duty == 0.35
+            time.sleep(max(0.0, 0.02 - (time.monotonic() - t0)))
+        assert seen - {LinkState.OK}, seen  # the noise was heavy enough to show
+        proxy.set_config(FaultConfig())
+        t_clean = time.monotonic()
+        while link.state is not LinkState.OK or not link.command(0.35).ok:
+            assert time.monotonic() - t_clean < 1.0, link.stats()
+            link.command(0.35)
+            time.sleep(0.02)
+        assert virtual_mcu.duty == 0.35
+    finally:
+        link.close()

@@ -291,8 +291,10 @@ class Daemon:
                                                                rearm_request=rearm))
             t_ctrl = clock.now()
 
-            # write, and the reply back into the state for the next cycle's supervisor
-            status = link.command(rec.duty)
+            # write, and the reply back into the state for the next cycle's supervisor;
+            # the link may re-arm the MCU after a fault: safety.rearm auto, or manual + SIGUSR1
+            status = link.command(rec.duty, allow_arm=cfg.safety.rearm == "auto"
+                                  or state.safety.rearm_requested)
             link_state = link.state.value
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
