@@ -1,4 +1,5 @@
-"""controller.runtime.safety: the supervisor's state machine, one test per cause and per rule."""
+"""controller.runtime.safety: the supervisor's state machine, one test per cause and per rule,
+and the measurement filter against spikes and steps of every size."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ from controller.runtime.safety import (
     Inputs,
     Mode,
     SafetyState,
+    allowance_deg,
     filter_measurement,
+    link_may_arm,
     request_rearm,
     should_run,
     supervise,
@@ -22,20 +25,26 @@ from controller.runtime.safety import (
 CFG = SafetyConfig(max_stale_cycles=3, angle_min_deg=-10, angle_max_deg=60, max_jump_deg=10,
                    temp_obs_max_c=110, v_max_volts=4.5, rearm="auto", rearm_clear_cycles=5)
 OK = Inputs(temp_obs_c=40.0, link_state="ok", mcu_fault="NONE")
+DT = 0.02
 
 
 def cycle(cfg: SafetyConfig, st: SafetyState, angle: float, volts: float = 3.0,
-          inputs: Inputs = OK, valid: bool = True):
+          inputs: Inputs = OK, valid: bool = True, dt: float = DT):
     """One loop cycle: filter, (controller: `volts` if it runs), supervise."""
-    st, meas, ev1 = filter_measurement(cfg, st, angle, valid, "test detail")
+    st, meas, ev1 = filter_measurement(cfg, st, angle, valid, "test detail", dt)
     ran = should_run(st, meas)
     st, verdict = supervise(cfg, st, volts if ran else 0.0,
-                            replace(inputs, temp_obs_c=inputs.temp_obs_c if ran else None))
+                            replace(inputs, temp_obs_c=inputs.temp_obs_c if ran else None,
+                                    dt_s=dt))
     return st, meas, ran, verdict, ev1 + verdict.events
 
 
 def armed(cfg: SafetyConfig = CFG, angle: float = 10.0) -> SafetyState:
-    st, _, _, verdict, events = cycle(cfg, SafetyState(), angle)
+    st = SafetyState()
+    for _ in range(cfg.rebaseline_cycles - 1):  # a baseline needs K consistent samples
+        st, _, _, verdict, events = cycle(cfg, st, angle)
+        assert verdict.mode is Mode.STARTING and not events
+    st, _, _, verdict, events = cycle(cfg, st, angle)
     assert verdict.mode is Mode.ARMED and verdict.reinit
     assert [e.cause for e in events] == ["armed"]
     assert verdict.volts == 0.0  # the arming cycle itself commands nothing
@@ -50,10 +59,21 @@ def test_starts_safe_until_first_clean_cycle() -> None:
     st = SafetyState()
     st, _, ran, verdict, _ = cycle(CFG, st, math.nan, valid=False)
     assert not ran and verdict.volts == 0.0 and verdict.mode is Mode.STARTING
-    st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
-    assert verdict.mode is Mode.STARTING and verdict.volts == 0.0
+    for _ in range(CFG.rebaseline_cycles):
+        st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
+        assert verdict.mode is Mode.STARTING and verdict.volts == 0.0
     st, _, _, verdict, _ = cycle(CFG, st, 10.0)
     assert verdict.mode is Mode.ARMED and verdict.reinit
+
+
+def test_first_baseline_needs_consistent_samples() -> None:
+    """A spike at start-up cannot become the baseline: K samples must agree."""
+    st = SafetyState()
+    for angle in (10.0, 40.0, 10.0, 10.2, 10.1, 9.9):  # the spike breaks the run of 10s
+        st, meas, _, verdict, _ = cycle(CFG, st, angle)
+        assert verdict.mode is Mode.STARTING and not meas.usable
+    st, meas, _, verdict, _ = cycle(CFG, st, 10.0)  # the fifth consistent one
+    assert verdict.mode is Mode.ARMED and meas.fresh and meas.angle_deg == 10.0
 
 
 def test_armed_passes_volts_and_clamps_to_limit() -> None:
@@ -73,7 +93,7 @@ def test_armed_passes_volts_and_clamps_to_limit() -> None:
 def test_bad_sample_held_then_zero_duty(bad: str) -> None:
     st = armed(angle=10.0)
     sample = {"nan": (math.nan, True), "invalid": (12.0, False), "range": (75.0, True),
-              "jump": (55.0, True)}[bad]  # 45 deg in 4 cycles > 4 x 10
+              "jump": (55.0, True)}[bad]  # 45 deg: beyond the rate bound and the cap
     expected = {"nan": "tracker_invalid", "invalid": "tracker_invalid", "range": "angle_limit",
                 "jump": "tracker_jump"}[bad]
     # held for max_stale_cycles cycles: the controller runs on the last good angle
@@ -81,7 +101,7 @@ def test_bad_sample_held_then_zero_duty(bad: str) -> None:
         st, meas, ran, verdict, events = cycle(CFG, st, sample[0], valid=sample[1])
         assert ran and not meas.fresh and meas.angle_deg == 10.0
         assert verdict.mode is Mode.ARMED and verdict.volts == pytest.approx(3.0)
-        assert causes(events) == (["tracker_hold"] if k == 0 else [])
+        assert causes(events) == ([expected] if k == 0 else [])
     # one more: fault, zero duty, an error event naming the cause
     st, meas, ran, verdict, events = cycle(CFG, st, sample[0], valid=sample[1])
     assert not ran and verdict.mode is Mode.FAULT and verdict.volts == 0.0
@@ -92,18 +112,53 @@ def test_bad_sample_held_then_zero_duty(bad: str) -> None:
 def test_single_outlier_does_not_trip_and_recovers() -> None:
     st = armed(angle=10.0)
     st, meas, ran, verdict, events = cycle(CFG, st, 45.0)  # one wild sample
-    assert ran and meas.angle_deg == 10.0 and causes(events) == ["tracker_hold"]
+    assert ran and meas.angle_deg == 10.0 and causes(events) == ["tracker_jump"]
     st, meas, ran, verdict, events = cycle(CFG, st, 10.5)  # judged against the last good one
     assert meas.fresh and meas.angle_deg == 10.5 and causes(events) == ["tracker_ok"]
     assert verdict.mode is Mode.ARMED
 
 
-def test_jump_limit_scales_with_held_cycles() -> None:
+def test_jump_allowance_grows_with_time_not_with_rejections() -> None:
+    """The old filter allowed 10° more per held cycle, so a 30° spike was accepted on its
+    third cycle and a 15° step after one. Now the allowance is noise + rate x elapsed time."""
     st = armed(angle=10.0)
-    st, *_ = cycle(CFG, st, math.nan, valid=False)
-    st, *_ = cycle(CFG, st, math.nan, valid=False)
-    st, meas, *_ = cycle(CFG, st, 35.0)  # 25 deg over 3 cycles < 30 allowed
-    assert meas.fresh
+    for _ in range(2):
+        st, meas, *_ = cycle(CFG, st, 40.0)  # a 30° spike lasting 40 ms
+        assert not meas.fresh and meas.angle_deg == 10.0
+    st, meas, *_ = cycle(CFG, st, 40.0)  # third cycle: still physically impossible
+    assert not meas.fresh
+    st = armed(angle=10.0)
+    st, meas, *_ = cycle(CFG, st, 25.0)  # a 15° step: rejected, not accepted after a cycle
+    st, meas, *_ = cycle(CFG, st, 25.0)
+    assert not meas.fresh
+    # rejected samples do not move the allowance: only elapsed time does
+    assert allowance_deg(CFG, 2 * DT) == pytest.approx(CFG.noise_deg + 2 * DT * 200.0)
+    assert allowance_deg(CFG, 10.0) == CFG.noise_deg + CFG.max_jump_deg
+
+
+def test_motion_within_the_rate_bound_is_tracked() -> None:
+    st = armed(angle=10.0)
+    rate = 0.9 * CFG.max_rate_deg_per_s
+    for k in range(1, 13):  # 3.6° per cycle, up to 53°
+        st, meas, ran, verdict, _ = cycle(CFG, st, 10.0 + rate * k * DT)
+        assert meas.fresh and ran and verdict.mode is Mode.ARMED
+
+
+def test_a_step_faults_as_tracker_jump_and_rebaselines() -> None:
+    st = armed(angle=10.0)
+    for _ in range(CFG.max_stale_cycles):
+        st, meas, ran, verdict, _ = cycle(CFG, st, 40.0)
+        assert ran and meas.angle_deg == 10.0
+    st, _, ran, verdict, events = cycle(CFG, st, 40.0)
+    assert verdict.mode is Mode.FAULT and causes(events, "error") == ["tracker_jump"]
+    # in fault: a new baseline once K raw samples agree; then the normal re-arm rule
+    new = []
+    for _ in range(CFG.rebaseline_cycles + CFG.rearm_clear_cycles + 2):
+        st, meas, ran, verdict, events = cycle(CFG, st, 40.0)
+        new += causes(events)
+        if verdict.mode is Mode.ARMED:
+            break
+    assert "tracker_ok" in new and verdict.reinit and meas.angle_deg == 40.0
 
 
 def test_zero_stale_cycles_faults_at_once() -> None:
@@ -149,6 +204,62 @@ def test_mcu_fault_faults() -> None:
     assert verdict.mode is Mode.FAULT and causes(events, "error") == ["mcu_fault"]
 
 
+def test_a_host_stall_is_a_fault() -> None:
+    st = armed()
+    st, _, _, verdict, events = cycle(CFG, st, 10.0, dt=0.3)
+    assert verdict.mode is Mode.FAULT and verdict.volts == 0.0
+    assert causes(events, "error") == ["loop_stall"]
+
+
+NOT_ARMED = Inputs(temp_obs_c=None, link_state="not_armed", mcu_fault="COMM_TIMEOUT")
+
+
+def test_mcu_watchdog_fault_recovers_by_rearming_the_link() -> None:
+    """Finding: after a 0.3 s stall the MCU disarmed (COMM_TIMEOUT) and the daemon stayed in
+    fault until restarted. Now: the hard causes clear, the supervisor goes REARMING (the link
+    may ARM the MCU), and once the MCU is armed and clean it re-arms the controller."""
+    st = armed()
+    assert link_may_arm(st)
+    st, _, _, verdict, events = cycle(CFG, st, 10.0, inputs=NOT_ARMED, dt=0.3)
+    assert verdict.mode is Mode.FAULT and set(causes(events, "error")) == {
+        "loop_stall", "mcu_not_armed", "mcu_fault"}
+    assert not link_may_arm(st)
+    for _ in range(CFG.rearm_clear_cycles):  # the MCU stays disarmed until allowed to arm
+        st, _, ran, verdict, events = cycle(CFG, st, 10.0, inputs=NOT_ARMED)
+        assert not ran and verdict.volts == 0.0
+    assert verdict.mode is Mode.REARMING and link_may_arm(st) and "rearming" in causes(events)
+    st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=NOT_ARMED)  # the ARM is in flight
+    assert verdict.mode is Mode.REARMING and verdict.volts == 0.0
+    st, _, _, verdict, events = cycle(CFG, st, 10.0)  # the link armed it: all clean
+    assert verdict.mode is Mode.ARMED and verdict.reinit and "rearm" in causes(events)
+
+
+def test_rearming_aborts_on_a_hard_cause() -> None:
+    st = armed()
+    st, *_ = cycle(CFG, st, 10.0, inputs=NOT_ARMED)
+    for _ in range(CFG.rearm_clear_cycles):
+        st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=NOT_ARMED)
+    assert verdict.mode is Mode.REARMING
+    st, _, _, verdict, events = cycle(CFG, st, 10.0, inputs=replace(NOT_ARMED,
+                                                                    link_state="lost"))
+    assert verdict.mode is Mode.FAULT and "rearm_aborted" in causes(events)
+    assert not link_may_arm(st)
+
+
+def test_manual_mode_arms_the_link_only_after_the_request() -> None:
+    cfg = replace(CFG, rearm="manual")
+    st = armed(cfg)
+    st, *_ = cycle(cfg, st, 10.0, inputs=NOT_ARMED)
+    for _ in range(3 * cfg.rearm_clear_cycles):
+        st, _, _, verdict, _ = cycle(cfg, st, 10.0, inputs=NOT_ARMED)
+        assert verdict.mode is Mode.FAULT and not link_may_arm(st)
+    st = request_rearm(st)  # SIGUSR1: arm-clearable causes do not drop it
+    st, _, _, verdict, _ = cycle(cfg, st, 10.0, inputs=NOT_ARMED)
+    assert verdict.mode is Mode.REARMING and link_may_arm(st)
+    st, _, _, verdict, _ = cycle(cfg, st, 10.0)
+    assert verdict.mode is Mode.ARMED and verdict.reinit
+
+
 def test_auto_rearm_after_clear_cycles_with_fresh_controller() -> None:
     st = armed()
     lost = replace(OK, link_state="lost")
@@ -189,7 +300,11 @@ def test_tracker_fault_clears_when_samples_return() -> None:
     for _ in range(CFG.max_stale_cycles + 1):
         st, _, _, verdict, _ = cycle(CFG, st, math.nan, valid=False)
     assert verdict.mode is Mode.FAULT
-    # the beam moved while the tracker was out: a far-away sample is accepted in FAULT
+    # the beam moved while the tracker was out: a far-away position becomes the new baseline
+    # once K samples agree
+    for _ in range(CFG.rebaseline_cycles - 1):
+        st, meas, _, verdict, events = cycle(CFG, st, 30.0)
+        assert not meas.fresh
     st, meas, _, verdict, events = cycle(CFG, st, 30.0)
     assert meas.fresh and "tracker_invalid" in causes(events, "info")
     for _ in range(CFG.rearm_clear_cycles - 1):
@@ -230,3 +345,73 @@ def test_new_cause_during_fault_is_reported() -> None:
     st, _, _, _, events = cycle(CFG, st, 10.0,
                                 inputs=replace(OK, link_state="lost", mcu_fault="OVERCURRENT"))
     assert causes(events, "warning") == ["mcu_fault"]
+
+
+# --- the measurement filter against spikes and steps of every size -----------------------
+
+def _run_filter(cfg: SafetyConfig,
+                raw: list[float]) -> list[tuple[float, float, bool, Mode, float]]:
+    """Armed at raw[0]'s level, then the raw samples: (sample, used angle or NaN, accepted,
+    mode, distance from the last accepted angle beyond the allowance) per sample; the
+    controller 'runs' with 1 V."""
+    st = armed(cfg, raw[0])
+    out = []
+    for angle in raw:
+        allow = allowance_deg(cfg, st.since_good_s + DT)
+        base = st.last_good_deg
+        st, meas, ran, verdict, _ = cycle(cfg, st, angle, volts=1.0)
+        out.append((angle, meas.angle_deg if ran else math.nan, meas.fresh, verdict.mode,
+                    abs(angle - base) - allow))
+    return out
+
+
+@pytest.mark.parametrize("duration", range(1, 11))
+@pytest.mark.parametrize("height", [1, 2, 3, 5, 8, 10, 15, 20, 30, 45, 60])
+def test_no_spike_above_the_allowance_is_ever_used(height: int, duration: int) -> None:
+    """A spike of `height` degrees for `duration` cycles on a beam at rest at 0° (tracker
+    noise-free): the controller only ever gets the true 0° or a spike sample that was within
+    the physical allowance of the last accepted angle when it came (then held at most
+    max_stale_cycles); a spike beyond the rate bound over its whole duration is never used."""
+    true = 0.0
+    raw = [true] * 5 + [true + height] * duration + [true] * 40
+    plausible = {true}
+    for angle, used, accepted, mode, excess in _run_filter(CFG, raw):
+        if accepted and mode is Mode.ARMED:
+            assert excess <= 1e-9, (angle, excess)
+            plausible.add(angle)
+        assert math.isnan(used) or used in plausible, (used, plausible)
+    if height > CFG.noise_deg + CFG.max_rate_deg_per_s * duration * DT:
+        assert plausible == {true}
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20, 30, 45, 60])
+def test_a_step_is_tracked_within_the_rate_bound_or_faults(size: int) -> None:
+    """A step of `size` degrees: either the filter accepts the new level within the time
+    the beam needs to get there at max_rate (plus the noise), or it faults as tracker_jump
+    within max_stale_cycles + 1 cycles; the new level becomes the baseline either way."""
+    cfg = replace(CFG, angle_max_deg=90.0)
+    raw = [0.0] * 5 + [float(size)] * 60
+    res = _run_filter(cfg, raw)[5:]
+    bound = cfg.max_stale_cycles + 1
+    first_ok = next(i for i, r in enumerate(res) if r[2])
+    faulted = any(r[3] is Mode.FAULT for r in res[:bound])
+    if not faulted:
+        needed = max(0.0, size - cfg.noise_deg) / cfg.max_rate_deg_per_s
+        assert first_ok * DT <= needed + DT + 1e-9 and first_ok < bound
+        assert all(r[3] is Mode.ARMED for r in res)
+    else:
+        fault_at = next(i for i, r in enumerate(res) if r[3] is Mode.FAULT)
+        assert fault_at < bound
+        assert size > cfg.noise_deg + min(cfg.max_rate_deg_per_s * bound * DT,
+                                          cfg.max_jump_deg) - 1e-9
+        assert first_ok == fault_at + cfg.rebaseline_cycles  # re-baselined on K samples
+        assert res[-1][3] is Mode.ARMED and res[-1][1] == size  # and re-armed
+
+
+def test_a_noisy_beam_is_never_rejected() -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(1)
+    raw = list(20.0 + 5.0 * np.sin(np.arange(500) * 0.05) + rng.normal(0.0, 0.1, 500))
+    res = _run_filter(CFG, raw)
+    assert all(r[2] for r in res) and all(r[3] is Mode.ARMED for r in res)

@@ -13,6 +13,12 @@ out (the loop stops); ``diagnostics`` a frozen dataclass of floats, one type per
 or a clock, so the one cycle (``controller.runtime.cycle``) drives every controller the same
 way in the daemon, lockstep simulation and replay.
 
+A controller may also offer ``warm_state(measured_deg, previous, idle_s) -> state``: the state
+to (re)start from when the loop arms with the beam at ``measured_deg``, its state when it last
+ran being ``previous``, ``idle_s`` ago (inf: never), the output zero since (the first arm and
+every re-arm after a fault; ``controller.runtime.cycle.restart_state``). A controller without
+it restarts from ``initial_state()``.
+
 A controller is one module plus one entry in ``controller.core.registry`` (kind → factory,
 config section, diagnostics type).
 
@@ -25,7 +31,8 @@ IISMC per step (paper Figure 4):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Any, Generic, Protocol, TypeVar
 
 from controller.core import defaults, hrnn, hrnn_inverse
@@ -36,6 +43,12 @@ from controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
 from controller.core.thermal import ThermalModel
 
 D = TypeVar("D")
+
+# warm start: a measured angle within this of the cold tendon's is the cold tendon (about 3x
+# the simulated tracker's worst angle noise, as safety.noise_deg)
+COLD_BAND_DEG = 1.0
+# after a warm start the SMC integral starts once |To − Tr| first comes within this
+INTEGRAL_BAND_K = 1.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +101,7 @@ class IismcState:
     f_inverse: FloatArray  # the inverse HRNN's own activation states
     smc: SmcState
     volts_prev: float = 0.0
+    integrate: bool = True  # False after a warm start until θm first comes near θr
 
 
 @dataclass(frozen=True)
@@ -113,6 +127,57 @@ class Iismc:
     def initial_state(self) -> IismcState:
         obs = initial_observer(self.model, self.thermal)
         return IismcState(obs, obs.f.copy(), SmcState())
+
+    def warm_state(self, measured_deg: float, previous: IismcState | None = None,
+                   idle_s: float = math.inf) -> IismcState:
+        """The state to arm with when the beam is at ``measured_deg`` (warm start), after the
+        controller last ran ``idle_s`` ago from ``previous`` (the output has been zero since).
+
+        Which HRNN branch? Whenever the loop arms, the tendon has had zero duty for a while:
+        at the first arm it has never been heated (or cooled since the last run); after a fault
+        the output was zeroed at least ``rearm_clear_cycles`` cycles ago. So the tendon is
+        cooling or cold, never heating: the consistent activation states are those of the
+        *cooling* branch of the major loop (every neuron switched on by a full heating, then
+        the temperature lowered until the HRNN gives the measured angle). Above the cold
+        tendon's angle (HRNN(T∞) from the inactive states) plus ``COLD_BAND_DEG`` (tracker
+        noise) the observer's To is that branch's inverse of θm (section 2.6, eq 16-17, from
+        the fully heated states). Below it the angle says nothing (the foot of the cooling
+        branch spans T∞ to ~37 °C at 0-1°): To is the cooling of the last observed temperature
+        at zero voltage over ``idle_s`` (eq 14 with V = 0: T∞ + (To − T∞)·e^(−h·idle_s)),
+        capped at the foot's temperature; with no history (the first arm), T∞ and the
+        inactive states, the cold tendon (``initial_state()``).
+        The inverse HRNN starts from the same states (its θr → Tr search then begins on the
+        branch the tendon is on); the SMC integral is zero and there is no previous Tr, so
+        eq (10) starts without windup or a spurious dTr/dt; no previous voltage.
+
+        The integral then stays at zero (eq 10 with λI = 0: s = To − Tr) until To first
+        comes within ``INTEGRAL_BAND_K`` of Tr. Re-heating a tendon that cooled runs through
+        the hysteresis: To climbs ~10 K before the beam moves, and an integral of To − Tr
+        wound up over that dead time was what overshot after every re-arm (measured in
+        lockstep over nine re-arm instants of the 0.1 Hz sine: up to 8.6° with the integral,
+        0.7° without it). After that first approach eq (10) is the paper's.
+        """
+        cold = replace(self.initial_state(), integrate=False)
+        model, tab, th = self.model, self.tables, self.thermal
+        if not math.isfinite(measured_deg):
+            return cold
+        cold_deg = float(model.norm.norm_to_angle(cold.observer.angle_norm))
+        f_hot, _ = hrnn.step(model, cold.observer.f, model.norm.temp_max_c)
+        theta_m = float(model.norm.angle_to_norm(max(measured_deg, cold_deg + COLD_BAND_DEG)))
+        t_norm, _ = hrnn_inverse.inverse_temp_norm(tab, f_hot, theta_m)
+        temp_c = float(model.norm.norm_to_temp(t_norm))
+        if measured_deg <= cold_deg + COLD_BAND_DEG:
+            last_c = th.t_inf_c if previous is None else previous.observer.temp_c
+            cooled_c = th.t_inf_c + (last_c - th.t_inf_c) * math.exp(-th.h_per_s * idle_s)
+            if not math.isfinite(cooled_c) or cooled_c <= th.t_inf_c + 0.5:
+                return cold
+            temp_c = min(temp_c, cooled_c)
+            t_norm = float(model.norm.temp_to_norm(temp_c))
+        if temp_c <= th.t_inf_c:
+            return cold
+        f = hrnn_inverse.activation_step(tab, f_hot, t_norm)
+        obs = ObserverState(temp_c, f, hrnn.output(model, f))
+        return IismcState(obs, f.copy(), SmcState(), integrate=False)
 
     def step(
         self, state: IismcState, measurement: float, reference: float, dt: float
@@ -142,9 +207,13 @@ class Iismc:
             self.v_max_volts,
             self.tr_slew_fraction,
         )
+        integrate = state.integrate or abs(obs.temp_c - temp_ref_c) <= INTEGRAL_BAND_K
+        gains = self.gains if integrate else replace(self.gains, lambda_i=0.0)
         smc_state, out = smc_step(
-            self.gains, self.thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts
+            gains, self.thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts
         )
+        if not integrate:
+            smc_state = replace(smc_state, integral_k_s=0.0)
         diag = IismcDiagnostics(
             temp_obs_c=obs.temp_c,
             temp_ref_c=temp_ref_c,
@@ -158,7 +227,7 @@ class Iismc:
             inverse_probes=float(probes),
         )
         result = StepResult(out.volts, diag, temp_obs_c=obs.temp_c, temp_ref_c=temp_ref_c)
-        return IismcState(obs, f_inv, smc_state, out.volts), result
+        return IismcState(obs, f_inv, smc_state, out.volts, integrate), result
 
 
 @dataclass(frozen=True)
@@ -170,6 +239,11 @@ class Pi:
     name: str = "pi"
 
     def initial_state(self) -> PiState:
+        return PiState()
+
+    def warm_state(self, measured_deg: float, previous: PiState | None = None,
+                   idle_s: float = math.inf) -> PiState:
+        """Integral at zero (the proportional part acts on the ramped-in reference)."""
         return PiState()
 
     def step(

@@ -9,12 +9,23 @@ Per cycle, in order (the daemon's loop as it has always been):
 
 1. geometry: the tracker sample → constant-curvature bending angle
    (``controller.core.geometry.bending_angle``; replay passes the logged angle instead);
-2. the safety filter (``safety.filter_measurement``: a bad sample is held for a few cycles);
-3. the controller's step, only when ``safety.should_run`` (armed, usable angle);
-4. the safety supervisor (``safety.supervise``) with the step's observed temperature and the
-   MCU link state / MCU fault of the previous write; a re-arm restarts the controller from a
-   fresh state (``Verdict.reinit``);
+2. the safety filter (``safety.filter_measurement``: a sample further from the last accepted
+   one than the beam can move is rejected, a bad sample is held for a few cycles);
+3. the controller's step, only when ``safety.should_run`` (armed, usable angle), on the
+   *commanded* reference: the reference ramped in after arming (below);
+4. the safety supervisor (``safety.supervise``) with the step's observed temperature, the
+   cycle's dt and the MCU link state / MCU fault of the previous write; arming (the first arm
+   and every re-arm, ``Verdict.reinit``) restarts the controller warm from the measured angle
+   (:func:`restart_state`: the controller's state when it last ran and the time since, the
+   output zero meanwhile) and starts the ramp;
 5. the duty ``V²/Vs²`` of the allowed volts (``controller.core.pwm.volts_to_duty``).
+
+Soft start. After arming at the measured angle θa the controller does not get the reference
+θr(t) at once but ``θa + (θr(t) − θa)·τ`` with τ rising linearly from 0 to 1 over
+``safety.rearm_ramp_s`` of armed cycles (0: no ramp): the step into the first cycle is zero,
+and θr is followed exactly once the ramp is done. ``CycleRecord.reference_deg`` stays the
+schedule's reference (what replay feeds back); ``CycleRecord.command_deg`` is the ramped one.
+The link's arm policy: the caller passes ``allow_arm=link_may_arm(state)`` to its MCU write.
 
 The MCU write is I/O and stays outside: the caller sends ``record.duty`` to its MCU port, then
 :func:`after_write` folds the reply (``McuFeedback``: link state, MCU fault, freshness) into the
@@ -73,10 +84,39 @@ class CycleState:
     mcu_fault: str = "NONE"
     cycle: int = 0  # index of the next cycle
     finished: bool = False  # an open-loop profile has played out
+    ramp_from_deg: float = math.nan  # the angle the reference ramps in from (NaN: no ramp)
+    ramp_elapsed_s: float = 0.0  # armed time since the ramp started
+    idle_s: float = math.inf  # time since the controller last ran (inf: never)
 
 
 def initial_state(cfg: CycleConfig, link_state: str = "ok") -> CycleState:
     return CycleState(cfg.controller.initial_state(), link_state=link_state)
+
+
+def link_may_arm(state: CycleState) -> bool:
+    """The ``allow_arm`` for this cycle's MCU write (``safety.link_may_arm``)."""
+    return safety.link_may_arm(state.safety)
+
+
+def restart_state(controller: Controller, measured_deg: float, previous: Any = None,
+                  idle_s: float = math.inf) -> Any:
+    """The controller's state for arming at ``measured_deg`` (``previous``: its state when it
+    last ran, ``idle_s`` ago): its ``warm_state`` if it has one (``controller.core.controllers``),
+    else ``initial_state()``."""
+    warm = getattr(controller, "warm_state", None)
+    if warm is None:
+        return controller.initial_state()
+    return warm(measured_deg, previous, idle_s)
+
+
+def commanded_deg(ramp_s: float, state: CycleState, reference_deg: float,
+                  dt_s: float) -> tuple[float, float]:
+    """(reference for the controller, new ramp elapsed) for a cycle that steps it."""
+    if ramp_s <= 0.0 or not math.isfinite(state.ramp_from_deg):
+        return reference_deg, state.ramp_elapsed_s
+    elapsed = state.ramp_elapsed_s + dt_s
+    tau = min(elapsed / ramp_s, 1.0)
+    return state.ramp_from_deg + (reference_deg - state.ramp_from_deg) * tau, elapsed
 
 
 @dataclass(frozen=True)
@@ -98,7 +138,7 @@ class CycleRecord:
     dt_s: float
     sample: TrackerSample
     angle: AngleResult
-    reference_deg: float
+    reference_deg: float  # the schedule's
     used_deg: float  # what the controller got; NaN when it did not run
     held: bool  # the safety filter held the last good angle
     ran: bool  # the controller was stepped
@@ -111,6 +151,7 @@ class CycleRecord:
     events: tuple[safety.Event, ...]
     controller: str
     rearm_request: bool = False
+    command_deg: float = math.nan  # the reference the controller got (ramped in after arming)
 
     @property
     def temp_obs_c(self) -> float:
@@ -138,20 +179,29 @@ def cycle(cfg: CycleConfig, state: CycleState,
         assert cfg.reference is not None, "CycleConfig.reference or CycleInputs.reference_deg"
         ref_deg = cfg.reference.angle_deg(inputs.t_s)
     s_state, meas, ev_meas = safety.filter_measurement(
-        cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail)
+        cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail, inputs.dt_s)
     ran = safety.should_run(s_state, meas)
     cstate, finished = state.controller, state.finished
+    ramp_from, ramp_elapsed = state.ramp_from_deg, state.ramp_elapsed_s
+    idle_s = state.idle_s + inputs.dt_s
     step: StepResult[Any] | None = None
+    cmd_deg = math.nan
     if ran:
-        cstate, step = cfg.controller.step(cstate, meas.angle_deg, ref_deg, inputs.dt_s)
+        cmd_deg, ramp_elapsed = commanded_deg(cfg.safety.rearm_ramp_s, state, ref_deg,
+                                              inputs.dt_s)
+        cstate, step = cfg.controller.step(cstate, meas.angle_deg, cmd_deg, inputs.dt_s)
         req_volts, temp_obs, finished = step.volts, step.temp_obs_c, step.finished
+        idle_s = 0.0
     else:
         req_volts, temp_obs = 0.0, None
     s_state, verdict = safety.supervise(
         cfg.safety, s_state, req_volts, safety.Inputs(temp_obs, state.link_state,
-                                                      state.mcu_fault))
+                                                      state.mcu_fault, inputs.dt_s))
     if verdict.reinit:
-        cstate, finished = cfg.controller.initial_state(), False
+        # arming: warm from the measured angle (accepted this cycle: the supervisor's rule)
+        cstate, finished = restart_state(cfg.controller, meas.angle_deg, state.controller,
+                                         idle_s), False
+        ramp_from, ramp_elapsed = meas.angle_deg, 0.0
     duty = volts_to_duty(verdict.volts, cfg.supply_volts)
     record = CycleRecord(
         cycle=state.cycle, t_s=inputs.t_s, dt_s=inputs.dt_s, sample=inputs.sample, angle=angle,
@@ -159,9 +209,10 @@ def cycle(cfg: CycleConfig, state: CycleState,
         held=not meas.fresh, ran=ran, step=step, requested_volts=req_volts,
         volts=verdict.volts, duty=duty, mode=verdict.mode, reinit=verdict.reinit,
         events=ev_meas + verdict.events, controller=cfg.controller.name,
-        rearm_request=inputs.rearm_request)
+        rearm_request=inputs.rearm_request, command_deg=cmd_deg)
     new = replace(state, controller=cstate, safety=s_state, cycle=state.cycle + 1,
-                  finished=finished)
+                  finished=finished, ramp_from_deg=ramp_from, ramp_elapsed_s=ramp_elapsed,
+                  idle_s=idle_s)
     return new, record
 
 

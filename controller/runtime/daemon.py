@@ -21,6 +21,13 @@ Stop: SIGTERM/SIGINT (or `reference.duration_s` / `--duration` reached) → `STO
 duty commanded (and logged), the port closed (the link sends SET_DUTY 0 and DISARM), the log
 finished, exit 0. SIGUSR1 requests a re-arm when `safety.rearm` is manual.
 
+Recovery (`controller.runtime.safety`, module docstring): after any fault — the MCU's command
+watchdog (a host stall over `mcu.command_timeout_ms`), an MCU reset, link loss, tracker loss,
+a stall (`safety.max_gap_s`) — the daemon holds zero duty until the causes clear, then lets
+the link re-arm the MCU (`allow_arm`, the link's arm policy hook) and re-arms the controller
+warm from the measured angle with the reference ramped in (`controller.runtime.cycle`); with
+`safety.rearm: manual` only after SIGUSR1.
+
 Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config.
 """
 
@@ -291,10 +298,10 @@ class Daemon:
                                                                rearm_request=rearm))
             t_ctrl = clock.now()
 
-            # write, and the reply back into the state for the next cycle's supervisor;
-            # the link may re-arm the MCU after a fault: safety.rearm auto, or manual + SIGUSR1
-            status = link.command(rec.duty, allow_arm=cfg.safety.rearm == "auto"
-                                  or state.safety.rearm_requested)
+            # write, and the reply back into the state for the next cycle's supervisor; the
+            # link may arm the MCU only as the supervisor's recovery allows (safety module
+            # docstring: REARMING after the causes cleared, with rearm: manual on SIGUSR1)
+            status = link.command(rec.duty, allow_arm=cy.link_may_arm(state))
             link_state = link.state.value
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status

@@ -2,23 +2,61 @@
 
 Each cycle the loop calls, in order:
 
-1. `filter_measurement(cfg, state, angle_deg, valid, detail)` before the controller. A bad
-   tracker sample (invalid or NaN, outside [angle_min_deg, angle_max_deg], or a jump of more
-   than `max_jump_deg` per cycle from the last good angle) is *held*: the controller gets the
-   last good angle, for at most `max_stale_cycles` cycles; after that the tracker is a fault.
-2. the controller, only if `should_run(state, measurement)` (armed and a usable angle);
-3. `supervise(cfg, state, volts, inputs)` after it: the allowed volts (zero unless armed; the
-   controller's volts clamped to [0, v_max_volts]) and the transitions.
+1. ``filter_measurement(cfg, state, angle_deg, valid, detail, dt_s)`` before the controller
+   (the measurement filter, below): the controller gets the accepted angle or the held last
+   accepted one;
+2. the controller, only if ``should_run(state, measurement)`` (armed and a usable angle);
+3. ``supervise(cfg, state, volts, inputs)`` after it: the allowed volts (zero unless armed; the
+   controller's volts clamped to [0, v_max_volts]) and the transitions;
+4. the MCU write with ``allow_arm=link_may_arm(state)`` (the link's arm policy hook).
 
-Modes: STARTING (until the first clean cycle; no re-arm rule applies), ARMED, FAULT. Fault
-causes (each an event with a message): `tracker_invalid`, `tracker_jump`, `angle_limit` (held
-too long), `temp_limit` (observed temperature above `temp_obs_max_c`, or not finite),
-`controller_output` (non-finite volts), `mcu_link` (link DEGRADED, LOST or CLOSED), `mcu_fault`
-(the MCU reports a fault). In FAULT the output is zero and the controller is not stepped. The
-supervisor re-arms after `rearm_clear_cycles` consecutive clean cycles (no cause active, a
-fresh good tracker sample), at once with `rearm: auto`, after `request_rearm()` (SIGUSR1) with
-`rearm: manual`. Re-arming returns `reinit=True`: the loop starts the controller from a fresh
-state so its integrators carry no windup from before the fault.
+**The measurement filter cannot be walked.** A sample is accepted only if it is within the
+physically possible distance of the *last accepted* angle:
+
+    |θ − θ_accepted| ≤ noise_deg + min(max_rate_deg_per_s · t_since_accepted, max_jump_deg)
+
+``t_since_accepted`` is the time elapsed since that accepted sample (the cycles' ``dt_s``): the
+allowance grows only as fast as the beam could really have moved, never per rejection, and is
+capped by ``max_jump_deg``. A rejected sample (``tracker_jump``), an invalid one
+(``tracker_invalid``) or one outside [angle_min_deg, angle_max_deg] (``angle_limit``) is *held*
+(the controller gets the last accepted angle) for at most ``max_stale_cycles`` consecutive
+cycles; one more is a tracker fault with that cause. A real step larger than the allowance
+therefore either is tracked within the rate bound (accepted once enough time has elapsed for
+the beam to have moved that far, within ``max_stale_cycles``) or faults as ``tracker_jump``.
+
+Baselines. With no accepted angle (start-up) or after a tracker fault there is nothing to judge
+against: a new baseline is accepted only when ``rebaseline_cycles`` consecutive raw samples
+agree with each other (each within the allowance of the previous one, over one cycle's dt),
+counted from the cycle after the fault. The normal re-arm rule then applies, so a glitch that
+the rate bound rejects is never used by the controller unless it lasts longer than
+``max_stale_cycles + 1 + rebaseline_cycles + rearm_clear_cycles`` cycles (3 + 1 + 5 + 25 with
+the defaults: 0.68 s at 50 Hz), by which time it is indistinguishable from a real move.
+
+**Recovery, as a state machine** (``Mode``)::
+
+    STARTING --all inputs good--> ARMED --any cause--> FAULT
+                                    ^                    |  hard causes cleared for
+                                    |                    |  rearm_clear_cycles clean cycles,
+                                    |                    |  and (rearm: auto, or SIGUSR1 with
+                                    |                    v  rearm: manual)
+                                    +--MCU armed, ---- REARMING --a hard cause--> FAULT
+                                       all clean       (link may ARM the MCU)
+
+Causes: ``tracker_invalid``, ``tracker_jump``, ``angle_limit`` (tracker, held too long),
+``temp_limit`` (observed temperature above ``temp_obs_max_c``, or not finite),
+``controller_output`` (non-finite volts), ``loop_stall`` (this cycle came more than
+``max_gap_s`` after the previous one: a host stall), ``mcu_link`` (link DEGRADED, LOST or
+CLOSED), ``mcu_not_armed`` (the link is up but the MCU is not armed: its command watchdog
+expired, it was reset), ``mcu_fault`` (the MCU reports a fault). The last two are
+*arm-clearable*: only arming the MCU clears them (ARM clears the MCU's latched fault), so they do
+not count against the clean cycles; every other cause is *hard* and must clear by itself first.
+In FAULT and REARMING the output is zero and the controller is not stepped. The link may arm the
+MCU (``link_may_arm``) only in STARTING (the start-up arming), REARMING and ARMED (where the link
+never arms on the call that finds the MCU disarmed, and the next cycle is a FAULT): with
+``rearm: manual`` it therefore arms only after a SIGUSR1 request, once the hard causes cleared.
+A manual request is dropped if a hard cause is active when it arrives (arm-clearable causes do
+not drop it). Arming returns ``reinit=True``: the loop restarts the controller warm from the
+measured angle and ramps the reference in (``controller.runtime.cycle``).
 """
 
 from __future__ import annotations
@@ -29,11 +67,14 @@ from dataclasses import dataclass, field, replace
 
 from controller.config.daemon_config import SafetyConfig
 
+ARM_CLEARABLE = frozenset({"mcu_not_armed", "mcu_fault"})
+
 
 class Mode(enum.Enum):
     STARTING = "starting"
     ARMED = "armed"
     FAULT = "fault"
+    REARMING = "rearming"
 
 
 @dataclass(frozen=True)
@@ -46,10 +87,12 @@ class Event:
 @dataclass(frozen=True)
 class SafetyState:
     mode: Mode = Mode.STARTING
-    last_good_deg: float = math.nan
-    held_cycles: int = 0  # consecutive bad tracker samples
+    last_good_deg: float = math.nan  # the last accepted angle (NaN: no baseline yet)
+    since_good_s: float = 0.0  # time since it was accepted
+    held_cycles: int = 0  # consecutive samples not accepted
+    track: tuple[float, ...] = ()  # the latest mutually consistent raw samples (re-baselining)
     tracker_fault: tuple[str, str] | None = None  # (cause, message) once held too long
-    sample_good: bool = False  # this cycle's tracker sample was good
+    sample_good: bool = False  # this cycle's tracker sample was accepted
     causes: frozenset[str] = frozenset()  # causes active in the last supervise()
     clean_cycles: int = 0
     rearm_requested: bool = False
@@ -57,10 +100,14 @@ class SafetyState:
     clamped: bool = False
     faults: int = 0
 
+    @property
+    def has_baseline(self) -> bool:
+        return math.isfinite(self.last_good_deg) and self.tracker_fault is None
+
 
 @dataclass(frozen=True)
 class Measurement:
-    """What the controller gets: the fresh angle, or the held last good one."""
+    """What the controller gets: the fresh angle, or the held last accepted one."""
 
     angle_deg: float
     fresh: bool
@@ -72,52 +119,78 @@ class Inputs:
     """Everything `supervise` judges besides the controller's volts."""
 
     temp_obs_c: float | None = None  # None: no observer (PI, or the controller did not run)
-    link_state: str = "ok"  # drivers.mcu.link.LinkState value of the last command
+    link_state: str = "ok"  # drivers.mcu.status.LinkState value of the last command
     mcu_fault: str = "NONE"  # fault name of the MCU's last fresh status
+    dt_s: float = 0.0  # time since the previous cycle (0: unknown, not judged)
 
 
 @dataclass(frozen=True)
 class Verdict:
     volts: float  # allowed
     mode: Mode
-    reinit: bool  # start the controller from a fresh state before its next step
+    reinit: bool  # start the controller warm from the measured angle before its next step
     events: tuple[Event, ...] = field(default_factory=tuple)
 
 
+def allowance_deg(cfg: SafetyConfig, elapsed_s: float) -> float:
+    """How far the angle may have moved in ``elapsed_s``: noise + the rate bound, capped."""
+    return cfg.noise_deg + min(cfg.max_rate_deg_per_s * max(elapsed_s, 0.0), cfg.max_jump_deg)
+
+
 def filter_measurement(
-    cfg: SafetyConfig, state: SafetyState, angle_deg: float, valid: bool, detail: str = ""
+    cfg: SafetyConfig, state: SafetyState, angle_deg: float, valid: bool, detail: str,
+    dt_s: float,
 ) -> tuple[SafetyState, Measurement, tuple[Event, ...]]:
-    """Accept a good tracker sample or hold the last good angle (module docstring, step 1)."""
+    """Accept a sample or hold the last accepted angle (module docstring)."""
+    elapsed = state.since_good_s + dt_s
     bad: tuple[str, str] | None = None
+    track: tuple[float, ...] = ()
     if not valid or not math.isfinite(angle_deg):
         bad = ("tracker_invalid", f"tracker sample invalid: {detail or 'no angle'}")
     elif not cfg.angle_min_deg <= angle_deg <= cfg.angle_max_deg:
         bad = ("angle_limit", f"angle {angle_deg:.2f} deg outside "
                               f"[{cfg.angle_min_deg:g}, {cfg.angle_max_deg:g}] deg")
-    elif state.mode is Mode.ARMED and math.isfinite(state.last_good_deg):
-        # a jump is judged against the last good angle, allowing max_jump per elapsed cycle
-        jump = abs(angle_deg - state.last_good_deg)
-        allowed = cfg.max_jump_deg * (state.held_cycles + 1)
-        if jump > allowed:
-            bad = ("tracker_jump", f"angle jumped {jump:.2f} deg in {state.held_cycles + 1} "
-                                   f"cycle(s) (limit {cfg.max_jump_deg:g} deg per cycle)")
+    else:
+        prev = state.track
+        consistent = bool(prev) and abs(angle_deg - prev[-1]) <= allowance_deg(cfg, dt_s)
+        track = (*prev, angle_deg)[-cfg.rebaseline_cycles:] if consistent else (angle_deg,)
+        if state.has_baseline:
+            jump = abs(angle_deg - state.last_good_deg)
+            limit = allowance_deg(cfg, elapsed)
+            if jump > limit:
+                bad = ("tracker_jump", f"angle moved {jump:.2f} deg from the last accepted "
+                                       f"{state.last_good_deg:.2f} deg in {elapsed:.3f} s "
+                                       f"(physically at most {limit:.2f} deg)")
+        elif len(track) < cfg.rebaseline_cycles:
+            bad = ("tracker_baseline", f"waiting for {cfg.rebaseline_cycles} consistent "
+                                       f"samples ({len(track)} so far)")
     events: list[Event] = []
     if bad is None:
-        if state.held_cycles > 0:
+        if not state.has_baseline and math.isfinite(state.last_good_deg):
+            events.append(Event("info", "tracker_ok",
+                                f"new baseline {angle_deg:.2f} deg from "
+                                f"{cfg.rebaseline_cycles} consistent samples"))
+        elif state.held_cycles > 0:
             events.append(Event("info", "tracker_ok",
                                 f"tracker good again after {state.held_cycles} bad sample(s)"))
-        new = replace(state, last_good_deg=angle_deg, held_cycles=0, tracker_fault=None,
-                      sample_good=True)
+        new = replace(state, last_good_deg=angle_deg, since_good_s=0.0, held_cycles=0,
+                      track=track, tracker_fault=None, sample_good=True)
         return new, Measurement(angle_deg, fresh=True, usable=True), tuple(events)
+    if not state.has_baseline:
+        # nothing accepted to hold: wait for a baseline (the tracker fault, if any, stays)
+        new = replace(state, since_good_s=elapsed, track=track, sample_good=False)
+        return new, Measurement(state.last_good_deg, fresh=False, usable=False), ()
     held = state.held_cycles + 1
     if held == 1:
-        events.append(Event("warning", "tracker_hold",
+        events.append(Event("warning", bad[0],
                             f"{bad[1]}; holding {state.last_good_deg:.2f} deg for at most "
                             f"{cfg.max_stale_cycles} cycle(s)"))
     fault = bad if held > cfg.max_stale_cycles else None
-    usable = fault is None and math.isfinite(state.last_good_deg)
-    new = replace(state, held_cycles=held, tracker_fault=fault, sample_good=False)
-    return new, Measurement(state.last_good_deg, fresh=False, usable=usable), tuple(events)
+    if fault is not None:
+        track = ()  # a new baseline from samples after the fault only
+    new = replace(state, since_good_s=elapsed, held_cycles=held, track=track,
+                  tracker_fault=fault, sample_good=False)
+    return new, Measurement(state.last_good_deg, fresh=False, usable=fault is None), tuple(events)
 
 
 def should_run(state: SafetyState, measurement: Measurement) -> bool:
@@ -125,8 +198,13 @@ def should_run(state: SafetyState, measurement: Measurement) -> bool:
     return state.mode is Mode.ARMED and measurement.usable
 
 
+def link_may_arm(state: SafetyState) -> bool:
+    """The link's arm policy hook (module docstring): may the MCU write ARM the MCU?"""
+    return state.mode in (Mode.STARTING, Mode.REARMING, Mode.ARMED)
+
+
 def request_rearm(state: SafetyState) -> SafetyState:
-    """A manual re-arm request (SIGUSR1); honoured once the causes have cleared."""
+    """A manual re-arm request (SIGUSR1); honoured once the hard causes have cleared."""
     return replace(state, rearm_requested=True)
 
 
@@ -145,7 +223,12 @@ def active_causes(
                                 else "observed temperature is not finite")
     if not math.isfinite(volts):
         causes["controller_output"] = f"controller output {volts!r} V is not finite"
-    if inputs.link_state != "ok":
+    if inputs.dt_s > cfg.max_gap_s:
+        causes["loop_stall"] = (f"{inputs.dt_s:.3f} s since the previous cycle (limit "
+                                f"{cfg.max_gap_s:g} s): the host stalled")
+    if inputs.link_state == "not_armed":
+        causes["mcu_not_armed"] = "MCU not armed (link up)"
+    elif inputs.link_state != "ok":
         causes["mcu_link"] = f"MCU link {inputs.link_state}"
     if inputs.mcu_fault not in ("NONE", ""):
         causes["mcu_fault"] = f"MCU reports fault {inputs.mcu_fault}"
@@ -155,10 +238,12 @@ def active_causes(
 def supervise(
     cfg: SafetyConfig, state: SafetyState, volts: float, inputs: Inputs
 ) -> tuple[SafetyState, Verdict]:
-    """Judge this cycle (module docstring, step 3): allowed volts, transitions, events."""
+    """Judge this cycle (module docstring): allowed volts, transitions, events."""
     causes = active_causes(cfg, state, volts, inputs)
     names = frozenset(causes)
+    hard = names - ARM_CLEARABLE
     clean = not causes and state.sample_good
+    hard_clean = not hard and state.sample_good
     events: list[Event] = []
 
     if state.mode is Mode.STARTING:
@@ -187,28 +272,51 @@ def supervise(
         new = replace(state, causes=names, clamped=clamped)
         return new, Verdict(allowed, Mode.ARMED, False, tuple(events))
 
-    # FAULT: report causes appearing and clearing, count clean cycles, re-arm by the rule
+    # FAULT / REARMING: report causes appearing and clearing
     for cause in sorted(names - state.causes):
         events.append(Event("warning", cause, f"also: {causes[cause]}"))
     for cause in sorted(state.causes - names):
         events.append(Event("info", cause, f"cleared: {cause}"))
-    clean_cycles = state.clean_cycles + 1 if clean else 0
+
+    if state.mode is Mode.REARMING:
+        if clean:
+            events.append(Event("info", "rearm", "MCU armed, all inputs good: controller "
+                                                 "re-armed, warm from the measured angle"))
+            new = replace(state, mode=Mode.ARMED, causes=names, clean_cycles=0,
+                          rearm_requested=False, rearm_announced=False)
+            return new, Verdict(0.0, Mode.ARMED, True, tuple(events))
+        if not hard_clean:
+            events.append(Event("warning", "rearm_aborted",
+                                "re-arming aborted: " + ", ".join(sorted(hard) or
+                                                                  ["tracker sample not good"])))
+            new = replace(state, mode=Mode.FAULT, causes=names, clean_cycles=0,
+                          rearm_requested=False, rearm_announced=False)
+            return new, Verdict(0.0, Mode.FAULT, False, tuple(events))
+        return replace(state, causes=names), Verdict(0.0, Mode.REARMING, False, tuple(events))
+
+    clean_cycles = state.clean_cycles + 1 if hard_clean else 0
     requested = state.rearm_requested
     if clean_cycles >= cfg.rearm_clear_cycles:
         if cfg.rearm == "auto" or requested:
             how = "automatically" if cfg.rearm == "auto" else "on request"
-            events.append(Event("info", "rearm",
-                                f"re-armed {how} after {clean_cycles} clean cycles; "
-                                f"controller restarted from a fresh state"))
-            new = replace(state, mode=Mode.ARMED, causes=names, clean_cycles=0,
-                          rearm_requested=False, rearm_announced=False)
-            return new, Verdict(0.0, Mode.ARMED, True, tuple(events))
+            if clean:
+                events.append(Event("info", "rearm",
+                                    f"re-armed {how} after {clean_cycles} clean cycles; "
+                                    f"controller restarted warm from the measured angle"))
+                new = replace(state, mode=Mode.ARMED, causes=names, clean_cycles=0,
+                              rearm_requested=False, rearm_announced=False)
+                return new, Verdict(0.0, Mode.ARMED, True, tuple(events))
+            events.append(Event("info", "rearming",
+                                f"causes cleared for {clean_cycles} cycles: arming the MCU "
+                                f"({how}; waiting on {', '.join(sorted(names))})"))
+            new = replace(state, mode=Mode.REARMING, causes=names, clean_cycles=0)
+            return new, Verdict(0.0, Mode.REARMING, False, tuple(events))
         if not state.rearm_announced:
             events.append(Event("info", "rearm_ready",
                                 "causes cleared: waiting for a manual re-arm (SIGUSR1)"))
         new = replace(state, causes=names, clean_cycles=clean_cycles, rearm_announced=True)
         return new, Verdict(0.0, Mode.FAULT, False, tuple(events))
-    if not clean:
-        requested = False if cfg.rearm == "manual" and causes else requested
+    if cfg.rearm == "manual" and hard:
+        requested = False
     new = replace(state, causes=names, clean_cycles=clean_cycles, rearm_requested=requested)
     return new, Verdict(0.0, Mode.FAULT, False, tuple(events))
