@@ -66,14 +66,14 @@ def wait_line(p: subprocess.Popen, prefix: str, timeout_s: float) -> None:
 
 
 def measure(stall_s: float, at_s: float, total_s: float, rearm: str,
-            reference: dict) -> dict:
+            reference: dict, sim_args: list[str] | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="smactl-measure-") as tmp:
         folder = pathlib.Path(tmp)
         path = config(folder, reference, {"rearm": rearm})
         sim = subprocess.Popen([sys.executable, "-m", "controller.cli", "sim", "--config",
                                 str(path), "--csv", str(folder / "truth.csv"),
-                                "--csv-period", "0.005"], cwd=REPO, stdout=subprocess.PIPE,
-                               stderr=subprocess.DEVNULL, text=True)
+                                "--csv-period", "0.005", *(sim_args or [])], cwd=REPO,
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             wait_line(sim, "ready", 30)
             run = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--config",
@@ -84,10 +84,11 @@ def measure(stall_s: float, at_s: float, total_s: float, rearm: str,
             while not list((folder / "logs").glob("*.mcap")) and time.monotonic() < end:
                 time.sleep(0.05)
             time.sleep(at_s)
-            run.send_signal(signal.SIGSTOP)
             t_stop_ns, t_stop_mono = time.time_ns(), time.monotonic()
-            time.sleep(stall_s)
-            run.send_signal(signal.SIGCONT)
+            if stall_s > 0:
+                run.send_signal(signal.SIGSTOP)
+                time.sleep(stall_s)
+                run.send_signal(signal.SIGCONT)
             t_cont_ns = time.time_ns()
             if rearm == "manual":
                 time.sleep(1.0)
@@ -118,7 +119,29 @@ def analyse(log: pathlib.Path, truth_csv: pathlib.Path, t_stop_ns: int, t_cont_n
     resumed = next(((t, m) for t, m in after
                     if m["safety"] == "armed" and m["duty"] > 0
                     and (first_fault is None or t > first_fault)), None)
-    out: dict = {"stall_s": stall_s, "exit_code": code,
+    errors = [e for e in events if e.get("level") == "error"]
+    rearms = [e for e in events if e["cause"] == "rearm"]
+    cyc_t = {m["cycle"]: t for t, m in ctrl}
+    faults = []
+    for e in errors:  # each fault episode: its first error, the re-arm after it
+        if faults and faults[-1][1] is None:
+            continue
+        if faults and e["cycle"] <= (faults[-1][1] or -1):
+            continue
+        back = next((r["cycle"] for r in rearms if r["cycle"] > e["cycle"]), None)
+        faults.append((e["cycle"], back, e["cause"]))
+    episodes = []
+    for c_fault, c_back, cause in faults:
+        ep: dict = {"cause": cause, "fault_cycle": c_fault}
+        if c_back is not None and c_back in cyc_t and c_fault in cyc_t:
+            ep["fault_to_rearm_s"] = (cyc_t[c_back] - cyc_t[c_fault]) / 1e9
+            cs = sorted(c for c in angle if c_back <= c < c_back + 500)
+            e_ = np.array([angle[c]["measured_deg"] - angle[c]["reference_deg"] for c in cs])
+            ep["overshoot_10s_deg"] = round(float(np.nanmax(e_)), 2)
+            ep["rms_5s_deg"] = round(float(np.sqrt(np.nanmean(e_[:250] ** 2))), 2)
+            ep["rms_5_10s_deg"] = round(float(np.sqrt(np.nanmean(e_[250:] ** 2))), 2)
+        episodes.append(ep)
+    out: dict = {"stall_s": stall_s, "exit_code": code, "episodes": episodes,
                  "faulted": first_fault is not None,
                  "causes": sorted({e["cause"] for e in events if e.get("level") == "error"})}
     if resumed is None:
@@ -154,11 +177,14 @@ def main() -> int:
     ap.add_argument("--total", type=float, default=25.0)
     ap.add_argument("--rearm", choices=("auto", "manual"), default="auto")
     ap.add_argument("--constant", type=float, default=None, help="constant reference (deg)")
+    ap.add_argument("--sim-args", default="", help="extra `smactl sim` arguments, e.g. "
+                    "'--dropout 6:7 --unplug 11:12' (with --stall 0: no stall)")
     args = ap.parse_args()
     ref = {"kind": "sine"} if args.constant is None else {
         "kind": "constant", "low_deg": args.constant, "high_deg": args.constant}
     for stall in args.stall or [0.3]:
-        print(json.dumps(measure(stall, args.at, args.total, args.rearm, ref)), flush=True)
+        print(json.dumps(measure(stall, args.at, args.total, args.rearm, ref,
+                                 args.sim_args.split())), flush=True)
     return 0
 
 

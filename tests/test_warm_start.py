@@ -99,3 +99,29 @@ def test_cold_start_does_not_overshoot_the_sine() -> None:
     r, _ = run_sim(iismc(), references.Reference("sine", 0.1), 8.0)
     overshoot = float(np.max(r.true_deg - r.reference_deg))
     assert overshoot < 3.0  # was 9.4° (34.3° peak on the 25° crest)
+
+
+def test_reference_ramp_in_after_arming() -> None:
+    from controller.runtime.cycle import CycleState, commanded_deg
+
+    st = CycleState(controller=None, ramp_from_deg=4.0, ramp_elapsed_s=0.0)
+    cmd, elapsed = commanded_deg(1.0, st, 14.0, 0.25)
+    assert cmd == pytest.approx(6.5) and elapsed == 0.25  # a quarter of the way
+    st = CycleState(controller=None, ramp_from_deg=4.0, ramp_elapsed_s=0.9)
+    assert commanded_deg(1.0, st, 14.0, 0.25)[0] == 14.0  # done: the reference itself
+    assert commanded_deg(0.0, st, 14.0, 0.25)[0] == 14.0  # no ramp configured
+    assert commanded_deg(1.0, CycleState(controller=None), 14.0, 0.25)[0] == 14.0  # none set
+
+
+def test_the_cycle_arms_warm_from_the_measured_angle() -> None:
+    """Through the one cycle: the arming cycle's state is the controller's warm_state of the
+    accepted angle (here a cold plant: the cold tendon), with the integral held."""
+    from controller.runtime.cycle import restart_state
+
+    c = iismc()
+    warm = restart_state(c, 20.0, c.initial_state(), 0.0)
+    assert warm.observer.temp_c == pytest.approx(c.warm_state(20.0).observer.temp_c)
+    assert restart_state(Pi(), 5.0) == PiState()
+    r, _ = run_sim(c, references.Reference("constant", high_deg=10.0), 0.2)
+    k = list(r.safety).index("armed")
+    assert r.diagnostics["temp_obs_c"][k + 1] == pytest.approx(c.thermal.t_inf_c, abs=0.5)

@@ -16,7 +16,7 @@ Sections (every key optional; defaults in the dataclasses below, the shipped exa
     mcu:        {port: /dev/serial/by-id/..., baud: 115200, reply_timeout_s: 0.008,
                  command_timeout_ms: 200, supply_volts: 5.0}
     safety:     {max_stale_cycles: 3, angle_min_deg: -10, angle_max_deg: 60, max_jump_deg: 10,
-                 max_rate_deg_per_s: 200, noise_deg: 1, rebaseline_cycles: 5, max_gap_s: 0.1,
+                 max_rate_deg_per_s: 200, noise_deg: 1, rebaseline_cycles: 5, max_gap_s: 0.25,
                  temp_obs_max_c: 110, v_max_volts: 4.5, rearm: auto, rearm_clear_cycles: 25,
                  rearm_ramp_s: 0}
     log:        {folder: logs, flush_period_s: 1.0}
@@ -166,11 +166,14 @@ class SafetyConfig:
     the fastest angle rate it reaches is 109 deg/s heating at the full 5 V and 130 deg/s
     cooling freely from full heat, so ``max_rate_deg_per_s`` 200 is that with a 1.5x margin
     (4 deg per 50 Hz cycle); the simulated tracker's angle noise is 0.08 deg RMS, 0.35 deg at
-    most in 1000 cycles, so ``noise_deg`` 1 is about 3x the worst sample. ``rearm_ramp_s`` 0:
-    with the IISMC's warm start (integral held until To reaches Tr) the largest overshoot
-    over nine lockstep re-arms of the 0.1 Hz sine was 1.9 deg without a ramp and 2.9, 4.8,
-    2.2 deg with 1, 2, 4 s ramps (a ramp moves the reference away from the measured angle
-    while the tendon is still re-heating through its hysteresis).
+    most in 1000 cycles, so ``noise_deg`` 1 is about 3x the worst sample. ``max_gap_s`` 0.25:
+    just over the MCU's default 200 ms command watchdog, so a hiccup the MCU rides out (on a
+    loaded 2-core host, overruns of ~100 ms were seen) keeps control, and a stall the MCU would
+    have timed out is a fault even where ``mcu.command_timeout_ms`` is set longer.
+    ``rearm_ramp_s`` 0: with the IISMC's warm start (integral held until To reaches Tr) the
+    largest overshoot over nine lockstep re-arms of the 0.1 Hz sine was 1.9 deg without a
+    ramp and 2.9, 4.8, 2.2 deg with 1, 2, 4 s ramps (a ramp moves the reference away from the
+    measured angle while the tendon is still re-heating through its hysteresis).
     """
 
     max_stale_cycles: int = field(
@@ -195,9 +198,9 @@ class SafetyConfig:
                              "doc": "consecutive mutually consistent samples that make a new "
                                     "baseline (start-up, after a tracker fault)"})
     max_gap_s: float = field(
-        default=0.1, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
-                               "doc": "a cycle later than this after the previous one (a host "
-                                      "stall) is a fault: zero duty, warm re-arm"})
+        default=0.25, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
+                                "doc": "a cycle later than this after the previous one (a host "
+                                       "stall) is a fault: zero duty, warm re-arm"})
     temp_obs_max_c: float = field(default=110.0, metadata={"min": 0, "max": 500, "unit": "C"})
     v_max_volts: float = field(default=4.5, metadata={"min": 0, "max": 48, "unit": "V"})
     rearm: Literal["auto", "manual"] = field(
