@@ -61,10 +61,8 @@ def test_constant_controller_step() -> None:
 
 def test_constant_controller_through_the_cycle_drives_the_plant_via_the_mcu() -> None:
     r, _ = run_sim(Constant(3.0), Reference("constant"), 4.0)
-    # arming needs a baseline of safety.rebaseline_cycles (5) consistent samples; the arming
-    # cycle itself commands nothing
-    k = r.safety.index("armed")
-    assert k == 4 and np.all(r.volts[: k + 1] == 0.0)
+    k = r.safety.index("armed")  # the arming cycle itself commands nothing
+    assert k == 0 and np.all(r.volts[: k + 1] == 0.0)
     # the MCU applies round(duty·10000)/10000 of duty 3²/5² = 0.36 exactly: 3 V back
     np.testing.assert_allclose(r.volts[k + 1:], 3.0, rtol=1e-12)
     assert np.all(r.duty[k + 1:] == 0.36) and r.temp_true_c[-1] > 40.0

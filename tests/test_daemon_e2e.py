@@ -206,10 +206,7 @@ def test_tracks_a_sine_over_pty_and_socket(bench: Bench) -> None:
           f" p99 {np.percentile(lateness, 99):.3f} ms")
     assert overruns <= 0.01 * cycles, "overrun storm"
     ctrl = msgs[Topics.CONTROL]
-    # armed once a baseline of safety.rebaseline_cycles consistent samples is in, then no fault
-    modes = [m["safety"] for m in ctrl]
-    first = modes.index("armed")
-    assert first < 10 and set(modes[first:]) == {"armed"}
+    assert {m["safety"] for m in ctrl[1:]} == {"armed"}  # no fault in a clean run
     # the MCU applies the commanded duty (to its 1e-4 resolution) whenever it answered in time
     mcu = msgs[Topics.MCU][: len(ctrl)]
     fresh = column(mcu, "fresh") == 1.0

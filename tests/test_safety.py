@@ -40,11 +40,7 @@ def cycle(cfg: SafetyConfig, st: SafetyState, angle: float, volts: float = 3.0,
 
 
 def armed(cfg: SafetyConfig = CFG, angle: float = 10.0) -> SafetyState:
-    st = SafetyState()
-    for _ in range(cfg.rebaseline_cycles - 1):  # a baseline needs K consistent samples
-        st, _, _, verdict, events = cycle(cfg, st, angle)
-        assert verdict.mode is Mode.STARTING and not events
-    st, _, _, verdict, events = cycle(cfg, st, angle)
+    st, _, _, verdict, events = cycle(cfg, SafetyState(), angle)
     assert verdict.mode is Mode.ARMED and verdict.reinit
     assert [e.cause for e in events] == ["armed"]
     assert verdict.volts == 0.0  # the arming cycle itself commands nothing
@@ -59,21 +55,22 @@ def test_starts_safe_until_first_clean_cycle() -> None:
     st = SafetyState()
     st, _, ran, verdict, _ = cycle(CFG, st, math.nan, valid=False)
     assert not ran and verdict.volts == 0.0 and verdict.mode is Mode.STARTING
-    for _ in range(CFG.rebaseline_cycles):
-        st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
-        assert verdict.mode is Mode.STARTING and verdict.volts == 0.0
+    st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
+    assert verdict.mode is Mode.STARTING and verdict.volts == 0.0
     st, _, _, verdict, _ = cycle(CFG, st, 10.0)
     assert verdict.mode is Mode.ARMED and verdict.reinit
 
 
-def test_first_baseline_needs_consistent_samples() -> None:
-    """A spike at start-up cannot become the baseline: K samples must agree."""
-    st = SafetyState()
-    for angle in (10.0, 40.0, 10.0, 10.2, 10.1, 9.9):  # the spike breaks the run of 10s
-        st, meas, _, verdict, _ = cycle(CFG, st, angle)
-        assert verdict.mode is Mode.STARTING and not meas.usable
-    st, meas, _, verdict, _ = cycle(CFG, st, 10.0)  # the fifth consistent one
-    assert verdict.mode is Mode.ARMED and meas.fresh and meas.angle_deg == 10.0
+def test_a_startup_glitch_taken_as_baseline_faults_and_rebaselines() -> None:
+    st = armed(angle=40.0)  # the first sample was a glitch; the beam is at 10°
+    for _ in range(CFG.max_stale_cycles):
+        st, meas, *_ = cycle(CFG, st, 10.0)
+        assert not meas.fresh
+    st, _, _, verdict, events = cycle(CFG, st, 10.0)
+    assert verdict.mode is Mode.FAULT and causes(events, "error") == ["tracker_jump"]
+    for _ in range(CFG.rebaseline_cycles + CFG.rearm_clear_cycles):
+        st, meas, _, verdict, _ = cycle(CFG, st, 10.0)
+    assert verdict.mode is Mode.ARMED and meas.angle_deg == 10.0
 
 
 def test_armed_passes_volts_and_clamps_to_limit() -> None:

@@ -24,11 +24,14 @@ cycles; one more is a tracker fault with that cause. A real step larger than the
 therefore either is tracked within the rate bound (accepted once enough time has elapsed for
 the beam to have moved that far, within ``max_stale_cycles``) or faults as ``tracker_jump``.
 
-Baselines. With no accepted angle (start-up) or after a tracker fault there is nothing to judge
-against: a new baseline is accepted only when ``rebaseline_cycles`` consecutive raw samples
-agree with each other (each within the allowance of the previous one, over one cycle's dt),
-counted from the cycle after the fault. The normal re-arm rule then applies, so a glitch that
-the rate bound rejects is never used by the controller unless it lasts longer than
+Baselines. At start-up the first valid sample in range is the baseline (the MCU is armed at
+zero duty and the beam at rest; a start-up glitch taken as the baseline makes the following
+true samples fail the rate bound, which faults as ``tracker_jump`` within
+``max_stale_cycles`` and re-baselines as below). After a tracker fault there is nothing to
+judge against: a new baseline is accepted only when ``rebaseline_cycles`` consecutive raw
+samples agree with each other (each within the allowance of the previous one, over one
+cycle's dt), counted from the cycle after the fault. The normal re-arm rule then applies, so
+a glitch that the rate bound rejects is never used by the controller unless it lasts longer than
 ``max_stale_cycles + 1 + rebaseline_cycles + rearm_clear_cycles`` cycles (3 + 1 + 5 + 25 with
 the defaults: 0.68 s at 50 Hz), by which time it is indistinguishable from a real move.
 
@@ -161,7 +164,7 @@ def filter_measurement(
                 bad = ("tracker_jump", f"angle moved {jump:.2f} deg from the last accepted "
                                        f"{state.last_good_deg:.2f} deg in {elapsed:.3f} s "
                                        f"(physically at most {limit:.2f} deg)")
-        elif len(track) < cfg.rebaseline_cycles:
+        elif state.tracker_fault is not None and len(track) < cfg.rebaseline_cycles:
             bad = ("tracker_baseline", f"waiting for {cfg.rebaseline_cycles} consistent "
                                        f"samples ({len(track)} so far)")
     events: list[Event] = []
