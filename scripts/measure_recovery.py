@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import pathlib
+import shutil
 import signal
 import socket
 import subprocess
@@ -98,8 +100,18 @@ def measure(stall_s: float, at_s: float, total_s: float, rearm: str,
             sim.send_signal(signal.SIGTERM)
             sim.wait(timeout=10)
         log = next((folder / "logs").glob("*.mcap"))
+        keep = os.environ.get("SMACTL_MEASURE_KEEP")
+        if keep:  # keep the log for a closer look
+            shutil.copy(log, keep)
         return analyse(log, folder / "truth.csv", t_stop_ns, t_cont_ns, t_stop_mono, stall_s,
                        run.returncode)
+
+
+def _err(m: dict) -> float:
+    """measured − reference of an /angle message (NaN where the sample was invalid)."""
+    if m.get("measured_deg") is None or m.get("reference_deg") is None:
+        return float("nan")
+    return float(m["measured_deg"]) - float(m["reference_deg"])
 
 
 def analyse(log: pathlib.Path, truth_csv: pathlib.Path, t_stop_ns: int, t_cont_ns: int,
@@ -136,7 +148,7 @@ def analyse(log: pathlib.Path, truth_csv: pathlib.Path, t_stop_ns: int, t_cont_n
         if c_back is not None and c_back in cyc_t and c_fault in cyc_t:
             ep["fault_to_rearm_s"] = (cyc_t[c_back] - cyc_t[c_fault]) / 1e9
             cs = sorted(c for c in angle if c_back <= c < c_back + 500)
-            e_ = np.array([angle[c]["measured_deg"] - angle[c]["reference_deg"] for c in cs])
+            e_ = np.array([_err(angle[c]) for c in cs])
             ep["overshoot_10s_deg"] = round(float(np.nanmax(e_)), 2)
             ep["rms_5s_deg"] = round(float(np.sqrt(np.nanmean(e_[:250] ** 2))), 2)
             ep["rms_5_10s_deg"] = round(float(np.sqrt(np.nanmean(e_[250:] ** 2))), 2)
@@ -151,7 +163,7 @@ def analyse(log: pathlib.Path, truth_csv: pathlib.Path, t_stop_ns: int, t_cont_n
     c0 = m_res["cycle"]
     cycles = sorted(c for c in angle if c >= c0)
     t0 = angle[c0]["t_s"]
-    err = np.array([angle[c]["measured_deg"] - angle[c]["reference_deg"] for c in cycles])
+    err = np.array([_err(angle[c]) for c in cycles])
     t = np.array([angle[c]["t_s"] - t0 for c in cycles])
     w10, w5 = t < 10.0, t < 5.0
     out.update(resumed=True, sigcont_to_control_s=(t_res - t_cont_ns) / 1e9,
