@@ -38,7 +38,8 @@ def open_mcu(loaded: LoadedConfig) -> McuPort:
     mc = loaded.config.mcu
     return link.McuLink(loaded.mcu_port, link.McuLinkConfig(
         baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
-        connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms))
+        connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
+        board_id=mc.board_id))
 
 
 def open_tracker(loaded: LoadedConfig) -> Tracker:

@@ -2,22 +2,43 @@
  * smactl-simavr: runs the real smactl firmware ELF in simavr (Debian libsimavr 1.6), paced to
  * wall-clock time, with UART0 on a pty and the applied PWM duty on stdout.
  *
- * Usage:  smactl-simavr ELF LINK_PATH
+ * Usage:  smactl-simavr [--board-id ID] ELF LINK_PATH
+ *         smactl-simavr --script [--board-id ID] ELF      (lock-step, for the differential test)
  *
  *   Loads ELF for an atmega328p at 16 MHz, connects UART0 to a pty (simavr's uart_pty part) and
  *   makes LINK_PATH a symlink to the pty slave (replacing whatever file is there; simavr's own
  *   /tmp/simavr-uart0 link is removed if it points to our pty).  Open LINK_PATH with pyserial.
+ *   --board-id ID (u32, decimal or 0x hex): EEPROM bytes 0-3 hold ID (little-endian) at power-up,
+ *   so the firmware reports it in IDENT; without it the EEPROM is erased (0xFF) and the firmware
+ *   makes its id at first boot (the same in every run: simavr's SRAM and ADC are deterministic).
+ *   Two instances with different ids stand in for two boards.
  *
  * stdout, line-buffered, one event a line:
  *   ready pty=<slave path> link=<LINK_PATH>     once, when the link exists and the MCU runs
- *   pwm t_us=<µs> duty=<0..10000>                once right after ready (t_us=0), then every
- *                                                time the applied duty on OC1A (Uno pin 9) changes
+ *   pwm t_us=<µs> duty=<0..10000> drive=<d>      once right after ready (t_us=0), then every
+ *                                                time the applied duty on OC1A (Uno pin 9) or the
+ *                                                pin's drive changes.  drive: float (PB1 an input:
+ *                                                only the gate pull-down holds the MOSFET off; duty
+ *                                                then reads 0), low, high, pwm
+ *   driven t_us=<µs> cycles=<n> level=<low|high> after power-up and after every reset: the
+ *                                                instruction cycles until PB1 became an output,
+ *                                                and its level then (checked every instruction)
  *   reset t_us=<µs>                              the MCU reset (watchdog); it reboots at once
  * t_us is simulated time since start (it keeps counting across resets).  duty is in 0.01 %
  * units, computed from Timer1's registers: 0 when OC1A is disconnected and the pin low, or the
  * pin is an input; (OCR1A+1)/(TOP+1) in fast PWM (non-inverting); OCR1A/TOP in phase-correct
  * modes; the pin level (0 or 10000) otherwise.  The registers are sampled every 250 µs of
  * simulated time, so a change is reported at most 250 µs late.
+ *
+ * --script: no pty and no pacing.  stdin has one step a line, `T_NS HEX END_NS` (HEX "-": no
+ *   bytes; times in ns from the moment the firmware starts Timer0, its millisecond clock); the
+ *   harness injects byte i into UART0 at exactly T_NS + i * (byte time) of simulated time (UART0
+ *   then receives it one byte time later, as over a wire), runs to END_NS, and prints the bytes
+ *   the firmware wrote to UDR0 meanwhile as one HEX line ("-": none).  Runs flat out: the same
+ *   script gives the same output on any machine, however loaded.
+ * SMACTL_SIMAVR_STOP_TIMER0_MS=<ms> (test hook): at that simulated time the harness clears
+ *   TIMSK0, as if the firmware's clock interrupt had died; the firmware must then stop feeding
+ *   its hardware watchdog and be reset by it.
  *
  * SIGTERM / SIGINT: removes LINK_PATH and exits with status 0 via _exit() (uart_pty_stop() can
  * hang in simavr 1.6).  Errors (missing ELF, bad link path, simavr failure): message on
@@ -40,6 +61,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "avr_eeprom.h"
 #include "avr_ioport.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
@@ -64,6 +86,8 @@
 #define PB_PWM 1 /* PB1 = OC1A = Arduino pin 9 */
 
 static volatile sig_atomic_t g_stop;
+static const char *const DRIVE_NAMES[] = {"float", "low", "high", "pwm"};
+enum { DRIVE_FLOAT, DRIVE_LOW, DRIVE_HIGH, DRIVE_PWM };
 static const char *g_link;
 static avr_t *g_avr;
 static void (*g_mcu_reset)(avr_t *avr);
@@ -139,14 +163,34 @@ static uint16_t reg16(uint16_t lo)
     return (uint16_t)(g_avr->data[lo] | ((uint16_t)g_avr->data[lo + 1] << 8));
 }
 
-/* Duty on OC1A in 0.01 % units from the Timer1 and port B registers. */
-static int applied_duty(void)
+/* Duty on OC1A in 0.01 % units from the Timer1 and port B registers; *drive gets how the pin
+ * is driven (an input floats: the gate pull-down alone holds the MOSFET off). */
+static int applied_duty_drive(int *drive);
+static int applied_duty_raw(void);
+
+static int applied_duty_drive(int *drive)
+{
+    int duty = applied_duty_raw();
+    const uint8_t *d = g_avr->data;
+    if (!((d[A_DDRB] >> PB_PWM) & 1)) {
+        *drive = DRIVE_FLOAT;
+    } else if (duty == 0) {
+        *drive = DRIVE_LOW;
+    } else if (duty == 10000) {
+        *drive = DRIVE_HIGH;
+    } else {
+        *drive = DRIVE_PWM;
+    }
+    return duty;
+}
+
+static int applied_duty_raw(void)
 {
     const uint8_t *d = g_avr->data;
     int is_output = (d[A_DDRB] >> PB_PWM) & 1;
     int port_high = (d[A_PORTB] >> PB_PWM) & 1;
     if (!is_output) {
-        return 0; /* input: the gate pull-down holds the MOSFET off */
+        return 0; /* input: reported as drive=float; the gate pull-down holds it off */
     }
     uint8_t a = d[A_TCCR1A], b = d[A_TCCR1B];
     int com = (a >> 6) & 3;
@@ -230,10 +274,170 @@ static void quit(void)
     _exit(0);
 }
 
+/* ---- --script: lock-step byte injection ------------------------------------------------- */
+
+static uint8_t g_tx[1u << 16];
+static size_t g_tx_n;
+static const uint8_t *g_inject;
+static size_t g_inject_n, g_inject_i;
+static avr_irq_t *g_uart_in;
+static avr_cycle_count_t g_byte_cycles;
+
+static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    if (g_tx_n < sizeof g_tx) {
+        g_tx[g_tx_n++] = (uint8_t)value;
+    }
+}
+
+static avr_cycle_count_t inject_next(avr_t *avr, avr_cycle_count_t when, void *param)
+{
+    (void)avr;
+    (void)param;
+    if (g_inject_i >= g_inject_n) {
+        return 0;
+    }
+    avr_raise_irq(g_uart_in, g_inject[g_inject_i++]);
+    return g_inject_i < g_inject_n ? when + g_byte_cycles : 0; /* re-armed for the next byte */
+}
+
+static avr_cycle_count_t stop_here(avr_t *avr, avr_cycle_count_t when, void *param)
+{
+    (void)avr;
+    (void)when;
+    (void)param;
+    return 0; /* only makes avr_run() stop at this cycle (a sleeping core jumps to timers) */
+}
+
+static void run_until(avr_cycle_count_t cycle)
+{
+    if (g_avr->cycle < cycle) {
+        avr_cycle_timer_register(g_avr, cycle - g_avr->cycle, stop_here, NULL);
+    }
+    while (g_avr->cycle < cycle) {
+        int cpu = avr_run(g_avr);
+        if (cpu == cpu_Done || cpu == cpu_Crashed) {
+            fail("the MCU stopped (state %d, pc 0x%04x)", cpu, (unsigned)g_avr->pc);
+        }
+    }
+}
+
+static avr_cycle_count_t ns_to_cycles(unsigned long long ns)
+{
+    return (avr_cycle_count_t)(ns * (MCU_HZ / 1000000ull) / 1000ull);
+}
+
+static int run_script(void)
+{
+    avr_irq_register_notify(avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                            on_uart_out, NULL);
+    g_uart_in = avr_io_getirq(g_avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    uint32_t flags = 0;
+    avr_ioctl(g_avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~(uint32_t)AVR_UART_FLAG_STDIO;
+    avr_ioctl(g_avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    /* The origin: Timer0 started (TCCR0B clock select set in setup()). */
+    while ((g_avr->data[0x45] & 7) == 0) {
+        if (g_avr->cycle > MCU_HZ) {
+            fail("the firmware did not start Timer0 within 1 s");
+        }
+        run_until(g_avr->cycle + 1);
+    }
+    avr_cycle_count_t origin = g_avr->cycle;
+    /* One UART byte (10 bits) from the firmware's own UBRR0 and U2X0, once setup() set them. */
+    while ((g_avr->data[0xC1] & 0x10) == 0) { /* UCSR0B RXEN0 */
+        if (g_avr->cycle > origin + MCU_HZ) {
+            fail("the firmware did not enable UART0 within 1 s of Timer0");
+        }
+        run_until(g_avr->cycle + 1);
+    }
+    uint32_t ubrr = (uint32_t)(g_avr->data[0xC4] | ((g_avr->data[0xC5] & 0x0F) << 8));
+    g_byte_cycles = 10u * ((g_avr->data[0xC0] & 0x02) ? 8u : 16u) * (ubrr + 1u);
+    fprintf(stderr, "smactl-simavr: script origin at cycle %llu, %llu cycles per UART byte\n",
+            (unsigned long long)origin, (unsigned long long)g_byte_cycles);
+    static char line[1 << 14];
+    static uint8_t bytes[1 << 13];
+    int lineno = 0;
+    while (fgets(line, sizeof line, stdin) != NULL) {
+        lineno++;
+        unsigned long long t_ns, end_ns;
+        static char hex[1 << 14];
+        if (sscanf(line, "%llu %16383s %llu", &t_ns, hex, &end_ns) != 3) {
+            fail("stdin line %d: expected 'T_NS HEX END_NS'", lineno);
+        }
+        size_t n = 0;
+        if (strcmp(hex, "-") != 0) {
+            size_t len = strlen(hex);
+            if (len % 2 != 0 || len / 2 > sizeof bytes) {
+                fail("stdin line %d: bad hex", lineno);
+            }
+            for (size_t i = 0; i < len / 2; i++) {
+                unsigned v;
+                if (sscanf(&hex[2 * i], "%2x", &v) != 1) {
+                    fail("stdin line %d: bad hex", lineno);
+                }
+                bytes[n++] = (uint8_t)v;
+            }
+        }
+        g_tx_n = 0;
+        run_until(origin + ns_to_cycles(t_ns));
+        if (n > 0) {
+            g_inject = bytes;
+            g_inject_n = n;
+            g_inject_i = 0;
+            inject_next(g_avr, g_avr->cycle, NULL);
+            if (n > 1) {
+                avr_cycle_timer_register(g_avr, g_byte_cycles, inject_next, NULL);
+            }
+        }
+        run_until(origin + ns_to_cycles(end_ns));
+        if (g_inject_i < g_inject_n) {
+            fail("stdin line %d: END_NS before the last byte was sent", lineno);
+        }
+        if (g_tx_n == 0) {
+            fputs("-", stdout);
+        }
+        for (size_t i = 0; i < g_tx_n; i++) {
+            printf("%02x", g_tx[i]);
+        }
+        fputc('\n', stdout);
+        fflush(stdout);
+    }
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s ELF LINK_PATH\n", argv[0]);
+    const char *prog = argv[0];
+    int script = 0, have_id = 0;
+    uint32_t board_id = 0;
+    int a = 1;
+    for (; a < argc && strncmp(argv[a], "--", 2) == 0; a++) {
+        if (strcmp(argv[a], "--script") == 0) {
+            script = 1;
+        } else if (strcmp(argv[a], "--board-id") == 0 && a + 1 < argc) {
+            char *end = NULL;
+            errno = 0;
+            unsigned long long v = strtoull(argv[++a], &end, 0);
+            if (errno != 0 || end == argv[a] || *end != '\0' || v > 0xFFFFFFFFull) {
+                fprintf(stderr, "smactl-simavr: --board-id %s: expected a u32 (e.g. 0x5EED0002)\n",
+                        argv[a]);
+                return 2;
+            }
+            board_id = (uint32_t)v;
+            have_id = 1;
+        } else {
+            fprintf(stderr, "smactl-simavr: unknown option %s\n", argv[a]);
+            return 2;
+        }
+    }
+    argv += a - 1;
+    argc -= a - 1;
+    if (argc != (script ? 2 : 3)) {
+        fprintf(stderr, "usage: %s [--board-id ID] ELF LINK_PATH\n"
+                        "       %s --script [--board-id ID] ELF < steps\n", prog, prog);
         return 2;
     }
     const char *elf = argv[1];
@@ -259,9 +463,28 @@ int main(int argc, char **argv)
     g_avr->log = LOG_WARNING;
     avr_load_firmware(g_avr, &fw);
     g_avr->frequency = (uint32_t)MCU_HZ; /* after loading: the ELF may carry its own */
+    if (have_id) {
+        uint8_t ee[4] = {(uint8_t)board_id, (uint8_t)(board_id >> 8), (uint8_t)(board_id >> 16),
+                         (uint8_t)(board_id >> 24)};
+        avr_eeprom_desc_t desc = {ee, 0, sizeof ee};
+        /* simavr 1.6's avr_ioctl() reports -1 even when the EEPROM module did the work: read
+         * the bytes back instead. */
+        avr_ioctl(g_avr, AVR_IOCTL_EEPROM_SET, &desc);
+        uint8_t back[4] = {0, 0, 0, 0};
+        avr_eeprom_desc_t check = {back, 0, sizeof back};
+        avr_ioctl(g_avr, AVR_IOCTL_EEPROM_GET, &check);
+        if (check.ee == NULL || memcmp(check.ee, ee, sizeof ee) != 0) {
+            fail("cannot preload the EEPROM with the board id");
+        }
+    }
     g_avr->sleep = no_sleep;
     g_mcu_reset = g_avr->reset;
     g_avr->reset = on_reset;
+
+    if (script) {
+        setvbuf(stdout, NULL, _IOFBF, 1 << 16);
+        return run_script();
+    }
 
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
@@ -303,24 +526,38 @@ int main(int argc, char **argv)
     uint64_t wall0 = mono_ns();
     uint64_t last_cycle = g_avr->cycle;
     uint64_t next_pinstats = PINSTATS_CYCLES, window_start = 0;
-    int duty = applied_duty();
-    int pending = duty; /* the previous sample's duty (see the debounce below) */
+    int drive;
+    int duty = applied_duty_drive(&drive);
+    int state = duty * 4 + drive; /* duty and drive, reported together */
+    int pending = state;          /* the previous sample's (see the debounce below) */
     unsigned long transients = 0;
     int resets_seen = 0;
-    printf("pwm t_us=0 duty=%d\n", duty);
+    printf("pwm t_us=0 duty=%d drive=%s\n", duty, DRIVE_NAMES[drive]);
+    int waiting_drive = 1;          /* until PB1 is an output after power-up or a reset */
+    const char *stop_env = getenv("SMACTL_SIMAVR_STOP_TIMER0_MS");
+    uint64_t stop_timer0_us = stop_env ? strtoull(stop_env, NULL, 10) * 1000ull : 0;
+    uint64_t reset_cycle = now_cycles();
 
     while (!g_stop) {
         uint64_t slice_end = now_cycles() + SLICE_CYCLES;
         while (now_cycles() < slice_end) {
-            int state = avr_run(g_avr);
+            int cpu = avr_run(g_avr);
             if (g_avr->cycle < last_cycle) { /* some simavr versions restart cycle on reset */
                 g_base_cycles += last_cycle;
             }
             last_cycle = g_avr->cycle;
-            if (state == cpu_Done || state == cpu_Crashed) {
+            if (cpu == cpu_Done || cpu == cpu_Crashed) {
                 fail("the MCU stopped (state %d, pc 0x%04x): firmware crashed or slept with "
                      "interrupts off",
-                     state, (unsigned)g_avr->pc);
+                     cpu, (unsigned)g_avr->pc);
+            }
+            if (waiting_drive && ((g_avr->data[A_DDRB] >> PB_PWM) & 1)) {
+                uint64_t c = now_cycles();
+                printf("driven t_us=%llu cycles=%llu level=%s\n",
+                       (unsigned long long)(c * 1000000ull / MCU_HZ),
+                       (unsigned long long)(c - reset_cycle),
+                       ((g_avr->data[A_PORTB] >> PB_PWM) & 1) ? "high" : "low");
+                waiting_drive = 0;
             }
             if (g_resets != resets_seen) {
                 break;
@@ -331,21 +568,25 @@ int main(int argc, char **argv)
         if (g_resets != resets_seen) {
             resets_seen = g_resets;
             printf("reset t_us=%llu\n", (unsigned long long)t_us);
+            waiting_drive = 1;
+            reset_cycle = cyc;
         }
         /* A 16-bit OCR1A write reaches simavr's register image one byte at a time (the chip
          * itself writes both bytes at once through its TEMP register), so a sample can catch a
          * half-written value that the real timer never uses. A change is reported only once
          * two consecutive samples (one slice apart) agree; a value seen once is a transient,
          * counted and described on stderr so it is never silently hidden. */
-        int d = applied_duty();
-        if (pending != duty && d != pending) {
+        int d = applied_duty_drive(&drive) * 4 + drive;
+        if (pending != state && d != pending) {
             transients++;
-            fprintf(stderr, "smactl-simavr: transient duty %d before t_us=%llu not reported"
-                    " (%lu so far)\n", pending, (unsigned long long)t_us, transients);
+            fprintf(stderr, "smactl-simavr: transient duty %d drive %s before t_us=%llu not "
+                    "reported (%lu so far)\n", pending / 4, DRIVE_NAMES[pending % 4],
+                    (unsigned long long)t_us, transients);
         }
-        if (d != duty && d == pending) {
-            duty = d;
-            printf("pwm t_us=%llu duty=%d\n", (unsigned long long)t_us, duty);
+        if (d != state && d == pending) {
+            state = d;
+            printf("pwm t_us=%llu duty=%d drive=%s\n", (unsigned long long)t_us, state / 4,
+                   DRIVE_NAMES[state % 4]);
         }
         pending = d;
         if (pinstats && cyc >= next_pinstats) {
@@ -359,6 +600,12 @@ int main(int argc, char **argv)
             g_pin_since = cyc;
             window_start = cyc;
             next_pinstats = cyc + PINSTATS_CYCLES;
+        }
+        if (stop_timer0_us != 0 && t_us >= stop_timer0_us) {
+            g_avr->data[0x6E] = 0; /* TIMSK0: the clock interrupt dies (test hook) */
+            fprintf(stderr, "smactl-simavr: Timer0 interrupt disabled at t_us=%llu\n",
+                    (unsigned long long)t_us);
+            stop_timer0_us = 0;
         }
         /* Pace: simulated time must not run ahead of the wall clock. */
         uint64_t sim_ns = cyc * 1000000000ull / MCU_HZ;
