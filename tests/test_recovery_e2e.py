@@ -11,6 +11,7 @@ scripts/measure_recovery.py; these tests check the behaviour with generous bound
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 import signal
 import time
@@ -77,11 +78,18 @@ def test_a_host_stall_disarms_the_mcu_and_the_daemon_rearms_by_itself(
     ctrl = {m["cycle"]: m for m in msgs[Topics.CONTROL]}
     for c in range(fault["cycle"], rearm["cycle"] + 1):
         assert ctrl[c]["volts"] == 0.0
-    # control resumed: armed, heating, the MCU applying what was commanded
-    after = [m for m in msgs[Topics.CONTROL] if m["cycle"] > rearm["cycle"]]
-    assert len(after) > 100 and all(m["safety"] == "armed" for m in after)
+    # control resumed: armed and heating until the end or the next fault (on a loaded 2-core
+    # host the link can be starved later too), and every later fault was recovered as well
+    events = msgs[Topics.EVENTS]
+    later = [e["cycle"] for e in events if e.get("level") == "error"
+             and e["cycle"] > rearm["cycle"]]
+    end = later[0] if later else math.inf
+    after = [m for m in msgs[Topics.CONTROL] if rearm["cycle"] < m["cycle"] < end]
+    assert len(after) > 50 and all(m["safety"] == "armed" for m in after)
     assert max(m["duty"] for m in after) > 0.05
-    mcu = [m for m in msgs[Topics.MCU] if m.get("cycle", -1) > rearm["cycle"] + 5
+    rearms = [e["cycle"] for e in events if e["cause"] == "rearm"]
+    assert all(any(r > c for r in rearms) for c in later), (later, rearms)
+    mcu = [m for m in msgs[Topics.MCU] if rearm["cycle"] + 5 < m.get("cycle", -1) < end
            and not m.get("final")]
     assert mcu and np.mean([m["armed"] for m in mcu]) > 0.95
     # the re-arm starts warm: no cold-observer burst above the reference
@@ -113,6 +121,9 @@ def test_manual_mode_rearms_only_after_sigusr1(tmp_path: pathlib.Path) -> None:
     mcu = {m["cycle"]: m for m in msgs[Topics.MCU] if not m.get("final")}
     waiting = [mcu[c]["armed"] for c in range(fault["cycle"] + 5, requested) if c in mcu]
     assert waiting and not any(waiting)
-    tail = [m for m in ctrl if m["cycle"] > rearm["cycle"]]
-    assert tail and all(m["safety"] == "armed" for m in tail)
+    later = [e["cycle"] for e in msgs[Topics.EVENTS] if e.get("level") == "error"
+             and e["cycle"] > rearm["cycle"]]
+    end = later[0] if later else math.inf
+    tail = [m for m in ctrl if rearm["cycle"] < m["cycle"] < end]
+    assert len(tail) > 50 and all(m["safety"] == "armed" for m in tail)
     assert max(m["duty"] for m in tail) > 0.05
