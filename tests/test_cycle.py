@@ -61,14 +61,15 @@ def test_constant_controller_step() -> None:
 
 def test_constant_controller_through_the_cycle_drives_the_plant_via_the_mcu() -> None:
     r, _ = run_sim(Constant(3.0), Reference("constant"), 4.0)
-    assert r.volts[0] == 0.0  # the arming cycle
+    k = r.safety.index("armed")  # the arming cycle itself commands nothing
+    assert k == 0 and np.all(r.volts[: k + 1] == 0.0)
     # the MCU applies duty 3²/5² = 0.36 on its PWM's 1/1024 grid (protocol v2: STATUS and the
     # output report the applied duty), so the plant gets 5 V · sqrt(that), not exactly 3 V
     from drivers.mcu import frame as fr
     applied = fr.applied_duty(3600) / fr.DUTY_FULL
     assert applied != 0.36
-    np.testing.assert_allclose(r.volts[1:], 5.0 * np.sqrt(applied), rtol=1e-12)
-    assert np.all(r.duty[1:] == 0.36) and r.temp_true_c[-1] > 40.0
+    np.testing.assert_allclose(r.volts[k + 1:], 5.0 * np.sqrt(applied), rtol=1e-12)
+    assert np.all(r.duty[k + 1:] == 0.36) and r.temp_true_c[-1] > 40.0
 
 
 def test_lockstep_cycle_is_deterministic_and_geometry_noise_enters() -> None:

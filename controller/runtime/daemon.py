@@ -21,6 +21,13 @@ Stop: SIGTERM/SIGINT (or `reference.duration_s` / `--duration` reached) → `STO
 duty commanded (and logged), the port closed (the link sends SET_DUTY 0 and DISARM), the log
 finished, exit 0. SIGUSR1 requests a re-arm when `safety.rearm` is manual.
 
+Recovery (`controller.runtime.safety`, module docstring): after any fault — the MCU's command
+watchdog (a host stall over `mcu.command_timeout_ms`), an MCU reset, link loss, tracker loss,
+a stall (`safety.max_gap_s`) — the daemon holds zero duty until the causes clear, then lets
+the link re-arm the MCU (`allow_arm`, the link's arm policy hook) and re-arms the controller
+warm from the measured angle with the reference ramped in (`controller.runtime.cycle`); with
+`safety.rearm: manual` only after SIGUSR1.
+
 Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config or
 the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder).
 """
@@ -272,8 +279,6 @@ class Daemon:
         ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
                               cfg.mcu.supply_volts, self.reference)
         state = cy.initial_state(ccfg, link_state=link.state.value)
-        mcu_arm_pending = False  # manual mode: SIGUSR1 also lets the link re-arm the MCU
-        rearm_next = False  # a manual request made again once the link is back (below)
         last_log_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
@@ -293,10 +298,9 @@ class Daemon:
             if state.finished:
                 self.flags.stop_reason = "open-loop profile finished"
                 break
-            rearm, rearm_next = self.flags.rearm.is_set() or rearm_next, False
-            if self.flags.rearm.is_set():
+            rearm = self.flags.rearm.is_set()
+            if rearm:
                 self.flags.rearm.clear()
-                mcu_arm_pending = True
 
             # read
             sample = tracker.read()
@@ -307,16 +311,11 @@ class Daemon:
                                                                rearm_request=rearm))
             t_ctrl = clock.now()
 
-            # write, and the reply back into the state for the next cycle's supervisor; the link
-            # may re-arm the MCU after a fault: safety.rearm auto, or manual after SIGUSR1
-            status = link.command(rec.duty,
-                                  allow_arm=cfg.safety.rearm == "auto" or mcu_arm_pending)
+            # write, and the reply back into the state for the next cycle's supervisor; the
+            # link may arm the MCU only as the supervisor's recovery allows (safety module
+            # docstring: REARMING after the causes cleared, with rearm: manual on SIGUSR1)
+            status = link.command(rec.duty, allow_arm=cy.link_may_arm(state))
             link_state = link.state.value
-            if mcu_arm_pending and link_state == "ok":
-                # the supervisor drops a request while the link is a cause: it stands for this
-                # fault, so it is made again (logged as an input, for replay) next cycle
-                mcu_arm_pending = False
-                rearm_next = True
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
             t_write = clock.now()

@@ -150,8 +150,8 @@ def run_lockstep(
         c0 = time.perf_counter()
         state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample))
         cycle_s.append(time.perf_counter() - c0)
-        # the link may re-arm the MCU after a fault only in auto mode (no SIGUSR1 in lockstep)
-        status = mcu.command(rec.duty, allow_arm=cfg.safety.rearm == "auto")
+        # the link may arm the MCU only as the supervisor's recovery allows (as the daemon)
+        status = mcu.command(rec.duty, allow_arm=cy.link_may_arm(state))
         state = cy.after_write(state, cy.feedback(status, _state_value(mcu.state)))
         if on_cycle is not None:
             on_cycle(rec, status, temp_c)
