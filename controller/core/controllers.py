@@ -21,15 +21,30 @@ IISMC per step (paper Figure 4):
 2. inverse HRNN by bisection on its own states (section 2.6): θr → Tr, then Tr limited to the
    rates eq (14) can reach from To (project decision, ``smc.reachable_temp_ref``);
 3. sliding mode law (eq 10) on (To, Tr) → u = V² → V.
+
+Options beyond the paper (``controller.core.iismc_options``, config ``controller.iismc``; all
+off by default, which is the paper's law exactly): a soft start of the reference from the
+measured angle, an integral correction of the inverse's reference by the measured angle error,
+an online estimate of h and γ from the observer's innovation (used in steps 1–3 in place of the
+nominal model), and a low-pass on the switching term.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Generic, Protocol, TypeVar
 
 from controller.core import defaults, hrnn, hrnn_inverse
 from controller.core.hrnn import FloatArray, HrnnModel
+from controller.core.iismc_options import (
+    IismcOptions,
+    RefCorrection,
+    SoftStart,
+    ThermalEstimate,
+    estimate_step,
+    ref_correction_step,
+    soft_start_step,
+)
 from controller.core.observer import ObserverState, initial_observer, observer_step
 from controller.core.pi import PiGains, PiState, pi_step
 from controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
@@ -73,6 +88,10 @@ class IismcDiagnostics:
     u: float  # u = V² asked for
     tr_dot_k_per_s: float
     inverse_probes: float
+    ref_used_deg: float = 0.0  # θr after the soft start and the integral correction
+    ref_correction_deg: float = 0.0  # the integral correction c (option)
+    h_scale: float = 1.0  # the estimate of h / h0 (option)
+    gamma_scale: float = 1.0  # the estimate of γ / γ0 (option)
 
 
 @dataclass(frozen=True)
@@ -88,6 +107,9 @@ class IismcState:
     f_inverse: FloatArray  # the inverse HRNN's own activation states
     smc: SmcState
     volts_prev: float = 0.0
+    ref_correction: RefCorrection = field(default_factory=RefCorrection)
+    estimate: ThermalEstimate = field(default_factory=ThermalEstimate)
+    soft_start: SoftStart = field(default_factory=SoftStart)
 
 
 @dataclass(frozen=True)
@@ -101,6 +123,7 @@ class Iismc:
     v_max_volts: float = 4.0
     inverse_tol_norm: float = hrnn_inverse.DEFAULT_TOL_NORM
     tr_slew_fraction: float = 1.0  # Tr kept reachable (smc.reachable_temp_ref); 0 = off
+    options: IismcOptions = field(default_factory=IismcOptions)
     name: str = "iismc"
 
     def __post_init__(self) -> None:
@@ -117,24 +140,42 @@ class Iismc:
     def step(
         self, state: IismcState, measurement: float, reference: float, dt: float
     ) -> tuple[IismcState, StepResult[IismcDiagnostics]]:
-        model, tab = self.model, self.tables
+        model, tab, opts = self.model, self.tables, self.options
+        est = state.estimate
+        thermal = self.thermal
+        if opts.estimate_thermal:
+            thermal = replace(thermal, h_per_s=thermal.h_per_s * est.h_scale,
+                              gamma_k_per_s_v2=thermal.gamma_k_per_s_v2 * est.gamma_scale)
         obs = observer_step(
             model,
             tab,
-            self.thermal,
+            thermal,
             self.gain_l,
             state.observer,
             state.volts_prev,
             measurement,
             dt,
         )
-        ref_norm = float(model.norm.angle_to_norm(reference))
+        if opts.estimate_thermal:
+            theta_m = float(model.norm.angle_to_norm(measurement))
+            span, t_min = model.norm.temp_span_c, model.norm.temp_min_c
+            _, slope = hrnn_inverse.output_and_slope(
+                tab, hrnn_inverse.amplitudes(tab, state.observer.f), (obs.temp_c - t_min) / span)
+            est = estimate_step(opts, est, self.thermal.h_per_s, self.thermal.gamma_k_per_s_v2,
+                                obs.temp_c, thermal.t_inf_c, state.volts_prev,
+                                self.gain_l * (theta_m - obs.angle_norm),
+                                self.gain_l * slope / span, dt)
+        soft, ref_deg = soft_start_step(opts, state.soft_start, reference, measurement, dt)
+        corr = ref_correction_step(opts, state.ref_correction, ref_deg, measurement,
+                                   state.volts_prev, self.v_max_volts, dt)
+        ref_deg += corr.correction_deg
+        ref_norm = float(model.norm.angle_to_norm(ref_deg))
         tr_norm, probes = hrnn_inverse.inverse_temp_norm(
             tab, state.f_inverse, ref_norm, self.inverse_tol_norm
         )
         f_inv = hrnn_inverse.activation_step(tab, state.f_inverse, tr_norm)
         temp_ref_c = reachable_temp_ref(
-            self.thermal,
+            thermal,
             state.smc.temp_ref_prev_c,
             obs.temp_c,
             float(model.norm.norm_to_temp(tr_norm)),
@@ -143,7 +184,8 @@ class Iismc:
             self.tr_slew_fraction,
         )
         smc_state, out = smc_step(
-            self.gains, self.thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts
+            self.gains, thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts,
+            opts.sw_filter_tau_s,
         )
         diag = IismcDiagnostics(
             temp_obs_c=obs.temp_c,
@@ -156,9 +198,13 @@ class Iismc:
             u=out.u,
             tr_dot_k_per_s=out.tr_dot_k_per_s,
             inverse_probes=float(probes),
+            ref_used_deg=ref_deg,
+            ref_correction_deg=corr.correction_deg,
+            h_scale=est.h_scale,
+            gamma_scale=est.gamma_scale,
         )
         result = StepResult(out.volts, diag, temp_obs_c=obs.temp_c, temp_ref_c=temp_ref_c)
-        return IismcState(obs, f_inv, smc_state, out.volts), result
+        return IismcState(obs, f_inv, smc_state, out.volts, corr, est, soft), result
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from typing import Any
 from controller.core import hrnn
 from controller.core.constant import Constant, ConstantConfig, ConstantDiagnostics
 from controller.core.controllers import Controller, Iismc, IismcDiagnostics, Pi, PiDiagnostics
+from controller.core.iismc_options import IismcOptions
 from controller.core.openloop import OpenLoopDiagnostics
 from controller.core.pi import PiGains
 
@@ -47,11 +48,11 @@ class ControllerEntry:
 def _iismc(cfg: Any, model: hrnn.HrnnModel | None) -> Controller:
     assert model is not None
     return Iismc(model, cfg.thermal, cfg.smc, cfg.observer_l, cfg.v_max_volts,
-                 cfg.inverse_tol_norm)
+                 cfg.inverse_tol_norm, options=cfg.iismc)
 
 
 CONTROLLERS: Mapping[str, ControllerEntry] = {e.kind: e for e in (
-    ControllerEntry("iismc", IismcDiagnostics, _iismc, needs_model=True,
+    ControllerEntry("iismc", IismcDiagnostics, _iismc, "iismc", IismcOptions, needs_model=True,
                     doc="indirect intelligent sliding mode controller (the paper's)"),
     ControllerEntry("pi", PiDiagnostics, lambda c, _m: Pi(c.pi, c.v_max_volts), "pi", PiGains,
                     doc="PI baseline on the angle error"),

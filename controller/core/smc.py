@@ -12,6 +12,10 @@ Project decisions:
   integration). Without it, the long cooling phases at V = 0 wind the integral up and the
   tendon overshoots when it re-heats. The paper does not say; ``smactl reproduce`` can run
   both (``--no-anti-windup``).
+- **Chatter filter** (``sw_filter_tau_s`` argument, 0 = none, the paper's law; an addition of
+  ``controller.core.iismc_options``): u_sw is passed through the first-order low-pass
+  y ← y + α (u_sw − y), α = dt/(τ + dt) (backward Euler of τ ẏ = u_sw − y), before eq (10)
+  adds it to u_eq. The anti-windup test sees the filtered term.
 """
 
 from __future__ import annotations
@@ -53,12 +57,13 @@ class SmcState:
     integral_k_s: float = 0.0  # ∫ (T − Tr) dτ
     temp_ref_prev_c: float | None = None
     tr_dot_k_per_s: float = 0.0
+    u_sw_filtered: float | None = None  # the chatter filter's output (None: not started)
 
 
 @dataclass(frozen=True)
 class SmcOutput:
     u_eq: float  # V², eq (3) with λP
-    u_sw: float  # V², eq (9)
+    u_sw: float  # V², eq (9) (after the chatter filter, if any)
     s: float  # sliding variable of eq (10), K
     u: float  # V², before clipping
     volts: float  # applied, clipped to [0, v_max]
@@ -78,8 +83,9 @@ def smc_step(
     temp_ref_c: float,
     dt_s: float,
     v_max_volts: float,
+    sw_filter_tau_s: float = 0.0,
 ) -> tuple[SmcState, SmcOutput]:
-    """One step of eq (10)."""
+    """One step of eq (10); ``sw_filter_tau_s`` > 0 low-passes u_sw (module docstring)."""
     prev = state.temp_ref_prev_c
     raw_dot = 0.0 if prev is None else (temp_ref_c - prev) / dt_s  # Ṫr, backward difference
     if gains.tr_dot_tau_s > 0.0 and state.temp_ref_prev_c is not None:
@@ -91,16 +97,26 @@ def smc_step(
     integral = state.integral_k_s + err * dt_s
     u_eq = (tr_dot - thermal.f_hat(temp_c) - gains.lambda_p * err) / thermal.g_hat  # eq (3)
     s = gains.lambda_i * integral + err  # eq (10)'s surface
-    u_sw = -gains.k_switch * sat(s / gains.phi)  # eq (9)
+    u_sw = _filtered(state, -gains.k_switch * sat(s / gains.phi), dt_s, sw_filter_tau_s)  # (9)
     u = u_eq + u_sw
     u_max = v_max_volts * v_max_volts
     if gains.anti_windup and ((u > u_max and err < 0.0) or (u < 0.0 and err > 0.0)):
         integral = state.integral_k_s  # saturated and winding further: hold the integral
         s = gains.lambda_i * integral + err
-        u_sw = -gains.k_switch * sat(s / gains.phi)
+        u_sw = _filtered(state, -gains.k_switch * sat(s / gains.phi), dt_s, sw_filter_tau_s)
         u = u_eq + u_sw
     volts = math.sqrt(min(max(u, 0.0), u_max))  # u = V² (eq 14)
-    return SmcState(integral, temp_ref_c, tr_dot), SmcOutput(u_eq, u_sw, s, u, volts, tr_dot)
+    filt = u_sw if sw_filter_tau_s > 0.0 else None
+    return (SmcState(integral, temp_ref_c, tr_dot, filt),
+            SmcOutput(u_eq, u_sw, s, u, volts, tr_dot))
+
+
+def _filtered(state: SmcState, u_sw: float, dt_s: float, tau_s: float) -> float:
+    """The chatter filter's new output for input u_sw (module docstring); u_sw when off."""
+    prev = state.u_sw_filtered
+    if tau_s <= 0.0 or prev is None:
+        return u_sw
+    return prev + dt_s / (tau_s + dt_s) * (u_sw - prev)
 
 
 def reachable_temp_ref(

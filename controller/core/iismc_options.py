@@ -1,0 +1,189 @@
+"""Additions to the IISMC beyond the paper (config section ``controller.iismc``), each off by
+default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
+
+1. **Integral correction of the inverse's reference** (``ref_ki_per_s``):
+
+       θr' = θr + c,   ċ = K_I (θr − θm),   |c| ≤ ref_correction_max_deg
+
+   θr' is what the inverse HRNN is asked for. The paper's loop has no path from the measured
+   angle to the command other than the observer (eq 15), whose To settles where θo = HRNN(To)
+   matches θm; a constant HRNN error δ (angle predicted for a temperature minus the plant's) so
+   leaves a constant tracking error of −δ. With the correction, c settles at the value that
+   makes θm = θr: a constant bias is removed (type-1 loop around the model-based inner loop).
+   Anti-windup: c holds while the last output was saturated (V = 0 or V_max) and the error
+   would drive it further the same way; the clamp bounds what a wrong bias can do.
+
+2. **Online estimation of h and γ** (``estimate_thermal``) from the observer's innovation
+   ι = L (θm − θo) (K/s). Derivation: the plant's temperature follows (13) with the true h*, γ*,
+   the observer (15) with the model's h, γ. Write the error e = T − To:
+
+       ė = −h* (T − T∞) + γ* V² + h (To − T∞) − γ V² − ι
+         = −(h* − h)(To − T∞) + (γ* − γ) V² − h* e − ι.
+
+   With L times the HRNN's slope s = dθo/dTo far above h (L s ~ 10…100 1/s against h ≈ 0.6),
+   e is driven to a quasi-steady value within ~1/(L s) and ė ≈ 0, so to first order
+
+       ι ≈ φᵀ (ρ* − ρ),   φ = (−h₀ (To − T∞), γ₀ V²),   ρ = (h/h₀, γ/γ₀),
+
+   a linear regression of the innovation on a known regressor in the relative parameters ρ
+   (h₀, γ₀ the configured nominal values). The normalised-gradient law minimising ι²/2
+
+       ρ̇ = Γ φ ι / (ε + φᵀ φ)                                          (Γ = estimate_rate_per_s)
+
+   drives ρ towards ρ* along φ at a rate Γ independent of the signal size (ε = 1 K²/s²
+   keeps it defined at rest). Excitation: h and γ are separable only when φ changes direction
+   (heating with V² > 0 against cooling with V = 0); the law is simply frozen when the
+   innovation says nothing — where L s < ``estimate_min_gain_per_s`` (the flat ends of the
+   HRNN and the interior of a minor hysteresis loop, where the observer runs open loop and
+   ι ≈ 0 whatever the model error) and while |φ| < 1 K/s (a cold tendon at rest). ρ is kept in
+   [estimate_min_scale, estimate_max_scale]. The estimated model replaces the nominal one in
+   the observer (15), the equivalent control (3) and the reachable-Tr limit.
+   An HRNN bias also shows in ι (the observer's To sits off by δ/s); with (1) on, the bias is
+   taken out of the tracking error, and the bounds limit what it can do to ρ.
+
+3. **Soft start** (``soft_start_deg_per_s``): at (re)arm the reference given to the law starts
+   at the measured angle and moves towards θr at no more than this rate; once it has caught
+   θr it is θr from then on. A cold start otherwise asks the inverse for the full reference
+   at once: Tr jumps, the law heats at V_max, and the observer, blind below the transformation
+   (HRNN flat), lets the tendon overshoot.
+
+4. **Chatter filter** (``sw_filter_tau_s``): a first-order low-pass on the switching term
+   u_sw of eq (10) (``controller.core.smc``), gain 1/√(1 + (ωτ)²) for ω ≪ 1/dt.
+
+A controller-level option by design (the controller's state holds the ramp): the loop's
+re-arm restarts the controller from ``initial_state``, so the soft start also applies at every
+re-arm, with no knowledge of the safety layer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+
+@dataclass(frozen=True)
+class IismcOptions:
+    ref_ki_per_s: float = field(
+        default=0.0,
+        metadata={"min": 0, "max": 100, "unit": "1/s",
+                  "doc": "integral correction of the inverse's reference (0 = off)"})
+    ref_error_tau_s: float = field(
+        default=0.0, metadata={"min": 0, "max": 60, "unit": "s",
+                               "doc": "low-pass on θr − θm before that integral (0 = none)"})
+    ref_correction_max_deg: float = field(
+        default=5.0, metadata={"min": 0, "max": 90, "unit": "deg",
+                               "doc": "clamp on that correction"})
+    estimate_thermal: bool = field(
+        default=False, metadata={"doc": "online estimate of h, γ from the innovation"})
+    estimate_rate_per_s: float = field(
+        default=0.2, metadata={"min": 0, "max": 100, "unit": "1/s", "doc": "adaptation gain Γ"})
+    estimate_min_scale: float = field(
+        default=0.5, metadata={"exclusive_min": 0, "max": 1, "doc": "lower bound of h/h0, γ/γ0"})
+    estimate_max_scale: float = field(
+        default=2.0, metadata={"min": 1, "max": 100, "doc": "upper bound of h/h0, γ/γ0"})
+    estimate_min_gain_per_s: float = field(
+        default=5.0, metadata={"min": 0, "max": 1e6, "unit": "1/s",
+                               "doc": "freeze while L·dθo/dTo is below this"})
+    soft_start_deg_per_s: float = field(
+        default=0.0, metadata={"min": 0, "max": 1e3, "unit": "deg/s",
+                               "doc": "reference ramp-in from the measured angle (0 = off)"})
+    sw_filter_tau_s: float = field(
+        default=0.0, metadata={"min": 0, "max": 60, "unit": "s",
+                               "doc": "low-pass on the switching term (0 = off)"})
+
+
+@dataclass(frozen=True)
+class RefCorrection:
+    """State of addition 1: c, deg."""
+
+    correction_deg: float = 0.0
+    error_deg: float | None = None  # the low-passed θr − θm (None: not started)
+
+
+def ref_correction_step(
+    opts: IismcOptions,
+    state: RefCorrection,
+    reference_deg: float,
+    measured_deg: float,
+    volts_prev: float,
+    v_max_volts: float,
+    dt_s: float,
+) -> RefCorrection:
+    """ċ = K_I (θr − θm), held when saturated and pushing further, clamped (module doc, 1)."""
+    if opts.ref_ki_per_s <= 0.0:
+        return state
+    err = reference_deg - measured_deg
+    tau = opts.ref_error_tau_s
+    if tau > 0.0 and state.error_deg is not None:
+        err = state.error_deg + dt_s / (tau + dt_s) * (err - state.error_deg)
+    held = replace(state, error_deg=err)
+    if (volts_prev >= v_max_volts and err > 0.0) or (volts_prev <= 0.0 and err < 0.0):
+        return held  # anti-windup: the output cannot go further that way
+    c = state.correction_deg + opts.ref_ki_per_s * err * dt_s
+    lim = opts.ref_correction_max_deg
+    return RefCorrection(min(max(c, -lim), lim), err)
+
+
+@dataclass(frozen=True)
+class ThermalEstimate:
+    """State of addition 2: ρ = (h/h₀, γ/γ₀)."""
+
+    h_scale: float = 1.0
+    gamma_scale: float = 1.0
+
+
+EPS_K2_PER_S2 = 1.0  # ε of the normalised gradient (module doc, 2)
+MIN_REGRESSOR_K_PER_S = 1.0
+
+
+def estimate_step(
+    opts: IismcOptions,
+    state: ThermalEstimate,
+    h0_per_s: float,
+    gamma0_k_per_s_v2: float,
+    temp_obs_c: float,
+    t_inf_c: float,
+    volts: float,
+    innovation_k_per_s: float,
+    observer_gain_per_s: float,
+    dt_s: float,
+) -> ThermalEstimate:
+    """One normalised-gradient step ρ += dt Γ φ ι / (ε + φᵀφ) (module doc, 2).
+
+    ``volts`` was applied over the step, ``innovation_k_per_s`` is L (θm − θo) and
+    ``observer_gain_per_s`` L·dθo/dTo at the observer's new To."""
+    if not opts.estimate_thermal or observer_gain_per_s < opts.estimate_min_gain_per_s:
+        return state
+    p1 = -h0_per_s * (temp_obs_c - t_inf_c)
+    p2 = gamma0_k_per_s_v2 * volts * volts
+    norm2 = p1 * p1 + p2 * p2
+    if norm2 < MIN_REGRESSOR_K_PER_S**2 or not math.isfinite(innovation_k_per_s):
+        return state
+    k = dt_s * opts.estimate_rate_per_s * innovation_k_per_s / (EPS_K2_PER_S2 + norm2)
+    lo, hi = opts.estimate_min_scale, opts.estimate_max_scale
+    return ThermalEstimate(min(max(state.h_scale + k * p1, lo), hi),
+                           min(max(state.gamma_scale + k * p2, lo), hi))
+
+
+@dataclass(frozen=True)
+class SoftStart:
+    """State of addition 3: the ramped reference (None before the first step), and whether it
+    has caught the reference."""
+
+    ref_deg: float | None = None
+    done: bool = False
+
+
+def soft_start_step(
+    opts: IismcOptions, state: SoftStart, reference_deg: float, measured_deg: float, dt_s: float
+) -> tuple[SoftStart, float]:
+    """The reference the law gets this step (module doc, 3)."""
+    rate = opts.soft_start_deg_per_s
+    if rate <= 0.0 or state.done:
+        return state, reference_deg
+    start = measured_deg if state.ref_deg is None else state.ref_deg
+    step = rate * dt_s
+    if abs(reference_deg - start) <= step:
+        return SoftStart(reference_deg, True), reference_deg
+    ref = start + math.copysign(step, reference_deg - start)
+    return SoftStart(ref, False), ref

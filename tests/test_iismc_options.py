@@ -1,0 +1,189 @@
+"""The IISMC's options beyond the paper (controller.core.iismc_options): the math of each
+addition, and (slow) each one doing its job in a lockstep run of the daemon's cycle."""
+
+from __future__ import annotations
+
+import cmath
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from controller.core import hrnn, references
+from controller.core.controllers import Iismc
+from controller.core.iismc_options import (
+    IismcOptions,
+    RefCorrection,
+    SoftStart,
+    ThermalEstimate,
+    estimate_step,
+    ref_correction_step,
+    soft_start_step,
+)
+from controller.core.smc import SmcGains, SmcState, smc_step
+from controller.core.thermal import ThermalModel
+
+DT = 0.02
+TH = ThermalModel()
+
+
+# --- 1: integral correction -------------------------------------------------------------------
+
+def test_ref_correction_integrates_clamps_and_holds_when_saturated() -> None:
+    o = IismcOptions(ref_ki_per_s=2.0, ref_correction_max_deg=0.5)
+    s = ref_correction_step(o, RefCorrection(), 15.0, 14.0, 1.0, 4.0, DT)
+    assert s.correction_deg == pytest.approx(2.0 * 1.0 * DT)  # ċ = K_I (θr − θm)
+    for _ in range(100):
+        s = ref_correction_step(o, s, 15.0, 14.0, 1.0, 4.0, DT)
+    assert s.correction_deg == 0.5  # clamped
+    # at V_max and still short of the reference: hold; at V = 0 and above it: hold
+    assert ref_correction_step(o, s, 15.0, 14.0, 4.0, 4.0, DT).correction_deg == 0.5
+    low = RefCorrection(-0.1)
+    assert ref_correction_step(o, low, 14.0, 15.0, 0.0, 4.0, DT).correction_deg == -0.1
+    # off: the state never changes
+    off = IismcOptions()
+    assert ref_correction_step(off, RefCorrection(), 15.0, 10.0, 1.0, 4.0, DT) == RefCorrection()
+
+
+# --- 2: estimator ----------------------------------------------------------------------------
+
+def test_estimator_converges_on_the_linear_regression() -> None:
+    """ι = φᵀ(ρ* − ρ) with a heating/cooling excitation: ρ → ρ* (module doc, 2)."""
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0, estimate_min_gain_per_s=0.0)
+    true = (0.75, 1.25)
+    est = ThermalEstimate()
+    temp, h0, g0 = TH.t_inf_c, TH.h_per_s, TH.gamma_k_per_s_v2
+    for k in range(6000):
+        volts = 2.5 if (k // 300) % 2 == 0 else 0.0  # 6 s heating, 6 s cooling
+        p1, p2 = -h0 * (temp - TH.t_inf_c), g0 * volts * volts
+        innov = p1 * (true[0] - est.h_scale) + p2 * (true[1] - est.gamma_scale)
+        est = estimate_step(o, est, h0, g0, temp, TH.t_inf_c, volts, innov, 100.0, DT)
+        temp += DT * (-h0 * true[0] * (temp - TH.t_inf_c) + g0 * true[1] * volts * volts)
+    assert est.h_scale == pytest.approx(true[0], abs=0.01)
+    assert est.gamma_scale == pytest.approx(true[1], abs=0.01)
+
+
+def test_estimator_freezes_and_bounds() -> None:
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=50.0)
+    est = ThermalEstimate()
+    # observer blind (L·slope below the threshold): frozen whatever the innovation
+    assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 1.0, DT) == est
+    # cold and at rest: |φ| < 1 K/s, frozen
+    assert estimate_step(o, est, 0.637, 2.47, 20.5, 20.0, 0.0, 50.0, 100.0, DT) == est
+    for _ in range(200):
+        est = estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 1e3, 100.0, DT)
+    assert est.h_scale == o.estimate_min_scale and est.gamma_scale == o.estimate_max_scale
+
+
+# --- 3: soft start ---------------------------------------------------------------------------
+
+def test_soft_start_ramps_from_the_measurement_then_passes_through() -> None:
+    o = IismcOptions(soft_start_deg_per_s=5.0)
+    s, ref = soft_start_step(o, SoftStart(), 15.0, 1.0, DT)
+    assert ref == pytest.approx(1.0 + 5.0 * DT)
+    refs = [ref]
+    for _ in range(200):
+        s, ref = soft_start_step(o, s, 15.0, 0.0, DT)
+        refs.append(ref)
+    assert np.all(np.diff(refs) <= 5.0 * DT + 1e-12) and refs[-1] == 15.0 and s.done
+    assert soft_start_step(o, s, 3.0, 0.0, DT)[1] == 3.0  # caught: θr from then on
+    assert soft_start_step(IismcOptions(), SoftStart(), 15.0, 0.0, DT)[1] == 15.0
+
+
+# --- 4: chatter filter -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("freq_hz", [0.2, 1.0, 5.0])
+def test_switching_filter_frequency_response(freq_hz: float) -> None:
+    """u_sw through the filter: the gain and phase of α/(1 − (1 − α) z⁻¹), α = dt/(τ + dt),
+    close to the continuous 1/(1 + jωτ) below the Nyquist rate."""
+    tau = 0.1
+    gains = SmcGains(k_switch=1.0, phi=1e3, lambda_i=0.0)  # u_sw = −(T − Tr)/1000, linear
+    st = SmcState()
+    n = 4000
+    t = np.arange(n) * DT
+    y = np.empty(n)
+    for i, ti in enumerate(t):
+        temp = 100.0 + 50.0 * math.sin(2 * math.pi * freq_hz * ti)
+        st, out = smc_step(gains, TH, dataclasses.replace(st, temp_ref_prev_c=None), temp, 100.0,
+                           DT, 4.0, sw_filter_tau_s=tau)
+        y[i] = out.u_sw
+    w = 2 * math.pi * freq_hz
+    tail = slice(n // 2, n)
+    z = np.exp(-1j * w * t[tail])
+    # input x = −0.05 sin(ωt): 2·mean(x e^{−jωt}) = 0.05j; the output's over the input's
+    measured = 2 * np.mean(y[tail] * z) / 0.05j
+    alpha = DT / (tau + DT)
+    expected = alpha / (1 - (1 - alpha) * cmath.exp(-1j * w * DT))
+    assert abs(measured - expected) < 0.01 * abs(expected)
+    assert abs(abs(expected) - 1 / math.hypot(1, w * tau)) < 0.05
+
+
+def test_defaults_are_the_papers_law() -> None:
+    """No option set: the same volts and states as with no options at all, step by step."""
+    model = hrnn.load(_model_path())
+    a, b = Iismc(model), Iismc(model, options=IismcOptions(sw_filter_tau_s=0.0))
+    sa, sb = a.initial_state(), b.initial_state()
+    for k in range(200):
+        meas = 10.0 * (1 - math.exp(-k * DT))
+        sa, ra = a.step(sa, meas, 15.0, DT)
+        sb, rb = b.step(sb, meas, 15.0, DT)
+        assert ra.volts == rb.volts and ra.diagnostics == rb.diagnostics
+
+
+# --- lockstep runs (the daemon's cycle, simulated devices) -----------------------------------
+
+def _model_path():  # type: ignore[no-untyped-def]
+    from controller.config.controller_config import DEFAULT_MODEL
+
+    return DEFAULT_MODEL
+
+
+def _run(ctrl: Iismc, ref: references.Reference, duration_s: float, plant=None):  # type: ignore
+    from controller.cli.simrun import SimOptions, run_sim
+
+    return run_sim(ctrl, ref, duration_s, SimOptions(plant_params=plant, noise=0.0))[0]
+
+
+@pytest.mark.slow
+def test_integral_correction_removes_a_constant_hrnn_bias() -> None:
+    """The controller's HRNN reads 2° high everywhere; at a constant 15° the paper's law
+    settles about 2° low, the correction takes the bias out."""
+    model = hrnn.load(_model_path())
+    n = model.norm
+    biased = dataclasses.replace(model, norm=dataclasses.replace(
+        n, angle_min_deg=n.angle_min_deg + 2.0, angle_max_deg=n.angle_max_deg + 2.0))
+    ref = references.Reference("constant", high_deg=15.0)
+    errs = {}
+    for ki in (0.0, 2.0):
+        r = _run(Iismc(biased, options=IismcOptions(ref_ki_per_s=ki)), ref, 30.0)
+        errs[ki] = float(np.mean(r.reference_deg[-250:] - r.true_deg[-250:]))
+    assert errs[0.0] > 1.0
+    assert abs(errs[2.0]) < 0.2
+
+
+@pytest.mark.slow
+def test_estimator_converges_to_the_plants_h_and_gamma() -> None:
+    from sim.plant.hem import load_plant_params, perturb
+
+    plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
+    model = hrnn.load(_model_path())
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0)
+    r = _run(Iismc(model, options=o), references.sine(0.05), 40.0, plant)
+    h_s, g_s = r.diagnostics["h_scale"][-1], r.diagnostics["gamma_scale"][-1]
+    # the plant's nominal h, γ are the controller's (0.637, 2.47), so the truth is (0.75, 1.25)
+    assert h_s == pytest.approx(0.75, abs=0.06)
+    assert g_s == pytest.approx(1.25, abs=0.06)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target_deg", [5.0, 15.0, 25.0])
+def test_soft_start_bounds_the_cold_start_overshoot(target_deg: float) -> None:
+    model = hrnn.load(_model_path())
+    ref = references.Reference("constant", high_deg=target_deg)
+    over = {}
+    for rate in (0.0, 5.0):
+        r = _run(Iismc(model, options=IismcOptions(soft_start_deg_per_s=rate)), ref, 15.0)
+        over[rate] = float(np.max(r.true_deg - target_deg))
+    assert over[5.0] <= 2.0
+    assert over[0.0] > over[5.0]
