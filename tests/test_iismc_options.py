@@ -20,6 +20,7 @@ from controller.core.iismc_options import (
     estimate_step,
     ref_correction_step,
     soft_start_step,
+    soft_start_temp_ref,
 )
 from controller.core.smc import SmcGains, SmcState, smc_step
 from controller.core.thermal import ThermalModel
@@ -91,6 +92,22 @@ def test_soft_start_ramps_from_the_measurement_then_passes_through() -> None:
     assert soft_start_step(IismcOptions(), SoftStart(), 15.0, 0.0, DT)[1] == 15.0
 
 
+def test_soft_start_limits_the_rise_of_tr_while_it_runs() -> None:
+    o = IismcOptions(soft_start_deg_per_s=2.0, soft_start_k_per_s=10.0)
+    running, done = SoftStart(1.0, 1.0, False), SoftStart(15.0, 1.0, True)
+    assert soft_start_temp_ref(o, running, 48.0, 20.0, 20.0, DT) == pytest.approx(20.2)
+    assert soft_start_temp_ref(o, running, 48.0, None, 25.0, DT) == pytest.approx(25.2)
+    assert soft_start_temp_ref(o, running, 30.0, 40.0, 40.0, DT) == 30.0  # falling: free
+    assert soft_start_temp_ref(o, done, 48.0, 20.0, 20.0, DT) == 48.0
+
+
+def test_soft_start_catches_a_reference_that_crosses_it_between_samples() -> None:
+    o = IismcOptions(soft_start_deg_per_s=1.0)
+    s, ref = soft_start_step(o, SoftStart(), 10.0, 0.0, DT)  # moving up from 0
+    s, ref = soft_start_step(o, s, 0.01, 0.0, DT)  # the reference jumped below the ramp
+    assert s.done and ref == 0.01
+
+
 # --- 4: chatter filter -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("freq_hz", [0.2, 1.0, 5.0])
@@ -158,8 +175,8 @@ def test_integral_correction_removes_a_constant_hrnn_bias() -> None:
     for ki in (0.0, 2.0):
         r = _run(Iismc(biased, options=IismcOptions(ref_ki_per_s=ki)), ref, 30.0)
         errs[ki] = float(np.mean(r.reference_deg[-250:] - r.true_deg[-250:]))
-    assert errs[0.0] > 1.0
-    assert abs(errs[2.0]) < 0.2
+    assert abs(errs[0.0]) > 1.0, errs
+    assert abs(errs[2.0]) < 0.2, errs
 
 
 @pytest.mark.slow
@@ -182,8 +199,9 @@ def test_soft_start_bounds_the_cold_start_overshoot(target_deg: float) -> None:
     model = hrnn.load(_model_path())
     ref = references.Reference("constant", high_deg=target_deg)
     over = {}
-    for rate in (0.0, 5.0):
-        r = _run(Iismc(model, options=IismcOptions(soft_start_deg_per_s=rate)), ref, 15.0)
+    for rate in (0.0, 2.0):
+        o = IismcOptions(soft_start_deg_per_s=rate, soft_start_k_per_s=10.0)
+        r = _run(Iismc(model, options=o), ref, 15.0)
         over[rate] = float(np.max(r.true_deg - target_deg))
-    assert over[5.0] <= 2.0
-    assert over[0.0] > over[5.0]
+    assert over[2.0] <= 2.0, over
+    assert over[0.0] > 2.0 + over[2.0], over

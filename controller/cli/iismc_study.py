@@ -38,7 +38,7 @@ from controller.runtime.lockstep import RunResult
 ADDITIONS: dict[str, dict[str, Any]] = {
     "1": {"ref_ki_per_s": 8.0, "ref_correction_max_deg": 10.0},
     "2": {"estimate_thermal": True, "estimate_rate_per_s": 1.0},
-    "3": {"soft_start_deg_per_s": 5.0},
+    "3": {"soft_start_deg_per_s": 2.0, "soft_start_k_per_s": 10.0},
     "4": {"smc.tr_dot_tau_s": 0.04},
 }
 VARIANTS: dict[str, tuple[str, ...]] = {

@@ -44,6 +44,7 @@ from controller.core.iismc_options import (
     estimate_step,
     ref_correction_step,
     soft_start_step,
+    soft_start_temp_ref,
 )
 from controller.core.observer import ObserverState, initial_observer, observer_step
 from controller.core.pi import PiGains, PiState, pi_step
@@ -183,6 +184,8 @@ class Iismc:
             self.v_max_volts,
             self.tr_slew_fraction,
         )
+        temp_ref_c = soft_start_temp_ref(opts, soft, temp_ref_c, state.smc.temp_ref_prev_c,
+                                         obs.temp_c, dt)
         smc_state, out = smc_step(
             self.gains, thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts,
             opts.sw_filter_tau_s,

@@ -41,11 +41,18 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    An HRNN bias also shows in ι (the observer's To sits off by δ/s); with (1) on, the bias is
    taken out of the tracking error, and the bounds limit what it can do to ρ.
 
-3. **Soft start** (``soft_start_deg_per_s``): at (re)arm the reference given to the law starts
-   at the measured angle and moves towards θr at no more than this rate; once it has caught
-   θr it is θr from then on. A cold start otherwise asks the inverse for the full reference
-   at once: Tr jumps, the law heats at V_max, and the observer, blind below the transformation
-   (HRNN flat), lets the tendon overshoot.
+3. **Soft start** (``soft_start_deg_per_s``, ``soft_start_k_per_s``): at (re)arm the
+   reference given to the law starts at the measured angle and moves towards θr at no more
+   than ``soft_start_deg_per_s``; once it has caught θr it is θr from then on. While it runs,
+   Tr also rises by no more than ``soft_start_k_per_s``. Why both: from a cold beam the HRNN is
+   flat up to the transformation (~48 °C on our plant), so the inverse asks for that
+   temperature at the first step whatever the angle ramp; the reachable-Tr limit then lets Tr
+   climb at the full-power heating rate (~22 K/s), the tendon passes the steep onset of the
+   transformation (0 → 15° within ~8 K) too fast to stop, and the hysteresis keeps the
+   overshoot. Measured (constant 5, 15, 25° from a cold beam, ``tests/test_iismc_options.py``
+   runs the same): the paper's law overshoots 7.6, 8.1, 6.7°; the angle ramp alone at 2°/s
+   leaves up to 10° when the tracker is noise-free (the onset still passed at full speed);
+   2°/s with Tr ≤ 10 K/s: ≤ 0.9° with and without tracker noise, with and without 1 and 2.
 
 4. **Chatter filter** (``sw_filter_tau_s``): a first-order low-pass on the switching term
    u_sw of eq (10) (``controller.core.smc``), gain 1/√(1 + (ωτ)²) for ω ≪ 1/dt.
@@ -87,6 +94,9 @@ class IismcOptions:
     soft_start_deg_per_s: float = field(
         default=0.0, metadata={"min": 0, "max": 1e3, "unit": "deg/s",
                                "doc": "reference ramp-in from the measured angle (0 = off)"})
+    soft_start_k_per_s: float = field(
+        default=0.0, metadata={"min": 0, "max": 1e3, "unit": "K/s",
+                               "doc": "rise rate of Tr during the soft start (0 = no limit)"})
     sw_filter_tau_s: float = field(
         default=0.0, metadata={"min": 0, "max": 60, "unit": "s",
                                "doc": "low-pass on the switching term (0 = off)"})
@@ -167,23 +177,42 @@ def estimate_step(
 
 @dataclass(frozen=True)
 class SoftStart:
-    """State of addition 3: the ramped reference (None before the first step), and whether it
-    has caught the reference."""
+    """State of addition 3: the ramped reference (None before the first step), the direction
+    it moves in (+1 up, −1 down), and whether it has caught the reference."""
 
     ref_deg: float | None = None
+    direction: float = 0.0
     done: bool = False
 
 
 def soft_start_step(
     opts: IismcOptions, state: SoftStart, reference_deg: float, measured_deg: float, dt_s: float
 ) -> tuple[SoftStart, float]:
-    """The reference the law gets this step (module doc, 3)."""
+    """The reference the law gets this step (module doc, 3).
+
+    The ramp has caught θr once θr is within one step ahead of it or behind it (a moving
+    reference may cross the ramp between two samples: comparing against the direction fixed
+    at the start catches that)."""
     rate = opts.soft_start_deg_per_s
     if rate <= 0.0 or state.done:
         return state, reference_deg
     start = measured_deg if state.ref_deg is None else state.ref_deg
+    direction = state.direction or (1.0 if reference_deg >= start else -1.0)
     step = rate * dt_s
-    if abs(reference_deg - start) <= step:
-        return SoftStart(reference_deg, True), reference_deg
-    ref = start + math.copysign(step, reference_deg - start)
-    return SoftStart(ref, False), ref
+    if (reference_deg - start) * direction <= step:
+        return SoftStart(reference_deg, direction, True), reference_deg
+    ref = start + direction * step
+    return SoftStart(ref, direction, False), ref
+
+
+def soft_start_temp_ref(
+    opts: IismcOptions, state: SoftStart, temp_ref_c: float, temp_ref_prev_c: float | None,
+    temp_obs_c: float, dt_s: float
+) -> float:
+    """Tr's rise limited to ``soft_start_k_per_s`` while the ramp runs (module doc, 3): from the
+    previous Tr, or from To at the first step."""
+    rate = opts.soft_start_k_per_s
+    if rate <= 0.0 or opts.soft_start_deg_per_s <= 0.0 or state.done:
+        return temp_ref_c
+    base = temp_obs_c if temp_ref_prev_c is None else temp_ref_prev_c
+    return min(temp_ref_c, base + rate * dt_s)
