@@ -1,0 +1,313 @@
+"""Gain tuning by optimisation: the orchestration, with no plant in it.
+
+``tune(kind, base_cfg, evaluate, budget, seed, map_fn)`` searches the tunable gains of one
+controller kind (:data:`TUNABLE`) with ``scipy.optimize.differential_evolution`` (bounded,
+seeded), minimising ``evaluate(cfg)``: the caller's score of one candidate ``ControllerConfig``
+(in ``smactl tune``: the mean RMS tracking error over Table 2's six references on a *twin* plant,
+plus optional voltage/chatter penalties; ``controller.cli.tune``). This module never imports a
+plant or sim/: it only maps parameter vectors to configs and back, which is what keeps the rule
+"tuning never touches the plant it is scored on" checkable — the plant is inside ``evaluate``.
+
+The parameter set is data: :data:`TUNABLE` maps a controller kind to a tuple of :class:`Param`
+(dotted config path, bounds, log scale). Adding a gain is one line there (or
+:func:`with_params` for a caller's own set). Log-scale parameters are searched in log10 space,
+so a decade costs the optimiser the same whatever the gain's magnitude.
+
+Budget (decision): ``budget`` is the number of candidate evaluations (each is one
+``evaluate`` call, i.e. six plant runs in ``smactl tune``). Both controllers get the same
+budget whatever their number of parameters: the population is ``popsize_per_param × n``
+(at least 5) and the number of generations is what the budget then allows; DE's final
+L-BFGS polish is off (it would spend evaluations outside the budget, serially), and
+``tol = 0`` so a run uses its budget. ``TuneResult.evaluations`` reports what was spent.
+
+Parallelism: the candidates of a generation are independent. ``map_fn(func, iterable)`` (any
+``map``-like: ``ProcessPoolExecutor.map``, :func:`dask_map` of a ``distributed.Client``, or
+the builtin ``map``) evaluates them; ``updating="deferred"`` always, so that a serial and a
+parallel run with the same seed give the same result. With a process pool or Dask, ``evaluate``
+and ``base_cfg`` must pickle (module-level classes, frozen dataclasses).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+Evaluate = Callable[[Any], float]
+MapFn = Callable[[Callable[[Any], Any], Iterable[Any]], Iterable[Any]]
+
+
+@dataclass(frozen=True)
+class Param:
+    """One tunable gain: its dotted path in the ``controller:`` config section (``pi.kp``,
+    ``smc.k_switch``, ``observer_l``), bounds in its own units, and whether it is searched on a
+    log scale (then ``low`` must be > 0)."""
+
+    path: str
+    low: float
+    high: float
+    log: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
+            raise ValueError(f"{self.path}: bounds must be finite with low < high")
+        if self.log and self.low <= 0:
+            raise ValueError(f"{self.path}: a log-scale parameter needs low > 0")
+
+    @property
+    def name(self) -> str:
+        return self.path
+
+    def bounds_x(self) -> tuple[float, float]:
+        """Bounds in the optimiser's coordinate (log10 of the value for a log parameter)."""
+        return (math.log10(self.low), math.log10(self.high)) if self.log else (self.low,
+                                                                               self.high)
+
+    def to_x(self, value: float) -> float:
+        return math.log10(value) if self.log else float(value)
+
+    def from_x(self, x: float) -> float:
+        lo, hi = self.bounds_x()
+        x = min(max(float(x), lo), hi)
+        v = 10.0 ** x if self.log else x
+        return min(max(v, self.low), self.high)  # 10**log10 may round outside by an ulp
+
+
+#: The tunable gains per controller kind. Bounds (decision): about a decade or more either side
+#: of the paper's value (PI kp 4.5 V/rad, ki 10 V/(rad s); IISMC k 24 V², φ 40 K, λP 0, λI 3 1/s,
+#: L 2000), wide enough that an optimum at a bound is a finding, not an artefact; λP is linear
+#: because the paper's value is 0.
+TUNABLE: dict[str, tuple[Param, ...]] = {
+    "pi": (
+        Param("pi.kp", 0.5, 400.0, log=True),
+        Param("pi.ki", 0.5, 1000.0, log=True),
+    ),
+    "iismc": (
+        Param("smc.k_switch", 1.0, 400.0, log=True),
+        Param("smc.phi", 1.0, 1000.0, log=True),
+        Param("smc.lambda_p", 0.0, 10.0),
+        Param("smc.lambda_i", 0.1, 50.0, log=True),
+        Param("observer_l", 50.0, 50000.0, log=True),
+    ),
+}
+
+
+def with_params(kind: str, *extra: Param) -> tuple[Param, ...]:
+    """``TUNABLE[kind]`` plus ``extra`` (a caller's added gains; a path already there is
+    replaced by the extra one)."""
+    paths = {p.path for p in extra}
+    return tuple(p for p in params_of(kind) if p.path not in paths) + tuple(extra)
+
+
+def params_of(kind: str) -> tuple[Param, ...]:
+    try:
+        return TUNABLE[kind]
+    except KeyError:
+        raise KeyError(f"no tunable gains for controller kind {kind!r} (tunable: "
+                       f"{', '.join(TUNABLE)})") from None
+
+
+# --- config paths ------------------------------------------------------------------------------
+
+
+def get_path(cfg: Any, path: str) -> Any:
+    obj = cfg
+    for part in path.split("."):
+        if not hasattr(obj, part):
+            raise KeyError(f"controller.{path}: no such config key ({part!r})")
+        obj = getattr(obj, part)
+    return obj
+
+
+def set_path(cfg: Any, path: str, value: Any) -> Any:
+    """A copy of the frozen dataclass ``cfg`` with the dotted ``path`` set (nested replace)."""
+    head, _, rest = path.partition(".")
+    if not dataclasses.is_dataclass(cfg) or head not in {f.name for f in dataclasses.fields(cfg)}:
+        raise KeyError(f"controller.{path}: no such config key ({head!r})")
+    if rest:
+        value = set_path(getattr(cfg, head), rest, value)
+    return dataclasses.replace(cfg, **{head: value})
+
+
+def apply(base_cfg: Any, params: Sequence[Param], values: Sequence[float]) -> Any:
+    """``base_cfg`` with each parameter's path set to its value."""
+    cfg = base_cfg
+    for p, v in zip(params, values, strict=True):
+        cfg = set_path(cfg, p.path, float(v))
+    return cfg
+
+
+def values_from_x(params: Sequence[Param], x: Sequence[float]) -> tuple[float, ...]:
+    return tuple(p.from_x(xi) for p, xi in zip(params, x, strict=True))
+
+
+def x_from_values(params: Sequence[Param], values: Sequence[float]) -> tuple[float, ...]:
+    return tuple(p.to_x(v) for p, v in zip(params, values, strict=True))
+
+
+# --- the objective -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Objective:
+    """x (optimiser coordinates) → ``evaluate(config)``; picklable when ``evaluate`` is.
+    A non-finite or failing score becomes ``bad_score`` (DE needs finite energies)."""
+
+    base_cfg: Any
+    params: tuple[Param, ...]
+    evaluate: Evaluate
+    bad_score: float = 1e6
+
+    def config(self, x: Sequence[float]) -> Any:
+        return apply(self.base_cfg, self.params, values_from_x(self.params, x))
+
+    def __call__(self, x: Sequence[float]) -> float:
+        s = float(self.evaluate(self.config(x)))
+        return s if math.isfinite(s) else self.bad_score
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    gains: dict[str, float]
+    score: float
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    kind: str
+    gains: dict[str, float]  # config path → value
+    score: float
+    history: tuple[Evaluation, ...] = ()
+    evaluations: int = 0
+    budget: int = 0
+    seed: int = 0
+    base_gains: dict[str, float] = field(default_factory=dict)  # the starting config's
+    provenance: dict[str, Any] = field(default_factory=dict)  # the caller's (twin, command…)
+
+    def config(self, base_cfg: Any) -> Any:
+        """``base_cfg`` with the tuned gains (and ``kind``) set."""
+        cfg = set_path(base_cfg, "kind", self.kind)
+        for path, v in self.gains.items():
+            cfg = set_path(cfg, path, v)
+        return cfg
+
+    def fragment(self) -> dict[str, Any]:
+        """The ``controller:`` section fragment the daemon config reads:
+        ``{"controller": {"kind": ..., "smc": {...}, "observer_l": ..., "pi": {...}}}``."""
+        section: dict[str, Any] = {"kind": self.kind}
+        for path, v in self.gains.items():
+            d = section
+            *heads, last = path.split(".")
+            for h in heads:
+                d = d.setdefault(h, {})
+            d[last] = float(v)
+        return {"controller": section}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.fragment(), "tuning": {
+            "score": float(self.score), "evaluations": self.evaluations, "budget": self.budget,
+            "seed": self.seed, "base_gains": {k: float(v) for k, v in self.base_gains.items()},
+            **self.provenance}}
+
+    def to_yaml(self) -> str:
+        import yaml
+
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def merge_fragment(config: Mapping[str, Any], fragment: Mapping[str, Any]) -> dict[str, Any]:
+    """A daemon config mapping with a tuned ``controller:`` fragment merged in (nested keys of
+    the fragment win; ``tuning:`` provenance is dropped: the daemon config has no such key)."""
+    def merge(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+        out = dict(a)
+        for k, v in b.items():
+            out[k] = merge(out[k], v) if isinstance(v, Mapping) and isinstance(
+                out.get(k), Mapping) else v
+        return out
+    return merge(config, {k: v for k, v in fragment.items() if k != "tuning"})
+
+
+# --- the search --------------------------------------------------------------------------------
+
+
+def dask_map(client: Any) -> MapFn:
+    """A ``map_fn`` over a ``distributed.Client`` (submitted, then gathered in order)."""
+    def map_fn(func: Callable[[Any], Any], iterable: Iterable[Any]) -> list[Any]:
+        futures = client.map(func, list(iterable), pure=False)
+        return list(client.gather(futures))
+    return map_fn
+
+
+def population_size(n_params: int, popsize_per_param: int = 5) -> int:
+    return max(5, popsize_per_param * n_params)
+
+
+def tune(
+    kind: str,
+    base_cfg: Any,
+    evaluate: Evaluate,
+    budget: int,
+    seed: int = 0,
+    map_fn: MapFn | None = None,
+    *,
+    params: Sequence[Param] | None = None,
+    popsize_per_param: int = 5,
+    progress: Callable[[int, float], None] | None = None,
+    provenance: Mapping[str, Any] | None = None,
+) -> TuneResult:
+    """Minimise ``evaluate`` over the gains of ``kind`` (module docstring) with at most
+    ``budget`` evaluations. ``progress(evaluations_done, best_score)`` after each generation."""
+    from scipy.optimize import differential_evolution
+
+    ps = tuple(params) if params is not None else params_of(kind)
+    n = len(ps)
+    pop = population_size(n, popsize_per_param)
+    generations = budget // pop - 1
+    if generations < 0:
+        raise ValueError(f"budget {budget} is below one population ({pop} candidates for "
+                         f"{n} parameters)")
+    base = set_path(base_cfg, "kind", kind)
+    objective = Objective(base, ps, evaluate)
+    history: list[Evaluation] = []
+    best = [math.inf]
+    inner = map_fn if map_fn is not None else map
+
+    def recorded_map(func: Callable[[Any], Any], iterable: Iterable[Any]) -> list[float]:
+        xs = [np.asarray(x, dtype=float) for x in iterable]
+        scores = [float(s) for s in inner(func, xs)]
+        for x, s in zip(xs, scores, strict=True):
+            history.append(Evaluation(dict(zip((p.path for p in ps), values_from_x(ps, x),
+                                               strict=True)), s))
+            best[0] = min(best[0], s)
+        if progress is not None:
+            progress(len(history), best[0])
+        return scores
+
+    rng = np.random.default_rng(seed)
+    bounds = [p.bounds_x() for p in ps]
+    res = differential_evolution(
+        objective, bounds, maxiter=generations, popsize=1, init=_latin_hypercube(rng, pop, bounds),
+        tol=0.0, atol=0.0, polish=False, updating="deferred", workers=recorded_map, rng=rng)
+    values = values_from_x(ps, res.x)
+    return TuneResult(
+        kind, dict(zip((p.path for p in ps), values, strict=True)), float(res.fun),
+        tuple(history), len(history), int(budget), int(seed),
+        {p.path: float(get_path(base, p.path)) for p in ps},
+        {"date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+         **dict(provenance or {})})
+
+
+def _latin_hypercube(rng: np.random.Generator, pop: int,
+                     bounds: Sequence[tuple[float, float]]) -> np.ndarray:
+    """A seeded Latin hypercube of ``pop`` points within ``bounds`` (optimiser coordinates);
+    explicit so the population size is ours, not scipy's ``popsize × n``."""
+    n = len(bounds)
+    u = (rng.permuted(np.tile(np.arange(pop), (n, 1)), axis=1).T + rng.random((pop, n))) / pop
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
+    return lo + u * (hi - lo)
