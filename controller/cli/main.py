@@ -15,6 +15,7 @@ from controller.config.configfile import ConfigError
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "controller.cli.demo",
     "controller.cli.reproduce",
+    "controller.cli.tune",
     "controller.cli.bench",
     "controller.cli.train",
     "controller.runlog.mcaplog",

@@ -16,7 +16,7 @@ so a decade costs the optimiser the same whatever the gain's magnitude.
 Budget (decision): ``budget`` is the number of candidate evaluations (each is one
 ``evaluate`` call, i.e. six plant runs in ``smactl tune``). Both controllers get the same
 budget whatever their number of parameters: the population is ``popsize_per_param × n``
-(at least 5) and the number of generations is what the budget then allows; DE's final
+(default 4, at least 5) and the number of generations is what the budget then allows; DE's final
 L-BFGS polish is off (it would spend evaluations outside the budget, serially), and
 ``tol = 0`` so a run uses its budget. ``TuneResult.evaluations`` reports what was spent.
 
@@ -243,7 +243,7 @@ def dask_map(client: Any) -> MapFn:
     return map_fn
 
 
-def population_size(n_params: int, popsize_per_param: int = 5) -> int:
+def population_size(n_params: int, popsize_per_param: int = 4) -> int:
     return max(5, popsize_per_param * n_params)
 
 
@@ -256,7 +256,7 @@ def tune(
     map_fn: MapFn | None = None,
     *,
     params: Sequence[Param] | None = None,
-    popsize_per_param: int = 5,
+    popsize_per_param: int = 4,
     progress: Callable[[int, float], None] | None = None,
     provenance: Mapping[str, Any] | None = None,
 ) -> TuneResult:
