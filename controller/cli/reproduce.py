@@ -10,6 +10,16 @@ period. The controllers keep their nominal model while ``--perturb`` changes the
 paper's robustness claim). Prints the table beside the paper's hardware figures, writes PNG
 plots in the style of Figures 9, 10, 13 and 14, and optionally a JSON summary.
 
+``--tuned [GAINS.yaml ...]`` adds the rows ``pi-tuned`` and ``iismc-tuned``: the controllers
+with the gains ``smactl tune`` found on a twin (``controller.cli.tune``; default file
+config/tuned-gains.yaml, both controllers tuned with the same budget on the twin commissioned
+from simulated identification runs). The gains are read, never tuned here: tuning takes
+minutes, and a reproduce run must not see the plant it is scored on while tuning anyway.
+``--perturb`` changes the scored plant only; the gains (and the twin they came from) stay.
+A gains file holds one or more YAML documents, each what ``smactl tune -o`` writes
+(``controller: {kind, pi/smc/observer_l...}`` and ``tuning:`` provenance); the last document
+of a kind wins.
+
 This module is part of the imperative shell: it composes the simulated plant (sim/) with the
 controllers, so it imports sim lazily, inside functions.
 """
@@ -25,6 +35,14 @@ from typing import Any
 
 import numpy as np
 
+from controller.config import shipped
+from controller.config.configfile import (
+    ConfigError,
+    from_mapping,
+    parse_yaml,
+    read_text,
+    to_mapping,
+)
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import defaults, hrnn, references
 from controller.core.hrnn import HrnnModel
@@ -33,6 +51,42 @@ from controller.ident.hrnn_train import Dataset
 from controller.runtime.lockstep import RunResult
 
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
+TUNED_GAINS = shipped.data_dir() / "tuned-gains.yaml"
+TUNED_KINDS = ("pi", "iismc")
+
+
+def load_tuned(paths: list[pathlib.Path], base: Any) -> dict[str, tuple[Any, dict[str, Any]]]:
+    """kind → (the ``base`` controller config with the file's tuned gains, its provenance),
+    from the YAML documents of ``paths`` (module docstring). A bad file or key is a
+    ``ConfigError`` naming the file and the key."""
+    import yaml
+
+    from controller.ident.tune import merge_fragment
+
+    out: dict[str, tuple[Any, dict[str, Any]]] = {}
+    for path in paths:
+        text = read_text(path)
+        try:
+            docs = list(yaml.safe_load_all(text))
+        except yaml.YAMLError:
+            parse_yaml(text, str(path))  # raises the project's ConfigError, with the line
+            raise
+        for i, doc in enumerate(docs):
+            where = f"{path} (document {i + 1})"
+            if not isinstance(doc, dict) or not isinstance(doc.get("controller"), dict):
+                raise ConfigError(f"{where}: controller: a mapping is required")
+            kind = doc["controller"].get("kind")
+            if kind not in TUNED_KINDS:
+                raise ConfigError(f"{where}: controller.kind: one of {', '.join(TUNED_KINDS)}"
+                                  f" expected, got {kind!r}")
+            merged = merge_fragment({"controller": to_mapping(base)}, doc)["controller"]
+            cfg = from_mapping(ControllerConfig, merged, source=str(where), prefix="controller")
+            out[kind] = (cfg, dict(doc.get("tuning") or {}))
+    missing = [k for k in TUNED_KINDS if k not in out]
+    if missing:
+        raise ConfigError(f"{', '.join(map(str, paths))}: no tuned gains for "
+                          f"{', '.join(missing)}")
+    return out
 
 
 @dataclass(frozen=True)
@@ -60,12 +114,12 @@ def run_reference(
     return run_sim(ctrl, ref, 2.0 * ref.period_s, opts)[0]
 
 
-def score(result: RunResult, kind: str, freq_hz: float) -> RunRow:
+def score(result: RunResult, kind: str, freq_hz: float, label: str | None = None) -> RunRow:
     period = 1.0 / freq_hz
     return RunRow(
         kind,
         freq_hz,
-        result.controller,
+        label or result.controller,
         result.rms_error_deg(period, 2 * period),
         result.rms_volts(period, 2 * period),
     )
@@ -93,6 +147,33 @@ def format_table(rows: list[RunRow]) -> str:
         f"IISMC error is {100 * (1 - np.mean(ratios)):.1f} ± {100 * np.std(ratios):.1f} % below"
         " PI's (paper: 33.2 ± 5.3 %)"
     )
+    if any(r.controller == "pi-tuned" for r in rows):
+        lines += ["", format_tuned(by)]
+    return "\n".join(lines)
+
+
+def format_tuned(by: dict[tuple[str, float, str], RunRow]) -> str:
+    """All four controllers: RMS error (deg) and RMS volts, and the ratio to the tuned PI."""
+    cs = ("iismc", "pi", "iismc-tuned", "pi-tuned")
+    lines = ["reference        | " + "  ".join(f"{c:>11s}" for c in cs)
+             + " | iismc-tuned/pi-tuned  iismc/pi-tuned | V: " + " ".join(f"{c:>6.6s}" for c in cs),
+             "-" * 118]
+    ratios_t, ratios_p = [], []
+    for kind, f in REFERENCES:
+        r = {c: by[(kind, f, c)] for c in cs}
+        rt = r["iismc-tuned"].rms_error_deg / r["pi-tuned"].rms_error_deg
+        rp = r["iismc"].rms_error_deg / r["pi-tuned"].rms_error_deg
+        ratios_t.append(rt)
+        ratios_p.append(rp)
+        lines.append(f"{kind:5s} {f:5.3f} Hz     | "
+                     + "  ".join(f"{r[c].rms_error_deg:11.3f}" for c in cs)
+                     + f" | {rt:20.2f}  {rp:14.2f} | V: "
+                     + " ".join(f"{r[c].rms_volts:6.2f}" for c in cs))
+    mean = {c: float(np.mean([by[(k, f, c)].rms_error_deg for k, f in REFERENCES])) for c in cs}
+    lines.append("mean RMS error   | " + "  ".join(f"{mean[c]:11.3f}" for c in cs))
+    lines.append(f"tuned IISMC error vs tuned PI: {100 * (np.mean(ratios_t) - 1):+.1f} ± "
+                 f"{100 * np.std(ratios_t):.1f} % (negative: the IISMC is better); the paper's "
+                 f"IISMC vs tuned PI: {100 * (np.mean(ratios_p) - 1):+.1f} %")
     return "\n".join(lines)
 
 
@@ -185,6 +266,7 @@ def reproduce(
     progress: bool = True,
     out: Any = sys.stdout,
     tracker_noise: float = 1.0,
+    tuned: dict[str, tuple[Any, dict[str, Any]]] | None = None,
 ) -> dict[str, Any]:
     from tqdm import tqdm
 
@@ -197,13 +279,16 @@ def reproduce(
     cfg = controller_cfg or ControllerConfig()
     results: dict[tuple[str, float, str], RunResult] = {}
     rows: list[RunRow] = []
-    jobs = [(k, f, c) for k, f in REFERENCES for c in ("iismc", "pi")]
+    configs: dict[str, Any] = {c: replace(cfg, kind=c) for c in ("iismc", "pi")}
+    for c, (tcfg, _) in (tuned or {}).items():
+        configs[f"{c}-tuned"] = tcfg
+    jobs = [(k, f, c) for k, f in REFERENCES for c in configs]
     bar = tqdm(jobs, desc="reproduce", unit="run", disable=not progress, file=sys.stderr)
     for kind, f, c in bar:
         bar.set_postfix_str(f"{c} {kind} {f} Hz")
-        res = run_reference(kind, f, replace(cfg, kind=c), model, plant_params, tracker_noise)
+        res = run_reference(kind, f, configs[c], model, plant_params, tracker_noise)
         results[(kind, f, c)] = res
-        rows.append(score(res, kind, f))
+        rows.append(score(res, kind, f, c))
     # Model quality on the nominal plant's data (the model is the controller's nominal model).
     dt_s = float(model.training.get("sample_period_s", 0.02))
     data = plant_datasets(nominal, dt_s=dt_s)
@@ -234,6 +319,8 @@ def reproduce(
         "switching_gain_bound": bound.as_dict(),
         "perturbation": perturbation or None,
         "tracker_noise": tracker_noise,
+        **({"tuned": {f"{c}-tuned": {"gains": _gains(tcfg, c), "tuning": prov}
+                      for c, (tcfg, prov) in tuned.items()}} if tuned else {}),
         "loop": "the daemon's cycle, simulated devices of config/sim.yaml",
     }
     print(format_table(rows), file=out)
@@ -265,6 +352,12 @@ def reproduce(
     return summary
 
 
+def _gains(cfg: Any, kind: str) -> dict[str, float]:
+    from controller.ident.tune import TUNABLE, get_path
+
+    return {p.path: float(get_path(cfg, p.path)) for p in TUNABLE[kind]}
+
+
 def _iismc(results: dict[tuple[str, float, str], RunResult]) -> list[RunResult]:
     return [r for (_, _, c), r in results.items() if c == "iismc"]
 
@@ -289,6 +382,9 @@ def add_cli(subparsers: Any) -> None:
     )
     p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
                    help="scale of config/sim.yaml's tracker noise (default 1; 0: none)")
+    p.add_argument("--tuned", nargs="*", type=pathlib.Path, default=None, metavar="GAINS.yaml",
+                   help="add pi-tuned and iismc-tuned rows with gains from smactl tune "
+                        "(default file: config/tuned-gains.yaml)")
     p.set_defaults(func=_cli)
 
 
@@ -300,6 +396,9 @@ def _cli(args: argparse.Namespace) -> int:
             smc=replace(cfg.smc, anti_windup=False),
             pi=replace(cfg.pi, anti_windup=False),
         )
+    tuned = None
+    if args.tuned is not None:
+        tuned = load_tuned(args.tuned or [TUNED_GAINS], cfg)
     reproduce(args.model, args.perturb, args.out, args.json, cfg, plots=not args.no_plots,
-              tracker_noise=args.tracker_noise)
+              tracker_noise=args.tracker_noise, tuned=tuned)
     return 0

@@ -49,7 +49,7 @@ from controller.ident import tune as tn
 
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
 FAULT_PENALTY_DEG = 10.0
-DEFAULT_BUDGET = 100
+DEFAULT_BUDGET = 60
 
 
 # --- running a candidate on the twin ------------------------------------------------------------

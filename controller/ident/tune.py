@@ -18,7 +18,9 @@ Budget (decision): ``budget`` is the number of candidate evaluations (each is on
 budget whatever their number of parameters: the population is ``popsize_per_param × n``
 (default 4, at least 5) and the number of generations is what the budget then allows; DE's final
 L-BFGS polish is off (it would spend evaluations outside the budget, serially), and
-``tol = 0`` so a run uses its budget. ``TuneResult.evaluations`` reports what was spent.
+``tol = 0`` so a run uses its budget. The base config's gains (the paper's) are one member of
+the first population (Latin hypercube for the rest). ``TuneResult.evaluations`` reports what
+was spent.
 
 Parallelism: the candidates of a generation are independent. ``map_fn(func, iterable)`` (any
 ``map``-like: ``ProcessPoolExecutor.map``, :func:`dask_map` of a ``distributed.Client``, or
@@ -73,9 +75,12 @@ class Param:
 
     def from_x(self, x: float) -> float:
         lo, hi = self.bounds_x()
-        x = min(max(float(x), lo), hi)
-        v = 10.0 ** x if self.log else x
-        return min(max(v, self.low), self.high)  # 10**log10 may round outside by an ulp
+        if x <= lo:  # exact at the bounds (10**log10(b) need not give b back)
+            return self.low
+        if x >= hi:
+            return self.high
+        v = 10.0 ** float(x) if self.log else float(x)
+        return min(max(v, self.low), self.high)
 
 
 #: The tunable gains per controller kind. Bounds (decision): about a decade or more either side
@@ -290,8 +295,12 @@ def tune(
 
     rng = np.random.default_rng(seed)
     bounds = [p.bounds_x() for p in ps]
+    init = _latin_hypercube(rng, pop, bounds)
+    # the starting config's gains (the paper's) are one member of the first population, so a
+    # tuned result never scores worse than them on the evaluated plant
+    init[0] = [p.to_x(min(max(float(get_path(base, p.path)), p.low), p.high)) for p in ps]
     res = differential_evolution(
-        objective, bounds, maxiter=generations, popsize=1, init=_latin_hypercube(rng, pop, bounds),
+        objective, bounds, maxiter=generations, popsize=1, init=init,
         tol=0.0, atol=0.0, polish=False, updating="deferred", workers=recorded_map, rng=rng)
     values = values_from_x(ps, res.x)
     return TuneResult(
