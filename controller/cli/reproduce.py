@@ -105,12 +105,13 @@ def run_reference(
     model: HrnnModel,
     plant_params: Any,
     tracker_noise: float = 1.0,
+    latency_s: float = 0.0,
 ) -> RunResult:
     from controller.cli.simrun import SimOptions, run_sim
 
     ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
     ctrl = build_controller(controller_cfg, model=model)
-    opts = SimOptions(plant_params=plant_params, noise=tracker_noise)
+    opts = SimOptions(plant_params=plant_params, noise=tracker_noise, latency_s=latency_s)
     return run_sim(ctrl, ref, 2.0 * ref.period_s, opts)[0]
 
 
@@ -267,6 +268,7 @@ def reproduce(
     out: Any = sys.stdout,
     tracker_noise: float = 1.0,
     tuned: dict[str, tuple[Any, dict[str, Any]]] | None = None,
+    latency_s: float = 0.0,
 ) -> dict[str, Any]:
     from tqdm import tqdm
 
@@ -286,7 +288,7 @@ def reproduce(
     bar = tqdm(jobs, desc="reproduce", unit="run", disable=not progress, file=sys.stderr)
     for kind, f, c in bar:
         bar.set_postfix_str(f"{c} {kind} {f} Hz")
-        res = run_reference(kind, f, configs[c], model, plant_params, tracker_noise)
+        res = run_reference(kind, f, configs[c], model, plant_params, tracker_noise, latency_s)
         results[(kind, f, c)] = res
         rows.append(score(res, kind, f, c))
     # Model quality on the nominal plant's data (the model is the controller's nominal model).
@@ -319,6 +321,7 @@ def reproduce(
         "switching_gain_bound": bound.as_dict(),
         "perturbation": perturbation or None,
         "tracker_noise": tracker_noise,
+        "tracker_latency_s": latency_s,
         **({"tuned": {f"{c}-tuned": {"gains": _gains(tcfg, c), "tuning": prov}
                       for c, (tcfg, prov) in tuned.items()}} if tuned else {}),
         "loop": "the daemon's cycle, simulated devices of config/sim.yaml",
@@ -382,6 +385,8 @@ def add_cli(subparsers: Any) -> None:
     )
     p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
                    help="scale of config/sim.yaml's tracker noise (default 1; 0: none)")
+    p.add_argument("--tracker-latency-ms", type=float, default=0.0, dest="latency_ms",
+                   help="latency of the simulated tracker (default 0)")
     p.add_argument("--tuned", nargs="*", type=pathlib.Path, default=None, metavar="GAINS.yaml",
                    help="add pi-tuned and iismc-tuned rows with gains from smactl tune "
                         "(default file: config/tuned-gains.yaml)")
@@ -400,5 +405,5 @@ def _cli(args: argparse.Namespace) -> int:
     if args.tuned is not None:
         tuned = load_tuned(args.tuned or [TUNED_GAINS], cfg)
     reproduce(args.model, args.perturb, args.out, args.json, cfg, plots=not args.no_plots,
-              tracker_noise=args.tracker_noise, tuned=tuned)
+              tracker_noise=args.tracker_noise, tuned=tuned, latency_s=args.latency_ms / 1e3)
     return 0
