@@ -156,9 +156,9 @@ def format_table(rows: list[RunRow]) -> str:
 def format_tuned(by: dict[tuple[str, float, str], RunRow]) -> str:
     """All four controllers: RMS error (deg) and RMS volts, and the ratio to the tuned PI."""
     cs = ("iismc", "pi", "iismc-tuned", "pi-tuned")
-    lines = ["reference        | " + "  ".join(f"{c:>11s}" for c in cs)
-             + " | iismc-tuned/pi-tuned  iismc/pi-tuned | V: " + " ".join(f"{c:>6.6s}" for c in cs),
-             "-" * 118]
+    lines = ["RMS error (deg)  | " + "  ".join(f"{c:>11s}" for c in cs)
+             + " | iismc-tuned/pi-tuned  iismc/pi-tuned | RMS V: "
+             + " ".join(f"{c:>11s}" for c in cs), "-" * 159]
     ratios_t, ratios_p = [], []
     for kind, f in REFERENCES:
         r = {c: by[(kind, f, c)] for c in cs}
@@ -168,8 +168,8 @@ def format_tuned(by: dict[tuple[str, float, str], RunRow]) -> str:
         ratios_p.append(rp)
         lines.append(f"{kind:5s} {f:5.3f} Hz     | "
                      + "  ".join(f"{r[c].rms_error_deg:11.3f}" for c in cs)
-                     + f" | {rt:20.2f}  {rp:14.2f} | V: "
-                     + " ".join(f"{r[c].rms_volts:6.2f}" for c in cs))
+                     + f" | {rt:20.2f}  {rp:14.2f} |        "
+                     + " ".join(f"{r[c].rms_volts:11.2f}" for c in cs))
     mean = {c: float(np.mean([by[(k, f, c)].rms_error_deg for k, f in REFERENCES])) for c in cs}
     lines.append("mean RMS error   | " + "  ".join(f"{mean[c]:11.3f}" for c in cs))
     lines.append(f"tuned IISMC error vs tuned PI: {100 * (np.mean(ratios_t) - 1):+.1f} ± "
