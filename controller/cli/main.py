@@ -16,6 +16,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "controller.cli.demo",
     "controller.cli.reproduce",
     "controller.cli.iismc_study",
+    "controller.cli.tune",
     "controller.cli.bench",
     "controller.cli.train",
     "controller.runlog.mcaplog",
