@@ -38,7 +38,7 @@ from controller.runtime.lockstep import RunResult
 ADDITIONS: dict[str, dict[str, Any]] = {
     "1": {"ref_ki_per_s": 8.0, "ref_correction_max_deg": 10.0},
     "2": {"estimate_thermal": True, "estimate_rate_per_s": 1.0},
-    "3": {"soft_start_deg_per_s": 2.0, "soft_start_k_per_s": 10.0},
+    "3": {"soft_start_deg_per_s": 20.0, "soft_start_k_per_s": 10.0},
     "4": {"smc.tr_dot_tau_s": 0.04},
 }
 VARIANTS: dict[str, tuple[str, ...]] = {
@@ -52,6 +52,11 @@ class Score:
     rms_error_deg: float
     overshoot_deg: float
     dv_rms_volts: float
+
+
+def recommended() -> Any:
+    """The ControllerConfig of the ``all`` variant (the measured recommendation)."""
+    return controller_config("all", {})
 
 
 def score(res: RunResult, freq_hz: float) -> Score:

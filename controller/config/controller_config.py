@@ -10,6 +10,8 @@ YAML (validated by controller.config.configfile; every key optional, defaults ar
       inverse_tol_norm: 1.0e-4
       thermal: {h_per_s: 0.637, gamma_k_per_s_v2: 2.47, t_inf_c: 20.0}
       smc: {k_switch: 24, phi: 40, lambda_p: 0, lambda_i: 3, anti_windup: true, tr_dot_tau_s: 0}
+      iismc: {ref_ki_per_s: 0, estimate_thermal: false, soft_start_deg_per_s: 0}  # beyond the
+                             # paper, all off by default (controller.core.iismc_options)
       pi: {kp: 4.5, ki: 10, anti_windup: true}
       constant: {volts: 0.0}
 

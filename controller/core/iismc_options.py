@@ -52,7 +52,9 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    overshoot. Measured (constant 5, 15, 25° from a cold beam, ``tests/test_iismc_options.py``
    runs the same): the paper's law overshoots 7.6, 8.1, 6.7°; the angle ramp alone at 2°/s
    leaves up to 10° when the tracker is noise-free (the onset still passed at full speed);
-   2°/s with Tr ≤ 10 K/s: ≤ 0.9° with and without tracker noise, with and without 1 and 2.
+   2°/s with Tr ≤ 10 K/s: ≤ 0.9° with and without tracker noise, with and without 1 and 2;
+   20°/s with Tr ≤ 10 K/s: ≤ 1.1° with 1 and 2 (≤ 1.9° without), and it hands over to θr
+   sooner, which the Table 2 scores prefer (``smactl iismc-study``): the recommendation.
 
 4. **Chatter filter** (``sw_filter_tau_s``): a first-order low-pass on the switching term
    u_sw of eq (10) (``controller.core.smc``), gain 1/√(1 + (ωτ)²) for ω ≪ 1/dt.
