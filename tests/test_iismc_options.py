@@ -66,7 +66,7 @@ def test_estimator_converges_on_the_linear_regression() -> None:
 
 
 def test_estimator_freezes_and_bounds() -> None:
-    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=50.0)
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=50.0, estimate_min_gain_per_s=5.0)
     est = ThermalEstimate()
     # observer blind (L·slope below the threshold): frozen whatever the innovation
     assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 1.0, DT) == est
@@ -185,7 +185,9 @@ def test_estimator_converges_to_the_plants_h_and_gamma() -> None:
 
     plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
     model = hrnn.load(_model_path())
-    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0)
+    # freeze threshold 5 1/s: with the paper's law the voltage has the excitation (the default
+    # 30 1/s trades full convergence for no drift once the Ṫr low-pass calms it; module doc)
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0, estimate_min_gain_per_s=5.0)
     r = _run(Iismc(model, options=o), references.sine(0.05), 40.0, plant)
     h_s, g_s = r.diagnostics["h_scale"][-1], r.diagnostics["gamma_scale"][-1]
     # the plant's nominal h, γ are the controller's (0.637, 2.47), so the truth is (0.75, 1.25)

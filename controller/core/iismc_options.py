@@ -38,6 +38,14 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    ι ≈ 0 whatever the model error) and while |φ| < 1 K/s (a cold tendon at rest). ρ is kept in
    [estimate_min_scale, estimate_max_scale]. The estimated model replaces the nominal one in
    the observer (15), the equivalent control (3) and the reachable-Tr limit.
+   Measured choices (``smactl iismc-study``): Γ = 1 1/s (0.2 gets halfway in one 20 s
+   period); freeze threshold 30 1/s. With 5 1/s the estimate converges fully on the plant
+   with h × 0.75, γ × 1.25 (0.72, 1.27 at 40 s) while the voltage chatters (ΔV ~1 V, the
+   chatter is excitation), but once the Ṫr low-pass removes the chatter the two regressors
+   are nearly collinear (quasi-static: h (T − T∞) ≈ γ V²) and the HRNN's shape error drags ρ
+   along the unidentified direction (h/h₀ 0.55, γ/γ₀ 1.01 after 40 s of the 0.05 Hz sine);
+   30 1/s adapts only on the steep, informative part of the HRNN: ρ stops near (0.87, 1.16)
+   and stays, and the tracking error on that plant is its nominal one.
    An HRNN bias also shows in ι (the observer's To sits off by δ/s); with (1) on, the bias is
    taken out of the tracking error, and the bounds limit what it can do to ρ.
 
@@ -85,14 +93,14 @@ class IismcOptions:
     estimate_thermal: bool = field(
         default=False, metadata={"doc": "online estimate of h, γ from the innovation"})
     estimate_rate_per_s: float = field(
-        default=0.2, metadata={"min": 0, "max": 100, "unit": "1/s", "doc": "adaptation gain Γ"})
+        default=1.0, metadata={"min": 0, "max": 100, "unit": "1/s", "doc": "adaptation gain Γ"})
     estimate_min_scale: float = field(
         default=0.5, metadata={"exclusive_min": 0, "max": 1, "doc": "lower bound of h/h0, γ/γ0"})
     estimate_max_scale: float = field(
         default=2.0, metadata={"min": 1, "max": 100, "doc": "upper bound of h/h0, γ/γ0"})
     estimate_min_gain_per_s: float = field(
-        default=5.0, metadata={"min": 0, "max": 1e6, "unit": "1/s",
-                               "doc": "freeze while L·dθo/dTo is below this"})
+        default=30.0, metadata={"min": 0, "max": 1e6, "unit": "1/s",
+                                "doc": "freeze while L·dθo/dTo is below this"})
     soft_start_deg_per_s: float = field(
         default=0.0, metadata={"min": 0, "max": 1e3, "unit": "deg/s",
                                "doc": "reference ramp-in from the measured angle (0 = off)"})
