@@ -245,3 +245,21 @@ def test_reproduce_reads_tuned_gains(tmp_path: pathlib.Path) -> None:
     path.write_text("controller: {kind: pi, pi: {kp: -3}}\n")
     with pytest.raises(ConfigError, match=r"document 1\): controller\.pi\.kp"):
         load_tuned([path], ControllerConfig())
+
+
+def test_shipped_tuned_gains_load_in_the_daemon_config(tmp_path: pathlib.Path) -> None:
+    docs = list(yaml.safe_load_all((REPO / "config" / "tuned-gains.yaml").read_text()))
+    assert sorted(d["controller"]["kind"] for d in docs) == ["iismc", "pi"]
+    base = yaml.safe_load((REPO / "config" / "sim.yaml").read_text())
+    for d in docs:
+        assert d["tuning"]["budget"] == docs[0]["tuning"]["budget"]  # the same budget for both
+        merged = tn.merge_fragment(base, d)
+        merged["controller"]["hrnn_model"] = str(DEFAULT_MODEL)
+        path = tmp_path / "tuned.yaml"
+        path.write_text(yaml.safe_dump(merged))
+        c = load_daemon_config(path, check_files=False).config.controller
+        assert c.kind == d["controller"]["kind"]
+        for p in tn.TUNABLE[c.kind]:
+            head, _, rest = p.path.partition(".")
+            want = d["controller"][head][rest] if rest else d["controller"][head]
+            assert tn.get_path(c, p.path) == pytest.approx(want)

@@ -1,0 +1,56 @@
+# Tuned gains for smactl reproduce --tuned: two documents, each as 'smactl tune -o' wrote it
+# (same twin config/twin-sim.yaml, same budget 60, seed 0; merge one document's controller:
+# section into a daemon config to run it).
+controller:
+  kind: pi
+  pi:
+    kp: 204.60256215726784
+    ki: 93.77624236351524
+tuning:
+  score: 0.1896550977946709
+  evaluations: 56
+  budget: 60
+  seed: 0
+  base_gains:
+    pi.kp: 4.5
+    pi.ki: 10.0
+  date: '2026-12-16T04:11:25Z'
+  twin: config/twin-sim.yaml
+  command: smactl tune --controller pi --twin config/twin-sim.yaml --budget 60 --seed
+    0 -o /tmp/tune/pi.yaml
+  penalty_volts: 0.0
+  penalty_chatter: 0.0
+  parallel: 2 local process(es)
+  score_definition: mean RMS error (deg) over Table 2's six references, second period,
+    on the twin (+ penalties)
+  wall_s: 732.3
+---
+controller:
+  kind: iismc
+  smc:
+    k_switch: 109.61530095817838
+    phi: 9.557640068980632
+    lambda_p: 1.342058340168455
+    lambda_i: 22.679963527330706
+  observer_l: 523.9958898738146
+tuning:
+  score: 0.09996421739856969
+  evaluations: 60
+  budget: 60
+  seed: 0
+  base_gains:
+    smc.k_switch: 24.0
+    smc.phi: 40.0
+    smc.lambda_p: 0.0
+    smc.lambda_i: 3.0
+    observer_l: 2000.0
+  date: '2026-12-16T04:28:29Z'
+  twin: config/twin-sim.yaml
+  command: smactl tune --controller iismc --twin config/twin-sim.yaml --budget 60
+    --seed 0 -o /tmp/tune/iismc.yaml
+  penalty_volts: 0.0
+  penalty_chatter: 0.0
+  parallel: 2 local process(es)
+  score_definition: mean RMS error (deg) over Table 2's six references, second period,
+    on the twin (+ penalties)
+  wall_s: 1021.1
