@@ -1,4 +1,4 @@
-"""`smactl run --config FILE`: the 50 Hz control daemon (architecture.md, daemon-and-logging.md).
+"""`smactl run --config FILE`: the 50 Hz control daemon (docs/architecture.md, docs/logging.md).
 
 Start-up, in order: load and validate the config (nothing starts on a bad one); build the
 controller; recover unfinished MCAP files in the log folder; open the run log and attach the
@@ -250,7 +250,7 @@ class Daemon:
             self.connect_mcu()
             if self.cfg.loop.gc_freeze:
                 gc.collect()
-                gc.freeze()  # daemon-and-logging.md: a full collection took 23 ms
+                gc.freeze()  # docs/logging.md: a full collection took 23 ms
             self.notifier.ready(f"running: {self.controller.name}, link "
                                 f"{self.link.state.value if self.link else '?'}")
             log.info("running %s at %g Hz; log %s", self.controller.name,
