@@ -6,6 +6,15 @@ controller:
   kind: iismc
   hrnn_model: hrnn-default.json  # copy the trained model next to this file
   v_max_volts: 4.0
+  # The tendon's temperature model, eq 13: dT/dt = -h (T - T_inf) + gamma V^2. These are the
+  # paper's values (section 3.1) with a 20 degC room: REPLACE them with this beam's, identified
+  # by `smactl commission --config THIS_FILE` (or `smactl identify step --pair ...`), and train
+  # the HRNN with the same values (`smactl train LOGS --thermal h,gamma,t_inf`): the controller
+  # and the HRNN must share one temperature scale.
+  thermal:
+    h_per_s: 0.637               # heat loss h, 1/s
+    gamma_k_per_s_v2: 2.47       # power coefficient gamma, K/(s V^2)
+    t_inf_c: 20.0                # room temperature T_inf, degC (thermometer)
 
 reference:
   kind: sine

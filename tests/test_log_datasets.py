@@ -12,6 +12,7 @@ from controller.cli.identify import run_and_log, run_sim
 from controller.core.openloop import TableProfile
 from controller.core.thermal import ThermalModel
 from controller.runlog.datasets import (
+    ThermalModelMissingError,
     dataset_from_log,
     datasets_from_logs,
     eq13_temperature,
@@ -37,11 +38,34 @@ def test_true_temperature_is_used_when_logged(tmp_path: pathlib.Path) -> None:
 
 def test_eq13_temperature_when_not_logged_matches_the_plant(tmp_path: pathlib.Path) -> None:
     true = read_run(short_log(tmp_path / "a")).true_c
-    d = dataset_from_log(short_log(tmp_path / "b", drop_true_c=True))
-    assert d.temperature_source == "eq13"
+    d = dataset_from_log(short_log(tmp_path / "b", drop_true_c=True), ThermalModel())
+    assert d.temperature_source == "eq13" and d.thermal_source == "given"
     # the plant's thermal model is eq 13 with the paper's h, γ (latent heat off): same curve,
     # but the plant heats with the MCU's duty (0.01 % steps), the log holds the volts asked for
     np.testing.assert_allclose(d.dataset.temp_c, true[1:], atol=0.05)
+
+
+def test_training_refuses_to_guess_the_thermal_model(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A log without a temperature and without controller.thermal: no dataset, no model, an
+    error that says how to give the model; with --thermal the values are printed."""
+    log = short_log(tmp_path, drop_true_c=True)  # config/sim.yaml: no controller.thermal
+    with pytest.raises(ThermalModelMissingError, match="--thermal h,gamma,t_inf"):
+        dataset_from_log(log)
+    with pytest.raises(ThermalModelMissingError):  # eq13 forced on a log with true_c too
+        dataset_from_log(short_log(tmp_path / "t"), temperature="eq13")
+    out = tmp_path / "m.json"
+    assert cli.main(["train", str(log), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "no controller.thermal" in err and not out.exists()
+    assert cli.main(["train", str(log), "--thermal", "0.6,2.2,21", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "h = 0.6 1/s, γ = 2.2 K/(s V²), T∞ = 21 °C; from given" in err and out.is_file()
+    assert cli.main(["train", str(log), "--thermal", "0.6,-1,21", "-o", str(out)]) == 2
+    assert "gamma_k_per_s_v2" in capsys.readouterr().err
+    d = dataset_from_log(log, ThermalModel(0.6, 2.2, 21.0))
+    assert d.dataset.temp_c[0] == 21.0 and d.thermal == ThermalModel(0.6, 2.2, 21.0)
 
 
 def test_eq13_by_hand() -> None:

@@ -62,7 +62,7 @@ from controller.core.openloop import (
 )
 from controller.core.references import Reference
 from controller.ident import identification as ide
-from controller.runlog.datasets import LoggedRun, read_run
+from controller.runlog.datasets import EXCITATION_ATTACHMENT, LoggedRun, read_run
 from controller.runtime.lockstep import RunResult
 
 DT_S = 0.02  # the 50 Hz loop
@@ -105,6 +105,14 @@ def ramp_profile(rate_v_per_s: float, until_deg: float, hold_s: float = 5.0,
                        max_ramp_s=1.05 * max_volts / rate_v_per_s)
 
 
+def excitation_yaml(which: str, profile: Profile) -> bytes:
+    """The ``excitation.yaml`` attachment that marks a run's role (train / test) for
+    ``smactl train``: the daemon writes its own ``run`` metadata, so the daemon path carries
+    the role this way (``controller.runlog.datasets.EXCITATION_ATTACHMENT``)."""
+    name = getattr(profile, "name", "")
+    return yaml.safe_dump({"excitation": which, "profile": name}, sort_keys=False).encode()
+
+
 def run_sim(
     profile: Profile,
     *,
@@ -116,19 +124,23 @@ def run_sim(
     name_prefix: str = "smactl-identify",
     metadata: dict[str, Any] | None = None,
     log_true_temp: bool = True,
+    plant: Any = None,
+    attachments: dict[str, bytes] | None = None,
 ) -> tuple[RunResult, pathlib.Path | None]:
     """Run ``profile`` through the daemon's cycle in lockstep with the simulated devices (noisy
     tracker, seeded); the run ends when the profile has played out. With ``log_folder`` it is
-    logged (the profile attached as the ``openloop:`` section)."""
+    logged (the profile attached as the ``openloop:`` section). ``plant``: a factory of any
+    plant with the lockstep plant protocol (``controller.cli.simrun.SimOptions.plant``); it
+    replaces the HEM plant of ``params``."""
     from controller.cli.simrun import SimOptions
     from controller.cli.simrun import run_sim as simrun
 
     ref = Reference("constant", 0.1)  # ignored by the open loop
     return simrun(OpenLoop(profile), ref, profile.duration_s + dt_s,
-                  SimOptions(plant_params=params, seed=seed), dt_s=dt_s, progress=progress,
-                  log_folder=log_folder, name_prefix=name_prefix,
+                  SimOptions(plant_params=params, seed=seed, plant=plant), dt_s=dt_s,
+                  progress=progress, log_folder=log_folder, name_prefix=name_prefix,
                   extra_config=yaml.safe_load(profile_yaml(profile, dt_s)), metadata=metadata,
-                  log_true_temp=log_true_temp)
+                  log_true_temp=log_true_temp, attachments=attachments)
 
 
 def run_and_log(
@@ -140,8 +152,12 @@ def run_and_log(
     params: Any = None,
     show_progress: bool = True,
     extra_metadata: dict[str, Any] | None = None,
+    plant: Any = None,
+    log_true_temp: bool = True,
 ) -> pathlib.Path:
-    """Run in simulation with a progress bar and write the MCAP log; returns its path."""
+    """Run in simulation with a progress bar and write the MCAP log; returns its path.
+    ``extra_metadata["excitation"]`` (train / test) is also attached as ``excitation.yaml``,
+    as the daemon path does."""
     from tqdm import tqdm
 
     total = round(profile.duration_s / DT_S)
@@ -152,10 +168,13 @@ def run_and_log(
         bar.update(min(done, total) - bar.n)
 
     meta = {"kind": f"identify-{kind}", "sim": True, "seed": seed, **(extra_metadata or {})}
+    which = meta.get("excitation")
+    att = {EXCITATION_ATTACHMENT: excitation_yaml(str(which), profile)} if which else None
     try:
         _, path = run_sim(profile, seed=seed, params=params, progress=progress,
                           log_folder=folder, name_prefix=f"smactl-identify-{kind}",
-                          metadata=meta)
+                          metadata=meta, plant=plant, attachments=att,
+                          log_true_temp=log_true_temp)
     finally:
         bar.close()
     assert path is not None
@@ -172,10 +191,12 @@ def run_daemon_and_log(
     kind: str,
     *,
     show_progress: bool = True,
+    excitation: str | None = None,
 ) -> pathlib.Path:
     """Run ``profile`` through the daemon loop (``smactl run``'s) with the devices of
     ``config``; returns the MCAP log's path. ConfigError for a bad config, ValueError (for a
-    person) if the run failed."""
+    person) if the run failed. ``excitation`` (train / test) is attached as
+    ``excitation.yaml`` so that ``smactl train`` keeps the run's role."""
     from tqdm import tqdm
 
     from controller.config.daemon_config import load_daemon_config
@@ -202,7 +223,10 @@ def run_daemon_and_log(
         code = run_daemon(
             config, duration_s=profile.duration_s + DAEMON_MARGIN_S,
             controller=OpenLoop(profile), on_started=started.append,
-            extra_attachments={OPENLOOP_ATTACHMENT: profile_yaml(profile, dt_s).encode()})
+            extra_attachments={
+                OPENLOOP_ATTACHMENT: profile_yaml(profile, dt_s).encode(),
+                **({EXCITATION_ATTACHMENT: excitation_yaml(excitation, profile)}
+                   if excitation else {})})
     finally:
         done.set()
         watcher.join(timeout=2.0)
@@ -387,7 +411,8 @@ def _run(args: argparse.Namespace, profile: Profile, kind: str, plant: Any,
     """Run a profile: through the daemon with ``--config``, else in lockstep (``--sim``)."""
     if args.config is not None:
         return run_daemon_and_log(profile, args.config, kind,
-                                  show_progress=not args.no_progress)
+                                  show_progress=not args.no_progress,
+                                  excitation=(extra_metadata or {}).get("excitation"))
     return run_and_log(profile, args.logs, kind, seed=seed, params=plant,
                        show_progress=not args.no_progress, extra_metadata=extra_metadata)
 

@@ -51,12 +51,16 @@ def run_reference(
     model: HrnnModel,
     plant_params: Any,
     tracker_noise: float = 1.0,
+    plant: Any = None,
 ) -> RunResult:
+    """One reference, two periods from cold. ``plant``: a factory of any plant with the
+    lockstep plant protocol (``controller.cli.simrun.SimOptions.plant``); it replaces the HEM
+    plant of ``plant_params``."""
     from controller.cli.simrun import SimOptions, run_sim
 
     ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
     ctrl = build_controller(controller_cfg, model=model)
-    opts = SimOptions(plant_params=plant_params, noise=tracker_noise)
+    opts = SimOptions(plant_params=plant_params, noise=tracker_noise, plant=plant)
     return run_sim(ctrl, ref, 2.0 * ref.period_s, opts)[0]
 
 

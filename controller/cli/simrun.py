@@ -12,6 +12,14 @@ daemon sees there: its ``safety`` limits, ``mcu.supply_volts`` and ``command_tim
 and orientation noise and seed (config/sim.yaml: 100 Hz, 1.4 mm, 0.1°, seed 0). ``noise`` scales
 the tracker's noise (1: the config's, 0: none; a documented option for comparisons, never the
 default). This module is part of the imperative shell: it imports sim/ lazily.
+
+Any plant: ``SimOptions(plant=factory)`` runs a user's plant model instead of the HEM plant —
+``factory()`` returns a fresh object with the plant protocol of ``controller.runtime.lockstep``
+(``step(volts, dt_s)``, ``temp_c``, ``angle_deg``), called once per run so that every run starts
+from the plant's initial state. The tracker then takes the beam length of the config's
+``tracker.geometry.length_m`` (the HEM plant's own length otherwise). Every lockstep entry
+point passes this through (``reproduce``, ``identify``, ``commission --sim``); see
+docs/commissioning.md and sim/plant/example_user_plant.py.
 """
 
 from __future__ import annotations
@@ -25,10 +33,11 @@ from typing import Any
 from controller.config.daemon_config import LoadedConfig, load_daemon_config
 from controller.core import hrnn
 from controller.core.controllers import Controller
+from controller.core.defaults import ACTIVE_LENGTH_M
 from controller.core.references import Reference
 from controller.runtime import cycle as cy
 from controller.runtime.clock import SimClock
-from controller.runtime.lockstep import LockstepDevices, RunResult, run_lockstep
+from controller.runtime.lockstep import LockstepDevices, PlantLike, RunResult, run_lockstep
 
 REPO = pathlib.Path(__file__).resolve().parent.parent.parent
 SIM_CONFIG = REPO / "config" / "sim.yaml"
@@ -42,6 +51,7 @@ class SimOptions:
     seed: int | None = None  # tracker noise seed; None: sim.seed of the config
     dropout_at: Callable[[float], Iterable[str]] | None = None  # tracker dropouts (tests)
     latency_s: float = 0.0
+    plant: Callable[[], PlantLike] | None = None  # a user's plant (module docstring)
 
 
 def load_sim_config(path: pathlib.Path = SIM_CONFIG) -> LoadedConfig:
@@ -56,11 +66,18 @@ def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> Lockstep
 
     cfg = loaded.config
     sc, tc, geo = cfg.sim, cfg.tracker, cfg.tracker.geometry
-    params = opts.plant_params
-    if params is None:
-        params = load_plant_params(loaded.plant_path) if loaded.plant_path else load_plant_params()
+    plant: PlantLike
+    if opts.plant is not None:
+        plant = opts.plant()
+        length_m = getattr(plant, "length_m", None) or geo.length_m or ACTIVE_LENGTH_M
+    else:
+        params = opts.plant_params
+        if params is None:
+            params = (load_plant_params(loaded.plant_path) if loaded.plant_path
+                      else load_plant_params())
+        plant, length_m = Plant(params), params.length_m
     model = TrackerModel(
-        length_m=params.length_m, tangent_axis=geo.tangent_axis,
+        length_m=length_m, tangent_axis=geo.tangent_axis,
         normal_axis=geo.normal_axis or (0.0, 0.0, 1.0),
         position_noise_m=sc.position_noise_m * opts.noise,
         orientation_noise_deg=sc.orientation_noise_deg * opts.noise,
@@ -70,7 +87,7 @@ def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> Lockstep
                          dropout_at=opts.dropout_at)
     mcu = InProcessMcu(McuModel(now_s=clock.now()), clock.now,
                        watchdog_timeout_ms=cfg.mcu.command_timeout_ms)
-    return LockstepDevices(Plant(params), tracker, mcu, clock)
+    return LockstepDevices(plant, tracker, mcu, clock)
 
 
 def config_yaml(loaded: LoadedConfig, controller_section: Mapping[str, Any] | None = None,

@@ -5,6 +5,13 @@ trains on them; the model shipped in ``config/hrnn-default.json`` was made this 
 (``smactl train --sim --method nnls -o config/hrnn-default.json``). Training from logged
 excitation runs (``smactl train LOG…``) reads the ``/angle`` and ``/temperature`` channels
 of MCAP logs written by ``smactl identify excite``.
+
+A hardware log has no temperature; it is computed with eq 13 from the logged voltage, which
+needs the identified thermal model. It comes from ``--thermal h,gamma,t_inf`` or else from the
+log's config (``controller.thermal``); with neither, training stops with an error saying so —
+it never falls back to the paper's values. The values used are printed with each log.
+``--temperature eq13`` computes it even where a simulated log has the true temperature (to
+train as on hardware).
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from typing import Any
 
 from controller.core import hrnn
 from controller.core.hrnn import DEFAULT_CHI
+from controller.core.thermal import ThermalModel
 from controller.ident.hrnn_train import Dataset, FitReport, fit, normalisation_for
 
 
@@ -49,6 +57,24 @@ def format_report(r: FitReport) -> str:
     )
 
 
+def parse_thermal(text: str) -> ThermalModel:
+    """``"h,gamma,t_inf"`` (1/s, K/(s V²), °C) as a validated ThermalModel; ValueError if bad."""
+    from controller.config.configfile import ConfigError, from_mapping
+
+    parts = [x.strip() for x in text.split(",")]
+    if len(parts) != 3:
+        raise ValueError(f"--thermal: expected h,gamma,t_inf (three numbers), got {text!r}")
+    try:
+        h, g, t = (float(x) for x in parts)
+    except ValueError:
+        raise ValueError(f"--thermal: expected three numbers h,gamma,t_inf, got {text!r}") from None
+    try:
+        return from_mapping(ThermalModel, {"h_per_s": h, "gamma_k_per_s_v2": g, "t_inf_c": t},
+                            source="--thermal", prefix="thermal")
+    except ConfigError as exc:
+        raise ValueError(str(exc)) from None
+
+
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "train", help="train the HRNN (from the simulated plant, or from logged excitation runs)"
@@ -59,6 +85,12 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--chi", type=float, default=DEFAULT_CHI)
     p.add_argument("--epochs", type=int, default=65, help="LM epochs (paper: 65)")
     p.add_argument("--dt", type=float, default=0.02, help="sample period of the data, s")
+    p.add_argument("--thermal", default=None, metavar="H,GAMMA,T_INF",
+                   help="the identified eq-13 model for logs without a temperature, e.g. "
+                   "0.637,2.47,20 (default: the log's controller.thermal; never guessed)")
+    p.add_argument("--temperature", choices=("auto", "eq13"), default="auto",
+                   help="auto: the log's true temperature when it has one, else eq 13; "
+                   "eq13: always eq 13 (as on hardware)")
     p.add_argument("-o", "--output", type=pathlib.Path, required=True, help="model file to write")
     p.set_defaults(func=_cli)
 
@@ -76,8 +108,9 @@ def _cli(args: argparse.Namespace) -> int:
         from controller.runlog.datasets import datasets_from_logs, describe_sources
 
         try:
-            train_data, test_data = datasets_from_logs(args.logs)
-            for line in describe_sources(args.logs):
+            thermal = None if args.thermal is None else parse_thermal(args.thermal)
+            train_data, test_data = datasets_from_logs(args.logs, thermal, args.temperature)
+            for line in describe_sources(args.logs, thermal, args.temperature):
                 print(line, file=sys.stderr)
         except ValueError as exc:
             print(f"smactl train: {exc}", file=sys.stderr)

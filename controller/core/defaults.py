@@ -10,7 +10,9 @@ from __future__ import annotations
 # --- Temperature model, section 3.1 (eq 13) ---
 H_PER_S = 0.637  # heat loss coefficient h, 1/s
 GAMMA_K_PER_S_V2 = 2.47  # power coefficient γ, K/(s V²)
-T_INF_C = 20.0  # ambient temperature T∞ (not given by the paper; a lab's room temperature)
+# Ambient temperature T∞ (not given by the paper; a lab's room temperature). The one default:
+# ThermalModel, the simulated plant (sim/plant/params.py) and `smactl identify --t-inf-c` read it.
+T_INF_C = 20.0
 
 # --- IISMC gains, section 2.3 (eq 10) ---
 K_SWITCH_V2 = 24.0  # switching gain k, in units of u = V²

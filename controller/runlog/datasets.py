@@ -8,14 +8,25 @@ Datasets (:func:`datasets_from_logs`): the HRNN maps temperature to angle (paper
 is ``/angle measured_deg``. The temperature is
 
 - ``/temperature true_c`` when every cycle has it (simulated runs: the plant's true temperature);
-- otherwise the temperature **computed with eq 13 from the logged voltage** (the paper's
-  experimental procedure, 2.9: "SMA tendon temperature was calculated using (13)"), starting at
-  T∞ (the run must start cold), with the thermal model of the log's config attachment
-  (``controller.core.thermal``) or the paper's defaults. :class:`LoggedDataset` says which was used.
+- otherwise (or always, with ``temperature="eq13"``: what a hardware log gives, and what
+  ``smactl commission`` uses on the simulator too) the temperature **computed with eq 13 from the
+  logged voltage** (the paper's experimental procedure, 2.9: "SMA tendon temperature was
+  calculated using (13)"), starting at T∞ (the run must start cold).
 
-Which log is for testing: a log whose ``run`` metadata has ``excitation: test`` (written by
-``smactl identify excite --which test``); the others train. With several logs and none marked,
-the last one tests. One log alone is split at the cold rest (0 V, angle near its minimum)
+No silent defaults for identified quantities: eq 13 needs h, γ and T∞, and they are taken from
+the ``thermal`` argument (``smactl train --thermal h,gamma,t_inf``) or else from the log's config
+attachment (``controller.thermal``); when neither has them the dataset is refused with an error
+that says how to supply them — never the paper's values behind the user's back. The values used
+are in :class:`LoggedDataset` (``thermal``, ``thermal_source``) and in :func:`describe_sources`.
+The HRNN must be trained on temperatures computed with the *same* h, γ the controller uses
+(its ``controller.thermal``): the temperature axis is then consistent between the two, whatever
+the true scale (``controller.ident.commission``, "γ without a heating curve").
+
+Which log is for testing: a log marked ``excitation: test`` — in its ``run`` metadata (lockstep
+runs) or in its ``excitation.yaml`` attachment (:data:`EXCITATION_ATTACHMENT`, which the daemon
+path ``smactl identify excite --config`` attaches, since the daemon writes its own ``run``
+metadata); the others train. With several logs and none marked, the last one tests.
+One log alone is split at the cold rest (0 V, angle near its minimum)
 nearest to 60 % of the run, so that the testing part starts, as the network does, from cold.
 """
 
@@ -33,10 +44,19 @@ import yaml
 from controller.config.configfile import from_mapping
 from controller.core.thermal import ThermalModel
 from controller.ident.hrnn_train import Dataset
+from controller.runlog.mcaplog import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT
 
-__all__ = ["LoggedRun", "controller_config_yaml", "datasets_from_logs", "read_run"]
+__all__ = ["EXCITATION_ATTACHMENT", "LoggedRun", "ThermalModelMissingError",
+           "controller_config_yaml", "datasets_from_logs", "read_run"]
+
+EXCITATION_ATTACHMENT = "excitation.yaml"  # {excitation: train|test, profile: name}
+TEMPERATURE_SOURCES = ("auto", "eq13")
+
+
+class ThermalModelMissingError(ValueError):
+    """Eq 13 needs h, γ, T∞ and neither the caller nor the log's config gave them."""
 
 FloatArray = np.ndarray
 
@@ -60,17 +80,38 @@ class LoggedDataset:
     path: str
     temperature_source: str  # "true_c" or "eq13"
     role: str  # "train", "test" or "" (unmarked)
+    thermal: ThermalModel | None = None  # the eq-13 model used (None for true_c)
+    thermal_source: str = ""  # "given" (command line / caller) or "<log>:config.yaml"
 
 
-def thermal_model_of(run: LoggedRun) -> ThermalModel:
-    """The config attachment's ``controller.core.thermal``, or the paper's defaults."""
+def thermal_model_of(run: LoggedRun) -> ThermalModel | None:
+    """The config attachment's ``controller.thermal`` (validated), or None when it has none."""
     cfg = run.config()
     section = (cfg or {}).get("controller") or {}
     thermal = section.get("thermal") if isinstance(section, dict) else None
     if thermal is None:
-        return ThermalModel()
+        return None
     return from_mapping(ThermalModel, thermal, source=f"{run.path}:{CONFIG_ATTACHMENT}",
-                        prefix="controller.core.thermal")
+                        prefix="controller.thermal")
+
+
+def format_thermal(th: ThermalModel) -> str:
+    return (f"h = {th.h_per_s:.4g} 1/s, γ = {th.gamma_k_per_s_v2:.4g} K/(s V²), "
+            f"T∞ = {th.t_inf_c:.4g} °C")
+
+
+def excitation_role(run: LoggedRun) -> str:
+    """"train", "test" or "": the run metadata's ``excitation``, else the attachment's."""
+    role = run.metadata.get("run", {}).get("excitation", "")
+    if role not in ("train", "test"):
+        raw = read_attachment(run.path, EXCITATION_ATTACHMENT)
+        if raw is not None:
+            try:
+                data = yaml.safe_load(raw.decode("utf-8", errors="replace"))
+            except yaml.YAMLError:
+                data = None
+            role = data.get("excitation", "") if isinstance(data, dict) else ""
+    return role if role in ("train", "test") else ""
 
 
 def eq13_temperature(
@@ -85,8 +126,13 @@ def eq13_temperature(
     return temp
 
 
-def dataset_from_log(path: str | os.PathLike[str]) -> LoggedDataset:
-    """One log's (temperature, angle) sequence; ValueError if the channels are missing."""
+def dataset_from_log(path: str | os.PathLike[str], thermal: ThermalModel | None = None,
+                     temperature: str = "auto") -> LoggedDataset:
+    """One log's (temperature, angle) sequence (module docstring); ValueError if the channels
+    are missing, :class:`ThermalModelMissingError` if eq 13 is needed and no thermal model is known.
+    ``thermal`` (the caller's, e.g. ``--thermal``) wins over the log's config."""
+    if temperature not in TEMPERATURE_SOURCES:
+        raise ValueError(f"temperature must be one of {TEMPERATURE_SOURCES}, got {temperature!r}")
     run = read_run(path)
     if any(run.safety):
         # a run through the cycle: the dataset starts where the profile did (the first cycle
@@ -99,19 +145,28 @@ def dataset_from_log(path: str | os.PathLike[str]) -> LoggedDataset:
         bad = int(np.count_nonzero(~np.isfinite(angle)))
         raise ValueError(f"{run.path}: /angle measured_deg is missing or null in {bad} of "
                          f"{run.n} cycles")
-    if np.all(np.isfinite(run.true_c)):
-        temp, source = run.true_c, "true_c"
-    else:
-        if not (np.all(np.isfinite(run.volts)) and np.all(np.isfinite(run.t_s))):
-            raise ValueError(
-                f"{run.path}: no /temperature true_c, and /control volts or /angle t_s are "
-                "missing, so the eq-13 temperature cannot be computed")
-        if np.any(np.diff(run.t_s) <= 0):
-            raise ValueError(f"{run.path}: /angle t_s is not strictly increasing")
-        temp, source = eq13_temperature(run.t_s, run.volts, thermal_model_of(run)), "eq13"
-    role = run.metadata.get("run", {}).get("excitation", "")
+    role = excitation_role(run)
+    if temperature == "auto" and np.all(np.isfinite(run.true_c)):
+        return LoggedDataset(Dataset(np.asarray(run.true_c, float), np.asarray(angle, float)),
+                             run.path, "true_c", role)
+    if not (np.all(np.isfinite(run.volts)) and np.all(np.isfinite(run.t_s))):
+        raise ValueError(
+            f"{run.path}: no /temperature true_c, and /control volts or /angle t_s are "
+            "missing, so the eq-13 temperature cannot be computed")
+    if np.any(np.diff(run.t_s) <= 0):
+        raise ValueError(f"{run.path}: /angle t_s is not strictly increasing")
+    th, th_src = thermal, "given"
+    if th is None:
+        th, th_src = thermal_model_of(run), f"{run.path}:{CONFIG_ATTACHMENT}"
+    if th is None:
+        raise ThermalModelMissingError(
+            f"{run.path}: the temperature must be computed with eq 13, but the log's config "
+            "has no controller.thermal section and no thermal model was given; identify it "
+            "(smactl identify step ..., or smactl commission) and pass it as "
+            "--thermal h,gamma,t_inf (e.g. --thermal 0.637,2.47,20)")
+    temp = eq13_temperature(run.t_s, run.volts, th)
     return LoggedDataset(Dataset(np.asarray(temp, float), np.asarray(angle, float)),
-                         run.path, source, role if role in ("train", "test") else "")
+                         run.path, "eq13", role, th, th_src)
 
 
 def _from(run: LoggedRun, k: int) -> LoggedRun:
@@ -143,9 +198,11 @@ def split_index(temp_c: FloatArray, angle_deg: FloatArray, fraction: float = 0.6
 
 def datasets_from_logs(
     paths: Iterable[str | os.PathLike[str]],
+    thermal: ThermalModel | None = None,
+    temperature: str = "auto",
 ) -> tuple[Dataset, Dataset]:
     """(training, testing) datasets from logged excitation runs (module docstring)."""
-    logged = [dataset_from_log(p) for p in paths]
+    logged = [dataset_from_log(p, thermal, temperature) for p in paths]
     if not logged:
         raise ValueError("datasets_from_logs: no logs given")
     if len(logged) == 1:
@@ -164,11 +221,16 @@ def datasets_from_logs(
     return _concat([x.dataset for x in train]), _concat([x.dataset for x in test])
 
 
-def describe_sources(paths: Iterable[str | os.PathLike[str]]) -> list[str]:
-    """One line per log: its role and which temperature it gives (for reports)."""
+def describe_sources(paths: Iterable[str | os.PathLike[str]],
+                     thermal: ThermalModel | None = None,
+                     temperature: str = "auto") -> list[str]:
+    """One line per log: its role and which temperature it gives, with the eq-13 values."""
     out = []
     for p in paths:
-        d = dataset_from_log(p)
+        d = dataset_from_log(p, thermal, temperature)
+        src = d.temperature_source
+        if d.thermal is not None:
+            src += f" ({format_thermal(d.thermal)}; from {d.thermal_source})"
         out.append(f"{d.path}: {d.dataset.temp_c.size} samples, role {d.role or 'unmarked'}, "
-                   f"temperature from {d.temperature_source}")
+                   f"temperature from {src}")
     return out

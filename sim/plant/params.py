@@ -15,6 +15,7 @@ from typing import Literal
 
 from controller.config import shipped
 from controller.config.configfile import ConfigError, load
+from controller.core import defaults
 from sim.plant import thermal
 from sim.plant.thermal import SleeveGeometry, ThermalModel, ThermalModelName, WireName
 
@@ -84,7 +85,7 @@ class PlantParams:
     gamma_k_per_s_v2: float = _f(2.47, "K/(s V^2)", "identified power coefficient γ (eq 13)",
                                  min=0, max=1e4)
     sleeve: SleeveParams = field(default_factory=SleeveParams)
-    t_inf_c: float = _f(20.0, "degC", "ambient temperature T∞", min=-50, max=100)
+    t_inf_c: float = _f(defaults.T_INF_C, "degC", "ambient temperature T∞", min=-50, max=100)
     latent_heat_k: float = _f(
         0.0, "K", "Lh/c: temperature drop per full M+→A transformation (0 = off, ≈29)", min=0,
         max=500,
