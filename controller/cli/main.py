@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "sim.devices.bench_sim",
     "sim.devices.fault_proxy",
     "controller.cli.identify",
+    "controller.cli.commission",
     "controller.runtime.replay",
 )
 

@@ -1,0 +1,215 @@
+"""The commissioning report: ``report.md`` and its figures, from the stage files and the logs.
+
+Figures (PNG, cf. the paper's Figures 9–14):
+
+- ``fig-identification.png``: (a) the step and ramp runs (angle and voltage against time);
+  (b) angle against the eq-13 temperature of the identified model for the three runs, with the
+  levels of the consistency check — on a first-order plant the three heating curves coincide.
+- ``fig-hrnn.png``: the HRNN against its training and testing data (cf. Figure 9).
+- ``fig-inverse.png``: the inverse HRNN's temperature against the data's (eq 13) on the testing
+  excitation, and its error with the ΔT used in bound (8) (cf. Figures 10c, 11).
+- ``fig-validation.png``: the validation's tracking (reference, commissioned, shipped baseline)
+  and voltage (cf. Figures 13, 14).
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
+    from controller.cli.commission import _arrays
+    from controller.core.thermal import ThermalModel
+    from controller.runlog.datasets import eq13_temperature
+
+    plt = _plt()
+    o = res["identify"]["outputs"]
+    th = ThermalModel(**o["thermal"])
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    for (name, path), color in zip(o["logs"].items(), ("C0", "C1", "C2"), strict=True):
+        t, v, a = _arrays(path)
+        ax[0].plot(t, a, color, lw=1, label=f"{name} angle")
+        ax[0].plot(t, 10 * v, color, lw=0.8, ls=":", label=f"{name} 10×V")
+        ax[1].plot(eq13_temperature(t, v, th), a, color, lw=1, label=name)
+    c = o["consistency"]
+    for lv in c["levels_deg"]:
+        ax[1].axhline(lv, color="0.85", lw=0.6, zorder=0)
+    ax[0].set_xlabel("time (s)")
+    ax[0].set_ylabel("angle (°), 10 × voltage (V)")
+    ax[0].set_title("(a) identification runs")
+    ax[0].legend(fontsize=7)
+    ax[1].set_xlabel("eq-13 temperature of the identified model (°C)")
+    ax[1].set_ylabel("angle (°)")
+    ax[1].set_title(f"(b) h = {th.h_per_s:.3g} 1/s, γ = {th.gamma_k_per_s_v2:.3g}: spread "
+                    f"{c['spread_k']:.1f} K at equal angles", fontsize=9)
+    ax[1].legend(fontsize=7)
+    for a_ in ax:
+        a_.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out / "fig-identification.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _datasets(res: dict[str, Any]) -> tuple[Any, Any, Any]:
+    from controller.core.thermal import ThermalModel
+    from controller.runlog.datasets import datasets_from_logs
+
+    th = ThermalModel(**res["identify"]["outputs"]["thermal"])
+    logs = res["excite"]["outputs"]["logs"]
+    tr, te = datasets_from_logs([logs["train"], logs["test"]], th, "eq13")
+    return th, tr, te
+
+
+def fig_hrnn(out: pathlib.Path, res: dict[str, Any], model: Any, data: tuple[Any, Any]
+             ) -> pathlib.Path:
+    from controller.core import hrnn
+
+    plt = _plt()
+    fit = res["train"]["outputs"]["fit"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, d, title, rms in zip(axes, data, ("(a) training", "(b) testing"),
+                                 (fit["train_rms_deg"], fit["test_rms_deg"]), strict=True):
+        ax.plot(d.temp_c, d.angle_deg, color="0.6", lw=2.5, label="measured")
+        ax.plot(d.temp_c, hrnn.predict_deg(model, d.temp_c), "C3", lw=0.9, label="HRNN")
+        ax.set_title(f"{title}: RMS {rms:.2f}°")
+        ax.set_xlabel("eq-13 temperature (°C)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("bending angle (°)")
+    axes[0].legend()
+    fig.suptitle(f"HRNN ({model.n_neurons} neurons) vs the beam (cf. paper Figure 9)")
+    fig.tight_layout()
+    path = out / "fig-hrnn.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig_inverse(out: pathlib.Path, res: dict[str, Any], model: Any, test: Any) -> pathlib.Path:
+    from controller.core import hrnn, hrnn_inverse
+
+    plt = _plt()
+    tab = hrnn_inverse.tables(model)
+    f = model.initial_state()
+    temps = np.empty(test.temp_c.size)
+    for q, ang in enumerate(test.angle_deg):
+        t_norm, _ = hrnn_inverse.inverse_temp_norm(tab, f, float(model.norm.angle_to_norm(ang)),
+                                                   1e-4)
+        f = hrnn.activation_step(model, f, t_norm)
+        temps[q] = float(model.norm.norm_to_temp(t_norm))
+    dt = float(model.training.get("sample_period_s", 0.02))
+    t = dt * np.arange(test.temp_c.size)
+    informative = test.angle_deg > 0.02 * model.norm.angle_span_deg
+    err = np.where(informative, temps - test.temp_c, np.nan)
+    v = res["validate"]["outputs"] if "validate" in res else None
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax[0].plot(t, test.temp_c, "0.5", lw=2, label="eq 13 (data)")
+    ax[0].plot(t, temps, "C2", lw=0.8, label="inverse HRNN")
+    ax[0].set_ylabel("temperature (°C)")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(t, err, "C3", lw=0.8)
+    if v is not None:
+        dtk = v["bound"]["delta_t_k"]
+        for s in (1, -1):
+            ax[1].axhline(s * dtk, color="k", ls="--", lw=0.8)
+        ax[1].set_title(f"max |error| {dtk:.1f} K → bound (8) k ≥ {v['bound']['k_min_v2']:.1f} "
+                        f"V², k = {v['bound']['k_used_v2']:g} V²", fontsize=9)
+    ax[1].set_ylabel("inverse error (K)")
+    ax[1].set_xlabel("time in the testing excitation (s); blank: straight beam")
+    for a_ in ax:
+        a_.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out / "fig-inverse.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | None:
+    npz = out / "validation.npz"
+    if not npz.is_file():
+        return None
+    plt = _plt()
+    d = np.load(npz)
+    v = res["validate"]["outputs"]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax[0].plot(d["t_s"], d["reference_deg"], "k--", lw=1, label="reference")
+    ax[0].plot(d["t_s"], d["angle_deg"], "C0", label=f"commissioned ({v['rms_error_deg']:.3f}°)")
+    ax[1].plot(d["t_s"], d["volts"], "C0", lw=0.8)
+    if "baseline_deg" in d:
+        ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
+                   label=f"shipped model and gains ({v['baseline_rms_error_deg']:.3f}°)")
+        ax[1].plot(d["t_s"], d["baseline_volts"], "C3", lw=0.8)
+    period = 1.0 / v["freq_hz"]
+    ax[0].axvspan(period, 2 * period, color="0.93", zorder=0)
+    ax[0].set_ylabel("angle (°)")
+    ax[0].legend(fontsize=8)
+    ax[0].set_title(f"validation: {v['reference']} {v['freq_hz']:g} Hz (shaded: scored), RMS "
+                    "error (cf. paper Figures 13, 14)", fontsize=9)
+    ax[1].set_ylabel("voltage (V)")
+    ax[1].set_xlabel("time (s)")
+    for a_ in ax:
+        a_.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out / "fig-validation.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(out: pathlib.Path, res: dict[str, Any],
+                 bench_s: float) -> tuple[pathlib.Path, list[pathlib.Path]]:
+    from controller.core import hrnn
+
+    model = hrnn.load(res["train"]["outputs"]["model"])
+    _, tr, te = _datasets(res)
+    figs = [fig_identification(out, res), fig_hrnn(out, res, model, (tr, te)),
+            fig_inverse(out, res, model, te)]
+    fv = fig_validation(out, res)
+    if fv is not None:
+        figs.append(fv)
+    idn = res["identify"]["outputs"]
+    lines = [
+        "# Commissioning report", "",
+        f"Config: `{res.get('tune', {}).get('outputs', {}).get('config', '?')}` — load it with "
+        "`smactl run --config` (it holds the identified thermal model, the model file and "
+        "the gains).", "",
+        f"Bench time: {bench_s:.0f} s of runs and cool-downs.", "",
+        "| stage | seconds | verdict |", "|---|---:|---|",
+    ]
+    for name, r in res.items():
+        v = r["verdict"]
+        lines.append(f"| {name} | {r['seconds']:.1f} | **{v['level']}**: {v['text']} |")
+    t = idn["thermal"]
+    lines += [
+        "", "## Thermal model (eq 13)", "",
+        f"- h = {t['h_per_s']:.4g} 1/s — {idn['h_method']} (paper eq 25 on the same step: "
+        f"{idn['h_eq25_per_s']:.4g} 1/s, biased on a hysteretic tendon)",
+        f"- γ = {t['gamma_k_per_s_v2']:.4g} K/(s V²) — {idn['gamma_method']}",
+        f"- T∞ = {t['t_inf_c']:g} °C (given)",
+    ]
+    if idn.get("true"):
+        tt = idn["true"]
+        lines.append(f"- simulated plant ({tt['thermal_model']}): apparent h "
+                     f"{tt['h_per_s']:.4g} 1/s, γ {tt['gamma_k_per_s_v2']:.4g} K/(s V²)")
+    lines += ["", "![identification](fig-identification.png)", "",
+              "## HRNN", "", "![hrnn](fig-hrnn.png)", "", "![inverse](fig-inverse.png)", ""]
+    if fv is not None:
+        lines += ["## Validation", "", "![validation](fig-validation.png)", ""]
+    lines += ["Thresholds: `controller/ident/commission.py` (module docstring).", ""]
+    md = out / "report.md"
+    md.write_text("\n".join(lines), encoding="utf-8")
+    return md, figs

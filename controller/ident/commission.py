@@ -1,0 +1,257 @@
+"""Commissioning a beam: the pure parts (verdicts and their thresholds, γ without a heating
+curve, the thermal model's self-consistency, the HRNN twin). The sequence itself — running the
+stages on the bench or the simulator, resuming, the report — is ``controller.cli.commission``.
+
+Verdicts and thresholds (:class:`Thresholds`; every stage says good / fair / poor and, when not
+good, what to do):
+
+- *thermal model* (eq 13, first order): the eq-13 temperature at which the beam first reaches
+  the same angle must agree between a fast step and the slow ramp — on a heating branch from
+  cold equal angles are equal temperatures, whatever h and γ (:func:`thermal_consistency`).
+  The spread, as a fraction of the temperature rise to the highest level, is good ≤ 8 %, fair
+  ≤ 15 %, poor above: a plant with a second thermal lag (a sleeve) fails it, because one h
+  cannot be right at two rates. Remedy: slow the excitation (``--excitation-stretch``), so the
+  HRNN's data are near thermal steady state where a first-order model is right. (A 5 % spread
+  is what the default plant's material alone gives between a 3.3 V step and the 24.5 mV/s
+  ramp.)
+- *HRNN*: the test RMS error as a fraction of the training data's angle range: good ≤ 1 %,
+  fair ≤ 2 %, poor above (the shipped model: 0.4 %).
+- *inverse HRNN*: its largest temperature error ΔT on the testing data, against the switching
+  gain bound (8) (``controller.core.robustness.gain_bound``): good when the gain in use
+  satisfies the bound with 20 % to spare, fair when it satisfies it, poor when it does not
+  (remedy: raise ``smc.k_switch`` to the bound, or improve the HRNN fit).
+- *validation*: the closed-loop RMS tracking error against the shipped model and gains on the
+  same run (``baseline``): good ≤ 1.10 × baseline, fair ≤ 1.5 ×, poor above; without a
+  baseline, against the reference's span: good ≤ 5 %, fair ≤ 10 %.
+
+γ without a heating curve (the decision): a lab rarely has the material's heating curve, and
+the controller does not need the true temperature scale — only one scale shared by the thermal
+model and the HRNN. The HRNN is trained on eq-13 temperatures computed from the logged voltage
+with the same h, γ, T∞ the controller uses. With a γ' = α γ instead of the true γ, the
+eq-13 temperature is T' = T∞ + α (T − T∞) exactly (eq 13 is linear in T − T∞ and γ), so the
+HRNN learns θ(T') = θ((T' − T∞)/α + T∞): the error is a rescaling of the temperature axis that
+the HRNN absorbs, and u = V² from the IISMC's equivalent term is unchanged. Only the terms with
+a temperature unit feel α: the boundary layer φ and the observer gain L act as φ/α and L α, and
+the safety supervisor's ``temp_obs_max_c`` is in the scaled unit (a stated limitation). So
+:func:`nominal_gamma` takes γ = h · (γ/h)_paper (the paper bench's steady rise per V²,
+3.88 K/V²): h is identified (step pair, no material data), and the steady temperature of a
+voltage stays near the paper's, where its gains were set. ``tests/test_commission.py`` checks on
+the simulator that γ × 0.7 and × 1.4 track as well as the true γ (within 15 %).
+
+The twin (:class:`HrnnTwin`): the identified model as a plant — eq 13 drives the forward HRNN —
+for gain tuning without the bench.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from controller.core import defaults, hrnn
+from controller.core.hrnn import FloatArray, HrnnModel
+from controller.core.robustness import GainBound
+from controller.core.thermal import ThermalModel
+
+Level = Literal["good", "fair", "poor", "skipped", "failed"]
+
+PAPER_RISE_K_PER_V2 = defaults.GAMMA_K_PER_S_V2 / defaults.H_PER_S  # γ/h, 3.88 K/V²
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The verdicts' thresholds (module docstring)."""
+
+    thermal_good: float = 0.08  # spread / temperature rise
+    thermal_fair: float = 0.15
+    hrnn_good: float = 0.01  # test RMS / angle range
+    hrnn_fair: float = 0.02
+    inverse_margin: float = 1.2  # k ≥ 1.2 k_min: good
+    validation_good: float = 1.10  # × baseline RMS
+    validation_fair: float = 1.5
+    validation_abs_good: float = 0.05  # × reference span, without a baseline
+    validation_abs_fair: float = 0.10
+
+
+THRESHOLDS = Thresholds()
+
+
+@dataclass(frozen=True)
+class Verdict:
+    level: Level
+    text: str
+
+    def __str__(self) -> str:
+        return f"{self.level}: {self.text}"
+
+
+def _level(value: float, good: float, fair: float) -> Level:
+    return "good" if value <= good else "fair" if value <= fair else "poor"
+
+
+def nominal_gamma(h_per_s: float) -> float:
+    """γ with no heating curve: h · (γ/h)_paper (module docstring), K/(s V²)."""
+    if not (math.isfinite(h_per_s) and h_per_s > 0):
+        raise ValueError(f"h must be a positive finite number, got {h_per_s!r}")
+    return h_per_s * PAPER_RISE_K_PER_V2
+
+
+# --- the thermal model's self-consistency ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """Eq-13 temperatures at which each run first reaches each angle level."""
+
+    levels_deg: tuple[float, ...]
+    temps_c: tuple[tuple[float, ...], ...]  # [run][level]
+    spread_k: float  # largest spread over the levels
+    rise_k: float  # eq-13 temperature of the highest level above T∞ (the scale)
+
+    @property
+    def fraction(self) -> float:
+        return self.spread_k / self.rise_k if self.rise_k > 0 else math.inf
+
+
+def _smooth(a: FloatArray, n: int = 9) -> FloatArray:
+    """Centred moving median (tracker noise; ``n`` odd)."""
+    pad = np.pad(a, n // 2, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(pad, n)
+    return np.median(windows, axis=1)
+
+
+def first_crossings(t_s: FloatArray, angle_deg: FloatArray,
+                    levels_deg: Sequence[float]) -> FloatArray:
+    """Time at which the (smoothed) angle first rises through each level (NaN: never)."""
+    a = _smooth(np.asarray(angle_deg, float))
+    t = np.asarray(t_s, float)
+    out = np.full(len(levels_deg), math.nan)
+    for i, lv in enumerate(levels_deg):
+        above = np.flatnonzero(a >= lv)
+        if above.size and above[0] > 0:
+            k = int(above[0])
+            frac = (lv - a[k - 1]) / (a[k] - a[k - 1]) if a[k] != a[k - 1] else 1.0
+            out[i] = t[k - 1] + frac * (t[k] - t[k - 1])
+    return out
+
+
+def thermal_consistency(
+    runs: Sequence[tuple[FloatArray, FloatArray, FloatArray]],
+    thermal: ThermalModel,
+    n_levels: int = 8,
+    fractions: tuple[float, float] = (0.2, 0.8),
+) -> Consistency:
+    """Eq-13 temperature (``thermal``, from the logged voltage) at the first crossing of
+    ``n_levels`` angles between ``fractions`` of the lowest run's peak, for each (t_s, volts,
+    angle_deg) run; their spread. Runs start cold (module docstring)."""
+    from controller.runlog.datasets import eq13_temperature
+
+    if len(runs) < 2:
+        raise ValueError("thermal_consistency: needs at least two runs")
+    peak = min(float(np.max(_smooth(np.asarray(a, float)))) for _, _, a in runs)
+    base = max(float(np.median(np.asarray(a, float)[:10])) for _, _, a in runs)
+    if peak - base <= 1.0:
+        raise ValueError("thermal_consistency: the runs' angles do not rise over a common range")
+    levels = base + (peak - base) * np.linspace(*fractions, n_levels)
+    temps = []
+    for t, v, a in runs:
+        temp = eq13_temperature(np.asarray(t, float), np.asarray(v, float), thermal)
+        tc = first_crossings(t, a, levels)
+        temps.append(np.interp(tc, t, temp, left=math.nan, right=math.nan))
+    arr = np.array(temps)
+    spread = float(np.nanmax(np.nanmax(arr, axis=0) - np.nanmin(arr, axis=0)))
+    rise = float(np.nanmax(arr[:, -1]) - thermal.t_inf_c)
+    return Consistency(tuple(float(x) for x in levels),
+                       tuple(tuple(float(x) for x in row) for row in arr), spread, rise)
+
+
+# --- verdicts --------------------------------------------------------------------------------
+
+
+def thermal_verdict(c: Consistency, th: Thresholds = THRESHOLDS) -> Verdict:
+    frac = c.fraction
+    level = _level(frac, th.thermal_good, th.thermal_fair)
+    text = (f"first-order thermal model: equal angles at eq-13 temperatures within "
+            f"{c.spread_k:.1f} K of each other across the steps and the ramp "
+            f"({100 * frac:.1f} % of the {c.rise_k:.0f} K rise; good ≤ "
+            f"{100 * th.thermal_good:.0f} %, fair ≤ {100 * th.thermal_fair:.0f} %)")
+    if level != "good":
+        text += (" — the plant has a thermal lag one h cannot follow (e.g. a sleeve): rerun "
+                 "with --excitation-stretch 2 (slower excitation, nearer thermal steady state)")
+    return Verdict(level, text)
+
+
+def hrnn_verdict(test_rms_deg: float, angle_range_deg: float,
+                 th: Thresholds = THRESHOLDS) -> Verdict:
+    frac = test_rms_deg / angle_range_deg if angle_range_deg > 0 else math.inf
+    level = _level(frac, th.hrnn_good, th.hrnn_fair)
+    text = (f"HRNN test RMS {test_rms_deg:.2f}° ({100 * frac:.2f} % of the "
+            f"{angle_range_deg:.0f}° range; good ≤ {100 * th.hrnn_good:.0f} %, fair ≤ "
+            f"{100 * th.hrnn_fair:.0f} %)")
+    if level != "good":
+        text += (" — " + ("poor" if level == "poor" else "fair") + ": rerun the excitation "
+                 "slower with --excitation-stretch 2 (the first-order thermal model then "
+                 "follows the tendon), and check the thermal verdict")
+    return Verdict(level, text)
+
+
+def inverse_verdict(max_k: float, bound: GainBound, th: Thresholds = THRESHOLDS) -> Verdict:
+    k, k_min = bound.k_used_v2, bound.k_min_v2
+    text = (f"inverse HRNN max error {max_k:.1f} K on the testing data: bound (8) needs "
+            f"k ≥ {k_min:.1f} V² (F = h ΔT = {bound.big_f_k_per_s:.1f} K/s, G = {bound.big_g}, "
+            f"|u_eq| ≤ {bound.u_eq_abs_max_v2:.1f} V²); k = {k:g} V²")
+    if k >= th.inverse_margin * k_min:
+        return Verdict("good", text + f" (≥ {th.inverse_margin:g} × the bound)")
+    if k >= k_min:
+        return Verdict("fair", text + " satisfies it with little margin — raise smc.k_switch "
+                       f"to {th.inverse_margin * k_min:.0f} V² or improve the HRNN fit")
+    return Verdict("poor", text + f" VIOLATES it — set smc.k_switch ≥ {k_min:.0f} V², or "
+                   "improve the HRNN fit (a smaller ΔT lowers the bound)")
+
+
+def validation_verdict(rms_deg: float, baseline_deg: float | None, span_deg: float,
+                       th: Thresholds = THRESHOLDS) -> Verdict:
+    if baseline_deg is not None and baseline_deg > 0:
+        ratio = rms_deg / baseline_deg
+        level = _level(ratio, th.validation_good, th.validation_fair)
+        text = (f"closed-loop RMS error {rms_deg:.3f}° vs {baseline_deg:.3f}° with the shipped "
+                f"model and gains ({ratio:.2f} ×; good ≤ {th.validation_good:.2f} ×, fair ≤ "
+                f"{th.validation_fair:.1f} ×)")
+    else:
+        frac = rms_deg / span_deg
+        level = _level(frac, th.validation_abs_good, th.validation_abs_fair)
+        text = (f"closed-loop RMS error {rms_deg:.3f}° ({100 * frac:.1f} % of the "
+                f"{span_deg:.0f}° reference span; good ≤ {100 * th.validation_abs_good:.0f} %, "
+                f"fair ≤ {100 * th.validation_abs_fair:.0f} %)")
+    if level != "good":
+        text += " — see the HRNN and inverse verdicts; retune (smactl tune) or re-excite"
+    return Verdict(level, text)
+
+
+# --- the twin --------------------------------------------------------------------------------
+
+
+class HrnnTwin:
+    """The commissioned model as a plant (lockstep plant protocol): eq 13 with ``thermal``
+    heats the tendon, the forward HRNN gives the angle (one HRNN step per plant step)."""
+
+    def __init__(self, thermal: ThermalModel, model: HrnnModel) -> None:
+        self.thermal, self.model = thermal, model
+        self._temp_c = thermal.t_inf_c
+        self._f, self._angle = hrnn.step(model, model.initial_state(), self._temp_c)
+
+    def step(self, volts: float, dt_s: float) -> float:
+        self._temp_c = self.thermal.step_exact(self._temp_c, volts, dt_s)
+        self._f, self._angle = hrnn.step(self.model, self._f, self._temp_c)
+        return self._angle
+
+    @property
+    def temp_c(self) -> float:
+        return self._temp_c
+
+    @property
+    def angle_deg(self) -> float:
+        return float(self._angle)
