@@ -20,7 +20,7 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
 3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (as on the
    hardware, also on the simulator); the model file. Verdict: test RMS against the angle range.
 4. ``tune``      the gains on the twin (the identified model as a plant,
-   ``commission.HrnnTwin``) through ``controller.ident.tune`` when that module is present;
+   ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune`` when that module is present;
    otherwise skipped with that verdict and the shipped gains kept. Writes the commissioned
    config.
 5. ``validate``  a short closed loop (0.1 Hz sine, 5°–25°, two periods, the second scored) with
@@ -76,7 +76,7 @@ from controller.runtime.lockstep import RunResult
 
 STAGES = ("identify", "excite", "train", "tune", "validate", "report")
 STEP_A_V, STEP_B_V, STEP_HOLD_S, STEP_OFF_S = 3.3, 3.6, 20.0, 20.0
-RAMP_UNTIL_MAX_DEG, RAMP_SAFETY_MARGIN_DEG, RAMP_HOLD_S, RAMP_OFF_S = 50.0, 10.0, 0.0, 20.0
+RAMP_UNTIL_MAX_DEG, RAMP_SAFETY_MARGIN_DEG, RAMP_HOLD_S, RAMP_OFF_S = 50.0, 10.0, 5.0, 20.0
 VALIDATION = ("sine", 0.1, 5.0, 25.0)  # kind, Hz, low, high: two periods, the second scored
 MODEL_FILE = "hrnn-commissioned.json"
 CONFIG_FILE = "commissioned.yaml"
@@ -223,7 +223,9 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
         off_s=RAMP_OFF_S)
     ramp = run_profile(ctx, ramp_prof, "ramp", "identify", ctx.seed + 2)
     runs = [_arrays(p) for p in (step_a, step_b, ramp)]
-    t_c = cm.first_crossings(runs[2][0], runs[2][2], [until_deg])[0]
+    # the ramp stops rising at the first noisy sample past until_deg: the smoothed angle is
+    # sure to pass 1° below it
+    t_c = cm.first_crossings(runs[2][0], runs[2][2], [until_deg - 1.0])[0]
     if not math.isfinite(t_c):
         raise StageError(f"the ramp never reached {until_deg:g}° (up to "
                          f"{ramp_prof.max_volts:g} V): check the tendon and the supply")
@@ -338,50 +340,84 @@ def _validation_reference() -> references.Reference:
     return references.Reference(kind, f, low_deg=lo, high_deg=hi)  # type: ignore[arg-type]
 
 
-def twin_factory(thermal: ThermalModel, model: hrnn.HrnnModel) -> Callable[[], cm.HrnnTwin]:
-    return lambda: cm.HrnnTwin(thermal, model)
+TUNE_BUDGET = 40  # evaluations on the twin (iismc: 5 gains, a population of 20, 2 generations)
+
+
+@dataclass(frozen=True)
+class TwinFactory:
+    """Fresh twins (``sim.plant.twin.TwinPlant``: eq 13 → the trained HRNN) for lockstep runs;
+    a module-level class so that it pickles for a process pool."""
+
+    thermal: ThermalModel
+    model_path: str
+
+    def __call__(self) -> Any:
+        from sim.plant.twin import TwinPlant, TwinThermal
+
+        th = TwinThermal(self.thermal.h_per_s, self.thermal.gamma_k_per_s_v2,
+                         self.thermal.t_inf_c)
+        return TwinPlant(th, _load_model(self.model_path))
+
+
+_MODELS: dict[str, hrnn.HrnnModel] = {}
+
+
+def _load_model(path: str) -> hrnn.HrnnModel:
+    if path not in _MODELS:
+        _MODELS[path] = hrnn.load(path)
+    return _MODELS[path]
+
+
+@dataclass(frozen=True)
+class TwinScore:
+    """``evaluate`` for ``controller.ident.tune``: the validation reference's RMS error over its
+    second period, on the twin (with the config's tracker noise, seeded)."""
+
+    config: pathlib.Path
+    twin: TwinFactory
+
+    def __call__(self, cfg: Any) -> float:
+        from controller.cli.simrun import SimOptions, run_sim
+
+        ref = _validation_reference()
+        ctrl = build_controller(cfg, model=_load_model(self.twin.model_path))
+        r = run_sim(ctrl, ref, 2 * ref.period_s,
+                    SimOptions(config=self.config, plant=self.twin, seed=1))[0]
+        return r.rms_error_deg(ref.period_s, 2 * ref.period_s)
 
 
 def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     thermal = thermal_of(ctx.results["identify"])
-    model = hrnn.load(ctx.results["train"]["outputs"]["model"])
+    model_path = ctx.results["train"]["outputs"]["model"]
     base = dataclasses.replace(ControllerConfig(), thermal=thermal)
     try:
         tune_mod = importlib.import_module("controller.ident.tune")
     except ModuleNotFoundError:
         tune_mod = None
+    tuned: dict[str, Any] | None = None
     if tune_mod is None:
         cfg, verdict = base, cm.Verdict(
             "skipped", "gain tuning not available in this build (controller.ident.tune, "
             "`smactl tune`, not present): the shipped gains are kept")
-        tuned: dict[str, Any] | None = None
     else:
-        ref = _validation_reference()
-
-        def evaluate(c: Any) -> float:  # RMS error on the twin, second period
-            from controller.cli.simrun import SimOptions, run_sim
-
-            r = run_sim(build_controller(c, model=model), ref, 2 * ref.period_s,
-                        SimOptions(config=ctx.config, noise=0.0,
-                                   plant=twin_factory(thermal, model)))[0]
-            return r.rms_error_deg(ref.period_s, 2 * ref.period_s)
-
-        result = tune_mod.tune("iismc", base, evaluate, 40, ctx.seed, map)
-        cfg = _tuned_config(result, base)
-        tuned = {"result": repr(result)[:2000]}
-        verdict = cm.Verdict("good", f"gains tuned on the twin: {dataclasses.asdict(cfg.smc)}")
-    cfg_path = write_config(ctx, cfg, pathlib.Path(ctx.results["train"]["outputs"]["model"]))
-    ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}; wrote {cfg_path}")
-    return ({"smc": dataclasses.asdict(cfg.smc), "config": str(cfg_path), "tuned": tuned},
-            verdict)
-
-
-def _tuned_config(result: Any, base: Any) -> Any:
-    for name in ("best_cfg", "best_config", "config", "best"):
-        c = getattr(result, name, None)
-        if c is not None and hasattr(c, "smc"):
-            return c
-    raise StageError(f"controller.ident.tune returned {type(result).__name__} without a config")
+        score = TwinScore(ctx.config, TwinFactory(thermal, model_path))
+        base_score = score(base)
+        result = tune_mod.tune("iismc", base, score, TUNE_BUDGET, ctx.seed, map,
+                               provenance={"twin": "smactl commission", "model": model_path})
+        cfg = base
+        for path, value in result.gains.items():
+            cfg = tune_mod.set_path(cfg, path, value)
+        tuned = {"gains": result.gains, "score_deg": result.score,
+                 "base_score_deg": base_score, "evaluations": result.evaluations}
+        gains = ", ".join(f"{k} {v:.3g}" for k, v in result.gains.items())
+        verdict = cm.Verdict("good", f"gains tuned on the twin ({result.evaluations} "
+                             f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
+                             f"twin; {gains}")
+    cfg_path = write_config(ctx, cfg, pathlib.Path(model_path))
+    ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
+            f"wrote {cfg_path}")
+    return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
+             "config": str(cfg_path), "tuned": tuned}, verdict)
 
 
 def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Path:
@@ -392,6 +428,7 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     section["hrnn_model"] = os.path.relpath(model_path, ctx.out)
     section["thermal"] = {k: float(v) for k, v in dataclasses.asdict(cfg.thermal).items()}
     section["smc"] = dataclasses.asdict(cfg.smc)
+    section["observer_l"] = float(cfg.observer_l)
     data["controller"] = section
     for key in ("log", "sim"):  # keep relative paths pointing where the input's did
         sec = data.get(key)
@@ -432,8 +469,9 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
     thermal = thermal_of(ctx.results["identify"])
     model = hrnn.load(ctx.results["train"]["outputs"]["model"])
-    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal,
-                              smc=_smc(ctx.results["tune"]["outputs"]["smc"]))
+    tuned = ctx.results["tune"]["outputs"]
+    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, smc=_smc(tuned["smc"]),
+                              observer_l=float(tuned.get("observer_l", defaults.L_OBSERVER)))
     ref = _validation_reference()
     period = ref.period_s
     arrays: dict[str, np.ndarray] = {}
@@ -503,7 +541,8 @@ def _bench_validation(ctx: Context, cfg: Any,
     ref = _validation_reference()
     twin = run_sim(build_controller(cfg, model=model), ref, 2 * period,
                    SimOptions(config=ctx.config, noise=0.0,
-                              plant=twin_factory(cfg.thermal, model)))[0]
+                              plant=TwinFactory(cfg.thermal, ctx.results["train"]["outputs"]
+                                                ["model"])))[0]
     u_eq = float(np.nanmax(np.abs(twin.diagnostics["u_eq"])))
     arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg, "angle_deg": run.measured_deg,
               "volts": run.volts}

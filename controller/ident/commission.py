@@ -1,5 +1,5 @@
 """Commissioning a beam: the pure parts (verdicts and their thresholds, γ without a heating
-curve, the thermal model's self-consistency, the HRNN twin). The sequence itself — running the
+curve, the thermal model's self-consistency). The sequence itself — running the
 stages on the bench or the simulator, resuming, the report — is ``controller.cli.commission``.
 
 Verdicts and thresholds (:class:`Thresholds`; every stage says good / fair / poor and, when not
@@ -8,12 +8,12 @@ good, what to do):
 - *thermal model* (eq 13, first order): the eq-13 temperature at which the beam first reaches
   the same angle must agree between a fast step and the slow ramp — on a heating branch from
   cold equal angles are equal temperatures, whatever h and γ (:func:`thermal_consistency`).
-  The spread, as a fraction of the temperature rise to the highest level, is good ≤ 8 %, fair
-  ≤ 15 %, poor above: a plant with a second thermal lag (a sleeve) fails it, because one h
+  The spread, as a fraction of the temperature rise to the highest level, is good ≤ 3 %, fair
+  ≤ 6 %, poor above: a plant with a second thermal lag (a sleeve) fails it, because one h
   cannot be right at two rates. Remedy: slow the excitation (``--excitation-stretch``), so the
-  HRNN's data are near thermal steady state where a first-order model is right. (A 5 % spread
-  is what the default plant's material alone gives between a 3.3 V step and the 24.5 mV/s
-  ramp.)
+  HRNN's data are near thermal steady state where a first-order model is right. Measured
+  (3.3 V / 3.6 V steps, 24.5 mV/s ramp, identified h and the nominal γ): 0.2 % on the default
+  plant, 8.3 % on the sleeved plant with a physical outer film (42 W/(m² K)).
 - *HRNN*: the test RMS error as a fraction of the training data's angle range: good ≤ 1 %,
   fair ≤ 2 %, poor above (the shipped model: 0.4 %).
 - *inverse HRNN*: its largest temperature error ΔT on the testing data, against the switching
@@ -38,8 +38,7 @@ the safety supervisor's ``temp_obs_max_c`` is in the scaled unit (a stated limit
 voltage stays near the paper's, where its gains were set. ``tests/test_commission.py`` checks on
 the simulator that γ × 0.7 and × 1.4 track as well as the true γ (within 15 %).
 
-The twin (:class:`HrnnTwin`): the identified model as a plant — eq 13 drives the forward HRNN —
-for gain tuning without the bench.
+The twin for tuning is ``sim.plant.twin.TwinPlant`` (eq 13 drives the forward HRNN).
 """
 
 from __future__ import annotations
@@ -51,8 +50,8 @@ from typing import Literal
 
 import numpy as np
 
-from controller.core import defaults, hrnn
-from controller.core.hrnn import FloatArray, HrnnModel
+from controller.core import defaults
+from controller.core.hrnn import FloatArray
 from controller.core.robustness import GainBound
 from controller.core.thermal import ThermalModel
 
@@ -65,8 +64,8 @@ PAPER_RISE_K_PER_V2 = defaults.GAMMA_K_PER_S_V2 / defaults.H_PER_S  # γ/h, 3.88
 class Thresholds:
     """The verdicts' thresholds (module docstring)."""
 
-    thermal_good: float = 0.08  # spread / temperature rise
-    thermal_fair: float = 0.15
+    thermal_good: float = 0.03  # spread / temperature rise
+    thermal_fair: float = 0.06
     hrnn_good: float = 0.01  # test RMS / angle range
     hrnn_fair: float = 0.02
     inverse_margin: float = 1.2  # k ≥ 1.2 k_min: good
@@ -229,29 +228,3 @@ def validation_verdict(rms_deg: float, baseline_deg: float | None, span_deg: flo
     if level != "good":
         text += " — see the HRNN and inverse verdicts; retune (smactl tune) or re-excite"
     return Verdict(level, text)
-
-
-# --- the twin --------------------------------------------------------------------------------
-
-
-class HrnnTwin:
-    """The commissioned model as a plant (lockstep plant protocol): eq 13 with ``thermal``
-    heats the tendon, the forward HRNN gives the angle (one HRNN step per plant step)."""
-
-    def __init__(self, thermal: ThermalModel, model: HrnnModel) -> None:
-        self.thermal, self.model = thermal, model
-        self._temp_c = thermal.t_inf_c
-        self._f, self._angle = hrnn.step(model, model.initial_state(), self._temp_c)
-
-    def step(self, volts: float, dt_s: float) -> float:
-        self._temp_c = self.thermal.step_exact(self._temp_c, volts, dt_s)
-        self._f, self._angle = hrnn.step(self.model, self._f, self._temp_c)
-        return self._angle
-
-    @property
-    def temp_c(self) -> float:
-        return self._temp_c
-
-    @property
-    def angle_deg(self) -> float:
-        return float(self._angle)

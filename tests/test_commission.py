@@ -1,0 +1,218 @@
+"""`smactl commission`: the verdicts and their thresholds, γ without a heating curve, the thermal
+self-consistency check, the plant spec, resuming after an interruption, and (slow) the whole
+sequence on the simulator with a user's plant model."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from controller import cli
+from controller.core.robustness import gain_bound
+from controller.core.thermal import ThermalModel
+from controller.ident import commission as cm
+
+USER_PLANT = "sim.plant.example_user_plant:make_plant"
+
+
+# --- verdicts (every path) -------------------------------------------------------------------
+
+
+def _cons(spread_k: float, rise_k: float = 40.0) -> cm.Consistency:
+    return cm.Consistency((10.0, 20.0), ((50.0, 55.0), (50.0 + spread_k, 55.0)), spread_k,
+                          rise_k)
+
+
+@pytest.mark.parametrize(("spread", "level"), [(0.4, "good"), (2.0, "fair"), (4.0, "poor")])
+def test_thermal_verdict(spread: float, level: str) -> None:
+    v = cm.thermal_verdict(_cons(spread))
+    assert v.level == level
+    assert ("--excitation-stretch 2" in v.text) == (level != "good")
+
+
+@pytest.mark.parametrize(("rms", "level"), [(0.5, "good"), (1.1, "fair"), (1.7, "poor")])
+def test_hrnn_verdict(rms: float, level: str) -> None:
+    v = cm.hrnn_verdict(rms, 60.0)  # 1 % of 60° = 0.6°, 2 % = 1.2°
+    assert v.level == level and f"HRNN test RMS {rms:.2f}°" in v.text
+    assert ("rerun the excitation" in v.text) == (level != "good")
+    assert cm.hrnn_verdict(0.1, 0.0).level == "poor"  # no range: never good
+
+
+def test_inverse_verdict_against_bound_8() -> None:
+    th = ThermalModel()
+    bound = gain_bound(th, 10.0, 16.0, 24.0)  # k_min from eq (8) for ΔT = 10 K
+    assert bound.k_min_v2 > 0
+    ample = dataclasses.replace(bound, k_used_v2=2.0 * bound.k_min_v2)
+    assert cm.inverse_verdict(10.0, ample).level == "good"
+    tight = dataclasses.replace(bound, k_used_v2=1.05 * bound.k_min_v2)
+    assert cm.inverse_verdict(10.0, tight).level == "fair"
+    low = dataclasses.replace(bound, k_used_v2=0.5 * bound.k_min_v2)
+    v = cm.inverse_verdict(10.0, low)
+    assert v.level == "poor" and "VIOLATES" in v.text and "smc.k_switch" in v.text
+
+
+@pytest.mark.parametrize(("rms", "base", "level"), [
+    (0.85, 0.80, "good"), (1.0, 0.80, "fair"), (1.3, 0.80, "poor"),
+    (0.9, None, "good"), (1.9, None, "fair"), (2.5, None, "poor")])
+def test_validation_verdict(rms: float, base: float | None, level: str) -> None:
+    assert cm.validation_verdict(rms, base, 20.0).level == level
+
+
+def test_nominal_gamma_keeps_the_papers_steady_rise() -> None:
+    g = cm.nominal_gamma(0.4)
+    assert g / 0.4 == pytest.approx(2.47 / 0.637)
+    with pytest.raises(ValueError):
+        cm.nominal_gamma(0.0)
+
+
+# --- the thermal model's consistency ---------------------------------------------------------
+
+
+def _first_order_run(volts: np.ndarray, dt: float, lag_s: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A plant whose heating branch is a logistic of the tendon temperature; with ``lag_s``
+    the tendon follows eq 13's temperature through a first-order lag (a second thermal node)."""
+    th = ThermalModel(0.5, 2.0, 20.0)
+    t = dt * np.arange(volts.size)
+    temp, tw = th.t_inf_c, th.t_inf_c
+    ang = np.empty(volts.size)
+    for k, v in enumerate(volts):
+        ang[k] = 60.0 / (1.0 + math.exp(-(tw - 55.0) / 3.0))
+        temp = th.step_exact(temp, float(v), dt)
+        tw = tw + (temp - tw) * (1.0 - math.exp(-dt / lag_s)) if lag_s > 0 else temp
+    return t, volts, ang
+
+
+def test_consistency_is_tight_on_a_first_order_plant_and_flags_a_lag() -> None:
+    dt = 0.02
+    step_a = np.r_[np.full(1000, 3.3), np.zeros(1000)]
+    step_b = np.r_[np.full(1000, 3.6), np.zeros(1000)]
+    ramp = np.minimum(0.0245 * dt * np.arange(8000), 3.8)
+    th = ThermalModel(0.5, 2.0, 20.0)
+    good = cm.thermal_consistency([_first_order_run(v, dt) for v in (step_a, step_b, ramp)], th)
+    assert good.fraction < 0.01 and cm.thermal_verdict(good).level == "good"
+    lagged = cm.thermal_consistency(
+        [_first_order_run(v, dt, lag_s=3.0) for v in (step_a, step_b, ramp)], th)
+    assert lagged.fraction > 0.06 and cm.thermal_verdict(lagged).level == "poor"
+    with pytest.raises(ValueError, match="at least two runs"):
+        cm.thermal_consistency([_first_order_run(step_a, dt)], th)
+
+
+# --- the plant spec --------------------------------------------------------------------------
+
+
+def test_plant_spec() -> None:
+    from controller.cli.commission import load_plant
+
+    factory, params = load_plant(USER_PLANT)
+    assert params is None and factory is not None
+    p = factory()
+    p.step(4.0, 20.0)
+    assert p.angle_deg > 50.0 and factory().angle_deg < 0.1  # fresh plant per call
+    _, params = load_plant("config/plant.yaml")
+    assert params is not None and factory is not None
+    for bad, msg in (("nomodule", "module:factory"), ("no.such.module:f", "cannot load"),
+                     ("math:pi", "not callable"), ("builtins:object", "no 'step'")):
+        with pytest.raises(ValueError, match=msg):
+            load_plant(bad)
+
+
+def test_cli_refuses_bad_input(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+                               ) -> None:
+    assert cli.main(["commission", "--out", str(tmp_path)]) == 2
+    assert "--config" in capsys.readouterr().err
+    assert cli.main(["commission", "--config", "config/sim.yaml", "--plant", USER_PLANT]) == 2
+    assert "--plant needs --sim" in capsys.readouterr().err
+    assert cli.main(["commission", "--sim", "--plant", "nomodule", "--out", str(tmp_path)]) == 1
+    assert "module:factory" in capsys.readouterr().err
+
+
+# --- resume after an interruption (real lockstep runs) -----------------------------------------
+
+
+@pytest.mark.slow
+def test_resume_after_an_interruption(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from controller.cli import commission as cmd
+
+    out = tmp_path / "c"
+    args = ["commission", "--sim", "--plant", USER_PLANT, "--out", str(out), "--no-progress",
+            "--until", "excite"]
+    real = cmd.run_profile
+    calls: list[str] = []
+
+    def interrupted(ctx: cmd.Context, profile: object, kind: str, stage: str, seed: int,
+                    excitation: str | None = None) -> pathlib.Path:
+        calls.append(kind)
+        if kind == "excite-test":  # Ctrl-C in the middle of the excite stage
+            raise KeyboardInterrupt
+        return real(ctx, profile, kind, stage, seed, excitation)
+
+    monkeypatch.setattr(cmd, "run_profile", interrupted)
+    assert cli.main(args) == 130
+    assert "rerun the same command" in capsys.readouterr().err
+    ident = cmd.stage_path(out, "identify")
+    assert ident.is_file() and not cmd.stage_path(out, "excite").is_file()
+    rec = json.loads(ident.read_text())
+    assert rec["verdict"]["level"] == "good" and rec["outputs"]["thermal"]["h_per_s"] > 0
+    assert "[identify] good" in cmd.stage_path(out, "identify").with_suffix(".log").read_text()
+    mtime = ident.stat().st_mtime_ns
+    calls.clear()
+    assert cli.main(args) == 0  # continues: identify is not run again
+    assert calls == ["excite-train", "excite-test"]
+    assert "[identify] done earlier" in capsys.readouterr().out
+    assert ident.stat().st_mtime_ns == mtime and cmd.stage_path(out, "excite").is_file()
+    # other settings on the same folder are refused, naming them
+    assert cli.main([*args, "--t-inf-c", "25"]) == 1
+    assert "t_inf_c" in capsys.readouterr().err
+    # --restart-from excite runs excite again, keeps identify
+    calls.clear()
+    assert cli.main([*args, "--restart-from", "excite"]) == 0
+    assert calls == ["excite-train", "excite-test"] and ident.stat().st_mtime_ns == mtime
+
+
+# --- end to end ------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_commission_sim_end_to_end_on_a_users_plant(tmp_path: pathlib.Path) -> None:
+    """From nothing to a validated model and gains on a plant the project was never tuned on
+    (sim/plant/example_user_plant.py: h 0.40, γ 1.80, T∞ 22 °C, its own hysteresis)."""
+    out, js = tmp_path / "c", tmp_path / "c.json"
+    assert cli.main(["commission", "--sim", "--plant", USER_PLANT, "--t-inf-c", "22",
+                     "--out", str(out), "--json", str(js), "--no-progress"]) == 0
+    data = json.loads(js.read_text())
+    assert [s["name"] for s in data["stages"]] == list(cm_stages())
+    for s in data["stages"]:
+        assert s["seconds"] >= 0 and s["verdict"].split(":")[0] in ("good", "fair", "poor",
+                                                                     "skipped")
+    v = data["validation"]
+    assert v["reference"] == "sine" and v["freq_hz"] == 0.1
+    assert math.isfinite(v["rms_error_deg"]) and math.isfinite(data["baseline_rms_error_deg"])
+    assert v["rms_error_deg"] < 2.0  # tracks the 5–25° sine (the baseline is another plant's)
+    ident = json.loads((out / "stages" / "01-identify.json").read_text())["outputs"]
+    assert ident["thermal"]["h_per_s"] == pytest.approx(0.40, rel=0.05)  # step pair
+    assert ident["thermal"]["t_inf_c"] == 22.0
+    cfg = yaml.safe_load((out / "commissioned.yaml").read_text())
+    assert cfg["controller"]["thermal"] == ident["thermal"]
+    assert (out / cfg["controller"]["hrnn_model"]).is_file()
+    from controller.config.daemon_config import load_daemon_config
+
+    loaded = load_daemon_config(out / "commissioned.yaml")  # a valid config, the model found
+    assert loaded.config.controller.thermal.h_per_s == ident["thermal"]["h_per_s"]
+    report = (out / "report.md").read_text()
+    for fig in ("fig-identification.png", "fig-hrnn.png", "fig-inverse.png",
+                "fig-validation.png"):
+        assert (out / fig).stat().st_size > 10_000 and fig in report
+
+
+def cm_stages() -> tuple[str, ...]:
+    from controller.cli.commission import STAGES
+
+    return STAGES
