@@ -216,3 +216,39 @@ def cm_stages() -> tuple[str, ...]:
     from controller.cli.commission import STAGES
 
     return STAGES
+
+
+# --- γ without a heating curve ---------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
+    """The HRNN trained on eq-13 temperatures with the controller's own γ: γ × 0.7 and × 1.4
+    track the validation sine within 15 % (+ 0.05°) of the true γ on the simulator (the user's
+    plant, whose true h, γ, T∞ are known exactly)."""
+    from controller.cli import identify as ident
+    from controller.cli.commission import _validation_reference, excitation_profile
+    from controller.cli.simrun import SimOptions, run_sim
+    from controller.cli.train import train
+    from controller.config.controller_config import ControllerConfig, build_controller
+    from controller.runlog.datasets import datasets_from_logs
+    from sim.plant.example_user_plant import ExampleParams, make_plant
+
+    p = ExampleParams()
+    logs = [ident.run_and_log(excitation_profile(w, 1.0, 3.1), tmp_path, f"excite-{w}",
+                              seed=i, show_progress=False, extra_metadata={"excitation": w},
+                              plant=make_plant)
+            for i, w in enumerate(("train", "test"))]
+    ref = _validation_reference()
+    rms = {}
+    for alpha in (1.0, 0.7, 1.4):
+        th = ThermalModel(p.h_per_s, alpha * p.gamma_k_per_s_v2, p.t_inf_c)
+        tr, te = datasets_from_logs(logs, th, "eq13")
+        model, _ = train(tr, te, "nnls")
+        cfg = dataclasses.replace(ControllerConfig(), thermal=th)
+        r = run_sim(build_controller(cfg, model=model), ref, 2 * ref.period_s,
+                    SimOptions(plant=make_plant, seed=3))[0]
+        rms[alpha] = r.rms_error_deg(ref.period_s, 2 * ref.period_s)
+    assert rms[1.0] < 1.5, rms
+    for alpha in (0.7, 1.4):
+        assert rms[alpha] <= 1.15 * rms[1.0] + 0.05, rms
