@@ -340,7 +340,11 @@ def _validation_reference() -> references.Reference:
     return references.Reference(kind, f, low_deg=lo, high_deg=hi)  # type: ignore[arg-type]
 
 
-TUNE_BUDGET = 40  # evaluations on the twin (iismc: 5 gains, a population of 20, 2 generations)
+# Evaluations on the twin: one differential-evolution population for the IISMC's 5 gains (a
+# Latin hypercube of 20 that includes the shipped gains, so the result is never worse than them
+# on the twin). Deliberately small, to keep commissioning within minutes; `smactl tune` on the
+# commissioned twin searches further.
+TUNE_BUDGET = 20
 
 
 @dataclass(frozen=True)
