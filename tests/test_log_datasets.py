@@ -120,3 +120,27 @@ def test_excite_train_and_test_logs_train_the_hrnn(
     assert "cost (19)" in out and model_path.is_file()
     rms = [float(x.rstrip("°")) for x in out.split("RMS error")[1].split()[1:4:2]]
     assert rms[0] < 1.0 and rms[1] < 1.5, out
+
+
+def test_role_from_the_excitation_attachment(tmp_path: pathlib.Path) -> None:
+    """The daemon path (`identify excite --config`) writes its own run metadata; the role
+    comes from the excitation.yaml attachment it adds, so the test log need not be last."""
+    from controller.cli.identify import excitation_yaml
+    from controller.runlog.datasets import EXCITATION_ATTACHMENT
+
+    paths = []
+    for which in ("test", "train"):
+        with RunLogger(tmp_path / which, "daemon", fsync_period_s=None) as lg:
+            lg.attach(EXCITATION_ATTACHMENT, excitation_yaml(which, SHORT))
+            lg.metadata("run", {"controller": "openloop"})  # as the daemon writes it
+            for c in range(50):
+                lg.log(Topics.ANGLE, {"t_s": c * 0.02, "cycle": c, "measured_deg": float(c),
+                                      "reference_deg": 0.0, "valid": True})
+                lg.log(Topics.CONTROL, {"t_s": c * 0.02, "cycle": c, "volts": 3.0,
+                                        "duty": 0.36})
+        paths.append(next((tmp_path / which).glob("daemon-*.mcap")))
+    th = ThermalModel(0.6, 2.2, 21.0)
+    assert [dataset_from_log(p, th).role for p in paths] == ["test", "train"]
+    train, test = datasets_from_logs(paths, th)  # the test log given first
+    np.testing.assert_allclose(test.angle_deg, np.arange(50.0))
+    assert test.temp_c[0] == 21.0 and train.temp_c.size == 50
