@@ -146,11 +146,13 @@ def test_resume_after_an_interruption(tmp_path: pathlib.Path, monkeypatch: pytes
             "--until", "excite"]
     real = cmd.run_profile
     calls: list[str] = []
+    interrupt = [True]
 
     def interrupted(ctx: cmd.Context, profile: object, kind: str, stage: str, seed: int,
                     excitation: str | None = None) -> pathlib.Path:
         calls.append(kind)
-        if kind == "excite-test":  # Ctrl-C in the middle of the excite stage
+        if kind == "excite-test" and interrupt[0]:  # Ctrl-C in the middle of the excite stage
+            interrupt[0] = False
             raise KeyboardInterrupt
         return real(ctx, profile, kind, stage, seed, excitation)
 
