@@ -168,16 +168,15 @@ def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: in
                  base_cfg: Any = None, penalty_volts: float = 0.0, penalty_chatter: float = 0.0,
                  map_fn: tn.MapFn | None = None, progress: bool = True,
                  provenance: dict[str, Any] | None = None) -> tn.TuneResult:
-    from tqdm import tqdm
+    from controller.cli.progress import Progress
 
     ev = TwinEvaluator(str(twin_path), penalty_volts, penalty_chatter)
     ev.twin()  # a bad twin file fails here, once, with its ConfigError
-    bar = tqdm(total=budget, desc=f"tune {kind}", unit="cand", disable=not progress,
-               file=sys.stderr)
+    bar = Progress(budget, f"tune {kind}", "cand", enabled=progress)
 
     def on_gen(done: int, best: float) -> None:
-        bar.update(done - bar.n)
-        bar.set_postfix_str(f"best {best:.4f}")
+        bar.set(done)
+        bar.note(f"best {best:.4f}")
 
     try:
         return tn.tune(kind, base_cfg if base_cfg is not None else ControllerConfig(), ev,
