@@ -163,17 +163,21 @@ def _run(ctrl: Iismc, ref: references.Reference, duration_s: float, plant=None):
 
 
 @pytest.mark.slow
-def test_integral_correction_removes_a_constant_hrnn_bias() -> None:
-    """The controller's HRNN reads 2° high everywhere; at a constant 15° the paper's law
-    settles about 2° low, the correction takes the bias out."""
+def test_integral_correction_removes_a_steady_state_error() -> None:
+    """The plant's h is 0.75×, γ 1.25× the controller's model: at a constant 15° the observer's
+    feedback (eq 15) balances the model error with a standing innovation, so the paper's law
+    settles several degrees off (measured: −4.5°); the correction takes the error out.
+
+    (A constant offset of the HRNN alone no longer shows: since the warm start puts the
+    observer and the inverse on the same branch, the offset cancels between them.)"""
+    from sim.plant.hem import load_plant_params, perturb
+
     model = hrnn.load(_model_path())
-    n = model.norm
-    biased = dataclasses.replace(model, norm=dataclasses.replace(
-        n, angle_min_deg=n.angle_min_deg + 2.0, angle_max_deg=n.angle_max_deg + 2.0))
+    plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
     ref = references.Reference("constant", high_deg=15.0)
     errs = {}
     for ki in (0.0, 2.0):
-        r = _run(Iismc(biased, options=IismcOptions(ref_ki_per_s=ki)), ref, 30.0)
+        r = _run(Iismc(model, options=IismcOptions(ref_ki_per_s=ki)), ref, 30.0, plant)
         errs[ki] = float(np.mean(r.reference_deg[-250:] - r.true_deg[-250:]))
     assert abs(errs[0.0]) > 1.0, errs
     assert abs(errs[2.0]) < 0.2, errs
@@ -206,7 +210,10 @@ def test_soft_start_bounds_the_cold_start_overshoot(target_deg: float) -> None:
         r = _run(Iismc(model, options=o), ref, 15.0)
         over[rate] = float(np.max(r.true_deg - target_deg))
     assert over[2.0] <= 2.0, over
-    assert over[0.0] > 2.0 + over[2.0], over
+    # Before the warm start held the SMC integral until To first reaches Tr, the paper's law
+    # overshot these references by 6-8 deg from cold; now both stay within the 2 deg target
+    # (measured: -1.9/-0.4/+0.5 deg without, -1.8/0.0/+0.2 deg with the soft start).
+    assert over[0.0] <= 2.0, over
 
 
 @pytest.mark.slow
