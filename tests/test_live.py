@@ -30,7 +30,7 @@ from controller.runtime.live_client import SUBPROTOCOL, FoxgloveClient
 from controller.runtime.lockstep import run_lockstep
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
-DROPOUT_S = (1.0, 1.2)  # tracker dropout in the lockstep run: tracker_hold events
+DROPOUT_S = (1.0, 1.2)  # tracker dropout in the lockstep run: tracker_invalid hold events
 
 
 def lockstep_run(publisher: lv.LivePublisher, duration_s: float = 3.0) -> int:
@@ -107,10 +107,13 @@ def test_lockstep_run_reaches_a_real_client(publisher: lv.LivePublisher) -> None
         assert any(t["observed_c"] is not None for t in temps)
         # the dropout's events as foxglove.Log (warning = 3) and on /events
         logs = client.json_of(Topics.LOG)
-        holds = [m for m in logs if m["message"].startswith("tracker_hold")]
-        assert holds and holds[0]["level"] == 3 and holds[0]["name"] == "smactl.tracker_hold"
+        # (the safety filter names a held sample by its cause: tracker_invalid for a dropout)
+        holds = [m for m in logs
+                 if m["message"].startswith("tracker_invalid") and "holding" in m["message"]]
+        assert holds and holds[0]["level"] == 3 and holds[0]["name"] == "smactl.tracker_invalid"
         assert {"sec", "nsec"} <= set(holds[0]["timestamp"])
-        assert any(e["cause"] == "tracker_hold" for e in client.json_of(Topics.EVENTS))
+        assert any(e["cause"] == "tracker_invalid" and "holding" in e["message"]
+                   for e in client.json_of(Topics.EVENTS))
         assert client.count(Topics.MCU) == n and client.count(Topics.TIMING) == 0
         # the beam: a line strip from the base sensor to the tip sensor (noise-free tracker)
         beams = client.messages[lv.BEAM_TOPIC]
@@ -261,8 +264,9 @@ def test_smactl_run_serves_foxglove_beside_smactl_sim(tmp_path: pathlib.Path) ->
             with FoxgloveClient(f"ws://127.0.0.1:{port}") as client:
                 client.wait_subscribed(30.0)
                 assert client.wait_for(lambda c: any(
-                    b"tracker_hold" in m for _, m in c.messages[Topics.LOG]), 20.0), \
-                    f"no tracker_hold on /log; stderr: {''.join(daemon.err)[-2000:]}"
+                    b"tracker_invalid" in m and b"holding" in m
+                    for _, m in c.messages[Topics.LOG]), 20.0), \
+                    f"no tracker_invalid hold on /log; stderr: {''.join(daemon.err)[-2000:]}"
                 assert client.wait_for(lambda c: c.count(Topics.ANGLE) > 150, 20.0)
                 timing = client.json_of(Topics.TIMING)
                 angles = client.json_of(Topics.ANGLE)
