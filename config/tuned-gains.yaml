@@ -4,26 +4,26 @@
 controller:
   kind: pi
   pi:
-    kp: 204.60256215726784
-    ki: 93.77624236351524
+    kp: 225.2655444210379
+    ki: 74.10602716756998
 tuning:
-  score: 0.1896550977946709
+  score: 0.18908645013844425
   evaluations: 56
   budget: 60
   seed: 0
   base_gains:
     pi.kp: 4.5
     pi.ki: 10.0
-  date: '2026-12-16T04:11:25Z'
+  date: '2026-12-16T05:00:54Z'
   twin: config/twin-sim.yaml
   command: smactl tune --controller pi --twin config/twin-sim.yaml --budget 60 --seed
-    0 -o /tmp/tune/pi.yaml
+    0 -o /tmp/tune2/pi.yaml
   penalty_volts: 0.0
   penalty_chatter: 0.0
   parallel: 2 local process(es)
   score_definition: mean RMS error (deg) over Table 2's six references, second period,
     on the twin (+ penalties)
-  wall_s: 732.3
+  wall_s: 272.8
 ---
 controller:
   kind: iismc
@@ -34,7 +34,7 @@ controller:
     lambda_i: 22.679963527330706
   observer_l: 523.9958898738146
 tuning:
-  score: 0.09996421739856969
+  score: 0.09998006387113362
   evaluations: 60
   budget: 60
   seed: 0
@@ -44,13 +44,13 @@ tuning:
     smc.lambda_p: 0.0
     smc.lambda_i: 3.0
     observer_l: 2000.0
-  date: '2026-12-16T04:28:29Z'
+  date: '2026-12-16T05:07:30Z'
   twin: config/twin-sim.yaml
   command: smactl tune --controller iismc --twin config/twin-sim.yaml --budget 60
-    --seed 0 -o /tmp/tune/iismc.yaml
+    --seed 0 -o /tmp/tune2/iismc.yaml
   penalty_volts: 0.0
   penalty_chatter: 0.0
   parallel: 2 local process(es)
   score_definition: mean RMS error (deg) over Table 2's six references, second period,
     on the twin (+ penalties)
-  wall_s: 1021.1
+  wall_s: 394.4
