@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from controller.config import shipped
 from controller.config.daemon_config import LoadedConfig, load_daemon_config
 from controller.core import hrnn
 from controller.core.controllers import Controller
@@ -39,8 +40,7 @@ from controller.runtime import cycle as cy
 from controller.runtime.clock import SimClock
 from controller.runtime.lockstep import LockstepDevices, PlantLike, RunResult, run_lockstep
 
-REPO = pathlib.Path(__file__).resolve().parent.parent.parent
-SIM_CONFIG = REPO / "config" / "sim.yaml"
+SIM_CONFIG = shipped.data_file("sim.yaml")  # package data: an installed smactl finds it too
 
 
 @dataclass(frozen=True)
