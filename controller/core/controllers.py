@@ -63,8 +63,13 @@ D = TypeVar("D")
 # warm start: a measured angle within this of the cold tendon's is the cold tendon (about 3x
 # the simulated tracker's worst angle noise, as safety.noise_deg)
 COLD_BAND_DEG = 1.0
-# after a warm start the SMC integral starts once |To − Tr| first comes within this
+# after a warm start the SMC integral starts once |To − Tr| first comes within this, or at the
+# latest after INTEGRAL_HOLD_MAX_S (re-heating a cooled tendon through the hysteresis takes
+# 1–2 s at full power; a Tr the plant cannot reach — a plant weaker than the model, 4 V not
+# enough — must not switch the integral off for good: the paper's gains then sat 14° off
+# where the integral brings them to 5°, h × 1.25, γ × 0.75)
 INTEGRAL_BAND_K = 1.0
+INTEGRAL_HOLD_MAX_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -125,6 +130,7 @@ class IismcState:
     ref_correction: RefCorrection = field(default_factory=RefCorrection)
     estimate: ThermalEstimate = field(default_factory=ThermalEstimate)
     soft_start: SoftStart = field(default_factory=SoftStart)
+    held_s: float = 0.0  # time the integral has been held since the warm start
 
 
 @dataclass(frozen=True)
@@ -175,11 +181,11 @@ class Iismc:
         eq (10) starts without windup or a spurious dTr/dt; no previous voltage.
 
         The integral then stays at zero (eq 10 with λI = 0: s = To − Tr) until To first
-        comes within ``INTEGRAL_BAND_K`` of Tr. Re-heating a tendon that cooled runs through
-        the hysteresis: To climbs ~10 K before the beam moves, and an integral of To − Tr
-        wound up over that dead time was what overshot after every re-arm (measured in
-        lockstep over nine re-arm instants of the 0.1 Hz sine: up to 8.6° with the integral,
-        0.7° without it). After that first approach eq (10) is the paper's.
+        comes within ``INTEGRAL_BAND_K`` of Tr, or ``INTEGRAL_HOLD_MAX_S`` has passed.
+        Re-heating a tendon that cooled runs through the hysteresis: To climbs ~10 K before the
+        beam moves, and an integral of To − Tr wound up over that dead time was what overshot
+        after every re-arm (measured in lockstep over nine re-arm instants of the 0.1 Hz sine:
+        up to 8.6° with the integral, 0.7° without it). After that, eq (10) is the paper's.
         """
         cold = replace(self.initial_state(), integrate=False)
         model, tab, th = self.model, self.tables, self.thermal
@@ -253,7 +259,8 @@ class Iismc:
         )
         temp_ref_c = soft_start_temp_ref(opts, soft, temp_ref_c, state.smc.temp_ref_prev_c,
                                          obs.temp_c, dt)
-        integrate = state.integrate or abs(obs.temp_c - temp_ref_c) <= INTEGRAL_BAND_K
+        integrate = (state.integrate or abs(obs.temp_c - temp_ref_c) <= INTEGRAL_BAND_K
+                     or state.held_s + dt >= INTEGRAL_HOLD_MAX_S)
         gains = self.gains if integrate else replace(self.gains, lambda_i=0.0)
         smc_state, out = smc_step(
             gains, thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts,
@@ -278,7 +285,9 @@ class Iismc:
             gamma_scale=est.gamma_scale,
         )
         result = StepResult(out.volts, diag, temp_obs_c=obs.temp_c, temp_ref_c=temp_ref_c)
-        return IismcState(obs, f_inv, smc_state, out.volts, integrate, corr, est, soft), result
+        held_s = 0.0 if integrate else state.held_s + dt
+        return (IismcState(obs, f_inv, smc_state, out.volts, integrate, corr, est, soft, held_s),
+                result)
 
 
 @dataclass(frozen=True)
