@@ -43,7 +43,10 @@ mcu:
 safety:
   max_stale_cycles: 3
   angle_min_deg: -10.0
-  angle_max_deg: 60.0
+  # 80: the paper's HRNN excitations (identify excite, train --sim) bend the simulated beam to
+  # about 70 deg; with the bench's 60 the supervisor cut them short and the HRNN trained on
+  # the interventions (test RMS 4.1 deg). On hardware, commission caps the excitation instead.
+  angle_max_deg: 80.0
   max_jump_deg: 10.0
   temp_obs_max_c: 110.0
   v_max_volts: 4.5
