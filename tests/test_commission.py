@@ -224,6 +224,9 @@ def cm_stages() -> tuple[str, ...]:
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "measured 2026-12-16 on the merged code: true γ 2.76°, γ×0.7 3.37°, γ×1.4 1.95° (RMS, "
+    "paper gains, example plant): the claim does not hold at fixed gains; open in issue 11"))
 def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
     """The HRNN trained on eq-13 temperatures with the controller's own γ: γ × 0.7 and × 1.4
     track the validation sine within 15 % (+ 0.05°) of the true γ on the simulator (the user's

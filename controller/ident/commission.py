@@ -35,8 +35,9 @@ a temperature unit feel α: the boundary layer φ and the observer gain L act as
 the safety supervisor's ``temp_obs_max_c`` is in the scaled unit (a stated limitation). So
 :func:`nominal_gamma` takes γ = h · (γ/h)_paper (the paper bench's steady rise per V²,
 3.88 K/V²): h is identified (step pair, no material data), and the steady temperature of a
-voltage stays near the paper's, where its gains were set. ``tests/test_commission.py`` checks on
-the simulator that γ × 0.7 and × 1.4 track as well as the true γ (within 15 %).
+voltage stays near the paper's, where its gains were set. ``tests/test_commission.py`` tests on the
+simulator whether γ × 0.7 and × 1.4 track as well as the true γ (within 15 %): at fixed
+(untuned) gains they do not yet (measured 3.37° and 1.95° vs 2.76°; an expected failure).
 
 The twin for tuning is ``sim.plant.twin.TwinPlant`` (eq 13 drives the forward HRNN).
 """
