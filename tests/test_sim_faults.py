@@ -90,9 +90,13 @@ def test_unplug_zeroes_the_plant_at_once_and_replug_boots_disarmed(
     # before the unplug; the unplug must zero the output by itself
     # (allow_arm=False: the link never re-arms by itself; lost after 0.1 s of silence, as the
     # v1 link's 5 missed cycles)
-    link = McuLink(sim.config["mcu"]["port"], McuLinkConfig(
-        auto_arm=False, allow_arm=False, degraded_after_s=0.06, lost_after_s=0.1,
-        backoff_max_s=0.2, watchdog_timeout_ms=2000))
+    try:
+        link = McuLink(sim.config["mcu"]["port"], McuLinkConfig(
+            auto_arm=False, allow_arm=False, degraded_after_s=0.06, lost_after_s=0.1,
+            backoff_max_s=0.2, watchdog_timeout_ms=2000))
+    except Exception:
+        sim.stop()  # never leave the simulator running (it once ran on through a whole CI)
+        raise
     try:
         link.connect()
         assert link.arm().ok
