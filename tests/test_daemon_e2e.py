@@ -27,6 +27,7 @@ import pytest
 import yaml
 
 from controller.runlog.mcaplog import Topics, is_complete, read_attachment, read_messages
+from tests.net_helpers import free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
@@ -49,11 +50,6 @@ def model_path() -> pathlib.Path:
     assert SHIPPED_MODEL.is_file(), f"{SHIPPED_MODEL} is missing: smactl train --sim -o it"
     return SHIPPED_MODEL
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def write_config(folder: pathlib.Path, **safety: object) -> pathlib.Path:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import pathlib
-import socket
 import subprocess
 import sys
 
@@ -21,6 +20,7 @@ import pytest
 import yaml
 
 from controller.runlog.mcaplog import Topics, is_complete, read_attachment, read_messages
+from tests.net_helpers import free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
@@ -28,11 +28,6 @@ REPO = pathlib.Path(__file__).resolve().parent.parent
 PY = sys.executable
 VOLTS, HOLD_S, OFF_S = 3.3, 8.0, 8.0
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def bench_config(folder: pathlib.Path) -> pathlib.Path:

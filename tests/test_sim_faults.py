@@ -12,13 +12,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 
 import pytest
 import yaml
 
 from drivers.mcu.link import McuLink, McuLinkConfig
 from drivers.tracker.igtl import IgtlTracker
+from tests.net_helpers import free_port, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -27,19 +27,6 @@ DUTY = 0.23
 UNPLUG = (2.0, 3.5)  # s after ready
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(pred: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 class Sim:
@@ -138,7 +125,7 @@ def test_tracker_client_disconnects_are_one_line_not_a_traceback(tmp_path: pathl
     try:
         for _ in range(3):  # a daemon that restarts
             client = IgtlTracker(tc["host"], tc["port"], max_age_s=0.5)
-            assert wait_for(lambda c=client: c.read().valid), client.read().detail
+            assert wait_for(lambda c=client: c.read().valid, 5.0), client.read().detail
             client.close()
             time.sleep(0.3)
         # and one that dies without closing cleanly mid-stream (RST)
@@ -146,9 +133,9 @@ def test_tracker_client_disconnects_are_one_line_not_a_traceback(tmp_path: pathl
         s.recv(100)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\1\0\0\0\0\0\0\0")
         s.close()
-        assert wait_for(lambda: sum("disconnected" in x for x in sim.err) >= 4)
+        assert wait_for(lambda: sum("disconnected" in x for x in sim.err) >= 4, 5.0)
         client = IgtlTracker(tc["host"], tc["port"], max_age_s=0.5)  # still serving
-        assert wait_for(lambda: client.read().valid), client.read().detail
+        assert wait_for(lambda: client.read().valid, 5.0), client.read().detail
         client.close()
     finally:
         assert sim.stop() == 0

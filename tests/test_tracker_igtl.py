@@ -6,7 +6,7 @@ import math
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pyigtl
@@ -16,23 +16,11 @@ from controller.core.geometry import BeamConvention, bending_angle
 from drivers.tracker.base import Pose, Tracker, TrackerSample
 from drivers.tracker.igtl import IgtlTracker
 from sim.devices.tracker_server import DEFAULT_BASE_POSE_M, TrackerServer
+from tests.net_helpers import free_port, wait_for
 
 CONV = BeamConvention(normal_axis=(0.0, 0.0, 1.0), length_m=0.088)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(pred: Callable[[], bool], timeout_s: float = 3.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 @pytest.fixture

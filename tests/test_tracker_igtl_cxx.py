@@ -11,11 +11,10 @@ from __future__ import annotations
 import math
 import shutil
 import signal
-import socket
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ import pytest
 from controller.core.geometry import BeamConvention, beam_tip_pose, bending_angle
 from drivers.tracker.igtl import IgtlTracker
 from sim.devices.tracker_server import DEFAULT_BASE_POSE_M
+from tests.net_helpers import free_port, wait_for
 
 SOURCE = Path(__file__).parent / "igtl_cxx" / "igtl_test_server.cxx"
 INCLUDE = Path("/usr/include/openigtlink")
@@ -54,19 +54,6 @@ def server_exe(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return exe
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(pred: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def poses_mm() -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +77,7 @@ class CxxServer:
         self.lines: list[str] = []
         self.thread = threading.Thread(target=self._read, daemon=True)
         self.thread.start()
-        assert wait_for(lambda: any(x.startswith("listening") for x in self.lines)), (
+        assert wait_for(lambda: any(x.startswith("listening") for x in self.lines), 5.0), (
             self.proc.poll(), self.lines)
 
     def _read(self) -> None:
@@ -131,7 +118,7 @@ def test_client_against_reference_cxx_server(server_exe: Path, port: int) -> Non
     server = CxxServer(server_exe, port)
     client = IgtlTracker(port=port, max_age_s=0.5)
     try:
-        assert wait_for(lambda: client.read().valid), (client.read().detail, client.last_error)
+        assert wait_for(lambda: client.read().valid, 5.0), (client.read().detail, client.last_error)
         # tangent method: from the rotations only, float32 on the wire
         angles = tip_angles(client, 20)
         assert max(abs(a - ANGLE_DEG) for a in angles) < 1e-5, angles

@@ -26,23 +26,11 @@ from pyigtl.messages import CRC64
 from drivers.tracker import igtl_wire as wire
 from drivers.tracker.base import Pose
 from drivers.tracker.igtl import IgtlTracker, _Latest, pair_by_stamp
+from tests.net_helpers import free_port, wait_for
 
 MIB_ASCII, MIB_LATIN1, MIB_UTF8 = 3, 4, 106
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_for(pred: Callable[[], bool], timeout_s: float = 3.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def igtl_message(type_: bytes, name: bytes, content: bytes, stamp_s: float = 0.0,
