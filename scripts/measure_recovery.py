@@ -32,7 +32,8 @@ import yaml
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from controller.runlog.mcaplog import Topics, read_messages  # noqa: E402
+from controller.runlog.mcaplog import Topics  # noqa: E402
+from controller.runlog.mcapread import read_messages  # noqa: E402
 
 
 def free_port() -> int:

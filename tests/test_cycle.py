@@ -18,7 +18,7 @@ from controller.core import pwm, registry
 from controller.core.constant import Constant, ConstantDiagnostics
 from controller.core.references import Reference
 from controller.runlog import records
-from controller.runlog.mcaplog import read_messages
+from controller.runlog.mcapread import read_messages
 from controller.runlog.reader import read_cycles, read_run
 from controller.runlog.schema import SCHEMAS, Topics, validate
 from controller.runtime import replay

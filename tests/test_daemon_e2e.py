@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.runlog.mcaplog import Topics, is_complete, read_attachment, read_messages
+from controller.runlog.mcaplog import Topics
+from controller.runlog.mcapread import is_complete, read_attachment, read_messages
 from tests.net_helpers import free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]

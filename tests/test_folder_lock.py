@@ -18,15 +18,9 @@ import pytest
 import yaml
 
 from controller.runlog.folderlock import FolderLock, FolderLockedError, holder
-from controller.runlog.mcaplog import (
-    FileInUseError,
-    RunLogger,
-    Topics,
-    is_complete,
-    read_messages,
-    recover,
-    recover_folder,
-)
+from controller.runlog.mcaplog import FileInUseError, RunLogger, Topics
+from controller.runlog.mcapread import is_complete, read_messages
+from controller.runlog.mcaprecover import recover, recover_folder
 
 REPO = Path(__file__).resolve().parent.parent
 

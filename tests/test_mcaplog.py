@@ -18,21 +18,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
+from controller.cli.logs import add_cli
 from controller.runlog.mcaplog import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
     RunLogger,
     Topics,
-    add_cli,
     encode_json,
-    info,
-    is_complete,
-    read_attachment,
-    read_messages,
-    recover,
-    recover_folder,
     run_file_name,
 )
+from controller.runlog.mcapread import info, is_complete, read_attachment, read_messages
+from controller.runlog.mcaprecover import recover, recover_folder
 from controller.runtime.clock import SimClock
 
 REPO = Path(__file__).resolve().parent.parent

@@ -11,21 +11,18 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from controller.runlog.mcaplog import (
-    CONFIG_ATTACHMENT,
+from controller.cli.logs import add_cli
+from controller.runlog.mcaplog import CONFIG_ATTACHMENT, RunLogger, Topics
+from controller.runlog.mcapread import (
     DamagedLogError,
     LogDamageWarning,
     NotMcapError,
-    RunLogger,
-    Topics,
-    add_cli,
     info,
     is_complete,
     read_attachment,
     read_messages,
-    recover,
-    recover_folder,
 )
+from controller.runlog.mcaprecover import recover, recover_folder
 from controller.runtime.clock import SimClock
 
 N_CYCLES = 2000

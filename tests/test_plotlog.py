@@ -10,8 +10,9 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
+from controller.cli.logs import add_cli
 from controller.runlog.mcaplog import RunLogger, Topics
-from controller.runlog.plot import add_cli, load_series, plot_run, rms_error_deg
+from controller.runlog.plot import load_series, plot_run, rms_error_deg
 from controller.runtime.clock import SimClock
 
 

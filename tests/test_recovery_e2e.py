@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.runlog.mcaplog import Topics, is_complete
+from controller.runlog.mcaplog import Topics
+from controller.runlog.mcapread import is_complete
 from tests.test_daemon_e2e import Bench, by_topic, start_bench
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]

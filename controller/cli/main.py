@@ -11,22 +11,21 @@ import sys
 
 from controller.config.configfile import ConfigError
 
-# (module, function) pairs that each add one or more subcommands.
+# modules whose add_cli(subparsers) adds one or more subcommands; every one is in this package
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "controller.cli.demo",
     "controller.cli.reproduce",
     "controller.cli.iismc_study",
+    "controller.cli.lag_study",
     "controller.cli.tune",
     "controller.cli.bench",
     "controller.cli.train",
-    "controller.runlog.mcaplog",
-    "controller.runlog.plot",
-    "controller.runtime.daemon",
-    "sim.devices.bench_sim",
-    "sim.devices.fault_proxy",
+    "controller.cli.logs",
+    "controller.cli.run",
+    "controller.cli.simulate",
     "controller.cli.identify",
     "controller.cli.commission",
-    "controller.runtime.replay",
+    "controller.cli.replay",
 )
 
 

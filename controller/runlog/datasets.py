@@ -44,7 +44,7 @@ import yaml
 from controller.config.configfile import from_mapping
 from controller.core.thermal import ThermalModel
 from controller.ident.hrnn_train import Dataset
-from controller.runlog.mcaplog import read_attachment
+from controller.runlog.mcapread import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT
 

@@ -8,23 +8,19 @@ missing topic leaves its panel empty with a note instead of failing; a crashed (
 plots what is readable.
 
 Bad input is an error, not an empty figure: a file that is not MCAP, or a log with no cycle on
-any plotted topic, raises ValueError naming the file (`smactl plot` exits 2 with it). A log with
-damaged chunks is plotted from its intact chunks (the gap shows) with a warning naming what was
-lost: a plot is for looking, and the damage is said, not hidden.
+any plotted topic, raises ValueError naming the file (`smactl plot`, in controller.cli.logs,
+exits 2 with it). A log with damaged chunks is plotted from its intact chunks (the gap shows)
+with a warning naming what was lost: a plot is for looking, and the damage is said, not hidden.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
-import warnings
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from controller.runlog.mcaplog import LogDamageWarning
 from controller.runlog.reader import read_series
 from controller.runlog.schema import Topics
 
@@ -147,31 +143,3 @@ def plot_run(mcap_path: str | os.PathLike[str], png_path: str | os.PathLike[str]
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
-
-
-def _cmd_plot(args: argparse.Namespace) -> int:
-    src = Path(args.file)
-    if not src.is_file():
-        print(f"smactl plot: {src}: no such file", file=sys.stderr)
-        return 2
-    out = Path(args.output) if args.output else src.with_suffix(".png")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", LogDamageWarning)
-        try:
-            plot_run(src, out)
-        except ValueError as exc:  # not MCAP, no cycles
-            print(f"smactl plot: {exc}", file=sys.stderr)
-            return 2
-    for w in caught:
-        print(f"smactl plot: warning: {w.message}", file=sys.stderr)
-    print(out)
-    return 0
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    """Add `plot FILE [-o PNG]` to the smactl CLI."""
-    p = subparsers.add_parser("plot", help="draw a run log like the paper's Figure 12 (PNG)")
-    p.add_argument("file", help="an .mcap run log")
-    p.add_argument("-o", "--output", help="PNG path (default: next to the log, .png)")
-    p.set_defaults(func=_cmd_plot)
-    return p

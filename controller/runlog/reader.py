@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from controller.config.configfile import ConfigError, parse_yaml
-from controller.runlog.mcaplog import info, read_attachment, read_messages
+from controller.runlog.mcapread import info, read_attachment, read_messages
 from controller.runlog.schema import CONFIG_ATTACHMENT, Topics
 
 FloatArray = np.ndarray
@@ -42,7 +42,7 @@ def read_cycles(path: str | os.PathLike[str],
 def read_series(path: str | os.PathLike[str], topics: Iterable[str],
                 on_damage: str = "raise") -> list[tuple[str, int, dict[str, Any]]]:
     """(topic, log time ns, payload) of every message of ``topics``, in file order; a damaged
-    chunk raises, warns or is ignored per ``on_damage`` (``mcaplog.read_messages``)."""
+    chunk raises, warns or is ignored per ``on_damage`` (``mcapread.read_messages``)."""
     return list(read_messages(path, set(topics), on_damage=on_damage))
 
 

@@ -46,7 +46,7 @@ import yaml
 
 from controller.cli.progress import Progress
 from controller.config import shipped
-from controller.runlog.mcaplog import info
+from controller.runlog.mcapread import info
 from controller.runlog.reader import read_cycles
 from controller.runlog.schema import Topics
 

@@ -34,7 +34,6 @@ the log folder locked by another daemon (`.smactl.lock`: one daemon per log fold
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import gc
 import logging
@@ -48,7 +47,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controller.config.configfile import ConfigError
 from controller.config.controller_config import build_controller, needs_model
 from controller.config.daemon_config import (
     LoadedConfig,
@@ -60,7 +58,8 @@ from controller.core.controllers import Controller
 from controller.core.pwm import volts_to_duty
 from controller.runlog.cyclelog import mcu_record, write_cycle
 from controller.runlog.folderlock import FolderLock, FolderLockedError
-from controller.runlog.mcaplog import RunLogger, Topics, recover_folder
+from controller.runlog.mcaplog import RunLogger, Topics
+from controller.runlog.mcaprecover import recover_folder
 from controller.runlog.records import TimingRecord, to_payload
 from controller.runtime import cycle as cy
 from controller.runtime import safety
@@ -448,27 +447,8 @@ def run_daemon(
         restore()
 
 
-def _setup_logging() -> None:
+def setup_logging() -> None:
     """INFO and up to stderr (journald under systemd), unless the caller configured logging."""
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                             format="%(asctime)s %(name)s %(levelname)s %(message)s")
-
-
-def _cmd_run(args: argparse.Namespace) -> int:
-    _setup_logging()
-    try:
-        return run_daemon(args.config, duration_s=args.duration)
-    except ConfigError as exc:
-        print(f"smactl run: config error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    """Add `run --config FILE [--duration S]` to the smactl CLI."""
-    p = subparsers.add_parser("run", help="run the 50 Hz control daemon")
-    p.add_argument("--config", required=True, help="daemon config YAML (config/sim.yaml, ...)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="stop after S seconds (overrides reference.duration_s; 0: until stopped)")
-    p.set_defaults(func=_cmd_run)
-    return p

@@ -26,11 +26,9 @@ overrun, 0 V without a step where ``used_deg`` is null.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import pathlib
-import sys
 import warnings
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -44,7 +42,7 @@ from controller.config.daemon_config import McuConfig, SafetyConfig
 from controller.core import hrnn, registry
 from controller.core.controllers import Controller
 from controller.core.geometry import AngleResult, BeamConvention
-from controller.runlog.mcaplog import read_attachment
+from controller.runlog.mcapread import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
 from controller.runtime import cycle as cy
@@ -249,30 +247,3 @@ def _replay_legacy(run: LoggedRun, ctrl: Controller, period: float) -> np.ndarra
         state, step = ctrl.step(state, meas, ref, dt)
         recomputed[k] = step.volts
     return recomputed
-
-
-def add_cli(subparsers: Any) -> None:
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "replay", help="re-run a log's measurements through its controller; compare the volts")
-    p.add_argument("file", type=pathlib.Path, help="an MCAP run log")
-    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_V,
-                   help="max |Δ| in volts still called identical (default 1e-9; 0: bit-identical)")
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.set_defaults(func=_cmd_replay)
-
-
-def _cmd_replay(args: argparse.Namespace) -> int:
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the report carries them
-            report = replay(args.file, args.tolerance)
-    except (ValueError, ConfigError) as exc:
-        print(f"smactl replay: {exc}", file=sys.stderr)
-        return 2
-    if args.json:
-        print(json.dumps(report.as_dict(), indent=2))
-    else:
-        for w in report.warnings:
-            print(f"warning: {w}", file=sys.stderr)
-        print(report.summary())
-    return 0 if report.identical else 1

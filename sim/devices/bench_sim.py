@@ -29,7 +29,6 @@ connects/disconnects are one line each on stderr (``sim: tracker client ... disc
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import os
@@ -133,17 +132,6 @@ class SimavrSource:
 
     def stop(self) -> None:
         self.mcu.stop()
-
-
-def parse_window(text: str) -> tuple[float, float]:
-    """`T0:T1` (seconds after ready) -> (t0, t1)."""
-    try:
-        a, b = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds, got {text!r}") from None
-    if not 0 <= a < b:
-        raise argparse.ArgumentTypeError(f"need 0 <= T0 < T1, got {text!r}")
-    return a, b
 
 
 class BenchSim:
@@ -306,31 +294,3 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
         sim.run(stop, ready)
     print("stopped", flush=True)
     return 0
-
-
-def _cmd_sim(args: argparse.Namespace) -> int:
-    try:
-        return run_sim(args.config, args.mcu, args.csv, args.csv_period,
-                       dropouts=tuple(args.dropout), unplugs=tuple(args.unplug),
-                       live_port=args.live)
-    except ConfigError as exc:
-        print(f"smactl sim: config error: {exc}", file=sys.stderr)
-        return 2
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    """Add `sim --config FILE [--mcu virtual|simavr] [--csv FILE]` to the smactl CLI."""
-    p = subparsers.add_parser("sim", help="simulated bench: plant + MCU on a pty + tracker server")
-    p.add_argument("--config", required=True, help="the daemon's config (config/sim.yaml)")
-    p.add_argument("--mcu", choices=("virtual", "simavr"), default=None,
-                   help="MCU stand-in (default: the config's sim.mcu)")
-    p.add_argument("--csv", default=None, help="write the plant's true state to this CSV")
-    p.add_argument("--csv-period", type=float, default=0.02, help="CSV row period, s")
-    p.add_argument("--dropout", type=parse_window, action="append", default=[],
-                   metavar="T0:T1", help="tracker sends nothing from T0 to T1 s after ready")
-    p.add_argument("--unplug", type=parse_window, action="append", default=[], metavar="T0:T1",
-                   help="the virtual MCU's port vanishes from T0 to T1 s after ready")
-    p.add_argument("--live", type=int, default=None, metavar="PORT",
-                   help="serve the plant's true state to Foxglove on 127.0.0.1:PORT")
-    p.set_defaults(func=_cmd_sim)
-    return p

@@ -7,18 +7,16 @@ bytes at configured per-byte rates from a seeded generator. Order is kept: a del
 back the bytes behind it. When the MCU side vanishes the proxy keeps trying to reopen it.
 
 Library: ``with FaultProxy(mcu_path, host_link, FaultConfig(corrupt=0.01, seed=1)) as p: ...``
-Command line: ``smactl proxy --mcu /tmp/mcu --link /tmp/host --corrupt 0.01``
-(`add_cli(subparsers)` adds the same as a ``proxy`` subcommand to another parser).
+Command line (controller.cli.simulate):
+``smactl proxy --mcu /tmp/mcu --link /tmp/host --corrupt 0.01``.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import random
 import select
-import signal
 import threading
 import time
 import tty
@@ -242,52 +240,3 @@ class FaultProxy:
         except OSError:
             if fd == self._mcu_fd:
                 self._close_mcu()
-
-
-# --- command line -------------------------------------------------------------------------
-
-
-def _add_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--mcu", required=True, help="the MCU's serial port or pty path")
-    ap.add_argument("--link", required=True, help="symlink to create for the host to open")
-    ap.add_argument("--drop", type=float, default=0.0, help="per-byte drop probability")
-    ap.add_argument("--corrupt", type=float, default=0.0, help="per-byte bit-flip probability")
-    ap.add_argument("--duplicate", type=float, default=0.0, help="per-byte duplicate probability")
-    ap.add_argument("--delay", type=float, default=0.0, help="per-byte delay probability")
-    ap.add_argument("--delay-ms", type=float, default=10.0, help="delay of a delayed byte")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--direction", choices=("both", "to-mcu", "to-host"), default="both")
-    ap.set_defaults(func=run_cli)
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    directions = {
-        "both": (HOST_TO_MCU, MCU_TO_HOST), "to-mcu": (HOST_TO_MCU,), "to-host": (MCU_TO_HOST,),
-    }[args.direction]
-    try:
-        cfg = FaultConfig(
-            drop=args.drop, corrupt=args.corrupt, duplicate=args.duplicate, delay=args.delay,
-            delay_s=args.delay_ms / 1000.0, seed=args.seed, directions=directions,
-        )
-    except ValueError as exc:
-        print(f"proxy: {exc}")
-        return 2
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    with FaultProxy(args.mcu, args.link, cfg) as proxy:
-        print(f"proxy {args.link} <-> {args.mcu} ({cfg})", flush=True)
-        stop.wait()
-        for name, st in proxy.stats.items():
-            print(f"{name}: {st}", flush=True)
-    return 0
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Add a `proxy` subcommand (its handler is `args.func(args)`)."""
-    ap = subparsers.add_parser(
-        "proxy", help="fault-injection proxy between host and MCU serial ports",
-        description=__doc__.split("\n")[0],
-    )
-    _add_arguments(ap)
-    return ap

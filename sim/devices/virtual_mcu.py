@@ -23,19 +23,17 @@ Two parts:
   pyserial exactly as to a USB serial port. The applied duty is exposed (`duty`, `events`, a
   queue and a callback) so a plant can be driven by it.
 
-Run standalone: ``python -m sim.devices.virtual_mcu --link /tmp/smactl-mcu``.
+Run standalone: ``smactl virtual-mcu --link /tmp/smactl-mcu`` (controller.cli.simulate).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import errno
 import logging
 import os
 import queue
 import select
-import signal
 import threading
 import time
 import tty
@@ -515,31 +513,3 @@ class VirtualMcu:
             pass  # nobody reading: like a UART, the bytes are lost
         except OSError as exc:
             log.debug("virtual MCU write failed: %s", exc)
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="virtual_mcu", description=__doc__.split("\n")[0])
-    ap.add_argument("--link", required=True, help="symlink path for the MCU's serial port")
-    ap.add_argument("--protocol-version", type=int, default=fr.PROTOCOL_VERSION)
-    ap.add_argument("--duty-max", type=int, default=fr.DUTY_FULL)
-    ap.add_argument("--test-build", action="store_true", help="answer TEST_HANG")
-    ap.add_argument("--board-id", type=lambda v: int(v, 0), default=DEFAULT_BOARD_ID,
-                    help="IDENT board_id (u32, e.g. 0x5EED0002)")
-    args = ap.parse_args(argv)
-    cfg = McuConfig(
-        protocol_version=args.protocol_version, duty_max=args.duty_max,
-        test_build=args.test_build, board_id=args.board_id,
-    )
-    mcu = VirtualMcu(args.link, cfg, on_duty=lambda t, d: print(f"pwm t_s={t:.6f} duty={d:.4f}",
-                                                                flush=True))
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    with mcu:
-        print(f"ready pty={mcu.slave_path} link={args.link}", flush=True)
-        stop.wait()
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
