@@ -263,3 +263,71 @@ def test_shipped_tuned_gains_load_in_the_daemon_config(tmp_path: pathlib.Path) -
             head, _, rest = p.path.partition(".")
             want = d["controller"][head][rest] if rest else d["controller"][head]
             assert tn.get_path(c, p.path) == pytest.approx(want)
+
+
+def test_options_and_thermal_tuned_with_travel_in_the_fragment(tmp_path: pathlib.Path) -> None:
+    """Gains tuned with IISMC options on (or an identified thermal model) only mean something
+    with those settings: the fragment carries them, and reproduce --tuned gets them back."""
+    from controller.cli.iismc_study import controller_config
+    from controller.cli.reproduce import load_tuned
+    from controller.core.thermal import ThermalModel
+
+    base = replace(controller_config("all", {}), thermal=ThermalModel(0.5, 2.0, 21.0))
+    ii = tn.tune("iismc", base, iismc_bowl, budget=20, seed=0)
+    assert ii.fixed["iismc.estimate_thermal"] is True
+    assert ii.fixed["thermal.h_per_s"] == 0.5
+    assert not set(ii.fixed) & set(ii.gains), "a tuned gain is not a fixed setting"
+    assert "kind" not in ii.fixed
+    pi = tn.tune("pi", ControllerConfig(), quadratic, budget=16, seed=0)
+    assert pi.fixed == {}
+    path = tmp_path / "gains.yaml"
+    path.write_text(pi.to_yaml() + "---\n" + ii.to_yaml())
+    got = load_tuned([path], ControllerConfig())["iismc"][0]
+    assert got.iismc == base.iismc and got.thermal == base.thermal
+    assert got.smc.tr_dot_tau_s == base.smc.tr_dot_tau_s
+    assert got.smc.phi == pytest.approx(ii.gains["smc.phi"])
+    assert ii.config(ControllerConfig()) == got
+
+
+def test_changed_paths_lists_only_the_differences() -> None:
+    from controller.core.thermal import ThermalModel
+
+    cfg = replace(ControllerConfig(), thermal=ThermalModel(0.5), v_max_volts=3.0)
+    assert tn.changed_paths(cfg, ControllerConfig()) == {"thermal.h_per_s": 0.5,
+                                                         "v_max_volts": 3.0}
+    assert tn.changed_paths(ControllerConfig(), ControllerConfig()) == {}
+
+
+def test_lag_study_variants_are_the_sleeved_plant_with_one_change(tmp_path: pathlib.Path) -> None:
+    from controller.cli import lag_study as ls
+    from sim.plant.params import load_plant_params
+
+    shipped = load_plant_params()
+    for name, (change, varied, value) in ls.VARIANTS.items():
+        p = ls.variant_params(name)
+        assert p.thermal_model == "sleeve"
+        if varied == "lag_scale":
+            assert p.sleeve.lag_scale == value and p.wire == shipped.wire
+        else:
+            assert p.wire == change["wire"] and p.sleeve.lag_scale == shipped.sleeve.lag_scale
+        path = tmp_path / f"{name}.yaml"
+        ls.write_plant(p, path)
+        assert load_plant_params(path) == p  # the file the commissioning reads is the variant
+    slow = [ls.variant_params(n).h_apparent_per_s for n in ("sleeve-x1", "wire-0.25mm",
+                                                            "wire-0.38mm")]
+    assert slow[0] > slow[1] > slow[2], "thicker wires are slower"
+    assert ls._stretch(ls.variant_params("wire-0.38mm")) > 6
+
+
+def test_lag_study_table_and_plot(tmp_path: pathlib.Path) -> None:
+    from controller.cli import lag_study as ls
+
+    rows = [ls.VariantResult(n, v, x, 0.6, 2.4, 0.6, 0.6, 1.0, {}, {}, 0.2, 0.1,
+                             [0.3] * 6, [0.3 * r] * 6)
+            for (n, (_, v, x)), r in zip(ls.VARIANTS.items(), (0.8, 0.9, 1.0, 1.2, 1.1, 1.3),
+                                         strict=True)]
+    assert rows[3].ratio == pytest.approx(1.2)
+    table = ls.format_table(rows)
+    assert table.count("\n") == len(rows) + 1 and "**1.20**" in table
+    png = ls.plot(rows, tmp_path / "ratio.png")
+    assert png.stat().st_size > 10_000

@@ -20,9 +20,8 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
 3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (as on the
    hardware, also on the simulator); the model file. Verdict: test RMS against the angle range.
 4. ``tune``      the gains on the twin (the identified model as a plant,
-   ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune`` when that module is present;
-   otherwise skipped with that verdict and the shipped gains kept. Writes the commissioned
-   config.
+   ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a local
+   process pool (all cores). Writes the commissioned config.
 5. ``validate``  a short closed loop (0.1 Hz sine, 5°–25°, two periods, the second scored) with
    the commissioned config; on the simulator also the shipped model and gains on the same run
    (the baseline). Verdicts: tracking, and the inverse HRNN's error against bound (8).
@@ -394,29 +393,25 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     thermal = thermal_of(ctx.results["identify"])
     model_path = ctx.results["train"]["outputs"]["model"]
     base = dataclasses.replace(ControllerConfig(), thermal=thermal)
+    from controller.cli.tune import process_map
+    from controller.ident import tune as tn
+
+    score = TwinScore(ctx.config, TwinFactory(thermal, model_path))
+    base_score = score(base)
+    map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
     try:
-        tune_mod = importlib.import_module("controller.ident.tune")
-    except ModuleNotFoundError:
-        tune_mod = None
-    tuned: dict[str, Any] | None = None
-    if tune_mod is None:
-        cfg, verdict = base, cm.Verdict(
-            "skipped", "gain tuning not available in this build (controller.ident.tune, "
-            "`smactl tune`, not present): the shipped gains are kept")
-    else:
-        score = TwinScore(ctx.config, TwinFactory(thermal, model_path))
-        base_score = score(base)
-        result = tune_mod.tune("iismc", base, score, TUNE_BUDGET, ctx.seed, map,
-                               provenance={"twin": "smactl commission", "model": model_path})
-        cfg = base
-        for path, value in result.gains.items():
-            cfg = tune_mod.set_path(cfg, path, value)
-        tuned = {"gains": result.gains, "score_deg": result.score,
-                 "base_score_deg": base_score, "evaluations": result.evaluations}
-        gains = ", ".join(f"{k} {v:.3g}" for k, v in result.gains.items())
-        verdict = cm.Verdict("good", f"gains tuned on the twin ({result.evaluations} "
-                             f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
-                             f"twin; {gains}")
+        result = tn.tune("iismc", base, score, TUNE_BUDGET, ctx.seed, map_fn,
+                         provenance={"twin": "smactl commission", "model": model_path})
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    cfg = result.config(base)
+    tuned = {"gains": result.gains, "score_deg": result.score,
+             "base_score_deg": base_score, "evaluations": result.evaluations}
+    gains = ", ".join(f"{k} {v:.3g}" for k, v in result.gains.items())
+    verdict = cm.Verdict("good", f"gains tuned on the twin ({result.evaluations} "
+                         f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
+                         f"twin; {gains}")
     cfg_path = write_config(ctx, cfg, pathlib.Path(model_path))
     ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
             f"wrote {cfg_path}")

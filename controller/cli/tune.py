@@ -274,6 +274,9 @@ def add_cli(subparsers: Any) -> None:
     par.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                      help="local processes (default: all cores; 1: serial)")
     par.add_argument("--dask", metavar="ADDRESS", help="run candidates on a Dask scheduler")
+    p.add_argument("--options", default=None, metavar="VARIANT",
+                   help="iismc: tune with these IISMC options on (a variant of smactl "
+                   "iismc-study: paper, +1, +2, +1+2, +3, +4, all); written into the YAML")
     p.add_argument("-o", "--output", type=pathlib.Path, required=True, help="gains YAML")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_tune)
@@ -316,6 +319,16 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.budget < 1:
         print("smactl tune: --budget must be >= 1", file=sys.stderr)
         return 2
+    base_cfg = None
+    if args.options is not None:
+        from controller.cli import iismc_study
+
+        if args.controller != "iismc" or args.options not in iismc_study.VARIANTS:
+            print(f"smactl tune: --options: an IISMC variant ({', '.join(iismc_study.VARIANTS)})"
+                  f" with --controller iismc, got {args.options!r} for {args.controller}",
+                  file=sys.stderr)
+            return 2
+        base_cfg = iismc_study.controller_config(args.options, {})
     twin_path = args.twin
     if args.twin_from_sim:
         twin_path = args.output.with_suffix(".twin.yaml")
@@ -332,12 +345,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             where = f"{args.workers} local process(es)"
         t0 = time.monotonic()
         res = tune_on_twin(
-            args.controller, twin_path, args.budget, args.seed,
+            args.controller, twin_path, args.budget, args.seed, base_cfg=base_cfg,
             penalty_volts=args.penalty_volts, penalty_chatter=args.penalty_chatter,
             map_fn=map_fn, progress=not args.no_progress,
             provenance={"twin": str(twin_path), "command": "smactl " + shlex.join(sys.argv[1:]),
                         "penalty_volts": args.penalty_volts,
                         "penalty_chatter": args.penalty_chatter, "parallel": where,
+                        "options": args.options or "paper",
                         "score_definition": "mean RMS error (deg) over Table 2's six references,"
                                             " second period, on the twin (+ penalties)"})
         wall = time.monotonic() - t0

@@ -139,6 +139,20 @@ def set_path(cfg: Any, path: str, value: Any) -> Any:
     return dataclasses.replace(cfg, **{head: value})
 
 
+def changed_paths(cfg: Any, default: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted path → value of every leaf of the dataclass ``cfg`` that differs from
+    ``default`` (same type); plain YAML values (numbers, bools, strings)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        a, b = getattr(cfg, f.name), getattr(default, f.name)
+        path = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b):
+            out.update(changed_paths(a, b, path + "."))
+        elif a != b:
+            out[path] = float(a) if isinstance(a, float) else a
+    return out
+
+
 def apply(base_cfg: Any, params: Sequence[Param], values: Sequence[float]) -> Any:
     """``base_cfg`` with each parameter's path set to its value."""
     cfg = base_cfg
@@ -193,11 +207,14 @@ class TuneResult:
     seed: int = 0
     base_gains: dict[str, float] = field(default_factory=dict)  # the starting config's
     provenance: dict[str, Any] = field(default_factory=dict)  # the caller's (twin, command…)
+    # settings of the base config that differ from its defaults and were not tuned (IISMC
+    # options, an identified thermal model): part of what was tuned, so part of the fragment
+    fixed: dict[str, Any] = field(default_factory=dict)
 
     def config(self, base_cfg: Any) -> Any:
         """``base_cfg`` with the tuned gains (and ``kind``) set."""
         cfg = set_path(base_cfg, "kind", self.kind)
-        for path, v in self.gains.items():
+        for path, v in {**self.fixed, **self.gains}.items():
             cfg = set_path(cfg, path, v)
         return cfg
 
@@ -205,12 +222,12 @@ class TuneResult:
         """The ``controller:`` section fragment the daemon config reads:
         ``{"controller": {"kind": ..., "smc": {...}, "observer_l": ..., "pi": {...}}}``."""
         section: dict[str, Any] = {"kind": self.kind}
-        for path, v in self.gains.items():
+        for path, v in {**self.fixed, **{k: float(g) for k, g in self.gains.items()}}.items():
             d = section
             *heads, last = path.split(".")
             for h in heads:
                 d = d.setdefault(h, {})
-            d[last] = float(v)
+            d[last] = v
         return {"controller": section}
 
     def to_dict(self) -> dict[str, Any]:
@@ -308,7 +325,9 @@ def tune(
         tuple(history), len(history), int(budget), int(seed),
         {p.path: float(get_path(base, p.path)) for p in ps},
         {"date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-         **dict(provenance or {})})
+         **dict(provenance or {})},
+        {k: v for k, v in changed_paths(base, type(base)()).items()
+         if k != "kind" and k not in {p.path for p in ps}})
 
 
 def _latin_hypercube(rng: np.random.Generator, pop: int,

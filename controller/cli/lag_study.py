@@ -1,0 +1,334 @@
+"""``smactl lag-study``: does the IISMC's edge over a tuned PI grow with the lag it faces?
+
+The paper's argument for the IISMC (sections 1 and 4) is that its model accounts for the delay
+between voltage and actuation. This study tests it on the simulated plant, varying the lag the
+way a bench would: the PTFE sleeve's heat capacity (``sleeve.lag_scale`` × 0.5, 1, 2, 4 on the
+0.127 mm wire) and the wire's diameter (0.127 / 0.25 / 0.38 mm inside the sleeve; thicker wires
+heat and cool 3.4× / 6.6× slower, docs/plant.md). For each variant, exactly what a lab would do
+and nothing it could not:
+
+1. commission it (``smactl commission --sim --plant VARIANT --until train``: step pair and
+   ramp → h, γ (nominal γ, no material data); the paper's excitations → HRNN). The excitations
+   are slowed by the wire's published cooling-time ratio (a lab knows its wire's datasheet);
+2. build the twin from that (identified eq 13, the trained HRNN, the tracker of
+   config/sim.yaml with its own noise seed);
+3. tune the PI and the IISMC on the twin with the **same budget** (``--budget`` candidates, six
+   references each; differential evolution, the paper's gains in the first population);
+4. score both on the variant plant itself (Table 2's six references, second period, mean RMS
+   error), which neither was tuned on.
+
+Reported per variant: the identified h, γ, the HRNN's test RMS, both tuned scores on the twin
+and on the plant, and the ratio IISMC-tuned / PI-tuned (< 1: the IISMC is better). ``--json``
+writes the table, ``--plot`` the ratio against the lag (docs/tuning.md shows both).
+
+Every step's output is kept in ``--out``/VARIANT and reused when the command is rerun with the
+same settings (delete a variant's folder to redo it), so an interrupted study resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import pathlib
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import yaml
+
+from controller.config.configfile import ConfigError
+
+#: variant name → (plant changes, what is varied, its value); the 0.127 mm wire in the sleeve ×1
+#: is the paper's bench.
+VARIANTS: dict[str, tuple[dict[str, Any], str, float]] = {
+    "sleeve-x0.5": ({"lag_scale": 0.5}, "lag_scale", 0.5),
+    "sleeve-x1": ({"lag_scale": 1.0}, "lag_scale", 1.0),
+    "sleeve-x2": ({"lag_scale": 2.0}, "lag_scale", 2.0),
+    "sleeve-x4": ({"lag_scale": 4.0}, "lag_scale", 4.0),
+    "wire-0.25mm": ({"wire": "0.25mm"}, "wire_mm", 0.25),
+    "wire-0.38mm": ({"wire": "0.38mm"}, "wire_mm", 0.38),
+}
+DEFAULT_BUDGET = 40
+
+
+@dataclass(frozen=True)
+class VariantResult:
+    name: str
+    varied: str
+    value: float
+    h_per_s: float
+    gamma_k_per_s_v2: float
+    plant_h_apparent_per_s: float
+    hrnn_test_rms_deg: float
+    excitation_stretch: float
+    pi_gains: dict[str, float]
+    iismc_gains: dict[str, float]
+    pi_twin_deg: float
+    iismc_twin_deg: float
+    pi_rms_deg: list[float]  # per reference on the plant, Table 2's order
+    iismc_rms_deg: list[float]
+
+    @property
+    def pi_mean_deg(self) -> float:
+        return float(np.mean(self.pi_rms_deg))
+
+    @property
+    def iismc_mean_deg(self) -> float:
+        return float(np.mean(self.iismc_rms_deg))
+
+    @property
+    def ratio(self) -> float:
+        return self.iismc_mean_deg / self.pi_mean_deg
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "pi_mean_deg": self.pi_mean_deg,
+                "iismc_mean_deg": self.iismc_mean_deg, "ratio": self.ratio}
+
+
+def variant_params(name: str) -> Any:
+    """The shipped plant with the sleeve on and the variant's change."""
+    from sim.plant.params import load_plant_params
+
+    change, _, _ = VARIANTS[name]
+    base = load_plant_params()
+    sleeve = base.sleeve
+    if "lag_scale" in change:
+        sleeve = dataclasses.replace(sleeve, lag_scale=float(change["lag_scale"]))
+    return dataclasses.replace(base, thermal_model="sleeve", sleeve=sleeve,
+                               wire=change.get("wire", base.wire))
+
+
+def write_plant(params: Any, path: pathlib.Path) -> None:
+    from controller.config.configfile import to_mapping
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("# smactl lag-study: a plant variant (sim/plant/params.py)\n"
+                    + yaml.safe_dump(to_mapping(params), sort_keys=False), encoding="utf-8")
+
+
+def _stretch(params: Any) -> float:
+    from sim.plant import thermal
+
+    return round(thermal.time_scale(params.wire), 2)
+
+
+def _commission(name: str, folder: pathlib.Path, plant_yaml: pathlib.Path, stretch: float,
+                progress: bool) -> dict[str, Any]:
+    from controller.cli import commission as cc
+    from controller.cli.simrun import SIM_CONFIG
+
+    ctx = cc.Context(out=folder / "commission", config=SIM_CONFIG, sim=True,
+                     plant_spec=str(plant_yaml), stretch=stretch, show_progress=progress)
+    ctx.plant_factory, ctx.plant_params = cc.load_plant(str(plant_yaml))
+    cc.commission(ctx, until="train")
+    return ctx.results
+
+
+@dataclass(frozen=True)
+class Tuned:
+    kind: str
+    gains: dict[str, float]
+    score: float  # on the twin
+    evaluations: int
+
+    def config(self, base_cfg: Any) -> Any:
+        from controller.ident import tune as tn
+
+        cfg = tn.set_path(base_cfg, "kind", self.kind)
+        for path, v in self.gains.items():
+            cfg = tn.set_path(cfg, path, v)
+        return cfg
+
+
+def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
+          out: pathlib.Path, map_fn: Any, progress: bool) -> Tuned:
+    """Tune on the twin, or reuse ``out`` (its JSON) from an earlier run with the same budget."""
+    from controller.cli.tune import tune_on_twin
+
+    if out.is_file():
+        d = json.loads(out.read_text(encoding="utf-8"))
+        if d.get("budget") == budget and d.get("seed") == seed:
+            return Tuned(kind, d["gains"], d["score"], d["evaluations"])
+    res = tune_on_twin(kind, twin, budget, seed, base_cfg=base_cfg, map_fn=map_fn,
+                       progress=progress, provenance={"twin": str(twin),
+                                                      "command": "smactl lag-study"})
+    out.with_suffix(".yaml").write_text(res.to_yaml(), encoding="utf-8")
+    out.write_text(json.dumps({"gains": res.gains, "score": res.score, "budget": budget,
+                               "seed": seed, "evaluations": res.evaluations}, indent=2),
+                   encoding="utf-8")
+    return Tuned(kind, dict(res.gains), float(res.score), int(res.evaluations))
+
+
+def _score_one(job: tuple[str, float, Any, str, str]) -> float:
+    """One reference on the variant plant (a process-pool job: paths and configs only)."""
+    from controller.cli.reproduce import run_reference, score
+    from controller.core import hrnn
+    from sim.plant.params import load_plant_params
+
+    kind, f, cfg, model_path, plant_yaml = job
+    res = run_reference(kind, f, cfg, hrnn.load(model_path), load_plant_params(plant_yaml))
+    return float(score(res, kind, f).rms_error_deg)
+
+
+def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: Any,
+                progress: bool, say: Any = print) -> VariantResult:
+    from controller.cli.tune import REFERENCES, _tracker_of_sim_config, _write_twin
+    from controller.config.controller_config import ControllerConfig
+    from controller.core.thermal import ThermalModel
+    from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
+
+    folder = out / name
+    params = variant_params(name)
+    plant_yaml = folder / "plant.yaml"
+    write_plant(params, plant_yaml)
+    stretch = _stretch(params)
+    t0 = time.monotonic()
+    results = _commission(name, folder, plant_yaml, stretch, progress)
+    ident = results["identify"]["outputs"]
+    train = results["train"]["outputs"]
+    th = ident["thermal"]
+    model_path = str(pathlib.Path(train["model"]).resolve())
+    say(f"{name}: identified h {th['h_per_s']:.4g} 1/s, γ {th['gamma_k_per_s_v2']:.4g} "
+        f"K/(s V²) (plant's apparent h {params.h_apparent_per_s:.4g}); HRNN test RMS "
+        f"{train['fit']['test_rms_deg']:.3f}° ({time.monotonic() - t0:.0f} s)")
+    twin = folder / "twin.yaml"
+    _write_twin(twin, TwinConfig(
+        TwinThermal(th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]), model_path,
+        _tracker_of_sim_config(0.0),
+        source=f"smactl lag-study {name}: commissioned on the variant plant"), twin_yaml)
+    base = ControllerConfig(thermal=ThermalModel(th["h_per_s"], th["gamma_k_per_s_v2"],
+                                                 th["t_inf_c"]))
+    tuned = {kind: _tune(kind, twin, base, budget, seed, folder / f"{kind}-tuned.json", map_fn,
+                         progress) for kind in ("pi", "iismc")}
+    scores_path = folder / "scores.json"
+    scores: dict[str, Any] = {}
+    if scores_path.is_file():
+        scores = json.loads(scores_path.read_text(encoding="utf-8"))
+    if scores.get("budget") != budget or scores.get("seed") != seed:
+        jobs = [(k, f, tuned[c].config(base), model_path, str(plant_yaml))
+                for c in ("pi", "iismc") for k, f in REFERENCES]
+        mapped = list(map_fn(_score_one, jobs)) if map_fn is not None else [
+            _score_one(j) for j in jobs]
+        n = len(REFERENCES)
+        scores = {"budget": budget, "seed": seed, "pi": mapped[:n], "iismc": mapped[n:]}
+        scores_path.write_text(json.dumps(scores, indent=2), encoding="utf-8")
+    _, varied, value = VARIANTS[name]
+    r = VariantResult(
+        name, varied, value, th["h_per_s"], th["gamma_k_per_s_v2"], params.h_apparent_per_s,
+        float(train["fit"]["test_rms_deg"]), stretch, tuned["pi"].gains, tuned["iismc"].gains,
+        tuned["pi"].score, tuned["iismc"].score, list(scores["pi"]), list(scores["iismc"]))
+    say(f"{name}: plant mean RMS error pi-tuned {r.pi_mean_deg:.3f}°, iismc-tuned "
+        f"{r.iismc_mean_deg:.3f}° → ratio {r.ratio:.2f} ({time.monotonic() - t0:.0f} s)")
+    return r
+
+
+def format_table(rows: list[VariantResult]) -> str:
+    lines = ["| variant | identified h (1/s) | γ (K/(s V²)) | HRNN test RMS (°) | pi-tuned (°) "
+             "| iismc-tuned (°) | iismc / pi | on the twin: pi / iismc (°) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r.name} | {r.h_per_s:.3f} | {r.gamma_k_per_s_v2:.3f} | "
+                     f"{r.hrnn_test_rms_deg:.3f} | {r.pi_mean_deg:.3f} | {r.iismc_mean_deg:.3f} "
+                     f"| **{r.ratio:.2f}** | {r.pi_twin_deg:.3f} / {r.iismc_twin_deg:.3f} |")
+    return "\n".join(lines)
+
+
+def plot(rows: list[VariantResult], path: pathlib.Path) -> pathlib.Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, varied, label in ((axes[0], "lag_scale", "sleeve heat capacity × (0.127 mm wire)"),
+                              (axes[1], "wire_mm", "wire diameter, mm (sleeve × 1)")):
+        sel = [r for r in rows if r.varied == varied or (varied == "wire_mm"
+                                                         and r.name == "sleeve-x1")]
+        xs = [r.value if r.varied == varied else 0.127 for r in sel]
+        order = np.argsort(xs)
+        ax.plot(np.asarray(xs)[order], np.asarray([r.ratio for r in sel])[order], "o-",
+                color="tab:blue", label="iismc-tuned / pi-tuned")
+        ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        ax.set_xlabel(label)
+        if varied == "lag_scale":
+            ax.set_xscale("log", base=2)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("mean RMS error ratio (< 1: IISMC better)")
+    axes[0].legend()
+    fig.suptitle("IISMC vs PI, both tuned on the commissioned twin, scored on the plant")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def add_cli(subparsers: Any) -> None:
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "lag-study", help="IISMC vs PI (both tuned alike) against sleeve lag and wire diameter")
+    p.add_argument("--variants", default=",".join(VARIANTS),
+                   help=f"comma-separated subset of {', '.join(VARIANTS)}")
+    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+                   help=f"tuning candidates per controller (default {DEFAULT_BUDGET})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None,
+                   help="local processes for tuning and scoring (default: all cores)")
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/lag-study"))
+    p.add_argument("--json", type=pathlib.Path, default=None)
+    p.add_argument("--plot", type=pathlib.Path, default=None, help="PNG of the ratio")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cli)
+
+
+def _cli(args: argparse.Namespace) -> int:
+    import os
+
+    from controller.cli.commission import StageError
+    from controller.cli.tune import process_map
+
+    names = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = [v for v in names if v not in VARIANTS]
+    if unknown or not names:
+        print(f"smactl lag-study: --variants: unknown {', '.join(unknown) or '(none given)'}; "
+              f"known: {', '.join(VARIANTS)}", file=sys.stderr)
+        return 2
+    if args.budget < 1:
+        print("smactl lag-study: --budget must be >= 1", file=sys.stderr)
+        return 2
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    map_fn, pool = process_map(workers)
+    rows: list[VariantResult] = []
+    t0 = time.monotonic()
+    try:
+        for name in names:
+            rows.append(run_variant(name, args.out, args.budget, args.seed, map_fn,
+                                    not args.no_progress))
+    except (StageError, ConfigError, ValueError) as exc:
+        print(f"smactl lag-study: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    print(format_table(rows))
+    wall = time.monotonic() - t0
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            "budget": args.budget, "seed": args.seed, "wall_s": wall,
+            "references": [list(r) for r in _references()],
+            "variants": [r.as_dict() for r in rows]}, indent=2), encoding="utf-8")
+        print(f"wrote {args.json}")
+    if args.plot is not None:
+        print(f"wrote {plot(rows, args.plot)}")
+    finite = all(math.isfinite(r.ratio) for r in rows)
+    return 0 if finite else 1
+
+
+def _references() -> tuple[tuple[str, float], ...]:
+    from controller.cli.tune import REFERENCES
+
+    return REFERENCES
