@@ -1,6 +1,9 @@
 # Tuned gains for smactl reproduce --tuned: two documents, each as 'smactl tune -o' wrote it
 # (same twin config/twin-sim.yaml, same budget 60, seed 0; merge one document's controller:
-# section into a daemon config to run it).
+# section into a daemon config to run it). The IISMC was tuned with its options on
+# (--options all: reference correction, h/γ estimation, soft start, Tr-rate filter), which
+# scored better than the paper's law tuned the same way on the nominal and on both perturbed
+# plants (docs/tuning.md); the paper-law result is kept there.
 controller:
   kind: pi
   pi:
@@ -28,13 +31,20 @@ tuning:
 controller:
   kind: iismc
   smc:
-    k_switch: 109.61530095817838
-    phi: 9.557640068980632
-    lambda_p: 1.342058340168455
-    lambda_i: 22.679963527330706
-  observer_l: 523.9958898738146
+    tr_dot_tau_s: 0.04
+    k_switch: 163.10104108786558
+    phi: 8.308481412117498
+    lambda_p: 8.11052849575072
+    lambda_i: 0.32760118385648873
+  iismc:
+    ref_ki_per_s: 8.0
+    ref_correction_max_deg: 10.0
+    estimate_thermal: true
+    soft_start_deg_per_s: 20.0
+    soft_start_k_per_s: 10.0
+  observer_l: 247.22234542087912
 tuning:
-  score: 0.09998006387113362
+  score: 0.09737498568223986
   evaluations: 60
   budget: 60
   seed: 0
@@ -44,13 +54,14 @@ tuning:
     smc.lambda_p: 0.0
     smc.lambda_i: 3.0
     observer_l: 2000.0
-  date: '2026-12-16T05:07:30Z'
+  date: '2026-12-16T06:21:20Z'
   twin: config/twin-sim.yaml
-  command: smactl tune --controller iismc --twin config/twin-sim.yaml --budget 60
-    --seed 0 -o /tmp/tune2/iismc.yaml
+  command: smactl tune --controller iismc --options all --twin config/twin-sim.yaml
+    --budget 60 --seed 0 -o iismc.yaml
   penalty_volts: 0.0
   penalty_chatter: 0.0
   parallel: 2 local process(es)
+  options: all
   score_definition: mean RMS error (deg) over Table 2's six references, second period,
     on the twin (+ penalties)
-  wall_s: 394.4
+  wall_s: 416.8

@@ -3,7 +3,7 @@
 references of 5-25 deg, and the 0.1 Hz sine, through the daemon's cycle with config/sim.yaml's
 simulated devices (``controller.cli.simrun.run_sim``).
 
-    .venv/bin/python scripts/measure_cold_start.py [--ramp-s S]
+    .venv/bin/python scripts/measure_cold_start.py [--ramp-s S] [--tuned config/tuned-gains.yaml]
 
 Per reference: overshoot max(true - reference) over the first 10 s, the RMS error over
 [0, 5) s and [5, 10) s, and the time to first come within 1 deg. ``--ramp-s`` overrides
@@ -38,9 +38,17 @@ def main() -> int:
     ap.add_argument("--ramp-s", type=float, default=None)
     ap.add_argument("--controller", default="iismc")
     ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--tuned", type=pathlib.Path, default=None, metavar="GAINS.yaml",
+                    help="the --controller's tuned gains (and options) from this file, e.g. "
+                    "config/tuned-gains.yaml")
     args = ap.parse_args()
     model = hrnn.load(DEFAULT_MODEL)
-    ctrl = build_controller(ControllerConfig(kind=args.controller), model=model)
+    cfg = ControllerConfig(kind=args.controller)
+    if args.tuned is not None:
+        from controller.cli.reproduce import load_tuned
+
+        cfg = load_tuned([args.tuned], ControllerConfig())[args.controller][0]
+    ctrl = build_controller(cfg, model=model)
     config = SIM_CONFIG
     with tempfile.TemporaryDirectory() as tmp:
         if args.ramp_s is not None:

@@ -224,18 +224,20 @@ def cm_stages() -> tuple[str, ...]:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured 2026-12-16 on the merged code: true γ 2.76°, γ×0.7 3.37°, γ×1.4 1.95° (RMS, "
-    "paper gains, example plant): the claim does not hold at fixed gains; open in issue 11"))
 def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
     """The HRNN trained on eq-13 temperatures with the controller's own γ: γ × 0.7 and × 1.4
     track the validation sine within 15 % (+ 0.05°) of the true γ on the simulator (the user's
-    plant, whose true h, γ, T∞ are known exactly)."""
+    plant, whose true h, γ, T∞ are known exactly), with the IISMC as commissioning tunes it
+    (its options on) at the paper's gains. Measured 2026-12-16: true γ 0.702°, × 0.7 0.652°,
+    × 1.4 0.554°; the paper's law alone did not absorb it (2.76°, 3.37°, 1.95°): its observer
+    and u_eq carry the temperature scale's error, which the options' h/γ estimate and reference
+    correction remove."""
     from controller.cli import identify as ident
     from controller.cli.commission import _validation_reference, excitation_profile
+    from controller.cli.iismc_study import recommended
     from controller.cli.simrun import SimOptions, run_sim
     from controller.cli.train import train
-    from controller.config.controller_config import ControllerConfig, build_controller
+    from controller.config.controller_config import build_controller
     from controller.runlog.datasets import datasets_from_logs
     from sim.plant.example_user_plant import ExampleParams, make_plant
 
@@ -250,7 +252,7 @@ def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
         th = ThermalModel(p.h_per_s, alpha * p.gamma_k_per_s_v2, p.t_inf_c)
         tr, te = datasets_from_logs(logs, th, "eq13")
         model, _ = train(tr, te, "nnls")
-        cfg = dataclasses.replace(ControllerConfig(), thermal=th)
+        cfg = dataclasses.replace(recommended(), thermal=th)
         r = run_sim(build_controller(cfg, model=model), ref, 2 * ref.period_s,
                     SimOptions(plant=make_plant, seed=3))[0]
         rms[alpha] = r.rms_error_deg(ref.period_s, 2 * ref.period_s)

@@ -68,6 +68,7 @@ import yaml
 from controller.config.configfile import ConfigError
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import defaults, hrnn, references
+from controller.core.iismc_options import IismcOptions
 from controller.core.openloop import StepProfile, TableProfile
 from controller.core.thermal import ThermalModel
 from controller.ident import commission as cm
@@ -392,10 +393,14 @@ class TwinScore:
 def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     thermal = thermal_of(ctx.results["identify"])
     model_path = ctx.results["train"]["outputs"]["model"]
-    base = dataclasses.replace(ControllerConfig(), thermal=thermal)
+    from controller.cli.iismc_study import recommended
     from controller.cli.tune import process_map
     from controller.ident import tune as tn
 
+    # Decision: the IISMC with its options on (reference correction, h/γ estimation, soft
+    # start, Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both
+    # perturbed plants (docs/tuning.md). The gains start from the paper's.
+    base = dataclasses.replace(recommended(), thermal=thermal)
     score = TwinScore(ctx.config, TwinFactory(thermal, model_path))
     base_score = score(base)
     map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
@@ -416,6 +421,7 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
             f"wrote {cfg_path}")
     return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
+             "iismc": dataclasses.asdict(cfg.iismc),
              "config": str(cfg_path), "tuned": tuned}, verdict)
 
 
@@ -428,6 +434,7 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     section["thermal"] = {k: float(v) for k, v in dataclasses.asdict(cfg.thermal).items()}
     section["smc"] = dataclasses.asdict(cfg.smc)
     section["observer_l"] = float(cfg.observer_l)
+    section["iismc"] = dataclasses.asdict(cfg.iismc)
     data["controller"] = section
     for key in ("log", "sim"):  # keep relative paths pointing where the input's did
         sec = data.get(key)
@@ -459,7 +466,7 @@ def _run_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel,
 
 def _section(cfg: Any, model: hrnn.HrnnModel) -> dict[str, Any]:
     d = dataclasses.asdict(cfg)
-    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "smc")}
+    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "smc", "iismc")}
 
 
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
@@ -470,7 +477,8 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     model = hrnn.load(ctx.results["train"]["outputs"]["model"])
     tuned = ctx.results["tune"]["outputs"]
     cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, smc=_smc(tuned["smc"]),
-                              observer_l=float(tuned.get("observer_l", defaults.L_OBSERVER)))
+                              observer_l=float(tuned.get("observer_l", defaults.L_OBSERVER)),
+                              iismc=IismcOptions(**tuned.get("iismc", {})))
     ref = _validation_reference()
     period = ref.period_s
     arrays: dict[str, np.ndarray] = {}

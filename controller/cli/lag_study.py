@@ -12,7 +12,8 @@ and nothing it could not:
    are slowed by the wire's published cooling-time ratio (a lab knows its wire's datasheet);
 2. build the twin from that (identified eq 13, the trained HRNN, the tracker of
    config/sim.yaml with its own noise seed);
-3. tune the PI and the IISMC on the twin with the **same budget** (``--budget`` candidates, six
+3. tune the PI and the IISMC (with its options on, ``--options all``, as in
+   config/tuned-gains.yaml) on the twin with the **same budget** (``--budget`` candidates, six
    references each; differential evolution, the paper's gains in the first population);
 4. score both on the variant plant itself (Table 2's six references, second period, mean RMS
    error), which neither was tuned on.
@@ -175,9 +176,9 @@ def _score_one(job: tuple[str, float, Any, str, str]) -> float:
 
 
 def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: Any,
-                progress: bool, say: Any = print) -> VariantResult:
+                progress: bool, say: Any = print, options: str = "all") -> VariantResult:
+    from controller.cli.iismc_study import controller_config
     from controller.cli.tune import REFERENCES, _tracker_of_sim_config, _write_twin
-    from controller.config.controller_config import ControllerConfig
     from controller.core.thermal import ThermalModel
     from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
@@ -200,11 +201,13 @@ def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: An
         TwinThermal(th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]), model_path,
         _tracker_of_sim_config(0.0),
         source=f"smactl lag-study {name}: commissioned on the variant plant"), twin_yaml)
-    base = ControllerConfig(thermal=ThermalModel(th["h_per_s"], th["gamma_k_per_s_v2"],
-                                                 th["t_inf_c"]))
-    tuned = {kind: _tune(kind, twin, base, budget, seed, folder / f"{kind}-tuned.json", map_fn,
-                         progress) for kind in ("pi", "iismc")}
-    scores_path = folder / "scores.json"
+    base = dataclasses.replace(controller_config(options, {}), thermal=ThermalModel(
+        th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]))
+    tuned = {kind: _tune(kind, twin, base, budget, seed,
+                         folder / (f"{kind}-tuned.json" if kind == "pi"
+                                   else f"{kind}-{options}-tuned.json"), map_fn, progress)
+             for kind in ("pi", "iismc")}
+    scores_path = folder / f"scores-{options}.json"
     scores: dict[str, Any] = {}
     if scores_path.is_file():
         scores = json.loads(scores_path.read_text(encoding="utf-8"))
@@ -275,6 +278,9 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                    help=f"tuning candidates per controller (default {DEFAULT_BUDGET})")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--options", default="all", metavar="VARIANT",
+                   help="the IISMC's options while tuning (a variant of smactl iismc-study; "
+                   "default all, as config/tuned-gains.yaml; paper: the paper's law)")
     p.add_argument("--workers", type=int, default=None,
                    help="local processes for tuning and scoring (default: all cores)")
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/lag-study"))
@@ -299,6 +305,12 @@ def _cli(args: argparse.Namespace) -> int:
     if args.budget < 1:
         print("smactl lag-study: --budget must be >= 1", file=sys.stderr)
         return 2
+    from controller.cli.iismc_study import VARIANTS as OPTION_VARIANTS
+
+    if args.options not in OPTION_VARIANTS:
+        print(f"smactl lag-study: --options: one of {', '.join(OPTION_VARIANTS)}, got "
+              f"{args.options!r}", file=sys.stderr)
+        return 2
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     map_fn, pool = process_map(workers)
     rows: list[VariantResult] = []
@@ -306,7 +318,7 @@ def _cli(args: argparse.Namespace) -> int:
     try:
         for name in names:
             rows.append(run_variant(name, args.out, args.budget, args.seed, map_fn,
-                                    not args.no_progress))
+                                    not args.no_progress, options=args.options))
     except (StageError, ConfigError, ValueError) as exc:
         print(f"smactl lag-study: {exc}", file=sys.stderr)
         return 1
@@ -318,7 +330,7 @@ def _cli(args: argparse.Namespace) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
-            "budget": args.budget, "seed": args.seed, "wall_s": wall,
+            "budget": args.budget, "seed": args.seed, "wall_s": wall, "options": args.options,
             "references": [list(r) for r in _references()],
             "variants": [r.as_dict() for r in rows]}, indent=2), encoding="utf-8")
         print(f"wrote {args.json}")

@@ -161,6 +161,10 @@ class TimingRecord:
     write_ms: float = NAN
     log_ms: float = field(default=NAN, metadata={"doc": "the previous cycle's log time"})
     overruns: int = 0
+    cpu_ms: float = field(default=NAN, metadata={
+        "doc": "the previous cycle's CPU time in the loop thread (time.thread_time), wake-up "
+               "to the end of its log hand-off: read + control + write + log without the waits "
+               "(MCU reply, GIL, preemption)"})
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,15 @@ temporary log folder; relative paths resolved against the original file). While 
 second. Afterwards the figures come from the MCAP log alone:
 
 - cycles (``/timing`` messages), overruns (the last ``/timing.overruns``), lateness p50/p99/max;
-- per-cycle work = read + control + write + log, where the log time of cycle k is the
-  ``log_ms`` field of cycle k+1 (the daemon measures it after logging cycle k);
-- the MCU reply wait. ``write_ms`` includes waiting for the MCU's STATUS reply, which is I/O, not
-  CPU. ``/mcu.rtt_ms`` is measured by the link from just before the request is written until the
-  reply is decoded, so ``write_ms - rtt_ms`` is the write's CPU *outside* the round trip (frame
-  encoding, draining, status building). The round trip also holds a little CPU (the write and read
-  syscalls, frame decoding), so "CPU excl. MCU wait" slightly under-counts and "work incl. wait"
-  over-counts; the process CPU time from ``/proc`` (all threads, per cycle, mean) bounds it;
+- per-cycle CPU: ``/timing.cpu_ms``, the loop thread's CPU time (``time.thread_time``) from
+  wake-up to the end of the log hand-off, i.e. read + control + write + log without any wait
+  (the MCU's reply, the GIL held by the tracker or writer thread, another process on the core).
+  Cycle k's figure is in cycle k+1's message. This is the target's figure;
+- beside it the wall-clock sections (read + control + write − MCU reply wait + log, where the
+  log time of cycle k is the ``log_ms`` field of cycle k+1 and the wait is ``/mcu.rtt_ms``):
+  the same work plus every wait inside it, so the difference says how much of the cycle's
+  wall time is spent waiting for the GIL or a core. The process CPU time from ``/proc`` (all
+  threads, per cycle, mean) bounds the whole daemon's cost;
 - peak RSS (VmHWM, and the largest VmRSS sample) and the log size per hour.
 
 Targets: lateness p99 ≤ 0.5 ms and no overruns over 10 minutes; per-cycle CPU p99 ≤ 1 ms (the
@@ -183,7 +184,10 @@ def analyse_log(path: pathlib.Path) -> dict[str, Any]:
     wait = np.where(np.isfinite(rtt), rtt, 0.0)  # no reply: no round trip to subtract
     write_cpu = np.maximum(write - wait, 0.0)
     work = read + ctrl + write + log_next
-    cpu = read + ctrl + write_cpu + log_next
+    wall_cpu = read + ctrl + write_cpu + log_next
+    # the loop thread's own CPU time for cycle k (time.thread_time), in cycle k+1's message
+    thread_cpu = np.array([_col([timing[c + 1]], "cpu_ms")[0] if c + 1 in timing else math.nan
+                           for c in cycles])
     lateness = _col(rows, "lateness_ms")
     duration_s = float(rows[-1]["t_s"] - rows[0]["t_s"]) if rows[-1].get("t_s") is not None \
         else len(rows) / 50.0
@@ -193,7 +197,8 @@ def analyse_log(path: pathlib.Path) -> dict[str, Any]:
         "overruns": int(rows[-1].get("overruns") or 0),
         "lateness_ms": _pcts(lateness),
         "work_incl_mcu_wait_ms": _pcts(work),
-        "cpu_ms": _pcts(cpu),
+        "cpu_ms": _pcts(thread_cpu),
+        "wall_sections_excl_mcu_wait_ms": _pcts(wall_cpu),
         "read_ms": _pcts(read),
         "control_ms": _pcts(ctrl),
         "write_ms": _pcts(write),
@@ -305,8 +310,10 @@ def format_loop(r: dict[str, Any]) -> str:
         f"(target 0: {mark('overruns')}); {r['mcu_replies_missing']} MCU replies missing",
         p("lateness", "lateness_ms")
         + f"   (target p99 ≤ {TARGETS['lateness_p99_ms']:g} ms: {mark('lateness')})",
-        p("CPU read+control+write+log", "cpu_ms")
-        + f"   (target p99 ≤ {TARGETS['cpu_p99_ms']:g} ms: {mark('cpu')}; write excl. MCU wait)",
+        p("CPU, loop thread (thread_time)", "cpu_ms")
+        + f"   (target p99 ≤ {TARGETS['cpu_p99_ms']:g} ms: {mark('cpu')})",
+        p("wall, sections − MCU wait", "wall_sections_excl_mcu_wait_ms")
+        + "   (incl. GIL waits and preemption)",
         p("  read", "read_ms"),
         p("  control", "control_ms"),
         p("  write excl. MCU wait", "write_excl_mcu_wait_ms"),

@@ -278,7 +278,7 @@ class Daemon:
         ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
                               cfg.mcu.supply_volts, self.reference)
         state = cy.initial_state(ccfg, link_state=link.state.value)
-        last_log_ms = math.nan
+        last_log_ms = last_cpu_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
         t0 = clock.now()
@@ -287,6 +287,7 @@ class Daemon:
         while not self.flags.stop.is_set():
             clock.sleep_until(slot)
             t_start = clock.now()
+            cpu_start = time.thread_time()
             wall_ns = clock.wall_time_ns()
             lateness = t_start - slot
             t_s = k * period  # the reference runs on the schedule, not on wake-up jitter
@@ -324,7 +325,8 @@ class Daemon:
             timing = TimingRecord(
                 cycle=rec.cycle, lateness_ms=_ms(lateness), t_s=t_s,
                 read_ms=_ms(t_read - t_start), control_ms=_ms(t_ctrl - t_read),
-                write_ms=_ms(t_write - t_ctrl), log_ms=last_log_ms, overruns=self.stats.overruns)
+                write_ms=_ms(t_write - t_ctrl), log_ms=last_log_ms, overruns=self.stats.overruns,
+                cpu_ms=last_cpu_ms)
             write_cycle(logger, rec, mcu_rec, wall_ns=wall_ns, timing=timing)
             if self.live is not None:
                 self.live.publish_cycle(rec, mcu_rec, timing, wall_ns=wall_ns)
@@ -334,6 +336,7 @@ class Daemon:
             logger.maybe_flush(t_write)
             t_end = clock.now()
             last_log_ms = _ms(t_end - t_write)
+            last_cpu_ms = 1e3 * (time.thread_time() - cpu_start)
             self.safety_state = state.safety
             self.cycle = state.cycle
             st = self.stats
