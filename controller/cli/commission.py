@@ -19,9 +19,9 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
    logs), optionally stretched in time (``--excitation-stretch``).
 3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (as on the
    hardware, also on the simulator); the model file. Verdict: test RMS against the angle range.
-4. ``tune``      the gains on the twin (the identified model as a plant,
-   ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a local
-   process pool (all cores). Writes the commissioned config.
+4. ``tune``      the IISMC's gains, its options on, on the twin (the identified model as a
+   plant, ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a
+   local process pool (all cores). Writes the commissioned config (options included).
 5. ``validate``  a short closed loop (0.1 Hz sine, 5°–25°, two periods, the second scored) with
    the commissioned config; on the simulator also the shipped model and gains on the same run
    (the baseline). Verdicts: tracking, and the inverse HRNN's error against bound (8).
