@@ -129,31 +129,18 @@ def _commission(name: str, folder: pathlib.Path, plant_yaml: pathlib.Path, stret
     return ctx.results
 
 
-@dataclass(frozen=True)
-class Tuned:
-    kind: str
-    gains: dict[str, float]
-    score: float  # on the twin
-    evaluations: int
-
-    def config(self, base_cfg: Any) -> Any:
-        from controller.ident import tune as tn
-
-        cfg = tn.set_path(base_cfg, "kind", self.kind)
-        for path, v in self.gains.items():
-            cfg = tn.set_path(cfg, path, v)
-        return cfg
-
-
 def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
-          out: pathlib.Path, map_fn: Any, progress: bool) -> Tuned:
-    """Tune on the twin, or reuse ``out`` (its JSON) from an earlier run with the same budget."""
+          out: pathlib.Path, map_fn: Any, progress: bool) -> Any:
+    """Tune on the twin (a ``TuneResult``), or reuse ``out`` (its JSON) from an earlier run with
+    the same budget and seed."""
     from controller.cli.tune import tune_on_twin
+    from controller.ident import tune as tn
 
     if out.is_file():
         d = json.loads(out.read_text(encoding="utf-8"))
         if d.get("budget") == budget and d.get("seed") == seed:
-            return Tuned(kind, d["gains"], d["score"], d["evaluations"])
+            return tn.TuneResult(kind, d["gains"], d["score"], evaluations=d["evaluations"],
+                                 budget=budget, seed=seed)
     res = tune_on_twin(kind, twin, budget, seed, base_cfg=base_cfg, map_fn=map_fn,
                        progress=progress, provenance={"twin": str(twin),
                                                       "command": "smactl lag-study"})
@@ -161,7 +148,7 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
     out.write_text(json.dumps({"gains": res.gains, "score": res.score, "budget": budget,
                                "seed": seed, "evaluations": res.evaluations}, indent=2),
                    encoding="utf-8")
-    return Tuned(kind, dict(res.gains), float(res.score), int(res.evaluations))
+    return res
 
 
 def _score_one(job: tuple[str, float, Any, str, str]) -> float:
@@ -178,7 +165,7 @@ def _score_one(job: tuple[str, float, Any, str, str]) -> float:
 def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: Any,
                 progress: bool, say: Any = print, options: str = "all") -> VariantResult:
     from controller.cli.iismc_study import controller_config
-    from controller.cli.tune import REFERENCES, _tracker_of_sim_config, _write_twin
+    from controller.cli.tune import REFERENCES, tracker_of_sim_config, write_twin
     from controller.core.thermal import ThermalModel
     from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
@@ -197,9 +184,9 @@ def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: An
         f"K/(s V²) (plant's apparent h {params.h_apparent_per_s:.4g}); HRNN test RMS "
         f"{train['fit']['test_rms_deg']:.3f}° ({time.monotonic() - t0:.0f} s)")
     twin = folder / "twin.yaml"
-    _write_twin(twin, TwinConfig(
+    write_twin(twin, TwinConfig(
         TwinThermal(th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]), model_path,
-        _tracker_of_sim_config(0.0),
+        tracker_of_sim_config(0.0),
         source=f"smactl lag-study {name}: commissioned on the variant plant"), twin_yaml)
     base = dataclasses.replace(controller_config(options, {}), thermal=ThermalModel(
         th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]))
@@ -294,7 +281,7 @@ def _cli(args: argparse.Namespace) -> int:
     import os
 
     from controller.cli.commission import StageError
-    from controller.cli.tune import process_map
+    from controller.cli.tune import REFERENCES, process_map
 
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in names if v not in VARIANTS]
@@ -331,7 +318,7 @@ def _cli(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({
             "budget": args.budget, "seed": args.seed, "wall_s": wall, "options": args.options,
-            "references": [list(r) for r in _references()],
+            "references": [list(r) for r in REFERENCES],
             "variants": [r.as_dict() for r in rows]}, indent=2), encoding="utf-8")
         print(f"wrote {args.json}")
     if args.plot is not None:
@@ -339,8 +326,3 @@ def _cli(args: argparse.Namespace) -> int:
     finite = all(math.isfinite(r.ratio) for r in rows)
     return 0 if finite else 1
 
-
-def _references() -> tuple[tuple[str, float], ...]:
-    from controller.cli.tune import REFERENCES
-
-    return REFERENCES

@@ -201,9 +201,9 @@ def build_twin_from_sim(out: pathlib.Path, latency_s: float = 0.0,
                           branch=sim_heating_curve())
     if ident.gamma_k_per_s_v2 is None:
         raise ValueError("the step run gave no γ")
-    return _write_twin(out, TwinConfig(
+    return write_twin(out, TwinConfig(
         TwinThermal(ident.h_per_s, ident.gamma_k_per_s_v2, t_inf),
-        _rel(model_path, out.parent), _tracker_of_sim_config(latency_s),
+        _rel(model_path, out.parent), tracker_of_sim_config(latency_s),
         source=(f"smactl twin --from-sim: {volts:g} V step (seed {seed}) on the simulated plant"
                 f" through the daemon's cycle, h by {ident.h_method}, γ by eq 26 with the"
                 f" simulated heating curve; HRNN {model_path.name}"
@@ -222,14 +222,14 @@ def build_twin_from_log(out: pathlib.Path, log: pathlib.Path, model_path: pathli
     ident = analyse_step(log, branch, t_inf_c)
     if ident.gamma_k_per_s_v2 is None:
         raise ValueError(f"{log}: γ needs the heating curve (--heating-curve CSV)")
-    return _write_twin(out, TwinConfig(
+    return write_twin(out, TwinConfig(
         TwinThermal(ident.h_per_s, ident.gamma_k_per_s_v2, t_inf_c),
-        _rel(model_path, out.parent), _tracker_of_sim_config(latency_s),
+        _rel(model_path, out.parent), tracker_of_sim_config(latency_s),
         source=f"smactl twin --from-log {log}: h by {ident.h_method}, γ by eq 26"),
         twin_yaml)
 
 
-def _tracker_of_sim_config(latency_s: float) -> Any:
+def tracker_of_sim_config(latency_s: float) -> Any:
     from controller.cli.simrun import load_sim_config
     from sim.plant.twin import TwinTracker
 
@@ -238,7 +238,7 @@ def _tracker_of_sim_config(latency_s: float) -> Any:
                        sc.tracker_rate_hz)
 
 
-def _write_twin(out: pathlib.Path, cfg: Any, twin_yaml: Any) -> Any:
+def write_twin(out: pathlib.Path, cfg: Any, twin_yaml: Any) -> Any:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("# smactl twin: a plant model from identification data (sim/plant/twin.py)\n"
                    + twin_yaml(cfg))

@@ -176,18 +176,20 @@ def analyse_log(path: pathlib.Path) -> dict[str, Any]:
     cycles = sorted(timing)
     rows = [timing[c] for c in cycles]
     read, ctrl, write = (_col(rows, k) for k in ("read_ms", "control_ms", "write_ms"))
-    # log_ms of cycle k is in cycle k+1's message; the last cycle's log time is unknown
-    log_next = np.array([_col([timing[c + 1]], "log_ms")[0] if c + 1 in timing else math.nan
+    def of_next(key: str) -> np.ndarray:
+        """A field the daemon knows only after the cycle: cycle k's value is in cycle k+1's
+        message (the last cycle's is unknown)."""
+        return np.array([_col([timing[c + 1]], key)[0] if c + 1 in timing else math.nan
                          for c in cycles])
+
+    log_next = of_next("log_ms")
     rtt = np.array([math.nan if mcu.get(c, {}).get("rtt_ms") is None
                     else float(mcu[c]["rtt_ms"]) for c in cycles])
     wait = np.where(np.isfinite(rtt), rtt, 0.0)  # no reply: no round trip to subtract
     write_cpu = np.maximum(write - wait, 0.0)
     work = read + ctrl + write + log_next
     wall_cpu = read + ctrl + write_cpu + log_next
-    # the loop thread's own CPU time for cycle k (time.thread_time), in cycle k+1's message
-    thread_cpu = np.array([_col([timing[c + 1]], "cpu_ms")[0] if c + 1 in timing else math.nan
-                           for c in cycles])
+    thread_cpu = of_next("cpu_ms")  # the loop thread's own CPU time (time.thread_time)
     lateness = _col(rows, "lateness_ms")
     duration_s = float(rows[-1]["t_s"] - rows[0]["t_s"]) if rows[-1].get("t_s") is not None \
         else len(rows) / 50.0
