@@ -113,8 +113,8 @@ def _cache_key() -> str:
 @pytest.fixture(scope="session")
 def plant_data() -> PlantData:
     """Training/testing data from the default plant at the 50 Hz loop period (open loop)."""
-    from controller.ident.excitation import excitation_data
     from sim.plant.hem import load_plant_params
+    from sim.plant.hrnn_data import excitation_data
 
     params = load_plant_params()
     _, t_tr, a_tr = excitation_data(params, "train", TRAIN_DT_S)

@@ -13,11 +13,11 @@ from controller.ident.excitation import (
     TRAINING,
     V_MAX,
     Excitation,
-    excitation_data,
     testing_volts,
     training_volts,
 )
 from sim.plant.hem import load_plant_params
+from sim.plant.hrnn_data import excitation_data
 
 # 20 ms plant steps: within ~0.3° of the 1 ms solution, plenty for coverage checks, and fast.
 P20 = dataclasses.replace(load_plant_params(), dt_s=0.02)

@@ -22,10 +22,10 @@ from controller.config.configfile import ConfigError
 from controller.config.controller_config import build_controller
 from controller.config.daemon_config import LiveConfig, parse_daemon_config
 from controller.core.geometry import BeamConvention, axis_angle_matrix, beam_tip_pose
-from controller.runlog.cyclelog import mcu_record
 from controller.runlog.schema import SCHEMAS, Topics, validate
 from controller.runtime import live as lv
 from controller.runtime.clock import SimClock
+from controller.runtime.cyclelog import mcu_record
 from controller.runtime.live_client import SUBPROTOCOL, FoxgloveClient
 from controller.runtime.lockstep import run_lockstep
 

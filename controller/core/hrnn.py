@@ -47,6 +47,23 @@ FORMAT_NAME = "smactl-hrnn"
 FORMAT_VERSION = 1
 
 
+@dataclass(frozen=True)
+class Dataset:
+    """A temperature/angle sequence (the HRNN's input and output), e.g. sampled from the plant
+    open loop or read from a run log; what training and the model-error bound take."""
+
+    temp_c: FloatArray
+    angle_deg: FloatArray
+
+    def __post_init__(self) -> None:
+        if self.temp_c.ndim != 1 or self.temp_c.shape != self.angle_deg.shape:
+            raise ValueError("temp_c and angle_deg must be 1-D arrays of one length")
+        if self.temp_c.size < 2:
+            raise ValueError("a dataset needs at least two samples")
+        if not (np.all(np.isfinite(self.temp_c)) and np.all(np.isfinite(self.angle_deg))):
+            raise ValueError("dataset holds non-finite samples")
+
+
 class HrnnModelError(ValueError):
     """A model file or model arrays that cannot be used."""
 

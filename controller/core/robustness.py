@@ -20,10 +20,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from controller.core import hrnn, hrnn_inverse
-from controller.core.hrnn import HrnnModel
+from controller.core.hrnn import Dataset, HrnnModel
 from controller.core.smc import switching_gain_bound
 from controller.core.thermal import ThermalModel
-from controller.ident.hrnn_train import Dataset
 
 
 @dataclass(frozen=True)

@@ -52,6 +52,7 @@ from typing import Literal
 import numpy as np
 
 from controller.core import defaults
+from controller.core.eq13 import eq13_temperature
 from controller.core.hrnn import FloatArray
 from controller.core.robustness import GainBound
 from controller.core.thermal import ThermalModel
@@ -147,8 +148,6 @@ def thermal_consistency(
     """Eq-13 temperature (``thermal``, from the logged voltage) at the first crossing of
     ``n_levels`` angles between ``fractions`` of the lowest run's peak, for each (t_s, volts,
     angle_deg) run; their spread. Runs start cold (module docstring)."""
-    from controller.runlog.datasets import eq13_temperature
-
     if len(runs) < 2:
         raise ValueError("thermal_consistency: needs at least two runs")
     peak = min(float(np.max(_smooth(np.asarray(a, float)))) for _, _, a in runs)

@@ -24,7 +24,8 @@ project's design:
   cooling-side minor loops (↓3.2 ↑3.45 ↓3.0 ↑3.3), back to 0 V, then two excursions from cold
   (to 3.0 V, down to 2.0 V, up to 3.25 V) and a rest.
 
-Both begin from a cold, straight beam at 0 V.
+Both begin from a cold, straight beam at 0 V. Running the plant on them is the simulator's job
+(``sim.plant.hrnn_data.excitation_data``): identification does not import the plant.
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from sim.plant.hem import PlantParams, PlantState, simulate
 
 SAMPLE_PERIOD_S = 0.1
 V_MAX = 4.0
@@ -121,21 +120,3 @@ def testing_volts(dt_s: float = SAMPLE_PERIOD_S) -> np.ndarray:
 
 
 testing_volts.__test__ = False  # type: ignore[attr-defined]  # not a pytest test when imported
-
-
-def excitation_data(
-    params: PlantParams,
-    which: str = "train",
-    dt_s: float = SAMPLE_PERIOD_S,
-    state: PlantState | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run the plant open loop on an excitation: ``(volts, temp_c, angle_deg)`` per sample.
-
-    ``temp_c[i]``, ``angle_deg[i]`` are the plant's true values at the end of sample i, after
-    ``volts[i]`` was held for ``dt_s``.
-    """
-    if which not in ("train", "test"):
-        raise ValueError(f"which must be 'train' or 'test', got {which!r}")
-    volts = training_volts(dt_s) if which == "train" else testing_volts(dt_s)
-    temp_c, angle_deg, _ = simulate(params, volts, dt_s, state)
-    return volts, temp_c, angle_deg

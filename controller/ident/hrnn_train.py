@@ -25,26 +25,10 @@ from scipy.linalg import cho_factor, cho_solve
 from scipy.optimize import least_squares, lsq_linear
 
 from controller.core import hrnn
-from controller.core.hrnn import FloatArray, HrnnModel, Normalisation
+from controller.core.hrnn import Dataset, FloatArray, HrnnModel, Normalisation
 
 Method = Literal["lm", "lm-scipy", "nnls"]
 CONSTRAINT_WEIGHT = 1e3  # weight of the Σc = 1 row in the NNLS problem
-
-
-@dataclass(frozen=True)
-class Dataset:
-    """A temperature/angle sequence sampled from the plant (open loop)."""
-
-    temp_c: FloatArray
-    angle_deg: FloatArray
-
-    def __post_init__(self) -> None:
-        if self.temp_c.ndim != 1 or self.temp_c.shape != self.angle_deg.shape:
-            raise ValueError("temp_c and angle_deg must be 1-D arrays of one length")
-        if self.temp_c.size < 2:
-            raise ValueError("a dataset needs at least two samples")
-        if not (np.all(np.isfinite(self.temp_c)) and np.all(np.isfinite(self.angle_deg))):
-            raise ValueError("dataset holds non-finite samples")
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 Logs are read by the one reader, ``controller.runlog.reader.read_run`` (re-exported here with
 ``LoggedRun``); lockstep and daemon runs are written by the one writer
-(``controller.runlog.cyclelog``).
+(``controller.runtime.cyclelog``).
 
 Datasets (:func:`datasets_from_logs`): the HRNN maps temperature to angle (paper 2.8). The angle
 is ``/angle measured_deg``. The temperature is
@@ -42,14 +42,15 @@ import numpy as np
 import yaml
 
 from controller.config.configfile import from_mapping
+from controller.core.eq13 import eq13_temperature
+from controller.core.hrnn import Dataset
 from controller.core.thermal import ThermalModel
-from controller.ident.hrnn_train import Dataset
 from controller.runlog.mcapread import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT
 
 __all__ = ["EXCITATION_ATTACHMENT", "LoggedRun", "ThermalModelMissingError",
-           "controller_config_yaml", "datasets_from_logs", "read_run"]
+           "controller_config_yaml", "datasets_from_logs", "eq13_temperature", "read_run"]
 
 EXCITATION_ATTACHMENT = "excitation.yaml"  # {excitation: train|test, profile: name}
 TEMPERATURE_SOURCES = ("auto", "eq13")
@@ -112,18 +113,6 @@ def excitation_role(run: LoggedRun) -> str:
                 data = None
             role = data.get("excitation", "") if isinstance(data, dict) else ""
     return role if role in ("train", "test") else ""
-
-
-def eq13_temperature(
-    t_s: FloatArray, volts: FloatArray, thermal: ThermalModel
-) -> FloatArray:
-    """Eq 13 integrated exactly under zero-order hold from T∞: T[k] at t_k, V[k] held to t_k+1."""
-    temp = np.empty(t_s.size)
-    temp[0] = thermal.t_inf_c
-    for k in range(1, t_s.size):
-        temp[k] = thermal.step_exact(float(temp[k - 1]), float(volts[k - 1]),
-                                     float(t_s[k] - t_s[k - 1]))
-    return temp
 
 
 def dataset_from_log(path: str | os.PathLike[str], thermal: ThermalModel | None = None,

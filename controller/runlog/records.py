@@ -2,7 +2,7 @@
 
 These dataclasses are the one source of truth for what a channel carries: the JSON schemas
 written into every MCAP file are generated from them (``controller.runlog.schema``), the writer
-(``controller.runlog.cyclelog``) builds them from a cycle, and the reader
+(``controller.runtime.cyclelog``) builds them from a cycle, and the reader
 (``controller.runlog.reader``) turns payloads back into them. Field names and the JSON layout are
 those the daemon has always written, so older logs and the test fixtures read the same.
 

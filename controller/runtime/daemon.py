@@ -8,7 +8,7 @@ config YAML and the HRNN model; connect the tracker (wait for a valid sample) an
 Each cycle, on absolute deadlines (`Clock.sleep_until`): tracker sample → the one cycle
 (`controller.runtime.cycle`: constant-curvature angle → safety filter → controller → safety
 supervisor → duty = V²/Vs²) → `link.command(duty)` → the reply folded back for the next
-cycle's supervisor → log every channel (`controller.runlog.cyclelog.write_cycle`) →
+cycle's supervisor → log every channel (`controller.runtime.cyclelog.write_cycle`) →
 `maybe_flush` in the slack. The devices come from factories (`controller.runtime.devices`:
 the tracker by `tracker.kind`, the MCU port), the controller from the registry.
 Read, control, write and log are timed separately (the log time of a
@@ -56,7 +56,6 @@ from controller.config.daemon_config import (
 )
 from controller.core.controllers import Controller
 from controller.core.pwm import volts_to_duty
-from controller.runlog.cyclelog import mcu_record, write_cycle
 from controller.runlog.folderlock import FolderLock, FolderLockedError
 from controller.runlog.mcaplog import RunLogger, Topics
 from controller.runlog.mcaprecover import recover_folder
@@ -65,6 +64,7 @@ from controller.runtime import cycle as cy
 from controller.runtime import safety
 from controller.runtime.clock import Clock, MonotonicClock
 from controller.runtime.cycle import sample_angle
+from controller.runtime.cyclelog import mcu_record, write_cycle
 from controller.runtime.devices import McuPort, open_mcu, open_tracker
 from controller.runtime.live import LivePublisher, start_live
 from controller.runtime.sdnotify import Notifier, watchdog_interval_s

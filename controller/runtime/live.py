@@ -57,7 +57,6 @@ from typing import Any
 import numpy as np
 
 from controller.core.geometry import BeamConvention, arc_chord_length_m, matrix_to_quat_wxyz
-from controller.runlog.cyclelog import records_of
 from controller.runlog.mcaplog import encode_json
 from controller.runlog.records import (
     LOG_LEVELS,
@@ -73,6 +72,7 @@ from controller.runlog.records import (
 )
 from controller.runlog.schema import SCHEMAS, Topics
 from controller.runtime.cycle import CycleRecord
+from controller.runtime.cyclelog import records_of
 
 log = logging.getLogger("smactl.live")
 
@@ -241,7 +241,7 @@ def _frame(stamp_ns: int, child: str, pose: Any) -> FrameTransform:
 def cycle_messages(item: CycleItem, convention: BeamConvention,
                    wanted: Callable[[str], bool]) -> Iterator[tuple[str, Any]]:
     """(topic, JSON-able payload) of a cycle, only for the topics ``wanted`` says yes to (the
-    others are not even built): the log's channels as ``controller.runlog.cyclelog`` writes
+    others are not even built): the log's channels as ``controller.runtime.cyclelog`` writes
     them, then ``/beam``."""
     rec, t_ns = item.rec, item.wall_ns
     for topic, child, pose in ((Topics.TRACKER_BASE, "base", rec.sample.base),

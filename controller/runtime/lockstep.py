@@ -9,7 +9,7 @@ given seed and runs as fast as the code allows.
 
 Per period [t, t+dt): the cycle at t reads the tracker's newest sample, its duty goes to the MCU
 port, the MCU's reply is folded back (``cycle.after_write``), the cycle is logged if a logger is
-given (``controller.runlog.cyclelog.write_cycle``, the daemon's channels without ``/timing``),
+given (``controller.runtime.cyclelog.write_cycle``, the daemon's channels without ``/timing``),
 then the plant integrates to t+dt with the voltage of the duty the MCU *applies*,
 ``V = Vs·√duty``, piecewise between the tracker's sample instants, where the tracker observes the
 plant's true angle. A run stops after ``duration_s`` or when an open-loop profile finishes.

@@ -9,9 +9,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.ident.excitation import excitation_data
-from controller.ident.hrnn_train import Dataset
-from sim.plant.hem import PlantParams, load_plant_params
+from controller.core.hrnn import Dataset
+from controller.ident.excitation import SAMPLE_PERIOD_S, testing_volts, training_volts
+from sim.plant.hem import PlantParams, PlantState, load_plant_params, simulate
+
+
+def excitation_data(
+    params: PlantParams,
+    which: str = "train",
+    dt_s: float = SAMPLE_PERIOD_S,
+    state: PlantState | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run the plant open loop on an excitation: ``(volts, temp_c, angle_deg)`` per sample.
+
+    ``temp_c[i]``, ``angle_deg[i]`` are the plant's true values at the end of sample i, after
+    ``volts[i]`` was held for ``dt_s``.
+    """
+    if which not in ("train", "test"):
+        raise ValueError(f"which must be 'train' or 'test', got {which!r}")
+    volts = training_volts(dt_s) if which == "train" else testing_volts(dt_s)
+    temp_c, angle_deg, _ = simulate(params, volts, dt_s, state)
+    return volts, temp_c, angle_deg
+
 
 # The 50 Hz loop's period. See README ("HRNN sample rate") for why training uses it.
 DEFAULT_TRAIN_DT_S = 0.02

@@ -1,0 +1,26 @@
+"""Eq 13 over a voltage history: the tendon temperature computed from the applied voltage.
+
+The paper's experimental procedure (2.9: "SMA tendon temperature was calculated using (13)"):
+starting at T∞ (a cold run), eq 13 is integrated exactly under zero-order hold. Commissioning's
+consistency check (``controller.ident.commission``) and the HRNN datasets read from logs
+(``controller.runlog.datasets``) both use it, so it lives below them, beside the thermal model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.core.hrnn import FloatArray
+from controller.core.thermal import ThermalModel
+
+
+def eq13_temperature(
+    t_s: FloatArray, volts: FloatArray, thermal: ThermalModel
+) -> FloatArray:
+    """Eq 13 integrated exactly under zero-order hold from T∞: T[k] at t_k, V[k] held to t_k+1."""
+    temp = np.empty(t_s.size)
+    temp[0] = thermal.t_inf_c
+    for k in range(1, t_s.size):
+        temp[k] = thermal.step_exact(float(temp[k - 1]), float(volts[k - 1]),
+                                     float(t_s[k] - t_s[k - 1]))
+    return temp
