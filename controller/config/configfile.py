@@ -52,6 +52,20 @@ T = TypeVar("T")
 MAX_STR_LEN = 4096  # PATH_MAX on Linux: no string in a config is meaningfully longer
 MAX_FILE_BYTES = 1 << 20  # a config is a few kB; PyYAML (pure Python) needs ~1 s per MB
 
+# Rules shared by the sections the rooms own (drivers/*/config.py, controller/runtime/
+# safety_config.py, controller/runlog/config.py, controller/config/daemon_config.py).
+# Upper bounds for keys that are times (project decision): a start-up wait or a period beyond an
+# hour is a typo (or `.inf`), and waiting that long prints nothing.
+HOUR_S = 3600.0
+DAY_S = 86400.0
+# A host name (labels of 1-63 characters, as DNS and Python's idna codec require), an IPv4 or an
+# IPv6 address; internationalised names are not supported (write the punycode form).
+HOST_RULE: dict[str, Any] = {
+    "max_len": 253,
+    "pattern": r"(?:[A-Za-z0-9_-]{1,63}\.)*[A-Za-z0-9_-]{1,63}|[0-9A-Fa-f:.]{2,45}",
+    "pattern_doc": "must be a host name (ASCII labels of 1-63 characters) or an IP address",
+}
+
 _RANGE_CHECKS = {
     "min": (lambda v, b: v >= b, ">="),
     "max": (lambda v, b: v <= b, "<="),
@@ -209,14 +223,7 @@ def from_mapping(
         raise ConfigError(f"{source}: {where}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(str(k) for k in data if not isinstance(k, str) or k not in fields)
-    if unknown:
-        close = difflib.get_close_matches(unknown[0], list(fields), n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise ConfigError(
-            f"{source}: {_key(prefix, unknown[0])}: unknown key "
-            f"({hint}known keys: {', '.join(fields)})"
-        )
+    check_keys(data, list(fields), source=source, prefix=prefix)
     kwargs: dict[str, Any] = {}
     for name, fld in fields.items():
         key = _key(prefix, name)
@@ -230,6 +237,19 @@ def from_mapping(
         _check_str(fld.metadata, value, source, key)
         kwargs[name] = value
     return cls(**kwargs)
+
+
+def check_keys(data: Mapping[Any, Any], known: list[str], *, source: str, prefix: str = "") -> None:
+    """ConfigError for the first key of ``data`` (sorted) that is not in ``known``, with the
+    closest known key as a hint (a composed config checks its sections' names with this)."""
+    unknown = sorted(str(k) for k in data if not isinstance(k, str) or k not in known)
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], known, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(
+            f"{source}: {_key(prefix, unknown[0])}: unknown key "
+            f"({hint}known keys: {', '.join(known)})"
+        )
 
 
 def to_mapping(obj: Any) -> Any:

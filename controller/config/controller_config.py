@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from collections.abc import Mapping
 from dataclasses import field
 from typing import Any, Literal
 
-from controller.config import shipped
+from controller.config import configfile, shipped
 from controller.config.configfile import ConfigError
 from controller.core import defaults, hrnn, registry
 from controller.core.controllers import Controller
@@ -63,6 +64,12 @@ _SECTIONS: list[tuple[str, Any, Any]] = [
 ControllerConfig: Any = dataclasses.make_dataclass(
     "ControllerConfig", _COMMON + _SECTIONS, frozen=True)
 ControllerConfig.__module__ = __name__
+
+
+def from_mapping(mapping: Mapping[str, Any], path: str) -> Any:
+    """The validated ``controller:`` section (a ControllerConfig); ``ConfigError`` naming
+    ``path`` and the key."""
+    return configfile.from_mapping(ControllerConfig, mapping, source=path, prefix="controller")
 
 
 def resolve_model_path(cfg: Any, config_dir: pathlib.Path | None) -> pathlib.Path:

@@ -1,11 +1,22 @@
 """The daemon's config file (`smactl run --config FILE`, `smactl sim --config FILE`).
 
-One YAML file, validated by `controller.config.configfile` before anything starts: an unknown key, a
-wrong type or an out-of-range value is a `ConfigError` whose message starts with
-``"<file>: <dotted.key>: "``. Relative paths (the HRNN model, a CSV reference, the log folder,
-the sim's plant file, the MCU port) resolve against the config file's folder.
+One YAML file, validated before anything starts: an unknown key, a wrong type or an
+out-of-range value is a `ConfigError` whose message starts with ``"<file>: <dotted.key>: "``.
+Relative paths (the HRNN model, a CSV reference, the log folder, the sim's plant file, the MCU
+port) resolve against the config file's folder.
 
-Sections (every key optional; defaults in the dataclasses below, the shipped examples are
+Each room owns its section (Klipper's way): one dataclass and one ``from_mapping(mapping,
+path)`` beside the code that uses it, built on `controller.config.configfile`'s checks. This
+module only composes them (:data:`SECTIONS`) and checks the rules across sections:
+
+    controller  controller.config.controller_config   the controller's kind, gains and model
+    tracker     drivers.tracker.config                the tracker driver and the beam geometry
+    mcu         drivers.mcu.config                    the serial link to the MCU
+    safety      controller.runtime.safety_config      the supervisor and the measurement filter
+    log         controller.runlog.config              the run log
+    reference, loop, live, sim                        the daemon's own (below)
+
+Sections (every key optional; defaults in the owners' dataclasses, the shipped examples are
 `config/sim.yaml` and `config/hardware.yaml`)::
 
     controller: {kind: iismc, hrnn_model: hrnn-default.json, ...}   # ControllerConfig
@@ -29,49 +40,45 @@ from __future__ import annotations
 import os
 import pathlib
 import tempfile
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
+from controller.config import configfile, controller_config
 from controller.config.configfile import (
+    DAY_S,
+    HOST_RULE,
+    HOUR_S,
     ConfigError,
-    check_instance,
-    from_mapping,
     load_yaml_and_text,
+    to_mapping,
 )
 from controller.config.controller_config import ControllerConfig, resolve_model_path
 from controller.core import references
-from controller.core.geometry import BeamConvention
-from drivers.tracker.registry import TRACKERS
-
-TRACKER_KINDS = tuple(TRACKERS)
+from controller.runlog import config as log_config
+from controller.runlog.config import LogConfig
+from controller.runtime import safety_config
+from controller.runtime.safety_config import SafetyConfig
+from drivers.mcu import config as mcu_config
+from drivers.mcu.config import McuConfig
+from drivers.tracker import config as tracker_config
+from drivers.tracker.config import GeometryConfig, TrackerConfig
 
 __all__ = [
     "ConfigError",
     "DaemonConfig",
+    "GeometryConfig",
     "LoadedConfig",
+    "LogConfig",
+    "McuConfig",
+    "SafetyConfig",
+    "TrackerConfig",
     "load_daemon_config",
     "require_writable_log_folder",
 ]
 
-# Upper bounds for keys that are times (project decision): a start-up wait or a period beyond an
-# hour is a typo (or `.inf`), and waiting that long prints nothing; a run lasts at most 30 days.
-HOUR_S = 3600.0
-DAY_S = 86400.0
+# A run lasts at most 30 days (project decision, as the time bounds in configfile).
 MAX_RUN_S = 30 * DAY_S
-# Axis components: directions, normalised by BeamConvention; a huge component is a typo.
-AXIS_LIMITS: dict[str, Any] = {"min": -1000, "max": 1000}
-# A host name (labels of 1-63 characters, as DNS and Python's idna codec require), an IPv4 or an
-# IPv6 address; internationalised names are not supported (write the punycode form).
-HOST_RULE: dict[str, Any] = {
-    "max_len": 253,
-    "pattern": r"(?:[A-Za-z0-9_-]{1,63}\.)*[A-Za-z0-9_-]{1,63}|[0-9A-Fa-f:.]{2,45}",
-    "pattern_doc": "must be a host name (ASCII labels of 1-63 characters) or an IP address",
-}
-# OpenIGTLink's header holds the device name in 20 bytes; printable ASCII, no space at the ends.
-IGTL_NAME_RULE: dict[str, Any] = {
-    "pattern": r"[!-~](?:[ -~]{0,18}[!-~])?",
-    "pattern_doc": "must be an OpenIGTLink device name: 1-20 printable ASCII characters",
-}
 
 
 @dataclass(frozen=True)
@@ -103,137 +110,6 @@ class LoopConfig:
 
 
 @dataclass(frozen=True)
-class GeometryConfig:
-    tangent_axis: tuple[float, float, float] = field(
-        default=(1.0, 0.0, 0.0), metadata=AXIS_LIMITS)
-    tip_tangent_axis: tuple[float, float, float] = field(
-        default=(1.0, 0.0, 0.0), metadata=AXIS_LIMITS)
-    normal_axis: tuple[float, float, float] | None = field(
-        default=None, metadata={**AXIS_LIMITS,
-                                "doc": "bending-plane normal (signed angle); null: unsigned"})
-    length_m: float | None = field(
-        default=None, metadata={"exclusive_min": 0, "max": 10, "unit": "m",
-                                "doc": "active beam length"})
-
-    def convention(self) -> BeamConvention:
-        return BeamConvention(self.tangent_axis, self.tip_tangent_axis, self.normal_axis,
-                              self.length_m)
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    kind: Literal[tuple(TRACKER_KINDS)] = field(  # type: ignore[valid-type]
-        default="igtl", metadata={"doc": "tracker driver (drivers.tracker.registry)"})
-    host: str = field(default="127.0.0.1", metadata=HOST_RULE)
-    port: int = field(default=18944, metadata={"min": 1, "max": 65535})
-    base_device: str = field(default="BaseToTracker", metadata=IGTL_NAME_RULE)
-    tip_device: str = field(default="TipToTracker", metadata=IGTL_NAME_RULE)
-    max_age_s: float = field(default=0.1, metadata={"exclusive_min": 0, "max": 10, "unit": "s"})
-    max_pair_skew_s: float = field(
-        default=0.025, metadata={"min": 0, "max": 1, "unit": "s",
-                                 "doc": "base/tip sender time stamps paired within this"})
-    position_scale: float = field(
-        default=1e-3, metadata={"exclusive_min": 0, "max": 1000,
-                                "doc": "sender units to m (PLUS: mm, 1e-3)"})
-    connect_timeout_s: float = field(
-        default=10.0, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
-                                "doc": "start-up wait for the first valid sample"})
-    geometry: GeometryConfig = field(default_factory=GeometryConfig)
-
-
-@dataclass(frozen=True)
-class McuConfig:
-    port: str = field(default="/dev/smactl-mcu", metadata={
-        "pattern": r".+", "pattern_doc": "must not be empty", "doc": "serial port (stable name)"})
-    baud: int = field(default=250000, metadata={"min": 1200, "max": 4_000_000})
-    reply_timeout_s: float = field(
-        default=0.004, metadata={"exclusive_min": 0, "max": 0.1, "unit": "s",
-                                 "doc": "wait per try; up to 3 tries within 12 ms"})
-    connect_timeout_s: float = field(
-        default=5.0, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s"})
-    command_timeout_ms: int | None = field(
-        default=200, metadata={"min": 20, "max": 2000, "unit": "ms",
-                               "doc": "MCU command watchdog (SET_TIMEOUT); null: keep"})
-    supply_volts: float = field(
-        default=5.0, metadata={"exclusive_min": 0, "max": 48, "unit": "V",
-                               "doc": "PWM supply: duty = V^2 / Vs^2"})
-    board_id: int | None = field(
-        default=None, metadata={"min": 1, "max": 0xFFFFFFFE,
-                                "doc": "the MCU's board id (IDENT), int or hex string; null: the "
-                                       "board seen at start-up"})
-
-
-@dataclass(frozen=True)
-class SafetyConfig:
-    """``safety:`` (``controller.runtime.safety`` says what each key does).
-
-    Defaults measured on the simulated plant (config/plant.yaml, ``scripts/measure_*.py``):
-    the fastest angle rate it reaches is 109 deg/s heating at the full 5 V and 130 deg/s
-    cooling freely from full heat, so ``max_rate_deg_per_s`` 200 is that with a 1.5x margin
-    (4 deg per 50 Hz cycle); the simulated tracker's angle noise is 0.08 deg RMS, 0.35 deg at
-    most in 1000 cycles, so ``noise_deg`` 1 is about 3x the worst sample. ``max_gap_s`` 0.25:
-    just over the MCU's default 200 ms command watchdog, so a hiccup the MCU rides out (on a
-    loaded 2-core host, overruns of ~100 ms were seen) keeps control, and a stall the MCU would
-    have timed out is a fault even where ``mcu.command_timeout_ms`` is set longer.
-    ``rearm_ramp_s`` 0: with the IISMC's warm start (integral held until To reaches Tr) the
-    largest overshoot over nine lockstep re-arms of the 0.1 Hz sine was 1.9 deg without a
-    ramp and 2.9, 4.8, 2.2 deg with 1, 2, 4 s ramps (a ramp moves the reference away from the
-    measured angle while the tendon is still re-heating through its hysteresis).
-    """
-
-    max_stale_cycles: int = field(
-        default=3, metadata={"min": 0, "max": 1000,
-                             "doc": "bad tracker samples (invalid, out of range or rejected as "
-                                    "a jump) held before zero duty"})
-    angle_min_deg: float = field(default=-10.0, metadata={"min": -180, "max": 180, "unit": "deg"})
-    angle_max_deg: float = field(default=60.0, metadata={"min": -180, "max": 180, "unit": "deg"})
-    max_jump_deg: float = field(
-        default=10.0, metadata={"exclusive_min": 0, "max": 360, "unit": "deg",
-                                "doc": "the most the angle may move between two accepted "
-                                       "samples, however long apart (cap on the rate bound)"})
-    max_rate_deg_per_s: float = field(
-        default=200.0, metadata={"exclusive_min": 0, "max": 1e5, "unit": "deg/s",
-                                 "doc": "fastest physical angle rate: a sample further from "
-                                        "the last accepted one is rejected"})
-    noise_deg: float = field(
-        default=1.0, metadata={"min": 0, "max": 90, "unit": "deg",
-                               "doc": "tracker noise allowance on top of the rate bound"})
-    rebaseline_cycles: int = field(
-        default=5, metadata={"min": 1, "max": 1000,
-                             "doc": "consecutive mutually consistent samples that make a new "
-                                    "baseline (start-up, after a tracker fault)"})
-    max_gap_s: float = field(
-        default=0.25, metadata={"exclusive_min": 0, "max": HOUR_S, "unit": "s",
-                                "doc": "a cycle later than this after the previous one (a host "
-                                       "stall) is a fault: zero duty, warm re-arm"})
-    temp_obs_max_c: float = field(default=110.0, metadata={"min": 0, "max": 500, "unit": "C"})
-    v_max_volts: float = field(default=4.5, metadata={"min": 0, "max": 48, "unit": "V"})
-    rearm: Literal["auto", "manual"] = field(
-        default="auto", metadata={"doc": "manual: re-arm on SIGUSR1 once the cause cleared"})
-    rearm_clear_cycles: int = field(
-        default=25, metadata={"min": 1, "max": 100000,
-                              "doc": "clean cycles before re-arming"})
-    rearm_ramp_s: float = field(
-        default=0.0, metadata={"min": 0, "max": HOUR_S, "unit": "s",
-                               "doc": "after arming, the reference ramps in from the measured "
-                                      "angle over this time (0: none)"})
-
-
-@dataclass(frozen=True)
-class LogConfig:
-    folder: str = field(default="logs", metadata={"doc": "relative to the config's folder"})
-    name_prefix: str = field(
-        default="smactl", metadata={"pattern": r"[A-Za-z0-9._-]{1,64}",
-                                    "pattern_doc": "must be 1-64 of A-Z a-z 0-9 . _ - "
-                                                   "(a file-name prefix)"})
-    flush_period_s: float = field(
-        default=1.0, metadata={"exclusive_min": 0, "max": 60, "unit": "s"})
-    fsync_period_s: float = field(
-        default=5.0, metadata={"min": 0, "max": 600, "unit": "s", "doc": "0: off"})
-    compression: Literal["none", "lz4", "zstd"] = "zstd"
-
-
-@dataclass(frozen=True)
 class LiveConfig:
     """The Foxglove WebSocket server of `smactl run` (``controller.runtime.live``): off by
     default; read-only (clients can subscribe, not publish or set anything), so a host other
@@ -262,6 +138,33 @@ class SimConfig:
         "doc": "the simulated board's IDENT board_id; null: the stand-in's own"})
 
 
+def reference_from_mapping(mapping: Mapping[str, Any], path: str) -> ReferenceConfig:
+    """The validated ``reference:`` section (the daemon's own); ``ConfigError`` naming the key."""
+    r = configfile.from_mapping(ReferenceConfig, mapping, source=path, prefix="reference")
+    if r.low_deg > r.high_deg:
+        raise ConfigError(f"{path}: reference.low_deg: must be <= reference.high_deg "
+                          f"({r.low_deg} > {r.high_deg})")
+    if r.kind == "csv" and not r.csv:
+        raise ConfigError(f"{path}: reference.csv: required when reference.kind is csv")
+    return r
+
+
+def loop_from_mapping(mapping: Mapping[str, Any], path: str) -> LoopConfig:
+    """The validated ``loop:`` section (the daemon's own)."""
+    return configfile.from_mapping(LoopConfig, mapping, source=path, prefix="loop")
+
+
+def live_from_mapping(mapping: Mapping[str, Any], path: str) -> LiveConfig:
+    """The validated ``live:`` section (the daemon's Foxglove server)."""
+    return configfile.from_mapping(LiveConfig, mapping, source=path, prefix="live")
+
+
+def sim_from_mapping(mapping: Mapping[str, Any], path: str) -> SimConfig:
+    """The validated ``sim:`` section (read by `smactl sim` only). It stays here, not in sim/:
+    the daemon's config may not import the simulator, which sits above it."""
+    return configfile.from_mapping(SimConfig, mapping, source=path, prefix="sim")
+
+
 @dataclass(frozen=True)
 class DaemonConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -273,6 +176,22 @@ class DaemonConfig:
     log: LogConfig = field(default_factory=LogConfig)
     live: LiveConfig = field(default_factory=LiveConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+
+
+#: Each section's owner: its ``from_mapping(mapping, path)`` validates it and names the key in
+#: every error. The order is DaemonConfig's (the order errors are found in).
+SECTIONS: Mapping[str, Callable[[Mapping[str, Any], str], Any]] = {
+    "controller": controller_config.from_mapping,
+    "reference": reference_from_mapping,
+    "loop": loop_from_mapping,
+    "tracker": tracker_config.from_mapping,
+    "mcu": mcu_config.from_mapping,
+    "safety": safety_config.from_mapping,
+    "log": log_config.from_mapping,
+    "live": live_from_mapping,
+    "sim": sim_from_mapping,
+}
+assert list(SECTIONS) == [f.name for f in fields(DaemonConfig)]
 
 
 @dataclass(frozen=True)
@@ -324,52 +243,31 @@ class LoadedConfig:
 
 
 def _check(cfg: DaemonConfig, source: str) -> None:
-    """Cross-field rules the per-field ranges cannot say."""
+    """Rules across sections (each section checks its own when it is read)."""
     s, r = cfg.safety, cfg.reference
 
     def bad(key: str, why: str) -> ConfigError:
         return ConfigError(f"{source}: {key}: {why}")
 
-    if s.angle_min_deg >= s.angle_max_deg:
-        raise bad("safety.angle_min_deg",
-                  f"must be < safety.angle_max_deg ({s.angle_min_deg} >= {s.angle_max_deg})")
-    if r.low_deg > r.high_deg:
-        raise bad("reference.low_deg",
-                  f"must be <= reference.high_deg ({r.low_deg} > {r.high_deg})")
     for key, v in (("reference.low_deg", r.low_deg), ("reference.high_deg", r.high_deg)):
         if r.kind != "csv" and not s.angle_min_deg <= v <= s.angle_max_deg:
             raise bad(key, f"{v} lies outside the safety angle range "
                            f"[{s.angle_min_deg}, {s.angle_max_deg}]")
-    if r.kind == "csv" and not r.csv:
-        raise bad("reference.csv", "required when reference.kind is csv")
-    if cfg.tracker.base_device == cfg.tracker.tip_device:
-        raise bad("tracker.tip_device", f"must differ from tracker.base_device "
-                                        f"({cfg.tracker.tip_device!r})")
-    try:
-        cfg.tracker.geometry.convention()
-    except ValueError as exc:
-        raise bad("tracker.geometry", str(exc)) from None
     if cfg.controller.v_max_volts > cfg.mcu.supply_volts:
         raise bad("controller.v_max_volts", f"{cfg.controller.v_max_volts} V exceeds "
                                             f"mcu.supply_volts {cfg.mcu.supply_volts} V")
 
 
-def _board_id_from_hex(data: dict[str, Any], source: str) -> dict[str, Any]:
-    """`mcu.board_id` may be written as a hex string ("0x1a2b3c4d" or "1a2b3c4d"): to int."""
-    mcu = data.get("mcu")
-    if not (isinstance(mcu, dict) and isinstance(mcu.get("board_id"), str)):
-        return data
-    text = mcu["board_id"].strip()
-    try:
-        value = int(text, 16)
-    except ValueError:
-        raise ConfigError(f"{source}: mcu.board_id: expected an integer or a hex string like "
-                          f"0x1a2b3c4d, got {text!r}") from None
-    return {**data, "mcu": {**mcu, "board_id": value}}
-
-
-def parse_daemon_config(data: dict[str, Any], source: str) -> DaemonConfig:
-    cfg = from_mapping(DaemonConfig, _board_id_from_hex(data, source), source=source)
+def parse_daemon_config(data: Mapping[str, Any], source: str) -> DaemonConfig:
+    """Compose the sections: each is read by its owner (:data:`SECTIONS`); an absent section,
+    or one written with nothing under it (YAML null), is all defaults."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: <top level>: expected a mapping, got {type(data).__name__}")
+    configfile.check_keys(data, list(SECTIONS), source=source)
+    cfg = DaemonConfig(**{
+        name: read({} if data[name] is None else data[name], source)
+        for name, read in SECTIONS.items() if name in data
+    })
     _check(cfg, source)
     return cfg
 
@@ -440,12 +338,12 @@ def require_writable_log_folder(loaded: LoadedConfig) -> pathlib.Path:
 def with_overrides(loaded: LoadedConfig, **sections: dict[str, Any]) -> LoadedConfig:
     """A copy with some keys of some sections replaced (for the CLI's --duration and tests).
 
-    The result is validated as a file would be (types, ranges, finite numbers, cross-field
-    rules), so ``--duration inf`` is the same clear error as ``duration_s: .inf``.
+    The result is validated as a file would be (types, ranges, finite numbers, each section's
+    rules and the rules across them), so ``--duration inf`` is the same clear error as
+    ``duration_s: .inf``.
     """
     cfg = loaded.config
     for name, values in sections.items():
         cfg = replace(cfg, **{name: replace(getattr(cfg, name), **values)})
-    cfg = check_instance(cfg, str(loaded.path))
-    _check(cfg, str(loaded.path))
+    cfg = parse_daemon_config(to_mapping(cfg), str(loaded.path))
     return LoadedConfig(cfg, loaded.path, loaded.text)

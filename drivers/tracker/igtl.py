@@ -62,7 +62,7 @@ from drivers.tracker import igtl_wire as wire
 from drivers.tracker.base import Pose, TrackerSample
 
 if TYPE_CHECKING:
-    from controller.config.daemon_config import TrackerConfig
+    from drivers.tracker.config import TrackerConfig
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """Tracker drivers by kind: ``tracker.kind`` in the daemon config → a factory.
 
-A factory takes the config's ``tracker`` section (``controller.config.daemon_config.
-TrackerConfig``: host, port, device names, max_age_s, position_scale, ...) and returns a
+A factory takes the config's ``tracker`` section (``drivers.tracker.config.TrackerConfig``:
+host, port, device names, max_age_s, position_scale, ...) and returns a
 ``drivers.tracker.base.Tracker``. ``igtl`` (OpenIGTLink: PLUS Server, or ``smactl sim``) is the
 one kind today. Adding a driver: its module under drivers/tracker/ and one line in ``TRACKERS``.
 (The simulated in-process tracker of lockstep runs is composed by the CLI with sim/, and is not
