@@ -77,8 +77,12 @@ def subscribe(p: lv.LivePublisher, topics: set[str] | None = None) -> FoxgloveCl
 def test_lockstep_run_reaches_a_real_client(publisher: lv.LivePublisher) -> None:
     with subscribe(publisher) as client:
         n = lockstep_run(publisher)
-        assert client.wait_for(lambda c: c.count(Topics.ANGLE) >= n, 10.0), \
-            f"{client.count(Topics.ANGLE)} of {n} /angle messages"
+        # A cycle's messages arrive one by one (/mcu, /events and /beam after /angle): count
+        # only once every message the server sent has arrived (checking /mcu right after the
+        # n-th /angle found 149 of 150 on a loaded machine).
+        assert client.wait_for(lambda _: publisher.published_cycles == n, 10.0)
+        assert client.wait_for(lambda c: sum(c.counts.values()) == publisher.messages_sent,
+                               10.0), f"{dict(client.counts)} of {publisher.messages_sent}"
         assert client.subprotocol == SUBPROTOCOL
         assert client.server_info["op"] == "serverInfo"
         # every channel advertised with its JSON schema (the log's, for the log's topics)

@@ -34,6 +34,10 @@ from sim.plant.hem import (
 P = load_plant_params()
 # dt = 10 ms is accurate to ~0.1° (test_dt_10ms_agrees_with_1ms) and halves the cost of sweeps.
 P10 = dataclasses.replace(P, dt_s=0.01)
+# The cold beam's angle through a BLAS dot (test_initial_state_is_cold_and_straight): 288 ulp of
+# the martensite fraction are 7.5e-12°; 1e-10° leaves a margin and is far below any tolerance
+# on a bending angle.
+ANGLE_DOT_ABS_DEG = 1e-10
 
 
 def temp_path_volts(params: PlantParams, temps_c: np.ndarray, dt_s: float) -> np.ndarray:
@@ -80,7 +84,12 @@ def test_initial_state_is_cold_and_straight() -> None:
     s = initial_state(P)
     assert s.temp_c == P.t_inf_c and s.x_minus is None and s.time_s == 0.0
     assert s.x_plus.shape == (24 * 12,) and np.all(s.x_plus == 1.0)
-    assert angle_deg(P, s) == 0.0 and stress_pa(P, s) == 0.0
+    # Not exactly 0: X+ is the hysteron weights' dot product with x+ = 1 (a BLAS dot, whose
+    # summation order follows the CPU's kernel), 1 - 1.1e-16 here, and one ulp of X+ is 2.6e-14°
+    # (5.3e-8 Pa). A dot of 288 terms is within 288 ulp (3.2e-14) of the exact sum, i.e. within
+    # 7.5e-12° and 1.5e-5 Pa; the tolerances below leave a margin over that bound.
+    assert angle_deg(P, s) == pytest.approx(0.0, abs=ANGLE_DOT_ABS_DEG)
+    assert stress_pa(P, s) == pytest.approx(0.0, abs=1e-4)
 
 
 @pytest.mark.parametrize("volts", [0.0, 1.0, 2.0, 2.5])
@@ -267,7 +276,8 @@ def test_plant_class_matches_simulate_and_resets() -> None:
     assert plant.temp_c == temp[-1] and plant.true_angle_deg == plant.angle_deg == out[-1]
     assert 0 < plant.x_martensite < 1 and plant.time_s == pytest.approx(6.0)
     plant.reset()
-    assert plant.temp_c == P.t_inf_c and plant.angle_deg == 0.0 and plant.time_s == 0.0
+    assert plant.temp_c == P.t_inf_c and plant.time_s == 0.0
+    assert plant.angle_deg == pytest.approx(0.0, abs=ANGLE_DOT_ABS_DEG)  # a BLAS dot: see above
 
 
 def test_substeps_do_not_depend_on_call_pattern() -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 import sys
 import warnings
@@ -16,12 +17,23 @@ from controller.config.configfile import ConfigError
 from controller.runtime.replay import DEFAULT_TOLERANCE_V, replay
 
 
+def _tolerance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"--tolerance: a volts value >= 0, got {text!r}")
+    return value
+
+
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "replay", help="re-run a log's measurements through its controller; compare the volts")
     p.add_argument("file", type=pathlib.Path, help="an MCAP run log")
-    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_V,
-                   help="max |Δ| in volts still called identical (default 1e-9; 0: bit-identical)")
+    p.add_argument("--tolerance", type=_tolerance, default=DEFAULT_TOLERANCE_V,
+                   help="max |Δ| in volts for the replay to agree (default %(default)g V; "
+                        "0: bit for bit, which holds on the machine that wrote the log)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_cmd_replay)
 

@@ -45,6 +45,7 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
+from controller.runlog.fingerprint import PLATFORM_METADATA, fingerprint
 from controller.runlog.folderlock import FileInUseError
 from controller.runlog.mcapscan import MAGIC
 from controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_payload
@@ -290,6 +291,8 @@ class RunLogger:
         if register_defaults:
             for topic, (schema_name, schema) in SCHEMAS.items():
                 self.register(topic, schema_name, schema)
+        # what decides a float result's last bits, for replay's verdict (runlog.fingerprint)
+        self.metadata(PLATFORM_METADATA, fingerprint())
 
     # --- the caller's side: validate, enqueue ------------------------------------------------
 

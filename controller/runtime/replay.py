@@ -14,9 +14,19 @@ quaternions), the logged reference, the logged ``dt_s`` and manual re-arm reques
 ``fresh``) folded back as the run did. The safety filter, the supervisor (with the run's
 ``safety:`` config from the attachment) and its re-arms and controller re-initialisations are
 therefore reproduced, not approximated. The recomputed requested volts, allowed volts and
-safety mode are compared with the logged ones: "identical" when max |Δ| ≤ the tolerance (default
-1e-9 V; the cycle is deterministic, so ``--tolerance 0`` holds for logs written by this
-version) and every mode agrees.
+safety mode are compared with the logged ones: the replay agrees when max |Δ| ≤ the tolerance
+(default 1e-9 V) and every mode agrees.
+
+What the verdict says depends on where the log was written. The cycle is deterministic, but its
+floats' last bits follow the numerical platform (numpy's SIMD dispatch, the OpenBLAS kernels the
+CPU selects: a dot product's summation order), which every log records as its
+``smactl.platform`` metadata (``controller.runlog.fingerprint``). Replayed under the same
+fingerprint with max |Δ| = 0 the verdict is "bit-identical on the machine that wrote the log"
+(``--tolerance 0`` holds there); otherwise it is "within tolerance T" with the max |Δ| and, for
+another platform, the fingerprint keys that differ. On other CPUs the IISMC fixtures differ by
+about 1e-12 V (measured: 1.4e-12 and 1.8e-12 V on an AVX2 EPYC, from cycle 40): the default
+1e-9 V keeps a margin of ~500x over that while lying seven orders of magnitude below one step
+of the duty (docs/logging.md).
 
 Logs written before the one cycle (no ``/control dt_s`` or no ``/mcu link_state``) are replayed
 the old way: the controller alone on ``/angle used_deg`` (else ``measured_deg``), dt the loop
@@ -42,6 +52,7 @@ from controller.config.daemon_config import McuConfig, SafetyConfig
 from controller.core import hrnn, registry
 from controller.core.controllers import Controller
 from controller.core.geometry import AngleResult, BeamConvention
+from controller.runlog import fingerprint as fpr
 from controller.runlog.mcapread import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
@@ -67,23 +78,51 @@ class ReplayReport:
     mode: str = "cycle"  # "cycle" (through the one cycle) or "legacy" (older logs)
     mode_mismatches: int = 0  # cycles whose recomputed safety mode differs from the logged
     reinits: int = 0  # controller re-initialisations reproduced (arming, re-arms)
+    # the log's platform fingerprint against this process's: True same, False other, None the
+    # log records none (written before fingerprints); the differing keys when False
+    same_platform: bool | None = None
+    platform_differences: tuple[str, ...] = ()
 
     @property
     def identical(self) -> bool:
+        """The replay agrees: max |Δ| within the tolerance and every safety mode the same."""
         return self.max_abs_diff_volts <= self.tolerance_volts and self.mode_mismatches == 0
 
+    @property
+    def bit_identical(self) -> bool:
+        """Bit-identical on the machine that wrote the log: same platform fingerprint, Δ = 0."""
+        # exact zero on purpose: this is the bit-identity claim, not a tolerance
+        return (self.same_platform is True and self.max_abs_diff_volts == 0.0
+                and self.mode_mismatches == 0)
+
+    @property
+    def verdict(self) -> str:
+        if not self.identical:
+            return "DIFFERENT"
+        if self.bit_identical:
+            return "bit-identical on the machine that wrote the log"
+        return f"within tolerance {self.tolerance_volts:g} V"
+
+    def platform_note(self) -> str:
+        if self.same_platform is None:
+            return "the log records no platform fingerprint"
+        if self.same_platform:
+            return "written on this platform"
+        return f"written on another platform ({', '.join(self.platform_differences)} differ)"
+
     def summary(self) -> str:
-        verdict = "identical" if self.identical else "DIFFERENT"
         first = "" if self.first_diff_cycle is None else f", first at cycle {self.first_diff_cycle}"
         return (f"{self.path}: {self.controller}, {self.cycles} cycles at dt {self.dt_s:g} s: "
-                f"{verdict} (max |Δ| {self.max_abs_diff_volts:.3g} V, RMS Δ "
+                f"{self.verdict} (max |Δ| {self.max_abs_diff_volts:.3g} V, RMS Δ "
                 f"{self.rms_diff_volts:.3g} V, tolerance {self.tolerance_volts:g} V{first}; "
                 f"{self.mode_mismatches} safety-mode mismatches, {self.reinits} controller "
-                f"re-inits; {self.mode} replay); config from {self.config_source}, model from "
-                f"{self.model_source}")
+                f"re-inits; {self.mode} replay); {self.platform_note()}; config from "
+                f"{self.config_source}, model from {self.model_source}")
 
     def as_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "identical": self.identical, "warnings": list(self.warnings)}
+        return {**asdict(self), "identical": self.identical, "bit_identical": self.bit_identical,
+                "verdict": self.verdict, "warnings": list(self.warnings),
+                "platform_differences": list(self.platform_differences)}
 
 
 def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]:
@@ -183,6 +222,7 @@ def replay(path: str | pathlib.Path, tolerance_volts: float = DEFAULT_TOLERANCE_
         diff = np.abs(recomputed - np.where(np.isfinite(logged), logged, np.inf))
         mismatch, reinits, mode = np.zeros(run.n, bool), 0, "legacy"
     over = np.flatnonzero((diff > tolerance_volts) | mismatch)
+    same, differing = compare_platform(run)
     for msg in notes:
         warnings.warn(msg, stacklevel=2)
     return ReplayReport(
@@ -200,7 +240,19 @@ def replay(path: str | pathlib.Path, tolerance_volts: float = DEFAULT_TOLERANCE_
         mode=mode,
         mode_mismatches=int(np.count_nonzero(mismatch)),
         reinits=reinits,
+        same_platform=same,
+        platform_differences=tuple(differing),
     )
+
+
+def compare_platform(run: LoggedRun) -> tuple[bool | None, list[str]]:
+    """The log's ``smactl.platform`` fingerprint against this process's: (same, differing
+    keys); (None, []) for a log that records none."""
+    recorded = run.metadata.get(fpr.PLATFORM_METADATA)
+    if not recorded:
+        return None, []
+    differing = fpr.differences(recorded, fpr.fingerprint())
+    return not differing, differing
 
 
 def _replay_cycle(run: LoggedRun,
