@@ -25,8 +25,9 @@ fingerprint with max |Δ| = 0 the verdict is "bit-identical on the machine that 
 (``--tolerance 0`` holds there); otherwise it is "within tolerance T" with the max |Δ| and, for
 another platform, the fingerprint keys that differ. On other CPUs the IISMC fixtures differ by
 about 1e-12 V (measured: 1.4e-12 and 1.8e-12 V on an AVX2 EPYC, from cycle 40): the default
-1e-9 V keeps a margin of ~500x over that while lying seven orders of magnitude below one step
-of the duty (docs/logging.md).
+1e-9 V keeps a margin of ~500x over that and lies more than six orders of magnitude below one
+step of the firmware's 10-bit duty (4.9 mV at 5 V; docs/logging.md). Safety modes are compared
+exactly.
 
 Logs written before the one cycle (no ``/control dt_s`` or no ``/mcu link_state``) are replayed
 the old way: the controller alone on ``/angle used_deg`` (else ``measured_deg``), dt the loop
