@@ -22,7 +22,6 @@ REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 import controller.runtime.lockstep as lockstep  # noqa: E402
-from controller.cli.simrun import SimOptions, run_sim  # noqa: E402
 from controller.config.controller_config import (  # noqa: E402
     DEFAULT_MODEL,
     ControllerConfig,
@@ -30,6 +29,7 @@ from controller.config.controller_config import (  # noqa: E402
 )
 from controller.core import hrnn, references  # noqa: E402
 from controller.runtime import cycle as cy  # noqa: E402
+from controller.workflows.simrun import SimOptions, run_sim  # noqa: E402
 
 
 def main() -> int:

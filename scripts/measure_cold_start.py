@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Cold-start overshoot in lockstep: the IISMC (shipped model) from a cold plant to constant
 references of 5-25 deg, and the 0.1 Hz sine, through the daemon's cycle with config/sim.yaml's
-simulated devices (``controller.cli.simrun.run_sim``).
+simulated devices (``controller.workflows.simrun.run_sim``).
 
     .venv/bin/python scripts/measure_cold_start.py [--ramp-s S] [--tuned config/tuned-gains.yaml]
 
@@ -24,13 +24,13 @@ import yaml
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from controller.cli.simrun import SIM_CONFIG, SimOptions, run_sim  # noqa: E402
 from controller.config.controller_config import (  # noqa: E402
     DEFAULT_MODEL,
     ControllerConfig,
     build_controller,
 )
 from controller.core import hrnn, references  # noqa: E402
+from controller.workflows.simrun import SIM_CONFIG, SimOptions, run_sim  # noqa: E402
 
 
 def main() -> int:

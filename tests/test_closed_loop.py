@@ -38,7 +38,7 @@ def test_iismc_interface_on_synthetic_model() -> None:
 
 
 def _run(model: hrnn.HrnnModel, controller: str, seed: int) -> RunResult:
-    from controller.cli.simrun import SimOptions, run_sim
+    from controller.workflows.simrun import SimOptions, run_sim
 
     c = Iismc(model, v_max_volts=V_MAX) if controller == "iismc" else Pi(v_max_volts=V_MAX)
     return run_sim(c, references.sine(0.1), 20.0, SimOptions(seed=seed), dt_s=0.02)[0]

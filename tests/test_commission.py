@@ -232,13 +232,13 @@ def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
     × 1.4 0.554°; the paper's law alone did not absorb it (2.76°, 3.37°, 1.95°): its observer
     and u_eq carry the temperature scale's error, which the options' h/γ estimate and reference
     correction remove."""
-    from controller.cli import identify as ident
     from controller.cli.commission import _validation_reference, excitation_profile
     from controller.cli.iismc_study import recommended
-    from controller.cli.simrun import SimOptions, run_sim
     from controller.cli.train import train
     from controller.config.controller_config import build_controller
     from controller.runlog.datasets import datasets_from_logs
+    from controller.workflows import identify as ident
+    from controller.workflows.simrun import SimOptions, run_sim
     from sim.plant.example_user_plant import ExampleParams, make_plant
 
     p = ExampleParams()

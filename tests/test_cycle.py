@@ -11,7 +11,6 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller.cli.simrun import SimOptions, run_sim
 from controller.config.configfile import ConfigError, from_mapping
 from controller.config.controller_config import ControllerConfig, build_controller
 from controller.core import pwm, registry
@@ -22,6 +21,7 @@ from controller.runlog.mcapread import read_messages
 from controller.runlog.reader import read_cycles, read_run
 from controller.runlog.schema import SCHEMAS, Topics, validate
 from controller.runtime import replay
+from controller.workflows.simrun import SimOptions, run_sim
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 

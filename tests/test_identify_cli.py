@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from controller import cli
-from controller.cli import identify as identify_cli
 from controller.core.openloop import StepProfile
 from controller.runlog.datasets import read_run
+from controller.workflows import identify as identify_cli
 from sim.plant.hem import load_plant_params
 
 

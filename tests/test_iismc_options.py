@@ -157,7 +157,7 @@ def _model_path():  # type: ignore[no-untyped-def]
 
 
 def _run(ctrl: Iismc, ref: references.Reference, duration_s: float, plant=None):  # type: ignore
-    from controller.cli.simrun import SimOptions, run_sim
+    from controller.workflows.simrun import SimOptions, run_sim
 
     return run_sim(ctrl, ref, duration_s, SimOptions(plant_params=plant, noise=0.0))[0]
 

@@ -17,7 +17,6 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.cli.simrun import SimOptions, cycle_config, devices, load_sim_config
 from controller.config.configfile import ConfigError
 from controller.config.controller_config import build_controller
 from controller.config.daemon_config import LiveConfig, parse_daemon_config
@@ -28,6 +27,7 @@ from controller.runtime import live as lv
 from controller.runtime.clock import SimClock
 from controller.runtime.live_client import SUBPROTOCOL, FoxgloveClient
 from controller.runtime.lockstep import run_lockstep
+from controller.workflows.simrun import SimOptions, cycle_config, devices, load_sim_config
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 DROPOUT_S = (1.0, 1.2)  # tracker dropout in the lockstep run: tracker_invalid hold events

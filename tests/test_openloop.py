@@ -70,7 +70,7 @@ def test_v_max_clamps_and_profiles_reject_bad_input() -> None:
 
 
 def test_runs_through_the_cycle_in_lockstep_and_stops_when_finished() -> None:
-    from controller.cli.identify import run_sim
+    from controller.workflows.identify import run_sim
 
     prof = StepProfile(3.4, hold_s=10.0, off_s=2.0)
     r, _ = run_sim(prof)

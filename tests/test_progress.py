@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 
-from controller.cli.progress import Progress, progress_iter
+from controller.runtime.progress import Progress, progress_iter
 
 
 class FakeTty(io.StringIO):

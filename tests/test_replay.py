@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from controller import cli
-from controller.cli.simrun import run_sim
 from controller.config.controller_config import ControllerConfig, build_controller
 from controller.core.openloop import OpenLoop, StepProfile
 from controller.core.pi import PiGains
 from controller.core.references import Reference
 from controller.runlog.reader import read_run
 from controller.runtime import replay
+from controller.workflows.simrun import run_sim
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 IISMC = FIXTURES / "iismc-sine-0.1hz.mcap"
@@ -84,7 +84,7 @@ def test_a_changed_gain_is_reported_as_different(tmp_path: pathlib.Path) -> None
 
 
 def test_openloop_log_replays(tmp_path: pathlib.Path) -> None:
-    from controller.cli.identify import run_sim as identify_sim
+    from controller.workflows.identify import run_sim as identify_sim
 
     prof = StepProfile(3.0, 1.0, 1.0)
     result, path = identify_sim(prof, log_folder=tmp_path)

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
-from controller.cli.simrun import SimOptions, run_sim
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import hrnn, references
 from controller.core.controllers import COLD_BAND_DEG, Iismc, Pi
 from controller.core.pi import PiState
+from controller.workflows.simrun import SimOptions, run_sim
 
 MODEL = hrnn.load(DEFAULT_MODEL)
 

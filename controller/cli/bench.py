@@ -68,11 +68,11 @@ def step_times_us(
     controller: Any, seconds: float = 60.0, dt_s: float = 0.02, repeat: int = 1
 ) -> dict[str, float]:
     """Time controller.step, and the whole cycle around it, in a lockstep run through the
-    daemon's cycle (``controller.cli.simrun``: plant, tracker model, MCU model) on a 0.1 Hz
+    daemon's cycle (``controller.workflows.simrun``: plant, tracker model, MCU model) on a 0.1 Hz
     sine. ``cycle_*`` = geometry + safety + step + supervisor + duty; ``cpu_*`` the step's CPU
     time on this thread; ``min_*`` (with ``repeat`` > 1) the fastest of ``repeat`` re-timings of
     each recorded step from its own input state."""
-    from controller.cli.simrun import run_sim
+    from controller.workflows.simrun import run_sim
 
     timed = _Timed(controller, keep_inputs=repeat > 1)
     result, _ = run_sim(timed, references.sine(0.1), seconds, dt_s=dt_s)

@@ -28,7 +28,8 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
 6. ``report``    ``DIR/report.md`` with figures (identification fits, HRNN train/test, inverse
    error, validation tracking: cf. the paper's Figures 9–14).
 
-Bench or simulator: with ``--sim`` every run is a lockstep run (``controller.cli.simrun``) of the
+Bench or simulator: with ``--sim`` every run is a lockstep run
+(``controller.workflows.simrun``) of the
 config's simulated devices — the HEM plant of its ``sim.plant``, or any plant (``--plant``: a
 plant YAML, or ``module:factory`` returning an object with the lockstep plant protocol). Without
 it the open-loop runs go through the daemon and its safety supervisor
@@ -153,7 +154,7 @@ def _true_thermal(ctx: Context) -> dict[str, float] | None:
         return None
     p = ctx.plant_params
     if p is None:
-        from controller.cli.simrun import load_sim_config
+        from controller.workflows.simrun import load_sim_config
         from sim.plant.hem import load_plant_params
 
         loaded = load_sim_config(ctx.config)
@@ -169,7 +170,7 @@ def _true_thermal(ctx: Context) -> dict[str, float] | None:
 def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
                 excitation: str | None = None) -> pathlib.Path:
     """One open-loop run: lockstep (``--sim``) or through the daemon; returns its log."""
-    from controller.cli import identify as ident
+    from controller.workflows import identify as ident
 
     if ctx.sim:
         folder = ctx.out / "logs" / stage
@@ -210,8 +211,8 @@ def thermal_of(res: dict[str, Any]) -> ThermalModel:
 
 
 def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    from controller.cli import identify as ident
     from controller.ident import identification as ide
+    from controller.workflows import identify as ident
 
     step_a = run_profile(ctx, StepProfile(STEP_A_V, STEP_HOLD_S, STEP_OFF_S), "step", "identify",
                          ctx.seed)
@@ -381,7 +382,7 @@ class TwinScore:
     twin: TwinFactory
 
     def __call__(self, cfg: Any) -> float:
-        from controller.cli.simrun import SimOptions, run_sim
+        from controller.workflows.simrun import SimOptions, run_sim
 
         ref = _validation_reference()
         ctrl = build_controller(cfg, model=_load_model(self.twin.model_path))
@@ -452,7 +453,7 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
 
 def _run_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel,
                     label: str) -> RunResult:
-    from controller.cli.simrun import SimOptions, run_sim
+    from controller.workflows.simrun import SimOptions, run_sim
 
     ref = _validation_reference()
     opts = SimOptions(config=ctx.config, plant_params=ctx.plant_params, plant=ctx.plant_factory,
@@ -522,9 +523,9 @@ def _bench_validation(ctx: Context, cfg: Any,
     """The closed loop through the daemon with the commissioned config; scored on the measured
     angle (no true angle on hardware). |u_eq| for bound (8) from the same reference on the
     twin."""
-    from controller.cli.simrun import SimOptions, run_sim
     from controller.runlog.reader import read_run
     from controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
+    from controller.workflows.simrun import SimOptions, run_sim
 
     kind, f, lo, hi = VALIDATION
     cfg_path = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
@@ -705,7 +706,7 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from controller.cli.simrun import SIM_CONFIG
+    from controller.workflows.simrun import SIM_CONFIG
 
     config = args.config
     if config is None:

@@ -2,7 +2,7 @@
 
 The quickest look at the whole control core: the shipped HRNN model, the IISMC with the paper's
 gains and the HEM plant on a simulated clock (no wall-clock waiting), through the daemon's own
-cycle with the simulated tracker and MCU of config/sim.yaml (``controller.cli.simrun``), every
+cycle with the simulated tracker and MCU of config/sim.yaml (``controller.workflows.simrun``), every
 cycle logged to an MCAP file by the daemon's writer, then ``smactl plot``'s Figure-12-style PNG.
 """
 
@@ -33,9 +33,9 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from controller.cli.progress import Progress
-    from controller.cli.simrun import run_sim
     from controller.runlog.plot import plot_run
+    from controller.runtime.progress import Progress
+    from controller.workflows.simrun import run_sim
 
     model = hrnn.load(args.model)
     cfg = ControllerConfig(kind=args.controller)

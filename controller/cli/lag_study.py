@@ -120,7 +120,7 @@ def _stretch(params: Any) -> float:
 def _commission(name: str, folder: pathlib.Path, plant_yaml: pathlib.Path, stretch: float,
                 progress: bool) -> dict[str, Any]:
     from controller.cli import commission as cc
-    from controller.cli.simrun import SIM_CONFIG
+    from controller.workflows.simrun import SIM_CONFIG
 
     ctx = cc.Context(out=folder / "commission", config=SIM_CONFIG, sim=True,
                      plant_spec=str(plant_yaml), stretch=stretch, show_progress=progress)

@@ -3,7 +3,7 @@
 Six references (sine and ramp at 0.05, 0.067 and 0.1 Hz, 5°–25°), two periods each from a cold
 beam, each run through the daemon's own cycle (geometry, safety filter and supervisor, duty
 quantised by the in-process MCU model) with the simulated tracker of config/sim.yaml
-(``controller.cli.simrun``: 1.4 mm position and 0.1° orientation noise at 100 Hz, seed 0;
+(``controller.workflows.simrun``: 1.4 mm position and 0.1° orientation noise at 100 Hz, seed 0;
 ``--tracker-noise 0`` turns it off for comparison); the RMS tracking error (reference − true
 angle) and RMS voltage are taken over the second
 period. The controllers keep their nominal model while ``--perturb`` changes the plant (the
@@ -109,9 +109,9 @@ def run_reference(
     plant: Any = None,
 ) -> RunResult:
     """One reference, two periods from cold. ``plant``: a factory of any plant with the
-    lockstep plant protocol (``controller.cli.simrun.SimOptions.plant``); it replaces the HEM
+    lockstep plant protocol (``controller.workflows.simrun.SimOptions.plant``); it replaces the HEM
     plant of ``plant_params``."""
-    from controller.cli.simrun import SimOptions, run_sim
+    from controller.workflows.simrun import SimOptions, run_sim
 
     ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
     ctrl = build_controller(controller_cfg, model=model)
@@ -275,7 +275,7 @@ def reproduce(
     tuned: dict[str, tuple[Any, dict[str, Any]]] | None = None,
     latency_s: float = 0.0,
 ) -> dict[str, Any]:
-    from controller.cli.progress import progress_iter
+    from controller.runtime.progress import progress_iter
     from sim.plant.hem import load_plant_params, parse_perturbation, perturb
     from sim.plant.hrnn_data import plant_datasets
 

@@ -71,9 +71,9 @@ def run_on_twin(twin: Any, cfg: Any, kind: str, freq_hz: float,
                 controller_model: hrnn.HrnnModel | None = None) -> Any:
     """One reference run (two periods) of the controller ``cfg`` on ``twin``'s plant, through
     the daemon's cycle with the twin's tracker and the in-process MCU of config/sim.yaml."""
-    from controller.cli.simrun import cycle_config, load_sim_config
     from controller.runtime.clock import SimClock
     from controller.runtime.lockstep import LockstepDevices, run_lockstep
+    from controller.workflows.simrun import cycle_config, load_sim_config
     from sim.devices.inprocess_mcu import InProcessMcu
     from sim.devices.tracker_model import SimTracker, TrackerModel
     from sim.devices.virtual_mcu import McuModel
@@ -168,7 +168,7 @@ def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: in
                  base_cfg: Any = None, penalty_volts: float = 0.0, penalty_chatter: float = 0.0,
                  map_fn: tn.MapFn | None = None, progress: bool = True,
                  provenance: dict[str, Any] | None = None) -> tn.TuneResult:
-    from controller.cli.progress import Progress
+    from controller.runtime.progress import Progress
 
     ev = TwinEvaluator(str(twin_path), penalty_volts, penalty_chatter)
     ev.twin()  # a bad twin file fails here, once, with its ConfigError
@@ -189,9 +189,9 @@ def build_twin_from_sim(out: pathlib.Path, latency_s: float = 0.0,
                         model_path: pathlib.Path = DEFAULT_MODEL, volts: float = 3.4,
                         seed: int = 0) -> Any:
     """Commission a twin on the simulated bench (module docstring); writes ``out``."""
-    from controller.cli.identify import run_sim, sim_heating_curve
     from controller.core.openloop import StepProfile
     from controller.ident.identification import identify_step
+    from controller.workflows.identify import run_sim, sim_heating_curve
     from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
     res, _ = run_sim(StepProfile(volts, 20.0, 20.0), seed=seed)
@@ -215,7 +215,7 @@ def build_twin_from_sim(out: pathlib.Path, latency_s: float = 0.0,
 def build_twin_from_log(out: pathlib.Path, log: pathlib.Path, model_path: pathlib.Path,
                         heating_curve: pathlib.Path | None, latency_s: float,
                         t_inf_c: float) -> Any:
-    from controller.cli.identify import analyse_step, load_heating_curve
+    from controller.workflows.identify import analyse_step, load_heating_curve
     from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
     branch = load_heating_curve(heating_curve) if heating_curve else None
@@ -230,7 +230,7 @@ def build_twin_from_log(out: pathlib.Path, log: pathlib.Path, model_path: pathli
 
 
 def tracker_of_sim_config(latency_s: float) -> Any:
-    from controller.cli.simrun import load_sim_config
+    from controller.workflows.simrun import load_sim_config
     from sim.plant.twin import TwinTracker
 
     sc = load_sim_config().config.sim

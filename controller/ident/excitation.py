@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.core.openloop import TableProfile
 from sim.plant.hem import PlantParams, PlantState, simulate
 
 SAMPLE_PERIOD_S = 0.1
@@ -108,6 +109,17 @@ TESTING = _segments(
     ],
 )  # 290 s
 # fmt: on
+
+
+def excitation_profile(which: str, stretch: float = 1.0,
+                       cap_volts: float | None = None) -> TableProfile:
+    """The excitation ``which`` (``train`` or ``test``) as an open-loop profile for the loop:
+    its times × ``stretch``, its voltage clipped at ``cap_volts`` (the major loop's top becomes
+    a plateau; the minor loops below it are unchanged)."""
+    exc = TRAINING if which == "train" else TESTING
+    volts = exc.volts if cap_volts is None else tuple(min(v, cap_volts) for v in exc.volts)
+    return TableProfile(tuple(stretch * t for t in exc.times_s), volts,
+                        exc.name if stretch == 1 else f"{exc.name}×{stretch:g}")
 
 
 def training_volts(dt_s: float = SAMPLE_PERIOD_S) -> np.ndarray:

@@ -139,13 +139,13 @@ class _ClientProcess:
 
 def paced_run(case: str, minutes: float, config: pathlib.Path) -> dict[str, Any]:
     """One in-process paced run (module docstring)."""
-    from controller.cli.simrun import SimOptions, cycle_config, devices, load_sim_config
     from controller.config.controller_config import build_controller
     from controller.runlog.cyclelog import mcu_record, write_cycle
     from controller.runlog.mcaplog import RunLogger
     from controller.runtime.clock import MonotonicClock
     from controller.runtime.live import LivePublisher
     from controller.runtime.lockstep import run_lockstep
+    from controller.workflows.simrun import SimOptions, cycle_config, devices, load_sim_config
 
     loaded = load_sim_config(config)
     clock = MonotonicClock()

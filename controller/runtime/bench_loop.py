@@ -23,7 +23,7 @@ second. Afterwards the figures come from the MCAP log alone:
 Targets: lateness p99 ≤ 0.5 ms and no overruns over 10 minutes; per-cycle CPU p99 ≤ 1 ms (the
 log's encoding, compression, flush and fsync run on the RunLogger's writer thread, so the loop's
 ``log_ms`` is only the hand-off); RSS ≤ 150 MB. Measured, never asserted (the machine is
-shared): the load average is reported. Progress goes through ``controller.cli.progress``.
+shared): the load average is reported. Progress goes through ``controller.runtime.progress``.
 """
 
 from __future__ import annotations
@@ -45,11 +45,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.cli.progress import Progress
 from controller.config import shipped
 from controller.runlog.mcapread import info
 from controller.runlog.reader import read_cycles
 from controller.runlog.schema import Topics
+from controller.runtime.progress import Progress
 
 REPO = shipped.source_root()  # None for an installed smactl (the children then run from anywhere)
 DEFAULT_CONFIG = shipped.data_file("sim.yaml")

@@ -15,7 +15,7 @@ then the plant integrates to t+dt with the voltage of the duty the MCU *applies*
 plant's true angle. A run stops after ``duration_s`` or when an open-loop profile finishes.
 
 controller/ does not import sim/: the devices come in through the protocols below; the CLI
-composes them with sim/ (``controller.cli.simrun``).
+composes them with sim/ (``controller.workflows.simrun``).
 """
 
 from __future__ import annotations

@@ -93,8 +93,8 @@ def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]
     source = f"{run.path}:{CONFIG_ATTACHMENT}"
     cfg_map = run.config()
     if run.controller == "openloop":
-        from controller.cli.identify import OPENLOOP_ATTACHMENT, profile_from_mapping
         from controller.core.openloop import OpenLoop
+        from controller.runtime.openloop_log import OPENLOOP_ATTACHMENT, profile_from_mapping
 
         section = (cfg_map or {}).get("openloop")
         if not isinstance(section, dict):
