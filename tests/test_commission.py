@@ -108,7 +108,7 @@ def test_consistency_is_tight_on_a_first_order_plant_and_flags_a_lag() -> None:
 
 
 def test_plant_spec() -> None:
-    from controller.cli.commission import load_plant
+    from controller.workflows.commission import load_plant
 
     factory, params = load_plant(USER_PLANT)
     assert params is None and factory is not None
@@ -139,7 +139,7 @@ def test_cli_refuses_bad_input(tmp_path: pathlib.Path, capsys: pytest.CaptureFix
 @pytest.mark.slow
 def test_resume_after_an_interruption(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
                                       capsys: pytest.CaptureFixture[str]) -> None:
-    from controller.cli import commission as cmd
+    from controller.workflows import commission as cmd
 
     out = tmp_path / "c"
     args = ["commission", "--sim", "--plant", USER_PLANT, "--out", str(out), "--no-progress",
@@ -215,7 +215,7 @@ def test_commission_sim_end_to_end_on_a_users_plant(tmp_path: pathlib.Path) -> N
 
 
 def cm_stages() -> tuple[str, ...]:
-    from controller.cli.commission import STAGES
+    from controller.workflows.commission import STAGES
 
     return STAGES
 
@@ -232,13 +232,14 @@ def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
     × 1.4 0.554°; the paper's law alone did not absorb it (2.76°, 3.37°, 1.95°): its observer
     and u_eq carry the temperature scale's error, which the options' h/γ estimate and reference
     correction remove."""
-    from controller.cli.commission import _validation_reference, excitation_profile
-    from controller.cli.iismc_study import recommended
-    from controller.cli.train import train
     from controller.config.controller_config import build_controller
+    from controller.ident.excitation import excitation_profile
     from controller.runlog.datasets import datasets_from_logs
     from controller.workflows import identify as ident
+    from controller.workflows.commission import _validation_reference
+    from controller.workflows.iismc_variants import recommended
     from controller.workflows.simrun import SimOptions, run_sim
+    from controller.workflows.train import train
     from sim.plant.example_user_plant import ExampleParams, make_plant
 
     p = ExampleParams()

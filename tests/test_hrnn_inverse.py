@@ -257,9 +257,9 @@ def test_closed_loop_matches_a_tight_bisection(
     # tolerances by < 1e-6°. So the reference here is the tight bisection.
     from dataclasses import replace
 
-    from controller.cli.reproduce import run_reference, score
     from controller.config.controller_config import ControllerConfig
     from controller.core import controllers, observer
+    from controller.workflows.reproduce import run_reference, score
     from sim.plant.hem import load_plant_params
 
     params = load_plant_params()
@@ -279,7 +279,7 @@ def test_bench_loop_probe_counts(trained_model: hrnn.HrnnModel) -> None:
     # Deterministic (seeded plant, fixed reference): a regression guard on the solvers' work,
     # not on time. Measured over the 0.1 Hz sine's first 20 s: inverse mean 3.5 (bisection:
     # 16 every step), observer mean 2.4 including the probe that sets its bracket.
-    from controller.cli.bench import step_times_us
+    from benchmarks.bench_core import step_times_us
     from controller.config.controller_config import ControllerConfig, build_controller
 
     r = step_times_us(build_controller(ControllerConfig(), model=trained_model), 20.0, repeat=2)

@@ -220,8 +220,8 @@ def test_soft_start_bounds_the_cold_start_overshoot(target_deg: float) -> None:
 @pytest.mark.parametrize("target_deg", [5.0, 15.0, 25.0])
 def test_recommended_options_start_cold_without_overshoot(target_deg: float) -> None:
     """The measured recommendation (iismc-study's ``all``) from a cold, straight beam."""
-    from controller.cli.iismc_study import recommended
     from controller.config.controller_config import build_controller
+    from controller.workflows.iismc_variants import recommended
 
     ctrl = build_controller(recommended(), model=hrnn.load(_model_path()))
     r = _run(ctrl, references.Reference("constant", high_deg=target_deg), 15.0)  # type: ignore

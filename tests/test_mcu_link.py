@@ -326,7 +326,7 @@ def test_percentile() -> None:
 
 
 def test_bench_link_virtual_runs() -> None:
-    from controller.cli.bench_link import bench_link
+    from benchmarks.bench_link import bench_link
 
     result = bench_link("virtual", n=25)
     assert result["kind"] == "virtual" and result["n"] == 25

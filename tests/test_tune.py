@@ -183,7 +183,7 @@ def test_twin_file_errors_name_the_key(tmp_path: pathlib.Path) -> None:
 
 
 def test_evaluator_pickles_and_carries_no_plant() -> None:
-    from controller.cli.tune import TwinEvaluator
+    from controller.workflows.tune import TwinEvaluator
 
     ev = TwinEvaluator(str(TWIN), 0.1, 0.0)
     back = pickle.loads(pickle.dumps(ev))
@@ -196,8 +196,8 @@ def test_evaluator_pickles_and_carries_no_plant() -> None:
 def test_tuning_never_touches_the_scored_plant(monkeypatch: pytest.MonkeyPatch) -> None:
     """While tuning, the simulated plant reproduce scores on (sim.plant.hem) is never built or
     stepped, and every lockstep run gets the twin's plant."""
-    import controller.cli.tune as ct
     import controller.runtime.lockstep as lockstep
+    import controller.workflows.tune as ct
     import sim.plant.hem as hem
     from sim.plant.twin import TwinPlant
 
@@ -228,8 +228,8 @@ def test_tuning_never_touches_the_scored_plant(monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_reproduce_reads_tuned_gains(tmp_path: pathlib.Path) -> None:
-    from controller.cli.reproduce import load_tuned
     from controller.config.configfile import ConfigError
+    from controller.workflows.reproduce import load_tuned
 
     pi = tn.tune("pi", ControllerConfig(), quadratic, budget=16, seed=0)
     ii = tn.tune("iismc", ControllerConfig(), iismc_bowl, budget=20, seed=0)
@@ -268,9 +268,9 @@ def test_shipped_tuned_gains_load_in_the_daemon_config(tmp_path: pathlib.Path) -
 def test_options_and_thermal_tuned_with_travel_in_the_fragment(tmp_path: pathlib.Path) -> None:
     """Gains tuned with IISMC options on (or an identified thermal model) only mean something
     with those settings: the fragment carries them, and reproduce --tuned gets them back."""
-    from controller.cli.iismc_study import controller_config
-    from controller.cli.reproduce import load_tuned
     from controller.core.thermal import ThermalModel
+    from controller.workflows.iismc_variants import controller_config
+    from controller.workflows.reproduce import load_tuned
 
     base = replace(controller_config("all", {}), thermal=ThermalModel(0.5, 2.0, 21.0))
     ii = tn.tune("iismc", base, iismc_bowl, budget=20, seed=0)
@@ -299,7 +299,7 @@ def test_changed_paths_lists_only_the_differences() -> None:
 
 
 def test_lag_study_variants_are_the_sleeved_plant_with_one_change(tmp_path: pathlib.Path) -> None:
-    from controller.cli import lag_study as ls
+    from benchmarks import lag_study as ls
     from sim.plant.params import load_plant_params
 
     shipped = load_plant_params()
@@ -320,7 +320,7 @@ def test_lag_study_variants_are_the_sleeved_plant_with_one_change(tmp_path: path
 
 
 def test_lag_study_table_and_plot(tmp_path: pathlib.Path) -> None:
-    from controller.cli import lag_study as ls
+    from benchmarks import lag_study as ls
 
     rows = [ls.VariantResult(n, v, x, 0.6, 2.4, 0.6, 0.6, 1.0, {}, {}, 0.2, 0.1,
                              [0.3] * 6, [0.3 * r] * 6)

@@ -15,8 +15,6 @@ from controller.config.configfile import ConfigError
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "controller.cli.demo",
     "controller.cli.reproduce",
-    "controller.cli.iismc_study",
-    "controller.cli.lag_study",
     "controller.cli.tune",
     "controller.cli.bench",
     "controller.cli.train",

@@ -1,5 +1,7 @@
 """``smactl train``: fit the HRNN and write a model file the config can point to.
 
+Argparse and printing around ``controller.workflows.train``.
+
 ``smactl train --sim`` records the Figure-6-style excitations from the simulated plant and
 trains on them; the model shipped in ``config/hrnn-default.json`` was made this way
 (``smactl train --sim --method nnls -o config/hrnn-default.json``). Training from logged
@@ -24,37 +26,7 @@ from typing import Any
 from controller.core import hrnn
 from controller.core.hrnn import DEFAULT_CHI
 from controller.core.thermal import ThermalModel
-from controller.ident.hrnn_train import Dataset, FitReport, fit, normalisation_for
-
-
-def train(
-    train_data: Dataset,
-    test_data: Dataset,
-    method: str = "nnls",
-    chi: float = DEFAULT_CHI,
-    max_epochs: int = 65,
-    sample_period_s: float = 0.02,
-    source: str = "",
-) -> tuple[hrnn.HrnnModel, FitReport]:
-    model0 = hrnn.initial_model(normalisation_for(train_data), chi=chi)
-    model, report = fit(model0, train_data, test_data, method, max_epochs)  # type: ignore[arg-type]
-    return model.with_weights(
-        model.weights_sq,
-        sample_period_s=sample_period_s,
-        source=source,
-        train_samples=int(train_data.temp_c.size),
-        test_samples=int(test_data.temp_c.size),
-    ), report
-
-
-def format_report(r: FitReport) -> str:
-    return (
-        f"{r.method}: {r.n_neurons} neurons, {r.epochs} epochs, {r.seconds:.1f} s\n"
-        f"  cost (19)  train {r.train_cost_initial:.4g} -> {r.train_cost:.4g}"
-        f"   test {r.test_cost_initial:.4g} -> {r.test_cost:.4g}\n"
-        f"  RMS error  train {r.train_rms_deg:.3f}°   test {r.test_rms_deg:.3f}°\n"
-        f"  constraint (18)  Σw² = {r.constraint_sum:.4f}"
-    )
+from controller.workflows import train as wt
 
 
 def parse_thermal(text: str) -> ThermalModel:
@@ -100,30 +72,25 @@ def _cli(args: argparse.Namespace) -> int:
         print("smactl train: give either --sim or one or more MCAP logs", file=sys.stderr)
         return 2
     if args.sim:
-        from sim.plant.hrnn_data import plant_datasets
-
-        train_data, test_data = plant_datasets(dt_s=args.dt)
-        source = f"simulated plant (config/plant.yaml), dt {args.dt} s"
+        data = wt.train_from_sim(args.dt)
     else:
-        from controller.runlog.datasets import datasets_from_logs, describe_sources
-
         try:
             thermal = None if args.thermal is None else parse_thermal(args.thermal)
-            train_data, test_data = datasets_from_logs(args.logs, thermal, args.temperature)
-            for line in describe_sources(args.logs, thermal, args.temperature):
-                print(line, file=sys.stderr)
+            data = wt.train_from_logs(args.logs, thermal, args.temperature)
         except ValueError as exc:
             print(f"smactl train: {exc}", file=sys.stderr)
             return 2
-        source = ", ".join(str(p) for p in args.logs)
+        for line in data.notes:
+            print(line, file=sys.stderr)
+    train_data, test_data, source = data.train, data.test, data.source
     print(
         f"training on {train_data.temp_c.size} samples, testing on {test_data.temp_c.size}",
         file=sys.stderr,
     )
-    model, report = train(
+    model, report = wt.train(
         train_data, test_data, args.method, args.chi, args.epochs, args.dt, source
     )
-    print(format_report(report))
+    print(wt.format_report(report))
     hrnn.save(model, args.output)
     print(f"wrote {args.output}")
     return 0

@@ -9,248 +9,33 @@ records exactly that: ``smactl identify excite --sim`` + ``smactl train``), and 
 noise as config/sim.yaml states it (``--latency-ms`` adds a latency). ``smactl twin --from-log
 STEP.mcap`` does the same from a logged step run (hardware or sim), with ``--model``.
 
-``smactl tune --controller pi|iismc --twin TWIN.yaml -o gains.yaml`` then searches the gains
-(``controller.ident.tune``) on :class:`sim.plant.twin.TwinPlant`: each candidate runs Table 2's
-six references (two periods each from cold, the second period scored, as ``smactl reproduce``)
-through the daemon's cycle with the twin's tracker, and scores
+``smactl tune --controller pi|iismc --twin TWIN.yaml -o gains.yaml`` then searches the gains on
+the twin (``controller.workflows.tune``: Table 2's six references through the daemon's cycle,
+the second period scored, plus optional voltage/chatter penalties ``--penalty-volts W_v``,
+``--penalty-chatter W_c``). Candidates run in parallel on local processes (``--workers``,
+default all cores) or on a Dask cluster (``--dask ADDRESS``). ``--budget N`` candidate
+evaluations (6 N plant runs), the same for both controllers.
 
-    mean RMS error (deg) + W_v · mean RMS volts + W_c · mean RMS Δvolts per cycle
-
-(``--penalty-volts W_v``, ``--penalty-chatter W_c``; both 0 by default). A run the safety
-supervisor faults scores its error plus 10° (a candidate that trips the safety is not a
-candidate). Candidates run in parallel on local processes (``--workers``, default all cores)
-or on a Dask cluster (``--dask ADDRESS``). ``--budget N`` candidate evaluations (6 N plant
-runs), the same for both controllers.
-
-The evaluator (:class:`TwinEvaluator`) holds only the twin file's path and the penalties: the
-scored plant (``sim.plant.hem``) is never built while tuning.
+Argparse and printing around ``controller.workflows.tune`` and ``controller.workflows.twin``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
-import math
 import os
 import pathlib
 import shlex
 import sys
 import time
-from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from controller.config.configfile import ConfigError
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import defaults, hrnn, references
+from controller.config.controller_config import DEFAULT_MODEL
+from controller.core import defaults
 from controller.ident import tune as tn
-
-REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
-FAULT_PENALTY_DEG = 10.0
-DEFAULT_BUDGET = 60
-
-
-# --- running a candidate on the twin ------------------------------------------------------------
-
-
-@functools.lru_cache(maxsize=8)
-def _twin(path: str) -> Any:
-    from sim.plant.twin import load_twin
-
-    return load_twin(path)
-
-
-@functools.lru_cache(maxsize=8)
-def _model(path: str) -> hrnn.HrnnModel:
-    return hrnn.load(path)
-
-
-def run_on_twin(twin: Any, cfg: Any, kind: str, freq_hz: float,
-                controller_model: hrnn.HrnnModel | None = None) -> Any:
-    """One reference run (two periods) of the controller ``cfg`` on ``twin``'s plant, through
-    the daemon's cycle with the twin's tracker and the in-process MCU of config/sim.yaml."""
-    from controller.runtime.clock import SimClock
-    from controller.runtime.lockstep import LockstepDevices, run_lockstep
-    from controller.workflows.simrun import cycle_config, load_sim_config
-    from sim.devices.inprocess_mcu import InProcessMcu
-    from sim.devices.tracker_model import SimTracker, TrackerModel
-    from sim.devices.virtual_mcu import McuModel
-    from sim.plant.twin import TwinPlant
-
-    loaded = load_sim_config()
-    c = loaded.config
-    geo = c.tracker.geometry
-    tw = twin.config.tracker
-    clock = SimClock(wall_epoch_ns=0)
-    model = TrackerModel(
-        length_m=defaults.ACTIVE_LENGTH_M, tangent_axis=geo.tangent_axis,
-        normal_axis=geo.normal_axis or (0.0, 0.0, 1.0), position_noise_m=tw.position_noise_m,
-        orientation_noise_deg=tw.orientation_noise_deg, seed=tw.seed)
-    tracker = SimTracker(model, clock.now, sample_period_s=1.0 / tw.rate_hz,
-                         latency_s=tw.latency_s, max_age_s=c.tracker.max_age_s + tw.latency_s)
-    mcu = InProcessMcu(McuModel(now_s=clock.now()), clock.now,
-                       watchdog_timeout_ms=c.mcu.command_timeout_ms)
-    devs = LockstepDevices(TwinPlant(twin.config.thermal, twin.model), tracker, mcu, clock)
-    ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
-    ctrl = build_controller(cfg, model=controller_model or twin.model)
-    return run_lockstep(cycle_config(loaded, ctrl, ref), devs, 2.0 * ref.period_s,
-                        1.0 / c.loop.rate_hz)
-
-
-def score_result(result: Any, freq_hz: float) -> tuple[float, float, float]:
-    """(RMS error deg, RMS volts, RMS Δvolts per cycle) over the second period."""
-    p = 1.0 / freq_hz
-    w = result.window(p, 2 * p)
-    dv = np.diff(result.volts[w])
-    chatter = float(np.sqrt(np.mean(dv * dv))) if dv.size else 0.0
-    return result.rms_error_deg(p, 2 * p), result.rms_volts(p, 2 * p), chatter
-
-
-@dataclass(frozen=True)
-class TwinEvaluator:
-    """``evaluate(cfg) -> score`` on the twin file ``twin_path`` (module docstring). Picklable:
-    it carries paths and numbers; each process loads (and caches) the twin itself."""
-
-    twin_path: str
-    penalty_volts: float = 0.0
-    penalty_chatter: float = 0.0
-    controller_model: str | None = None  # the controller's HRNN file; None: the twin's
-
-    def twin(self) -> Any:
-        return _twin(self.twin_path)
-
-    def runs(self, cfg: Any) -> list[tuple[float, float, float, int]]:
-        tw = self.twin()
-        cm = _model(self.controller_model) if self.controller_model else None
-        out = []
-        for kind, f in REFERENCES:
-            r = run_on_twin(tw, cfg, kind, f, cm)
-            out.append((*score_result(r, f), r.faults))
-        return out
-
-    def __call__(self, cfg: Any) -> float:
-        try:
-            runs = self.runs(cfg)
-        except (ValueError, FloatingPointError, ArithmeticError):
-            return math.inf
-        err = [e + (FAULT_PENALTY_DEG if faults else 0.0) for e, _, _, faults in runs]
-        return float(np.mean(err) + self.penalty_volts * np.mean([v for _, v, _, _ in runs])
-                     + self.penalty_chatter * np.mean([c for _, _, c, _ in runs]))
-
-
-# --- parallel maps ----------------------------------------------------------------------------
-
-
-def process_map(workers: int) -> tuple[tn.MapFn | None, Any]:
-    """A ``map_fn`` over a local process pool of ``workers`` (None: serial), and the pool."""
-    if workers <= 1:
-        return None, None
-    from concurrent.futures import ProcessPoolExecutor
-
-    pool = ProcessPoolExecutor(max_workers=workers)
-    return pool.map, pool
-
-
-def dask_client(address: str) -> Any:
-    try:
-        from distributed import Client
-    except ImportError:
-        raise ConfigError("--dask needs dask.distributed: pip install 'smactl[dask]'") from None
-    return Client(address)
-
-
-# --- the commands ------------------------------------------------------------------------------
-
-
-def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: int = 0, *,
-                 base_cfg: Any = None, penalty_volts: float = 0.0, penalty_chatter: float = 0.0,
-                 map_fn: tn.MapFn | None = None, progress: bool = True,
-                 provenance: dict[str, Any] | None = None) -> tn.TuneResult:
-    from controller.runtime.progress import Progress
-
-    ev = TwinEvaluator(str(twin_path), penalty_volts, penalty_chatter)
-    ev.twin()  # a bad twin file fails here, once, with its ConfigError
-    bar = Progress(budget, f"tune {kind}", "cand", enabled=progress)
-
-    def on_gen(done: int, best: float) -> None:
-        bar.set(done)
-        bar.note(f"best {best:.4f}")
-
-    try:
-        return tn.tune(kind, base_cfg if base_cfg is not None else ControllerConfig(), ev,
-                       budget, seed, map_fn, progress=on_gen, provenance=provenance)
-    finally:
-        bar.close()
-
-
-def build_twin_from_sim(out: pathlib.Path, latency_s: float = 0.0,
-                        model_path: pathlib.Path = DEFAULT_MODEL, volts: float = 3.4,
-                        seed: int = 0) -> Any:
-    """Commission a twin on the simulated bench (module docstring); writes ``out``."""
-    from controller.core.openloop import StepProfile
-    from controller.ident.identification import identify_step
-    from controller.workflows.identify import run_sim, sim_heating_curve
-    from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
-
-    res, _ = run_sim(StepProfile(volts, 20.0, 20.0), seed=seed)
-    ok = np.isfinite(res.measured_deg)
-    t_inf = defaults.T_INF_C
-    ident = identify_step(res.time_s[ok], res.volts[ok], res.measured_deg[ok], t_inf_c=t_inf,
-                          branch=sim_heating_curve())
-    if ident.gamma_k_per_s_v2 is None:
-        raise ValueError("the step run gave no γ")
-    return write_twin(out, TwinConfig(
-        TwinThermal(ident.h_per_s, ident.gamma_k_per_s_v2, t_inf),
-        _rel(model_path, out.parent), tracker_of_sim_config(latency_s),
-        source=(f"smactl twin --from-sim: {volts:g} V step (seed {seed}) on the simulated plant"
-                f" through the daemon's cycle, h by {ident.h_method}, γ by eq 26 with the"
-                f" simulated heating curve; HRNN {model_path.name}"
-                f" ({hrnn.load(model_path).training.get('source', '?')}); tracker noise of"
-                f" config/sim.yaml, latency {latency_s * 1e3:g} ms")),
-        twin_yaml)
-
-
-def build_twin_from_log(out: pathlib.Path, log: pathlib.Path, model_path: pathlib.Path,
-                        heating_curve: pathlib.Path | None, latency_s: float,
-                        t_inf_c: float) -> Any:
-    from controller.workflows.identify import analyse_step, load_heating_curve
-    from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
-
-    branch = load_heating_curve(heating_curve) if heating_curve else None
-    ident = analyse_step(log, branch, t_inf_c)
-    if ident.gamma_k_per_s_v2 is None:
-        raise ValueError(f"{log}: γ needs the heating curve (--heating-curve CSV)")
-    return write_twin(out, TwinConfig(
-        TwinThermal(ident.h_per_s, ident.gamma_k_per_s_v2, t_inf_c),
-        _rel(model_path, out.parent), tracker_of_sim_config(latency_s),
-        source=f"smactl twin --from-log {log}: h by {ident.h_method}, γ by eq 26"),
-        twin_yaml)
-
-
-def tracker_of_sim_config(latency_s: float) -> Any:
-    from controller.workflows.simrun import load_sim_config
-    from sim.plant.twin import TwinTracker
-
-    sc = load_sim_config().config.sim
-    return TwinTracker(latency_s, sc.position_noise_m, sc.orientation_noise_deg,
-                       sc.tracker_rate_hz)
-
-
-def write_twin(out: pathlib.Path, cfg: Any, twin_yaml: Any) -> Any:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("# smactl twin: a plant model from identification data (sim/plant/twin.py)\n"
-                   + twin_yaml(cfg))
-    return cfg
-
-
-def _rel(path: pathlib.Path, folder: pathlib.Path) -> str:
-    """``path`` relative to ``folder`` when it lies inside it, else absolute."""
-    try:
-        return str(path.resolve().relative_to(folder.resolve()))
-    except ValueError:
-        return str(path.resolve())
+from controller.workflows.tune import DEFAULT_BUDGET, dask_client, process_map, tune_on_twin
+from controller.workflows.twin import build_twin_from_log, build_twin_from_sim
 
 
 def add_cli(subparsers: Any) -> None:
@@ -275,8 +60,9 @@ def add_cli(subparsers: Any) -> None:
                      help="local processes (default: all cores; 1: serial)")
     par.add_argument("--dask", metavar="ADDRESS", help="run candidates on a Dask scheduler")
     p.add_argument("--options", default=None, metavar="VARIANT",
-                   help="iismc: tune with these IISMC options on (a variant of smactl "
-                   "iismc-study: paper, +1, +2, +1+2, +3, +4, all); written into the YAML")
+                   help="iismc: tune with these IISMC options on (a variant of "
+                   "controller.workflows.iismc_variants: paper, +1, +2, +1+2, +3, +4, all); "
+                   "written into the YAML")
     p.add_argument("-o", "--output", type=pathlib.Path, required=True, help="gains YAML")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_tune)
@@ -321,14 +107,15 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         return 2
     base_cfg = None
     if args.options is not None:
-        from controller.cli import iismc_study
+        from controller.workflows import iismc_variants
 
-        if args.controller != "iismc" or args.options not in iismc_study.VARIANTS:
-            print(f"smactl tune: --options: an IISMC variant ({', '.join(iismc_study.VARIANTS)})"
+        if args.controller != "iismc" or args.options not in iismc_variants.VARIANTS:
+            print(f"smactl tune: --options: an IISMC variant "
+                  f"({', '.join(iismc_variants.VARIANTS)})"
                   f" with --controller iismc, got {args.options!r} for {args.controller}",
                   file=sys.stderr)
             return 2
-        base_cfg = iismc_study.controller_config(args.options, {})
+        base_cfg = iismc_variants.controller_config(args.options, {})
     twin_path = args.twin
     if args.twin_from_sim:
         twin_path = args.output.with_suffix(".twin.yaml")

@@ -1,6 +1,6 @@
 """Commissioning a beam: the pure parts (verdicts and their thresholds, γ without a heating
 curve, the thermal model's self-consistency). The sequence itself — running the
-stages on the bench or the simulator, resuming, the report — is ``controller.cli.commission``.
+stages on the bench or the simulator, resuming, the report — is ``controller.workflows.commission``.
 
 Verdicts and thresholds (:class:`Thresholds`; every stage says good / fair / poor and, when not
 good, what to do):

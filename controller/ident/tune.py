@@ -4,7 +4,7 @@
 controller kind (:data:`TUNABLE`) with ``scipy.optimize.differential_evolution`` (bounded,
 seeded), minimising ``evaluate(cfg)``: the caller's score of one candidate ``ControllerConfig``
 (in ``smactl tune``: the mean RMS tracking error over Table 2's six references on a *twin* plant,
-plus optional voltage/chatter penalties; ``controller.cli.tune``). This module never imports a
+plus optional voltage/chatter penalties; ``controller.workflows.tune``). This module never imports a
 plant or sim/: it only maps parameter vectors to configs and back, which is what keeps the rule
 "tuning never touches the plant it is scored on" checkable — the plant is inside ``evaluate``.
 

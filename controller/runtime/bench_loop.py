@@ -23,12 +23,12 @@ second. Afterwards the figures come from the MCAP log alone:
 Targets: lateness p99 ≤ 0.5 ms and no overruns over 10 minutes; per-cycle CPU p99 ≤ 1 ms (the
 log's encoding, compression, flush and fsync run on the RunLogger's writer thread, so the loop's
 ``log_ms`` is only the hand-off); RSS ≤ 150 MB. Measured, never asserted (the machine is
-shared): the load average is reported. Progress goes through ``controller.runtime.progress``.
+shared): the load average is reported. Progress goes through ``controller.runtime.progress``;
+the command (``controller.cli.bench``) prints.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import pathlib
@@ -332,17 +332,3 @@ def format_loop(r: dict[str, Any]) -> str:
         f"load average {la0[0]:.2f} {la0[1]:.2f} {la0[2]:.2f} at start, "
         f"{la1[0]:.2f} {la1[1]:.2f} {la1[2]:.2f} at the end, {r['cpus']} CPUs",
     ])
-
-
-def run_cli(minutes: float, config: pathlib.Path | None, json_path: pathlib.Path | None) -> int:
-    """``smactl bench loop``: run, print, optionally write JSON; exit code 1 if it failed."""
-    try:
-        result = bench_loop(minutes, config or DEFAULT_CONFIG)
-    except (RuntimeError, ValueError, OSError) as exc:
-        print(f"smactl bench loop: {exc}", file=sys.stderr)
-        return 1
-    print(format_loop(result))
-    if json_path is not None:
-        json_path.write_text(json.dumps(result, indent=2))
-        print(f"wrote {json_path}", file=sys.stderr)
-    return 0

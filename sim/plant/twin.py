@@ -11,7 +11,7 @@ Built only from identification data, never from the plant's own parameters:
   forward as the hysteresis model it is (paper eq 16–17): tendon temperature → activations →
   angle;
 - the tracker: its measured noise (position RMS per axis, orientation RMS) and latency, applied
-  by the lockstep runner's tracker (``controller.cli.tune`` builds it from the ``tracker:``
+  by the lockstep runner's tracker (``controller.workflows.twin`` builds it from the ``tracker:``
   section).
 
 File (YAML, validated; ``smactl twin`` writes one; every key optional except ``thermal``'s)::

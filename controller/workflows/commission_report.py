@@ -30,9 +30,9 @@ def _plt() -> Any:
 
 
 def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
-    from controller.cli.commission import _arrays
     from controller.core.thermal import ThermalModel
     from controller.runlog.datasets import eq13_temperature
+    from controller.workflows.commission import _arrays
 
     plt = _plt()
     o = res["identify"]["outputs"]

@@ -1,4 +1,6 @@
-"""``smactl lag-study``: does the IISMC's edge over a tuned PI grow with the lag it faces?
+"""Does the IISMC's edge over a tuned PI grow with the lag it faces? (a study, not a command)
+
+    python benchmarks/lag_study.py [--budget 40] [--json F] [--plot P]
 
 The paper's argument for the IISMC (sections 1 and 4) is that its model accounts for the delay
 between voltage and actuation. This study tests it on the simulated plant, varying the lag the
@@ -37,6 +39,10 @@ import sys
 import time
 from dataclasses import dataclass
 from typing import Any
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NAME.py`
+    sys.path.insert(0, str(REPO_ROOT))
 
 import numpy as np
 import yaml
@@ -107,7 +113,7 @@ def write_plant(params: Any, path: pathlib.Path) -> None:
     from controller.config.configfile import to_mapping
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("# smactl lag-study: a plant variant (sim/plant/params.py)\n"
+    path.write_text("# benchmarks/lag_study.py: a plant variant (sim/plant/params.py)\n"
                     + yaml.safe_dump(to_mapping(params), sort_keys=False), encoding="utf-8")
 
 
@@ -119,11 +125,12 @@ def _stretch(params: Any) -> float:
 
 def _commission(name: str, folder: pathlib.Path, plant_yaml: pathlib.Path, stretch: float,
                 progress: bool) -> dict[str, Any]:
-    from controller.cli import commission as cc
+    from controller.workflows import commission as cc
     from controller.workflows.simrun import SIM_CONFIG
 
     ctx = cc.Context(out=folder / "commission", config=SIM_CONFIG, sim=True,
-                     plant_spec=str(plant_yaml), stretch=stretch, show_progress=progress)
+                     plant_spec=str(plant_yaml), stretch=stretch, show_progress=progress,
+                     echo=print)
     ctx.plant_factory, ctx.plant_params = cc.load_plant(str(plant_yaml))
     cc.commission(ctx, until="train")
     return ctx.results
@@ -133,8 +140,8 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
           out: pathlib.Path, map_fn: Any, progress: bool) -> Any:
     """Tune on the twin (a ``TuneResult``), or reuse ``out`` (its JSON) from an earlier run with
     the same budget and seed."""
-    from controller.cli.tune import tune_on_twin
     from controller.ident import tune as tn
+    from controller.workflows.tune import tune_on_twin
 
     if out.is_file():
         d = json.loads(out.read_text(encoding="utf-8"))
@@ -143,7 +150,7 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
                                  budget=budget, seed=seed)
     res = tune_on_twin(kind, twin, budget, seed, base_cfg=base_cfg, map_fn=map_fn,
                        progress=progress, provenance={"twin": str(twin),
-                                                      "command": "smactl lag-study"})
+                                                      "command": "lag_study"})
     out.with_suffix(".yaml").write_text(res.to_yaml(), encoding="utf-8")
     out.write_text(json.dumps({"gains": res.gains, "score": res.score, "budget": budget,
                                "seed": seed, "evaluations": res.evaluations}, indent=2),
@@ -153,8 +160,8 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
 
 def _score_one(job: tuple[str, float, Any, str, str]) -> float:
     """One reference on the variant plant (a process-pool job: paths and configs only)."""
-    from controller.cli.reproduce import run_reference, score
     from controller.core import hrnn
+    from controller.workflows.reproduce import run_reference, score
     from sim.plant.params import load_plant_params
 
     kind, f, cfg, model_path, plant_yaml = job
@@ -164,9 +171,10 @@ def _score_one(job: tuple[str, float, Any, str, str]) -> float:
 
 def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: Any,
                 progress: bool, say: Any = print, options: str = "all") -> VariantResult:
-    from controller.cli.iismc_study import controller_config
-    from controller.cli.tune import REFERENCES, tracker_of_sim_config, write_twin
     from controller.core.thermal import ThermalModel
+    from controller.workflows.iismc_variants import controller_config
+    from controller.workflows.tune import REFERENCES
+    from controller.workflows.twin import tracker_of_sim_config, write_twin
     from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
     folder = out / name
@@ -187,7 +195,7 @@ def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: An
     write_twin(twin, TwinConfig(
         TwinThermal(th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]), model_path,
         tracker_of_sim_config(0.0),
-        source=f"smactl lag-study {name}: commissioned on the variant plant"), twin_yaml)
+        source=f"lag_study {name}: commissioned on the variant plant"), twin_yaml)
     base = dataclasses.replace(controller_config(options, {}), thermal=ThermalModel(
         th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]))
     tuned = {kind: _tune(kind, twin, base, budget, seed,
@@ -257,16 +265,17 @@ def plot(rows: list[VariantResult], path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def add_cli(subparsers: Any) -> None:
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "lag-study", help="IISMC vs PI (both tuned alike) against sleeve lag and wire diameter")
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python benchmarks/lag_study.py",
+        description="IISMC vs PI (both tuned alike) against sleeve lag and wire diameter")
     p.add_argument("--variants", default=",".join(VARIANTS),
                    help=f"comma-separated subset of {', '.join(VARIANTS)}")
     p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                    help=f"tuning candidates per controller (default {DEFAULT_BUDGET})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--options", default="all", metavar="VARIANT",
-                   help="the IISMC's options while tuning (a variant of smactl iismc-study; "
+                   help="the IISMC's options while tuning (a variant of benchmarks/iismc_study.py; "
                    "default all, as config/tuned-gains.yaml; paper: the paper's law)")
     p.add_argument("--workers", type=int, default=None,
                    help="local processes for tuning and scoring (default: all cores)")
@@ -274,28 +283,28 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--json", type=pathlib.Path, default=None)
     p.add_argument("--plot", type=pathlib.Path, default=None, help="PNG of the ratio")
     p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=_cli)
+    return p
 
 
 def _cli(args: argparse.Namespace) -> int:
     import os
 
-    from controller.cli.commission import StageError
-    from controller.cli.tune import REFERENCES, process_map
+    from controller.workflows.commission import StageError
+    from controller.workflows.tune import REFERENCES, process_map
 
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in names if v not in VARIANTS]
     if unknown or not names:
-        print(f"smactl lag-study: --variants: unknown {', '.join(unknown) or '(none given)'}; "
+        print(f"lag_study: --variants: unknown {', '.join(unknown) or '(none given)'}; "
               f"known: {', '.join(VARIANTS)}", file=sys.stderr)
         return 2
     if args.budget < 1:
-        print("smactl lag-study: --budget must be >= 1", file=sys.stderr)
+        print("lag_study: --budget must be >= 1", file=sys.stderr)
         return 2
-    from controller.cli.iismc_study import VARIANTS as OPTION_VARIANTS
+    from controller.workflows.iismc_variants import VARIANTS as OPTION_VARIANTS
 
     if args.options not in OPTION_VARIANTS:
-        print(f"smactl lag-study: --options: one of {', '.join(OPTION_VARIANTS)}, got "
+        print(f"lag_study: --options: one of {', '.join(OPTION_VARIANTS)}, got "
               f"{args.options!r}", file=sys.stderr)
         return 2
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
@@ -307,7 +316,7 @@ def _cli(args: argparse.Namespace) -> int:
             rows.append(run_variant(name, args.out, args.budget, args.seed, map_fn,
                                     not args.no_progress, options=args.options))
     except (StageError, ConfigError, ValueError) as exc:
-        print(f"smactl lag-study: {exc}", file=sys.stderr)
+        print(f"lag_study: {exc}", file=sys.stderr)
         return 1
     finally:
         if pool is not None:
@@ -326,3 +335,10 @@ def _cli(args: argparse.Namespace) -> int:
     finite = all(math.isfinite(r.ratio) for r in rows)
     return 0 if finite else 1
 
+
+def main(argv: list[str] | None = None) -> int:
+    return _cli(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -2,22 +2,29 @@
 
 `bench_link("virtual")` runs against the Python virtual MCU on a pty, `bench_link("simavr")`
 against the real firmware ELF in the simavr harness (built first if needed). Target for the
-real firmware: p99 <= 10 ms. Command line: ``smactl bench link --kind simavr``.
+real firmware: p99 <= 10 ms. ``python benchmarks/bench_link.py --kind simavr``.
 
 `bench_link_noise(corrupt)` runs the link as the daemon does (retries, windows) through the
 fault proxy at a per-byte corruption rate, both ways, and counts what the daemon would see:
 ok cycles, cycles per link state, the longest run of cycles without an ok, and how often the
 MCU's command watchdog fired (zero duty within its timeout when commands cannot get through).
-``smactl bench link --corrupt 0.01``.
+``python benchmarks/bench_link.py --corrupt 0.01``.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import pathlib
+import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NAME.py`
+    sys.path.insert(0, str(REPO_ROOT))
 
 from drivers.mcu.link import LinkState, McuLink, McuLinkConfig, percentile
 
@@ -143,3 +150,34 @@ def bench_link_noise(
             result["corrupted_bytes"] = sum(st.corrupted for st in proxy.stats.values())
     result.update(kind="virtual", corrupt=corrupt, seconds=seconds, period_s=period_s)
     return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python benchmarks/bench_link.py",
+                                description="round trips of the serial link (or its noise run)")
+    p.add_argument("--kind", choices=("virtual", "simavr"), default="simavr", help="the MCU")
+    p.add_argument("-n", type=int, default=500, help="commands")
+    p.add_argument("--corrupt", type=float, default=None,
+                   help="per-byte corruption through the fault proxy (virtual MCU, 50 Hz)")
+    p.add_argument("--seconds", type=float, default=60.0, help="with --corrupt: duration")
+    p.add_argument("--json", type=pathlib.Path, default=None)
+    a = p.parse_args(argv)
+    if a.corrupt is not None:
+        result = bench_link_noise(a.corrupt, a.seconds)
+    else:
+        try:
+            result = bench_link(kind=a.kind, n=a.n)
+        except (OSError, RuntimeError, ValueError) as exc:  # no simavr harness, a failed build
+            print(f"bench_link: {exc}", file=sys.stderr)
+            return 2
+    print(json.dumps(result, indent=2))
+    if a.json is not None:
+        a.json.write_text(json.dumps(result, indent=2))
+        print(f"wrote {a.json}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -3,7 +3,7 @@
 (wall and ``time.thread_time``), once back to back and once after a 17 ms sleep before each
 cycle, as the 50 Hz daemon sleeps between cycles.
 
-    .venv/bin/python scripts/measure_cold_cycle.py
+    .venv/bin/python benchmarks/measure_cold_cycle.py
 
 Why: `smactl bench loop` measures the daemon's per-cycle CPU at p50 ~1.3 ms, far above the
 cycle's cost in a hot loop. This separates the cycle's own work from the cost of running it on
@@ -21,15 +21,15 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-import controller.runtime.lockstep as lockstep  # noqa: E402
-from controller.config.controller_config import (  # noqa: E402
+import controller.runtime.lockstep as lockstep
+from controller.config.controller_config import (
     DEFAULT_MODEL,
     ControllerConfig,
     build_controller,
 )
-from controller.core import hrnn, references  # noqa: E402
-from controller.runtime import cycle as cy  # noqa: E402
-from controller.workflows.simrun import SimOptions, run_sim  # noqa: E402
+from controller.core import hrnn, references
+from controller.runtime import cycle as cy
+from controller.workflows.simrun import SimOptions, run_sim
 
 
 def main() -> int:

@@ -3,7 +3,7 @@
 references of 5-25 deg, and the 0.1 Hz sine, through the daemon's cycle with config/sim.yaml's
 simulated devices (``controller.workflows.simrun.run_sim``).
 
-    .venv/bin/python scripts/measure_cold_start.py [--ramp-s S] [--tuned config/tuned-gains.yaml]
+    .venv/bin/python benchmarks/measure_cold_start.py [--ramp-s S] [--tuned config/tuned-gains.yaml]
 
 Per reference: overshoot max(true - reference) over the first 10 s, the RMS error over
 [0, 5) s and [5, 10) s, and the time to first come within 1 deg. ``--ramp-s`` overrides
@@ -24,13 +24,13 @@ import yaml
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from controller.config.controller_config import (  # noqa: E402
+from controller.config.controller_config import (
     DEFAULT_MODEL,
     ControllerConfig,
     build_controller,
 )
-from controller.core import hrnn, references  # noqa: E402
-from controller.workflows.simrun import SIM_CONFIG, SimOptions, run_sim  # noqa: E402
+from controller.core import hrnn, references
+from controller.workflows.simrun import SIM_CONFIG, SimOptions, run_sim
 
 
 def main() -> int:
@@ -45,7 +45,7 @@ def main() -> int:
     model = hrnn.load(DEFAULT_MODEL)
     cfg = ControllerConfig(kind=args.controller)
     if args.tuned is not None:
-        from controller.cli.reproduce import load_tuned
+        from controller.workflows.reproduce import load_tuned
 
         cfg = load_tuned([args.tuned], ControllerConfig())[args.controller][0]
     ctrl = build_controller(cfg, model=model)

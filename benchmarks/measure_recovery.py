@@ -2,7 +2,7 @@
 """Measure how the daemon survives a host stall: `smactl sim` and `smactl run` as two processes
 (real pty, real socket), the daemon SIGSTOPped for STALL s, then SIGCONTed.
 
-    .venv/bin/python scripts/measure_recovery.py --stall 0.3 [--stall 3] [--rearm auto]
+    .venv/bin/python benchmarks/measure_recovery.py --stall 0.3 [--stall 3] [--rearm auto]
 
 From the daemon's MCAP log: the time from SIGCONT to the first armed cycle with non-zero duty,
 the overshoot max(measured - reference) over the 10 s after the re-arm, the RMS error over
@@ -32,8 +32,8 @@ import yaml
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from controller.runlog.mcaplog import Topics  # noqa: E402
-from controller.runlog.mcapread import read_messages  # noqa: E402
+from controller.runlog.mcaplog import Topics
+from controller.runlog.mcapread import read_messages
 
 
 def free_port() -> int:

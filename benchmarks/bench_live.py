@@ -1,7 +1,8 @@
-"""``smactl bench live``: what the live Foxglove view costs the 50 Hz loop.
+"""What the live Foxglove view costs the 50 Hz loop (a benchmark, not a command).
 
-    smactl bench live [--minutes 1] [--rounds 2] [--config config/sim.yaml] [--json PATH]
-    smactl bench live --processes [--minutes 2] [--rounds 2]
+    python benchmarks/bench_live.py [--minutes 1] [--rounds 2] [--config config/sim.yaml]
+                                    [--json PATH]
+    python benchmarks/bench_live.py --processes [--minutes 2] [--rounds 2]
 
 Three cases, ``rounds`` times in turn (off, on, client, off, ...: a shared machine's load
 drifts, so the cases interleave): ``off`` (no live server), ``on`` (the server runs, no
@@ -41,6 +42,10 @@ import sys
 import tempfile
 import time
 from typing import Any
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NAME.py`
+    sys.path.insert(0, str(REPO_ROOT))
 
 import numpy as np
 
@@ -285,10 +290,31 @@ def run_cli(minutes: float, rounds: int, config: pathlib.Path | None,
     try:
         result = bench_live(minutes, rounds, config or DEFAULT_CONFIG, processes)
     except (RuntimeError, ValueError, OSError) as exc:
-        print(f"smactl bench live: {exc}", file=sys.stderr)
+        print(f"bench_live: {exc}", file=sys.stderr)
         return 1
     print(format_live(result))
     if json_path is not None:
         json_path.write_text(json.dumps(result, indent=2))
         print(f"wrote {json_path}", file=sys.stderr)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python benchmarks/bench_live.py",
+                                description="what the live view costs the 50 Hz loop")
+    p.add_argument("--minutes", type=float, default=1.0, help="minutes per case and round")
+    p.add_argument("--rounds", type=int, default=2, help="rounds of the three cases")
+    p.add_argument("--config", type=pathlib.Path, default=None,
+                   help="daemon config (default config/sim.yaml)")
+    p.add_argument("--processes", action="store_true",
+                   help="smactl sim + smactl run processes (wall clock) instead of the "
+                        "in-process paced loop")
+    p.add_argument("--json", type=pathlib.Path, default=None)
+    a = p.parse_args(argv)
+    return run_cli(a.minutes, a.rounds, a.config, a.json, a.processes)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,643 @@
+"""Commissioning: from nothing to a tuned controller for a new beam (``smactl commission``).
+
+:func:`commission` runs the stages on a :class:`Context` and returns the summary; messages go
+through ``Context.echo`` (the CLI prints them) and into each stage's log file.
+
+The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its messages in
+``DIR/stages/NN-name.log``, its run logs under ``DIR/logs/name/``):
+
+1. ``identify``  two voltage steps from cold (3.3 V, 3.6 V; 20 s on, 20 s off) and the paper's
+   24.5 mV/s ramp up to 10° below the safety supervisor's ``safety.angle_max_deg`` (at most
+   50°; its voltage there caps the excitations, so that they never trip the supervisor — the
+   paper's excitation reaches ≈ 70° on the default plant, past the shipped configs' 60°):
+   h from the step pair (no material data), γ from the heating curve if the lab has one
+   (``--heating-curve``), else the nominal γ (``controller.ident.commission``: the temperature
+   scale is carried consistently into the HRNN), T∞ from ``--t-inf-c`` (a thermometer).
+   Verdict: the first-order model's consistency across rates.
+2. ``excite``    the paper's training and testing excitations (train/test roles kept in the
+   logs), optionally stretched in time (``--excitation-stretch``).
+3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (as on the
+   hardware, also on the simulator); the model file. Verdict: test RMS against the angle range.
+4. ``tune``      the IISMC's gains, its options on, on the twin (the identified model as a
+   plant, ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a
+   local process pool (all cores). Writes the commissioned config (options included).
+5. ``validate``  a short closed loop (0.1 Hz sine, 5°–25°, two periods, the second scored) with
+   the commissioned config; on the simulator also the shipped model and gains on the same run
+   (the baseline). Verdicts: tracking, and the inverse HRNN's error against bound (8).
+6. ``report``    ``DIR/report.md`` with figures (identification fits, HRNN train/test, inverse
+   error, validation tracking: cf. the paper's Figures 9–14).
+
+Bench or simulator: with ``--sim`` every run is a lockstep run
+(``controller.workflows.simrun``) of the
+config's simulated devices — the HEM plant of its ``sim.plant``, or any plant (``--plant``: a
+plant YAML, or ``module:factory`` returning an object with the lockstep plant protocol). Without
+it the open-loop runs go through the daemon and its safety supervisor
+(``controller.runtime.daemon.run_daemon`` with an open-loop controller, as ``smactl identify
+--config``), with a ``--cool-s`` wait before each run, and the validation runs the daemon with
+the commissioned config.
+
+Resuming: a stage whose file exists is not run again (its outputs are read back), so a rerun
+after an interruption (Ctrl-C, a crash, a power cut) continues with the first unfinished stage;
+``--restart-from STAGE`` discards that stage and the later ones. The settings that shape the
+results (mode, config, plant, heating curve, T∞, stretch, seed) are stored in
+``DIR/commission.json``; a rerun with other settings is refused (naming them) unless it restarts
+from ``identify``.
+
+Bench time (reported): the open-loop and validation runs' durations plus the cool-down waits, as
+a bench would take them (on the simulator they run faster than real time).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import math
+import os
+import pathlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import yaml
+
+from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
+from controller.core import defaults, hrnn, references
+from controller.core.iismc_options import IismcOptions
+from controller.core.openloop import StepProfile
+from controller.core.thermal import ThermalModel
+from controller.ident import commission as cm
+from controller.ident.excitation import excitation_profile
+from controller.runtime.lockstep import RunResult
+
+STAGES = ("identify", "excite", "train", "tune", "validate", "report")
+STEP_A_V, STEP_B_V, STEP_HOLD_S, STEP_OFF_S = 3.3, 3.6, 20.0, 20.0
+RAMP_UNTIL_MAX_DEG, RAMP_SAFETY_MARGIN_DEG, RAMP_HOLD_S, RAMP_OFF_S = 50.0, 10.0, 5.0, 20.0
+VALIDATION = ("sine", 0.1, 5.0, 25.0)  # kind, Hz, low, high: two periods, the second scored
+MODEL_FILE = "hrnn-commissioned.json"
+CONFIG_FILE = "commissioned.yaml"
+
+
+class StageError(RuntimeError):
+    """A stage could not complete (message for a person)."""
+
+
+@dataclass
+class Context:
+    out: pathlib.Path
+    config: pathlib.Path
+    sim: bool
+    plant_spec: str | None = None
+    heating_curve: pathlib.Path | None = None
+    t_inf_c: float = defaults.T_INF_C
+    stretch: float = 1.0
+    seed: int = 0
+    cool_s: float = 10.0
+    show_progress: bool = True
+    plant_factory: Callable[[], Any] | None = None
+    plant_params: Any = None
+    log_file: Any = None
+    bench_s: float = 0.0
+    results: dict[str, dict[str, Any]] = field(default_factory=dict)
+    echo: Callable[[str], None] = field(default=lambda _msg: None, repr=False)
+
+    def say(self, msg: str) -> None:
+        """A message for a person: echoed, and written to the running stage's log file."""
+        self.echo(msg)
+        if self.log_file is not None:
+            self.log_file.write(msg + "\n")
+            self.log_file.flush()
+
+    def settings(self) -> dict[str, Any]:
+        return {"sim": self.sim, "config": str(self.config), "plant": self.plant_spec,
+                "heating_curve": None if self.heating_curve is None else str(self.heating_curve),
+                "t_inf_c": self.t_inf_c, "excitation_stretch": self.stretch, "seed": self.seed}
+
+
+# --- plants ----------------------------------------------------------------------------------
+
+
+def load_plant(spec: str | None) -> tuple[Callable[[], Any] | None, Any]:
+    """``--plant``: None (the config's), a plant YAML (HEM parameters), or ``module:factory``
+    (a callable returning a fresh object with the lockstep plant protocol). Returns
+    (factory or None, HEM params or None); ValueError naming the spec if unusable."""
+    if spec is None:
+        return None, None
+    path = pathlib.Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.is_file():
+        from sim.plant.hem import load_plant_params
+
+        return None, load_plant_params(path)
+    mod_name, _, attr = spec.partition(":")
+    if not mod_name or not attr:
+        raise ValueError(f"--plant {spec!r}: give a plant YAML or module:factory")
+    try:
+        factory = getattr(importlib.import_module(mod_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"--plant {spec!r}: cannot load it: {exc}") from None
+    if not callable(factory):
+        raise ValueError(f"--plant {spec!r}: {attr} is not callable")
+    probe = factory()
+    for name in ("step", "temp_c", "angle_deg"):
+        if not hasattr(probe, name):
+            raise ValueError(f"--plant {spec!r}: the plant has no {name!r} (the lockstep plant "
+                             "protocol: step(volts, dt_s), temp_c, angle_deg)")
+    return factory, None
+
+
+def _true_thermal(ctx: Context) -> dict[str, float] | None:
+    """The simulated HEM plant's apparent h, γ (for the report; None for other plants)."""
+    if not ctx.sim or ctx.plant_factory is not None:
+        return None
+    p = ctx.plant_params
+    if p is None:
+        from controller.workflows.simrun import load_sim_config
+        from sim.plant.hem import load_plant_params
+
+        loaded = load_sim_config(ctx.config)
+        p = load_plant_params(loaded.plant_path) if loaded.plant_path else load_plant_params()
+    th = p.thermal
+    return {"h_per_s": th.h_per_s, "gamma_k_per_s_v2": th.gamma_k_per_s_v2,
+            "t_inf_c": p.t_inf_c, "thermal_model": p.thermal_model}
+
+
+# --- running ---------------------------------------------------------------------------------
+
+
+def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
+                excitation: str | None = None) -> pathlib.Path:
+    """One open-loop run: lockstep (``--sim``) or through the daemon; returns its log."""
+    from controller.workflows import identify as ident
+
+    if ctx.sim:
+        folder = ctx.out / "logs" / stage
+        meta = {"excitation": excitation} if excitation else None
+        path = ident.run_and_log(profile, folder, kind, seed=seed, params=ctx.plant_params,
+                                 show_progress=ctx.show_progress, extra_metadata=meta,
+                                 plant=ctx.plant_factory)
+    else:
+        if ctx.cool_s > 0:
+            ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
+            time.sleep(ctx.cool_s)
+        path = ident.run_daemon_and_log(profile, ctx.config, kind,
+                                        show_progress=ctx.show_progress, excitation=excitation)
+    from controller.runlog.reader import read_run
+
+    run = read_run(path)
+    ctx.bench_s += float(run.t_s[-1] - run.t_s[0]) + (0.0 if ctx.sim else ctx.cool_s)
+    ctx.say(f"  {kind}: {run.n} cycles, wrote {path}")
+    return path
+
+
+def _arrays(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from controller.runlog.reader import read_run
+
+    run = read_run(path)
+    ran = np.isfinite(run.used_deg)  # from the first cycle the profile ran
+    k0 = int(np.argmax(ran)) if np.any(ran) else 0
+    t, v, a = run.t_s[k0:], run.volts[k0:], run.measured_deg[k0:]
+    ok = np.isfinite(t) & np.isfinite(v) & np.isfinite(a)
+    return t[ok] - t[ok][0], v[ok], a[ok]
+
+
+def thermal_of(res: dict[str, Any]) -> ThermalModel:
+    return ThermalModel(**res["outputs"]["thermal"])
+
+
+# --- stages ----------------------------------------------------------------------------------
+
+
+def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
+    from controller.ident import identification as ide
+    from controller.workflows import identify as ident
+
+    step_a = run_profile(ctx, StepProfile(STEP_A_V, STEP_HOLD_S, STEP_OFF_S), "step", "identify",
+                         ctx.seed)
+    step_b = run_profile(ctx, StepProfile(STEP_B_V, STEP_HOLD_S, STEP_OFF_S), "step", "identify",
+                         ctx.seed + 1)
+    until_deg = min(RAMP_UNTIL_MAX_DEG, _safety(ctx).angle_max_deg - RAMP_SAFETY_MARGIN_DEG)
+    ramp_prof = dataclasses.replace(
+        ident.ramp_profile(defaults.RAMP_RATE_V_PER_S, until_deg, RAMP_HOLD_S),
+        off_s=RAMP_OFF_S)
+    ramp = run_profile(ctx, ramp_prof, "ramp", "identify", ctx.seed + 2)
+    runs = [_arrays(p) for p in (step_a, step_b, ramp)]
+    # the ramp stops rising at the first noisy sample past until_deg: the smoothed angle is
+    # sure to pass 1° below it
+    t_c = cm.first_crossings(runs[2][0], runs[2][2], [until_deg - 1.0])[0]
+    if not math.isfinite(t_c):
+        raise StageError(f"the ramp never reached {until_deg:g}° (up to "
+                         f"{ramp_prof.max_volts:g} V): check the tendon and the supply")
+    v_cap = float(np.interp(t_c, runs[2][0], runs[2][1]))
+    ctx.say(f"  ramp reached {until_deg:g}° at {v_cap:.3f} V: the excitations' ceiling")
+    pair = ide.identify_step_pair(runs[0], runs[1])
+    h, h_method = pair.h_per_s, "step pair (no material data)"
+    eq25 = ide.identify_step(*runs[0], t_inf_c=ctx.t_inf_c).h_eq25_per_s
+    if ctx.heating_curve is not None:
+        branch = ident.load_heating_curve(ctx.heating_curve)
+        st = ide.identify_step(*runs[0], t_inf_c=ctx.t_inf_c, branch=branch)
+        assert st.gamma_k_per_s_v2 is not None
+        h, h_method = st.h_per_s, "heating transient on the lab's heating curve"
+        gamma, g_method = st.gamma_k_per_s_v2, f"eq 26 on the heating curve {ctx.heating_curve}"
+    else:
+        gamma = cm.nominal_gamma(h)
+        g_method = (f"nominal: h × {cm.PAPER_RISE_K_PER_V2:.3f} K/V² (no heating curve; the "
+                    "temperature scale is carried into the HRNN)")
+    thermal = ThermalModel(h, gamma, ctx.t_inf_c)
+    cons = cm.thermal_consistency(runs, thermal)
+    verdict = cm.thermal_verdict(cons)
+    ctx.say(f"  h = {h:.4g} 1/s ({h_method}; pair residual "
+            f"{100 * pair.rms_relative_residual:.2f} %; paper eq 25: {eq25:.4g}, biased)")
+    ctx.say(f"  γ = {gamma:.4g} K/(s V²) ({g_method})")
+    ctx.say(f"  T∞ = {ctx.t_inf_c:g} °C (--t-inf-c; measure the room)")
+    true = _true_thermal(ctx)
+    if true is not None:
+        ctx.say(f"  [simulated plant: apparent h {true['h_per_s']:.4g}, γ "
+                f"{true['gamma_k_per_s_v2']:.4g}, {true['thermal_model']}]")
+    out = {"thermal": dataclasses.asdict(thermal), "h_method": h_method, "gamma_method": g_method,
+           "h_pair_residual": pair.rms_relative_residual, "h_eq25_per_s": eq25,
+           "logs": {"step_a": str(step_a), "step_b": str(step_b), "ramp": str(ramp)},
+           "excitation_cap_volts": v_cap, "excitation_cap_deg": until_deg,
+           "consistency": dataclasses.asdict(cons), "true": true}
+    return out, verdict
+
+
+def _safety(ctx: Context) -> Any:
+    from controller.config.daemon_config import load_daemon_config
+
+    return load_daemon_config(ctx.config, check_files=False).config.safety
+
+
+def stage_excite(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
+    from controller.runlog.reader import read_run
+
+    cap = float(ctx.results["identify"]["outputs"]["excitation_cap_volts"])
+    logs, faults = {}, 0
+    for i, which in enumerate(("train", "test")):
+        path = run_profile(ctx, excitation_profile(which, ctx.stretch, cap), f"excite-{which}",
+                           "excite", ctx.seed + 3 + i, excitation=which)
+        logs[which] = str(path)
+        faults += sum(1 for m in read_run(path).safety if m == "fault")
+    text = (f"training and testing excitations recorded (time × {ctx.stretch:g}, at most "
+            f"{cap:.3f} V), roles marked in the logs")
+    if faults:
+        return ({"logs": logs, "stretch": ctx.stretch, "fault_cycles": faults},
+                cm.Verdict("poor", text + f"; the safety supervisor cut the power in {faults} "
+                           "cycles: the data hold its interventions — check the log's events "
+                           "and the safety limits, then --restart-from excite"))
+    return ({"logs": logs, "stretch": ctx.stretch, "fault_cycles": 0},
+            cm.Verdict("good", text + "; no safety intervention"))
+
+
+def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
+    from controller.core.robustness import inverse_error
+    from controller.runlog.datasets import datasets_from_logs, describe_sources
+    from controller.workflows.train import train
+
+    thermal = thermal_of(ctx.results["identify"])
+    logs = ctx.results["excite"]["outputs"]["logs"]
+    paths = [logs["train"], logs["test"]]
+    for line in describe_sources(paths, thermal, "eq13"):
+        ctx.say("  " + line)
+    train_data, test_data = datasets_from_logs(paths, thermal, "eq13")
+    dt_s = 1.0 / _rate_hz(ctx)
+    model, rep = train(train_data, test_data, "nnls", sample_period_s=dt_s,
+                       source=f"smactl commission ({', '.join(paths)})")
+    model = model.with_weights(model.weights_sq, thermal=dataclasses.asdict(thermal))
+    path = ctx.out / MODEL_FILE
+    hrnn.save(model, path)
+    inv = inverse_error(model, test_data)
+    span = float(train_data.angle_deg.max() - train_data.angle_deg.min())
+    verdict = cm.hrnn_verdict(rep.test_rms_deg, span)
+    ctx.say(f"  HRNN {rep.n_neurons} neurons: RMS train {rep.train_rms_deg:.3f}°, test "
+            f"{rep.test_rms_deg:.3f}°; inverse max {inv.max_k:.2f} K, RMS {inv.rms_k:.2f} K; "
+            f"wrote {path}")
+    return ({"model": str(path), "fit": rep.as_dict(), "angle_range_deg": span,
+             "inverse_error": dataclasses.asdict(inv)}, verdict)
+
+
+def _rate_hz(ctx: Context) -> float:
+    from controller.config.daemon_config import load_daemon_config
+
+    return float(load_daemon_config(ctx.config, check_files=False).config.loop.rate_hz)
+
+
+def _validation_reference() -> references.Reference:
+    kind, f, lo, hi = VALIDATION
+    return references.Reference(kind, f, low_deg=lo, high_deg=hi)  # type: ignore[arg-type]
+
+
+# Evaluations on the twin: one differential-evolution population for the IISMC's 5 gains (a
+# Latin hypercube of 20 that includes the shipped gains, so the result is never worse than them
+# on the twin). Deliberately small, to keep commissioning within minutes; `smactl tune` on the
+# commissioned twin searches further.
+TUNE_BUDGET = 20
+
+
+@dataclass(frozen=True)
+class TwinScore:
+    """``evaluate`` for ``controller.ident.tune``: the validation reference's RMS error over its
+    second period (``controller.workflows.scoring``), on the twin of the identified model and
+    the trained HRNN through the one twin runner (``controller.workflows.twin.run_on_twin``)
+    with the commissioning config's limits and its tracker (noise of its ``sim`` section, the
+    twin's own seed). Picklable for a process pool: it carries paths and numbers."""
+
+    config: pathlib.Path
+    thermal: ThermalModel
+    model_path: str
+    tracker_noise: bool = True
+
+    def twin(self) -> Any:
+        from controller.workflows.twin import tracker_of_sim_config, twin_of
+
+        tracker = tracker_of_sim_config(0.0, self.config)
+        if not self.tracker_noise:
+            tracker = dataclasses.replace(tracker, position_noise_m=0.0,
+                                          orientation_noise_deg=0.0)
+        return twin_of(self.thermal, self.model_path, tracker)
+
+    def run(self, cfg: Any) -> RunResult:
+        from controller.workflows.twin import run_on_twin
+
+        return run_on_twin(self.twin(), cfg, _validation_reference(), config=self.config)
+
+    def __call__(self, cfg: Any) -> float:
+        from controller.workflows.scoring import second_period
+
+        return second_period(self.run(cfg), VALIDATION[1]).rms_error_deg
+
+
+def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
+    thermal = thermal_of(ctx.results["identify"])
+    model_path = ctx.results["train"]["outputs"]["model"]
+    from controller.ident import tune as tn
+    from controller.workflows.iismc_variants import recommended
+    from controller.workflows.tune import process_map
+
+    # Decision: the IISMC with its options on (reference correction, h/γ estimation, soft
+    # start, Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both
+    # perturbed plants (docs/tuning.md). The gains start from the paper's.
+    base = dataclasses.replace(recommended(), thermal=thermal)
+    score = TwinScore(ctx.config, thermal, model_path)
+    base_score = score(base)
+    map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
+    try:
+        result = tn.tune("iismc", base, score, TUNE_BUDGET, ctx.seed, map_fn,
+                         provenance={"twin": "smactl commission", "model": model_path})
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    cfg = result.config(base)
+    tuned = {"gains": result.gains, "score_deg": result.score,
+             "base_score_deg": base_score, "evaluations": result.evaluations}
+    gains = ", ".join(f"{k} {v:.3g}" for k, v in result.gains.items())
+    verdict = cm.Verdict("good", f"gains tuned on the twin ({result.evaluations} "
+                         f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
+                         f"twin; {gains}")
+    cfg_path = write_config(ctx, cfg, pathlib.Path(model_path))
+    ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
+            f"wrote {cfg_path}")
+    return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
+             "iismc": dataclasses.asdict(cfg.iismc),
+             "config": str(cfg_path), "tuned": tuned}, verdict)
+
+
+def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Path:
+    """The input config with the identified thermal model, the model file and the gains."""
+    data = yaml.safe_load(ctx.config.read_text(encoding="utf-8")) or {}
+    section = dict(data.get("controller") or {})
+    section["kind"] = "iismc"
+    section["hrnn_model"] = os.path.relpath(model_path, ctx.out)
+    section["thermal"] = {k: float(v) for k, v in dataclasses.asdict(cfg.thermal).items()}
+    section["smc"] = dataclasses.asdict(cfg.smc)
+    section["observer_l"] = float(cfg.observer_l)
+    section["iismc"] = dataclasses.asdict(cfg.iismc)
+    data["controller"] = section
+    for key in ("log", "sim"):  # keep relative paths pointing where the input's did
+        sec = data.get(key)
+        if isinstance(sec, dict):
+            for k in ("folder", "plant"):
+                v = sec.get(k)
+                if isinstance(v, str) and not os.path.isabs(v):
+                    sec[k] = str((ctx.config.parent / v).resolve())
+    header = (f"# Written by `smactl commission` from {ctx.config}: controller.thermal "
+              "(identified), controller.hrnn_model (trained), controller.smc (gains).\n")
+    path = ctx.out / CONFIG_FILE
+    path.write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _run_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel,
+                    label: str) -> RunResult:
+    from controller.workflows.simrun import SimOptions, run_sim
+
+    ref = _validation_reference()
+    opts = SimOptions(config=ctx.config, plant_params=ctx.plant_params, plant=ctx.plant_factory,
+                      seed=ctx.seed + 10)
+    res, path = run_sim(build_controller(cfg, model=model), ref, 2 * ref.period_s, opts,
+                        log_folder=ctx.out / "logs" / "validate", name_prefix=f"validate-{label}",
+                        model=model, controller_section=_section(cfg, model))
+    ctx.say(f"  {label}: wrote {path}")
+    return res
+
+
+def _section(cfg: Any, model: hrnn.HrnnModel) -> dict[str, Any]:
+    d = dataclasses.asdict(cfg)
+    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "smc", "iismc")}
+
+
+def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
+    from controller.core.robustness import gain_bound, inverse_error
+    from controller.runlog.datasets import datasets_from_logs
+
+    thermal = thermal_of(ctx.results["identify"])
+    model = hrnn.load(ctx.results["train"]["outputs"]["model"])
+    tuned = ctx.results["tune"]["outputs"]
+    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, smc=_smc(tuned["smc"]),
+                              observer_l=float(tuned.get("observer_l", defaults.L_OBSERVER)),
+                              iismc=IismcOptions(**tuned.get("iismc", {})))
+    ref = _validation_reference()
+    period = ref.period_s
+    arrays: dict[str, np.ndarray] = {}
+    baseline = None
+    if ctx.sim:
+        res = _run_validation(ctx, cfg, model, "commissioned")
+        rms = res.rms_error_deg(period, 2 * period)
+        ctx.bench_s += float(res.time_s[-1] + 0.02)
+        base = _run_validation(ctx, ControllerConfig(), hrnn.load(DEFAULT_MODEL), "baseline")
+        baseline = base.rms_error_deg(period, 2 * period)
+        arrays = {"t_s": res.time_s, "reference_deg": res.reference_deg, "angle_deg": res.true_deg,
+                  "volts": res.volts, "baseline_deg": base.true_deg, "baseline_volts": base.volts}
+        u_eq = float(np.nanmax(np.abs(res.diagnostics["u_eq"])))
+    else:
+        rms, arrays, u_eq = _bench_validation(ctx, cfg, model)
+    logs = ctx.results["excite"]["outputs"]["logs"]
+    _, test = datasets_from_logs([logs["train"], logs["test"]], thermal, "eq13")
+    inv = inverse_error(model, test)
+    bound = gain_bound(thermal, inv.max_k, u_eq, cfg.smc.k_switch)
+    v_track = cm.validation_verdict(rms, baseline, VALIDATION[3] - VALIDATION[2])
+    v_inv = cm.inverse_verdict(inv.max_k, bound)
+    ctx.say(f"  {v_track}")
+    ctx.say(f"  {v_inv}")
+    np.savez(ctx.out / "validation.npz", **arrays)
+    worst = max((v_track, v_inv), key=lambda v: ("good", "fair", "poor").index(v.level))
+    verdict = cm.Verdict(worst.level, f"{v_track.text}; {v_inv.text}")
+    return ({"reference": VALIDATION[0], "freq_hz": VALIDATION[1], "rms_error_deg": rms,
+             "baseline_rms_error_deg": baseline, "tracking": dataclasses.asdict(v_track),
+             "inverse": dataclasses.asdict(v_inv), "bound": bound.as_dict(),
+             "inverse_error": dataclasses.asdict(inv)}, verdict)
+
+
+def _smc(d: dict[str, Any]) -> Any:
+    from controller.core.smc import SmcGains
+
+    return SmcGains(**d)
+
+
+def _bench_validation(ctx: Context, cfg: Any,
+                      model: hrnn.HrnnModel) -> tuple[float, dict[str, np.ndarray], float]:
+    """The closed loop through the daemon with the commissioned config; scored on the measured
+    angle (no true angle on hardware). |u_eq| for bound (8) from the same reference on the
+    twin."""
+    from controller.runlog.reader import read_run
+    from controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
+
+    kind, f, lo, hi = VALIDATION
+    cfg_path = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
+    data = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+    data["reference"] = {"kind": kind, "freq_hz": f, "low_deg": lo, "high_deg": hi,
+                         "duration_s": 2.0 / f}
+    vpath = ctx.out / "validate.yaml"
+    vpath.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    if ctx.cool_s > 0:
+        time.sleep(ctx.cool_s)
+    started: list[Daemon] = []
+    code = run_daemon(vpath, on_started=started.append)
+    if code != EXIT_OK or not started or started[0].logger is None:
+        raise StageError(f"the validation run through the daemon stopped with exit code {code}")
+    run = read_run(started[0].logger.path)
+    ctx.bench_s += float(run.t_s[-1] - run.t_s[0]) + ctx.cool_s
+    ctx.say(f"  commissioned: wrote {run.path}")
+    period = 1.0 / f
+    w = (run.t_s >= period) & np.isfinite(run.measured_deg)
+    rms = float(np.sqrt(np.mean((run.reference_deg[w] - run.measured_deg[w]) ** 2)))
+    twin = TwinScore(ctx.config, cfg.thermal, ctx.results["train"]["outputs"]["model"],
+                     tracker_noise=False).run(cfg)
+    u_eq = float(np.nanmax(np.abs(twin.diagnostics["u_eq"])))
+    arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg, "angle_deg": run.measured_deg,
+              "volts": run.volts}
+    return rms, arrays, u_eq
+
+
+def stage_report(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
+    from controller.workflows.commission_report import write_report
+
+    md, figs = write_report(ctx.out, ctx.results, ctx.bench_s)
+    for p in figs:
+        ctx.say(f"  wrote {p}")
+    ctx.say(f"  wrote {md}")
+    return {"report": str(md), "figures": [str(p) for p in figs]}, cm.Verdict(
+        "good", f"report {md.name} with {len(figs)} figures")
+
+
+STAGE_FUNCS: dict[str, Callable[[Context], tuple[dict[str, Any], cm.Verdict]]] = {
+    "identify": stage_identify, "excite": stage_excite, "train": stage_train,
+    "tune": stage_tune, "validate": stage_validate, "report": stage_report,
+}
+
+
+# --- the sequence ----------------------------------------------------------------------------
+
+
+def stage_path(out: pathlib.Path, name: str) -> pathlib.Path:
+    return out / "stages" / f"{STAGES.index(name) + 1:02d}-{name}.json"
+
+
+def _write_json(path: pathlib.Path, data: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_jsonable), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def _check_settings(ctx: Context, restart_from: str | None) -> None:
+    path = ctx.out / "commission.json"
+    now = ctx.settings()
+    if path.is_file() and restart_from != "identify":
+        before = json.loads(path.read_text(encoding="utf-8")).get("settings", {})
+        changed = [k for k in now if before.get(k) != now[k]]
+        if changed and any(stage_path(ctx.out, s).is_file() for s in STAGES):
+            raise StageError(
+                f"{ctx.out}: earlier stages ran with other settings ({', '.join(changed)}: "
+                f"{[before.get(k) for k in changed]} now {[now[k] for k in changed]}); rerun "
+                "with --restart-from identify, or use another --out")
+    _write_json(path, {"settings": now})
+
+
+def commission(ctx: Context, restart_from: str | None = None,
+               until: str | None = None) -> dict[str, Any]:
+    """Run the stages (module docstring); returns the summary (the ``--json`` content)."""
+    (ctx.out / "stages").mkdir(parents=True, exist_ok=True)
+    _check_settings(ctx, restart_from)
+    if restart_from is not None:
+        for name in STAGES[STAGES.index(restart_from):]:
+            stage_path(ctx.out, name).unlink(missing_ok=True)
+    wall0 = time.perf_counter()
+    last = STAGES.index(until) if until is not None else len(STAGES) - 1
+    for name in STAGES[: last + 1]:
+        sp = stage_path(ctx.out, name)
+        if sp.is_file():
+            ctx.results[name] = json.loads(sp.read_text(encoding="utf-8"))
+            ctx.bench_s += float(ctx.results[name].get("bench_s", 0.0))
+            v = ctx.results[name]["verdict"]
+            ctx.echo(f"[{name}] done earlier ({sp.name}): {v['level']}: {v['text']}")
+            continue
+        with open(sp.with_suffix(".log"), "a", encoding="utf-8") as lf:
+            ctx.log_file = lf
+            lf.write(f"--- {time.strftime('%Y-%m-%dT%H:%M:%S')} ---\n")
+            ctx.say(f"[{name}] …")
+            t0, b0 = time.perf_counter(), ctx.bench_s
+            try:
+                outputs, verdict = STAGE_FUNCS[name](ctx)
+            except (ValueError, StageError) as exc:
+                ctx.say(f"[{name}] failed: {exc}")
+                raise StageError(f"stage {name} failed: {exc} (log: {sp.with_suffix('.log')})"
+                                 ) from None
+            finally:
+                ctx.log_file = None
+                lf.flush()
+            seconds = time.perf_counter() - t0
+            rec = {"name": name, "seconds": seconds, "bench_s": ctx.bench_s - b0,
+                   "verdict": dataclasses.asdict(verdict), "outputs": outputs}
+            lf.write(f"[{name}] {verdict} ({seconds:.1f} s)\n")
+        _write_json(sp, rec)
+        ctx.results[name] = rec
+        ctx.echo(f"[{name}] {verdict} ({seconds:.1f} s)")
+    return summary(ctx, time.perf_counter() - wall0)
+
+
+def summary(ctx: Context, wall_s: float) -> dict[str, Any]:
+    stages = [{"name": n, "seconds": r["seconds"], "verdict": f"{r['verdict']['level']}: "
+               f"{r['verdict']['text']}"} for n, r in ((n, ctx.results[n]) for n in STAGES
+                                                      if n in ctx.results)]
+    val = ctx.results.get("validate", {}).get("outputs")
+    return {
+        "stages": stages,
+        "validation": None if val is None else {
+            "reference": val["reference"], "freq_hz": val["freq_hz"],
+            "rms_error_deg": val["rms_error_deg"]},
+        "baseline_rms_error_deg": None if val is None else val["baseline_rms_error_deg"],
+        "bench_time_s": sum(float(ctx.results[n].get("bench_s", 0.0)) for n in ctx.results),
+        "stage_seconds_total": sum(s["seconds"] for s in stages),
+        "wall_s_this_invocation": wall_s,
+        "config": ctx.results.get("tune", {}).get("outputs", {}).get("config"),
+        "thermal": ctx.results.get("identify", {}).get("outputs", {}).get("thermal"),
+    }

@@ -1,0 +1,112 @@
+"""Gains tuned on a twin, never on the plant scored (``smactl tune``).
+
+:func:`tune_on_twin` searches a controller's gains (``controller.ident.tune``: differential
+evolution) on a twin file: each candidate runs Table 2's six references (two periods each from
+cold, the second period scored, as ``reproduce`` scores; ``controller.workflows.scoring``)
+through the one twin runner (``controller.workflows.twin.run_on_twin``) and scores
+
+    mean RMS error (deg) + W_v · mean RMS volts + W_c · mean RMS Δvolts per cycle
+
+(both penalties 0 by default). A run the safety supervisor faults scores its error plus
+:data:`FAULT_PENALTY_DEG` (a candidate that trips the safety is not a candidate). Candidates run
+in parallel through a ``map_fn`` (:func:`process_map` for local processes, or
+``controller.ident.tune.dask_map`` on a Dask client from :func:`dask_client`).
+
+The evaluator (:class:`TwinEvaluator`) holds only the twin file's path and the penalties: the
+scored plant (``sim.plant.hem``) is never built while tuning.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controller.config.configfile import ConfigError
+from controller.config.controller_config import ControllerConfig
+from controller.core import defaults, references
+from controller.ident import tune as tn
+from controller.runtime.progress import Progress
+from controller.workflows import models
+from controller.workflows.scoring import second_period
+from controller.workflows.twin import run_on_twin
+
+REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
+FAULT_PENALTY_DEG = 10.0
+DEFAULT_BUDGET = 60
+
+
+@dataclass(frozen=True)
+class TwinEvaluator:
+    """``evaluate(cfg) -> score`` on the twin file ``twin_path`` (module docstring). Picklable:
+    it carries paths and numbers; each process loads (and caches) the twin itself."""
+
+    twin_path: str
+    penalty_volts: float = 0.0
+    penalty_chatter: float = 0.0
+    controller_model: str | None = None  # the controller's HRNN file; None: the twin's
+
+    def twin(self) -> Any:
+        return models.load_twin(self.twin_path)
+
+    def runs(self, cfg: Any) -> list[tuple[float, float, float, int]]:
+        tw = self.twin()
+        cm = models.load_model(self.controller_model) if self.controller_model else None
+        out = []
+        for kind, f in REFERENCES:
+            r = run_on_twin(tw, cfg, references.Reference(kind, f),  # type: ignore[arg-type]
+                            controller_model=cm)
+            s = second_period(r, f)
+            out.append((s.rms_error_deg, s.rms_volts, s.rms_dvolts, r.faults))
+        return out
+
+    def __call__(self, cfg: Any) -> float:
+        try:
+            runs = self.runs(cfg)
+        except (ValueError, FloatingPointError, ArithmeticError):
+            return math.inf
+        err = [e + (FAULT_PENALTY_DEG if faults else 0.0) for e, _, _, faults in runs]
+        return float(np.mean(err) + self.penalty_volts * np.mean([v for _, v, _, _ in runs])
+                     + self.penalty_chatter * np.mean([c for _, _, c, _ in runs]))
+
+
+def process_map(workers: int) -> tuple[tn.MapFn | None, Any]:
+    """A ``map_fn`` over a local process pool of ``workers`` (None: serial), and the pool."""
+    if workers <= 1:
+        return None, None
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=workers)
+    return pool.map, pool
+
+
+def dask_client(address: str) -> Any:
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("--dask needs dask.distributed: pip install 'smactl[dask]'") from None
+    return Client(address)
+
+
+def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: int = 0, *,
+                 base_cfg: Any = None, penalty_volts: float = 0.0, penalty_chatter: float = 0.0,
+                 map_fn: tn.MapFn | None = None, progress: bool = True,
+                 provenance: dict[str, Any] | None = None) -> tn.TuneResult:
+    """Tune ``kind``'s gains on the twin file (module docstring); a bad twin file is a
+    ``ConfigError`` before any candidate runs."""
+    ev = TwinEvaluator(str(twin_path), penalty_volts, penalty_chatter)
+    ev.twin()  # a bad twin file fails here, once, with its ConfigError
+    bar = Progress(budget, f"tune {kind}", "cand", enabled=progress)
+
+    def on_gen(done: int, best: float) -> None:
+        bar.set(done)
+        bar.note(f"best {best:.4f}")
+
+    try:
+        return tn.tune(kind, base_cfg if base_cfg is not None else ControllerConfig(), ev,
+                       budget, seed, map_fn, progress=on_gen, provenance=provenance)
+    finally:
+        bar.close()
