@@ -14,8 +14,8 @@ then the plant integrates to t+dt with the voltage of the duty the MCU *applies*
 ``V = Vs·√duty``, piecewise between the tracker's sample instants, where the tracker observes the
 plant's true angle. A run stops after ``duration_s`` or when an open-loop profile finishes.
 
-controller/ does not import sim/: the devices come in through the protocols below; the CLI
-composes them with sim/ (``controller.workflows.simrun``).
+controller/runtime does not import sim/: the devices come in through the protocols below; the
+workflows compose them with sim/ (``controller.workflows.simrun``).
 """
 
 from __future__ import annotations

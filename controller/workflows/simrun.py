@@ -1,9 +1,10 @@
-"""Lockstep runs for the CLI: the one cycle composed with the simulated devices of sim/.
+"""Lockstep runs: the one cycle composed with the simulated devices of sim/.
 
-``smactl reproduce``, ``smactl demo``, ``smactl identify … --sim``, ``smactl bench`` and the
-test fixtures run here: the daemon's cycle (``controller.runtime.cycle``) with the HEM plant,
-the in-process tracker (``sim.devices.tracker_model``) and the in-process MCU port
-(``sim.devices.inprocess_mcu`` over the virtual MCU's firmware model), on a ``SimClock``.
+The workflows (reproduce, identify … --sim, commission --sim), ``smactl demo``, the
+benchmarks and the test fixtures run here: the daemon's cycle (``controller.runtime.cycle``)
+with the HEM plant, the in-process tracker (``sim.devices.tracker_model``) and the in-process
+MCU port (``sim.devices.inprocess_mcu`` over the virtual MCU's firmware model), on a
+``SimClock``.
 
 The devices are set up from a daemon config, by default ``config/sim.yaml`` — the file
 ``smactl sim`` and ``smactl run`` read for the simulated bench — so a lockstep run sees what the
@@ -11,7 +12,7 @@ daemon sees there: its ``safety`` limits, ``mcu.supply_volts`` and ``command_tim
 ``tracker.max_age_s`` and ``tracker.geometry``, and the ``sim`` section's tracker rate, position
 and orientation noise and seed (config/sim.yaml: 100 Hz, 1.4 mm, 0.1°, seed 0). ``noise`` scales
 the tracker's noise (1: the config's, 0: none; a documented option for comparisons, never the
-default). This module is part of the imperative shell: it imports sim/ lazily.
+default). It imports sim/ lazily, inside functions.
 
 Any plant: ``SimOptions(plant=factory)`` runs a user's plant model instead of the HEM plant —
 ``factory()`` returns a fresh object with the plant protocol of ``controller.runtime.lockstep``
