@@ -54,7 +54,10 @@ safety:
   rearm_clear_cycles: 25
 
 log:
-  folder: ../logs
+  # Relative to this file's folder in a copy (`smactl init DIR`: DIR/logs). Read as the shipped
+  # default (from the installed package or the checkout's config/), a relative folder means
+  # $SMACTL_LOG_DIR or else ./logs in the current directory: never inside the package.
+  folder: logs
   flush_period_s: 1.0
 
 live:                            # Foxglove WebSocket view of the run (config/foxglove-layout.json)

@@ -427,6 +427,8 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
 def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Path:
     """The input config with the identified thermal model, the model file and the gains."""
+    from controller.config.daemon_config import load_daemon_config
+
     data = yaml.safe_load(ctx.config.read_text(encoding="utf-8")) or {}
     section = dict(data.get("controller") or {})
     section["kind"] = "iismc"
@@ -436,13 +438,16 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     section["observer_l"] = float(cfg.observer_l)
     section["iismc"] = dataclasses.asdict(cfg.iismc)
     data["controller"] = section
-    for key in ("log", "sim"):  # keep relative paths pointing where the input's did
-        sec = data.get(key)
-        if isinstance(sec, dict):
-            for k in ("folder", "plant"):
-                v = sec.get(k)
-                if isinstance(v, str) and not os.path.isabs(v):
-                    sec[k] = str((ctx.config.parent / v).resolve())
+    # keep relative paths pointing where the input's did; the log folder as the input's
+    # config resolves it (a shipped default's: ./logs or $SMACTL_LOG_DIR, never the package)
+    log_section = dict(data.get("log") or {})
+    log_section["folder"] = str(load_daemon_config(ctx.config, check_files=False).log_folder)
+    data["log"] = log_section
+    sec = data.get("sim")
+    if isinstance(sec, dict):
+        v = sec.get("plant")
+        if isinstance(v, str) and not os.path.isabs(v):
+            sec["plant"] = str((ctx.config.parent / v).resolve())
     header = (f"# Written by `smactl commission` from {ctx.config}: controller.thermal "
               "(identified), controller.hrnn_model (trained), controller.smc (gains).\n")
     path = ctx.out / CONFIG_FILE

@@ -3,7 +3,9 @@
 One YAML file, validated by `controller.config.configfile` before anything starts: an unknown key, a
 wrong type or an out-of-range value is a `ConfigError` whose message starts with
 ``"<file>: <dotted.key>: "``. Relative paths (the HRNN model, a CSV reference, the log folder,
-the sim's plant file, the MCU port) resolve against the config file's folder.
+the sim's plant file, the MCU port) resolve against the config file's folder; one exception: a
+shipped default (the package data, not a user's copy) puts its logs in $SMACTL_LOG_DIR or
+./logs, and no log folder may lie inside the installed package (`controller.config.shipped`).
 
 Sections (every key optional; defaults in the dataclasses below, the shipped examples are
 `config/sim.yaml` and `config/hardware.yaml`)::
@@ -32,6 +34,7 @@ import tempfile
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
+from controller.config import shipped
 from controller.config.configfile import (
     ConfigError,
     check_instance,
@@ -221,7 +224,8 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class LogConfig:
-    folder: str = field(default="logs", metadata={"doc": "relative to the config's folder"})
+    folder: str = field(default="logs", metadata={
+        "doc": "relative to the config's folder (a shipped config: $SMACTL_LOG_DIR or ./logs)"})
     name_prefix: str = field(
         default="smactl", metadata={"pattern": r"[A-Za-z0-9._-]{1,64}",
                                     "pattern_doc": "must be 1-64 of A-Z a-z 0-9 . _ - "
@@ -297,6 +301,12 @@ class LoadedConfig:
 
     @property
     def log_folder(self) -> pathlib.Path:
+        """log.folder as an absolute path: relative to the config's folder, except in a shipped
+        default, whose relative folder is $SMACTL_LOG_DIR or ./logs (controller.config.shipped
+        says why)."""
+        folder = pathlib.Path(self.config.log.folder).expanduser()
+        if not folder.is_absolute() and shipped.is_shipped(self.path):
+            return shipped.shipped_log_folder()
         return pathlib.Path(os.path.normpath(self.resolve(self.config.log.folder)))
 
     @property
@@ -425,6 +435,11 @@ def require_writable_log_folder(loaded: LoadedConfig) -> pathlib.Path:
     ConfigError: ``<file>: log.folder: <path>: not writable (<reason>)``.
     """
     folder = loaded.log_folder
+    package = shipped.inside_package(folder)
+    if package is not None:
+        raise ConfigError(f"{loaded.path}: log.folder: {folder}: inside the installed smactl "
+                          f"package ({package}); copy the configs out with `smactl init DIR` "
+                          f"or set ${shipped.LOG_DIR_ENV}")
     try:
         if folder.exists() and not folder.is_dir():
             raise NotADirectoryError(f"{folder} is not a folder")

@@ -23,6 +23,7 @@ harness build) are found through ``source_root``; callers give a clear error whe
 from __future__ import annotations
 
 import importlib.resources
+import os
 import pathlib
 
 DATA_PACKAGE = "smactl_data"
@@ -46,3 +47,45 @@ def data_file(name: str) -> pathlib.Path:
 def source_root() -> pathlib.Path | None:
     """The repository checkout this code runs from, or None for an installed smactl."""
     return _CHECKOUT if (_CHECKOUT / "firmware" / "Makefile").is_file() else None
+
+
+# --- where logs go ------------------------------------------------------------------------
+# The rule (docs/commissioning.md, "Installing smactl"): a relative path in a config resolves
+# against the config file's folder. A shipped default is not a user's file, though: relative
+# to it means inside the installed package (site-packages), which is no place for logs and is
+# often read-only. So a config read from the shipped package data puts its logs in
+# $SMACTL_LOG_DIR, or else ./logs in the current directory, and no log folder may lie inside
+# the installed package at all. `smactl init DIR` copies the configs out to DIR, where the
+# relative ``log.folder: logs`` means DIR/logs.
+
+LOG_DIR_ENV = "SMACTL_LOG_DIR"
+_PACKAGES = ("controller", "drivers", "sim")
+
+
+def is_shipped(config_path: pathlib.Path) -> bool:
+    """Whether this config file is one of the shipped defaults (not a user's copy)."""
+    try:
+        return config_path.resolve().parent == data_dir()
+    except OSError:
+        return False
+
+
+def shipped_log_folder() -> pathlib.Path:
+    """Where a shipped config's relative log folder goes: $SMACTL_LOG_DIR or ./logs."""
+    env = os.environ.get(LOG_DIR_ENV)
+    folder = pathlib.Path(env).expanduser() if env else pathlib.Path("logs")
+    return pathlib.Path(os.path.abspath(folder))
+
+
+def package_folders() -> tuple[pathlib.Path, ...]:
+    """The installed package folders (and the shipped data): nothing may write below them."""
+    return (data_dir(), *(_CHECKOUT / name for name in _PACKAGES))
+
+
+def inside_package(path: pathlib.Path) -> pathlib.Path | None:
+    """The package folder `path` lies in (or is), or None."""
+    p = pathlib.Path(os.path.abspath(path))
+    for root in package_folders():
+        if p.is_relative_to(root):
+            return root
+    return None
