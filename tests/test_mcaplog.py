@@ -322,8 +322,10 @@ def test_cli_info_and_recover(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert run_cli(["log", "recover", str(tmp_path)]) == 0
     assert "no unfinished logs" in capsys.readouterr().out
     assert run_cli(["log", "info", str(tmp_path / "missing.mcap")]) == 2
-    assert run_cli(["log", "info", "--json", str(path)]) == 0
+    assert run_cli(["log", "info", "--json", "-", str(path)]) == 0
     assert '"channels"' in capsys.readouterr().out
+    assert run_cli(["log", "info", "--json", str(tmp_path / "info.json"), str(path)]) == 0
+    assert "channels" in json.loads((tmp_path / "info.json").read_text())
 
 
 def test_logging_cost_benchmark(tmp_path: Path) -> None:

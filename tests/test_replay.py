@@ -96,7 +96,7 @@ def test_openloop_log_replays(tmp_path: pathlib.Path) -> None:
 
 
 def test_cli_json_and_bad_file(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli.main(["replay", str(PI), "--json"]) == 0
+    assert cli.main(["replay", str(PI), "--json", "-"]) == 0
     assert '"identical": true' in capsys.readouterr().out
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"not an mcap")

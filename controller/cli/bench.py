@@ -192,8 +192,11 @@ def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "bench", help="benchmarks: control core (default) or the serial link"
     )
-    p.add_argument("what", nargs="?", choices=("core", "link", "loop", "live"), default="core")
-    p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL)
+    p.add_argument("what", nargs="?", choices=("core", "link", "loop", "live"), default="core",
+                   help="core: controller step cost; link: serial link; loop: daemon cycle"
+                        " timing; live: the live view's cost")
+    p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL,
+                   help="core: HRNN model file")
     p.add_argument("--quick", action="store_true", help="shorter runs")
     p.add_argument("--repeat", type=int, default=1,
                    help="core: also re-time every step N times from its input state and report"
@@ -213,7 +216,8 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--processes", action="store_true",
                    help="live: smactl sim + smactl run processes (wall clock) instead of the "
                         "in-process paced loop")
-    p.add_argument("--json", type=pathlib.Path, default=None)
+    p.add_argument("--json", type=pathlib.Path, default=None,
+                   help="write the result as JSON to this file")
     p.set_defaults(func=_cli)
 
 

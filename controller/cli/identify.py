@@ -399,7 +399,8 @@ def add_cli(subparsers: Any) -> None:
     r.set_defaults(func=_cmd_ramp)
 
     e = sub.add_parser("excite", help="the Figure-6 piecewise-linear excitation (HRNN data)")
-    e.add_argument("--which", choices=("train", "test"), default="train")
+    e.add_argument("--which", choices=("train", "test"), default="train",
+                   help="the training or the test excitation of Figure 6")
     _common(e)
     e.set_defaults(func=_cmd_excite)
 

@@ -143,8 +143,10 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--pi", action="append", default=None,
                    help="PI gains kp/ki to compare (repeatable; default 40/80)")
     p.add_argument("--set", default="", help="IismcOptions overrides key=value,...")
-    p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise")
-    p.add_argument("--json", type=pathlib.Path, default=None)
+    p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
+                   help="scale of config/sim.yaml's tracker noise (0: none)")
+    p.add_argument("--json", type=pathlib.Path, default=None,
+                   help="write the rows as JSON to this file")
     p.set_defaults(func=_cli)
 
 

@@ -264,16 +264,18 @@ def add_cli(subparsers: Any) -> None:
                    help=f"comma-separated subset of {', '.join(VARIANTS)}")
     p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                    help=f"tuning candidates per controller (default {DEFAULT_BUDGET})")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="tuning and tracker-noise seed")
     p.add_argument("--options", default="all", metavar="VARIANT",
                    help="the IISMC's options while tuning (a variant of smactl iismc-study; "
                    "default all, as config/tuned-gains.yaml; paper: the paper's law)")
     p.add_argument("--workers", type=int, default=None,
                    help="local processes for tuning and scoring (default: all cores)")
-    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/lag-study"))
-    p.add_argument("--json", type=pathlib.Path, default=None)
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/lag-study"),
+                   help="folder for the study's files")
+    p.add_argument("--json", type=pathlib.Path, default=None,
+                   help="write the results as JSON to this file")
     p.add_argument("--plot", type=pathlib.Path, default=None, help="PNG of the ratio")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.set_defaults(func=_cli)
 
 

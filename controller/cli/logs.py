@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import sys
 import warnings
 from pathlib import Path
 
+from controller.cli.jsonout import JSON_HELP, write_json
 from controller.runlog.folderlock import FileInUseError, FolderLock, holder
 from controller.runlog.mcapread import LogDamageWarning, NotMcapError, info
 from controller.runlog.mcaprecover import recover, recover_folder
@@ -85,8 +85,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
     except NotMcapError as exc:
         print(f"smactl log info: {exc}", file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(d, indent=2))
+    if args.json is not None:
+        write_json(args.json, d)
         return 0
     start_dt = dt.datetime.fromtimestamp(d["start_ns"] / 1e9, dt.UTC)
     start = start_dt.isoformat(timespec="milliseconds")
@@ -126,7 +126,7 @@ def _add_log(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="rewrite a complete file even if every chunk is intact")
     rec.set_defaults(func=_cmd_recover)
     inf = sub.add_parser("info", help="channels, message counts, duration, attachments, damage")
-    inf.add_argument("file")
-    inf.add_argument("--json", action="store_true", help="print the info as JSON")
+    inf.add_argument("file", help="an .mcap run log")
+    inf.add_argument("--json", type=Path, default=None, metavar="PATH", help=JSON_HELP)
     inf.set_defaults(func=_cmd_info)
     return log

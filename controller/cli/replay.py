@@ -6,12 +6,12 @@ The work is `controller.runtime.replay`; this module parses, prints and sets the
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import warnings
 from typing import Any
 
+from controller.cli.jsonout import JSON_HELP, write_json
 from controller.config.configfile import ConfigError
 from controller.runtime.replay import DEFAULT_TOLERANCE_V, replay
 
@@ -22,7 +22,7 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("file", type=pathlib.Path, help="an MCAP run log")
     p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_V,
                    help="max |Δ| in volts still called identical (default 1e-9; 0: bit-identical)")
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--json", type=pathlib.Path, default=None, metavar="PATH", help=JSON_HELP)
     p.set_defaults(func=_cmd_replay)
 
 
@@ -34,9 +34,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     except (ValueError, ConfigError) as exc:
         print(f"smactl replay: {exc}", file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(report.as_dict(), indent=2))
-    else:
+    if args.json is not None:
+        write_json(args.json, report.as_dict())
+    if str(args.json) != "-":
         for w in report.warnings:
             print(f"warning: {w}", file=sys.stderr)
         print(report.summary())

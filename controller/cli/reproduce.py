@@ -380,9 +380,10 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument(
         "--perturb", default="", help="scale/shift the plant, e.g. h=0.8,gamma=1.2,t_inf=+2"
     )
-    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/reproduce"))
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/reproduce"),
+                   help="folder for the runs' logs and plots")
     p.add_argument("--json", type=pathlib.Path, default=None, help="write a JSON summary")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument(
         "--no-anti-windup", action="store_true", help="IISMC/PI integrators without anti-windup"
     )

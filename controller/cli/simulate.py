@@ -70,8 +70,9 @@ def _add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--duplicate", type=float, default=0.0, help="per-byte duplicate probability")
     ap.add_argument("--delay", type=float, default=0.0, help="per-byte delay probability")
     ap.add_argument("--delay-ms", type=float, default=10.0, help="delay of a delayed byte")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--direction", choices=("both", "to-mcu", "to-host"), default="both")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the fault draws")
+    ap.add_argument("--direction", choices=("both", "to-mcu", "to-host"), default="both",
+                    help="which direction the faults hit")
     ap.set_defaults(func=_cmd_proxy)
 
 
@@ -116,8 +117,10 @@ def _add_virtual_mcu(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     ap = subparsers.add_parser("virtual-mcu", help="the virtual MCU alone on a pty (protocol v2, "
                                "byte-identical to the firmware); prints its PWM changes")
     ap.add_argument("--link", required=True, help="symlink path for the MCU's serial port")
-    ap.add_argument("--protocol-version", type=int, default=fr.PROTOCOL_VERSION)
-    ap.add_argument("--duty-max", type=int, default=fr.DUTY_FULL)
+    ap.add_argument("--protocol-version", type=int, default=fr.PROTOCOL_VERSION,
+                    help="protocol version the virtual MCU reports")
+    ap.add_argument("--duty-max", type=int, default=fr.DUTY_FULL,
+                    help="the largest duty it accepts (full scale)")
     ap.add_argument("--test-build", action="store_true", help="answer TEST_HANG")
     ap.add_argument("--board-id", type=lambda v: int(v, 0), default=None,
                     help="IDENT board_id (u32, e.g. 0x5EED0002)")

@@ -81,8 +81,11 @@ def add_cli(subparsers: Any) -> None:
     )
     p.add_argument("logs", nargs="*", type=pathlib.Path, help="MCAP logs of excitation runs")
     p.add_argument("--sim", action="store_true", help="record the excitations from the plant")
-    p.add_argument("--method", choices=("nnls", "lm"), default="nnls")
-    p.add_argument("--chi", type=float, default=DEFAULT_CHI)
+    p.add_argument("--method", choices=("nnls", "lm"), default="nnls",
+                   help="nnls: the convex problem in c = w² ≥ 0 (a global optimum); lm: "
+                        "Levenberg-Marquardt on the weights w (the paper's way)")
+    p.add_argument("--chi", type=float, default=DEFAULT_CHI,
+                   help="χ, the sigmoids' slope per unit of normalised temperature")
     p.add_argument("--epochs", type=int, default=65, help="LM epochs (paper: 65)")
     p.add_argument("--dt", type=float, default=0.02, help="sample period of the data, s")
     p.add_argument("--thermal", default=None, metavar="H,GAMMA,T_INF",

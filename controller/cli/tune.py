@@ -256,7 +256,8 @@ def _rel(path: pathlib.Path, folder: pathlib.Path) -> str:
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "tune", help="tune a controller's gains on a twin plant (differential evolution)")
-    p.add_argument("--controller", choices=sorted(tn.TUNABLE), required=True)
+    p.add_argument("--controller", choices=sorted(tn.TUNABLE), required=True,
+                   help="controller whose gains to tune")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--twin", type=pathlib.Path, help="twin file (smactl twin)")
     src.add_argument("--twin-from-sim", action="store_true",
@@ -265,7 +266,7 @@ def add_cli(subparsers: Any) -> None:
                    help="with --twin-from-sim: the twin's tracker latency")
     p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                    help=f"candidate evaluations, 6 plant runs each (default {DEFAULT_BUDGET})")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="differential-evolution seed")
     p.add_argument("--penalty-volts", type=float, default=0.0, dest="penalty_volts",
                    help="score += W x mean RMS volts")
     p.add_argument("--penalty-chatter", type=float, default=0.0, dest="penalty_chatter",
@@ -278,7 +279,7 @@ def add_cli(subparsers: Any) -> None:
                    help="iismc: tune with these IISMC options on (a variant of smactl "
                    "iismc-study: paper, +1, +2, +1+2, +3, +4, all); written into the YAML")
     p.add_argument("-o", "--output", type=pathlib.Path, required=True, help="gains YAML")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.set_defaults(func=_cmd_tune)
 
     t: argparse.ArgumentParser = subparsers.add_parser(
@@ -292,9 +293,10 @@ def add_cli(subparsers: Any) -> None:
                    help="HRNN trained from the lab's logs (smactl train)")
     t.add_argument("--heating-curve", type=pathlib.Path, default=None,
                    help="with --from-log: the material's heating curve CSV (for γ)")
-    t.add_argument("--t-inf-c", type=float, default=defaults.T_INF_C)
+    t.add_argument("--t-inf-c", type=float, default=defaults.T_INF_C,
+                   help="room temperature T∞, °C")
     t.add_argument("--latency-ms", type=float, default=0.0, help="tracker latency")
-    t.add_argument("-o", "--output", type=pathlib.Path, required=True)
+    t.add_argument("-o", "--output", type=pathlib.Path, required=True, help="twin file to write")
     t.set_defaults(func=_cmd_twin)
 
 
