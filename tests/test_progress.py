@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 
+import pytest
+
 from controller.cli.progress import Progress, progress_iter
 
 
@@ -53,3 +55,23 @@ def test_progress_iter_counts_items() -> None:
     seen = [item for _bar, item in progress_iter(["a", "b", "c"], "jobs", "run", file=out)]
     assert seen == ["a", "b", "c"]
     assert "3/3 run (100%)" in out.getvalue().splitlines()[-1]
+
+
+def test_an_interrupted_run_does_not_say_done() -> None:
+    """Ctrl-C through a with-block or a finally: the last line says interrupted, not done."""
+    out = io.StringIO()
+    with pytest.raises(KeyboardInterrupt), Progress(10, "work", file=out) as bar:
+        bar.update(3)
+        raise KeyboardInterrupt
+    assert out.getvalue().splitlines()[-1].endswith(", interrupted")
+
+    out = io.StringIO()
+    bar = Progress(10, "work", file=out)
+    with pytest.raises(ValueError):
+        try:
+            bar.update(3)
+            raise ValueError("bad input")
+        finally:
+            bar.close()
+    last = out.getvalue().splitlines()[-1]
+    assert last.endswith(", stopped") and "done" not in last

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.cli import argtypes
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import hrnn, references
 
@@ -198,20 +199,22 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL,
                    help="core: HRNN model file")
     p.add_argument("--quick", action="store_true", help="shorter runs")
-    p.add_argument("--repeat", type=int, default=1,
+    p.add_argument("--repeat", type=argtypes.positive_int, default=1,
                    help="core: also re-time every step N times from its input state and report"
                         " the fastest (the intrinsic cost on a shared machine)")
     p.add_argument("--steps-only", action="store_true",
                    help="core: only the controller step times (no plant speed, no training)")
     p.add_argument("--kind", choices=("virtual", "simavr"), default="simavr", help="link: MCU")
-    p.add_argument("-n", type=int, default=500, help="link: commands")
-    p.add_argument("--corrupt", type=float, default=None,
+    p.add_argument("-n", type=argtypes.positive_int, default=500, help="link: commands")
+    p.add_argument("--corrupt", type=argtypes.probability, default=None,
                    help="link: per-byte corruption through the fault proxy (virtual MCU, 50 Hz)")
-    p.add_argument("--seconds", type=float, default=60.0, help="link --corrupt: duration")
-    p.add_argument("--minutes", type=float, default=10.0, help="loop: minutes of daemon run")
+    p.add_argument("--seconds", type=argtypes.positive, default=60.0,
+                   help="link --corrupt: duration")
+    p.add_argument("--minutes", type=argtypes.positive, default=10.0,
+                   help="loop: minutes of daemon run")
     p.add_argument("--config", type=pathlib.Path, default=None,
                    help="loop, live: daemon config (default config/sim.yaml)")
-    p.add_argument("--rounds", type=int, default=2,
+    p.add_argument("--rounds", type=argtypes.positive_int, default=2,
                    help="live: rounds of the three cases (off, on, client)")
     p.add_argument("--processes", action="store_true",
                    help="live: smactl sim + smactl run processes (wall clock) instead of the "

@@ -65,6 +65,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from controller.cli import argtypes
 from controller.config.configfile import ConfigError
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import defaults, hrnn, references
@@ -693,13 +694,14 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--heating-curve", type=pathlib.Path, default=None, dest="heating_curve",
                    help="CSV temp_c,angle_deg: the lab's heating curve (γ from eq 26); "
                    "without it the nominal γ")
-    p.add_argument("--t-inf-c", type=float, default=defaults.T_INF_C, dest="t_inf_c",
+    p.add_argument("--t-inf-c", type=argtypes.finite, default=defaults.T_INF_C, dest="t_inf_c",
                    help=f"room temperature T∞, °C (default {defaults.T_INF_C:g}: measure it)")
-    p.add_argument("--excitation-stretch", type=float, default=1.0, dest="stretch",
+    p.add_argument("--excitation-stretch", type=argtypes.positive, default=1.0, dest="stretch",
                    help="slow the training/testing excitations by this factor (a poor HRNN or "
                    "thermal verdict suggests 2)")
-    p.add_argument("--seed", type=int, default=0, help="tracker-noise seed (simulator)")
-    p.add_argument("--cool-s", type=float, default=10.0, dest="cool_s",
+    p.add_argument("--seed", type=argtypes.nonnegative_int, default=0,
+                   help="tracker-noise seed (simulator)")
+    p.add_argument("--cool-s", type=argtypes.nonnegative, default=10.0, dest="cool_s",
                    help="bench: wait this long before each run so the beam starts cold")
     p.add_argument("--restart-from", choices=STAGES, default=None, dest="restart_from",
                    help="discard this stage and the later ones, then run them again")

@@ -14,6 +14,7 @@ import json
 import pathlib
 from typing import Any
 
+from controller.cli import argtypes
 from controller.cli.jsonout import JSON_HELP
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import hrnn, references, registry
@@ -27,8 +28,8 @@ def add_cli(subparsers: Any) -> None:
                    help="controller to run")
     p.add_argument("--reference", choices=("sine", "ramp"), default="sine",
                    help="reference shape, 5°–25°")
-    p.add_argument("--freq", type=float, default=0.05, help="reference frequency, Hz")
-    p.add_argument("--periods", type=float, default=2.0,
+    p.add_argument("--freq", type=argtypes.positive, default=0.05, help="reference frequency, Hz")
+    p.add_argument("--periods", type=argtypes.positive, default=2.0,
                    help="run length in reference periods (the RMS is over the last one)")
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL, help="HRNN model file")
     p.add_argument("--logs", type=pathlib.Path, default=pathlib.Path("logs"),

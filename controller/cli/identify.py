@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from controller.cli import argtypes
 from controller.config.configfile import ConfigError
 from controller.core import defaults
 from controller.core.openloop import (
@@ -357,10 +358,11 @@ def _common(p: argparse.ArgumentParser) -> None:
                       help="do not run: analyse an existing log (e.g. a hardware run)")
     p.add_argument("--logs", type=pathlib.Path, default=pathlib.Path("logs"),
                    help="folder for the MCAP log (default logs/)")
-    p.add_argument("--seed", type=int, default=0, help="tracker-noise seed of the simulation")
+    p.add_argument("--seed", type=argtypes.nonnegative_int, default=0,
+                   help="tracker-noise seed of the simulation")
     p.add_argument("--plant", type=pathlib.Path, default=None,
                    help="plant YAML for the simulation (default config/plant.yaml)")
-    p.add_argument("--t-inf-c", type=float, default=defaults.T_INF_C, dest="t_inf_c",
+    p.add_argument("--t-inf-c", type=argtypes.finite, default=defaults.T_INF_C, dest="t_inf_c",
                    help="room temperature T∞, °C")
     p.add_argument("--json", type=pathlib.Path, default=None, help="also write the results here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -372,10 +374,11 @@ def add_cli(subparsers: Any) -> None:
     sub = p.add_subparsers(dest="identify_command", required=True)
 
     s = sub.add_parser("step", help="voltage step from cold, then off: h and γ (eqs 22-26)")
-    s.add_argument("--volts", type=float, default=3.4, help="step voltage, V")
-    s.add_argument("--hold", type=float, default=20.0, help="seconds on")
-    s.add_argument("--off", type=float, default=20.0, help="seconds off afterwards (cooling)")
-    s.add_argument("--pair", type=float, default=None, metavar="V2",
+    s.add_argument("--volts", type=argtypes.positive, default=3.4, help="step voltage, V")
+    s.add_argument("--hold", type=argtypes.positive, default=20.0, help="seconds on")
+    s.add_argument("--off", type=argtypes.nonnegative, default=20.0,
+                   help="seconds off afterwards (cooling)")
+    s.add_argument("--pair", type=argtypes.positive, default=None, metavar="V2",
                    help="also a second step at V2 from cold: h without material data")
     s.add_argument("--from-log-b", type=pathlib.Path, default=None, dest="from_log_b",
                    help="with --from-log: the second step log of a pair")
@@ -385,13 +388,14 @@ def add_cli(subparsers: Any) -> None:
     s.set_defaults(func=_cmd_step)
 
     r = sub.add_parser("ramp", help="slow voltage ramp until an angle: γ (eq 26, paper 2.7)")
-    r.add_argument("--rate", type=float, default=0.0245, help="V/s (paper: 24.5 mV/s)")
-    r.add_argument("--until-deg", type=float, default=20.0, dest="until_deg",
+    r.add_argument("--rate", type=argtypes.positive, default=0.0245, help="V/s (paper: 24.5 mV/s)")
+    r.add_argument("--until-deg", type=argtypes.finite, default=20.0, dest="until_deg",
                    help="stop rising when the measured angle reaches this (θss)")
-    r.add_argument("--hold", type=float, default=5.0, help="seconds held after reaching it")
-    r.add_argument("--temp-ss-c", type=float, default=None, dest="temp_ss_c",
+    r.add_argument("--hold", type=argtypes.positive, default=5.0,
+                   help="seconds held after reaching it")
+    r.add_argument("--temp-ss-c", type=argtypes.finite, default=None, dest="temp_ss_c",
                    help="Tss at which heating reaches --until-deg (lab data)")
-    r.add_argument("--h", type=float, default=None, dest="h_per_s",
+    r.add_argument("--h", type=argtypes.positive, default=None, dest="h_per_s",
                    help="h, 1/s (from `identify step`; default: the paper's 0.637)")
     r.add_argument("--heating-curve", type=pathlib.Path, default=None, dest="heating_curve",
                    help="CSV temp_c,angle_deg: Tss from the curve if --temp-ss-c is not given")

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.cli import argtypes
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
 from controller.core import hrnn
 from controller.core.iismc_options import IismcOptions
@@ -143,7 +144,7 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--pi", action="append", default=None,
                    help="PI gains kp/ki to compare (repeatable; default 40/80)")
     p.add_argument("--set", default="", help="IismcOptions overrides key=value,...")
-    p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
+    p.add_argument("--tracker-noise", type=argtypes.nonnegative, default=1.0, dest="tracker_noise",
                    help="scale of config/sim.yaml's tracker noise (0: none)")
     p.add_argument("--json", type=pathlib.Path, default=None,
                    help="write the rows as JSON to this file")

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from controller.cli import argtypes
 from controller.config.configfile import ConfigError
 
 #: variant name → (plant changes, what is varied, its value); the 0.127 mm wire in the sleeve ×1
@@ -262,13 +263,14 @@ def add_cli(subparsers: Any) -> None:
         "lag-study", help="IISMC vs PI (both tuned alike) against sleeve lag and wire diameter")
     p.add_argument("--variants", default=",".join(VARIANTS),
                    help=f"comma-separated subset of {', '.join(VARIANTS)}")
-    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+    p.add_argument("--budget", type=argtypes.positive_int, default=DEFAULT_BUDGET,
                    help=f"tuning candidates per controller (default {DEFAULT_BUDGET})")
-    p.add_argument("--seed", type=int, default=0, help="tuning and tracker-noise seed")
+    p.add_argument("--seed", type=argtypes.nonnegative_int, default=0,
+                   help="tuning and tracker-noise seed")
     p.add_argument("--options", default="all", metavar="VARIANT",
                    help="the IISMC's options while tuning (a variant of smactl iismc-study; "
                    "default all, as config/tuned-gains.yaml; paper: the paper's law)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=argtypes.positive_int, default=None,
                    help="local processes for tuning and scoring (default: all cores)")
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/lag-study"),
                    help="folder for the study's files")

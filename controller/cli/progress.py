@@ -7,9 +7,11 @@ lines instead, at most one every `interval_s` (default 10 s) plus a last one at 
     bench loop: 30/60 s (50%), 30.0 s elapsed, ~30 s left
 
 Updates are `update(n)` (relative), `set(done)` (absolute) and `note(text)` (what is being
-done, shown after the count). `enabled=False` shows nothing. Use it as a context manager or
-call `close()`. Safe to update from one thread other than the one that made it (not from
-several at once).
+done, shown after the count). The last line says "done" only when the work finished: closed
+while Ctrl-C propagates (a ``finally:`` or a with-block) it ends with "interrupted", while
+another exception propagates with "stopped". `enabled=False` shows nothing. Use it as a
+context manager or call `close()`. Safe to update from one thread other than the one that
+made it (not from several at once).
 """
 
 from __future__ import annotations
@@ -72,24 +74,31 @@ class Progress:
         if self._bar is not None:
             self._bar.set_postfix_str(text)
 
-    def close(self) -> None:
+    def close(self, outcome: str | None = None) -> None:
+        """The last line ends with `outcome`: by default "done", or, when called while an
+        exception propagates (a ``finally:`` or a with-block it leaves), "interrupted" for
+        Ctrl-C and "stopped" for anything else: never "done" for work that did not finish."""
         if self._closed:
             return
         self._closed = True
+        if outcome is None:
+            outcome = _outcome(sys.exc_info()[0])
         if self._bar is not None:
+            if outcome != "done":
+                self._bar.set_postfix_str(outcome)
             self._bar.close()
         elif self.enabled:
-            self._line(final=True)
+            self._line(final=True, outcome=outcome)
 
     def __enter__(self) -> Progress:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *_: object) -> None:
+        self.close(_outcome(exc_type))
 
     # --- plain lines -----------------------------------------------------------------------
 
-    def _line(self, final: bool = False) -> None:
+    def _line(self, final: bool = False, outcome: str = "done") -> None:
         now = time.monotonic()
         self._last_line = now
         elapsed = now - self._t0
@@ -103,9 +112,18 @@ class Progress:
         else:
             count += f" {self.unit}"
         what = f" [{self._text}]" if self._text else ""
-        end = ", done" if final else ""
+        end = f", {outcome}" if final else ""
         print(f"{self.desc}: {count}{what}, {elapsed:.1f} s elapsed{left}{end}",
               file=self.file, flush=True)
+
+
+def _outcome(exc_type: type[BaseException] | None) -> str:
+    """How a with-block ended: done (no exception), interrupted (Ctrl-C), or stopped."""
+    if exc_type is None:
+        return "done"
+    if issubclass(exc_type, KeyboardInterrupt):
+        return "interrupted"
+    return "stopped"
 
 
 def progress_iter(items: Iterable[T], desc: str, unit: str = "it", *,

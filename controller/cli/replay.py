@@ -11,6 +11,7 @@ import sys
 import warnings
 from typing import Any
 
+from controller.cli import argtypes
 from controller.cli.jsonout import JSON_HELP, write_json
 from controller.config.configfile import ConfigError
 from controller.runtime.replay import DEFAULT_TOLERANCE_V, replay
@@ -20,7 +21,7 @@ def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "replay", help="re-run a log's measurements through its controller; compare the volts")
     p.add_argument("file", type=pathlib.Path, help="an MCAP run log")
-    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE_V,
+    p.add_argument("--tolerance", type=argtypes.nonnegative, default=DEFAULT_TOLERANCE_V,
                    help="max |Δ| in volts still called identical (default 1e-9; 0: bit-identical)")
     p.add_argument("--json", type=pathlib.Path, default=None, metavar="PATH", help=JSON_HELP)
     p.set_defaults(func=_cmd_replay)

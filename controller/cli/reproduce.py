@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.cli import argtypes
 from controller.config import shipped
 from controller.config.configfile import (
     ConfigError,
@@ -387,9 +388,10 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument(
         "--no-anti-windup", action="store_true", help="IISMC/PI integrators without anti-windup"
     )
-    p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
+    p.add_argument("--tracker-noise", type=argtypes.nonnegative, default=1.0, dest="tracker_noise",
                    help="scale of config/sim.yaml's tracker noise (default 1; 0: none)")
-    p.add_argument("--tracker-latency-ms", type=float, default=0.0, dest="latency_ms",
+    p.add_argument("--tracker-latency-ms", type=argtypes.nonnegative, default=0.0,
+                   dest="latency_ms",
                    help="latency of the simulated tracker (default 0)")
     p.add_argument("--tuned", nargs="*", type=pathlib.Path, default=None, metavar="GAINS.yaml",
                    help="add pi-tuned and iismc-tuned rows with gains from smactl tune "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from controller.cli import argtypes
 from controller.config.configfile import ConfigError
 from controller.runtime.daemon import EXIT_CONFIG, run_daemon, setup_logging
 
@@ -22,7 +23,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser: 
     """Add `run --config FILE [--duration S]` to the smactl CLI."""
     p = subparsers.add_parser("run", help="run the 50 Hz control daemon")
     p.add_argument("--config", required=True, help="daemon config YAML (config/sim.yaml, ...)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=argtypes.positive, default=None,
                    help="stop after S seconds (overrides reference.duration_s; 0: until stopped)")
     p.set_defaults(func=_cmd_run)
     return p

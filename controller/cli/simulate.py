@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 
+from controller.cli import argtypes
 from controller.config.configfile import ConfigError
 
 
@@ -51,12 +52,12 @@ def _add_sim(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--mcu", choices=("virtual", "simavr"), default=None,
                    help="MCU stand-in (default: the config's sim.mcu)")
     p.add_argument("--csv", default=None, help="write the plant's true state to this CSV")
-    p.add_argument("--csv-period", type=float, default=0.02, help="CSV row period, s")
+    p.add_argument("--csv-period", type=argtypes.positive, default=0.02, help="CSV row period, s")
     p.add_argument("--dropout", type=parse_window, action="append", default=[],
                    metavar="T0:T1", help="tracker sends nothing from T0 to T1 s after ready")
     p.add_argument("--unplug", type=parse_window, action="append", default=[], metavar="T0:T1",
                    help="the virtual MCU's port vanishes from T0 to T1 s after ready")
-    p.add_argument("--live", type=int, default=None, metavar="PORT",
+    p.add_argument("--live", type=argtypes.tcp_port, default=None, metavar="PORT",
                    help="serve the plant's true state to Foxglove on 127.0.0.1:PORT")
     p.set_defaults(func=_cmd_sim)
     return p
@@ -65,12 +66,18 @@ def _add_sim(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def _add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--mcu", required=True, help="the MCU's serial port or pty path")
     ap.add_argument("--link", required=True, help="symlink to create for the host to open")
-    ap.add_argument("--drop", type=float, default=0.0, help="per-byte drop probability")
-    ap.add_argument("--corrupt", type=float, default=0.0, help="per-byte bit-flip probability")
-    ap.add_argument("--duplicate", type=float, default=0.0, help="per-byte duplicate probability")
-    ap.add_argument("--delay", type=float, default=0.0, help="per-byte delay probability")
-    ap.add_argument("--delay-ms", type=float, default=10.0, help="delay of a delayed byte")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the fault draws")
+    ap.add_argument("--drop", type=argtypes.probability, default=0.0,
+                    help="per-byte drop probability")
+    ap.add_argument("--corrupt", type=argtypes.probability, default=0.0,
+                    help="per-byte bit-flip probability")
+    ap.add_argument("--duplicate", type=argtypes.probability, default=0.0,
+                    help="per-byte duplicate probability")
+    ap.add_argument("--delay", type=argtypes.probability, default=0.0,
+                    help="per-byte delay probability")
+    ap.add_argument("--delay-ms", type=argtypes.nonnegative, default=10.0,
+                    help="delay of a delayed byte")
+    ap.add_argument("--seed", type=argtypes.nonnegative_int, default=0,
+                    help="seed of the fault draws")
     ap.add_argument("--direction", choices=("both", "to-mcu", "to-host"), default="both",
                     help="which direction the faults hit")
     ap.set_defaults(func=_cmd_proxy)

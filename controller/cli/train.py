@@ -21,6 +21,7 @@ import pathlib
 import sys
 from typing import Any
 
+from controller.cli import argtypes
 from controller.core import hrnn
 from controller.core.hrnn import DEFAULT_CHI
 from controller.core.thermal import ThermalModel
@@ -84,10 +85,11 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--method", choices=("nnls", "lm"), default="nnls",
                    help="nnls: the convex problem in c = w² ≥ 0 (a global optimum); lm: "
                         "Levenberg-Marquardt on the weights w (the paper's way)")
-    p.add_argument("--chi", type=float, default=DEFAULT_CHI,
+    p.add_argument("--chi", type=argtypes.positive, default=DEFAULT_CHI,
                    help="χ, the sigmoids' slope per unit of normalised temperature")
-    p.add_argument("--epochs", type=int, default=65, help="LM epochs (paper: 65)")
-    p.add_argument("--dt", type=float, default=0.02, help="sample period of the data, s")
+    p.add_argument("--epochs", type=argtypes.positive_int, default=65, help="LM epochs (paper: 65)")
+    p.add_argument("--dt", type=argtypes.positive, default=0.02,
+                   help="sample period of the data, s")
     p.add_argument("--thermal", default=None, metavar="H,GAMMA,T_INF",
                    help="the identified eq-13 model for logs without a temperature, e.g. "
                    "0.637,2.47,20 (default: the log's controller.thermal; never guessed)")

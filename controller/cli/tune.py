@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.cli import argtypes
 from controller.config.configfile import ConfigError
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
 from controller.core import defaults, hrnn, references
@@ -262,17 +263,19 @@ def add_cli(subparsers: Any) -> None:
     src.add_argument("--twin", type=pathlib.Path, help="twin file (smactl twin)")
     src.add_argument("--twin-from-sim", action="store_true",
                      help="commission a twin on the simulated bench first (smactl twin --from-sim)")
-    p.add_argument("--latency-ms", type=float, default=0.0,
+    p.add_argument("--latency-ms", type=argtypes.nonnegative, default=0.0,
                    help="with --twin-from-sim: the twin's tracker latency")
-    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+    p.add_argument("--budget", type=argtypes.positive_int, default=DEFAULT_BUDGET,
                    help=f"candidate evaluations, 6 plant runs each (default {DEFAULT_BUDGET})")
-    p.add_argument("--seed", type=int, default=0, help="differential-evolution seed")
-    p.add_argument("--penalty-volts", type=float, default=0.0, dest="penalty_volts",
+    p.add_argument("--seed", type=argtypes.nonnegative_int, default=0,
+                   help="differential-evolution seed")
+    p.add_argument("--penalty-volts", type=argtypes.nonnegative, default=0.0, dest="penalty_volts",
                    help="score += W x mean RMS volts")
-    p.add_argument("--penalty-chatter", type=float, default=0.0, dest="penalty_chatter",
+    p.add_argument("--penalty-chatter", type=argtypes.nonnegative, default=0.0,
+                   dest="penalty_chatter",
                    help="score += W x mean RMS of the per-cycle voltage change")
     par = p.add_mutually_exclusive_group()
-    par.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+    par.add_argument("--workers", type=argtypes.positive_int, default=os.cpu_count() or 1,
                      help="local processes (default: all cores; 1: serial)")
     par.add_argument("--dask", metavar="ADDRESS", help="run candidates on a Dask scheduler")
     p.add_argument("--options", default=None, metavar="VARIANT",
@@ -293,9 +296,9 @@ def add_cli(subparsers: Any) -> None:
                    help="HRNN trained from the lab's logs (smactl train)")
     t.add_argument("--heating-curve", type=pathlib.Path, default=None,
                    help="with --from-log: the material's heating curve CSV (for γ)")
-    t.add_argument("--t-inf-c", type=float, default=defaults.T_INF_C,
+    t.add_argument("--t-inf-c", type=argtypes.finite, default=defaults.T_INF_C,
                    help="room temperature T∞, °C")
-    t.add_argument("--latency-ms", type=float, default=0.0, help="tracker latency")
+    t.add_argument("--latency-ms", type=argtypes.nonnegative, default=0.0, help="tracker latency")
     t.add_argument("-o", "--output", type=pathlib.Path, required=True, help="twin file to write")
     t.set_defaults(func=_cmd_twin)
 
@@ -309,7 +312,7 @@ def _cmd_twin(args: argparse.Namespace) -> int:
                                       args.latency_ms / 1e3, args.t_inf_c)
     except (ValueError, OSError) as exc:
         print(f"smactl twin: {exc}", file=sys.stderr)
-        return 1
+        return 2
     th = cfg.thermal
     print(f"twin: h = {th.h_per_s:.4g} 1/s, γ = {th.gamma_k_per_s_v2:.4g} K/(s V²), "
           f"T∞ = {th.t_inf_c:g} °C, tracker latency {cfg.tracker.latency_s * 1e3:g} ms; "
@@ -359,7 +362,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         wall = time.monotonic() - t0
     except (ValueError, ConfigError) as exc:
         print(f"smactl tune: {exc}", file=sys.stderr)
-        return 1
+        return 2
     finally:
         if pool is not None:
             pool.shutdown()
