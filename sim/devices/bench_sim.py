@@ -280,6 +280,10 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
                            live_port)
         except ConfigError:
             raise
+        except OSError as exc:  # a port in use, a pty or a folder it cannot make: exit 2
+            why = exc.strerror if exc.strerror and exc.filename is None else exc
+            print(f"smactl sim: cannot start: {why}", file=sys.stderr)
+            return 2
         except Exception as exc:
             print(f"smactl sim: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 1

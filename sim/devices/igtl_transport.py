@@ -16,6 +16,7 @@ traceback.
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import select
 import socket
@@ -54,8 +55,12 @@ class IgtlServerTransport:
         try:
             s.bind((self.host, self.port))
             s.listen(2)
-        except OSError:
+        except OSError as exc:
             s.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise OSError(exc.errno, f"tracker address {self.host}:{self.port} is already in "
+                              "use: another `smactl sim` (or a PLUS Server) is probably running "
+                              "there; stop it or change tracker.port") from None
             raise
         self._listen = s
         self._stop.clear()
