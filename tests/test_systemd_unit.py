@@ -10,6 +10,7 @@ import pathlib
 import re
 import shutil
 import subprocess
+import sys
 
 import pytest
 
@@ -82,3 +83,62 @@ def test_verify_clean(tmp_path: pathlib.Path) -> None:
                           timeout=60)
     assert proc.returncode == 0 and proc.stdout.strip() == "" and proc.stderr.strip() == "", (
         proc.stdout + proc.stderr)
+
+
+RULES = REPO / "config" / "99-smactl.rules"
+USB_IDS = {("2341", "0043"), ("2341", "0001"), ("0403", "6001"), ("1a86", "7523")}
+
+
+def test_udev_rule_names_each_board_kind_and_pins_one_board() -> None:
+    """The Uno (16U2 and 8U2), FTDI clones and CH340 clones; each naming rule also matches
+    something only one board has (its serial number, or for the serial-less CH340 its port)."""
+    found = set()
+    for line in RULES.read_text(encoding="utf-8").splitlines():
+        if line.startswith("#") or 'SYMLINK+="smactl-mcu"' not in line:
+            continue
+        vid = re.search(r'ATTRS\{idVendor\}=="([0-9a-f]{4})"', line)
+        pid = re.search(r'ATTRS\{idProduct\}=="([0-9a-f]{4})"', line)
+        assert vid and pid, line
+        found.add((vid.group(1), pid.group(1)))
+        assert 'ATTRS{serial}=="' in line or 'KERNELS=="' in line, line
+        assert 'TAG+="systemd"' in line  # the unit's dev-smactl\x2dmcu.device
+    assert found == USB_IDS
+
+
+def _init_unit(tmp_path: pathlib.Path, folder: pathlib.Path) -> pathlib.Path:
+    from controller.config.init import init_folder
+
+    smactl = pathlib.Path(sys.executable).parent / "smactl"
+    if not smactl.is_file():
+        pytest.skip(f"{smactl} not installed")
+    return init_folder(folder, smactl=smactl).unit
+
+
+def test_init_fills_in_this_installation(tmp_path: pathlib.Path) -> None:
+    unit = _init_unit(tmp_path, tmp_path / "etc")
+    text = unit.read_text(encoding="utf-8")
+    smactl = pathlib.Path(sys.executable).parent / "smactl"
+    assert f"ExecStart={smactl} run --config {tmp_path / 'etc' / 'hardware.yaml'}" in text
+    settings = [line for line in text.splitlines() if not line.startswith("#")]
+    assert not [line for line in settings if "/opt/smactl" in line or "/etc/smactl" in line]
+    assert "ProtectHome=yes" in text  # /tmp is not a home
+
+
+def test_init_unit_for_a_home_folder_reads_it() -> None:
+    from controller.config.init import unit_text
+
+    text = unit_text(UNIT.read_text(encoding="utf-8"), pathlib.Path("/home/lab/v/bin/smactl"),
+                     pathlib.Path("/home/lab/smactl/hardware.yaml"))
+    assert "\nProtectHome=read-only\n" in text and "ProtectHome=yes" not in text
+
+
+@needs_analyze
+def test_init_unit_verifies_and_stays_sandboxed(tmp_path: pathlib.Path) -> None:
+    unit = _init_unit(tmp_path, tmp_path / "etc")
+    proc = subprocess.run([ANALYZE, "verify", str(unit)], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0 and proc.stderr.strip() == "", proc.stdout + proc.stderr
+    proc = subprocess.run([ANALYZE, "security", "--offline=yes", "--no-pager",
+                           f"--threshold={int(MAX_EXPOSURE * 10)}", str(unit)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout[-3000:]
