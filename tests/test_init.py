@@ -68,3 +68,29 @@ def test_no_log_folder_inside_the_package(tmp_path: pathlib.Path,
     cfg.write_text(f"controller: {{kind: pi}}\nlog: {{folder: {REPO / 'controller' / 'x'}}}\n")
     with pytest.raises(ConfigError, match="inside the installed smactl package"):
         require_writable_log_folder(load_daemon_config(cfg))
+
+
+@pytest.mark.parametrize("source", ["shipped", "copy"])
+def test_a_commissioned_config_keeps_the_input_s_log_folder(
+        source: str, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """commission writes log.folder absolute, as the input config resolves it (a shipped
+    default's: ./logs of where commission ran), so the new config never points into the
+    package nor moves its logs with the file."""
+    from controller.cli.commission import Context, write_config
+    from controller.config.controller_config import ControllerConfig
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv(shipped.LOG_DIR_ENV, raising=False)
+    if source == "shipped":
+        config, expect = shipped.data_file("sim.yaml"), tmp_path / "logs"
+    else:
+        config = init_folder(tmp_path / "lab").folder / "sim.yaml"
+        expect = tmp_path / "lab" / "logs"
+    out = tmp_path / "out"
+    out.mkdir()
+    written = write_config(Context(out=out, config=config, sim=True), ControllerConfig(),
+                           shipped.data_file("hrnn-default.json"))
+    loaded = load_daemon_config(written)
+    assert pathlib.Path(loaded.config.log.folder) == expect  # absolute in the file
+    assert loaded.log_folder == expect
+    assert loaded.plant_path is not None and loaded.plant_path.is_file()

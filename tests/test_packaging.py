@@ -1,6 +1,7 @@
 """A normal (non-editable) install works: the wheel carries the shipped model and plant defaults
 (package smactl_data) and the installed commands find them through importlib.resources, run
-from a folder outside the repository.
+from a folder outside the repository: `smactl init`, `smactl demo` and the first stage of
+`smactl commission --sim`, with logs where the user said and nothing inside site-packages.
 
 The wheel is built from a copy of the source tree (so the build leaves nothing in the
 checkout) and installed with --no-deps into a fresh venv. Its dependencies come from this test
@@ -23,17 +24,20 @@ import pytest
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
-def _run(args: list[str], cwd: pathlib.Path, timeout_s: float = 600.0) -> str:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+def _run(args: list[str], cwd: pathlib.Path, timeout_s: float = 600.0,
+         returncode: int = 0) -> str:
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "VIRTUAL_ENV", "SMACTL_LOG_DIR")}
     out = subprocess.run(
         args, cwd=cwd, capture_output=True, text=True, timeout=timeout_s, check=False, env=env
     )
-    assert out.returncode == 0, f"{args} failed:\n{out.stdout}\n{out.stderr}"
-    return out.stdout
+    assert out.returncode == returncode, f"{args} failed:\n{out.stdout}\n{out.stderr}"
+    return out.stdout + out.stderr
 
 
 @pytest.mark.slow
-def test_wheel_install_runs_demo_outside_the_repo(tmp_path: pathlib.Path) -> None:
+def test_wheel_install_runs_init_demo_and_commission_outside_the_repo(
+        tmp_path: pathlib.Path) -> None:
     src = tmp_path / "src"
     shutil.copytree(
         REPO,
@@ -70,8 +74,41 @@ def test_wheel_install_runs_demo_outside_the_repo(tmp_path: pathlib.Path) -> Non
     assert pathlib.Path(where[1]).is_file() and pathlib.Path(where[2]).is_file()
 
     smactl = venv / "bin" / "smactl"
-    out = _run([str(smactl), "demo", "--periods", "0.2", "--logs", str(work / "logs"),
+    assert _run([str(smactl), "--version"], work).strip() == "smactl 0.1.0"
+
+    # init: the shipped configs copied out, with a log folder, the unit filled in
+    out = _run([str(smactl), "init", "lab"], work)
+    lab = work / "lab"
+    assert f"wrote {lab / 'sim.yaml'}" in out and (lab / "logs").is_dir(), out
+    unit = (lab / "smactl.service").read_text()
+    assert f"ExecStart={smactl} run --config {lab / 'hardware.yaml'}" in unit
+    _run([str(smactl), "init", "lab"], work, returncode=2)  # no silent overwrite
+
+    out = _run([str(smactl), "demo", "--periods", "0.2", "--logs", str(work / "demo-logs"),
                 "--json", str(work / "demo.json")], work)
     summary = json.loads((work / "demo.json").read_text())
     assert summary["controller"] == "iismc", out
-    assert list((work / "logs").rglob("*.mcap")), "the demo wrote no MCAP log"
+    assert list((work / "demo-logs").rglob("*.mcap")), "the demo wrote no MCAP log"
+
+    # commission on the simulator, first stage (its logs under --out), from the shipped config
+    out = _run([str(smactl), "commission", "--sim", "--out", "comm", "--until", "identify",
+                "--no-progress"], work)
+    assert len(list((work / "comm" / "logs").rglob("*.mcap"))) == 3, out  # 2 steps, 1 ramp
+
+    # the daemon config's log folder: a copy's is beside it; the shipped one's is ./logs
+    where = json.loads(_run([str(py), "-c", (
+        "import json; from controller.config import shipped;"
+        "from controller.config.daemon_config import load_daemon_config as L;"
+        "print(json.dumps([str(L('lab/sim.yaml').log_folder),"
+        " str(L(shipped.data_file('sim.yaml')).log_folder)]))"
+    )], work))
+    assert where == [str(lab / "logs"), str(work / "logs")]
+
+    # the simavr harness needs the source checkout: a clear message, exit 2
+    out = _run([str(smactl), "bench", "link", "--kind", "simavr", "-n", "5"], work, returncode=2)
+    assert "source checkout" in out and "Traceback" not in out, out
+
+    # nothing was written inside the installed package
+    written = [p for p in pathlib.Path(site).rglob("*")
+               if p.suffix in (".mcap", ".png") or p.name == "logs"]
+    assert not written, written
