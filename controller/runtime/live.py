@@ -2,9 +2,15 @@
 
 ``live: {enabled: true}`` in the daemon's config (``controller.config.daemon_config.LiveConfig``)
 starts a Foxglove WebSocket server (the ``foxglove-sdk`` package; protocol
-``foxglove.sdk.v1``) at ``live.host:live.port`` (default 127.0.0.1:8765). Open Foxglove, "Open
-connection", ``ws://127.0.0.1:8765``, and import ``config/foxglove-layout.json`` (the plots of the
-paper's Figure 12, a 3-D panel with the beam, a Log panel).
+``foxglove.sdk.v1``) at ``live.host:live.port`` (default 127.0.0.1:8765). That is the only
+WebSocket subprotocol the SDK (0.30) accepts, and it has no option for another: a client that
+offers only ``foxglove.websocket.v1`` (older Foxglove versions, clients written for the
+deprecated ``foxglove-websocket`` package) is refused with HTTP 400. The SDK then logs
+``Dropping client ADDR: handshake failed`` without the client's request (Python gets no hook into
+the handshake), so the daemon adds to that line which subprotocol is accepted (`_HandshakeHint`).
+Open Foxglove, "Open connection", ``ws://127.0.0.1:8765``, and import
+``config/foxglove-layout.json`` (the plots of the paper's Figure 12, a 3-D panel with the beam,
+a Log panel).
 
 Channels: the run log's, with the same topics, JSON payloads and JSON schemas
 (``controller.runlog.schema.SCHEMAS``): ``/angle``, ``/temperature``, ``/control`` (the
@@ -292,6 +298,32 @@ class LiveError(RuntimeError):
     """The live server could not start (message for a person)."""
 
 
+SUBPROTOCOL = "foxglove.sdk.v1"  # the only WebSocket subprotocol foxglove-sdk 0.30 accepts
+SDK_SERVER_LOGGER = "foxglove.websocket.server"  # where the SDK logs a refused client
+HANDSHAKE_HINT = (f"the live view speaks only the {SUBPROTOCOL} WebSocket subprotocol; a client "
+                  "offering another one (foxglove.websocket.v1: older Foxglove versions, "
+                  "clients of the foxglove-websocket package) or none (not a WebSocket client) "
+                  "gets HTTP 400: use a current Foxglove")
+
+
+class _HandshakeHint(logging.Filter):
+    """Says why a client was refused. The SDK logs only ``Dropping client ADDR: handshake
+    failed`` and gives Python no hook into the handshake, so what the client asked for cannot be
+    logged; the hint names the one subprotocol that is accepted instead."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        if msg.endswith("handshake failed") and HANDSHAKE_HINT not in msg:
+            record.msg, record.args = f"{msg} ({HANDSHAKE_HINT})", ()
+        return True
+
+
+def _install_handshake_hint() -> None:
+    sdk_log = logging.getLogger(SDK_SERVER_LOGGER)
+    if not any(isinstance(f, _HandshakeHint) for f in sdk_log.filters):
+        sdk_log.addFilter(_HandshakeHint())
+
+
 class LivePublisher:
     """The Foxglove WebSocket server and its worker (module docstring). ``channels`` (topic ->
     (schema name, JSON schema)) replaces the run log's channels (``smactl sim``'s plant)."""
@@ -310,6 +342,8 @@ class LivePublisher:
         backlog_messages: int = 1024,
     ) -> None:
         import foxglove  # here: a daemon without live never loads the SDK
+
+        _install_handshake_hint()
 
         self.convention = convention or BeamConvention()
         self.handoff_delay_s = handoff_delay_s
