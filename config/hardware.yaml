@@ -72,4 +72,4 @@ log:
 live:                            # Foxglove WebSocket view of the run (config/foxglove-layout.json)
   enabled: false
   host: 127.0.0.1                # read-only telemetry; another host exposes it to the network
-  port: 8765
+  port: 8765                     # WebSocket subprotocol foxglove.sdk.v1 only (current Foxglove)

@@ -214,6 +214,10 @@ def add_cli(subparsers: Any) -> None:
                    help="loop: minutes of daemon run")
     p.add_argument("--config", type=pathlib.Path, default=None,
                    help="loop, live: daemon config (default config/sim.yaml)")
+    p.add_argument("--fifo-priority", type=argtypes.positive_int, default=None,
+                   metavar="PRIO", dest="fifo_priority",
+                   help="loop: run the daemon under SCHED_FIFO at PRIO (1-99), as the unit's "
+                        "CPUSchedulingPolicy=fifo does; needs root or CAP_SYS_NICE")
     p.add_argument("--rounds", type=argtypes.positive_int, default=2,
                    help="live: rounds of the three cases (off, on, client)")
     p.add_argument("--processes", action="store_true",
@@ -232,7 +236,7 @@ def _cli(args: argparse.Namespace) -> int:
     if args.what == "loop":
         from controller.runtime.bench_loop import run_cli
 
-        return run_cli(args.minutes, args.config, args.json)
+        return run_cli(args.minutes, args.config, args.json, args.fifo_priority)
     if args.what == "link":
         from controller.cli.bench_link import bench_link, bench_link_noise
 

@@ -211,6 +211,13 @@ def analyse_log(path: pathlib.Path) -> dict[str, Any]:
     }
 
 
+def _fifo(priority: int) -> Any:
+    """A preexec_fn putting the child under SCHED_FIFO (the unit's CPUSchedulingPolicy=fifo)."""
+    def set_policy() -> None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    return set_policy
+
+
 def bench_loop(
     minutes: float = 10.0,
     config: pathlib.Path = DEFAULT_CONFIG,
@@ -218,8 +225,13 @@ def bench_loop(
     keep_folder: pathlib.Path | None = None,
     progress: bool = True,
     overrides: dict[str, dict[str, Any]] | None = None,
+    fifo_priority: int | None = None,
 ) -> dict[str, Any]:
     """Run sim + daemon for ``minutes`` and return the figures (see the module docstring).
+
+    With ``fifo_priority`` the daemon runs under SCHED_FIFO at that priority, as the unit's
+    ``CPUSchedulingPolicy=fifo`` starts it (needs CAP_SYS_NICE, e.g. root); the simulator
+    stays a normal process.
 
     The run's files (config copy, log, daemon stderr) stay in a new folder under
     ``keep_folder`` (default: the system's temporary folder)."""
@@ -237,7 +249,8 @@ def bench_loop(
             daemon = subprocess.Popen(
                 [sys.executable, "-m", "controller.cli", "run", "--config", str(cfg),
                  "--duration", f"{60.0 * minutes:g}"],
-                cwd=REPO, stdout=subprocess.DEVNULL, stderr=err, text=True)
+                cwd=REPO, stdout=subprocess.DEVNULL, stderr=err, text=True,
+                preexec_fn=None if fifo_priority is None else _fifo(fifo_priority))
             sampler = ProcSampler(daemon.pid)
             sampler.start()
             t0 = time.monotonic()
@@ -270,6 +283,7 @@ def bench_loop(
     hours = max(out["duration_s"], 1e-9) / 3600.0
     out.update({
         "minutes": minutes,
+        "scheduling": "other" if fifo_priority is None else f"fifo {fifo_priority}",
         "config": str(config),
         "overrides": overrides or {},
         "log": str(log),
@@ -308,7 +322,8 @@ def format_loop(r: dict[str, Any]) -> str:
 
     la0, la1 = r["loadavg_start"], r["loadavg_end"]
     return "\n".join([
-        f"bench loop: {r['minutes']:g} min, {r['cycles']} cycles, {r['overruns']} overruns "
+        f"bench loop: {r['minutes']:g} min, scheduling {r.get('scheduling', 'other')}, "
+        f"{r['cycles']} cycles, {r['overruns']} overruns "
         f"(target 0: {mark('overruns')}); {r['mcu_replies_missing']} MCU replies missing",
         p("lateness", "lateness_ms")
         + f"   (target p99 ≤ {TARGETS['lateness_p99_ms']:g} ms: {mark('lateness')})",
@@ -334,10 +349,11 @@ def format_loop(r: dict[str, Any]) -> str:
     ])
 
 
-def run_cli(minutes: float, config: pathlib.Path | None, json_path: pathlib.Path | None) -> int:
+def run_cli(minutes: float, config: pathlib.Path | None, json_path: pathlib.Path | None,
+            fifo_priority: int | None = None) -> int:
     """``smactl bench loop``: run, print, optionally write JSON; exit code 1 if it failed."""
     try:
-        result = bench_loop(minutes, config or DEFAULT_CONFIG)
+        result = bench_loop(minutes, config or DEFAULT_CONFIG, fifo_priority=fifo_priority)
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"smactl bench loop: {exc}", file=sys.stderr)
         return 1
