@@ -54,13 +54,16 @@ safety:
   rearm_clear_cycles: 25
 
 log:
-  folder: ../logs
+  # Relative to this file's folder in a copy (`smactl init DIR`: DIR/logs). Read as the shipped
+  # default (from the installed package or the checkout's config/), a relative folder means
+  # $SMACTL_LOG_DIR or else ./logs in the current directory: never inside the package.
+  folder: logs
   flush_period_s: 1.0
 
 live:                            # Foxglove WebSocket view of the run (config/foxglove-layout.json)
   enabled: false
   host: 127.0.0.1                # read-only telemetry; another host exposes it to the network
-  port: 8765
+  port: 8765                     # WebSocket subprotocol foxglove.sdk.v1 only (current Foxglove)
 
 sim:
   plant: plant.yaml

@@ -151,7 +151,7 @@ def test_openloop_log_replays(tmp_path: pathlib.Path) -> None:
 
 
 def test_cli_json_and_bad_file(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli.main(["replay", str(PI), "--json"]) == 0
+    assert cli.main(["replay", str(PI), "--json", "-"]) == 0
     out = capsys.readouterr().out
     assert '"identical": true' in out and '"bit_identical": false' in out
     assert '"same_platform": null' in out

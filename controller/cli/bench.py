@@ -9,21 +9,29 @@ study) are scripts in the repository's ``benchmarks/`` folder, not installed com
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 from typing import Any
+
+from controller.cli import argtypes
+from controller.cli.jsonout import JSON_HELP, write_json
 
 
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "bench", help="check this PC: the 50 Hz daemon loop against the simulated bench"
     )
-    p.add_argument("what", choices=("loop",))
-    p.add_argument("--minutes", type=float, default=10.0, help="loop: minutes of daemon run")
+    p.add_argument("what", choices=("loop",),
+                   help="loop: the daemon's cycle timing beside the simulated bench")
+    p.add_argument("--minutes", type=argtypes.positive, default=10.0,
+                   help="minutes of daemon run")
     p.add_argument("--config", type=pathlib.Path, default=None,
-                   help="loop: daemon config (default config/sim.yaml)")
-    p.add_argument("--json", type=pathlib.Path, default=None)
+                   help="daemon config (default: the shipped config/sim.yaml)")
+    p.add_argument("--fifo-priority", type=argtypes.positive_int, default=None,
+                   metavar="PRIO", dest="fifo_priority",
+                   help="run the daemon under SCHED_FIFO at PRIO (1-99), as the unit's "
+                        "CPUSchedulingPolicy=fifo does; needs root or CAP_SYS_NICE")
+    p.add_argument("--json", type=pathlib.Path, default=None, help=JSON_HELP)
     p.set_defaults(func=_cli)
 
 
@@ -31,12 +39,14 @@ def _cli(args: argparse.Namespace) -> int:
     from controller.runtime.bench_loop import DEFAULT_CONFIG, bench_loop, format_loop
 
     try:
-        result = bench_loop(args.minutes, args.config or DEFAULT_CONFIG)
+        result = bench_loop(args.minutes, args.config or DEFAULT_CONFIG,
+                            fifo_priority=args.fifo_priority)
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"smactl bench loop: {exc}", file=sys.stderr)
         return 1
     print(format_loop(result))
     if args.json is not None:
-        args.json.write_text(json.dumps(result, indent=2))
-        print(f"wrote {args.json}", file=sys.stderr)
+        write_json(args.json, result)
+        if str(args.json) != "-":
+            print(f"wrote {args.json}", file=sys.stderr)
     return 0

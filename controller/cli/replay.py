@@ -6,35 +6,25 @@ The work is `controller.runtime.replay`; this module parses, prints and sets the
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import pathlib
 import sys
 import warnings
 from typing import Any
 
+from controller.cli import argtypes
+from controller.cli.jsonout import JSON_HELP, write_json
 from controller.config.configfile import ConfigError
 from controller.runtime.replay import DEFAULT_TOLERANCE_V, replay
-
-
-def _tolerance(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"--tolerance: a volts value >= 0, got {text!r}")
-    return value
 
 
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "replay", help="re-run a log's measurements through its controller; compare the volts")
     p.add_argument("file", type=pathlib.Path, help="an MCAP run log")
-    p.add_argument("--tolerance", type=_tolerance, default=DEFAULT_TOLERANCE_V,
+    p.add_argument("--tolerance", type=argtypes.nonnegative, default=DEFAULT_TOLERANCE_V,
                    help="max |Δ| in volts for the replay to agree (default %(default)g V; "
                         "0: bit for bit, which holds on the machine that wrote the log)")
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--json", type=pathlib.Path, default=None, metavar="PATH", help=JSON_HELP)
     p.set_defaults(func=_cmd_replay)
 
 
@@ -46,9 +36,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     except (ValueError, ConfigError) as exc:
         print(f"smactl replay: {exc}", file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(report.as_dict(), indent=2))
-    else:
+    if args.json is not None:
+        write_json(args.json, report.as_dict())
+    if str(args.json) != "-":
         for w in report.warnings:
             print(f"warning: {w}", file=sys.stderr)
         print(report.summary())

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.cli import argtypes
 from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
 from controller.core import defaults
 from controller.workflows.reproduce import (
@@ -119,15 +120,17 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument(
         "--perturb", default="", help="scale/shift the plant, e.g. h=0.8,gamma=1.2,t_inf=+2"
     )
-    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/reproduce"))
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/reproduce"),
+                   help="folder for the runs' logs and plots")
     p.add_argument("--json", type=pathlib.Path, default=None, help="write a JSON summary")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument(
         "--no-anti-windup", action="store_true", help="IISMC/PI integrators without anti-windup"
     )
-    p.add_argument("--tracker-noise", type=float, default=1.0, dest="tracker_noise",
+    p.add_argument("--tracker-noise", type=argtypes.nonnegative, default=1.0, dest="tracker_noise",
                    help="scale of config/sim.yaml's tracker noise (default 1; 0: none)")
-    p.add_argument("--tracker-latency-ms", type=float, default=0.0, dest="latency_ms",
+    p.add_argument("--tracker-latency-ms", type=argtypes.nonnegative, default=0.0,
+                   dest="latency_ms",
                    help="latency of the simulated tracker (default 0)")
     p.add_argument("--tuned", nargs="*", type=pathlib.Path, default=None, metavar="GAINS.yaml",
                    help="add pi-tuned and iismc-tuned rows with gains from smactl tune "

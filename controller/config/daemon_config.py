@@ -1,9 +1,11 @@
 """The daemon's config file (`smactl run --config FILE`, `smactl sim --config FILE`).
 
-One YAML file, validated before anything starts: an unknown key, a wrong type or an
-out-of-range value is a `ConfigError` whose message starts with ``"<file>: <dotted.key>: "``.
-Relative paths (the HRNN model, a CSV reference, the log folder, the sim's plant file, the MCU
-port) resolve against the config file's folder.
+One YAML file, validated by `controller.config.configfile` before anything starts: an unknown key, a
+wrong type or an out-of-range value is a `ConfigError` whose message starts with
+``"<file>: <dotted.key>: "``. Relative paths (the HRNN model, a CSV reference, the log folder,
+the sim's plant file, the MCU port) resolve against the config file's folder; one exception: a
+shipped default (the package data, not a user's copy) puts its logs in $SMACTL_LOG_DIR or
+./logs, and no log folder may lie inside the installed package (`controller.config.shipped`).
 
 Each room owns its section (Klipper's way): one dataclass and one ``from_mapping(mapping,
 path)`` beside the code that uses it, built on `controller.config.configfile`'s checks. This
@@ -44,7 +46,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
-from controller.config import configfile, controller_config
+from controller.config import configfile, controller_config, shipped
 from controller.config.configfile import (
     DAY_S,
     HOST_RULE,
@@ -216,6 +218,12 @@ class LoadedConfig:
 
     @property
     def log_folder(self) -> pathlib.Path:
+        """log.folder as an absolute path: relative to the config's folder, except in a shipped
+        default, whose relative folder is $SMACTL_LOG_DIR or ./logs (controller.config.shipped
+        says why)."""
+        folder = pathlib.Path(self.config.log.folder).expanduser()
+        if not folder.is_absolute() and shipped.is_shipped(self.path):
+            return shipped.shipped_log_folder()
         return pathlib.Path(os.path.normpath(self.resolve(self.config.log.folder)))
 
     @property
@@ -323,6 +331,11 @@ def require_writable_log_folder(loaded: LoadedConfig) -> pathlib.Path:
     ConfigError: ``<file>: log.folder: <path>: not writable (<reason>)``.
     """
     folder = loaded.log_folder
+    package = shipped.inside_package(folder)
+    if package is not None:
+        raise ConfigError(f"{loaded.path}: log.folder: {folder}: inside the installed smactl "
+                          f"package ({package}); copy the configs out with `smactl init DIR` "
+                          f"or set ${shipped.LOG_DIR_ENV}")
     try:
         if folder.exists() and not folder.is_dir():
             raise NotADirectoryError(f"{folder} is not a folder")

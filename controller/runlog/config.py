@@ -22,7 +22,8 @@ SECTION = "log"
 
 @dataclass(frozen=True)
 class LogConfig:
-    folder: str = field(default="logs", metadata={"doc": "relative to the config's folder"})
+    folder: str = field(default="logs", metadata={
+        "doc": "relative to the config's folder (a shipped config: $SMACTL_LOG_DIR or ./logs)"})
     name_prefix: str = field(
         default="smactl", metadata={"pattern": r"[A-Za-z0-9._-]{1,64}",
                                     "pattern_doc": "must be 1-64 of A-Z a-z 0-9 . _ - "
