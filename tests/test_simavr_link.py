@@ -30,7 +30,8 @@ def links() -> Iterator[list[McuLink]]:
 
 
 def connect(sim: SimavrMcu, links: list[McuLink], **cfg: object) -> McuLink:
-    # These tests check behaviour, not latency (`smactl bench link` measures that): a reply
+    # These tests check behaviour, not latency (`python benchmarks/bench_link.py` measures
+    # that): a reply
     # that a loaded CI machine delivers after the daemon's 8 ms bound still counts here.
     cfg.setdefault("reply_timeout_s", 0.018)
     cfg.setdefault("command_budget_s", 0.054)

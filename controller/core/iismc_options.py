@@ -38,7 +38,7 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    ι ≈ 0 whatever the model error) and while |φ| < 1 K/s (a cold tendon at rest). ρ is kept in
    [estimate_min_scale, estimate_max_scale]. The estimated model replaces the nominal one in
    the observer (15), the equivalent control (3) and the reachable-Tr limit.
-   Measured choices (``smactl iismc-study``): Γ = 1 1/s (0.2 gets halfway in one 20 s
+   Measured choices (``python benchmarks/iismc_study.py``): Γ = 1 1/s (0.2 gets halfway in one 20 s
    period); freeze threshold 30 1/s. With 5 1/s the estimate converges fully on the plant
    with h × 0.75, γ × 1.25 (0.72, 1.27 at 40 s) while the voltage chatters (ΔV ~1 V, the
    chatter is excitation), but once the Ṫr low-pass removes the chatter the two regressors
@@ -62,7 +62,8 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    leaves up to 10° when the tracker is noise-free (the onset still passed at full speed);
    2°/s with Tr ≤ 10 K/s: ≤ 0.9° with and without tracker noise, with and without 1 and 2;
    20°/s with Tr ≤ 10 K/s: ≤ 1.1° with 1 and 2 (≤ 1.9° without), and it hands over to θr
-   sooner, which the Table 2 scores prefer (``smactl iismc-study``): the recommendation.
+   sooner, which the Table 2 scores prefer (``python benchmarks/iismc_study.py``): the
+   recommendation.
 
 4. **Chatter filter** (``sw_filter_tau_s``): a first-order low-pass on the switching term
    u_sw of eq (10) (``controller.core.smc``), gain 1/√(1 + (ωτ)²) for ω ≪ 1/dt.

@@ -25,7 +25,8 @@ What it costs the loop (the loop must not pay for a viewer):
 - no client subscribed to anything: :meth:`LivePublisher.publish_cycle` reads one integer and
   returns (the SDK's listener keeps the count of subscriptions);
 - a client subscribed: the loop appends a tuple of references to the cycle's (frozen) records
-  to a bounded deque and returns: no lock, no wake-up of another thread (``bench live``
+  to a bounded deque and returns: no lock, no wake-up of another thread
+  (``benchmarks/bench_live.py``
   measured a ``queue.Queue`` hand-off, which wakes the consumer, at 30-170 µs of the loop's
   CPU on this loaded machine). A worker thread polls the deque every ``poll_s`` (5 ms), takes a
   cycle only ``handoff_delay_s`` (2 ms) after its hand-off, so that it encodes while the loop
@@ -39,7 +40,7 @@ What it costs the loop (the loop must not pay for a viewer):
   the oldest beyond that (the SDK does not report those drops).
 
 The tests (``tests/test_live.py``) connect a real WebSocket client; the cost is measured by
-``smactl bench live``, never asserted.
+``python benchmarks/bench_live.py``, never asserted.
 
 Decisions: a live server that cannot start (the port taken) does not stop the daemon: control
 matters more than the view, so the error is logged (and as an event in the run log) and the run

@@ -3,7 +3,8 @@
 and collects the binary ``messageData`` frames (opcode 1: u32 subscription id, u64 log time
 in ns, payload; little-endian) by topic. It runs its own asyncio loop on a thread, so a test
 or a benchmark can drive a blocking run meanwhile. Used by ``tests/test_live.py`` and
-``smactl bench live``; it needs ``websockets`` (the ``test`` extra), the server does not."""
+``python benchmarks/bench_live.py``; it needs ``websockets`` (the ``test`` extra), the server
+does not."""
 
 from __future__ import annotations
 
