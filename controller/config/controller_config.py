@@ -9,6 +9,10 @@ YAML (validated by controller.config.configfile; every key optional, defaults ar
       observer_l: 2000.0     # eq 15's L, K/s per unit of normalised angle
       inverse_tol_norm: 1.0e-4
       thermal: {h_per_s: 0.637, gamma_k_per_s_v2: 2.47, t_inf_c: 20.0}
+      thermal_sleeve: null   # or the two-node tendon + sleeve model (controller.core.thermal.
+                             # TwoNodeThermal): {h_ws_per_s: 2.7, mu: 12, h_sa_per_s: 0.35,
+                             # gamma_w_k_per_s_v2: 6.5, t_inf_c: 20.0}; the IISMC's observer,
+                             # u_eq and Tr limits then use it (null: the single node, eq 13)
       smc: {k_switch: 24, phi: 40, lambda_p: 0, lambda_i: 3, anti_windup: true, tr_dot_tau_s: 0}
       iismc: {ref_ki_per_s: 0, estimate_thermal: false, soft_start_deg_per_s: 0}  # beyond the
                              # paper, all off by default (controller.core.iismc_options)
@@ -33,7 +37,7 @@ from controller.config.configfile import ConfigError
 from controller.core import defaults, hrnn, registry
 from controller.core.controllers import Controller
 from controller.core.smc import SmcGains
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import ThermalModel, TwoNodeThermal
 
 CONFIG_DIR = shipped.data_dir()  # the shipped defaults (package smactl_data = config/)
 DEFAULT_MODEL = CONFIG_DIR / "hrnn-default.json"
@@ -52,6 +56,8 @@ _COMMON: list[tuple[str, Any, Any]] = [
                                                      "unit": "K/s per norm. angle"})),
     ("inverse_tol_norm", float, field(default=1e-4, metadata={"exclusive_min": 0, "max": 0.1})),
     ("thermal", ThermalModel, field(default_factory=ThermalModel)),
+    ("thermal_sleeve", TwoNodeThermal | None, field(
+        default=None, metadata={"doc": "two-node tendon + sleeve model (null: eq 13 only)"})),
     ("smc", SmcGains, field(default_factory=SmcGains)),
 ]
 _SECTIONS: list[tuple[str, Any, Any]] = [

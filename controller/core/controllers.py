@@ -33,6 +33,12 @@ off by default, which is the paper's law exactly): a soft start of the reference
 measured angle, an integral correction of the inverse's reference by the measured angle error,
 an online estimate of h and γ from the observer's innovation (used in steps 1–3 in place of the
 nominal model), and a low-pass on the switching term.
+
+Two-node thermal model (``thermal_sleeve``, config ``controller.thermal_sleeve``; None, the
+default, is the paper's single node exactly): the observer integrates tendon and sleeve, and
+eq (10)'s u_eq and Tr's reachable rates use the tendon node's f̂ given the observed sleeve
+(``controller.core.observer``, ``controller.core.smc``). ``thermal`` then remains the
+first-order summary used where one h is needed (the switching-gain bound).
 """
 
 from __future__ import annotations
@@ -56,7 +62,7 @@ from controller.core.iismc_options import (
 from controller.core.observer import ObserverState, initial_observer, observer_step
 from controller.core.pi import PiGains, PiState, pi_step
 from controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import ThermalModel, TwoNodeThermal
 
 D = TypeVar("D")
 
@@ -146,16 +152,25 @@ class Iismc:
     tr_slew_fraction: float = 1.0  # Tr kept reachable (smc.reachable_temp_ref); 0 = off
     options: IismcOptions = field(default_factory=IismcOptions)
     name: str = "iismc"
+    thermal_sleeve: TwoNodeThermal | None = None  # the two-node model (module docstring)
 
     def __post_init__(self) -> None:
+        if self.thermal_sleeve is not None and self.options.estimate_thermal:
+            raise ValueError("controller.iismc.estimate_thermal estimates the single node's h "
+                             "and γ: it cannot be combined with controller.thermal_sleeve")
         object.__setattr__(self, "_tab", hrnn_inverse.tables(self.model))
+
+    @property
+    def model_thermal(self) -> ThermalModel | TwoNodeThermal:
+        """The thermal model the observer and eq (10) use."""
+        return self.thermal if self.thermal_sleeve is None else self.thermal_sleeve
 
     @property
     def tables(self) -> hrnn_inverse.InverseTables:
         return self._tab  # type: ignore[attr-defined,no-any-return]
 
     def initial_state(self) -> IismcState:
-        obs = initial_observer(self.model, self.thermal)
+        obs = initial_observer(self.model, self.model_thermal)
         return IismcState(obs, obs.f.copy(), SmcState())
 
     def warm_state(self, measured_deg: float, previous: IismcState | None = None,
@@ -196,17 +211,29 @@ class Iismc:
         theta_m = float(model.norm.angle_to_norm(max(measured_deg, cold_deg + COLD_BAND_DEG)))
         t_norm, _ = hrnn_inverse.inverse_temp_norm(tab, f_hot, theta_m)
         temp_c = float(model.norm.norm_to_temp(t_norm))
+        two = self.thermal_sleeve
+        sleeve_c: float | None = None
+        if two is not None:  # the sleeve: cooled with the tendon, or on the slow mode
+            prev_obs = None if previous is None else previous.observer
+            if prev_obs is not None and prev_obs.sleeve_c is not None:
+                cooled_c, sleeve_c = two.free_response(prev_obs.temp_c, prev_obs.sleeve_c,
+                                                       idle_s)
+            else:
+                cooled_c = two.t_inf_c
         if measured_deg <= cold_deg + COLD_BAND_DEG:
-            last_c = th.t_inf_c if previous is None else previous.observer.temp_c
-            cooled_c = th.t_inf_c + (last_c - th.t_inf_c) * math.exp(-th.h_per_s * idle_s)
+            if two is None:
+                last_c = th.t_inf_c if previous is None else previous.observer.temp_c
+                cooled_c = th.t_inf_c + (last_c - th.t_inf_c) * math.exp(-th.h_per_s * idle_s)
             if not math.isfinite(cooled_c) or cooled_c <= th.t_inf_c + 0.5:
                 return cold
             temp_c = min(temp_c, cooled_c)
             t_norm = float(model.norm.temp_to_norm(temp_c))
         if temp_c <= th.t_inf_c:
             return cold
+        if two is not None and (sleeve_c is None or not math.isfinite(sleeve_c)):
+            sleeve_c = two.slow_mode_sleeve_c(temp_c)
         f = hrnn_inverse.activation_step(tab, f_hot, t_norm)
-        obs = ObserverState(temp_c, f, hrnn.output(model, f))
+        obs = ObserverState(temp_c, f, hrnn.output(model, f), sleeve_c=sleeve_c)
         # a learned thermal estimate (options.estimate_thermal) survives the re-arm
         estimate = previous.estimate if previous is not None else ThermalEstimate()
         return IismcState(obs, f.copy(), SmcState(), integrate=False, estimate=estimate)
@@ -216,8 +243,8 @@ class Iismc:
     ) -> tuple[IismcState, StepResult[IismcDiagnostics]]:
         model, tab, opts = self.model, self.tables, self.options
         est = state.estimate
-        thermal = self.thermal
-        if opts.estimate_thermal:
+        thermal: ThermalModel | TwoNodeThermal = self.model_thermal
+        if opts.estimate_thermal and isinstance(thermal, ThermalModel):
             thermal = replace(thermal, h_per_s=thermal.h_per_s * est.h_scale,
                               gamma_k_per_s_v2=thermal.gamma_k_per_s_v2 * est.gamma_scale)
         obs = observer_step(
@@ -230,7 +257,7 @@ class Iismc:
             measurement,
             dt,
         )
-        if opts.estimate_thermal:
+        if opts.estimate_thermal and isinstance(thermal, ThermalModel):
             theta_m = float(model.norm.angle_to_norm(measurement))
             span, t_min = model.norm.temp_span_c, model.norm.temp_min_c
             _, slope = hrnn_inverse.output_and_slope(
@@ -256,6 +283,7 @@ class Iismc:
             dt,
             self.v_max_volts,
             self.tr_slew_fraction,
+            obs.sleeve_c,
         )
         temp_ref_c = soft_start_temp_ref(opts, soft, temp_ref_c, state.smc.temp_ref_prev_c,
                                          obs.temp_c, dt)
@@ -264,7 +292,7 @@ class Iismc:
         gains = self.gains if integrate else replace(self.gains, lambda_i=0.0)
         smc_state, out = smc_step(
             gains, thermal, state.smc, obs.temp_c, temp_ref_c, dt, self.v_max_volts,
-            opts.sw_filter_tau_s,
+            opts.sw_filter_tau_s, obs.sleeve_c,
         )
         if not integrate:
             smc_state = replace(smc_state, integral_k_s=0.0)

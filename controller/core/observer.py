@@ -18,6 +18,16 @@ Project decisions (the paper is silent):
   ``hrnn_inverse.output_and_slope``), and the scheme is stable for any step and any L ≥ 0.
   ``tests/test_observer.py`` shows the forward-Euler step oscillating where this one converges.
 - The HRNN's activation states advance once per step with the new To (eq 16).
+- **Two-node model** (``controller.core.thermal.TwoNodeThermal``, a project addition): the
+  observer integrates both nodes, the tendon's To with eq (15)'s innovation and the sleeve's So
+  open loop from To (the angle says nothing about the sleeve directly)::
+
+      Ṫo = −h_ws (To − So) + γ_w V² + L (θm − θo),   Ṡo = (h_ws/μ)(To − So) − h_sa (So − T∞)
+
+  Backward Euler for both: the sleeve's new value is affine in the new To,
+  ``So' = c0 + c1 To'`` with 0 < c1 < 1, so the tendon's equation is again one scalar equation
+  whose right side decreases in To' (slope of g ≥ 1 + dt h_ws (1 − c1)): the same solver, the
+  same stability for any step. The single-node path is unchanged.
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ from dataclasses import dataclass
 from controller.core import hrnn, hrnn_inverse
 from controller.core.hrnn import FloatArray, HrnnModel
 from controller.core.hrnn_inverse import InverseTables
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import AnyThermal, ThermalModel, TwoNodeThermal
 
 OBSERVER_TOL_C = 1e-3  # solve the implicit step to 1 mK
 OBSERVER_SEARCH_C = 150.0  # the root lies within this distance of To (bounded by the dynamics)
@@ -39,18 +49,20 @@ class ObserverState:
     f: FloatArray  # the observer's own HRNN activation states
     angle_norm: float  # θo at temp_c
     probes: int = 0  # HRNN evaluations the step that made this state took (diagnostic)
+    sleeve_c: float | None = None  # the two-node model's second node So (None: single node)
 
 
-def initial_observer(model: HrnnModel, thermal: ThermalModel) -> ObserverState:
+def initial_observer(model: HrnnModel, thermal: AnyThermal) -> ObserverState:
     """A cold tendon at ambient temperature, all neurons inactive."""
     f, _ = hrnn.step(model, model.initial_state(), thermal.t_inf_c)
-    return ObserverState(thermal.t_inf_c, f, hrnn.output(model, f))
+    sleeve = thermal.t_inf_c if isinstance(thermal, TwoNodeThermal) else None
+    return ObserverState(thermal.t_inf_c, f, hrnn.output(model, f), sleeve_c=sleeve)
 
 
 def observer_step(
     model: HrnnModel,
     tab: InverseTables,
-    thermal: ThermalModel,
+    thermal: AnyThermal,
     gain_l: float,
     state: ObserverState,
     volts: float,
@@ -58,6 +70,9 @@ def observer_step(
     dt_s: float,
 ) -> ObserverState:
     """One backward-Euler step of eq (15). ``volts`` was applied over the last dt."""
+    if isinstance(thermal, TwoNodeThermal):
+        return _observer_step_two_node(model, tab, thermal, gain_l, state, volts,
+                                       angle_measured_deg, dt_s)
     theta_m = float(model.norm.angle_to_norm(angle_measured_deg))
     amp = hrnn_inverse.amplitudes(tab, state.f)
     span = model.norm.temp_span_c
@@ -91,6 +106,46 @@ def observer_step(
     )
     f = hrnn_inverse.activation_step(tab, state.f, (temp_c - t_min) / span)
     return ObserverState(temp_c, f, hrnn.output(model, f), probes + 1)
+
+
+def _observer_step_two_node(
+    model: HrnnModel,
+    tab: InverseTables,
+    thermal: TwoNodeThermal,
+    gain_l: float,
+    state: ObserverState,
+    volts: float,
+    angle_measured_deg: float,
+    dt_s: float,
+) -> ObserverState:
+    """Backward Euler of the two-node observer (module docstring)."""
+    theta_m = float(model.norm.angle_to_norm(angle_measured_deg))
+    amp = hrnn_inverse.amplitudes(tab, state.f)
+    span = model.norm.temp_span_c
+    t_min = model.norm.temp_min_c
+    sleeve_prev = thermal.t_inf_c if state.sleeve_c is None else state.sleeve_c
+    c0, c1 = thermal.sleeve_implicit(sleeve_prev, dt_s)
+    drive = thermal.g_hat * volts * volts
+    k = thermal.h_ws_per_s
+    dfhat_dt = -k * (1.0 - c1)  # d f̂(x, c0 + c1 x)/dx
+    temp_prev_c = state.temp_c
+
+    def g(x_c: float) -> tuple[float, float]:
+        theta_o, slope_norm = hrnn_inverse.output_and_slope(tab, amp, (x_c - t_min) / span)
+        fhat = -k * (x_c - (c0 + c1 * x_c))
+        rhs = temp_prev_c + dt_s * (fhat + drive + gain_l * (theta_m - theta_o))
+        return x_c - rhs, 1.0 - dt_s * (dfhat_dt - gain_l * slope_norm / span)
+
+    g0 = g(temp_prev_c)
+    step0 = max(-OBSERVER_SEARCH_C, min(OBSERVER_SEARCH_C, -g0[0]))
+    lo, hi = sorted((temp_prev_c, temp_prev_c + step0))
+    min_slope = 1.0 - dt_s * dfhat_dt if gain_l >= 0.0 else 0.0
+    temp_c, probes = hrnn_inverse.newton_increasing(
+        g, lo - OBSERVER_TOL_C, hi + OBSERVER_TOL_C, OBSERVER_TOL_C, temp_prev_c, first=g0,
+        min_slope=min_slope,
+    )
+    f = hrnn_inverse.activation_step(tab, state.f, (temp_c - t_min) / span)
+    return ObserverState(temp_c, f, hrnn.output(model, f), probes + 1, c0 + c1 * temp_c)
 
 
 def observer_step_bisection(

@@ -48,7 +48,8 @@ class ControllerEntry:
 def _iismc(cfg: Any, model: hrnn.HrnnModel | None) -> Controller:
     assert model is not None
     return Iismc(model, cfg.thermal, cfg.smc, cfg.observer_l, cfg.v_max_volts,
-                 cfg.inverse_tol_norm, options=cfg.iismc)
+                 cfg.inverse_tol_norm, options=cfg.iismc,
+                 thermal_sleeve=getattr(cfg, "thermal_sleeve", None))
 
 
 CONTROLLERS: Mapping[str, ControllerEntry] = {e.kind: e for e in (

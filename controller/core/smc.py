@@ -16,6 +16,10 @@ Project decisions:
   ``controller.core.iismc_options``): u_sw is passed through the first-order low-pass
   y ← y + α (u_sw − y), α = dt/(τ + dt) (backward Euler of τ ẏ = u_sw − y), before eq (10)
   adds it to u_eq. The anti-windup test sees the filtered term.
+- **Two-node thermal model** (``controller.core.thermal.TwoNodeThermal``): eq (10)'s f̂ and ĝ
+  are the tendon node's, given the sleeve's observed state So: ``f̂ = −h_ws (To − So)``,
+  ``ĝ = γ_w`` (``sleeve_c`` argument; None with the single node, whose path is unchanged).
+  Tr's reachable rates use the same f̂ and ĝ.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import math
 from dataclasses import dataclass, field
 
 from controller.core import defaults
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import AnyThermal, TwoNodeThermal
 
 
 @dataclass(frozen=True)
@@ -75,17 +79,29 @@ def sat(y: float) -> float:
     return max(-1.0, min(1.0, y))
 
 
+def f_hat_of(thermal: AnyThermal, temp_c: float, sleeve_c: float | None) -> float:
+    """Eq (14)'s f̂ at the observed state: the single node's, or the tendon node's given the
+    sleeve (``sleeve_c`` required for a two-node model)."""
+    if isinstance(thermal, TwoNodeThermal):
+        if sleeve_c is None:
+            raise ValueError("a two-node thermal model needs the sleeve's temperature")
+        return thermal.f_hat(temp_c, sleeve_c)
+    return thermal.f_hat(temp_c)
+
+
 def smc_step(
     gains: SmcGains,
-    thermal: ThermalModel,
+    thermal: AnyThermal,
     state: SmcState,
     temp_c: float,
     temp_ref_c: float,
     dt_s: float,
     v_max_volts: float,
     sw_filter_tau_s: float = 0.0,
+    sleeve_c: float | None = None,
 ) -> tuple[SmcState, SmcOutput]:
-    """One step of eq (10); ``sw_filter_tau_s`` > 0 low-passes u_sw (module docstring)."""
+    """One step of eq (10); ``sw_filter_tau_s`` > 0 low-passes u_sw (module docstring);
+    ``sleeve_c``: the sleeve's observed temperature with a two-node ``thermal``."""
     prev = state.temp_ref_prev_c
     raw_dot = 0.0 if prev is None else (temp_ref_c - prev) / dt_s  # Ṫr, backward difference
     if gains.tr_dot_tau_s > 0.0 and state.temp_ref_prev_c is not None:
@@ -95,7 +111,8 @@ def smc_step(
         tr_dot = raw_dot
     err = temp_c - temp_ref_c
     integral = state.integral_k_s + err * dt_s
-    u_eq = (tr_dot - thermal.f_hat(temp_c) - gains.lambda_p * err) / thermal.g_hat  # eq (3)
+    f_hat = f_hat_of(thermal, temp_c, sleeve_c)
+    u_eq = (tr_dot - f_hat - gains.lambda_p * err) / thermal.g_hat  # eq (3)
     s = gains.lambda_i * integral + err  # eq (10)'s surface
     u_sw = _filtered(state, -gains.k_switch * sat(s / gains.phi), dt_s, sw_filter_tau_s)  # (9)
     u = u_eq + u_sw
@@ -120,13 +137,14 @@ def _filtered(state: SmcState, u_sw: float, dt_s: float, tau_s: float) -> float:
 
 
 def reachable_temp_ref(
-    thermal: ThermalModel,
+    thermal: AnyThermal,
     temp_ref_prev_c: float | None,
     temp_obs_c: float,
     temp_ref_c: float,
     dt_s: float,
     v_max_volts: float,
     slew_fraction: float = 1.0,
+    sleeve_c: float | None = None,
 ) -> float:
     """Limit Tr's step to what eq (14) can follow with 0 <= u <= V_max^2 from To.
 
@@ -139,11 +157,16 @@ def reachable_temp_ref(
     """
     if slew_fraction <= 0.0 or temp_ref_prev_c is None:
         return temp_ref_c
-    cool = thermal.f_hat(temp_obs_c)  # u = 0
+    cool = f_hat_of(thermal, temp_obs_c, sleeve_c)  # u = 0
     heat = cool + thermal.g_hat * v_max_volts * v_max_volts  # u = V_max²
     lo = temp_ref_prev_c + dt_s * slew_fraction * cool
     hi = temp_ref_prev_c + dt_s * slew_fraction * heat
     return min(max(temp_ref_c, lo), hi)
+
+
+def steady_reachable_temp_c(thermal: AnyThermal, v_max_volts: float) -> float:
+    """The highest temperature the model can hold: its steady state at V_max (either model)."""
+    return thermal.steady_temp_c(v_max_volts)
 
 
 def switching_gain_bound(
