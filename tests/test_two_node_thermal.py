@@ -4,6 +4,7 @@ IISMC with it, and the config keys."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -194,3 +195,30 @@ def test_config_keys(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(configfile.ConfigError, match=r"thermal_sleeve\.lag"):
         configfile.from_mapping(ControllerConfig, {"thermal_sleeve": {"lag": 1}},
                                 source="c.yaml", prefix="controller")
+
+
+def test_twin_runs_the_two_node_model(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The twin with ``thermal.sleeve``: its tendon follows the two-node model exactly; the file
+    round-trips; a lag_s on top of a sleeve is an error naming the key."""
+    from sim.plant import twin as tw
+
+    th = tw.twin_thermal(TWO)
+    assert th.two_node() == TWO and th.lag_s == 0.0
+    assert tw.twin_thermal(ThermalModel()).sleeve is None
+    m = steep_model()
+    plant = tw.TwinPlant(th, m)
+    t = np.arange(0.0, 10.0, DT_S)
+    v = np.where(t < 6.0, 3.2, 0.0)
+    ref, _ = two_node_temperatures(TWO, t, v)
+    for k in range(1, t.size):
+        plant.step(float(v[k - 1]), DT_S)
+        assert plant.temp_c == pytest.approx(ref[k], abs=1e-9)
+    hrnn.save(m, tmp_path / "m.json")
+    cfg = tw.TwinConfig(th, "m.json")
+    (tmp_path / "twin.yaml").write_text(tw.twin_yaml(cfg))
+    loaded = tw.load_twin(tmp_path / "twin.yaml")
+    assert loaded.config.thermal.two_node() == TWO
+    text = tw.twin_yaml(tw.TwinConfig(dataclasses.replace(th, lag_s=1.0), "m.json"))
+    (tmp_path / "bad.yaml").write_text(text)
+    with pytest.raises(configfile.ConfigError, match=r"thermal\.lag_s"):
+        tw.load_twin(tmp_path / "bad.yaml")

@@ -6,7 +6,9 @@ Built only from identification data, never from the plant's own parameters:
   room's T∞ (``smactl identify step``), integrated exactly for a constant V over a step; with an
   identified lag ``lag_s > 0`` the tendon sees the lumped temperature through a first-order
   lag ``τ Ṫw = T − Tw`` (a plant helper found the PTFE sleeve to be a lead–lag, so 0 is the
-  default; the key is there for a lab that identifies one);
+  default; the key is there for a lab that identifies one); or, with ``thermal.sleeve`` set,
+  the identified two-node tendon + sleeve model (``controller.core.thermal.TwoNodeThermal``,
+  ``controller.ident.two_node``), integrated exactly, the tendon being its first node;
 - angle: the HRNN trained from logs (``smactl identify excite`` + ``smactl train``), run
   forward as the hysteresis model it is (paper eq 16–17): tendon temperature → activations →
   angle;
@@ -16,7 +18,8 @@ Built only from identification data, never from the plant's own parameters:
 
 File (YAML, validated; ``smactl twin`` writes one; every key optional except ``thermal``'s)::
 
-    thermal: {h_per_s: 0.63, gamma_k_per_s_v2: 2.44, t_inf_c: 20.0, lag_s: 0.0}
+    thermal: {h_per_s: 0.63, gamma_k_per_s_v2: 2.44, t_inf_c: 20.0, lag_s: 0.0,
+              sleeve: null}   # or {h_ws_per_s, mu, h_sa_per_s, gamma_w_k_per_s_v2}: two nodes
     hrnn_model: hrnn-default.json      # relative to the twin file's folder
     tracker: {latency_s: 0.0, position_noise_m: 1.4e-3, orientation_noise_deg: 0.1, seed: 1}
     source: "free text: where the numbers came from"
@@ -35,10 +38,24 @@ import numpy as np
 
 from controller.config.configfile import ConfigError, load
 from controller.core import defaults, hrnn
+from controller.core.thermal import TwoNodeThermal
 
 
 def _f(default: float, unit: str, doc: str, **limits: float) -> float:
     return field(default=default, metadata={"unit": unit, "doc": doc, **limits})
+
+
+@dataclass(frozen=True)
+class TwinSleeve:
+    """The identified two-node model's sleeve (``controller.core.thermal.TwoNodeThermal``)."""
+
+    h_ws_per_s: float = _f(2.7, "1/s", "tendon-to-sleeve coupling h_ws", exclusive_min=0,
+                           max=1000)
+    mu: float = _f(12.0, "1", "sleeve-to-tendon heat capacity ratio μ", exclusive_min=0,
+                   max=10000)
+    h_sa_per_s: float = _f(0.35, "1/s", "sleeve-to-air loss h_sa", exclusive_min=0, max=1000)
+    gamma_w_k_per_s_v2: float = _f(6.5, "K/(s V^2)", "the tendon's heating gain γ_w",
+                                   exclusive_min=0, max=10000)
 
 
 @dataclass(frozen=True)
@@ -51,6 +68,29 @@ class TwinThermal:
     t_inf_c: float = _f(defaults.T_INF_C, "degC", "room temperature T∞", min=-40, max=80)
     lag_s: float = _f(0.0, "s", "identified first-order lag to the tendon (0: none)", min=0,
                       max=100)
+    sleeve: TwinSleeve | None = field(
+        default=None, metadata={"doc": "identified two-node sleeve (null: eq 13 + lag_s)"})
+
+    def two_node(self) -> TwoNodeThermal | None:
+        """The two-node model when ``sleeve`` is set."""
+        sl = self.sleeve
+        if sl is None:
+            return None
+        return TwoNodeThermal(sl.h_ws_per_s, sl.mu, sl.h_sa_per_s, sl.gamma_w_k_per_s_v2,
+                              self.t_inf_c)
+
+
+def twin_thermal(model: object) -> TwinThermal:
+    """The twin's thermal section for an identified model: a ``ThermalModel`` (eq 13) or a
+    ``TwoNodeThermal`` (its first-order summary in h, γ, and the sleeve)."""
+    if isinstance(model, TwoNodeThermal):
+        fo = model.first_order()
+        return TwinThermal(fo.h_per_s, fo.gamma_k_per_s_v2, model.t_inf_c, 0.0,
+                           TwinSleeve(model.h_ws_per_s, model.mu, model.h_sa_per_s,
+                                      model.gamma_w_k_per_s_v2))
+    h = float(model.h_per_s)  # type: ignore[attr-defined]
+    return TwinThermal(h, float(model.gamma_k_per_s_v2),  # type: ignore[attr-defined]
+                       float(model.t_inf_c))  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -87,6 +127,9 @@ def load_twin(path: str | pathlib.Path) -> Twin:
     and the key."""
     p = pathlib.Path(path)
     cfg = load(TwinConfig, p)
+    if cfg.thermal.sleeve is not None and cfg.thermal.lag_s > 0:
+        raise ConfigError(f"{p}: thermal.lag_s: must be 0 with thermal.sleeve (the two-node "
+                          "model carries the lag)")
     mp = pathlib.Path(cfg.hrnn_model)
     if not mp.is_absolute():
         mp = p.parent / mp
@@ -106,15 +149,18 @@ def twin_yaml(cfg: TwinConfig) -> str:
 
 
 class TwinPlant:
-    """Eq 13 (+ optional lag) → HRNN forward model (eq 16–17), from a cold, straight start."""
+    """Eq 13 (+ optional lag), or the two-node model → HRNN forward model (eq 16–17), from a
+    cold, straight start."""
 
     def __init__(self, thermal: TwinThermal, model: hrnn.HrnnModel) -> None:
         self.thermal = thermal
         self.model = model
+        self._two = thermal.two_node()
         self.reset()
 
     def reset(self) -> None:
         t_inf = self.thermal.t_inf_c
+        self._sleeve_c = t_inf
         self._lumped_c = t_inf
         self._tendon_c = t_inf
         self._f = self.model.initial_state()
@@ -125,6 +171,11 @@ class TwinPlant:
         if not (math.isfinite(volts) and volts >= 0):
             raise ValueError(f"volts must be finite and >= 0, got {volts!r}")
         if dt_s <= 0:
+            return self._angle_deg
+        if self._two is not None:
+            self._tendon_c, self._sleeve_c = self._two.step_exact(
+                self._tendon_c, self._sleeve_c, volts, dt_s)
+            self._f, self._angle_deg = hrnn.step(self.model, self._f, self._tendon_c)
             return self._angle_deg
         th = self.thermal
         t_ss = th.t_inf_c + th.gamma_k_per_s_v2 * volts * volts / th.h_per_s  # eq 13 at rest
