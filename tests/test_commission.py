@@ -33,15 +33,58 @@ def _cons(spread_k: float, rise_k: float = 40.0) -> cm.Consistency:
 def test_thermal_verdict(spread: float, level: str) -> None:
     v = cm.thermal_verdict(_cons(spread))
     assert v.level == level
-    assert ("--excitation-stretch 2" in v.text) == (level != "good")
+    assert ("identify_two_node" in v.text) == (level != "good")
 
 
 @pytest.mark.parametrize(("rms", "level"), [(0.5, "good"), (1.1, "fair"), (1.7, "poor")])
 def test_hrnn_verdict(rms: float, level: str) -> None:
     v = cm.hrnn_verdict(rms, 60.0)  # 1 % of 60° = 0.6°, 2 % = 1.2°
     assert v.level == level and f"HRNN test RMS {rms:.2f}°" in v.text
-    assert ("rerun the excitation" in v.text) == (level != "good")
+    assert ("check the thermal verdict" in v.text) == (level != "good")  # no evidence given
     assert cm.hrnn_verdict(0.1, 0.0).level == "poor"  # no range: never good
+
+
+def _rate_evidence(growth: float, seed: int = 0) -> cm.RateResidual:
+    """Residuals whose spread grows linearly from 1 to ``growth`` over the rates 0…10 K/s."""
+    rng = np.random.default_rng(seed)
+    rate = rng.uniform(0.0, 10.0, 4000)
+    resid = rng.standard_normal(4000) * (1.0 + (growth - 1.0) * rate / 10.0)
+    return cm.residual_by_rate(rate, resid)
+
+
+def test_residual_by_rate_bins() -> None:
+    rr = cm.residual_by_rate(np.array([4.0, -1.0, 3.0, 2.0] * 4), np.array([4, 1, 3, 2.0] * 4),
+                             n_bins=4)
+    assert rr.rate_k_per_s == (1.0, 2.0, 3.0, 4.0) and rr.rms_deg == (1.0, 2.0, 3.0, 4.0)
+    assert rr.growth == 4.0
+    assert _rate_evidence(5.0).growth > 2.5 and _rate_evidence(1.0).growth < 1.3
+    with pytest.raises(ValueError):
+        cm.residual_by_rate(np.ones(5), np.ones(5))
+
+
+def test_hrnn_remedy_lag_from_the_rate() -> None:
+    """A residual that grows with the rate: lag → the two-node model, and once the training
+    temperatures come from it, a slower excitation."""
+    ev = cm.FitEvidence(thermal_fraction=0.01, by_rate=_rate_evidence(5.0))
+    v = cm.hrnn_verdict(1.7, 60.0, evidence=ev)
+    assert v.level == "poor" and "identify_two_node" in v.text and "stretch" not in v.text
+    ev2 = cm.FitEvidence(thermal_fraction=0.01, by_rate=_rate_evidence(5.0), two_node=True)
+    assert "--excitation-stretch 2" in cm.hrnn_remedy(ev2)
+
+
+def test_hrnn_remedy_lag_from_the_thermal_consistency() -> None:
+    ev = cm.FitEvidence(thermal_fraction=0.19, by_rate=_rate_evidence(1.0))
+    assert "identify_two_node" in cm.hrnn_remedy(ev)
+
+
+def test_hrnn_remedy_uniform_residual() -> None:
+    """Uniform in the rate and a consistent thermal model: more data / grid / γ, not lag."""
+    ev = cm.FitEvidence(thermal_fraction=0.01, by_rate=_rate_evidence(1.0))
+    text = cm.hrnn_remedy(ev)
+    assert "more data" in text and "γ" in text
+    assert "identify_two_node" not in text and "stretch" not in text
+    assert cm.hrnn_verdict(0.3, 60.0, evidence=ev).level == "good"  # good: no remedy
+    assert "more data" not in cm.hrnn_verdict(0.3, 60.0, evidence=ev).text
 
 
 def test_inverse_verdict_against_bound_8() -> None:

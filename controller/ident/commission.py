@@ -10,12 +10,16 @@ good, what to do):
   cold equal angles are equal temperatures, whatever h and γ (:func:`thermal_consistency`).
   The spread, as a fraction of the temperature rise to the highest level, is good ≤ 3 %, fair
   ≤ 6 %, poor above: a plant with a second thermal lag (a sleeve) fails it, because one h
-  cannot be right at two rates. Remedy: slow the excitation (``--excitation-stretch``), so the
-  HRNN's data are near thermal steady state where a first-order model is right. Measured
+  cannot be right at two rates. Remedy: identify the two-node model
+  (``controller.ident.two_node``; slowing the excitation was the earlier advice, and on a
+  lagged plant it made the fit worse, see docs/commissioning.md). Measured
   (3.3 V / 3.6 V steps, 24.5 mV/s ramp, identified h and the nominal γ): 0.2 % on the default
   plant, 8.3 % on the sleeved plant with a physical outer film (42 W/(m² K)).
 - *HRNN*: the test RMS error as a fraction of the training data's angle range: good ≤ 1 %,
-  fair ≤ 2 %, poor above (the shipped model: 0.4 %).
+  fair ≤ 2 %, poor above (the shipped model: 0.4 %). The remedy when not good is chosen from
+  the evidence (:func:`hrnn_remedy`): a residual that grows with the temperature's rate, or a
+  poor thermal consistency, means lag (identify the two-node model; with it, slow the
+  excitation); a residual uniform in the rate means more data, a finer grid, or check γ.
 - *inverse HRNN*: its largest temperature error ΔT on the testing data, against the switching
   gain bound (8) (``controller.core.robustness.gain_bound``): good when the gain in use
   satisfies the bound with 20 % to spare, fair when it satisfies it, poor when it does not
@@ -179,22 +183,104 @@ def thermal_verdict(c: Consistency, th: Thresholds = THRESHOLDS) -> Verdict:
             f"({100 * frac:.1f} % of the {c.rise_k:.0f} K rise; good ≤ "
             f"{100 * th.thermal_good:.0f} %, fair ≤ {100 * th.thermal_fair:.0f} %)")
     if level != "good":
-        text += (" — the plant has a thermal lag one h cannot follow (e.g. a sleeve): rerun "
-                 "with --excitation-stretch 2 (slower excitation, nearer thermal steady state)")
+        text += (" — the plant has a thermal lag one h cannot follow (e.g. a sleeve): identify "
+                 "the two-node model from these runs (controller.ident.two_node."
+                 "identify_two_node) and train the HRNN on its temperatures")
     return Verdict(level, text)
 
 
+# --- the HRNN fit's evidence and its remedy ---------------------------------------------------
+
+RATE_GROWTH = 2.0  # residual RMS in the fastest rate quartile / in the slowest: "grows"
+
+
+@dataclass(frozen=True)
+class RateResidual:
+    """The HRNN's residual against the rate of the training temperature (|dT/dt|, K/s), in
+    quartiles of the rate: where the thermal model lags the tendon, the fit is worst where the
+    temperature moves fastest."""
+
+    rate_k_per_s: tuple[float, ...]  # median |dT/dt| of each bin, slowest first
+    rms_deg: tuple[float, ...]  # residual RMS in each bin
+
+    @property
+    def growth(self) -> float:
+        """RMS in the fastest bin over the slowest (≥ RATE_GROWTH: grows with the rate)."""
+        lo, hi = self.rms_deg[0], self.rms_deg[-1]
+        return hi / lo if lo > 0 else math.inf
+
+
+def residual_by_rate(rate_k_per_s: FloatArray, residual_deg: FloatArray,
+                     n_bins: int = 4) -> RateResidual:
+    """Bin the residual (model − measured angle, per sample) by |rate| quantiles."""
+    r = np.abs(np.asarray(rate_k_per_s, float)).ravel()
+    e = np.asarray(residual_deg, float).ravel()
+    if r.size != e.size or r.size < 4 * n_bins:
+        raise ValueError(f"residual_by_rate: need equal lengths and ≥ {4 * n_bins} samples")
+    ok = np.isfinite(r) & np.isfinite(e)
+    r, e = r[ok], e[ok]
+    order = np.argsort(r, kind="stable")
+    bins = np.array_split(order, n_bins)
+    return RateResidual(tuple(float(np.median(r[b])) for b in bins),
+                        tuple(float(np.sqrt(np.mean(e[b] ** 2))) for b in bins))
+
+
+@dataclass(frozen=True)
+class FitEvidence:
+    """What the HRNN verdict's remedy is chosen from (:func:`hrnn_remedy`)."""
+
+    thermal_fraction: float | None = None  # the thermal consistency (Consistency.fraction)
+    by_rate: RateResidual | None = None  # the test residual against the temperature's rate
+    two_node: bool = False  # the training temperatures already came from the two-node model
+
+
+def hrnn_remedy(ev: FitEvidence, th: Thresholds = THRESHOLDS) -> str:
+    """The remedy for a fair or poor HRNN fit, from the evidence:
+
+    - *lag* — the residual grows with the rate (fastest quartile ≥ ``RATE_GROWTH`` × the
+      slowest) or the thermal consistency is not good: the training temperatures lag the
+      tendon. With a single node: identify the two-node model; with it already: slow the
+      excitation (``--excitation-stretch 2``), the lag then matters less.
+    - *uniform* — the residual does not depend on the rate and the thermal model is consistent:
+      the temperatures are right, the map is not learnt well enough: more data (a longer or a
+      second training excitation), a finer HRNN grid, and check γ (the temperature scale the
+      network's grid covers).
+    - no evidence: check the thermal verdict first (the old, general advice).
+    """
+    lag_rate = ev.by_rate is not None and ev.by_rate.growth >= RATE_GROWTH
+    lag_thermal = ev.thermal_fraction is not None and ev.thermal_fraction > th.thermal_good
+    why = []
+    if ev.by_rate is not None:
+        why.append(f"residual {ev.by_rate.rms_deg[-1]:.2f}° at the fastest quarter of the "
+                   f"temperature rates vs {ev.by_rate.rms_deg[0]:.2f}° at the slowest "
+                   f"({ev.by_rate.growth:.1f} ×)")
+    if ev.thermal_fraction is not None:
+        why.append(f"thermal consistency {100 * ev.thermal_fraction:.1f} %")
+    because = f" ({'; '.join(why)})" if why else ""
+    if lag_rate or lag_thermal:
+        if not ev.two_node:
+            return ("the fit is worst where the temperature moves fastest: the training "
+                    "temperatures lag the tendon" + because + " — identify the two-node "
+                    "thermal model (controller.ident.two_node.identify_two_node) and retrain "
+                    "on its temperatures")
+        return ("the fit still grows with the rate on the two-node temperatures" + because
+                + " — slow the excitation (--excitation-stretch 2)")
+    if ev.by_rate is not None or ev.thermal_fraction is not None:
+        return ("the residual is uniform in the rate and the thermal model is consistent"
+                + because + " — more data (a longer or second training excitation), a finer "
+                "HRNN grid, and check γ (the temperature scale)")
+    return "check the thermal verdict, then consider a slower excitation (--excitation-stretch 2)"
+
+
 def hrnn_verdict(test_rms_deg: float, angle_range_deg: float,
-                 th: Thresholds = THRESHOLDS) -> Verdict:
+                 th: Thresholds = THRESHOLDS, evidence: FitEvidence | None = None) -> Verdict:
     frac = test_rms_deg / angle_range_deg if angle_range_deg > 0 else math.inf
     level = _level(frac, th.hrnn_good, th.hrnn_fair)
     text = (f"HRNN test RMS {test_rms_deg:.2f}° ({100 * frac:.2f} % of the "
             f"{angle_range_deg:.0f}° range; good ≤ {100 * th.hrnn_good:.0f} %, fair ≤ "
             f"{100 * th.hrnn_fair:.0f} %)")
     if level != "good":
-        text += (" — " + ("poor" if level == "poor" else "fair") + ": rerun the excitation "
-                 "slower with --excitation-stretch 2 (the first-order thermal model then "
-                 "follows the tendon), and check the thermal verdict")
+        text += " — " + level + ": " + hrnn_remedy(evidence or FitEvidence(), th)
     return Verdict(level, text)
 
 
