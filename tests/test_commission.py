@@ -302,3 +302,29 @@ def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
     assert rms[1.0] < 1.5, rms
     for alpha in (0.7, 1.4):
         assert rms[alpha] <= 1.15 * rms[1.0] + 0.05, rms
+
+
+def test_fit_evidence_from_a_lagging_temperature() -> None:
+    """An HRNN evaluated on temperatures that lag the ones that made the angles: the residual
+    grows with the rate and the remedy is the two-node model; on the right temperatures it
+    does not."""
+    from controller.core import hrnn
+    from tests.fixtures_control import make_model
+
+    tf = np.linspace(0.3, 0.7, 12)
+    m = make_model(tf, tf - 0.1, np.full(12, 1 / 12), chi=80.0)
+    dt = 0.02
+    t = np.arange(0.0, 60.0, dt)
+    temp = 50.0 + 20.0 * np.sin(2 * np.pi * t / np.where(t < 30.0, 12.0, 4.0))
+    angle = hrnn.predict_deg(m, temp)
+    lagged = np.empty_like(temp)  # the model's temperature: a 0.8 s first-order lag behind
+    lagged[0] = temp[0]
+    for k in range(1, t.size):
+        lagged[k] = lagged[k - 1] + dt / 0.8 * (temp[k - 1] - lagged[k - 1])
+    ev = cm.fit_evidence(m, lagged, angle, dt)
+    assert ev.by_rate is not None and ev.by_rate.growth > cm.RATE_GROWTH
+    assert "identify_two_node" in cm.hrnn_remedy(ev)
+    noisy = angle + 0.3 * np.random.default_rng(1).standard_normal(angle.size)
+    ev_ok = cm.fit_evidence(m, temp, noisy, dt, thermal_fraction=0.01)
+    assert ev_ok.by_rate is not None and ev_ok.by_rate.growth < 1.5
+    assert "more data" in cm.hrnn_remedy(ev_ok)

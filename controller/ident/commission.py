@@ -55,8 +55,8 @@ from typing import Literal
 
 import numpy as np
 
-from controller.core import defaults
-from controller.core.hrnn import FloatArray
+from controller.core import defaults, hrnn
+from controller.core.hrnn import FloatArray, HrnnModel
 from controller.core.robustness import GainBound
 from controller.core.thermal import ThermalModel
 
@@ -232,6 +232,17 @@ class FitEvidence:
     thermal_fraction: float | None = None  # the thermal consistency (Consistency.fraction)
     by_rate: RateResidual | None = None  # the test residual against the temperature's rate
     two_node: bool = False  # the training temperatures already came from the two-node model
+
+
+def fit_evidence(model: HrnnModel, test_temp_c: FloatArray, test_angle_deg: FloatArray,
+                 dt_s: float, thermal_fraction: float | None = None,
+                 two_node: bool = False) -> FitEvidence:
+    """The evidence for :func:`hrnn_remedy` from a trained HRNN and its testing data (the
+    training temperatures and measured angles, sampled every ``dt_s``)."""
+    temp = np.asarray(test_temp_c, float)
+    resid = hrnn.predict_deg(model, temp) - np.asarray(test_angle_deg, float)
+    rate = np.gradient(temp, dt_s)
+    return FitEvidence(thermal_fraction, residual_by_rate(rate, resid), two_node)
 
 
 def hrnn_remedy(ev: FitEvidence, th: Thresholds = THRESHOLDS) -> str:

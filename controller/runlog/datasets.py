@@ -42,7 +42,7 @@ import numpy as np
 import yaml
 
 from controller.config.configfile import from_mapping
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
 from controller.ident.hrnn_train import Dataset
 from controller.runlog.mcapread import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
@@ -80,7 +80,7 @@ class LoggedDataset:
     path: str
     temperature_source: str  # "true_c" or "eq13"
     role: str  # "train", "test" or "" (unmarked)
-    thermal: ThermalModel | None = None  # the eq-13 model used (None for true_c)
+    thermal: ThermalModel | TwoNodeThermal | None = None  # the eq-13 model used (None for true_c)
     thermal_source: str = ""  # "given" (command line / caller) or "<log>:config.yaml"
 
 
@@ -115,9 +115,12 @@ def excitation_role(run: LoggedRun) -> str:
 
 
 def eq13_temperature(
-    t_s: FloatArray, volts: FloatArray, thermal: ThermalModel
+    t_s: FloatArray, volts: FloatArray, thermal: ThermalModel | TwoNodeThermal
 ) -> FloatArray:
-    """Eq 13 integrated exactly under zero-order hold from T∞: T[k] at t_k, V[k] held to t_k+1."""
+    """Eq 13 integrated exactly under zero-order hold from T∞: T[k] at t_k, V[k] held to t_k+1.
+    A two-node model gives its tendon node (``controller.core.thermal.two_node_temperatures``)."""
+    if isinstance(thermal, TwoNodeThermal):
+        return two_node_temperatures(thermal, t_s, volts)[0]
     temp = np.empty(t_s.size)
     temp[0] = thermal.t_inf_c
     for k in range(1, t_s.size):
@@ -126,7 +129,8 @@ def eq13_temperature(
     return temp
 
 
-def dataset_from_log(path: str | os.PathLike[str], thermal: ThermalModel | None = None,
+def dataset_from_log(path: str | os.PathLike[str],
+                     thermal: ThermalModel | TwoNodeThermal | None = None,
                      temperature: str = "auto") -> LoggedDataset:
     """One log's (temperature, angle) sequence (module docstring); ValueError if the channels
     are missing, :class:`ThermalModelMissingError` if eq 13 is needed and no thermal model is known.
@@ -198,7 +202,7 @@ def split_index(temp_c: FloatArray, angle_deg: FloatArray, fraction: float = 0.6
 
 def datasets_from_logs(
     paths: Iterable[str | os.PathLike[str]],
-    thermal: ThermalModel | None = None,
+    thermal: ThermalModel | TwoNodeThermal | None = None,
     temperature: str = "auto",
 ) -> tuple[Dataset, Dataset]:
     """(training, testing) datasets from logged excitation runs (module docstring)."""
