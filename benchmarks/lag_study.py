@@ -45,20 +45,10 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
     sys.path.insert(0, str(REPO_ROOT))
 
 import numpy as np
-import yaml
 
 from controller.config.configfile import ConfigError
+from sim.plant.variants import VARIANTS, variant_params, write_plant
 
-#: variant name → (plant changes, what is varied, its value); the 0.127 mm wire in the sleeve ×1
-#: is the paper's bench.
-VARIANTS: dict[str, tuple[dict[str, Any], str, float]] = {
-    "sleeve-x0.5": ({"lag_scale": 0.5}, "lag_scale", 0.5),
-    "sleeve-x1": ({"lag_scale": 1.0}, "lag_scale", 1.0),
-    "sleeve-x2": ({"lag_scale": 2.0}, "lag_scale", 2.0),
-    "sleeve-x4": ({"lag_scale": 4.0}, "lag_scale", 4.0),
-    "wire-0.25mm": ({"wire": "0.25mm"}, "wire_mm", 0.25),
-    "wire-0.38mm": ({"wire": "0.38mm"}, "wire_mm", 0.38),
-}
 DEFAULT_BUDGET = 40
 
 
@@ -94,27 +84,6 @@ class VariantResult:
     def as_dict(self) -> dict[str, Any]:
         return {**dataclasses.asdict(self), "pi_mean_deg": self.pi_mean_deg,
                 "iismc_mean_deg": self.iismc_mean_deg, "ratio": self.ratio}
-
-
-def variant_params(name: str) -> Any:
-    """The shipped plant with the sleeve on and the variant's change."""
-    from sim.plant.params import load_plant_params
-
-    change, _, _ = VARIANTS[name]
-    base = load_plant_params()
-    sleeve = base.sleeve
-    if "lag_scale" in change:
-        sleeve = dataclasses.replace(sleeve, lag_scale=float(change["lag_scale"]))
-    return dataclasses.replace(base, thermal_model="sleeve", sleeve=sleeve,
-                               wire=change.get("wire", base.wire))
-
-
-def write_plant(params: Any, path: pathlib.Path) -> None:
-    from controller.config.configfile import to_mapping
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("# benchmarks/lag_study.py: a plant variant (sim/plant/params.py)\n"
-                    + yaml.safe_dump(to_mapping(params), sort_keys=False), encoding="utf-8")
 
 
 def _stretch(params: Any) -> float:

@@ -33,15 +33,58 @@ def _cons(spread_k: float, rise_k: float = 40.0) -> cm.Consistency:
 def test_thermal_verdict(spread: float, level: str) -> None:
     v = cm.thermal_verdict(_cons(spread))
     assert v.level == level
-    assert ("--excitation-stretch 2" in v.text) == (level != "good")
+    assert ("identify_two_node" in v.text) == (level != "good")
 
 
 @pytest.mark.parametrize(("rms", "level"), [(0.5, "good"), (1.1, "fair"), (1.7, "poor")])
 def test_hrnn_verdict(rms: float, level: str) -> None:
     v = cm.hrnn_verdict(rms, 60.0)  # 1 % of 60° = 0.6°, 2 % = 1.2°
     assert v.level == level and f"HRNN test RMS {rms:.2f}°" in v.text
-    assert ("rerun the excitation" in v.text) == (level != "good")
+    assert ("check the thermal verdict" in v.text) == (level != "good")  # no evidence given
     assert cm.hrnn_verdict(0.1, 0.0).level == "poor"  # no range: never good
+
+
+def _rate_evidence(growth: float, seed: int = 0) -> cm.RateResidual:
+    """Residuals whose spread grows linearly from 1 to ``growth`` over the rates 0…10 K/s."""
+    rng = np.random.default_rng(seed)
+    rate = rng.uniform(0.0, 10.0, 4000)
+    resid = rng.standard_normal(4000) * (1.0 + (growth - 1.0) * rate / 10.0)
+    return cm.residual_by_rate(rate, resid)
+
+
+def test_residual_by_rate_bins() -> None:
+    rr = cm.residual_by_rate(np.array([4.0, -1.0, 3.0, 2.0] * 4), np.array([4, 1, 3, 2.0] * 4),
+                             n_bins=4)
+    assert rr.rate_k_per_s == (1.0, 2.0, 3.0, 4.0) and rr.rms_deg == (1.0, 2.0, 3.0, 4.0)
+    assert rr.growth == 4.0
+    assert _rate_evidence(5.0).growth > 2.5 and _rate_evidence(1.0).growth < 1.3
+    with pytest.raises(ValueError):
+        cm.residual_by_rate(np.ones(5), np.ones(5))
+
+
+def test_hrnn_remedy_lag_from_the_rate() -> None:
+    """A residual that grows with the rate: lag → the two-node model, and once the training
+    temperatures come from it, a slower excitation."""
+    ev = cm.FitEvidence(thermal_fraction=0.01, by_rate=_rate_evidence(5.0))
+    v = cm.hrnn_verdict(1.7, 60.0, evidence=ev)
+    assert v.level == "poor" and "identify_two_node" in v.text and "stretch" not in v.text
+    ev2 = cm.FitEvidence(thermal_fraction=0.01, by_rate=_rate_evidence(5.0), two_node=True)
+    assert "--excitation-stretch 2" in cm.hrnn_remedy(ev2)
+
+
+def test_hrnn_remedy_lag_from_the_thermal_consistency() -> None:
+    ev = cm.FitEvidence(thermal_fraction=0.19, by_rate=_rate_evidence(1.0))
+    assert "identify_two_node" in cm.hrnn_remedy(ev)
+
+
+def test_hrnn_remedy_uniform_residual() -> None:
+    """Uniform in the rate and a consistent thermal model: more data / grid / γ, not lag."""
+    ev = cm.FitEvidence(thermal_fraction=0.01, by_rate=_rate_evidence(1.0))
+    text = cm.hrnn_remedy(ev)
+    assert "more data" in text and "γ" in text
+    assert "identify_two_node" not in text and "stretch" not in text
+    assert cm.hrnn_verdict(0.3, 60.0, evidence=ev).level == "good"  # good: no remedy
+    assert "more data" not in cm.hrnn_verdict(0.3, 60.0, evidence=ev).text
 
 
 def test_inverse_verdict_against_bound_8() -> None:
@@ -223,15 +266,13 @@ def cm_stages() -> tuple[str, ...]:
 # --- γ without a heating curve ---------------------------------------------------------------
 
 
-@pytest.mark.slow
-def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
-    """The HRNN trained on eq-13 temperatures with the controller's own γ: γ × 0.7 and × 1.4
-    track the validation sine within 15 % (+ 0.05°) of the true γ on the simulator (the user's
-    plant, whose true h, γ, T∞ are known exactly), with the IISMC as commissioning tunes it
-    (its options on) at the paper's gains. Measured 2026-12-16: true γ 0.702°, × 0.7 0.652°,
-    × 1.4 0.554°; the paper's law alone did not absorb it (2.76°, 3.37°, 1.95°): its observer
-    and u_eq carry the temperature scale's error, which the options' h/γ estimate and reference
-    correction remove."""
+SEEDS = (3, 4, 5)  # tracker-noise seeds of the validation runs
+
+
+def _wrong_gamma_rms(tmp_path: pathlib.Path) -> dict[float, list[float]]:
+    """Validation-sine RMS error (second period) per γ scale α and noise seed: the HRNN trained
+    on eq-13 temperatures with γ' = αγ, the IISMC as commissioning tunes it (options on) at the
+    paper's gains, on the example user plant (whose true h, γ, T∞ are known exactly)."""
     from controller.config.controller_config import build_controller
     from controller.ident.excitation import excitation_profile
     from controller.runlog.datasets import datasets_from_logs
@@ -248,15 +289,57 @@ def test_a_wrong_gamma_is_absorbed_by_the_hrnn(tmp_path: pathlib.Path) -> None:
                               plant=make_plant)
             for i, w in enumerate(("train", "test"))]
     ref = _validation_reference()
-    rms = {}
+    rms: dict[float, list[float]] = {}
     for alpha in (1.0, 0.7, 1.4):
         th = ThermalModel(p.h_per_s, alpha * p.gamma_k_per_s_v2, p.t_inf_c)
         tr, te = datasets_from_logs(logs, th, "eq13")
         model, _ = train(tr, te, "nnls")
         cfg = dataclasses.replace(recommended(), thermal=th)
-        r = run_sim(build_controller(cfg, model=model), ref, 2 * ref.period_s,
-                    SimOptions(plant=make_plant, seed=3))[0]
-        rms[alpha] = r.rms_error_deg(ref.period_s, 2 * ref.period_s)
-    assert rms[1.0] < 1.5, rms
+        rms[alpha] = []
+        for seed in SEEDS:
+            r = run_sim(build_controller(cfg, model=model), ref, 2 * ref.period_s,
+                        SimOptions(plant=make_plant, seed=seed))[0]
+            rms[alpha].append(r.rms_error_deg(ref.period_s, 2 * ref.period_s))
+    return rms
+
+
+@pytest.mark.slow
+def test_a_wrong_gamma_costs_little_with_the_options(tmp_path: pathlib.Path) -> None:
+    """γ × 0.7 and × 1.4 (no heating curve: the nominal γ may be that far off) keep the
+    validation sine within 1.3 × the true γ's error + 0.05°, mean over three noise seeds, and
+    under 1°. Measured (docs/commissioning.md): true γ 0.56 ± 0.10°, × 0.7 0.61 ± 0.06°, × 1.4
+    0.52 ± 0.04° (mean ± sd over seeds 3, 4, 5). The earlier one-seed claim (within 15 % +
+    0.05°) failed on another CPU: one seed's error spans 0.45–0.69° at the true γ, so only the
+    mean over seeds is a statement. The paper's law alone is 2–3.4° here (not absorbed)."""
+    rms = _wrong_gamma_rms(tmp_path)
+    mean = {a: float(np.mean(v)) for a, v in rms.items()}
+    assert mean[1.0] < 1.0, rms
     for alpha in (0.7, 1.4):
-        assert rms[alpha] <= 1.15 * rms[1.0] + 0.05, rms
+        assert mean[alpha] <= 1.3 * mean[1.0] + 0.05, rms
+        assert mean[alpha] < 1.0, rms
+
+
+def test_fit_evidence_from_a_lagging_temperature() -> None:
+    """An HRNN evaluated on temperatures that lag the ones that made the angles: the residual
+    grows with the rate and the remedy is the two-node model; on the right temperatures it
+    does not."""
+    from controller.core import hrnn
+    from tests.fixtures_control import make_model
+
+    tf = np.linspace(0.3, 0.7, 12)
+    m = make_model(tf, tf - 0.1, np.full(12, 1 / 12), chi=80.0)
+    dt = 0.02
+    t = np.arange(0.0, 60.0, dt)
+    temp = 50.0 + 20.0 * np.sin(2 * np.pi * t / np.where(t < 30.0, 12.0, 4.0))
+    angle = hrnn.predict_deg(m, temp)
+    lagged = np.empty_like(temp)  # the model's temperature: a 0.8 s first-order lag behind
+    lagged[0] = temp[0]
+    for k in range(1, t.size):
+        lagged[k] = lagged[k - 1] + dt / 0.8 * (temp[k - 1] - lagged[k - 1])
+    ev = cm.fit_evidence(m, lagged, angle, dt)
+    assert ev.by_rate is not None and ev.by_rate.growth > cm.RATE_GROWTH
+    assert "identify_two_node" in cm.hrnn_remedy(ev)
+    noisy = angle + 0.3 * np.random.default_rng(1).standard_normal(angle.size)
+    ev_ok = cm.fit_evidence(m, temp, noisy, dt, thermal_fraction=0.01)
+    assert ev_ok.by_rate is not None and ev_ok.by_rate.growth < 1.5
+    assert "more data" in cm.hrnn_remedy(ev_ok)

@@ -11,13 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 from controller.core.hrnn import FloatArray
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
 
 
 def eq13_temperature(
-    t_s: FloatArray, volts: FloatArray, thermal: ThermalModel
+    t_s: FloatArray, volts: FloatArray, thermal: ThermalModel | TwoNodeThermal
 ) -> FloatArray:
-    """Eq 13 integrated exactly under zero-order hold from T∞: T[k] at t_k, V[k] held to t_k+1."""
+    """Eq 13 integrated exactly under zero-order hold from T∞: T[k] at t_k, V[k] held to t_k+1.
+    A two-node model gives its tendon node (``controller.core.thermal.two_node_temperatures``)."""
+    if isinstance(thermal, TwoNodeThermal):
+        return two_node_temperatures(thermal, t_s, volts)[0]
     temp = np.empty(t_s.size)
     temp[0] = thermal.t_inf_c
     for k in range(1, t_s.size):

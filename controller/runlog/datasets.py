@@ -44,7 +44,7 @@ import yaml
 from controller.config.configfile import from_mapping
 from controller.core.eq13 import eq13_temperature
 from controller.core.hrnn import Dataset
-from controller.core.thermal import ThermalModel
+from controller.core.thermal import ThermalModel, TwoNodeThermal
 from controller.runlog.mcapread import read_attachment
 from controller.runlog.reader import LoggedRun, read_run
 from controller.runlog.schema import CONFIG_ATTACHMENT
@@ -81,7 +81,7 @@ class LoggedDataset:
     path: str
     temperature_source: str  # "true_c" or "eq13"
     role: str  # "train", "test" or "" (unmarked)
-    thermal: ThermalModel | None = None  # the eq-13 model used (None for true_c)
+    thermal: ThermalModel | TwoNodeThermal | None = None  # the eq-13 model used (None for true_c)
     thermal_source: str = ""  # "given" (command line / caller) or "<log>:config.yaml"
 
 
@@ -115,7 +115,8 @@ def excitation_role(run: LoggedRun) -> str:
     return role if role in ("train", "test") else ""
 
 
-def dataset_from_log(path: str | os.PathLike[str], thermal: ThermalModel | None = None,
+def dataset_from_log(path: str | os.PathLike[str],
+                     thermal: ThermalModel | TwoNodeThermal | None = None,
                      temperature: str = "auto") -> LoggedDataset:
     """One log's (temperature, angle) sequence (module docstring); ValueError if the channels
     are missing, :class:`ThermalModelMissingError` if eq 13 is needed and no thermal model is known.
@@ -187,7 +188,7 @@ def split_index(temp_c: FloatArray, angle_deg: FloatArray, fraction: float = 0.6
 
 def datasets_from_logs(
     paths: Iterable[str | os.PathLike[str]],
-    thermal: ThermalModel | None = None,
+    thermal: ThermalModel | TwoNodeThermal | None = None,
     temperature: str = "auto",
 ) -> tuple[Dataset, Dataset]:
     """(training, testing) datasets from logged excitation runs (module docstring)."""
