@@ -144,7 +144,9 @@ void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint
     d->board_id = board_id;
     d->timeout_ms = PROTO_TIMEOUT_DEFAULT_MS;
     d->last_rx_ms = now_ms;
-    if (reset_cause & PROTO_RESET_WDRF) {
+    if (reset_cause & PROTO_RESET_BORF) {
+        d->fault = PROTO_FAULT_BROWNOUT; /* the supply sagged: the host must decide to re-arm */
+    } else if (reset_cause & PROTO_RESET_WDRF) {
         d->fault = PROTO_FAULT_WATCHDOG_RESET;
     }
 }

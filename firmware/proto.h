@@ -82,6 +82,7 @@ extern "C" {
 #define PROTO_FAULT_NONE 0u
 #define PROTO_FAULT_COMM_TIMEOUT 1u
 #define PROTO_FAULT_WATCHDOG_RESET 2u
+#define PROTO_FAULT_BROWNOUT 3u /* the MCU booted after a brown-out reset (BORF): latched at boot */
 
 /* reset cause bits (MCUSR layout of the ATmega328P) */
 #define PROTO_RESET_PORF 0x01u
@@ -163,7 +164,8 @@ typedef struct {
     uint32_t board_id;
 } proto_dev_t;
 
-/* Boot state: disarmed, duty 0; WATCHDOG_RESET latched if reset_cause has WDRF. */
+/* Boot state: disarmed, duty 0; BROWNOUT latched if reset_cause has BORF, else WATCHDOG_RESET
+ * if it has WDRF. */
 void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint32_t now_ms);
 
 /* The board id to keep: `stored` (EEPROM bytes 0-3) unless it is erased (0xFFFFFFFF) or 0;

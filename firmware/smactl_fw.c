@@ -98,10 +98,22 @@ static uint32_t millis(void)
 /* ---- UART rings --------------------------------------------------------------------------- */
 
 static volatile uint8_t rx_buf[RING_SIZE];
+static volatile uint16_t rx_stamp[RING_SIZE]; /* low 16 bits of the ms each byte arrived in */
 static volatile uint8_t rx_head, rx_tail; /* ISR writes head, loop reads tail */
 static volatile uint8_t tx_buf[RING_SIZE];
 static volatile uint8_t tx_head, tx_tail; /* loop writes head, ISR reads tail */
 static volatile uint16_t rx_errors;       /* ISR only; read by the loop with interrupts off */
+
+/* The millisecond now, from inside an ISR (interrupts are off there): a Timer0 compare that
+ * is pending but not yet serviced has already started the next millisecond. */
+static uint16_t ms_in_isr(void)
+{
+    uint16_t t = (uint16_t)g_ms;
+    if (TIFR0 & _BV(OCF0A)) {
+        t++;
+    }
+    return t;
+}
 
 ISR(USART_RX_vect)
 {
@@ -113,6 +125,7 @@ ISR(USART_RX_vect)
     uint8_t next = (uint8_t)((rx_head + 1u) & RING_MASK);
     if (next != rx_tail) {
         rx_buf[rx_head] = b;
+        rx_stamp[rx_head] = ms_in_isr(); /* stamped at its arrival, not when the loop gets it */
         rx_head = next;
     } else {
         rx_errors++; /* ring full: the byte is lost, an overrun like DOR0 */
@@ -129,13 +142,18 @@ ISR(USART_UDRE_vect)
     tx_tail = (uint8_t)((tx_tail + 1u) & RING_MASK);
 }
 
-static int rx_pop(void)
+/* The oldest byte in the RX ring and the ms it arrived in (its 16-bit stamp widened against
+ * `now_ms`, signed: the stamp may be one ms ahead when the byte came in while a clock tick was
+ * pending; a byte never waits 32 s), or -1 if the ring is empty. */
+static int rx_pop(uint32_t now_ms, uint32_t *at_ms)
 {
     if (rx_tail == rx_head) {
         return -1;
     }
     uint8_t b = rx_buf[rx_tail];
+    uint16_t stamp = rx_stamp[rx_tail];
     rx_tail = (uint8_t)((rx_tail + 1u) & RING_MASK);
+    *at_ms = now_ms + (uint32_t)(int32_t)(int16_t)(uint16_t)(stamp - (uint16_t)now_ms);
     return b;
 }
 
@@ -283,24 +301,48 @@ static void setup(void)
     wdt_enable(WDTO_250MS);
 }
 
-static void loop(void)
+/* The periodic duties, run between any two bytes (never only once the RX ring is empty, so a
+ * byte stream at any rate cannot starve them): the hardware watchdog, fed only while the 1 ms
+ * clock runs; the command watchdog on the real clock; the output. */
+static uint32_t g_latest_byte_ms; /* the stamp of the last byte fed */
+
+static uint32_t service(void)
 {
     static uint32_t wdt_fed_ms;
-    g_now = millis();
-    if (g_now != wdt_fed_ms) { /* only while the 1 kHz clock runs: a dead tick ISR resets us */
-        wdt_reset();
-        wdt_fed_ms = g_now;
+    uint32_t now = millis();
+    if ((int32_t)(g_latest_byte_ms - now) > 0) {
+        now = g_latest_byte_ms; /* that byte came in as a tick fell due: the clock never goes back */
     }
+    if (now != wdt_fed_ms) { /* only while the 1 kHz clock runs: a dead tick ISR resets us */
+        wdt_reset();
+        wdt_fed_ms = now;
+    }
+    proto_dev_tick(&g_dev, now);
+    sync_output();
+    return now;
+}
+
+static void loop(void)
+{
+    uint32_t now = service();
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
     {
         g_dev.rx_errors = rx_errors;
     }
+    /* One byte at a time, each with the ms it arrived in (the parser's inter-byte timeout and
+     * the frame's handling use that, however late the loop gets to it), the duties between. */
     int c;
-    while ((c = rx_pop()) >= 0) {
-        proto_parser_feed(&g_parser, (uint8_t)c, g_now, on_frame, NULL);
+    uint32_t at;
+    while ((c = rx_pop(now, &at)) >= 0) {
+        g_now = at;
+        g_latest_byte_ms = at;
+        proto_parser_feed(&g_parser, (uint8_t)c, at, on_frame, NULL);
+        now = service();
     }
-    proto_parser_tick(&g_parser, g_now, on_frame, NULL);
-    proto_dev_tick(&g_dev, g_now);
+    /* The ring is empty: a half frame is judged on the real clock. */
+    g_now = now;
+    proto_parser_tick(&g_parser, now, on_frame, NULL);
+    proto_dev_tick(&g_dev, now);
     sync_output();
     /* Idle until the next interrupt (the 1 kHz tick at the latest); race-free with RX. */
     cli();

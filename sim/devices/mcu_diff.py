@@ -276,6 +276,60 @@ def run_simavr_script(
     return [b"" if line == "-" else bytes.fromhex(line) for line in got]
 
 
+@dataclass(frozen=True)
+class SimavrTrace:
+    """What `SMACTL_SIMAVR_TRACE=1` reports of a lock-step run (times in ns from Timer0's start):
+    every change of the applied duty, every reset, and the CPU's awake cycles per step."""
+
+    replies: list[bytes]
+    duty: list[tuple[int, int]]  # (t_ns, duty 0..10000)
+    resets: list[int]  # t_ns
+    awake_cycles: list[int]  # per step: cycles the CPU was not asleep
+    cycles: list[int]  # per step: cycles simulated
+
+
+def run_simavr_trace(
+    steps: list[Step], elf: pathlib.Path, harness: pathlib.Path, board_id: int,
+    tail_ns: int = 50 * NS_PER_MS, timeout_s: float = 600.0, mcusr: int | None = None,
+) -> SimavrTrace:
+    """`run_simavr_script` with the harness's trace: the duty on the pin, resets, CPU load.
+    `mcusr`: MCUSR at power-up (e.g. 0x04, a boot after a brown-out)."""
+    import os
+
+    lines = [
+        f"{s.t_ns} {s.data.hex() or '-'} {end}\n"
+        for s, end in zip(steps, _ends(steps, tail_ns), strict=True)
+    ]
+    env = dict(os.environ, SMACTL_SIMAVR_TRACE="1")
+    if mcusr is not None:
+        env["SMACTL_SIMAVR_MCUSR"] = str(mcusr)
+    proc = subprocess.run(
+        [str(harness), "--script", "--board-id", f"{board_id:#x}", str(elf)],
+        input="".join(lines), capture_output=True, text=True, errors="replace",
+        timeout=timeout_s, check=False, env=env,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"{harness} --script failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    duty: list[tuple[int, int]] = []
+    resets: list[int] = []
+    awake: list[int] = []
+    cycles: list[int] = []
+    for line in proc.stderr.splitlines():
+        if not line.startswith("trace "):
+            continue
+        fields = dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
+        if "step" in fields:
+            awake.append(int(fields["awake_cycles"]))
+            cycles.append(int(fields["cycles"]))
+        elif line.endswith(" reset"):
+            resets.append(int(fields["t_ns"]))
+        elif "duty" in fields:
+            duty.append((int(fields["t_ns"]), int(fields["duty"])))
+    got = proc.stdout.splitlines()
+    replies = [b"" if line == "-" else bytes.fromhex(line) for line in got]
+    return SimavrTrace(replies, duty, resets, awake, cycles)
+
+
 # --- comparison ---------------------------------------------------------------------------
 
 
@@ -312,3 +366,67 @@ def compare(
         if a_cmp != b_cmp:
             bad.append(Mismatch(i, step, a, b))
     return bad
+
+
+# --- floods (the loop must not starve) ------------------------------------------------------
+
+UART_BYTE_NS = 40_000  # 10 bits at 250000 baud
+
+
+@dataclass(frozen=True)
+class FloodResult:
+    off_after_ms: float  # from the end of the last accepted command to the output off (inf: never)
+    resets: int  # hardware-watchdog (or any) resets while the flood lasted
+    trace: SimavrTrace
+
+
+def flood_session(board_id: int) -> list[bytes]:
+    """HELLO, ARM, SET_TIMEOUT 20, SET_DUTY 5000: the output on, the watchdog at its shortest."""
+    del board_id  # the v2 session needs no identity
+    return [fr.encode_hello(1), fr.encode_arm(2), fr.encode_set_timeout(3, 20),
+            fr.encode_set_duty(4, 5000)]
+
+
+def run_flood(
+    elf: pathlib.Path, harness: pathlib.Path, board_id: int, commands: list[bytes],
+    pattern: bytes, seconds: float = 1.0,
+) -> FloodResult:
+    """`commands` (5 ms apart, the last one turning the output on), then `pattern` back to back
+    at line rate for `seconds`: when the output went off after the last command, how many resets
+    the flood caused."""
+    t = 100 * NS_PER_MS
+    steps = []
+    for data in commands:
+        steps.append(Step(t, data, "cmd"))
+        t += 5 * NS_PER_MS
+    last_end_ns = steps[-1].t_ns + len(steps[-1].data) * UART_BYTE_NS
+    flood_start = t
+    chunk = pattern * max(1, 2000 // len(pattern))
+    while t - flood_start < seconds * 1e9:
+        steps.append(Step(t, chunk, "flood"))
+        t += len(chunk) * UART_BYTE_NS
+    tr = run_simavr_trace(steps, elf, harness, board_id, tail_ns=len(chunk) * UART_BYTE_NS)
+    on = [tn for tn, d in tr.duty if d > 0]
+    off = [tn for tn, d in tr.duty if d == 0 and on and tn > on[0]]
+    off_ms = (off[0] - last_end_ns) / 1e6 if off else float("inf")
+    return FloodResult(off_ms, sum(1 for r in tr.resets if r >= flood_start), tr)
+
+
+def per_byte_cycles(
+    elf: pathlib.Path, harness: pathlib.Path, board_id: int, pattern: bytes,
+    burst_len: int = 48, bursts: int = 20,
+) -> float:
+    """CPU cycles the firmware spends per received byte of `pattern` (ISRs included): bursts that
+    fit the RX ring, one every 20 ms, against idle steps of the same length (Timer0 only)."""
+    burst = (pattern * (burst_len // len(pattern) + 1))[:burst_len]
+    steps = []
+    t = 100 * NS_PER_MS
+    for _ in range(bursts):
+        steps.append(Step(t, b"", "idle"))
+        t += 20 * NS_PER_MS
+        steps.append(Step(t, burst, "burst"))
+        t += 20 * NS_PER_MS
+    tr = run_simavr_trace(steps, elf, harness, board_id, tail_ns=20 * NS_PER_MS - 1)
+    idle = [a for st, a in zip(steps, tr.awake_cycles, strict=True) if st.what == "idle"]
+    busy = [a for st, a in zip(steps, tr.awake_cycles, strict=True) if st.what == "burst"]
+    return (sum(busy) - sum(idle)) / (len(busy) * len(burst))

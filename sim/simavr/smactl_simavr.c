@@ -311,15 +311,59 @@ static avr_cycle_count_t stop_here(avr_t *avr, avr_cycle_count_t when, void *par
     return 0; /* only makes avr_run() stop at this cycle (a sleeping core jumps to timers) */
 }
 
+/* SMACTL_SIMAVR_TRACE=1 in --script mode: on stderr, every change of the applied duty and
+ * every reset (`trace t_ns=... duty=...`, `trace t_ns=... reset`), and after each step the
+ * cycles the CPU spent awake in it (`trace step=N awake_cycles=... cycles=...`): the cost of
+ * handling the step's bytes, ISRs included. */
+static int g_trace;
+static avr_cycle_count_t g_origin;
+static uint64_t g_awake_cycles;
+static int g_trace_duty = -1;
+static int g_trace_resets;
+static int g_seen_resets;
+
+static unsigned long long cycles_to_ns(avr_cycle_count_t c)
+{
+    return (unsigned long long)(c * 1000ull / (MCU_HZ / 1000000ull));
+}
+
 static void run_until(avr_cycle_count_t cycle)
 {
     if (g_avr->cycle < cycle) {
         avr_cycle_timer_register(g_avr, cycle - g_avr->cycle, stop_here, NULL);
     }
     while (g_avr->cycle < cycle) {
+        avr_cycle_count_t before = g_avr->cycle;
+        int sleeping = g_avr->state == cpu_Sleeping;
         int cpu = avr_run(g_avr);
         if (cpu == cpu_Done || cpu == cpu_Crashed) {
             fail("the MCU stopped (state %d, pc 0x%04x)", cpu, (unsigned)g_avr->pc);
+        }
+        if (g_resets != g_seen_resets) {
+            /* avr_reset() drops the cycle timers: keep injecting (a reset MCU loses bytes as
+             * a real one would, the line does not stop) and keep our stop. */
+            g_seen_resets = g_resets;
+            if (g_inject_i < g_inject_n) {
+                avr_cycle_timer_register(g_avr, g_byte_cycles, inject_next, NULL);
+            }
+            if (g_avr->cycle < cycle) {
+                avr_cycle_timer_register(g_avr, cycle - g_avr->cycle, stop_here, NULL);
+            }
+        }
+        if (g_trace) {
+            if (!sleeping) {
+                g_awake_cycles += g_avr->cycle - before;
+            }
+            unsigned long long t = cycles_to_ns(g_avr->cycle - g_origin);
+            if (g_resets != g_trace_resets) {
+                g_trace_resets = g_resets;
+                fprintf(stderr, "trace t_ns=%llu reset\n", t);
+            }
+            int duty = applied_duty_raw();
+            if (duty != g_trace_duty) {
+                g_trace_duty = duty;
+                fprintf(stderr, "trace t_ns=%llu duty=%d\n", t, duty);
+            }
         }
     }
 }
@@ -346,6 +390,8 @@ static int run_script(void)
         run_until(g_avr->cycle + 1);
     }
     avr_cycle_count_t origin = g_avr->cycle;
+    g_origin = origin;
+    g_trace = getenv("SMACTL_SIMAVR_TRACE") != NULL;
     /* One UART byte (10 bits) from the firmware's own UBRR0 and U2X0, once setup() set them. */
     while ((g_avr->data[0xC1] & 0x10) == 0) { /* UCSR0B RXEN0 */
         if (g_avr->cycle > origin + MCU_HZ) {
@@ -392,7 +438,14 @@ static int run_script(void)
                 avr_cycle_timer_register(g_avr, g_byte_cycles, inject_next, NULL);
             }
         }
+        uint64_t awake0 = g_awake_cycles;
+        avr_cycle_count_t c0 = g_avr->cycle;
         run_until(origin + ns_to_cycles(end_ns));
+        if (g_trace) {
+            fprintf(stderr, "trace step=%d awake_cycles=%llu cycles=%llu\n", lineno,
+                    (unsigned long long)(g_awake_cycles - awake0),
+                    (unsigned long long)(g_avr->cycle - c0));
+        }
         if (g_inject_i < g_inject_n) {
             fail("stdin line %d: END_NS before the last byte was sent", lineno);
         }
@@ -476,6 +529,12 @@ int main(int argc, char **argv)
         if (check.ee == NULL || memcmp(check.ee, ee, sizeof ee) != 0) {
             fail("cannot preload the EEPROM with the board id");
         }
+    }
+    /* SMACTL_SIMAVR_MCUSR=<byte> (test hook): MCUSR at power-up, e.g. 0x04 (BORF) for a boot
+     * after a brown-out, which simavr 1.6 cannot produce by itself. */
+    const char *mcusr = getenv("SMACTL_SIMAVR_MCUSR");
+    if (mcusr != NULL) {
+        g_avr->data[0x54] = (uint8_t)strtoul(mcusr, NULL, 0);
     }
     g_avr->sleep = no_sleep;
     g_mcu_reset = g_avr->reset;
