@@ -1,4 +1,4 @@
-/* smactl serial protocol v2: framing, CRC and command handling.  See proto.h and PROTOCOL.md. */
+/* smactl serial protocol v3: framing, CRC and command handling.  See proto.h and PROTOCOL.md. */
 #include "proto.h"
 
 #include <string.h>
@@ -137,9 +137,16 @@ void proto_parser_feed(proto_parser_t *p, uint8_t byte, uint32_t now_ms, proto_f
 
 /* ---- device ------------------------------------------------------------------------------ */
 
-void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint32_t now_ms)
+uint16_t proto_next_epoch(uint16_t stored)
+{
+    return (uint16_t)(stored + 1u);
+}
+
+void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint16_t epoch,
+                    uint32_t now_ms)
 {
     memset(d, 0, sizeof *d);
+    d->epoch = epoch;
     d->reset_cause = reset_cause;
     d->board_id = board_id;
     d->timeout_ms = PROTO_TIMEOUT_DEFAULT_MS;
@@ -151,18 +158,28 @@ void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint
     }
 }
 
-uint32_t proto_board_id(uint32_t stored, uint32_t entropy)
+uint32_t proto_mix32(uint32_t x)
 {
-    if (stored != 0u && stored != 0xFFFFFFFFu) {
-        return stored;
-    }
-    /* A 32-bit finaliser (xorshift-multiply) spreads weak entropy over all bits. */
-    uint32_t x = entropy ^ 0x9E3779B9u;
+    /* A 32-bit finaliser (xorshift-multiply): a bijection that spreads every input bit. */
     x ^= x >> 16;
     x *= 0x7FEB352Du;
     x ^= x >> 15;
     x *= 0x846CA68Bu;
     x ^= x >> 16;
+    return x;
+}
+
+uint32_t proto_session(uint32_t board_id, uint16_t epoch, uint16_t hellos)
+{
+    return proto_mix32((((uint32_t)epoch << 16) | hellos) ^ board_id);
+}
+
+uint32_t proto_board_id(uint32_t stored, uint32_t entropy)
+{
+    if (stored != 0u && stored != 0xFFFFFFFFu) {
+        return stored;
+    }
+    uint32_t x = proto_mix32(entropy ^ 0x9E3779B9u);
     if (x == 0u || x == 0xFFFFFFFFu) {
         x = 0x5A5A5A5Au;
     }
@@ -185,6 +202,11 @@ static void put_u32(uint8_t *b, uint32_t v)
 static uint16_t get_u16(const uint8_t *b)
 {
     return (uint16_t)(b[0] | ((uint16_t)b[1] << 8));
+}
+
+static uint32_t get_u32(const uint8_t *b)
+{
+    return (uint32_t)get_u16(b) | ((uint32_t)get_u16(&b[2]) << 16);
 }
 
 static size_t reply_status(const proto_dev_t *d, const proto_parser_t *p, uint8_t seq,
@@ -218,6 +240,8 @@ static size_t reply_ident(const proto_dev_t *d, uint8_t seq, uint8_t *reply)
     put_u16(&pl[6], (uint16_t)DUTY_MAX);
     pl[8] = d->reset_cause;
     put_u32(&pl[9], d->board_id);
+    pl[13] = d->fault;
+    put_u32(&pl[14], d->session);
     return proto_encode(reply, PROTO_MAX_FRAME, seq, PROTO_REPLY_IDENT, pl, sizeof pl);
 }
 
@@ -248,13 +272,13 @@ static int expected_len(uint8_t type)
     }
 }
 
-/* Executes a known command of the right length (SEQ already checked). */
+/* Executes a known command of the right length (session and counter already checked). */
 static size_t execute(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
                       uint32_t now_ms, uint8_t *reply, uint8_t *effects)
 {
     switch (f->type) {
     case PROTO_CMD_SET_DUTY: {
-        uint16_t duty = get_u16(f->payload);
+        uint16_t duty = get_u16(&f->payload[PROTO_AUTH_LEN]);
         if (duty > PROTO_DUTY_FULL) {
             return reply_error(f->seq, PROTO_ERR_BAD_ARG, f->type, reply);
         }
@@ -282,7 +306,7 @@ static size_t execute(proto_dev_t *d, const proto_parser_t *p, const proto_frame
         break;
 
     case PROTO_CMD_SET_TIMEOUT: {
-        uint16_t t = get_u16(f->payload);
+        uint16_t t = get_u16(&f->payload[PROTO_AUTH_LEN]);
         if (t < PROTO_TIMEOUT_MIN_MS || t > PROTO_TIMEOUT_MAX_MS) {
             return reply_error(f->seq, PROTO_ERR_BAD_ARG, f->type, reply);
         }
@@ -321,22 +345,42 @@ size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t
     if (want < 0) {
         return reply_error(f->seq, PROTO_ERR_UNKNOWN_CMD, f->type, reply);
     }
-    if (f->len != (uint8_t)want) {
-        return reply_error(f->seq, PROTO_ERR_BAD_LENGTH, f->type, reply);
-    }
     if (f->type == PROTO_CMD_HELLO) {
-        d->seq_valid = 0; /* a (re)started host may begin at any SEQ */
-        d->last_rx_ms = now_ms;
+        if (f->len != 0u) {
+            return reply_error(f->seq, PROTO_ERR_BAD_LENGTH, f->type, reply);
+        }
+        /* A new session: a number this board never used before (the epoch counts boots in
+         * EEPROM; the mix is a bijection), so no frame of an earlier session or boot is ever
+         * fresh again, and mixed with the board id so that another board's sessions are not
+         * this one's.  The output goes off: whoever said HELLO has to ARM knowingly. */
+        do {
+            d->hellos++;
+            if (d->hellos == 0u) {
+                d->epoch++;
+                d->hellos = 1;
+                *effects |= PROTO_EFFECT_SAVE_EPOCH;
+            }
+            d->session = proto_session(d->board_id, d->epoch, d->hellos);
+        } while (d->session == 0u); /* 0 means "no session" (once in 2^32 numbers) */
+        d->last_ctr = 0;
+        d->armed = 0;
+        d->pwm_ticks = 0;
+        d->duty = 0;
         return reply_ident(d, f->seq, reply);
     }
-    /* Freshness: (seq - last_seq) mod 256 in 1..127 is newer; 0 (a duplicate) or 128..255
-     * (an older one replayed) is STALE and has no effect. */
-    uint8_t ahead = (uint8_t)(f->seq - d->last_seq);
-    if (d->seq_valid && (ahead == 0u || ahead >= 128u)) {
+    if (f->len != (uint8_t)(want + PROTO_AUTH_LEN)) {
+        return reply_error(f->seq, PROTO_ERR_BAD_LENGTH, f->type, reply);
+    }
+    /* Freshness: this session's, with a counter above the last accepted one's (no window: a
+     * frame replayed at any distance is refused). */
+    if (d->session == 0u || get_u32(f->payload) != d->session) {
+        return reply_error(f->seq, PROTO_ERR_BAD_SESSION, f->type, reply);
+    }
+    uint32_t ctr = get_u32(&f->payload[4]);
+    if (ctr <= d->last_ctr) {
         return reply_error(f->seq, PROTO_ERR_STALE, f->type, reply);
     }
-    d->last_seq = f->seq;
-    d->seq_valid = 1;
+    d->last_ctr = ctr;
     return execute(d, p, f, now_ms, reply, effects);
 }
 

@@ -1,5 +1,5 @@
 /*
- * smactl serial protocol v2: framing, CRC and command handling (see PROTOCOL.md).
+ * smactl serial protocol v3: framing, CRC and command handling (see PROTOCOL.md).
  *
  * Plain C99, no hardware access, no dynamic memory: the same file is compiled into the AVR
  * firmware (avr-gcc) and into the host unit tests and fuzzer (gcc, sanitizers).  Time enters
@@ -25,9 +25,9 @@ extern "C" {
 #define TEST_HANG 0 /* 1 only in the test build: enables the TEST_HANG command */
 #endif
 
-#define PROTO_VERSION 2u
+#define PROTO_VERSION 3u
 #define PROTO_FW_MAJOR 0u
-#define PROTO_FW_MINOR 2u
+#define PROTO_FW_MINOR 3u
 #define PROTO_CHANNELS 1u
 
 /* ---- wire format ---------------------------------------------------------------------- */
@@ -62,9 +62,11 @@ extern "C" {
 #define PROTO_REPLY_STATUS 0x82u
 #define PROTO_REPLY_ERROR 0xFFu
 #define PROTO_REPLY_BIT 0x80u /* TYPE >= 0x80: a reply; the MCU ignores such frames */
-#define PROTO_IDENT_LEN 13u
+#define PROTO_IDENT_LEN 18u
 #define PROTO_STATUS_LEN 21u
 #define PROTO_ERROR_LEN 2u
+/* v3: every command but HELLO starts with session u32 and counter u32 (the freshness rule) */
+#define PROTO_AUTH_LEN 8u
 
 /* STATUS flags */
 #define PROTO_FLAG_ARMED 0x01u
@@ -76,7 +78,8 @@ extern "C" {
 #define PROTO_ERR_BAD_LENGTH 2u
 #define PROTO_ERR_BAD_ARG 3u
 #define PROTO_ERR_NOT_ARMED 4u
-#define PROTO_ERR_STALE 5u /* the freshness rule: SEQ not newer than the last command's */
+#define PROTO_ERR_STALE 5u       /* the counter not above the last accepted command's */
+#define PROTO_ERR_BAD_SESSION 6u /* not this session's (an older session, or no HELLO yet) */
 
 /* fault codes */
 #define PROTO_FAULT_NONE 0u
@@ -91,7 +94,8 @@ extern "C" {
 #define PROTO_RESET_WDRF 0x08u
 
 /* effects returned by proto_handle() besides the state change */
-#define PROTO_EFFECT_HANG 0x01u /* test build only: the caller must spin forever */
+#define PROTO_EFFECT_HANG 0x01u       /* test build only: the caller must spin forever */
+#define PROTO_EFFECT_SAVE_EPOCH 0x02u /* d->epoch changed: the caller stores it (EEPROM) */
 
 #if DUTY_MAX > 10000
 #error "DUTY_MAX must be 0..10000 (units of 0.01 %)"
@@ -152,8 +156,10 @@ typedef struct {
     uint8_t fault;
     uint8_t clamped;
     uint8_t reset_cause;
-    uint8_t seq_valid;   /* the freshness rule: last_seq holds the last command's SEQ */
-    uint8_t last_seq;
+    uint16_t epoch;      /* boot epoch (EEPROM, +1 every boot and every 65535 sessions) */
+    uint16_t hellos;     /* sessions begun in this epoch */
+    uint32_t session;    /* proto_session(board_id, epoch, hellos); 0: none (no HELLO since boot) */
+    uint32_t last_ctr;   /* counter of the last command accepted in this session */
     uint16_t pwm_ticks;  /* PWM high ticks of 1024 to apply now, 0..PROTO_TICKS_MAX */
     uint16_t duty;       /* the duty those ticks give, 0..DUTY_MAX, in 0.01 % (STATUS) */
     uint16_t timeout_ms; /* command watchdog period */
@@ -166,19 +172,32 @@ typedef struct {
 
 /* Boot state: disarmed, duty 0; BROWNOUT latched if reset_cause has BORF, else WATCHDOG_RESET
  * if it has WDRF. */
-void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint32_t now_ms);
+void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint16_t epoch,
+                    uint32_t now_ms);
+
+/* The boot epoch from the one stored (EEPROM bytes 4-5, erased 0xFFFF): stored + 1, wrapping.
+ * The caller stores the new one before the first HELLO. */
+uint16_t proto_next_epoch(uint16_t stored);
 
 /* The board id to keep: `stored` (EEPROM bytes 0-3) unless it is erased (0xFFFFFFFF) or 0;
  * then one made from `entropy`, never 0 or 0xFFFFFFFF.  The caller writes back a changed id. */
 uint32_t proto_board_id(uint32_t stored, uint32_t entropy);
 
+/* The 32-bit finaliser behind board ids and session numbers (a bijection). */
+uint32_t proto_mix32(uint32_t x);
+/* The session number HELLO number `hellos` of boot epoch `epoch` begins on board `board_id`:
+ * mix32((epoch << 16 | hellos) ^ board_id), never the same twice on one board (until the epoch
+ * wraps after 65536 boots), unrelated between boards.  0 is skipped (it means "none"). */
+uint32_t proto_session(uint32_t board_id, uint16_t epoch, uint16_t hellos);
+
 /* Handles one CRC-valid frame: updates d, writes the reply frame into reply (>= 38 bytes) and
  * returns its length (0: no reply).  *effects gets PROTO_EFFECT_* bits.  The parser supplies the
  * link counters for STATUS (it may be NULL: counters read as 0).  Order of the checks: a reply
  * TYPE is ignored (no reply, no effect); unknown TYPE -> UNKNOWN_CMD, wrong LEN -> BAD_LENGTH
- * (neither touches the SEQ state); HELLO -> IDENT and forgets the last SEQ; any other command
- * whose SEQ is not newer than the last command's -> STALE; else it is executed and its SEQ
- * remembered.  Only a command answered by something other than ERROR feeds the watchdog. */
+ * (neither touches the session state); HELLO -> a new session (disarmed, duty 0), IDENT; any
+ * other command whose session is not the current one -> BAD_SESSION, whose counter is not above
+ * the last accepted one's -> STALE; else it is executed and its counter remembered.  Only a
+ * command answered by something other than ERROR feeds the watchdog (HELLO does not). */
 size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
                     uint32_t now_ms, uint8_t *reply, uint8_t *effects);
 

@@ -12,7 +12,8 @@
  *          resets the MCU); MCUSR saved and the WDT disabled in .init3.
  *   pin    PB1 driven low in .init1, the first code after the reset vector (before the stack
  *          and the C runtime): it floats only from reset to there (and through a bootloader).
- *   EEPROM bytes 0-3: the board id (little-endian), made at the first boot (proto_board_id).
+ *   EEPROM bytes 0-3: the board id (little-endian), made at the first boot (proto_board_id);
+ *          bytes 4-5: the boot epoch, +1 at every boot (the session numbers' high half).
  *
  * The protocol itself (framing, CRC, commands, command watchdog) is proto.c, shared with the
  * host tests.  This file only moves bytes and applies the duty.
@@ -37,6 +38,7 @@
 #define PWM_PIN_BIT PB1 /* OC1A, Arduino pin 9 */
 #define RING_SIZE 64u   /* power of two */
 #define RING_MASK (RING_SIZE - 1u)
+#define EPOCH_EEPROM ((uint16_t *)4) /* EEPROM bytes 4-5: the boot epoch */
 
 /* ---- the output pin: low at the earliest point this program controls ---------------------- */
 
@@ -233,6 +235,11 @@ static void on_frame(void *ctx, const proto_frame_t *f)
     uint8_t effects;
     size_t n = proto_handle(&g_dev, &g_parser, f, g_now, reply, &effects);
     sync_output(); /* the reply reports the output as applied */
+    if (effects & PROTO_EFFECT_SAVE_EPOCH) {
+        /* Once per 65535 sessions, disarmed (a HELLO): ~7 ms, before the IDENT that announces
+         * the first session of the new epoch leaves, so a power loss cannot bring it back. */
+        eeprom_update_word(EPOCH_EEPROM, g_dev.epoch);
+    }
     if (n > 0 && !tx_write(reply, (uint8_t)n)) {
         g_dev.tx_dropped++; /* reported in STATUS (wraps) */
     }
@@ -242,8 +249,6 @@ static void on_frame(void *ctx, const proto_frame_t *f)
             /* hung on purpose: only the hardware watchdog gets us out */
         }
     }
-#else
-    (void)effects;
 #endif
 }
 
@@ -286,6 +291,14 @@ static uint32_t board_id(void)
     return id;
 }
 
+/* The boot epoch: the stored one + 1, stored again at once (before any HELLO can use it). */
+static uint16_t boot_epoch(void)
+{
+    uint16_t epoch = proto_next_epoch(eeprom_read_word(EPOCH_EEPROM));
+    eeprom_update_word(EPOCH_EEPROM, epoch);
+    return epoch;
+}
+
 static void setup(void)
 {
     pwm_init(); /* output off before anything else */
@@ -295,7 +308,8 @@ static void setup(void)
     TIMSK0 = _BV(OCIE0A);
     uart_init();
     proto_parser_init(&g_parser);
-    proto_dev_init(&g_dev, (uint8_t)(mcusr_at_boot & 0x0Fu), board_id(), 0);
+    uint32_t id = board_id();
+    proto_dev_init(&g_dev, (uint8_t)(mcusr_at_boot & 0x0Fu), id, boot_epoch(), 0);
     set_sleep_mode(SLEEP_MODE_IDLE);
     sei();
     wdt_enable(WDTO_250MS);

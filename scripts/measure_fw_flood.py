@@ -27,7 +27,7 @@ from drivers.mcu import frame as fr  # noqa: E402
 from sim.devices import mcu_diff  # noqa: E402
 
 BOARD_ID = 0x5EED0003
-DEFAULT_PATTERNS = ["7e20", "7e10", fr.encode_get_status(9).hex()]
+DEFAULT_PATTERNS = ["7e20", "7e10", fr.encode_get_status(9, fr.Auth(1, 9)).hex()]
 
 
 def main() -> int:

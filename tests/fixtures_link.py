@@ -62,8 +62,11 @@ NO_REPLY_WAIT_S = 0.05  # how long a step that expects no reply (NONE) listens
 
 
 def exchange(port: serial.Serial, request: bytes, wait_s: float = REPLY_WAIT_S) -> fr.Frame | None:
-    """Send one request and return the first frame that comes back with its SEQ (or None)."""
-    parser = fr.FrameParser()
+    """Send one request and return the first frame that comes back with its SEQ (or None).
+    The reader is lenient about gaps inside a reply (1 s, not the link's 5 ms): these tests
+    judge the MCU, and a loaded machine delivers a simavr reply's bytes up to tens of ms apart
+    (measured: 1 in 10 replies lost to a 5 ms host timeout at load 3 on 2 cores)."""
+    parser = fr.FrameParser(inter_byte_timeout_s=1.0)
     seq = request[2]
     port.write(request)
     deadline = time.monotonic() + wait_s
@@ -76,6 +79,16 @@ def exchange(port: serial.Serial, request: bytes, wait_s: float = REPLY_WAIT_S) 
             if f.seq == seq:
                 return f
     return None
+
+
+def hello_session(port: serial.Serial, seq: int = 1,
+                  wait_s: float = REPLY_WAIT_S) -> tuple[fr.Ident, fr.HostSession]:
+    """HELLO: the IDENT and the session (v3) that every later command of a test carries."""
+    got = exchange(port, fr.encode_hello(seq), wait_s)
+    assert got is not None, "no IDENT for HELLO"
+    ident = fr.decode_reply(got)
+    assert isinstance(ident, fr.Ident) and ident.session != 0, ident
+    return ident, fr.HostSession.from_ident(ident)
 
 
 def reply_mismatches(expected_type: str, fields: dict[str, int], got: fr.Frame | None) -> list[str]:

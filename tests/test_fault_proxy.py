@@ -105,11 +105,12 @@ def test_duplicate_and_delay_reach_the_other_side(
     port = open_port(proxy.host_link)
     try:
         port.write(fr.encode_hello(5))
-        expected = fr.encode_reply(5, virtual_mcu.model.ident())
+        n = 2 * (len(fr.encode_hello(5)) + fr.IDENT_LEN)
         deadline = time.monotonic() + 1.0
         got = b""
-        while len(got) < 2 * len(expected) and time.monotonic() < deadline:
+        while len(got) < n and time.monotonic() < deadline:
             got += port.read(100)
+        expected = fr.encode_reply(5, virtual_mcu.model.ident())  # the session HELLO began
         assert got == bytes(b for b in expected for _ in range(2))
     finally:
         port.close()
@@ -151,7 +152,7 @@ def test_proxy_reopens_a_restarted_mcu(
                 break
             time.sleep(0.02)
         assert ok and proxy.mcu_reopens >= 1 and virtual_mcu.duty == applied(0.2)
-        assert link.stats().mcu_resets == 1
+        assert link.stats().session_losses == 1  # v3: the rebooted MCU has no session
     finally:
         link.close()
 

@@ -158,16 +158,21 @@ def test_harness_smoke(harness_build: pathlib.Path, tmp_path: pathlib.Path) -> N
             os.write(fd, _frame(5, 0x01))
             reply = b""
             deadline = time.monotonic() + 2.0
-            while len(reply) < 19 and time.monotonic() < deadline:
+            while len(reply) < 24 and time.monotonic() < deadline:
                 r, _, _ = select.select([fd], [], [], 0.1)
                 if r:
                     reply += os.read(fd, 64)
         finally:
             os.close(fd)
-        # IDENT: LEN 13, SEQ echoed, CRC computed by avr-libc's _crc_xmodem_update on the MCU
-        assert reply[:4] == bytes([0x7E, 13, 5, 0x81]), reply.hex()
-        assert binascii.crc_hqx(reply[1:17], 0xFFFF) == struct.unpack(">H", reply[17:19])[0]
-        assert reply[4] == 2 and reply[7] == 1  # protocol version 2, one channel
+        # IDENT: LEN 18, SEQ echoed, CRC computed by avr-libc's _crc_xmodem_update on the MCU
+        assert reply[:4] == bytes([0x7E, 18, 5, 0x81]), reply.hex()
+        assert binascii.crc_hqx(reply[1:22], 0xFFFF) == struct.unpack(">H", reply[22:24])[0]
+        assert reply[4] == 3 and reply[7] == 1  # protocol version 3, one channel
+        board_id = struct.unpack("<I", reply[13:17])[0]
+        # the first session of epoch 0 (the EEPROM was erased), as the host computes it
+        from drivers.mcu import frame as fr
+
+        assert struct.unpack("<I", reply[18:22])[0] == fr.session_number(board_id, 0, 1)
         board_id = struct.unpack("<I", reply[13:17])[0]
         assert board_id not in (0, 0xFFFFFFFF)  # made at first boot from an erased EEPROM
     finally:

@@ -54,7 +54,8 @@ def test_reject_vector_then_frame_after_a_pause(vec) -> None:
     """A half frame is dropped after the 5 ms inter-byte timeout; the next frame is accepted."""
     parser = fr.FrameParser()
     assert parser.feed(vec.data, 0.0) == []
-    assert parser.feed(fr.encode_arm(7), 0.010) == [fr.Frame(7, fr.MsgType.ARM)]
+    arm = fr.encode_arm(7, fr.Auth(1, 2))
+    assert parser.feed(arm, 0.010) == [fr.Frame(7, fr.MsgType.ARM, fr.Auth(1, 2).payload())]
 
 
 def test_exhaustive_single_byte_corruption_of_vectors() -> None:
@@ -159,7 +160,8 @@ def test_len_7e_rescans_from_it() -> None:
 
 
 def test_inter_byte_timeout_drops_half_frame() -> None:
-    raw = fr.encode_set_duty(3, 5000)
+    auth = fr.Auth(0x00010002, 77)
+    raw = fr.encode_set_duty(3, 5000, auth)
     parser = fr.FrameParser()
     assert parser.feed(raw[:4], 0.0) == []
     assert parser.feed(raw[4:], 0.006) == []
@@ -167,14 +169,18 @@ def test_inter_byte_timeout_drops_half_frame() -> None:
     # Within the timeout it is fine.
     parser = fr.FrameParser()
     assert parser.feed(raw[:4], 0.0) == []
-    assert parser.feed(raw[4:], 0.004) == [fr.Frame(3, fr.MsgType.SET_DUTY, b"\x88\x13")]
+    assert parser.feed(raw[4:], 0.004) == [
+        fr.Frame(3, fr.MsgType.SET_DUTY, auth.payload() + b"\x88\x13")]
+    assert fr.split_auth(fr.Frame(3, fr.MsgType.SET_DUTY, auth.payload() + b"\x88\x13")) == (
+        auth, b"\x88\x13")
 
 
 def test_frame_starting_inside_a_broken_one_is_found() -> None:
-    good = fr.encode_arm(9)
+    good = fr.encode_arm(9, fr.Auth(1, 1))
     broken = bytes([0x7E, 0x05, 0x01, 0x02]) + good  # claims 5 payload bytes, swallows `good`
     parser = fr.FrameParser()
-    assert parser.feed(broken + b"\x00" * 6, 0.0) == [fr.Frame(9, fr.MsgType.ARM)]
+    want = [fr.Frame(9, fr.MsgType.ARM, fr.Auth(1, 1).payload())]
+    assert parser.feed(broken + b"\x00" * 6, 0.0) == want
     assert parser.counters.crc_errors == 1
 
 
@@ -184,7 +190,9 @@ def test_encode_rejects_bad_fields() -> None:
     with pytest.raises(fr.FrameError):
         fr.encode(0, 1, bytes(33))
     with pytest.raises(fr.FrameError):
-        fr.encode_set_duty(0, 70000)
+        fr.encode_set_duty(0, 70000, fr.Auth(1, 1))
+    with pytest.raises(fr.FrameError):
+        fr.split_auth(fr.Frame(0, fr.MsgType.ARM, bytes(7)))
 
 
 def test_typed_replies_round_trip() -> None:

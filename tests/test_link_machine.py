@@ -122,7 +122,8 @@ def test_mcu_reset_is_rehandshaken_and_rearmed_when_allowed() -> None:
     wire.model.boot(wire.now_s, fr.ResetCause.EXTRF)
     st = wire.drive(m, m.command(0.5, wire.now_s, allow_arm=False)).result
     assert st is not None and not st.ok and m.state is LinkState.NOT_ARMED
-    assert m.stats().mcu_resets == 1 and "reset" in (st.error or "")
+    # v3: the rebooted MCU has no session: BAD_SESSION, a new handshake (identity checked)
+    assert m.stats().session_losses == 1 and "reset" in (st.error or "")
     wire.advance(PERIOD_S)
     assert command(wire, m, 0.5).ok and wire.model.duty == fr.applied_duty(5000)
 

@@ -1,4 +1,4 @@
-"""Protocol v2 on the host side: version refusal, board identity, SEQ freshness (STALE)."""
+"""Protocols v2 and v3 on the host side: version refusal, board identity, freshness (STALE)."""
 
 from __future__ import annotations
 
@@ -48,19 +48,21 @@ def paced(link: McuLink, duty: float, seconds: float) -> list[LinkState]:
 # --- protocol version ---------------------------------------------------------------------
 
 
-def test_v1_firmware_is_refused_with_what_to_flash() -> None:
-    """A v1 firmware answers HELLO with its 9-byte IDENT: refused by its version byte, not a
-    silent 'no reply'."""
+@pytest.mark.parametrize("old", [
+    struct.pack("<BBBBHHB", 1, 0, 1, 1, 200, 10000, 1),  # v1: 9 bytes
+    struct.pack("<BBBBHHBI", 2, 0, 2, 1, 200, 10000, 1, 0x5EED0001),  # v2: 13 bytes
+], ids=["v1", "v2"])
+def test_older_firmware_is_refused_with_what_to_flash(old: bytes) -> None:
+    """A v1 or v2 firmware answers HELLO with its shorter IDENT: refused by its version byte,
+    not a silent 'no reply' (nor a v2 board armed by a v3 host)."""
     m = LinkMachine(McuLinkConfig(), "/dev/ttyACM0")
     m.start(0.0)
     step = m.recover(0.05, 0.0)
     seq = step.send[2]
-    v1_ident = fr.encode(seq, fr.MsgType.IDENT, struct.pack("<BBBBHHB", 1, 0, 1, 1, 200,
-                                                             10000, 1))
     with pytest.raises(WrongFirmwareError) as err:
-        m.receive(v1_ident, 0.001)
+        m.receive(fr.encode(seq, fr.MsgType.IDENT, old), 0.001)
     msg = str(err.value)
-    assert "protocol version 1" in msg and f"version {fr.PROTOCOL_VERSION}" in msg
+    assert f"protocol version {old[0]}" in msg and f"version {fr.PROTOCOL_VERSION}" in msg
     assert "make -C firmware upload PORT=/dev/ttyACM0" in msg
 
 
@@ -69,7 +71,8 @@ def test_other_protocol_version_refused_over_pty(
 ) -> None:
     mcu = virtual_mcu_factory(McuConfig(protocol_version=fr.PROTOCOL_VERSION + 1))
     link = McuLink(mcu.link_path)
-    with pytest.raises(WrongFirmwareError, match=r"protocol version 3.*flash"):
+    other = fr.PROTOCOL_VERSION + 1
+    with pytest.raises(WrongFirmwareError, match=rf"protocol version {other}.*flash"):
         link.connect()
     assert link.state is LinkState.CLOSED and not mcu.status().armed
 
@@ -165,7 +168,10 @@ def test_every_request_has_a_new_seq_under_noise() -> None:
     assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(seqs)), seqs[:40]
 
 
-def test_stale_is_counted_and_resynchronised_with_hello() -> None:
+def test_stale_is_counted_and_retried_without_hello() -> None:
+    """v3: STALE (a replayed or duplicated frame reached the MCU) is counted and the request
+    retried with a new counter, never answered with HELLO (which would begin a new session
+    and, in v2, reopened the freshness window)."""
     wire = Wire(McuModel(McuConfig(), 0.0))
     m = LinkMachine(McuLinkConfig())
     connect(wire, m)
@@ -183,7 +189,7 @@ def test_stale_is_counted_and_resynchronised_with_hello() -> None:
     st = command(wire, m, 0.4)
     assert st.ok and wire.model.duty == fr.applied_duty(4000) and m.state is LinkState.OK
     types = [w[3] for w in wire.sent[start:]]
-    assert types == [fr.MsgType.SET_DUTY, fr.MsgType.HELLO, fr.MsgType.SET_DUTY]
+    assert types == [fr.MsgType.SET_DUTY, fr.MsgType.SET_DUTY]
     assert m.stats().stale_errors == 1
 
 

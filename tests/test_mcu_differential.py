@@ -101,3 +101,47 @@ def test_simavr_firmware_and_model_agree(simavr_build: dict) -> None:
     census, last = reply_census(firmware)
     assert census["STATUS"] > 300 and census["STALE"] > 30, census
     assert last is not None and last.cmd_timeouts > 5, last
+
+
+def _replays_applied(steps: list[mcu_diff.Step], accepted: list[fr.Frame]) -> int:
+    """Commands accepted more than once by (session, counter): a replay applied. With the
+    generator's replayed and far-replayed frames there are plenty of chances."""
+    seen = Counter(fr.split_auth(f)[0] for f in accepted)
+    return sum(n - 1 for n in seen.values() if n > 1)
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_host_build_and_model_agree_under_hostile_timing(diff_driver: None, seed: int) -> None:
+    """Bursts of up to 24 frames, writes cut into pieces 0-10 ms apart (the inter-byte timeout
+    on both sides of its boundary), replays from any earlier session, forged sessions."""
+    config = McuConfig(board_id=BOARD_ID)
+    steps = mcu_diff.generate(seed, 3000, config=config, hostile=True)
+    firmware = mcu_diff.run_host_build(steps, config)
+    model, accepted = mcu_diff.run_model_accepting(steps, config)
+    bad = mcu_diff.compare(steps, model, firmware)
+    assert not bad, f"{len(bad)} mismatches:\n" + "\n".join(str(b) for b in bad[:10])
+    census, last = reply_census(firmware)
+    for what in ("STATUS", "IDENT", "STALE", "BAD_SESSION", "NOT_ARMED", "BAD_LENGTH"):
+        assert census[what] > 10, census
+    assert last is not None and last.framing_errors > 100 and last.tx_dropped > 10, last
+    kinds = Counter(k for s in steps for k in s.what.split("+"))
+    assert kinds["replayed"] > 50 and kinds["replayed-far"] > 50, kinds
+    assert _replays_applied(steps, accepted) == 0
+
+
+@pytest.mark.simavr
+def test_simavr_firmware_and_model_agree_under_hostile_timing(simavr_build: dict) -> None:
+    """The real ELF, frames cut into pieces 0-10 ms apart and writes 0-10 ms apart, replays and
+    forged sessions (at most two requests a write, nothing at a watchdog boundary or within
+    30 us of a clock tick): the whole reply stream identical to the model's."""
+    config = McuConfig(board_id=BOARD_ID)
+    steps = mcu_diff.generate(seed=5, n_steps=1500, robust=True, hostile=True, config=config)
+    firmware = mcu_diff.run_simavr_script(
+        steps, simavr_build["elf"], simavr_build["harness"], BOARD_ID
+    )
+    model, accepted = mcu_diff.run_model_accepting(steps, config)
+    assert mcu_diff.compare_streams(model, firmware) is None
+    census, last = reply_census(firmware)
+    assert census["STATUS"] > 100 and census["STALE"] > 10 and census["BAD_SESSION"] > 10, census
+    assert last is not None and last.framing_errors > 20, last
+    assert _replays_applied(steps, accepted) == 0

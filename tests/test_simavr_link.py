@@ -10,9 +10,16 @@ import serial
 
 from drivers.mcu import frame as fr
 from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
-from drivers.mcu.vectors import load_vectors
+from drivers.mcu.vectors import VECTORS_BOARD_ID, load_vectors
 from sim.devices.simavr_mcu import SimavrMcu
-from tests.fixtures_link import NO_REPLY_WAIT_S, REPLY_WAIT_S, exchange, open_port, reply_mismatches
+from tests.fixtures_link import (
+    NO_REPLY_WAIT_S,
+    REPLY_WAIT_S,
+    exchange,
+    hello_session,
+    open_port,
+    reply_mismatches,
+)
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
 
@@ -56,7 +63,7 @@ def near(raw: int) -> Callable[[int], bool]:
 def test_handshake(simavr_factory: Callable[..., SimavrMcu], links: list[McuLink]) -> None:
     sim = simavr_factory(test_build=False)
     link = connect(sim, links)
-    assert link.ident is not None and link.ident.protocol_version == 2
+    assert link.ident is not None and link.ident.protocol_version == fr.PROTOCOL_VERSION
     assert link.ident.channels == 1 and link.ident.timeout_ms == 200
     assert link.ident.reset_cause & fr.ResetCause.PORF
     assert link.state is LinkState.OK and sim.duty_raw == 0
@@ -64,7 +71,7 @@ def test_handshake(simavr_factory: Callable[..., SimavrMcu], links: list[McuLink
 
 @pytest.mark.parametrize("scenario", sorted(VECTORS.scenarios()))
 def test_exchange_vectors(simavr_factory: Callable[..., SimavrMcu], scenario: str) -> None:
-    sim = simavr_factory(test_build=False)
+    sim = simavr_factory(test_build=False, board_id=VECTORS_BOARD_ID)  # the vectors' sessions
     port = open_port(sim.link_path)
     try:
         for step in VECTORS.scenarios()[scenario]:
@@ -147,7 +154,8 @@ def test_normal_build_refuses_test_hang(simavr_factory: Callable[..., SimavrMcu]
     sim = simavr_factory(test_build=False)
     port = open_port(sim.link_path)
     try:
-        got = exchange(port, fr.encode_test_hang(3))
+        _ident, s = hello_session(port)
+        got = exchange(port, s.test_hang(3))  # unknown in a normal build: checked first
         assert got is not None
         assert fr.decode_reply(got) == fr.ErrorReply(fr.ErrorCode.UNKNOWN_CMD, 0x7F)
     finally:
@@ -155,7 +163,7 @@ def test_normal_build_refuses_test_hang(simavr_factory: Callable[..., SimavrMcu]
 
 
 def bad_frames() -> list[bytes]:
-    good = fr.encode_set_duty(40, 9000)
+    good = fr.encode_set_duty(40, 9000, fr.Auth(0x600DF00D, 40))
     out = [r.data for r in VECTORS.rejects]
     out += [good[:n] for n in range(1, len(good))]  # truncations
     for pos in range(1, len(good)):  # every single bit flip of a SET_DUTY 9000
@@ -175,23 +183,24 @@ def test_garbage_truncated_oversized_frames_never_change_output(
     sim = simavr_factory()
     port = open_port(sim.link_path)
     try:
-        assert exchange(port, fr.encode_arm(1)) is not None
-        assert exchange(port, fr.encode_set_duty(2, 3000)) is not None
+        _ident, s = hello_session(port)
+        assert exchange(port, s.arm(1)) is not None
+        assert exchange(port, s.set_duty(2, 3000)) is not None
         assert sim.wait_duty(near(3000), 0.1)
         before = len(sim.history)
-        before_st = fr.decode_reply(exchange(port, fr.encode_get_status(3)))  # type: ignore[arg-type]
-        seq = 3  # v2: every request a fresh SEQ
+        before_st = fr.decode_reply(exchange(port, s.get_status(3)))  # type: ignore[arg-type]
+        seq = 3  # every request a new SEQ (and, v3, the next counter)
         for i, bad in enumerate(bad_frames()):
             port.write(bad)
             # Wire time, then > 5 ms: the MCU drops a half frame before the next one comes.
             time.sleep(len(bad) * 10 / fr.DEFAULT_BAUD + 0.008)
             if i % 10 == 9:  # keep the command watchdog fed with a good frame
                 seq = (seq + 1) & 0xFF
-                got = exchange(port, fr.encode_get_status(seq))
+                got = exchange(port, s.get_status(seq))
                 assert got is not None
                 st = fr.decode_reply(got)
                 assert isinstance(st, fr.Status) and st.duty == fr.applied_duty(3000) and st.armed
-        st = fr.decode_reply(exchange(port, fr.encode_get_status((seq + 1) & 0xFF)))  # type: ignore[arg-type]
+        st = fr.decode_reply(exchange(port, s.get_status((seq + 1) & 0xFF)))  # type: ignore[arg-type]
     finally:
         port.close()
     assert isinstance(st, fr.Status) and isinstance(before_st, fr.Status)

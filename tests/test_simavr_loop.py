@@ -49,9 +49,10 @@ def _split_after_burst(gap_ns: int, phase_ns: int) -> tuple[list[mcu_diff.Step],
 
     steps = []
     t = 100 * NS_PER_MS + phase_ns
-    req = fr.encode_get_status(7)
     burst = bytes([0x7E, 0x20]) * 30  # 60 bytes: ~3.8 ms of CRC work in the loop
     for k in range(10):
+        # HELLO number k + 1 of the harness's first boot (epoch 0) begins this session
+        req = fr.encode_get_status(7, fr.Auth(fr.session_number(BOARD_ID, 0, k + 1), 1))
         steps.append(mcu_diff.Step(t, fr.encode_hello(1), "hello"))
         t += 10 * NS_PER_MS + k * 130_000
         first = burst + req[:3]

@@ -1,5 +1,6 @@
-"""Protocol v2 against the real firmware ELF in simavr: an echoing line, board identity, the
-pin at reset, the TX ring's drop counter (the differential test is test_mcu_differential.py)."""
+"""Protocols v2 and v3 against the real firmware ELF in simavr: an echoing line, board identity,
+sessions across a reset, the pin at reset, the TX ring's drop counter (the differential test is
+test_mcu_differential.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 
 from drivers.mcu import frame as fr
 from sim.devices.simavr_mcu import SimavrMcu
-from tests.fixtures_link import exchange, open_port
+from tests.fixtures_link import exchange, hello_session, open_port
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
 
@@ -38,6 +39,16 @@ def raw_fd(request: pytest.FixtureRequest) -> Iterator[Callable[[str], int]]:
         os.close(fd)
 
 
+def raw_hello(fd: int, seq: int = 1) -> fr.HostSession:
+    """HELLO over a raw fd: the session (v3) the later commands carry."""
+    os.write(fd, fr.encode_hello(seq))
+    frames = fr.FrameParser().feed(read_for(fd, 0.05), 0.0)
+    assert frames, "no IDENT for HELLO"
+    ident = fr.decode_reply(frames[0])
+    assert isinstance(ident, fr.Ident) and ident.session != 0, ident
+    return fr.HostSession.from_ident(ident)
+
+
 def read_for(fd: int, seconds: float) -> bytes:
     got = bytearray()
     end = time.monotonic() + seconds
@@ -56,10 +67,11 @@ def test_echoing_line_turns_the_output_off(
     an ERROR that was echoed again); v2 ignores reply-typed frames."""
     sim = simavr_factory(test_build=False)
     fd = raw_fd(sim.link_path)
-    os.write(fd, fr.encode_arm(1))
+    s = raw_hello(fd)
+    os.write(fd, s.arm(2))
     got = read_for(fd, 0.05)
     assert fr.FrameParser().feed(got, 0.0), "no STATUS for ARM"
-    os.write(fd, fr.encode_set_duty(2, 5000))  # the host's last word
+    os.write(fd, s.set_duty(3, 5000))  # the host's last word
     echoed = 0
     deadline = time.monotonic() + 1.0
     while time.monotonic() < deadline:  # the loop-back: every byte out goes back in
@@ -92,25 +104,43 @@ def test_two_instances_report_their_own_board_ids(
             port.close()
         assert got is not None
         ident = fr.decode_reply(got)
-        assert isinstance(ident, fr.Ident) and ident.protocol_version == 2
+        assert isinstance(ident, fr.Ident) and ident.protocol_version == fr.PROTOCOL_VERSION
         ids[name] = ident.board_id
     assert ids == {"a": 0x5EED0001, "b": 0x5EED0002}
 
 
-def test_board_id_survives_a_watchdog_reset(simavr_factory: Callable[..., SimavrMcu]) -> None:
+def test_board_id_and_epoch_survive_a_watchdog_reset(
+    simavr_factory: Callable[..., SimavrMcu],
+) -> None:
+    """The id and the boot epoch live in EEPROM: after a reset the first HELLO begins a session
+    never used before (the epoch went up), so a frame from before the reset, the ARM included,
+    is BAD_SESSION for good, and one replayed after the new HELLO too (v3)."""
     sim = simavr_factory(test_build=True)  # erased EEPROM: the firmware makes its id
     port = open_port(sim.link_path)
     try:
-        first = fr.decode_reply(exchange(port, fr.encode_hello(1)))  # type: ignore[arg-type]
-        port.write(fr.encode_test_hang(2))
+        first, s1 = hello_session(port, 1)
+        old_arm = s1.arm(2)
+        assert isinstance(fr.decode_reply(exchange(port, old_arm)), fr.Status)  # type: ignore[arg-type]
+        old_duty = s1.set_duty(3, 4000)
+        assert isinstance(fr.decode_reply(exchange(port, old_duty)), fr.Status)  # type: ignore[arg-type]
+        port.write(s1.test_hang(4))
         assert sim.wait_for(lambda: bool(sim.resets), 1.0)
         time.sleep(0.05)
-        second = fr.decode_reply(exchange(port, fr.encode_hello(3)))  # type: ignore[arg-type]
+        before_hello = fr.decode_reply(exchange(port, old_arm))  # type: ignore[arg-type]
+        second, s2 = hello_session(port, 5)
+        replies = [fr.decode_reply(exchange(port, f)) for f in (old_arm, old_duty)]  # type: ignore[arg-type]
+        st = fr.decode_reply(exchange(port, s2.get_status(6)))  # type: ignore[arg-type]
     finally:
         port.close()
-    assert isinstance(first, fr.Ident) and isinstance(second, fr.Ident)
     assert first.board_id == second.board_id and first.board_id not in (0, 0xFFFFFFFF)
     assert second.reset_cause & fr.ResetCause.WDRF
+    assert first.session != second.session
+    assert second.session == fr.session_number(first.board_id, 1, 1)  # epoch 0 -> 1 at the reset
+    assert before_hello == fr.ErrorReply(fr.ErrorCode.BAD_SESSION, fr.MsgType.ARM)
+    assert replies == [fr.ErrorReply(fr.ErrorCode.BAD_SESSION, fr.MsgType.ARM),
+                       fr.ErrorReply(fr.ErrorCode.BAD_SESSION, fr.MsgType.SET_DUTY)]
+    assert isinstance(st, fr.Status) and not st.armed and st.duty == 0
+    assert sim.duty_raw == 0
 
 
 def test_pin_never_floats_after_the_firmware_starts(
@@ -122,9 +152,10 @@ def test_pin_never_floats_after_the_firmware_starts(
     sim = simavr_factory(test_build=True)
     port = open_port(sim.link_path)
     try:
-        assert exchange(port, fr.encode_arm(1)) is not None
-        assert exchange(port, fr.encode_set_duty(2, 4000)) is not None
-        port.write(fr.encode_test_hang(3))  # a watchdog reset: the pin floats again, briefly
+        _ident, s = hello_session(port)
+        assert exchange(port, s.arm(1)) is not None
+        assert exchange(port, s.set_duty(2, 4000)) is not None
+        port.write(s.test_hang(3))  # a watchdog reset: the pin floats again, briefly
         assert sim.wait_for(lambda: len(sim.driven) >= 2, 1.5), (sim.driven, sim.resets)
     finally:
         port.close()
@@ -139,20 +170,21 @@ def test_pin_never_floats_after_the_firmware_starts(
 def test_tx_ring_overflow_is_counted(
     simavr_factory: Callable[..., SimavrMcu], raw_fd: Callable[[str], int]
 ) -> None:
-    """Ten GET_STATUS in one write: each 6-byte request draws a 27-byte reply, the 63-byte TX
+    """Ten GET_STATUS in one write: each 14-byte request draws a 27-byte reply, the 63-byte TX
     ring overflows, and every reply that was dropped is counted in STATUS tx_dropped."""
     sim = simavr_factory(test_build=False)
     fd = raw_fd(sim.link_path)
-    burst = b"".join(fr.encode_get_status(s) for s in range(1, 11))
+    s = raw_hello(fd)
+    burst = b"".join(s.get_status(seq) for seq in range(1, 11))
     os.write(fd, burst)
     got = fr.FrameParser().feed(read_for(fd, 0.1), 0.0)
-    os.write(fd, fr.encode_get_status(11))
+    os.write(fd, s.get_status(11))
     final = fr.FrameParser().feed(read_for(fd, 0.1), 0.0)
     assert len(final) == 1
     st = fr.decode_reply(final[0])
     assert isinstance(st, fr.Status)
     assert 0 < st.tx_dropped == 10 - len(got), (st, len(got))
-    assert st.frames_ok == 11 and st.rx_errors == 0
+    assert st.frames_ok == 12 and st.rx_errors == 0  # HELLO and 11 GET_STATUS
 
 
 def test_dead_clock_interrupt_lets_the_hardware_watchdog_reset(
@@ -171,7 +203,8 @@ def test_dead_clock_interrupt_lets_the_hardware_watchdog_reset(
         try:
             deadline = time.monotonic() + 2.0
             while not sim.resets and time.monotonic() < deadline:
-                port.write(fr.encode_get_status(0))  # wakes loop() (its replies are ignored)
+                # wakes loop() (no session: BAD_SESSION, and the replies are ignored)
+                port.write(fr.encode_get_status(0, fr.Auth(0, 0)))
                 time.sleep(0.01)
         finally:
             port.close()

@@ -1,4 +1,4 @@
-"""Frame codec of the smactl serial protocol v2 (the spec is `firmware/PROTOCOL.md`).
+"""Frame codec of the smactl serial protocol v3 (the spec is `firmware/PROTOCOL.md`).
 
 Wire format: ``0x7E | LEN | SEQ | TYPE | PAYLOAD[LEN] | CRC_HI | CRC_LO``. Multi-byte payload
 fields are little-endian; the CRC-16/CCITT-FALSE over LEN..PAYLOAD is big-endian.
@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 DEFAULT_BAUD = 250000  # exact at 16 MHz with U2X (115200 is +2.1 % off: a build option only)
 START = 0x7E
 REPLY_BIT = 0x80  # TYPE >= 0x80 is a reply; the MCU ignores reply-typed frames (echo loops)
@@ -30,6 +30,9 @@ DUTY_FULL = 10000  # SET_DUTY / STATUS duty units: 0.01 %
 PWM_STEPS = 1024  # the firmware's PWM: the pin is high for `ticks` of 1024 clocks
 TIMEOUT_MIN_MS = 20
 TIMEOUT_MAX_MS = 2000
+IDENT_LEN = 18  # the IDENT payload (v3)
+AUTH_LEN = 8  # v3: every command but HELLO starts with session u32 and counter u32
+CTR_MAX = 0xFFFFFFFF  # the last counter of a session: a host that gets there says HELLO
 
 
 class MsgType(IntEnum):
@@ -50,13 +53,15 @@ class ErrorCode(IntEnum):
     BAD_LENGTH = 2
     BAD_ARG = 3
     NOT_ARMED = 4
-    STALE = 5  # the freshness rule: SEQ not newer than the last command's
+    STALE = 5  # the counter is not above the last accepted command's (a replay, a duplicate)
+    BAD_SESSION = 6  # not the MCU's current session (an older one, or no HELLO since boot)
 
 
 class FaultCode(IntEnum):
     NONE = 0
     COMM_TIMEOUT = 1
     WATCHDOG_RESET = 2
+    BROWNOUT = 3  # the MCU booted after a brown-out: the host re-arms only on an explicit ARM
 
 
 class ResetCause(IntEnum):
@@ -72,15 +77,16 @@ FLAG_ARMED = 0x01
 FLAG_FAULT = 0x02
 FLAG_CLAMPED = 0x04
 
-# Payload length of every command (requests with another LEN get ERROR BAD_LENGTH).
+# Payload length of every command, the session and counter included (requests with another
+# LEN get ERROR BAD_LENGTH).
 COMMAND_PAYLOAD_LEN: dict[int, int] = {
     MsgType.HELLO: 0,
-    MsgType.SET_DUTY: 2,
-    MsgType.GET_STATUS: 0,
-    MsgType.ARM: 0,
-    MsgType.SET_TIMEOUT: 2,
-    MsgType.DISARM: 0,
-    MsgType.TEST_HANG: 0,
+    MsgType.SET_DUTY: AUTH_LEN + 2,
+    MsgType.GET_STATUS: AUTH_LEN,
+    MsgType.ARM: AUTH_LEN,
+    MsgType.SET_TIMEOUT: AUTH_LEN + 2,
+    MsgType.DISARM: AUTH_LEN,
+    MsgType.TEST_HANG: AUTH_LEN,
 }
 
 
@@ -109,10 +115,42 @@ def applied_duty(duty: int, duty_max: int = DUTY_FULL) -> int:
     return ticks_duty(pwm_ticks(duty, duty_max))
 
 
-def seq_is_fresh(seq: int, last_seq: int | None) -> bool:
-    """The freshness rule: `seq` is newer than `last_seq` when (seq - last_seq) mod 256 is in
-    1..127. `last_seq` None: no command since boot or the last HELLO (anything is fresh)."""
-    return last_seq is None or 0 < (seq - last_seq) % 256 < 128
+def mix32(x: int) -> int:
+    """The firmware's 32-bit finaliser (xorshift-multiply), a bijection on u32."""
+    x &= 0xFFFFFFFF
+    x ^= x >> 16
+    x = (x * 0x7FEB352D) & 0xFFFFFFFF
+    x ^= x >> 15
+    x = (x * 0x846CA68B) & 0xFFFFFFFF
+    x ^= x >> 16
+    return x
+
+
+def session_number(board_id: int, epoch: int, hellos: int) -> int:
+    """The session HELLO number `hellos` (1..65535) of boot epoch `epoch` begins on a board:
+    mix32((epoch << 16 | hellos) ^ board_id). Never the same twice on one board (until its
+    epoch wraps after 65536 boots), unrelated between boards. The MCU skips 0 ("none")."""
+    return mix32((((epoch & 0xFFFF) << 16) | (hellos & 0xFFFF)) ^ board_id)
+
+
+@dataclass(frozen=True)
+class Auth:
+    """The freshness fields every command but HELLO begins with (v3): the session the MCU
+    announced in its IDENT and a counter strictly above the last accepted one in it."""
+
+    session: int
+    ctr: int
+
+    def payload(self) -> bytes:
+        return _AUTH.pack(self.session, self.ctr)
+
+
+def split_auth(frame: Frame) -> tuple[Auth, bytes]:
+    """(auth, arguments) of a command frame (MCU side); FrameError when it is too short."""
+    if len(frame.payload) < AUTH_LEN:
+        raise FrameError(f"payload has {len(frame.payload)} bytes, fewer than {AUTH_LEN}")
+    session, ctr = _AUTH.unpack(frame.payload[:AUTH_LEN])
+    return Auth(session, ctr), frame.payload[AUTH_LEN:]
 
 
 def crc16(body: bytes) -> int:
@@ -245,7 +283,8 @@ class FrameParser:
 
 # --- typed messages -----------------------------------------------------------------------
 
-_IDENT = struct.Struct("<BBBBHHBI")
+_IDENT = struct.Struct("<BBBBHHBIBI")
+_AUTH = struct.Struct("<II")
 _STATUS = struct.Struct("<BBHIHHHHBHH")
 _ERROR = struct.Struct("<BB")
 _U16 = struct.Struct("<H")
@@ -261,11 +300,14 @@ class Ident:
     duty_max: int
     reset_cause: int
     board_id: int = 0  # u32 from the MCU's EEPROM, never 0 or 0xFFFFFFFF on real firmware
+    fault: int = 0  # v3: the latched fault (FaultCode), as in STATUS
+    session: int = 0  # v3: the session this HELLO began; every command carries it
 
     def payload(self) -> bytes:
         return _IDENT.pack(
             self.protocol_version, self.fw_major, self.fw_minor, self.channels,
-            self.timeout_ms, self.duty_max, self.reset_cause, self.board_id,
+            self.timeout_ms, self.duty_max, self.reset_cause, self.board_id, self.fault,
+            self.session,
         )
 
 
@@ -351,45 +393,89 @@ def decode_reply(frame: Frame) -> Reply:
     return cls(*layout.unpack(frame.payload))
 
 
-# Command encoders (host side).
+# Command encoders (host side). Every command but HELLO carries `auth` (v3).
 
 
 def encode_hello(seq: int) -> bytes:
     return encode(seq, MsgType.HELLO)
 
 
-def encode_set_duty(seq: int, duty: int) -> bytes:
+def encode_command(seq: int, type_: int, auth: Auth, args: bytes = b"") -> bytes:
+    return encode(seq, type_, auth.payload() + args)
+
+
+def encode_set_duty(seq: int, duty: int, auth: Auth) -> bytes:
     """`duty` in protocol units 0..10000 (0.01 %)."""
     if not 0 <= duty <= 0xFFFF:
         raise FrameError(f"duty {duty} does not fit u16")
-    return encode(seq, MsgType.SET_DUTY, _U16.pack(duty))
+    return encode_command(seq, MsgType.SET_DUTY, auth, _U16.pack(duty))
 
 
-def encode_get_status(seq: int) -> bytes:
-    return encode(seq, MsgType.GET_STATUS)
+def encode_get_status(seq: int, auth: Auth) -> bytes:
+    return encode_command(seq, MsgType.GET_STATUS, auth)
 
 
-def encode_arm(seq: int) -> bytes:
-    return encode(seq, MsgType.ARM)
+def encode_arm(seq: int, auth: Auth) -> bytes:
+    return encode_command(seq, MsgType.ARM, auth)
 
 
-def encode_set_timeout(seq: int, timeout_ms: int) -> bytes:
+def encode_set_timeout(seq: int, timeout_ms: int, auth: Auth) -> bytes:
     if not 0 <= timeout_ms <= 0xFFFF:
         raise FrameError(f"timeout_ms {timeout_ms} does not fit u16")
-    return encode(seq, MsgType.SET_TIMEOUT, _U16.pack(timeout_ms))
+    return encode_command(seq, MsgType.SET_TIMEOUT, auth, _U16.pack(timeout_ms))
 
 
-def encode_disarm(seq: int) -> bytes:
-    return encode(seq, MsgType.DISARM)
+def encode_disarm(seq: int, auth: Auth) -> bytes:
+    return encode_command(seq, MsgType.DISARM, auth)
 
 
-def encode_test_hang(seq: int) -> bytes:
-    return encode(seq, MsgType.TEST_HANG)
+def encode_test_hang(seq: int, auth: Auth) -> bytes:
+    return encode_command(seq, MsgType.TEST_HANG, auth)
+
+
+class HostSession:
+    """The host's side of one session: the number from the MCU's IDENT and the counter, one up
+    for every request (a retry is a new request). Tests use it to speak v3 by hand."""
+
+    def __init__(self, session: int, ctr: int = 0) -> None:
+        self.session = session
+        self.ctr = ctr
+
+    @classmethod
+    def from_ident(cls, ident: Ident) -> HostSession:
+        return cls(ident.session)
+
+    def next(self) -> Auth:
+        self.ctr += 1
+        return Auth(self.session, self.ctr)
+
+    def set_duty(self, seq: int, duty: int) -> bytes:
+        return encode_set_duty(seq, duty, self.next())
+
+    def get_status(self, seq: int) -> bytes:
+        return encode_get_status(seq, self.next())
+
+    def arm(self, seq: int) -> bytes:
+        return encode_arm(seq, self.next())
+
+    def disarm(self, seq: int) -> bytes:
+        return encode_disarm(seq, self.next())
+
+    def set_timeout(self, seq: int, timeout_ms: int) -> bytes:
+        return encode_set_timeout(seq, timeout_ms, self.next())
+
+    def test_hang(self, seq: int) -> bytes:
+        return encode_test_hang(seq, self.next())
+
+    def command(self, seq: int, type_: int, args: bytes = b"") -> bytes:
+        return encode_command(seq, type_, self.next(), args)
 
 
 def decode_u16_arg(frame: Frame) -> int:
-    """The u16 argument of SET_DUTY / SET_TIMEOUT (MCU side); FrameError on a bad length."""
-    if len(frame.payload) != _U16.size:
-        raise FrameError(f"payload has {len(frame.payload)} bytes, expected 2")
-    return int(_U16.unpack(frame.payload)[0])
+    """The u16 argument of SET_DUTY / SET_TIMEOUT after the auth (MCU side); FrameError on a
+    bad length."""
+    _auth, args = split_auth(frame)
+    if len(args) != _U16.size:
+        raise FrameError(f"arguments have {len(args)} bytes, expected 2")
+    return int(_U16.unpack(args)[0])
 

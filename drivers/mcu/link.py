@@ -15,9 +15,9 @@ States (`link.state`), judged on time, not on consecutive misses:
 - DEGRADED: no request has got its reply for `degraded_after_s` (default half the MCU's command
   timeout): the daemon zeroes its duty; the MCU is about to do the same.
 - LOST: silent for `lost_after_s` (default 2.5 x the MCU timeout), the port failed, or the MCU
-  was reset: being re-established by the following calls (SET_DUTY 0 and DISARM are sent
-  first in case our frames still arrive; HELLO again on the same port, since reopening an Uno's
-  port resets it; a failed port is reopened with back-off).
+  was reset or left our session (BAD_SESSION): being re-established by the following calls
+  (SET_DUTY 0 and DISARM are sent first in case our frames still arrive; HELLO again on the same
+  port, since reopening an Uno's port resets it; a failed port is reopened with back-off).
 - NOT_ARMED: handshaken and answering, but the MCU is not armed: its command watchdog expired
   (COMM_TIMEOUT), it was reset, it was disarmed. `McuStatus.error` says which.
 - WRONG_BOARD: another board answers on the port (IDENT `board_id` is not `mcu.board_id`, or
@@ -26,13 +26,18 @@ States (`link.state`), judged on time, not on consecutive misses:
   is a `WrongBoardError`.
 - CLOSED: before connect() / after close().
 
-Protocol v2 (firmware/PROTOCOL.md). HELLO refuses a firmware of another protocol version
-(`WrongFirmwareError`, saying what to flash). SEQ goes up by one per request, so a retry is a
-new SEQ; an ERROR STALE (the MCU saw a SEQ not newer than its last: replayed or reordered
-frames) is counted (`stats().stale_errors`) and answered with a HELLO, which resets the MCU's
-SEQ without touching its arming, before the retry. STATUS reports the applied duty (ceiling
-and PWM quantisation); `ok` wants it within one PWM step (1/1024) of `frame.applied_duty` of
-what was sent, and never above the MCU's DUTY_MAX.
+Protocol v3 (firmware/PROTOCOL.md). HELLO refuses a firmware of another protocol version
+(`WrongFirmwareError`, saying what to flash). Every command carries the session the MCU's IDENT
+announced and a counter one up per request, so a retry is a new counter (and a new SEQ, which
+only pairs replies with requests). ERROR STALE (a replayed or duplicated frame reached the MCU)
+is counted (`stats().stale_errors`) and retried with a new counter, never answered with HELLO.
+ERROR BAD_SESSION (the MCU was reset, or is not in our session) drops the session
+(`stats().session_losses`) and goes back to the handshake: HELLO, the IDENT's version and board
+id checked, then ARM if allowed. So does an unexpected NOT_ARMED: every way back to RUN goes
+through HELLO and the board check. STATUS reports the applied duty (ceiling and PWM
+quantisation); `ok` wants it within one PWM step (1/1024) of `frame.applied_duty` of what was
+sent, and never above the MCU's DUTY_MAX. A brown-out (fault BROWNOUT) is never re-armed but
+by an explicit `arm()`.
 
 Arm policy. `connect()` arms (`auto_arm`). After that the link never arms on its own
 initiative: every ARM after a fault, a reset or a reconnect is part of the recovery of a
@@ -179,7 +184,7 @@ class McuLink:
     def send_test_hang(self) -> None:
         """Test builds only: make the MCU spin until its hardware watchdog resets it."""
         with contextlib.suppress(_PortGoneError):
-            self._write(fr.encode_test_hang(self.machine.next_seq()))
+            self._write(fr.encode_test_hang(self.machine.next_seq(), self.machine.next_auth()))
 
     def close(self) -> None:
         """SET_DUTY 0 and DISARM, best effort, then close the port."""

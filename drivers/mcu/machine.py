@@ -83,8 +83,7 @@ class Phase(enum.Enum):
     CLOSED = "closed"  # port closed, reopen after the back-off
     HELLO = "hello"
     TIMEOUT = "set_timeout"
-    PROBE = "probe"  # an unexpected NOT_ARMED: GET_STATUS to learn why
-    RUN = "run"  # handshaken; armed or not is `LinkMachine.armed`
+    RUN = "run"  # handshaken (identity checked); armed or not is `LinkMachine.armed`
 
 
 # --- what an operation asks of the outside ------------------------------------------------
@@ -164,7 +163,12 @@ class LinkMachine:
         self._applied_since_arm = False
         self.board_id: int | None = self.config.board_id  # None until the first IDENT
         self.wrong_board: str | None = None  # why the board on the port is refused
-        self._resync = False  # an ERROR STALE: HELLO (resets the MCU's SEQ) before the retry
+        # The MCU booted after a brown-out (fault BROWNOUT): the link never arms it on its own;
+        # only an explicit ARM (`simple(ARM)`, McuLink.arm()) does, and clears this.
+        self.brownout_hold = False
+        self._session: fr.HostSession | None = None  # from the IDENT (v3); None: no session
+        self._fresh_session = False  # no STATUS seen yet in the session the last IDENT began
+        self._probing = False  # HELLO after an unexpected NOT_ARMED: the IDENT says why
         self._seq = 0
         self._now = 0.0
         self._next_open_s = 0.0
@@ -179,6 +183,7 @@ class LinkMachine:
         self._op: Op | None = None
         self._pending: _Req | None = None
         self._accepted: dict[int, float] = {}  # SEQ -> send time of the tries of one request
+        self._sent_session: dict[int, int] = {}  # SEQ -> the session those tries carried (v3)
         self._accepted_kind: object = None
         self._call_end_s = 0.0
         self._try_wait_s = self.config.reply_timeout_s
@@ -237,6 +242,17 @@ class LinkMachine:
         self._seq = (self._seq + 1) & 0xFF
         return self._seq
 
+    def next_auth(self) -> fr.Auth:
+        """Session and the next counter for a command (v3). Without a session (before the
+        IDENT) session 0, which the MCU refuses (BAD_SESSION): nothing is sent that way but a
+        best-effort zero."""
+        if self._session is None:
+            return fr.Auth(0, 0)
+        if self._session.ctr >= fr.CTR_MAX - MAX_REQUESTS_PER_CALL:
+            self._lose_session("the session's counter is used up")
+            return fr.Auth(0, 0)
+        return self._session.next()
+
     # -- operations (each returns its first Step) ------------------------------------------
 
     def start(self, now_s: float) -> None:
@@ -246,8 +262,9 @@ class LinkMachine:
         self._after_open()
 
     def ready(self, arm: bool) -> bool:
-        """Handshaken (and armed, if `arm`): what connect() waits for."""
-        return self.phase is Phase.RUN and (self.armed or not arm)
+        """Handshaken (and armed, if `arm`, unless a brown-out holds it): what connect() waits
+        for."""
+        return self.phase is Phase.RUN and (self.armed or not arm or self.brownout_hold)
 
     def command(self, duty: float, now_s: float, allow_arm: bool | None = None) -> Step:
         """SET_DUTY (duty 0..1, already validated), with the retries and recovery steps that
@@ -283,6 +300,8 @@ class LinkMachine:
                     # A late reply (an earlier call's): the MCU got that command and answers;
                     # only the MCU sends reply types, so the link is not silent.
                     self._silent_since_s = None
+                if f.type == fr.MsgType.IDENT:
+                    self._late_ident(f)
                 continue
             try:
                 reply = fr.decode_reply(f)
@@ -335,6 +354,7 @@ class LinkMachine:
         self._op = op
         self._pending = None
         self._accepted = {}
+        self._sent_session = {}
         self._accepted_kind = None
         self._call_end_s = now_s + (cfg.command_budget_s if budget_s is None else budget_s)
         self._tries_left = cfg.max_tries if tries is None else tries
@@ -364,7 +384,10 @@ class LinkMachine:
         if isinstance(need, _Req):
             if need.kind != self._accepted_kind:
                 self._accepted, self._accepted_kind = {}, need.kind
+                self._sent_session = {}
             self._accepted[need.seq] = self._now
+            if len(need.data) >= 4 + fr.AUTH_LEN + 2 and need.data[3] != fr.MsgType.HELLO:
+                self._sent_session[need.seq] = int.from_bytes(need.data[4:8], "little")
             self._pending = need
             return Step(send=need.data, wait_until_s=self._now + need.wait_s)
         if isinstance(need, _Write):
@@ -418,25 +441,24 @@ class LinkMachine:
                 if self.phase is not Phase.RUN:
                     yield from self._handshake_step()
                     continue
-                if self._resync:
-                    yield from self._resync_step()
-                    continue
                 if not self.armed:
-                    if allow_arm and not self.disarm_news:
+                    if allow_arm and not self.disarm_news and not self.brownout_hold:
                         yield from self._arm_step()
                         continue
                     return (yield from self._not_armed_status())
                 sent_duty = True
                 reply, rtt, seq = yield from self._exchange(
-                    lambda s: fr.encode_set_duty(s, raw), ("SET_DUTY", raw))
+                    lambda s: fr.encode_set_duty(s, raw, self.next_auth()), ("SET_DUTY", raw))
                 if reply is None or isinstance(reply, fr.Ident):
                     continue
                 if isinstance(reply, fr.ErrorReply):
-                    self._on_error(reply)
+                    self._on_error(reply, seq)
                     if reply.code == fr.ErrorCode.BAD_ARG:  # a retry would get the same
                         return replace(self._stale("MCU error BAD_ARG for SET_DUTY"),
                                        rtt_s=rtt, seq=seq)
-                    continue  # NOT_ARMED: probe; STALE: resync; a mangled frame: retry
+                    # NOT_ARMED or BAD_SESSION: HELLO (identity, a new session) next; STALE
+                    # or a mangled frame: retry with a new counter
+                    continue
                 self.counts.consecutive_misses = 0
                 return self._duty_report(reply, raw, rtt, seq)
         except _PortGoneError as exc:
@@ -456,13 +478,21 @@ class LinkMachine:
         name = fr.MsgType(type_).name
         try:
             while self._can_try():
-                reply, rtt, seq = yield from self._exchange(lambda s: fr.encode(s, type_), name)
+                reply, rtt, seq = yield from self._exchange(
+                    lambda s: fr.encode_command(s, type_, self.next_auth()), name)
+                if isinstance(reply, fr.ErrorReply):
+                    self._on_error(reply, seq)
+                    if self.phase is not Phase.RUN:
+                        return self._not_running()
                 if not isinstance(reply, fr.Status):
                     continue
                 if self._mcu_reset_seen(reply):
                     return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
                 if type_ == fr.MsgType.ARM and reply.armed:
                     self._armed_now()
+                    if self.brownout_hold:
+                        log.info("MCU armed explicitly after a brown-out")
+                    self.brownout_hold = False  # the caller's decision
                 elif type_ == fr.MsgType.DISARM:
                     self.armed = False
                     self.why_not_armed = "disarmed by the host"
@@ -477,14 +507,14 @@ class LinkMachine:
             yield from self._reopen()
         elif self.phase is not Phase.RUN:
             yield from self._handshake_step()
-        elif not self.armed and allow_arm:
+        elif not self.armed and allow_arm and not self.brownout_hold:
             yield from self._arm_step()
         return None
 
     def _op_close(self) -> Op:
         if self.phase is not Phase.CLOSED:
-            for make, kind in ((lambda s: fr.encode_set_duty(s, 0), "zero"),
-                               (fr.encode_disarm, "disarm")):
+            for make, kind in ((lambda s: fr.encode_set_duty(s, 0, self.next_auth()), "zero"),
+                               (lambda s: fr.encode_disarm(s, self.next_auth()), "disarm")):
                 self._call_end_s = self._now + self._try_wait_s
                 try:
                     yield from self._exchange(make, kind)
@@ -499,49 +529,28 @@ class LinkMachine:
     # -- steps -----------------------------------------------------------------------------
 
     def _handshake_step(self) -> Generator[_Need, object, None]:
-        """HELLO, SET_TIMEOUT or (PROBE) GET_STATUS: one try."""
+        """HELLO or SET_TIMEOUT: one try."""
         cfg = self.config
         phase = self.phase
         make: Callable[[int], bytes] = {
             Phase.HELLO: fr.encode_hello,
-            Phase.TIMEOUT: lambda s: fr.encode_set_timeout(s, cfg.watchdog_timeout_ms or 200),
-            Phase.PROBE: fr.encode_get_status,
+            Phase.TIMEOUT: lambda s: fr.encode_set_timeout(s, cfg.watchdog_timeout_ms or 200,
+                                                           self.next_auth()),
         }[phase]
         reply, rtt, seq = yield from self._exchange(make, phase)
         if reply is None:
             return
         if isinstance(reply, fr.ErrorReply):
-            self.counts.error_replies += 1
+            self._on_error(reply, seq)
             return
         if phase is Phase.HELLO and isinstance(reply, fr.Ident):
             self._on_ident(reply)
             if self.wrong_board is not None:
                 yield from self._refuse_board()
         elif isinstance(reply, fr.Status):
-            if phase is Phase.PROBE and self._mcu_reset_seen(reply, probing=True):
-                return
             self._report(reply, ok=False, rtt=rtt, seq=seq, error=phase.value)
             if phase is Phase.TIMEOUT:
                 self.phase = Phase.RUN
-            elif phase is Phase.PROBE:
-                self.phase = Phase.RUN
-                if reply.armed:
-                    self._armed_now()
-                else:
-                    fault = fr.code_name(fr.FaultCode, reply.fault)
-                    self.why_not_armed = f"the MCU disarmed itself (fault {fault})"
-                    log.warning("MCU not armed: %s", self.why_not_armed)
-
-    def _resync_step(self) -> Generator[_Need, object, None]:
-        """After ERROR STALE: HELLO makes the MCU take any next SEQ (it keeps armed and duty);
-        the IDENT must still be ours."""
-        reply, _rtt, _seq = yield from self._exchange(fr.encode_hello, "RESYNC")
-        if isinstance(reply, fr.Ident):
-            self._resync = False
-            self._check_version(reply)
-            self._check_board(reply)
-            if self.wrong_board is not None:
-                yield from self._refuse_board()
 
     def _refuse_board(self) -> Generator[_Need, object, None]:
         """Another board answers on our port: never arm it, do not hold its port; look again
@@ -556,10 +565,11 @@ class LinkMachine:
         self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
 
     def _arm_step(self) -> Generator[_Need, object, None]:
-        reply, rtt, seq = yield from self._exchange(fr.encode_arm, "ARM")
+        reply, rtt, seq = yield from self._exchange(
+            lambda s: fr.encode_arm(s, self.next_auth()), "ARM")
         if not isinstance(reply, fr.Status):
             if isinstance(reply, fr.ErrorReply):
-                self.counts.error_replies += 1
+                self._on_error(reply, seq)
             return
         if self._mcu_reset_seen(reply):
             return
@@ -571,7 +581,12 @@ class LinkMachine:
         """Not armed and the caller does not allow arming: GET_STATUS so the report is fresh."""
         why = f"MCU not armed ({self.why_not_armed}); arming not allowed by the caller"
         while self._can_try():
-            reply, rtt, seq = yield from self._exchange(fr.encode_get_status, "GET_STATUS")
+            reply, rtt, seq = yield from self._exchange(
+                lambda s: fr.encode_get_status(s, self.next_auth()), "GET_STATUS")
+            if isinstance(reply, fr.ErrorReply):
+                self._on_error(reply, seq)
+                if self.phase is not Phase.RUN:
+                    return self._not_running()
             if not isinstance(reply, fr.Status):
                 continue
             if self._mcu_reset_seen(reply):
@@ -588,8 +603,6 @@ class LinkMachine:
         self._applied_since_arm = False
         self.why_not_armed = ""
         self._backoff_s = self.config.backoff_initial_s
-        if self.phase is Phase.PROBE:
-            self.phase = Phase.RUN
 
     # -- replies ---------------------------------------------------------------------------
 
@@ -641,23 +654,81 @@ class LinkMachine:
             return self._stale(f"link lost, reopening {self.port_name} in {wait_s:.2f} s")
         return self._stale(f"link recovering ({self.phase.value})")
 
-    def _on_error(self, reply: fr.ErrorReply) -> None:
+    def _on_error(self, reply: fr.ErrorReply, seq: int | None = None) -> None:
+        """An ERROR reply to our request with SEQ `seq`."""
         self.counts.error_replies += 1
         if reply.code == fr.ErrorCode.STALE:
-            # The MCU saw a SEQ not newer than its last: a replayed or reordered frame, or its
-            # SEQ ahead of ours. Count it; HELLO resets its SEQ, then retry with a new one.
+            # A counter not above the MCU's last in our session: a replayed or duplicated frame
+            # (ours, or one with our SEQ byte). Counted; the retry carries a new counter. Never
+            # answered with HELLO: that would reopen what the freshness rule closes.
             self.counts.stale_errors += 1
-            log.warning("MCU answered STALE to SEQ: resynchronising with HELLO")
-            self._resync = True
+            log.warning("MCU answered STALE (a replayed or duplicated frame): retrying")
+        if reply.code == fr.ErrorCode.BAD_SESSION:
+            sent = self._sent_session.get(seq) if seq is not None else None
+            if self._session is not None and sent is not None and sent != self._session.session:
+                # The request carried a session a later IDENT of our board has replaced since
+                # (two HELLO tries both answered, `_late_ident`): the MCU is in the session we
+                # hold now, and the retry carries it.
+                log.info("BAD_SESSION for a request of session 0x%08x, which our later HELLO "
+                         "ended: retrying in session 0x%08x", sent, self._session.session)
+                return
+            self._lose_session("the MCU answered BAD_SESSION (it was reset, or another HELLO "
+                               "began a new session)")
         if reply.code == fr.ErrorCode.NOT_ARMED:
             # We believed it armed: a command-watchdog expiry or an MCU reset. Find out.
-            log.warning("MCU answered NOT_ARMED while armed: probing its status")
+            # Not back to RUN on a STATUS alone: the board that answers may not be ours
+            # (swapped behind the port, with a latched fault and an uptime that look
+            # plausible). HELLO checks its identity (its IDENT carries the fault) and begins a
+            # new session before anything else.
+            log.warning("MCU answered NOT_ARMED while armed: checking its identity (HELLO)")
             self.armed = False
             self.disarm_news = self._applied_since_arm
             self.why_not_armed = "it refused a duty"
-            self.phase = Phase.PROBE
+            self._probing = True
+            self._session = None
+            self.phase = Phase.HELLO
+
+    def _late_ident(self, f: fr.Frame) -> None:
+        """An IDENT that answers an earlier HELLO try: the MCU began that session after the one
+        we took (HELLOs are answered in order), so it is the MCU's session now, and the MCU is
+        disarmed. Taken only from our board; anything else waits for BAD_SESSION."""
+        try:
+            ident = fr.decode_reply(f)
+        except fr.FrameError:
+            return
+        if (not isinstance(ident, fr.Ident) or self._session is None
+                or ident.protocol_version != fr.PROTOCOL_VERSION
+                or ident.board_id != self.board_id or ident.session == self._session.session
+                or ident.session == 0):
+            return
+        log.info("a late IDENT: the MCU began session 0x%08x after ours; taking it",
+                 ident.session)
+        self._session = fr.HostSession.from_ident(ident)
+        if self.armed:
+            self.disarm_news = self._applied_since_arm
+        self.armed = False
+        self.why_not_armed = "a later HELLO disarmed it"
+
+    def _lose_session(self, why: str) -> None:
+        """Our session is gone: handshake again (HELLO: identity check, a new session)."""
+        log.warning("MCU session lost: %s; handshaking again", why)
+        self.counts.session_losses += 1
+        self._session = None
+        if self.armed:
+            self.disarm_news = self._applied_since_arm
+        self.armed = False
+        self.why_not_armed = why
+        if self.phase is not Phase.CLOSED:
+            self.phase = Phase.HELLO
+
+    def _note_fault(self, st: fr.Status) -> None:
+        if st.fault == fr.FaultCode.BROWNOUT and not self.brownout_hold:
+            self.brownout_hold = True
+            log.error("MCU reports a brown-out (its supply sagged below the BOD level): not "
+                      "re-arming it on my own; check the supply, then arm explicitly")
 
     def _on_fault(self, st: fr.Status) -> None:
+        self._note_fault(st)
         if st.fault and not st.armed:
             name = fr.code_name(fr.FaultCode, st.fault)
             log.warning("MCU reports fault %s and is disarmed", name)
@@ -665,16 +736,27 @@ class LinkMachine:
             self.disarm_news = self._applied_since_arm
             self.why_not_armed = f"the MCU disarmed itself (fault {name})"
 
-    def _mcu_reset_seen(self, st: fr.Status, probing: bool = False) -> bool:
+    def _mcu_reset_seen(self, st: fr.Status) -> bool:
         """Uptime going back or a latched WATCHDOG_RESET means the MCU rebooted; so does an
         MCU found disarmed with no fault after it refused a duty we sent while armed (only a
         reboot or a DISARM, which we did not send, disarms without a fault)."""
         last = self._last_status
         went_back = last is not None and st.uptime_ms < last.uptime_ms
-        silent_reboot = probing and not st.armed and st.fault == fr.FaultCode.NONE
-        latched = st.fault == fr.FaultCode.WATCHDOG_RESET and (
-            last is None or last.fault != fr.FaultCode.WATCHDOG_RESET or self.armed)
-        if went_back or silent_reboot or latched:
+        boot_faults = (fr.FaultCode.WATCHDOG_RESET, fr.FaultCode.BROWNOUT)
+        latched = st.fault in boot_faults and (
+            last is None or last.fault != st.fault or self.armed)
+        self._note_fault(st)
+        if (went_back or latched) and self._fresh_session:
+            # Seen in the first STATUS of a session begun after BAD_SESSION or a loss: the
+            # reboot explains it; the IDENT was checked, nothing to handshake again.
+            self._fresh_session = False
+            self.counts.mcu_resets += 1
+            log.warning("MCU had been reset (uptime %s -> %d ms, reset cause 0x%02x)",
+                        last.uptime_ms if last else None, st.uptime_ms, st.reset_cause)
+            self._last_status = st
+            return False
+        self._fresh_session = False
+        if went_back or latched:
             self.counts.mcu_resets += 1
             log.warning(
                 "MCU reset detected (uptime %s -> %d ms, reset cause 0x%02x, fault %s): "
@@ -698,8 +780,9 @@ class LinkMachine:
         if self.phase in (Phase.CLOSED, Phase.HELLO) or self.silent_s <= self.lost_after_s:
             return
         log.warning("MCU link lost: no reply for %.0f ms", 1e3 * self.silent_s)
-        for make in (lambda s: fr.encode_set_duty(s, 0), fr.encode_disarm):
-            yield _Write(make(self.next_seq()))
+        if self._session is not None:
+            yield _Write(fr.encode_set_duty(self.next_seq(), 0, self.next_auth()))
+            yield _Write(fr.encode_disarm(self.next_seq(), self.next_auth()))
         self.counts.losses += 1
         self.phase = Phase.HELLO
         self.armed = False
@@ -732,6 +815,7 @@ class LinkMachine:
 
     def _after_open(self) -> None:
         self.parser.reset()
+        self._session = None
         self.phase = Phase.HELLO
         self.armed = False
         self._last_status = None
@@ -783,7 +867,26 @@ class LinkMachine:
         if self.wrong_board is not None:
             return
         self.ident = ident
-        self._resync = False
-        self.armed = False
+        self._session = fr.HostSession.from_ident(ident)
+        self._fresh_session = self._last_status is not None
+        if self._probing:
+            self._probing = False
+            name = fr.code_name(fr.FaultCode, ident.fault)
+            if ident.fault == fr.FaultCode.NONE:
+                # Disarmed without a fault after refusing a duty we sent while armed: only a
+                # reboot (or a DISARM, which we did not send) does that.
+                self.counts.mcu_resets += 1
+                self.why_not_armed = "the MCU was reset"
+            else:
+                self.why_not_armed = f"the MCU disarmed itself (fault {name})"
+            log.warning("MCU not armed: %s", self.why_not_armed)
+        self.armed = False  # HELLO disarmed it (v3)
         self.why_not_armed = self.why_not_armed or "not armed since the handshake"
+        if ident.fault == fr.FaultCode.BROWNOUT and not self.brownout_hold:
+            self.brownout_hold = True
+            log.error("MCU on %s booted after a brown-out (fault BROWNOUT latched): not arming "
+                      "it on my own; check the supply, then arm explicitly", self.port_name)
+        if self.brownout_hold:
+            self.why_not_armed = ("the MCU had a brown-out: check the supply, then arm it "
+                                  "explicitly (the link does not re-arm after a brown-out)")
         self.phase = Phase.TIMEOUT if self.config.watchdog_timeout_ms is not None else Phase.RUN

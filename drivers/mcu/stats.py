@@ -30,8 +30,9 @@ class LinkCounters:
     mcu_resets: int = 0
     retries: int = 0  # tries that got no reply (a new SEQ followed)
     losses: int = 0  # LOST: silence past lost_after_s, or the port failed
-    stale_errors: int = 0  # ERROR STALE from the MCU (a reply/ordering problem)
+    stale_errors: int = 0  # ERROR STALE: a replayed or duplicated frame reached the MCU
     wrong_board: int = 0  # IDENTs of another board refused
+    session_losses: int = 0  # ERROR BAD_SESSION: the MCU left our session (reset, another HELLO)
     rtts: deque[float] = field(default_factory=deque)
 
 
@@ -57,6 +58,7 @@ class LinkStats:
     rtt_p99_s: float | None
     rtt_max_s: float | None
     mcu: McuStatus | None  # the last STATUS (MCU counters, uptime, reset cause)
+    session_losses: int = 0
 
 
 def snapshot(
@@ -73,5 +75,5 @@ def snapshot(
         rtt_last_s=rtts[-1] if rtts else None,
         rtt_p50_s=percentile(rtts, 50) if rtts else None,
         rtt_p99_s=percentile(rtts, 99) if rtts else None,
-        rtt_max_s=max(rtts) if rtts else None, mcu=mcu,
+        rtt_max_s=max(rtts) if rtts else None, mcu=mcu, session_losses=c.session_losses,
     )

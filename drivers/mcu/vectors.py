@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 VECTORS_PATH = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware" / "vectors.txt"
 REJECT_REASONS = ("crc", "len", "truncated")
 REPLY_TYPES = ("IDENT", "STATUS", "ERROR", "NONE")  # NONE: the request gets no reply
+# The board the exchange vectors were written for (protocol v3: their session numbers depend on
+# its id); an MCU that runs them must report this id, from a first boot (erased epoch).
+VECTORS_BOARD_ID = 0x5EED0001
 
 
 class VectorFileError(ValueError):

@@ -117,7 +117,7 @@ int main(int argc, char **argv)
         return 2;
     }
     proto_parser_init(&g_parser);
-    proto_dev_init(&g_dev, PROTO_RESET_PORF, board_id, 0);
+    proto_dev_init(&g_dev, PROTO_RESET_PORF, board_id, proto_next_epoch(0xFFFFu), 0);
     static char line[8192];
     static uint8_t bytes[4096];
     int lineno = 0;

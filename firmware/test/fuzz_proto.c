@@ -350,7 +350,7 @@ int main(int argc, char **argv)
 
     static dut_t t;
     proto_parser_init(&t.p);
-    proto_dev_init(&t.d, PROTO_RESET_PORF, 0x12345678u, 0);
+    proto_dev_init(&t.d, PROTO_RESET_PORF, 0x12345678u, 0, 0);
     t.now = 1000;
 
     unsigned long items = 0, valid = 0, mutated = 0, garbage = 0, segments = 0, bytes = 0;

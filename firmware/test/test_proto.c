@@ -75,6 +75,8 @@ typedef struct {
     size_t reply_len[8];
     int nreply;
     uint8_t effects;
+    uint32_t session; /* v3: from the last IDENT; mcu_cmd() says HELLO first when 0 */
+    uint32_t ctr;
 } mcu_t;
 
 static void mcu_on_frame(void *ctx, const proto_frame_t *f)
@@ -91,13 +93,13 @@ static void mcu_on_frame(void *ctx, const proto_frame_t *f)
     }
 }
 
-#define TEST_BOARD_ID 0x12345678u
+#define TEST_BOARD_ID 0x5EED0001u /* the vectors' board (their session numbers depend on it) */
 
 static void mcu_boot(mcu_t *m, uint8_t reset_cause, uint32_t now)
 {
     memset(m, 0, sizeof *m);
     proto_parser_init(&m->p);
-    proto_dev_init(&m->d, reset_cause, TEST_BOARD_ID, now);
+    proto_dev_init(&m->d, reset_cause, TEST_BOARD_ID, proto_next_epoch(0xFFFFu), now);
     m->now = now;
 }
 
@@ -114,13 +116,45 @@ static int mcu_send(mcu_t *m, const uint8_t *b, size_t n, uint32_t now)
     return m->nreply;
 }
 
-/* Sends one command built from its parts; decodes the single reply into *out (1 on success). */
+static void put_le32(uint8_t *b, uint32_t v)
+{
+    for (unsigned i = 0; i < 4; i++) {
+        b[i] = (uint8_t)(v >> (8u * i));
+    }
+}
+
+static int mcu_cmd(mcu_t *m, uint8_t type, const uint8_t *pl, uint8_t len, uint32_t now,
+                   proto_frame_t *out);
+
+/* Sends one command of the current session (v3: session and the next counter before the
+ * arguments pl; HELLO first if there is no session yet); decodes the single reply into *out
+ * (1 on success).  A HELLO's IDENT gives the new session. */
 static int mcu_cmd(mcu_t *m, uint8_t type, const uint8_t *pl, uint8_t len, uint32_t now,
                    proto_frame_t *out)
 {
     static uint8_t seq;
     uint8_t fr[PROTO_MAX_FRAME];
-    size_t n = proto_encode(fr, sizeof fr, ++seq, type, pl, len);
+    uint8_t body[PROTO_MAX_PAYLOAD];
+    uint8_t blen = len;
+    if (type == PROTO_CMD_HELLO || (type & PROTO_REPLY_BIT)) {
+        if (len > 0) {
+            memcpy(body, pl, len);
+        }
+    } else {
+        if (m->session == 0) {
+            proto_frame_t ident;
+            if (!mcu_cmd(m, PROTO_CMD_HELLO, NULL, 0, now, &ident)) {
+                return 0;
+            }
+        }
+        put_le32(body, m->session);
+        put_le32(&body[4], ++m->ctr);
+        if (len > 0) {
+            memcpy(&body[PROTO_AUTH_LEN], pl, len);
+        }
+        blen = (uint8_t)(len + PROTO_AUTH_LEN);
+    }
+    size_t n = proto_encode(fr, sizeof fr, ++seq, type, body, blen);
     if (mcu_send(m, fr, n, now) != 1) {
         return 0;
     }
@@ -133,6 +167,13 @@ static int mcu_cmd(mcu_t *m, uint8_t type, const uint8_t *pl, uint8_t len, uint3
         return 0;
     }
     *out = g.f[0];
+    if (type == PROTO_CMD_HELLO && out->type == PROTO_REPLY_IDENT) {
+        m->session = 0;
+        for (unsigned i = 0; i < 4; i++) {
+            m->session |= (uint32_t)out->payload[14 + i] << (8u * i);
+        }
+        m->ctr = 0;
+    }
     return 1;
 }
 
@@ -166,7 +207,7 @@ typedef struct {
 static const field_t IDENT_FIELDS[] = {
     {"protocol_version", 0, 1}, {"fw_major", 1, 1}, {"fw_minor", 2, 1}, {"channels", 3, 1},
     {"timeout_ms", 4, 2},       {"duty_max", 6, 2}, {"reset_cause", 8, 1}, {"board_id", 9, 4},
-    {NULL, 0, 0}};
+    {"fault", 13, 1},           {"session", 14, 4}, {NULL, 0, 0}};
 static const field_t STATUS_FIELDS[] = {
     {"flags", 0, 1},           {"fault", 1, 1},           {"duty", 2, 2},
     {"uptime_ms", 4, 4},       {"frames_ok", 8, 2},       {"crc_errors", 10, 2},
@@ -390,6 +431,9 @@ static void test_interbyte_timeout(void)
     check(g.n == 2, "tick", "frame across the clock wrap lost");
 }
 
+static size_t auth_frame(uint8_t *out, uint8_t seq, uint8_t type, uint32_t session, uint32_t ctr,
+                         const uint8_t *pl, uint8_t len);
+
 static void test_command_watchdog(void)
 {
     mcu_t m;
@@ -433,7 +477,7 @@ static void test_command_watchdog(void)
     mcu_boot(&m, PROTO_RESET_PORF, 0);
     mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 10, &r);
     uint8_t dup[PROTO_MAX_FRAME];
-    size_t dn = proto_encode(dup, sizeof dup, r.seq, PROTO_CMD_GET_STATUS, NULL, 0);
+    size_t dn = auth_frame(dup, r.seq, PROTO_CMD_GET_STATUS, m.session, m.ctr, NULL, 0);
     check(mcu_send(&m, dup, dn, 200) == 1 && m.reply[0][3] == PROTO_REPLY_ERROR &&
               m.reply[0][4] == PROTO_ERR_STALE,
           "cmdwd", "duplicate SEQ not STALE");
@@ -487,40 +531,130 @@ static void test_disarm_keeps_fault_arm_clears(void)
           "disarm", "ARM did not clear the fault");
 }
 
+/* A command frame of session `session` with counter `ctr` (the arguments after them). */
+static size_t auth_frame(uint8_t *out, uint8_t seq, uint8_t type, uint32_t session, uint32_t ctr,
+                         const uint8_t *pl, uint8_t len)
+{
+    uint8_t body[PROTO_MAX_PAYLOAD];
+    put_le32(body, session);
+    put_le32(&body[4], ctr);
+    if (len > 0) {
+        memcpy(&body[PROTO_AUTH_LEN], pl, len);
+    }
+    return proto_encode(out, PROTO_MAX_FRAME, seq, type, body, (uint8_t)(len + PROTO_AUTH_LEN));
+}
+
+static int reply_error_code(const mcu_t *m)
+{
+    return m->nreply == 1 && m->reply[0][3] == PROTO_REPLY_ERROR ? m->reply[0][4] : 0;
+}
+
 static void test_freshness(void)
 {
     mcu_t m;
-    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    proto_frame_t r;
     uint8_t fr[PROTO_MAX_FRAME];
-    /* every distance 0..255 from the last SEQ: 1..127 fresh, 0 and 128..255 stale */
-    for (unsigned dist = 0; dist < 256; dist++) {
-        mcu_boot(&m, PROTO_RESET_PORF, 0);
-        uint8_t base = (uint8_t)(dist * 7u);
-        mcu_send(&m, fr, proto_encode(fr, sizeof fr, base, PROTO_CMD_GET_STATUS, NULL, 0), 1);
-        mcu_send(&m, fr,
-                 proto_encode(fr, sizeof fr, (uint8_t)(base + dist), PROTO_CMD_GET_STATUS, NULL, 0),
-                 2);
-        int stale = m.reply[0][3] == PROTO_REPLY_ERROR && m.reply[0][4] == PROTO_ERR_STALE;
-        check(stale == (dist == 0 || dist >= 128), "fresh", "distance %u: stale %d", dist, stale);
+    /* v3: within a session a counter is fresh only above the last accepted one, at any
+     * distance (no window that wraps or reopens) */
+    const uint32_t base[] = {1, 200, 65536, 0x7FFFFFFFu, 0xFFFFFF00u};
+    const int64_t delta[] = {0, 1, 2, 127, 128, 129, 255, 256, 65535, 0x7FFFFFFF, -1, -127,
+                             -128, -129, -255, -256, -65536, -1000000};
+    for (unsigned b = 0; b < sizeof base / sizeof base[0]; b++) {
+        for (unsigned k = 0; k < sizeof delta / sizeof delta[0]; k++) {
+            int64_t c = (int64_t)base[b] + delta[k];
+            if (c <= 0 || c > 0xFFFFFFFFll) {
+                continue;
+            }
+            mcu_boot(&m, PROTO_RESET_PORF, 0);
+            mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 1, &r);
+            mcu_send(&m, fr, auth_frame(fr, 1, PROTO_CMD_GET_STATUS, m.session, base[b], NULL, 0),
+                     2);
+            check(reply_error_code(&m) == 0, "fresh", "base %u refused", base[b]);
+            mcu_send(&m, fr,
+                     auth_frame(fr, 2, PROTO_CMD_GET_STATUS, m.session, (uint32_t)c, NULL, 0), 3);
+            int stale = reply_error_code(&m) == PROTO_ERR_STALE;
+            check(stale == (delta[k] <= 0), "fresh", "base %u delta %lld: stale %d", base[b],
+                  (long long)delta[k], stale);
+        }
     }
-    /* a duplicated SET_DUTY is not applied twice; an old one replayed does not re-apply */
+    /* a SET_DUTY replayed 1..1000 commands later is never applied */
     mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1, &r);
     uint8_t pl[2] = {0x88, 0x13}; /* 5000 */
-    mcu_send(&m, fr, proto_encode(fr, sizeof fr, 1, PROTO_CMD_ARM, NULL, 0), 1);
-    size_t n5000 = proto_encode(fr, sizeof fr, 2, PROTO_CMD_SET_DUTY, pl, 2);
     uint8_t old5000[PROTO_MAX_FRAME];
-    memcpy(old5000, fr, n5000);
-    mcu_send(&m, fr, n5000, 2);
-    pl[0] = 0xC4, pl[1] = 0x09; /* 2500 */
-    mcu_send(&m, fr, proto_encode(fr, sizeof fr, 3, PROTO_CMD_SET_DUTY, pl, 2), 3);
-    check(m.d.duty == 2500, "fresh", "2500 not applied");
-    mcu_send(&m, old5000, n5000, 4);
-    check(m.d.duty == 2500 && m.reply[0][4] == PROTO_ERR_STALE, "fresh", "old SEQ re-applied");
-    /* HELLO forgets: after it the same old SEQ is fresh again */
-    mcu_send(&m, fr, proto_encode(fr, sizeof fr, 200, PROTO_CMD_HELLO, NULL, 0), 5);
-    check(!m.d.seq_valid && m.reply[0][3] == PROTO_REPLY_IDENT, "fresh", "HELLO");
+    size_t n5000 = auth_frame(old5000, 7, PROTO_CMD_SET_DUTY, m.session, ++m.ctr, pl, 2);
+    mcu_send(&m, old5000, n5000, 2);
+    check(m.d.duty == 5000, "fresh", "5000 not applied");
+    for (unsigned i = 1; i <= 1000; i++) {
+        set_duty(&m, 2500, 3, &r);
+        if (i == 1 || i == 127 || i == 128 || i == 129 || i == 255 || i == 256 || i == 1000) {
+            mcu_send(&m, old5000, n5000, 3);
+            check(m.d.duty == 2500 && reply_error_code(&m) == PROTO_ERR_STALE, "fresh",
+                  "replayed %u commands later: applied", i);
+        }
+    }
+    /* HELLO begins a new session: disarmed, duty 0, and no frame of the old one is taken */
+    uint32_t old_session = m.session;
+    check(mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 5, &r) && r.type == PROTO_REPLY_IDENT &&
+              m.session != old_session && m.session == proto_session(TEST_BOARD_ID, 0, 2),
+          "fresh", "HELLO: session %u after %u", m.session, old_session);
+    check(!m.d.armed && m.d.duty == 0 && m.d.pwm_ticks == 0, "fresh", "HELLO left it armed");
     mcu_send(&m, old5000, n5000, 6);
-    check(m.d.duty == 5000, "fresh", "after HELLO a restarted host's SEQ 2 refused");
+    check(m.d.duty == 0 && reply_error_code(&m) == PROTO_ERR_BAD_SESSION, "fresh",
+          "an old session's SET_DUTY after HELLO");
+    uint8_t arm[PROTO_MAX_FRAME];
+    size_t an = auth_frame(arm, 8, PROTO_CMD_ARM, old_session, 0xFFFFFFFFu, NULL, 0);
+    mcu_send(&m, arm, an, 7);
+    check(!m.d.armed && reply_error_code(&m) == PROTO_ERR_BAD_SESSION, "fresh",
+          "an old session's ARM after HELLO");
+    /* no command before the first HELLO; session 0 is never one */
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_send(&m, arm, auth_frame(arm, 9, PROTO_CMD_ARM, 0, 1, NULL, 0), 1);
+    check(!m.d.armed && reply_error_code(&m) == PROTO_ERR_BAD_SESSION, "fresh",
+          "ARM before any HELLO");
+    /* sessions never repeat on a board: 65535 per epoch, then the epoch goes up (stored) */
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    uint32_t last = 0;
+    int rising = 1, saved = 0;
+    for (uint32_t i = 0; i < 70000u; i++) {
+        mcu_send(&m, fr, proto_encode(fr, sizeof fr, 1, PROTO_CMD_HELLO, NULL, 0), 1);
+        rising &= m.d.session != last && m.d.session != 0 &&
+                  m.d.session == proto_session(TEST_BOARD_ID, m.d.epoch, m.d.hellos);
+        last = m.d.session;
+        saved += (m.effects & PROTO_EFFECT_SAVE_EPOCH) != 0;
+    }
+    check(rising && saved == 1 && m.d.epoch == 1, "fresh",
+          "sessions new %d, epoch saved %d times, epoch %u", rising, saved, m.d.epoch);
+    check(proto_next_epoch(0xFFFFu) == 0 && proto_next_epoch(41) == 42, "fresh", "next epoch");
+    /* sessions of one board differ (the mix is a bijection), and two boards' first ones */
+    int distinct = 1;
+    uint32_t prev[16];
+    for (unsigned i = 0; i < 16; i++) {
+        prev[i] = proto_session(TEST_BOARD_ID, (uint16_t)(i / 4), (uint16_t)(i % 4 + 1));
+        for (unsigned k = 0; k < i; k++) {
+            distinct &= prev[k] != prev[i];
+        }
+    }
+    check(distinct && proto_session(1, 0, 1) != proto_session(2, 0, 1), "fresh",
+          "sessions repeat");
+}
+
+static void test_brownout_boot(void)
+{
+    mcu_t m;
+    proto_frame_t r;
+    mcu_boot(&m, PROTO_RESET_BORF, 0);
+    check(m.d.fault == PROTO_FAULT_BROWNOUT, "brownout", "fault %u after BORF", m.d.fault);
+    mcu_boot(&m, PROTO_RESET_BORF | PROTO_RESET_WDRF, 0);
+    check(m.d.fault == PROTO_FAULT_BROWNOUT, "brownout", "BORF+WDRF: fault %u", m.d.fault);
+    check(mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 1, &r) && field(&r, 13, 1) == PROTO_FAULT_BROWNOUT,
+          "brownout", "IDENT does not report it");
+    check(set_duty(&m, 100, 2, &r) && field(&r, 0, 1) == PROTO_ERR_NOT_ARMED, "brownout",
+          "duty before ARM");
+    check(mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 3, &r) && field(&r, 13, 1) == PROTO_FAULT_BROWNOUT,
+          "brownout", "HELLO cleared it");
+    check(mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 4, &r) && field(&r, 1, 1) == 0, "brownout",
+          "ARM did not clear it");
 }
 
 static void test_timeout_rescans_false_start(void)
@@ -567,7 +701,7 @@ static void test_board_id(void)
     proto_frame_t r;
     mcu_boot(&m, PROTO_RESET_PORF, 0);
     check(mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 1, &r) && r.len == PROTO_IDENT_LEN &&
-              field(&r, 9, 4) == TEST_BOARD_ID && field(&r, 0, 1) == 2,
+              field(&r, 9, 4) == TEST_BOARD_ID && field(&r, 0, 1) == PROTO_VERSION,
           "board_id", "IDENT: len %u board_id 0x%08x", r.len, (unsigned)field(&r, 9, 4));
     m.d.tx_dropped = 513;
     m.d.rx_errors = 7;
@@ -648,9 +782,11 @@ static void test_duty_rules(void)
 static void test_test_hang(void)
 {
     mcu_t m;
+    proto_frame_t r;
     mcu_boot(&m, PROTO_RESET_PORF, 0);
+    mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 1, &r);
     uint8_t fr[PROTO_MAX_FRAME];
-    size_t n = proto_encode(fr, sizeof fr, 1, PROTO_CMD_TEST_HANG, NULL, 0);
+    size_t n = auth_frame(fr, 1, PROTO_CMD_TEST_HANG, m.session, 1, NULL, 0);
     int nr = mcu_send(&m, fr, n, 1);
 #if TEST_HANG
     check(nr == 0 && m.effects == PROTO_EFFECT_HANG, "test_hang", "test build: no hang effect");
@@ -723,6 +859,7 @@ int main(int argc, char **argv)
     test_duty_to_ticks();
     test_disarm_keeps_fault_arm_clears();
     test_freshness();
+    test_brownout_boot();
     test_timeout_rescans_false_start();
     test_board_id();
     printf("test_proto (DUTY_MAX=%u TEST_HANG=%d): %d frame, %d reject, %d exchange vectors; "

@@ -64,16 +64,41 @@ class Mismatch:
 
 
 class _Gen:
-    def __init__(self, seed: int, robust: bool, config: McuConfig) -> None:
+    def __init__(self, seed: int, robust: bool, config: McuConfig, hostile: bool = False) -> None:
         self.rng = random.Random(seed)
         self.robust = robust
+        self.hostile = hostile
         self.seq = self.rng.randrange(256)
         self.history: list[bytes] = []
-        self.shadow = McuModel(config, 0.0)  # to keep robust steps clear of the watchdog
+        # The MCU as the generator expects it (its session, its watchdog deadline): commands
+        # carry its session and a counter above its last, so most are fresh (v3).
+        self.shadow = McuModel(config, 0.0)
+        self.session = 0
+        self.ctr = 0
+        self.hellos_ahead = 0  # HELLOs written in this step, not yet seen by the shadow
+
+    def sync(self) -> None:
+        """A new write: take the session and counter from the shadow."""
+        m = self.shadow
+        if m.session != self.session:
+            self.session, self.ctr = m.session, m.last_ctr
+        self.ctr = max(self.ctr, m.last_ctr)
+        self.hellos_ahead = 0
 
     def fresh(self) -> int:
         self.seq = (self.seq + 1) & 0xFF
         return self.seq
+
+    def auth(self) -> fr.Auth:
+        r = self.rng.random()
+        if r < 0.03:  # a session that is not the MCU's (forged, or 0)
+            return fr.Auth(self.rng.choice([0, self.session ^ 1, self.rng.randrange(1 << 32)]),
+                           self.ctr + 1)
+        if r < 0.05:  # a counter far ahead: fresh, and every lower one stale from then on
+            self.ctr = min(fr.CTR_MAX - 1000, self.ctr + self.rng.randrange(1, 1 << 20))
+            return fr.Auth(self.session, self.ctr)
+        self.ctr += self.rng.choice([1, 1, 1, 2, 7])
+        return fr.Auth(self.session, self.ctr)
 
     def command(self) -> bytes:
         r = self.rng.random()
@@ -83,24 +108,29 @@ class _Gen:
                 [0, 1, 4, 5, 100, 2500, 3000, 5000, 6005, 9999, 10000, 10001, 65535]
                 + [self.rng.randrange(10001) for _ in range(4)]
             )
-            out = fr.encode_set_duty(seq, duty)
+            out = fr.encode_set_duty(seq, duty, self.auth())
         elif r < 0.5:
-            out = fr.encode_get_status(seq)
+            out = fr.encode_get_status(seq, self.auth())
         elif r < 0.65:
-            out = fr.encode_arm(seq)
+            out = fr.encode_arm(seq, self.auth())
         elif r < 0.72:
-            out = fr.encode_disarm(seq)
+            out = fr.encode_disarm(seq, self.auth())
         elif r < 0.8:
             low = 50 if self.robust else 0
             ms = self.rng.choice([0, 19, 20, 21, 40, 2000, 2001, 200, self.rng.randrange(2100)])
-            out = fr.encode_set_timeout(seq, ms if ms >= low or ms < 20 else 200)
+            out = fr.encode_set_timeout(seq, ms if ms >= low or ms < 20 else 200, self.auth())
         elif r < 0.86:
             out = fr.encode_hello(seq)
+            self.hellos_ahead += 1  # the session it begins, if it arrives whole
+            self.session = fr.session_number(self.shadow.config.board_id, self.shadow.epoch,
+                                             self.shadow.hellos + self.hellos_ahead)
+            self.ctr = 0
         elif r < 0.92:
-            out = fr.encode(seq, self.rng.choice([0x00, 0x07, 0x33, 0x7E, 0x7F]))
+            out = fr.encode(seq, self.rng.choice([0x00, 0x07, 0x33, 0x7E, 0x7F]),
+                            self.auth().payload() if self.rng.random() < 0.5 else b"")
         else:
             t = self.rng.choice([1, 2, 3, 4, 5, 6])
-            out = fr.encode(seq, t, bytes(self.rng.choice([0, 1, 3, 32])))
+            out = fr.encode(seq, t, bytes(self.rng.choice([0, 1, 3, 7, 9, 11, 32])))
         self.history.append(out)
         return out
 
@@ -136,8 +166,10 @@ class _Gen:
             return self.command(), "cmd"
         if r < 0.58 and self.history:
             return self.history[-1], "duplicate"
-        if r < 0.64 and len(self.history) > 2:
+        if r < 0.61 and len(self.history) > 2:
             return self.rng.choice(self.history[-40:-1]), "replayed"
+        if r < 0.64 and len(self.history) > 2:  # any distance, older sessions included
+            return self.rng.choice(self.history[:-1]), "replayed-far"
         if r < 0.72:
             return self.reply_frame(), "reply-typed"
         if r < 0.84:
@@ -177,13 +209,30 @@ class _Gen:
         return t_ns
 
 
+def _edge_clear(t_ns: int, n_bytes: int, byte_ns: int, guard_ns: int = 30_000) -> int:
+    """`t_ns` moved later (by < 1 ms) so that the first and the last byte of a write starting
+    there arrive at least `guard_ns` from a tick of the 1 ms clock (simavr: an ISR stamps a byte
+    some cycles after it arrived; a byte that close to a tick could be stamped either side)."""
+    for shift in range(0, NS_PER_MS, 10_000):
+        ok = True
+        for k in (1, n_bytes):
+            phase = (t_ns + shift + k * byte_ns) % NS_PER_MS
+            if phase < guard_ns or phase > NS_PER_MS - guard_ns:
+                ok = False
+        if ok:
+            return t_ns + shift
+    return t_ns
+
+
 def generate(
     seed: int, n_steps: int, robust: bool = False, config: McuConfig | None = None,
-    start_ns: int = 100 * NS_PER_MS,
+    start_ns: int = 100 * NS_PER_MS, hostile: bool = False,
 ) -> list[Step]:
-    """`n_steps` steps from a seeded generator (see the module docstring)."""
+    """`n_steps` steps from a seeded generator (see the module docstring). `hostile`: bursty,
+    fragmented timing: writes of up to 24 frames (2 with `robust`), cut into up to 5 pieces
+    with random gaps of 0-10 ms, the next write 0-10 ms after (sometimes much later)."""
     config = config or McuConfig()
-    g = _Gen(seed, robust, config)
+    g = _Gen(seed, robust, config, hostile)
     steps: list[Step] = []
     t = start_ns
     split_rest: bytes | None = None
@@ -191,26 +240,47 @@ def generate(
         if split_rest is not None:
             data, what, split_rest = split_rest, "split-rest", None
         else:
+            g.sync()
             n_items = 1
             r = g.rng.random()
             if r < 0.15:
                 n_items = 2 if robust else g.rng.randrange(2, 9)  # multi-frame write
+            elif hostile and r < 0.25 and not robust:
+                n_items = g.rng.randrange(9, 25)  # a burst
             parts = [g.item() for _ in range(n_items)]
             if robust:  # at most two requests that get a reply: the TX ring never fills
                 parts = parts[:2]
             data = b"".join(p for p, _ in parts)
             what = "+".join(w for _, w in parts)
-            if not robust and g.rng.random() < 0.06 and len(data) > 3:
+            if not robust and not hostile and g.rng.random() < 0.06 and len(data) > 3:
                 cut = g.rng.randrange(1, len(data))
                 data, split_rest, what = data[:cut], data[cut:], what + " (split)"
-        if robust:
-            t = g.clear_of_deadlines(t)
-        steps.append(Step(t, data, what))
-        g.shadow.receive_ns(data, t)
-        # the next write starts after this one is on the wire (steps never overlap)
-        t += max(g.gap_ns(), (len(data) + 1) * config.byte_ns + 100_000)
-        if robust:
-            g.shadow.advance_ns(t - 1)
+        pieces = [data]
+        if hostile and len(data) > 1 and g.rng.random() < 0.5:
+            cuts = sorted(g.rng.sample(range(1, len(data)), min(len(data) - 1,
+                                                                g.rng.randrange(1, 5))))
+            pieces = [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True)]
+        for k, piece in enumerate(pieces):
+            if len(steps) >= n_steps:
+                break
+            if robust:
+                t = g.clear_of_deadlines(t)
+            if robust and hostile:
+                t = _edge_clear(t, len(piece), config.byte_ns)
+            label = what if len(pieces) == 1 else f"{what} [piece {k + 1}/{len(pieces)}]"
+            steps.append(Step(t, piece, label))
+            g.shadow.receive_ns(piece, t)
+            wire_ns = (len(piece) + 1) * config.byte_ns
+            if hostile and k + 1 < len(pieces):
+                gap = g.rng.randrange(0, 10 * NS_PER_MS)  # a gap inside a frame: 0-10 ms
+            elif hostile and g.rng.random() < 0.85:
+                gap = g.rng.randrange(0, 10 * NS_PER_MS)
+            else:
+                gap = g.gap_ns()
+            # the next write starts after this one is on the wire (steps never overlap)
+            t += max(gap, wire_ns) if not hostile else wire_ns + gap
+            if robust:
+                g.shadow.advance_ns(t - 1)
     return steps
 
 
@@ -230,6 +300,18 @@ def run_model(steps: list[Step], config: McuConfig | None = None,
         got = model.receive_ns(step.data, step.t_ns) + model.advance_ns(end)
         out.append(got)
     return out
+
+
+def run_model_accepting(steps: list[Step], config: McuConfig | None = None,
+                        tail_ns: int = 50 * NS_PER_MS) -> tuple[list[bytes], list[fr.Frame]]:
+    """`run_model`, and every command the model accepted (passed the session and counter
+    checks), in order: a frame accepted twice would be a replay applied."""
+    model = McuModel(config or McuConfig(), 0.0)
+    model.accepted = []
+    out = []
+    for step, end in zip(steps, _ends(steps, tail_ns), strict=True):
+        out.append(model.receive_ns(step.data, step.t_ns) + model.advance_ns(end))
+    return out, model.accepted
 
 
 def run_host_build(steps: list[Step], config: McuConfig | None = None,
@@ -350,6 +432,20 @@ def mask_uptime(data: bytes) -> bytes:
     return bytes(out)
 
 
+def compare_streams(model: list[bytes], firmware: list[bytes]) -> str | None:
+    """The whole reply streams (STATUS uptime masked) compared frame by frame; None when they
+    are identical, else where they part. For runs whose replies may fall in the next step on
+    the real firmware (writes closer together than a reply takes on the wire)."""
+    a, b = mask_uptime(b"".join(model)), mask_uptime(b"".join(firmware))
+    if a == b:
+        return None
+    fa, fb = fr.FrameParser().feed(a, 0.0), fr.FrameParser().feed(b, 0.0)
+    for i, (x, y) in enumerate(zip(fa, fb, strict=False)):
+        if x != y:
+            return f"reply {i}: model {x} firmware {y}"
+    return f"model {len(fa)} replies, firmware {len(fb)}"
+
+
 def compare(
     steps: list[Step], model: list[bytes], firmware: list[bytes], mask: bool = False
 ) -> list[Mismatch]:
@@ -381,10 +477,10 @@ class FloodResult:
 
 
 def flood_session(board_id: int) -> list[bytes]:
-    """HELLO, ARM, SET_TIMEOUT 20, SET_DUTY 5000: the output on, the watchdog at its shortest."""
-    del board_id  # the v2 session needs no identity
-    return [fr.encode_hello(1), fr.encode_arm(2), fr.encode_set_timeout(3, 20),
-            fr.encode_set_duty(4, 5000)]
+    """HELLO, ARM, SET_TIMEOUT 20, SET_DUTY 5000: the output on, the watchdog at its shortest
+    (the session is the first of epoch 0: the harness boots with the epoch erased)."""
+    s = fr.HostSession(fr.session_number(board_id, 0, 1))
+    return [fr.encode_hello(1), s.arm(2), s.set_timeout(3, 20), s.set_duty(4, 5000)]
 
 
 def run_flood(

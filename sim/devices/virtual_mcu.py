@@ -1,4 +1,4 @@
-"""A virtual tendon-driver MCU speaking protocol v2 (`firmware/PROTOCOL.md`) on a real pty.
+"""A virtual tendon-driver MCU speaking protocol v3 (`firmware/PROTOCOL.md`) on a real pty.
 
 Two parts:
 - `McuModel`: the firmware's behaviour as a pure state machine (bytes and a time in, reply
@@ -16,8 +16,10 @@ Two parts:
     sent and the one waiting in UDR0 have left the ring;
   - the RX ring cannot overflow here: the firmware's loop empties it far faster than 250000
     baud fills it, and a pty has no framing errors, so `rx_errors` stays 0 (as under simavr).
-  Arming, the duty ceiling and PWM quantisation, the freshness rule, reply-typed frames, the
-  hardware watchdog behind TEST_HANG, the board id, uptime and the reset cause are modelled too.
+  Arming, the duty ceiling and PWM quantisation, sessions and the freshness rule (the boot
+  epoch kept as the firmware keeps it in EEPROM), reply-typed frames, the hardware watchdog
+  behind TEST_HANG, the board id, uptime, the reset cause and the faults it latches (BROWNOUT,
+  WATCHDOG_RESET) are modelled too.
 - `VirtualMcu`: a pty server around the model in a thread. The slave side is put in raw mode
   and reached through a symlink at a path the caller chooses, so the host talks to it with
   pyserial exactly as to a USB serial port. The applied duty is exposed (`duty`, `events`, a
@@ -53,7 +55,7 @@ DEFAULT_BOARD_ID = 0x5EED0001
 class McuConfig:
     protocol_version: int = fr.PROTOCOL_VERSION
     fw_major: int = 0
-    fw_minor: int = 2
+    fw_minor: int = 3
     channels: int = 1
     duty_max: int = fr.DUTY_FULL  # compile-time ceiling, 0..10000
     timeout_ms: int = 200  # command watchdog at boot
@@ -63,6 +65,7 @@ class McuConfig:
     board_id: int = DEFAULT_BOARD_ID  # IDENT board_id (the firmware's EEPROM bytes 0-3)
     baud: int = fr.DEFAULT_BAUD  # wire time of a byte: 10 bits (8N1)
     tx_ring_bytes: int = TX_RING_BYTES
+    epoch_stored: int = 0xFFFF  # EEPROM bytes 4-5 at power-up (erased): the first boot's epoch is 0
 
     def __post_init__(self) -> None:
         if not 0 <= self.board_id <= 0xFFFFFFFF:
@@ -84,6 +87,8 @@ class McuModel:
         reset_cause: int = fr.ResetCause.PORF,
     ) -> None:
         self.config = config or McuConfig()
+        self.epoch_stored = self.config.epoch_stored & 0xFFFF  # survives reboots, as EEPROM
+        self.accepted: list[fr.Frame] | None = None  # a list: every command that passed freshness
         self.boot(now_s, reset_cause)
 
     # -- state ------------------------------------------------------------------------------
@@ -92,7 +97,8 @@ class McuModel:
         self.boot_ns_(_ns(now_s), reset_cause)
 
     def boot_ns_(self, now_ns: int, reset_cause: int) -> None:
-        """(Re)boot: output off, disarmed; a watchdog reset latches WATCHDOG_RESET."""
+        """(Re)boot: output off, disarmed; a brown-out latches BROWNOUT, a watchdog reset
+        WATCHDOG_RESET; the boot epoch goes one up (and is stored)."""
         self.boot_ns = now_ns
         self.now_ns = now_ns  # how far the model has run
         self.reset_cause = reset_cause & 0xFF
@@ -107,13 +113,20 @@ class McuModel:
         self.ticks = 0  # PWM high ticks of 1024
         self.duty = 0  # what those ticks give, 0.01 %
         self.clamped = False
-        self.fault = (
-            fr.FaultCode.WATCHDOG_RESET if reset_cause & fr.ResetCause.WDRF else fr.FaultCode.NONE
-        )
+        if reset_cause & fr.ResetCause.BORF:
+            self.fault = fr.FaultCode.BROWNOUT
+        elif reset_cause & fr.ResetCause.WDRF:
+            self.fault = fr.FaultCode.WATCHDOG_RESET
+        else:
+            self.fault = fr.FaultCode.NONE
+        self.epoch = (self.epoch_stored + 1) & 0xFFFF
+        self.epoch_stored = self.epoch
+        self.hellos = 0
+        self.session = 0  # none until a HELLO
+        self.last_ctr = 0
         self.timeout_ms = self.config.timeout_ms
         self.cmd_timeouts = 0
         self.last_rx_ms = 0
-        self.last_seq: int | None = None  # None: no command since boot or the last HELLO
         self.tx_dropped = 0
         self.rx_errors = 0
         self.tx_busy_until_ns = now_ns
@@ -154,6 +167,7 @@ class McuModel:
             protocol_version=cfg.protocol_version, fw_major=cfg.fw_major,
             fw_minor=cfg.fw_minor, channels=cfg.channels, timeout_ms=self.timeout_ms,
             duty_max=cfg.duty_max, reset_cause=self.reset_cause, board_id=cfg.board_id,
+            fault=int(self.fault), session=self.session,
         )
 
     def _next_tick_ms(self) -> int | None:
@@ -273,12 +287,28 @@ class McuModel:
         if len(f.payload) != fr.COMMAND_PAYLOAD_LEN[t]:
             return fr.ErrorReply(fr.ErrorCode.BAD_LENGTH, t)
         if t == fr.MsgType.HELLO:
-            self.last_seq = None  # a (re)started host may begin at any SEQ
-            self.last_rx_ms = now_ms
+            # a new session, never used on this board before; the output goes off
+            while True:
+                self.hellos = (self.hellos + 1) & 0xFFFF
+                if self.hellos == 0:
+                    self.epoch = (self.epoch + 1) & 0xFFFF
+                    self.epoch_stored = self.epoch
+                    self.hellos = 1
+                self.session = fr.session_number(self.config.board_id, self.epoch, self.hellos)
+                if self.session != 0:  # 0 means "none": skipped
+                    break
+            self.last_ctr = 0
+            self.armed = False
+            self.ticks = self.duty = 0
             return self.ident()
-        if not fr.seq_is_fresh(f.seq, self.last_seq):
+        auth, _args = fr.split_auth(f)
+        if self.session == 0 or auth.session != self.session:
+            return fr.ErrorReply(fr.ErrorCode.BAD_SESSION, t)
+        if auth.ctr <= self.last_ctr:
             return fr.ErrorReply(fr.ErrorCode.STALE, t)
-        self.last_seq = f.seq
+        self.last_ctr = auth.ctr
+        if self.accepted is not None:
+            self.accepted.append(f)
         reply = self._execute(f, now_ms)
         if isinstance(reply, fr.Status):
             self.last_rx_ms = now_ms  # only an accepted command feeds the watchdog
