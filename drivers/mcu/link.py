@@ -34,10 +34,11 @@ is counted (`stats().stale_errors`) and retried with a new counter, never answer
 ERROR BAD_SESSION (the MCU was reset, or is not in our session) drops the session
 (`stats().session_losses`) and goes back to the handshake: HELLO, the IDENT's version and board
 id checked, then ARM if allowed. So does an unexpected NOT_ARMED: every way back to RUN goes
-through HELLO and the board check. STATUS reports the applied duty (ceiling and PWM
-quantisation); `ok` wants it within one PWM step (1/1024) of `frame.applied_duty` of what was
-sent, and never above the MCU's DUTY_MAX. A brown-out (fault BROWNOUT) is never re-armed but
-by an explicit `arm()`.
+through HELLO and the board check, and ARM is sent only in a session whose IDENT is recent and
+that nothing else has used. STATUS reports the applied duty (ceiling and PWM quantisation);
+`ok` wants it within one PWM step (1/1024) of `frame.applied_duty` of what was sent, and never
+above the MCU's DUTY_MAX. A brown-out (fault BROWNOUT) is never re-armed but by an explicit
+`arm()`.
 
 Arm policy. `connect()` arms (`auto_arm`). After that the link never arms on its own
 initiative: every ARM after a fault, a reset or a reconnect is part of the recovery of a

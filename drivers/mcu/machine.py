@@ -119,6 +119,7 @@ Op = Generator[_Need, object, McuStatus | None]
 DUTY_TOLERANCE = -(-fr.DUTY_FULL // fr.PWM_STEPS)  # one PWM step in duty units (0.01 %), 10
 MAX_REQUESTS_PER_CALL = 8  # hard stop besides the time budget
 MIN_TRY_S = 0.001  # no new try with less time than this left in the budget
+IDENT_FRESH_S = 1.0  # ARM within this long of the IDENT that began the session, else HELLO again
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,10 @@ class LinkMachine:
         self.brownout_hold = False
         self._session: fr.HostSession | None = None  # from the IDENT (v3); None: no session
         self._fresh_session = False  # no STATUS seen yet in the session the last IDENT began
+        # ARM only in a session whose IDENT (identity checked) is recent and which nothing but
+        # the handshake has used yet: otherwise HELLO again first (`_may_arm`).
+        self._session_used = True
+        self._ident_s = 0.0
         self._probing = False  # HELLO after an unexpected NOT_ARMED: the IDENT says why
         self._seq = 0
         self._now = 0.0
@@ -478,6 +483,14 @@ class LinkMachine:
         name = fr.MsgType(type_).name
         try:
             while self._can_try():
+                if type_ == fr.MsgType.ARM and (self.phase is not Phase.RUN
+                                                or not self._may_arm()):
+                    if self.phase is Phase.RUN:
+                        self._reidentify("an explicit ARM")
+                    yield from self._handshake_step()  # HELLO: IDENT checked, a new session
+                    if self.phase is Phase.CLOSED or self.wrong_board is not None:
+                        return self._not_running()
+                    continue
                 reply, rtt, seq = yield from self._exchange(
                     lambda s: fr.encode_command(s, type_, self.next_auth()), name)
                 if isinstance(reply, fr.ErrorReply):
@@ -564,7 +577,25 @@ class LinkMachine:
         self._next_open_s = self._now + self._backoff_s
         self._backoff_s = min(self._backoff_s * 2.0, self.config.backoff_max_s)
 
+    def _may_arm(self) -> bool:
+        """ARM only right after an identity check: in a session that an IDENT of our board
+        began within IDENT_FRESH_S and that no command but the handshake's has used. A
+        board swapped in behind the open port since (however it answers: a latched fault, an
+        uptime above the last one seen, by a 1 in 2^32 chance even our session number) is
+        then met by a HELLO, whose IDENT names it, before any ARM."""
+        return (self._session is not None and not self._session_used
+                and self._now - self._ident_s <= IDENT_FRESH_S)
+
+    def _reidentify(self, why: str) -> None:
+        log.info("HELLO before arming (%s): the board's identity is checked again", why)
+        self._session = None
+        self.phase = Phase.HELLO
+
     def _arm_step(self) -> Generator[_Need, object, None]:
+        if not self._may_arm():
+            self._reidentify("the session was used since its IDENT"
+                             if self._session_used else "the IDENT is old")
+            return
         reply, rtt, seq = yield from self._exchange(
             lambda s: fr.encode_arm(s, self.next_auth()), "ARM")
         if not isinstance(reply, fr.Status):
@@ -632,6 +663,8 @@ class LinkMachine:
         self, st: fr.Status, *, ok: bool, rtt: float | None, seq: int, error: str | None
     ) -> McuStatus:
         self._last_status = st
+        if self.phase is Phase.RUN:
+            self._session_used = True  # a STATUS in RUN: the session served a command
         report = McuStatus.from_status(st, ok=ok, rtt_s=rtt, seq=seq, state=self.state,
                                        error=error)
         self._last_report = report
@@ -704,6 +737,7 @@ class LinkMachine:
         log.info("a late IDENT: the MCU began session 0x%08x after ours; taking it",
                  ident.session)
         self._session = fr.HostSession.from_ident(ident)
+        self._session_used = True  # taken without a check of our own: HELLO before any ARM
         if self.armed:
             self.disarm_news = self._applied_since_arm
         self.armed = False
@@ -868,6 +902,8 @@ class LinkMachine:
             return
         self.ident = ident
         self._session = fr.HostSession.from_ident(ident)
+        self._session_used = False
+        self._ident_s = self._now
         self._fresh_session = self._last_status is not None
         if self._probing:
             self._probing = False
