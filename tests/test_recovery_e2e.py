@@ -5,7 +5,7 @@ Finding: a 0.3 s SIGSTOP let the MCU's 200 ms command watchdog disarm it (COMM_T
 daemon stayed in fault (`mcu_fault`) until restarted, SIGUSR1 did not help, the plant sat at
 20 °C. Now: the supervisor re-arms the link and the controller (warm) by itself with
 `rearm: auto`, and only after SIGUSR1 with `rearm: manual`. Timing is measured by
-scripts/measure_recovery.py; these tests check the behaviour with generous bounds.
+benchmarks/measure_recovery.py; these tests check the behaviour with generous bounds.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def test_a_host_stall_disarms_the_mcu_and_the_daemon_rearms_by_itself(
     angle = {m["cycle"]: m for m in msgs[Topics.ANGLE]}
     err = [angle[c]["measured_deg"] - angle[c]["reference_deg"]
            for c in range(rearm["cycle"], rearm["cycle"] + 300) if c in angle]
-    assert max(err) < 4.0, max(err)  # measured: < 2° (scripts/measure_recovery.py)
+    assert max(err) < 4.0, max(err)  # measured: < 2° (benchmarks/measure_recovery.py)
 
 
 def test_manual_mode_rearms_only_after_sigusr1(tmp_path: pathlib.Path) -> None:

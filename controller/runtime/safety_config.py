@@ -26,7 +26,7 @@ SECTION = "safety"
 class SafetyConfig:
     """``safety:`` (``controller.runtime.safety`` says what each key does).
 
-    Defaults measured on the simulated plant (config/plant.yaml, ``scripts/measure_*.py``):
+    Defaults measured on the simulated plant (config/plant.yaml, ``benchmarks/measure_*.py``):
     the fastest angle rate it reaches is 109 deg/s heating at the full 5 V and 130 deg/s
     cooling freely from full heat, so ``max_rate_deg_per_s`` 200 is that with a 1.5x margin
     (4 deg per 50 Hz cycle); the simulated tracker's angle noise is 0.08 deg RMS, 0.35 deg at
