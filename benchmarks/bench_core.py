@@ -26,8 +26,12 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
 
 import numpy as np
 
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import hrnn, references
+from smactl.controller.config.controller_config import (
+    DEFAULT_MODEL,
+    ControllerConfig,
+    build_controller,
+)
+from smactl.controller.core import hrnn, references
 
 
 @dataclass
@@ -78,7 +82,7 @@ def step_times_us(
     sine. ``cycle_*`` = geometry + safety + step + supervisor + duty; ``cpu_*`` the step's CPU
     time on this thread; ``min_*`` (with ``repeat`` > 1) the fastest of ``repeat`` re-timings of
     each recorded step from its own input state."""
-    from controller.workflows.simrun import run_sim
+    from smactl.controller.workflows.simrun import run_sim
 
     timed = _Timed(controller, keep_inputs=repeat > 1)
     result, _ = run_sim(timed, references.sine(0.1), seconds, dt_s=dt_s)
@@ -137,9 +141,9 @@ def bench_core(
     )
     if not train:
         return out
-    from controller.workflows.train import train as train_model
-    from sim.plant.hem import benchmark_plant
-    from sim.plant.hrnn_data import plant_datasets
+    from smactl.controller.workflows.train import train as train_model
+    from smactl.sim.plant.hem import benchmark_plant
+    from smactl.sim.plant.hrnn_data import plant_datasets
 
     out["plant_x_realtime"] = float(benchmark_plant(5.0 if quick else 20.0))
     train_data, test_data = plant_datasets(dt_s=0.02)

@@ -26,7 +26,7 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NAME.py`
     sys.path.insert(0, str(REPO_ROOT))
 
-from drivers.mcu.link import LinkState, McuLink, McuLinkConfig, percentile
+from smactl.drivers.mcu.link import LinkState, McuLink, McuLinkConfig, percentile
 
 TARGET_P99_S = 0.010
 
@@ -73,12 +73,12 @@ def bench_link(
     with tempfile.TemporaryDirectory(prefix="smactl-bench-") as tmp:
         link_path = str(Path(tmp) / "mcu")
         if kind == "virtual":
-            from sim.devices.virtual_mcu import VirtualMcu
+            from smactl.sim.devices.virtual_mcu import VirtualMcu
 
             with VirtualMcu(link_path):
                 result = _measure(link_path, n, period_s, reply_timeout_s)
         else:
-            from sim.devices import simavr_mcu
+            from smactl.sim.devices import simavr_mcu
 
             if not (simavr_mcu.HARNESS.exists() and simavr_mcu.FIRMWARE_ELF.exists()):
                 problem = simavr_mcu.toolchain_problem()
@@ -133,8 +133,8 @@ def bench_link_noise(
     corrupt: float, seconds: float = 60.0, period_s: float = 0.020, seed: int = 1
 ) -> dict[str, Any]:
     """The link at 50 Hz through the fault proxy with `corrupt` of the bytes bit-flipped."""
-    from sim.devices.fault_proxy import FaultConfig, FaultProxy
-    from sim.devices.virtual_mcu import VirtualMcu
+    from smactl.sim.devices.fault_proxy import FaultConfig, FaultProxy
+    from smactl.sim.devices.virtual_mcu import VirtualMcu
 
     with tempfile.TemporaryDirectory(prefix="smactl-bench-") as tmp:
         mcu_path, host_path = str(Path(tmp) / "mcu"), str(Path(tmp) / "host")

@@ -6,8 +6,9 @@
 
 Three cases, ``rounds`` times in turn (off, on, client, off, ...: a shared machine's load
 drifts, so the cases interleave): ``off`` (no live server), ``on`` (the server runs, no
-client), ``client`` (a real WebSocket client, ``python -m controller.runtime.live_client``, in
-its own process, subscribed to every channel).
+client), ``client`` (a real WebSocket client,
+``python -m smactl.controller.runtime.live_client``, in its own process, subscribed to every
+channel).
 
 Default (in-process, paced): the daemon's cycle in real time at the config's rate against the
 in-process simulated devices (``controller.runtime.lockstep`` with the monotonic clock): tracker
@@ -49,9 +50,9 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
 
 import numpy as np
 
-from controller.runlog.reader import read_cycles
-from controller.runlog.schema import Topics
-from controller.runtime.bench_loop import DEFAULT_CONFIG, REPO, _pcts, bench_loop
+from smactl.controller.runlog.reader import read_cycles
+from smactl.controller.runlog.schema import Topics
+from smactl.controller.runtime.bench_loop import DEFAULT_CONFIG, REPO, _pcts, bench_loop
 
 CASES = ("off", "on", "client")
 TARGET_ADDED_P99_MS = 0.1
@@ -89,7 +90,7 @@ def one_run(case: str, minutes: float, config: pathlib.Path) -> dict[str, Any]:
     overrides = {"live": {"enabled": case != "off", "port": port}}
     client = None
     if case == "client":
-        from controller.runtime.live_client import FoxgloveClient
+        from smactl.controller.runtime.live_client import FoxgloveClient
 
         client = FoxgloveClient(f"ws://127.0.0.1:{port}", connect_timeout_s=120.0, keep=False)
         client.start()
@@ -121,12 +122,12 @@ def one_run(case: str, minutes: float, config: pathlib.Path) -> dict[str, Any]:
 
 
 class _ClientProcess:
-    """``python -m controller.runtime.live_client URL`` in its own process (its decoding must
+    """``python -m smactl.controller.runtime.live_client URL`` in its own process (its decoding must
     not compete with the measured loop for this process's GIL)."""
 
     def __init__(self, port: int) -> None:
         self.p = subprocess.Popen(
-            [sys.executable, "-m", "controller.runtime.live_client", f"ws://127.0.0.1:{port}"],
+            [sys.executable, "-m", "smactl.controller.runtime.live_client", f"ws://127.0.0.1:{port}"],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def stop(self) -> dict[str, Any]:
@@ -144,13 +145,18 @@ class _ClientProcess:
 
 def paced_run(case: str, minutes: float, config: pathlib.Path) -> dict[str, Any]:
     """One in-process paced run (module docstring)."""
-    from controller.config.controller_config import build_controller
-    from controller.runlog.mcaplog import RunLogger
-    from controller.runtime.clock import MonotonicClock
-    from controller.runtime.cyclelog import mcu_record, write_cycle
-    from controller.runtime.live import LivePublisher
-    from controller.runtime.lockstep import run_lockstep
-    from controller.workflows.simrun import SimOptions, cycle_config, devices, load_sim_config
+    from smactl.controller.config.controller_config import build_controller
+    from smactl.controller.runlog.mcaplog import RunLogger
+    from smactl.controller.runtime.clock import MonotonicClock
+    from smactl.controller.runtime.cyclelog import mcu_record, write_cycle
+    from smactl.controller.runtime.live import LivePublisher
+    from smactl.controller.runtime.lockstep import run_lockstep
+    from smactl.controller.workflows.simrun import (
+        SimOptions,
+        cycle_config,
+        devices,
+        load_sim_config,
+    )
 
     loaded = load_sim_config(config)
     clock = MonotonicClock()

@@ -31,12 +31,12 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
 
 import numpy as np
 
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
-from controller.core import hrnn
-from controller.core.pi import PiGains
-from controller.runtime.lockstep import RunResult
-from controller.workflows.iismc_variants import VARIANTS, controller_config, parse_set
-from controller.workflows.scoring import second_period
+from smactl.controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
+from smactl.controller.core import hrnn
+from smactl.controller.core.pi import PiGains
+from smactl.controller.runtime.lockstep import RunResult
+from smactl.controller.workflows.iismc_variants import VARIANTS, controller_config, parse_set
+from smactl.controller.workflows.scoring import second_period
 
 
 @dataclass(frozen=True)
@@ -53,8 +53,8 @@ def score(res: RunResult, freq_hz: float) -> Score:
 
 def run(variants: list[str], perturbations: list[str], pi: list[tuple[float, float]],
         overrides: dict[str, Any], noise: float, out: Any = sys.stdout) -> dict[str, Any]:
-    from controller.workflows.reproduce import REFERENCES, run_reference
-    from sim.plant.hem import load_plant_params, parse_perturbation, perturb
+    from smactl.controller.workflows.reproduce import REFERENCES, run_reference
+    from smactl.sim.plant.hem import load_plant_params, parse_perturbation, perturb
 
     model = hrnn.load(DEFAULT_MODEL)
     nominal = load_plant_params()

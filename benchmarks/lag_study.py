@@ -46,8 +46,8 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
 
 import numpy as np
 
-from controller.config.configfile import ConfigError
-from sim.plant.variants import VARIANTS, variant_params, write_plant
+from smactl.controller.config.configfile import ConfigError
+from smactl.sim.plant.variants import VARIANTS, variant_params, write_plant
 
 DEFAULT_BUDGET = 40
 
@@ -87,15 +87,15 @@ class VariantResult:
 
 
 def _stretch(params: Any) -> float:
-    from sim.plant import thermal
+    from smactl.sim.plant import thermal
 
     return round(thermal.time_scale(params.wire), 2)
 
 
 def _commission(name: str, folder: pathlib.Path, plant_yaml: pathlib.Path, stretch: float,
                 progress: bool) -> dict[str, Any]:
-    from controller.workflows import commission as cc
-    from controller.workflows.simrun import SIM_CONFIG
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
 
     ctx = cc.Context(out=folder / "commission", config=SIM_CONFIG, sim=True,
                      plant_spec=str(plant_yaml), stretch=stretch, show_progress=progress,
@@ -109,8 +109,8 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
           out: pathlib.Path, map_fn: Any, progress: bool) -> Any:
     """Tune on the twin (a ``TuneResult``), or reuse ``out`` (its JSON) from an earlier run with
     the same budget and seed."""
-    from controller.ident import tune as tn
-    from controller.workflows.tune import tune_on_twin
+    from smactl.controller.ident import tune as tn
+    from smactl.controller.workflows.tune import tune_on_twin
 
     if out.is_file():
         d = json.loads(out.read_text(encoding="utf-8"))
@@ -129,9 +129,9 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
 
 def _score_one(job: tuple[str, float, Any, str, str]) -> float:
     """One reference on the variant plant (a process-pool job: paths and configs only)."""
-    from controller.core import hrnn
-    from controller.workflows.reproduce import run_reference, score
-    from sim.plant.params import load_plant_params
+    from smactl.controller.core import hrnn
+    from smactl.controller.workflows.reproduce import run_reference, score
+    from smactl.sim.plant.params import load_plant_params
 
     kind, f, cfg, model_path, plant_yaml = job
     res = run_reference(kind, f, cfg, hrnn.load(model_path), load_plant_params(plant_yaml))
@@ -140,11 +140,11 @@ def _score_one(job: tuple[str, float, Any, str, str]) -> float:
 
 def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: Any,
                 progress: bool, say: Any = print, options: str = "all") -> VariantResult:
-    from controller.core.thermal import ThermalModel
-    from controller.workflows.iismc_variants import controller_config
-    from controller.workflows.tune import REFERENCES
-    from controller.workflows.twin import tracker_of_sim_config, write_twin
-    from sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
+    from smactl.controller.core.thermal import ThermalModel
+    from smactl.controller.workflows.iismc_variants import controller_config
+    from smactl.controller.workflows.tune import REFERENCES
+    from smactl.controller.workflows.twin import tracker_of_sim_config, write_twin
+    from smactl.sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
     folder = out / name
     params = variant_params(name)
@@ -261,8 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _cli(args: argparse.Namespace) -> int:
     import os
 
-    from controller.workflows.commission import StageError
-    from controller.workflows.tune import REFERENCES, process_map
+    from smactl.controller.workflows.commission import StageError
+    from smactl.controller.workflows.tune import REFERENCES, process_map
 
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in names if v not in VARIANTS]
@@ -273,7 +273,7 @@ def _cli(args: argparse.Namespace) -> int:
     if args.budget < 1:
         print("lag_study: --budget must be >= 1", file=sys.stderr)
         return 2
-    from controller.workflows.iismc_variants import VARIANTS as OPTION_VARIANTS
+    from smactl.controller.workflows.iismc_variants import VARIANTS as OPTION_VARIANTS
 
     if args.options not in OPTION_VARIANTS:
         print(f"lag_study: --options: one of {', '.join(OPTION_VARIANTS)}, got "

@@ -21,15 +21,15 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-import controller.runtime.lockstep as lockstep
-from controller.config.controller_config import (
+import smactl.controller.runtime.lockstep as lockstep
+from smactl.controller.config.controller_config import (
     DEFAULT_MODEL,
     ControllerConfig,
     build_controller,
 )
-from controller.core import hrnn, references
-from controller.runtime import cycle as cy
-from controller.workflows.simrun import SimOptions, run_sim
+from smactl.controller.core import hrnn, references
+from smactl.controller.runtime import cycle as cy
+from smactl.controller.workflows.simrun import SimOptions, run_sim
 
 
 def main() -> int:

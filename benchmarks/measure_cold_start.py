@@ -24,13 +24,13 @@ import yaml
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from controller.config.controller_config import (
+from smactl.controller.config.controller_config import (
     DEFAULT_MODEL,
     ControllerConfig,
     build_controller,
 )
-from controller.core import hrnn, references
-from controller.workflows.simrun import SIM_CONFIG, SimOptions, run_sim
+from smactl.controller.core import hrnn, references
+from smactl.controller.workflows.simrun import SIM_CONFIG, SimOptions, run_sim
 
 
 def main() -> int:
@@ -45,7 +45,7 @@ def main() -> int:
     model = hrnn.load(DEFAULT_MODEL)
     cfg = ControllerConfig(kind=args.controller)
     if args.tuned is not None:
-        from controller.workflows.reproduce import load_tuned
+        from smactl.controller.workflows.reproduce import load_tuned
 
         cfg = load_tuned([args.tuned], ControllerConfig())[args.controller][0]
     ctrl = build_controller(cfg, model=model)

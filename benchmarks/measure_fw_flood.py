@@ -23,8 +23,8 @@ import sys
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from drivers.mcu import frame as fr
-from sim.devices import mcu_diff
+from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices import mcu_diff
 
 BOARD_ID = 0x5EED0003
 DEFAULT_PATTERNS = ["7e20", "7e10", fr.encode_get_status(9, fr.Auth(1, 9)).hex()]

@@ -32,8 +32,8 @@ import yaml
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from controller.runlog.mcaplog import Topics
-from controller.runlog.mcapread import read_messages
+from smactl.controller.runlog.mcaplog import Topics
+from smactl.controller.runlog.mcapread import read_messages
 
 
 def free_port() -> int:
@@ -73,13 +73,13 @@ def measure(stall_s: float, at_s: float, total_s: float, rearm: str,
     with tempfile.TemporaryDirectory(prefix="smactl-measure-") as tmp:
         folder = pathlib.Path(tmp)
         path = config(folder, reference, {"rearm": rearm})
-        sim = subprocess.Popen([sys.executable, "-m", "controller.cli", "sim", "--config",
+        sim = subprocess.Popen([sys.executable, "-m", "smactl", "sim", "--config",
                                 str(path), "--csv", str(folder / "truth.csv"),
                                 "--csv-period", "0.005", *(sim_args or [])], cwd=REPO,
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             wait_line(sim, "ready", 30)
-            run = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--config",
+            run = subprocess.Popen([sys.executable, "-m", "smactl", "run", "--config",
                                     str(path), "--duration", str(total_s)], cwd=REPO,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             # wait until the daemon logs (its log file exists), then at_s more

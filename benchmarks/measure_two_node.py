@@ -31,9 +31,9 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
 
 
 def _score(job: tuple[str, float, Any, str, str]) -> float:
-    from controller.core import hrnn
-    from controller.workflows.reproduce import run_reference, score
-    from sim.plant.params import load_plant_params
+    from smactl.controller.core import hrnn
+    from smactl.controller.workflows.reproduce import run_reference, score
+    from smactl.sim.plant.params import load_plant_params
 
     kind, f, cfg, model_path, plant_yaml = job
     res = run_reference(kind, f, cfg, hrnn.load(model_path), load_plant_params(plant_yaml))
@@ -43,17 +43,17 @@ def _score(job: tuple[str, float, Any, str, str]) -> float:
 def measure(variant: str, out: pathlib.Path, workers: int) -> dict[str, Any]:
     import numpy as np
 
-    from controller.config.controller_config import ControllerConfig
-    from controller.core import hrnn
-    from controller.core.thermal import ThermalModel
-    from controller.ident import commission as cm
-    from controller.ident.two_node import identify_two_node
-    from controller.runlog.datasets import datasets_from_logs
-    from controller.workflows import commission as cc
-    from controller.workflows.simrun import SIM_CONFIG
-    from controller.workflows.train import train
-    from controller.workflows.tune import REFERENCES
-    from sim.plant.variants import variant_params, write_plant
+    from smactl.controller.config.controller_config import ControllerConfig
+    from smactl.controller.core import hrnn
+    from smactl.controller.core.thermal import ThermalModel
+    from smactl.controller.ident import commission as cm
+    from smactl.controller.ident.two_node import identify_two_node
+    from smactl.controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+    from smactl.controller.workflows.train import train
+    from smactl.controller.workflows.tune import REFERENCES
+    from smactl.sim.plant.variants import variant_params, write_plant
 
     folder = out / variant
     params = variant_params(variant)

@@ -26,7 +26,7 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 
-from drivers.mcu import frame as fr
+from smactl.drivers.mcu import frame as fr
 
 BOARD_ID = 0x5EED0001
 H, D, S, A, T, X = (fr.MsgType.HELLO, fr.MsgType.SET_DUTY, fr.MsgType.GET_STATUS,

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from controller.core import hrnn
-from controller.core.hrnn import FloatArray, HrnnModel, Normalisation
-from controller.ident import hrnn_train
+from smactl.controller.core import hrnn
+from smactl.controller.core.hrnn import FloatArray, HrnnModel, Normalisation
+from smactl.controller.ident import hrnn_train
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SHIPPED_MODEL = REPO / "config" / "hrnn-default.json"
@@ -113,8 +113,8 @@ def _cache_key() -> str:
 @pytest.fixture(scope="session")
 def plant_data() -> PlantData:
     """Training/testing data from the default plant at the 50 Hz loop period (open loop)."""
-    from sim.plant.hem import load_plant_params
-    from sim.plant.hrnn_data import excitation_data
+    from smactl.sim.plant.hem import load_plant_params
+    from smactl.sim.plant.hrnn_data import excitation_data
 
     params = load_plant_params()
     _, t_tr, a_tr = excitation_data(params, "train", TRAIN_DT_S)

@@ -12,10 +12,10 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
-from drivers.mcu import frame as fr
-from sim.devices import simavr_mcu
-from sim.devices.fault_proxy import FaultConfig, FaultProxy
-from sim.devices.virtual_mcu import McuConfig, VirtualMcu
+from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices import simavr_mcu
+from smactl.sim.devices.fault_proxy import FaultConfig, FaultProxy
+from smactl.sim.devices.virtual_mcu import McuConfig, VirtualMcu
 
 REPLY_WAIT_S = 0.5
 

@@ -7,10 +7,10 @@ filters (drop/corrupt) for each direction.
 
 from __future__ import annotations
 
-from drivers.mcu import frame as fr
-from drivers.mcu.machine import LinkMachine
-from drivers.mcu.status import McuStatus
-from sim.devices.inprocess_mcu import Wire, passthrough
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.machine import LinkMachine
+from smactl.drivers.mcu.status import McuStatus
+from smactl.sim.devices.inprocess_mcu import Wire, passthrough
 
 __all__ = ["Wire", "applied", "command", "connect", "passthrough"]
 

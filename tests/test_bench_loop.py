@@ -11,7 +11,7 @@ import pathlib
 
 import pytest
 
-from controller.runtime.bench_loop import bench_loop, format_loop
+from smactl.controller.runtime.bench_loop import bench_loop, format_loop
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 

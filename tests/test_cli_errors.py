@@ -14,7 +14,7 @@ import sys
 import pytest
 import yaml
 
-cli_main = importlib.import_module("controller.cli.main")
+cli_main = importlib.import_module("smactl.controller.cli.main")
 REPO = pathlib.Path(__file__).resolve().parent.parent
 FIXTURE = REPO / "tests" / "fixtures" / "pi-sine-0.1hz.mcap"
 
@@ -62,7 +62,7 @@ def test_a_closed_pipe_ends_quietly() -> None:
     os.close(read_end)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     try:
-        proc = subprocess.run([sys.executable, "-m", "controller.cli", "log", "info", "--json",
+        proc = subprocess.run([sys.executable, "-m", "smactl", "log", "info", "--json",
                                "-", str(FIXTURE)], stdout=write_end, stderr=subprocess.PIPE,
                               text=True, timeout=120, env=env, check=False)
     finally:

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-cli_main = importlib.import_module("controller.cli.main")  # the package exports main()
+cli_main = importlib.import_module("smactl.controller.cli.main")  # the package exports main()
 
 
 def _subparsers(parser: argparse.ArgumentParser) -> list[argparse._SubParsersAction]:  # type: ignore[type-arg]

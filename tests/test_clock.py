@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from controller.runtime.clock import Clock, MonotonicClock, SimClock
+from smactl.controller.runtime.clock import Clock, MonotonicClock, SimClock
 
 
 def test_both_clocks_satisfy_protocol() -> None:

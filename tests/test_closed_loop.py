@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.core import hrnn, references
-from controller.core.controllers import Iismc, Pi
-from controller.runtime.lockstep import RunResult
+from smactl.controller.core import hrnn, references
+from smactl.controller.core.controllers import Iismc, Pi
+from smactl.controller.runtime.lockstep import RunResult
 from tests.fixtures_control import make_model
 
 V_MAX = 4.0
@@ -38,7 +38,7 @@ def test_iismc_interface_on_synthetic_model() -> None:
 
 
 def _run(model: hrnn.HrnnModel, controller: str, seed: int) -> RunResult:
-    from controller.workflows.simrun import SimOptions, run_sim
+    from smactl.controller.workflows.simrun import SimOptions, run_sim
 
     c = Iismc(model, v_max_volts=V_MAX) if controller == "iismc" else Pi(v_max_volts=V_MAX)
     return run_sim(c, references.sine(0.1), 20.0, SimOptions(seed=seed), dt_s=0.02)[0]

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-from controller import cli
-from controller.core.robustness import gain_bound
-from controller.core.thermal import ThermalModel
-from controller.ident import commission as cm
+from smactl.controller import cli
+from smactl.controller.core.robustness import gain_bound
+from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.ident import commission as cm
 
-USER_PLANT = "sim.plant.example_user_plant:make_plant"
+USER_PLANT = "smactl.sim.plant.example_user_plant:make_plant"
 
 
 # --- verdicts (every path) -------------------------------------------------------------------
@@ -151,7 +151,7 @@ def test_consistency_is_tight_on_a_first_order_plant_and_flags_a_lag() -> None:
 
 
 def test_plant_spec() -> None:
-    from controller.workflows.commission import load_plant
+    from smactl.controller.workflows.commission import load_plant
 
     factory, params = load_plant(USER_PLANT)
     assert params is None and factory is not None
@@ -182,7 +182,7 @@ def test_cli_refuses_bad_input(tmp_path: pathlib.Path, capsys: pytest.CaptureFix
 @pytest.mark.slow
 def test_resume_after_an_interruption(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
                                       capsys: pytest.CaptureFixture[str]) -> None:
-    from controller.workflows import commission as cmd
+    from smactl.controller.workflows import commission as cmd
 
     out = tmp_path / "c"
     args = ["commission", "--sim", "--plant", USER_PLANT, "--out", str(out), "--no-progress",
@@ -247,7 +247,7 @@ def test_commission_sim_end_to_end_on_a_users_plant(tmp_path: pathlib.Path) -> N
     cfg = yaml.safe_load((out / "commissioned.yaml").read_text())
     assert cfg["controller"]["thermal"] == ident["thermal"]
     assert (out / cfg["controller"]["hrnn_model"]).is_file()
-    from controller.config.daemon_config import load_daemon_config
+    from smactl.controller.config.daemon_config import load_daemon_config
 
     loaded = load_daemon_config(out / "commissioned.yaml")  # a valid config, the model found
     assert loaded.config.controller.thermal.h_per_s == ident["thermal"]["h_per_s"]
@@ -258,7 +258,7 @@ def test_commission_sim_end_to_end_on_a_users_plant(tmp_path: pathlib.Path) -> N
 
 
 def cm_stages() -> tuple[str, ...]:
-    from controller.workflows.commission import STAGES
+    from smactl.controller.workflows.commission import STAGES
 
     return STAGES
 
@@ -273,15 +273,15 @@ def _wrong_gamma_rms(tmp_path: pathlib.Path) -> dict[float, list[float]]:
     """Validation-sine RMS error (second period) per γ scale α and noise seed: the HRNN trained
     on eq-13 temperatures with γ' = αγ, the IISMC as commissioning tunes it (options on) at the
     paper's gains, on the example user plant (whose true h, γ, T∞ are known exactly)."""
-    from controller.config.controller_config import build_controller
-    from controller.ident.excitation import excitation_profile
-    from controller.runlog.datasets import datasets_from_logs
-    from controller.workflows import identify as ident
-    from controller.workflows.commission import _validation_reference
-    from controller.workflows.iismc_variants import recommended
-    from controller.workflows.simrun import SimOptions, run_sim
-    from controller.workflows.train import train
-    from sim.plant.example_user_plant import ExampleParams, make_plant
+    from smactl.controller.config.controller_config import build_controller
+    from smactl.controller.ident.excitation import excitation_profile
+    from smactl.controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.workflows import identify as ident
+    from smactl.controller.workflows.commission import _validation_reference
+    from smactl.controller.workflows.iismc_variants import recommended
+    from smactl.controller.workflows.simrun import SimOptions, run_sim
+    from smactl.controller.workflows.train import train
+    from smactl.sim.plant.example_user_plant import ExampleParams, make_plant
 
     p = ExampleParams()
     logs = [ident.run_and_log(excitation_profile(w, 1.0, 3.1), tmp_path, f"excite-{w}",
@@ -323,7 +323,7 @@ def test_fit_evidence_from_a_lagging_temperature() -> None:
     """An HRNN evaluated on temperatures that lag the ones that made the angles: the residual
     grows with the rate and the remedy is the two-node model; on the right temperatures it
     does not."""
-    from controller.core import hrnn
+    from smactl.controller.core import hrnn
     from tests.fixtures_control import make_model
 
     tf = np.linspace(0.3, 0.7, 12)

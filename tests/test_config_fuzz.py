@@ -26,15 +26,15 @@ from typing import Any
 import pytest
 import yaml
 
-from controller.config.configfile import ConfigError, check_instance, to_mapping
-from controller.config.controller_config import build_controller
-from controller.config.daemon_config import (
+from smactl.controller.config.configfile import ConfigError, check_instance, to_mapping
+from smactl.controller.config.controller_config import build_controller
+from smactl.controller.config.daemon_config import (
     LoadedConfig,
     load_daemon_config,
     parse_daemon_config,
     require_writable_log_folder,
 )
-from sim.plant.params import load_plant_params
+from smactl.sim.plant.params import load_plant_params
 from tests.config_fuzz import mutants
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -143,7 +143,7 @@ def _no_traceback(stderr: str, what: str) -> None:
 
 
 def run_daemon_process(o: Outcome) -> int:
-    cmd = [sys.executable, "-m", "controller.cli", "run", "--config", str(o.path),
+    cmd = [sys.executable, "-m", "smactl", "run", "--config", str(o.path),
            "--duration", "0.5"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
@@ -163,7 +163,7 @@ def run_daemon_process(o: Outcome) -> int:
 
 
 def run_sim_process(o: Outcome, out_path: pathlib.Path) -> int:
-    cmd = [sys.executable, "-m", "controller.cli", "sim", "--config", str(o.path)]
+    cmd = [sys.executable, "-m", "smactl", "sim", "--config", str(o.path)]
     with out_path.open("w") as out, subprocess.Popen(
         cmd, stdout=out, stderr=subprocess.PIPE, text=True, cwd=REPO
     ) as proc:
@@ -211,7 +211,7 @@ def test_sample_as_real_processes(fuzzed: list[Outcome], tmp_path: pathlib.Path)
 def test_plant_file_mutants(tmp_path: pathlib.Path) -> None:
     """config/plant.yaml mutants: a ConfigError naming the file, or parameters with which the
     plant runs and stays finite (every key is bounded, so no accepted value can blow it up)."""
-    from sim.plant.hem import Plant
+    from smactl.sim.plant.hem import Plant
 
     base = yaml.safe_load((REPO / "config" / "plant.yaml").read_text(encoding="utf-8"))
     accepted = 0
@@ -262,8 +262,8 @@ def _bounds(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ..
 def test_plant_runs_at_every_bound(tmp_path: pathlib.Path) -> None:
     """Each plant key at its lower and its upper bound (the others nominal): accepted, and the
     plant runs and stays finite at full and zero voltage."""
-    from sim.plant.hem import Plant
-    from sim.plant.params import PlantParams
+    from smactl.sim.plant.hem import Plant
+    from smactl.sim.plant.params import PlantParams
 
     base = yaml.safe_load((REPO / "config" / "plant.yaml").read_text(encoding="utf-8"))
     cases = _bounds(PlantParams)

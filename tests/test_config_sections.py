@@ -7,12 +7,12 @@ import dataclasses
 
 import pytest
 
-from controller.config import controller_config, daemon_config
-from controller.config.configfile import ConfigError
-from controller.runlog import config as log_config
-from controller.runtime import safety_config
-from drivers.mcu import config as mcu_config
-from drivers.tracker import config as tracker_config
+from smactl.controller.config import controller_config, daemon_config
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.runlog import config as log_config
+from smactl.controller.runtime import safety_config
+from smactl.drivers.mcu import config as mcu_config
+from smactl.drivers.tracker import config as tracker_config
 
 OWNERS = {
     "controller": controller_config,

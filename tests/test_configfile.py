@@ -12,7 +12,7 @@ from typing import Literal, Optional
 import pytest
 import yaml
 
-from controller.config.configfile import (
+from smactl.controller.config.configfile import (
     ConfigError,
     check_instance,
     describe,

@@ -7,15 +7,15 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller.config import configfile
-from controller.config.controller_config import (
+from smactl.controller.config import configfile
+from smactl.controller.config.controller_config import (
     ControllerConfig,
     build_controller,
     resolve_model_path,
 )
-from controller.core import hrnn
-from controller.core.controllers import Iismc, Pi
-from controller.core.pi import PiGains
+from smactl.controller.core import hrnn
+from smactl.controller.core.controllers import Iismc, Pi
+from smactl.controller.core.pi import PiGains
 from tests.fixtures_control import make_model
 
 

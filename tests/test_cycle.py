@@ -11,24 +11,24 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller.config.configfile import ConfigError, from_mapping
-from controller.config.controller_config import ControllerConfig, build_controller
-from controller.core import pwm, registry
-from controller.core.constant import Constant, ConstantDiagnostics
-from controller.core.references import Reference
-from controller.runlog import records
-from controller.runlog.mcapread import read_messages
-from controller.runlog.reader import read_cycles, read_run
-from controller.runlog.schema import SCHEMAS, Topics, validate
-from controller.runtime import replay
-from controller.workflows.simrun import SimOptions, run_sim
+from smactl.controller.config.configfile import ConfigError, from_mapping
+from smactl.controller.config.controller_config import ControllerConfig, build_controller
+from smactl.controller.core import pwm, registry
+from smactl.controller.core.constant import Constant, ConstantDiagnostics
+from smactl.controller.core.references import Reference
+from smactl.controller.runlog import records
+from smactl.controller.runlog.mcapread import read_messages
+from smactl.controller.runlog.reader import read_cycles, read_run
+from smactl.controller.runlog.schema import SCHEMAS, Topics, validate
+from smactl.controller.runtime import replay
+from smactl.controller.workflows.simrun import SimOptions, run_sim
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 
 
 def test_one_volts_to_duty_for_loop_and_simulator() -> None:
-    import controller.runtime.daemon as daemon
-    import sim.plant.hem as hem
+    import smactl.controller.runtime.daemon as daemon
+    import smactl.sim.plant.hem as hem
 
     assert daemon.volts_to_duty is pwm.volts_to_duty is hem.volts_to_duty
     assert pwm.volts_to_duty(-1.0, 5.0) == 0.0 and pwm.volts_to_duty(math.inf, 5.0) == 0.0
@@ -65,7 +65,7 @@ def test_constant_controller_through_the_cycle_drives_the_plant_via_the_mcu() ->
     assert k == 0 and np.all(r.volts[: k + 1] == 0.0)
     # the MCU applies duty 3²/5² = 0.36 on its PWM's 1/1024 grid (protocol v2: STATUS and the
     # output report the applied duty), so the plant gets 5 V · sqrt(that), not exactly 3 V
-    from drivers.mcu import frame as fr
+    from smactl.drivers.mcu import frame as fr
     applied = fr.applied_duty(3600) / fr.DUTY_FULL
     assert applied != 0.36
     np.testing.assert_allclose(r.volts[k + 1:], 5.0 * np.sqrt(applied), rtol=1e-12)
@@ -104,8 +104,8 @@ def test_tracker_dropout_faults_and_rearms_with_a_fresh_controller() -> None:
 
 
 def test_mcu_watchdog_is_in_the_loop() -> None:
-    from sim.devices.inprocess_mcu import InProcessMcu
-    from sim.devices.virtual_mcu import McuModel
+    from smactl.sim.devices.inprocess_mcu import InProcessMcu
+    from smactl.sim.devices.virtual_mcu import McuModel
 
     t = [0.0]
     mcu = InProcessMcu(McuModel(), lambda: t[0], watchdog_timeout_ms=100)

@@ -9,7 +9,7 @@ import sys
 import pytest
 import yaml
 
-from controller.config.daemon_config import ConfigError, DaemonConfig, load_daemon_config
+from smactl.controller.config.daemon_config import ConfigError, DaemonConfig, load_daemon_config
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -122,7 +122,7 @@ def test_missing_file_and_bad_yaml(tmp_path: pathlib.Path) -> None:
 def test_cli_exits_2_with_the_message(tmp_path: pathlib.Path) -> None:
     path = write(tmp_path, {"loop": {"rate_hz": -3}})
     proc = subprocess.run(
-        [sys.executable, "-m", "controller.cli", "run", "--config", str(path)],
+        [sys.executable, "-m", "smactl", "run", "--config", str(path)],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )
     assert proc.returncode == 2
@@ -196,7 +196,7 @@ def _numeric_leaves(cls: type, prefix: str = "") -> list[tuple[str, dict]]:
 @pytest.mark.parametrize("cls_name", ["DaemonConfig", "PlantParams"])
 def test_every_number_has_both_bounds(cls_name: str) -> None:
     """A number without an upper bound is how `.inf` and 1e308 got in: every key needs both."""
-    from sim.plant.params import PlantParams
+    from smactl.sim.plant.params import PlantParams
 
     cls = {"DaemonConfig": DaemonConfig, "PlantParams": PlantParams}[cls_name]
     leaves = _numeric_leaves(cls)
@@ -207,7 +207,7 @@ def test_every_number_has_both_bounds(cls_name: str) -> None:
 
 
 def test_duration_override_is_validated(tmp_path: pathlib.Path) -> None:
-    from controller.config.daemon_config import with_overrides
+    from smactl.controller.config.daemon_config import with_overrides
 
     loaded = load_daemon_config(write(tmp_path, minimal(tmp_path)))
     assert with_overrides(loaded, reference={"duration_s": 2.0}).config.reference.duration_s == 2
@@ -243,7 +243,7 @@ def test_csv_reference_checked(tmp_path: pathlib.Path) -> None:
 
 
 def test_log_folder_checked(tmp_path: pathlib.Path) -> None:
-    from controller.config.daemon_config import require_writable_log_folder
+    from smactl.controller.config.daemon_config import require_writable_log_folder
 
     (tmp_path / "afile").write_text("")
     data = minimal(tmp_path) | {"log": {"folder": "runs/new"}}
@@ -262,7 +262,7 @@ def test_log_folder_checked(tmp_path: pathlib.Path) -> None:
 @pytest.mark.skipif(sys.platform != "linux" or __import__("os").geteuid() == 0,
                     reason="root may write into a read-only-mode folder")
 def test_log_folder_without_permission(tmp_path: pathlib.Path) -> None:
-    from controller.config.daemon_config import require_writable_log_folder
+    from smactl.controller.config.daemon_config import require_writable_log_folder
 
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
@@ -285,7 +285,7 @@ def test_cli_run_exits_2_naming_the_file(tmp_path: pathlib.Path, content: bytes,
     path = tmp_path / "d.yaml"
     path.write_bytes(content)
     proc = subprocess.run(
-        [sys.executable, "-m", "controller.cli", "run", "--config", str(path)],
+        [sys.executable, "-m", "smactl", "run", "--config", str(path)],
         capture_output=True, text=True, timeout=60, cwd=REPO,
     )
     assert proc.returncode == 2, proc.stderr

@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.runlog.mcaplog import Topics
-from controller.runlog.mcapread import is_complete, read_attachment, read_messages
+from smactl.controller.runlog.mcaplog import Topics
+from smactl.controller.runlog.mcapread import is_complete, read_attachment, read_messages
 from tests.net_helpers import free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
@@ -123,7 +123,7 @@ class Bench:
     truth_csv: pathlib.Path
 
     def daemon(self, *extra: str, env: dict[str, str] | None = None) -> Proc:
-        return Proc([PY, "-m", "controller.cli", "run", "--config", str(self.config), *extra],
+        return Proc([PY, "-m", "smactl", "run", "--config", str(self.config), *extra],
                     env)
 
     def log_file(self) -> pathlib.Path:
@@ -140,7 +140,7 @@ class Bench:
 def start_bench(folder: pathlib.Path, *sim_args: str, **safety: object) -> Bench:
     config = write_config(folder, **safety)
     truth = folder / "truth.csv"
-    sim = Proc([PY, "-m", "controller.cli", "sim", "--config", str(config), "--csv", str(truth),
+    sim = Proc([PY, "-m", "smactl", "sim", "--config", str(config), "--csv", str(truth),
                 "--csv-period", "0.005", *sim_args])
     sim.wait_line("ready", timeout_s=30)
     return Bench(folder, config, sim, truth)

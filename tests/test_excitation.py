@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controller.ident.excitation import (
+from smactl.controller.ident.excitation import (
     SAMPLE_PERIOD_S,
     TESTING,
     TRAINING,
@@ -16,8 +16,8 @@ from controller.ident.excitation import (
     testing_volts,
     training_volts,
 )
-from sim.plant.hem import load_plant_params
-from sim.plant.hrnn_data import excitation_data
+from smactl.sim.plant.hem import load_plant_params
+from smactl.sim.plant.hrnn_data import excitation_data
 
 # 20 ms plant steps: within ~0.3° of the 1 ms solution, plenty for coverage checks, and fast.
 P20 = dataclasses.replace(load_plant_params(), dt_s=0.02)

@@ -13,10 +13,10 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers.mcu import frame as fr
-from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
-from drivers.mcu.vectors import load_vectors
-from sim.devices.fault_proxy import (
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.link import LinkState, McuLink, McuLinkConfig
+from smactl.drivers.mcu.vectors import load_vectors
+from smactl.sim.devices.fault_proxy import (
     HOST_TO_MCU,
     MCU_TO_HOST,
     FaultConfig,
@@ -24,7 +24,7 @@ from sim.devices.fault_proxy import (
     _Lane,
     apply_faults,
 )
-from sim.devices.virtual_mcu import VirtualMcu
+from smactl.sim.devices.virtual_mcu import VirtualMcu
 from tests.fixtures_link import exchange, open_port, reply_mismatches
 from tests.link_harness import applied
 
@@ -202,7 +202,7 @@ def test_10000_commands_under_1_percent_corruption(
 def test_cli_main_runs_and_stops(virtual_mcu: VirtualMcu, link_dir) -> None:
     host = str(link_dir / "cli-host")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "controller.cli", "proxy", "--mcu", virtual_mcu.link_path,
+        [sys.executable, "-m", "smactl", "proxy", "--mcu", virtual_mcu.link_path,
          "--link", host, "--corrupt", "0", "--seed", "1"],
         stdout=subprocess.PIPE, text=True,
     )

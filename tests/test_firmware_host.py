@@ -170,7 +170,7 @@ def test_harness_smoke(harness_build: pathlib.Path, tmp_path: pathlib.Path) -> N
         assert reply[4] == 3 and reply[7] == 1  # protocol version 3, one channel
         board_id = struct.unpack("<I", reply[13:17])[0]
         # the first session of epoch 0 (the EEPROM was erased), as the host computes it
-        from drivers.mcu import frame as fr
+        from smactl.drivers.mcu import frame as fr
 
         assert struct.unpack("<I", reply[18:22])[0] == fr.session_number(board_id, 0, 1)
         board_id = struct.unpack("<I", reply[13:17])[0]

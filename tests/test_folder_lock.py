@@ -17,18 +17,18 @@ from pathlib import Path
 import pytest
 import yaml
 
-from controller.runlog.folderlock import FolderLock, FolderLockedError, holder
-from controller.runlog.mcaplog import FileInUseError, RunLogger, Topics
-from controller.runlog.mcapread import is_complete, read_messages
-from controller.runlog.mcaprecover import recover, recover_folder
+from smactl.controller.runlog.folderlock import FolderLock, FolderLockedError, holder
+from smactl.controller.runlog.mcaplog import FileInUseError, RunLogger, Topics
+from smactl.controller.runlog.mcapread import is_complete, read_messages
+from smactl.controller.runlog.mcaprecover import recover, recover_folder
 
 REPO = Path(__file__).resolve().parent.parent
 
 WRITER = r"""
 import sys
-from controller.runlog.folderlock import FolderLock
-from controller.runlog.mcaplog import RunLogger, Topics
-from controller.runtime.clock import MonotonicClock
+from smactl.controller.runlog.folderlock import FolderLock
+from smactl.controller.runlog.mcaplog import RunLogger, Topics
+from smactl.controller.runtime.clock import MonotonicClock
 lock = FolderLock.acquire(sys.argv[1], "writer-child.yaml")
 clock = MonotonicClock()
 lg = RunLogger(sys.argv[1], clock=clock, flush_period_s=0.2)
@@ -44,7 +44,7 @@ while True:
 
 
 def smactl(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "controller.cli", *args], cwd=REPO,
+    return subprocess.run([sys.executable, "-m", "smactl", *args], cwd=REPO,
                           capture_output=True, text=True, timeout=timeout_s)
 
 

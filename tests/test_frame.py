@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.mcu import frame as fr
-from drivers.mcu.vectors import VectorFileError, load_vectors, parse_vectors
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.vectors import VectorFileError, load_vectors, parse_vectors
 
 VECTORS = load_vectors()
 

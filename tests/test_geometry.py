@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.core.geometry import (
+from smactl.controller.core.geometry import (
     BeamConvention,
     arc_chord_length_m,
     axis_angle_matrix,

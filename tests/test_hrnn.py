@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.core import hrnn
-from controller.core.hrnn import HrnnModelError
+from smactl.controller.core import hrnn
+from smactl.controller.core.hrnn import HrnnModelError
 from tests.fixtures_control import NORM_20_80, activations_reference, loop_temps_norm, make_model
 
 # σ(x) = 1 / (1 + e^-x), worked by hand: σ(0) = 0.5, σ(−1) = 0.2689414213699951,

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.core import hrnn, hrnn_inverse
+from smactl.controller.core import hrnn, hrnn_inverse
 from tests.fixtures_control import NORM_20_80, make_model
 
 GRID = hrnn.neuron_grid()
@@ -257,10 +257,10 @@ def test_closed_loop_matches_a_tight_bisection(
     # tolerances by < 1e-6°. So the reference here is the tight bisection.
     from dataclasses import replace
 
-    from controller.config.controller_config import ControllerConfig
-    from controller.core import controllers, observer
-    from controller.workflows.reproduce import run_reference, score
-    from sim.plant.hem import load_plant_params
+    from smactl.controller.config.controller_config import ControllerConfig
+    from smactl.controller.core import controllers, observer
+    from smactl.controller.workflows.reproduce import run_reference, score
+    from smactl.sim.plant.hem import load_plant_params
 
     params = load_plant_params()
     cfg = ControllerConfig()
@@ -280,7 +280,7 @@ def test_bench_loop_probe_counts(trained_model: hrnn.HrnnModel) -> None:
     # not on time. Measured over the 0.1 Hz sine's first 20 s: inverse mean 3.5 (bisection:
     # 16 every step), observer mean 2.4 including the probe that sets its bracket.
     from benchmarks.bench_core import step_times_us
-    from controller.config.controller_config import ControllerConfig, build_controller
+    from smactl.controller.config.controller_config import ControllerConfig, build_controller
 
     r = step_times_us(build_controller(ControllerConfig(), model=trained_model), 20.0, repeat=2)
     # through the daemon's cycle: the first of the 1000 cycles arms (0 V, no step)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.core import hrnn
-from controller.ident import hrnn_train
+from smactl.controller.core import hrnn
+from smactl.controller.ident import hrnn_train
 from tests.fixtures_control import (
     NORM_20_80,
     PlantData,

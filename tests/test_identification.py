@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from controller.ident import identification as ide
-from sim.plant.hem import (
+from smactl.controller.ident import identification as ide
+from smactl.sim.plant.hem import (
     Plant,
     PlantParams,
     angle_deg,

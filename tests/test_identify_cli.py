@@ -8,11 +8,11 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller import cli
-from controller.core.openloop import StepProfile
-from controller.runlog.datasets import read_run
-from controller.workflows import identify as identify_cli
-from sim.plant.hem import load_plant_params
+from smactl.controller import cli
+from smactl.controller.core.openloop import StepProfile
+from smactl.controller.runlog.datasets import read_run
+from smactl.controller.workflows import identify as identify_cli
+from smactl.sim.plant.hem import load_plant_params
 
 
 @pytest.fixture(scope="module")

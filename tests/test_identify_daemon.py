@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.runlog.mcaplog import Topics
-from controller.runlog.mcapread import is_complete, read_attachment, read_messages
+from smactl.controller.runlog.mcaplog import Topics
+from smactl.controller.runlog.mcapread import is_complete, read_attachment, read_messages
 from tests.net_helpers import free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
@@ -64,14 +64,14 @@ def wait_ready(sim: subprocess.Popen[str], timeout_s: float = 30.0) -> None:
 
 def test_identify_step_through_the_daemon(tmp_path: pathlib.Path) -> None:
     config = bench_config(tmp_path)
-    sim = subprocess.Popen([PY, "-m", "controller.cli", "sim", "--config", str(config)],
+    sim = subprocess.Popen([PY, "-m", "smactl", "sim", "--config", str(config)],
                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                            text=True)
     try:
         wait_ready(sim)
         out_json = tmp_path / "step.json"
         run = subprocess.run(
-            [PY, "-m", "controller.cli", "identify", "step", "--config", str(config),
+            [PY, "-m", "smactl", "identify", "step", "--config", str(config),
              "--volts", str(VOLTS), "--hold", str(HOLD_S), "--off", str(OFF_S),
              "--no-progress", "--json", str(out_json)],
             cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -111,7 +111,7 @@ def test_identify_step_through_the_daemon(tmp_path: pathlib.Path) -> None:
                          for m in angle])
     assert np.nanmax(measured) - np.nanmin(measured[:10]) > 5.0
     # and the log alone replays the run (profile from the openloop.yaml attachment)
-    from controller.runtime.replay import replay
+    from smactl.controller.runtime.replay import replay
 
     report = replay(log)
     assert report.identical, report.summary()

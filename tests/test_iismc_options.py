@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from controller.core import hrnn, references
-from controller.core.controllers import Iismc
-from controller.core.iismc_options import (
+from smactl.controller.core import hrnn, references
+from smactl.controller.core.controllers import Iismc
+from smactl.controller.core.iismc_options import (
     IismcOptions,
     RefCorrection,
     SoftStart,
@@ -22,8 +22,8 @@ from controller.core.iismc_options import (
     soft_start_step,
     soft_start_temp_ref,
 )
-from controller.core.smc import SmcGains, SmcState, smc_step
-from controller.core.thermal import ThermalModel
+from smactl.controller.core.smc import SmcGains, SmcState, smc_step
+from smactl.controller.core.thermal import ThermalModel
 
 DT = 0.02
 TH = ThermalModel()
@@ -151,13 +151,13 @@ def test_defaults_are_the_papers_law() -> None:
 # --- lockstep runs (the daemon's cycle, simulated devices) -----------------------------------
 
 def _model_path():  # type: ignore[no-untyped-def]
-    from controller.config.controller_config import DEFAULT_MODEL
+    from smactl.controller.config.controller_config import DEFAULT_MODEL
 
     return DEFAULT_MODEL
 
 
 def _run(ctrl: Iismc, ref: references.Reference, duration_s: float, plant=None):  # type: ignore
-    from controller.workflows.simrun import SimOptions, run_sim
+    from smactl.controller.workflows.simrun import SimOptions, run_sim
 
     return run_sim(ctrl, ref, duration_s, SimOptions(plant_params=plant, noise=0.0))[0]
 
@@ -170,7 +170,7 @@ def test_integral_correction_removes_a_steady_state_error() -> None:
 
     (A constant offset of the HRNN alone no longer shows: since the warm start puts the
     observer and the inverse on the same branch, the offset cancels between them.)"""
-    from sim.plant.hem import load_plant_params, perturb
+    from smactl.sim.plant.hem import load_plant_params, perturb
 
     model = hrnn.load(_model_path())
     plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
@@ -185,7 +185,7 @@ def test_integral_correction_removes_a_steady_state_error() -> None:
 
 @pytest.mark.slow
 def test_estimator_converges_to_the_plants_h_and_gamma() -> None:
-    from sim.plant.hem import load_plant_params, perturb
+    from smactl.sim.plant.hem import load_plant_params, perturb
 
     plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
     model = hrnn.load(_model_path())
@@ -220,8 +220,8 @@ def test_soft_start_bounds_the_cold_start_overshoot(target_deg: float) -> None:
 @pytest.mark.parametrize("target_deg", [5.0, 15.0, 25.0])
 def test_recommended_options_start_cold_without_overshoot(target_deg: float) -> None:
     """The measured recommendation (iismc-study's ``all``) from a cold, straight beam."""
-    from controller.config.controller_config import build_controller
-    from controller.workflows.iismc_variants import recommended
+    from smactl.controller.config.controller_config import build_controller
+    from smactl.controller.workflows.iismc_variants import recommended
 
     ctrl = build_controller(recommended(), model=hrnn.load(_model_path()))
     r = _run(ctrl, references.Reference("constant", high_deg=target_deg), 15.0)  # type: ignore

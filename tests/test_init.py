@@ -8,12 +8,12 @@ import pathlib
 
 import pytest
 
-from controller.config import shipped
-from controller.config.configfile import ConfigError
-from controller.config.daemon_config import load_daemon_config, require_writable_log_folder
-from controller.workflows.init import InitError, init_folder
+from smactl.controller.config import shipped
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.config.daemon_config import load_daemon_config, require_writable_log_folder
+from smactl.controller.workflows.init import InitError, init_folder
 
-cli_main = importlib.import_module("controller.cli.main")
+cli_main = importlib.import_module("smactl.controller.cli.main")
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
@@ -76,8 +76,8 @@ def test_a_commissioned_config_keeps_the_input_s_log_folder(
     """commission writes log.folder absolute, as the input config resolves it (a shipped
     default's: ./logs of where commission ran), so the new config never points into the
     package nor moves its logs with the file."""
-    from controller.config.controller_config import ControllerConfig
-    from controller.workflows.commission import Context, write_config
+    from smactl.controller.config.controller_config import ControllerConfig
+    from smactl.controller.workflows.commission import Context, write_config
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv(shipped.LOG_DIR_ENV, raising=False)

@@ -1,6 +1,6 @@
 """The layers of docs/architecture.md hold: pyproject's import-linter contracts are kept, every
-module of controller/, drivers/ and sim/ sits in a layer, and the checker does see this tree's
-imports (a contract that contradicts them is reported broken)."""
+module of controller/, drivers/ and sim/ (smactl.controller, ...) sits in a layer, and the checker
+does see this tree's imports (a contract that contradicts them is reported broken)."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def _modules() -> dict[str, pathlib.Path]:
             parts = list(path.relative_to(REPO).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]
-            out[".".join(parts)] = path
+            out["smactl." + ".".join(parts)] = path
     return out
 
 
@@ -78,15 +78,16 @@ def test_a_contract_against_the_code_is_reported_broken(tmp_path: pathlib.Path) 
     names them (so a kept contract means something)."""
     config = tmp_path / "contracts.ini"
     config.write_text(
-        "[importlinter]\nroot_packages =\n    controller\n    drivers\n    sim\n\n"
+        "[importlinter]\nroot_packages =\n    smactl\n\n"
         "[importlinter:contract:upside-down]\nname = core above runtime\ntype = layers\n"
-        "layers =\n    controller.core\n    controller.runtime.cycle\n"
-        "    controller.config.configfile\n    controller.runtime.safety_config\n",
+        "layers =\n    smactl.controller.core\n    smactl.controller.runtime.cycle\n"
+        "    smactl.controller.config.configfile\n    smactl.controller.runtime.safety_config\n",
         encoding="utf-8")
     result = _lint_imports(str(config))
     assert result.returncode == 1, result.stdout[-4000:]
-    assert "controller.runtime.cycle -> controller.core" in result.stdout
-    assert "controller.runtime.safety_config -> controller.config.configfile" in result.stdout
+    assert "smactl.controller.runtime.cycle -> smactl.controller.core" in result.stdout
+    assert ("smactl.controller.runtime.safety_config -> smactl.controller.config.configfile"
+            in result.stdout)
 
 
 @pytest.mark.parametrize("contract", [c["id"] for c in _contracts()])

@@ -7,12 +7,18 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers.mcu import frame as fr
-from drivers.mcu.errors import WrongFirmwareError
-from drivers.mcu.machine import LinkMachine, McuLinkConfig
-from drivers.mcu.status import LinkState
-from sim.devices.fault_proxy import HOST_TO_MCU, MCU_TO_HOST, FaultConfig, _Lane, apply_faults
-from sim.devices.virtual_mcu import McuConfig, McuModel
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.errors import WrongFirmwareError
+from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig
+from smactl.drivers.mcu.status import LinkState
+from smactl.sim.devices.fault_proxy import (
+    HOST_TO_MCU,
+    MCU_TO_HOST,
+    FaultConfig,
+    _Lane,
+    apply_faults,
+)
+from smactl.sim.devices.virtual_mcu import McuConfig, McuModel
 from tests.link_harness import Wire, applied, command, connect
 
 PERIOD_S = 0.020

@@ -9,16 +9,16 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from drivers.mcu import frame as fr
-from drivers.mcu.link import (
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.link import (
     LinkState,
     McuLink,
     McuLinkConfig,
     WrongBoardError,
     WrongFirmwareError,
 )
-from drivers.mcu.machine import LinkMachine
-from sim.devices.virtual_mcu import McuConfig, McuModel, VirtualMcu
+from smactl.drivers.mcu.machine import LinkMachine
+from smactl.sim.devices.virtual_mcu import McuConfig, McuModel, VirtualMcu
 from tests.link_harness import Wire, applied, command, connect
 
 PERIOD_S = 0.020
@@ -206,7 +206,7 @@ def test_stale_is_counted_and_retried_without_hello() -> None:
 def test_config_board_id(text: str, expected: int | None) -> None:
     import yaml
 
-    from controller.config.daemon_config import parse_daemon_config
+    from smactl.controller.config.daemon_config import parse_daemon_config
 
     cfg = parse_daemon_config({"mcu": yaml.safe_load(text)}, "d.yaml")
     assert cfg.mcu.board_id == expected
@@ -214,8 +214,8 @@ def test_config_board_id(text: str, expected: int | None) -> None:
 
 @pytest.mark.parametrize("value", ["0xzz", "board A", 0, 0xFFFFFFFF])
 def test_config_bad_board_id_names_the_key(value: object) -> None:
-    from controller.config.configfile import ConfigError
-    from controller.config.daemon_config import parse_daemon_config
+    from smactl.controller.config.configfile import ConfigError
+    from smactl.controller.config.daemon_config import parse_daemon_config
 
     with pytest.raises(ConfigError, match=r"^d\.yaml: mcu\.board_id: "):
         parse_daemon_config({"mcu": {"board_id": value}}, "d.yaml")

@@ -17,17 +17,17 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.config.configfile import ConfigError
-from controller.config.controller_config import build_controller
-from controller.config.daemon_config import LiveConfig, parse_daemon_config
-from controller.core.geometry import BeamConvention, axis_angle_matrix, beam_tip_pose
-from controller.runlog.schema import SCHEMAS, Topics, validate
-from controller.runtime import live as lv
-from controller.runtime.clock import SimClock
-from controller.runtime.cyclelog import mcu_record
-from controller.runtime.live_client import SUBPROTOCOL, FoxgloveClient
-from controller.runtime.lockstep import run_lockstep
-from controller.workflows.simrun import SimOptions, cycle_config, devices, load_sim_config
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.config.controller_config import build_controller
+from smactl.controller.config.daemon_config import LiveConfig, parse_daemon_config
+from smactl.controller.core.geometry import BeamConvention, axis_angle_matrix, beam_tip_pose
+from smactl.controller.runlog.schema import SCHEMAS, Topics, validate
+from smactl.controller.runtime import live as lv
+from smactl.controller.runtime.clock import SimClock
+from smactl.controller.runtime.cyclelog import mcu_record
+from smactl.controller.runtime.live_client import SUBPROTOCOL, FoxgloveClient
+from smactl.controller.runtime.lockstep import run_lockstep
+from smactl.controller.workflows.simrun import SimOptions, cycle_config, devices, load_sim_config
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 DROPOUT_S = (1.0, 1.2)  # tracker dropout in the lockstep run: tracker_invalid hold events
@@ -223,10 +223,10 @@ def test_arc_ends_at_the_constant_curvature_tip(angle: float, length: float, yaw
 
 
 def test_shipped_layout_is_generated_and_names_real_fields() -> None:
-    from controller.runtime.live_layout import PLOTS, layout_json
+    from smactl.controller.runtime.live_layout import PLOTS, layout_json
 
     shipped = (REPO / "config" / "foxglove-layout.json").read_text(encoding="utf-8")
-    assert shipped == layout_json(), "regenerate: python -m controller.runtime.live_layout"
+    assert shipped == layout_json(), "regenerate: python -m smactl.controller.runtime.live_layout"
     text = json.loads(shipped)
     for _title, series in PLOTS:
         for path, _label, _colour in series:
@@ -262,7 +262,7 @@ def test_smactl_run_serves_foxglove_beside_smactl_sim(tmp_path: pathlib.Path) ->
         cfg = yaml.safe_load(bench.config.read_text())
         cfg["live"] = {"enabled": True, "port": port}
         bench.config.write_text(yaml.safe_dump(cfg, sort_keys=False))
-        daemon = Proc([PY, "-m", "controller.cli", "run", "--config", str(bench.config),
+        daemon = Proc([PY, "-m", "smactl", "run", "--config", str(bench.config),
                        "--duration", "9"])
         try:
             with FoxgloveClient(f"ws://127.0.0.1:{port}") as client:

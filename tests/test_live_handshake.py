@@ -11,7 +11,7 @@ import pytest
 
 websockets = pytest.importorskip("websockets")
 
-from controller.runtime.live import HANDSHAKE_HINT, SUBPROTOCOL, LivePublisher  # noqa: E402
+from smactl.controller.runtime.live import HANDSHAKE_HINT, SUBPROTOCOL, LivePublisher  # noqa: E402
 
 
 async def _connect(port: int, subprotocol: str) -> str | None:

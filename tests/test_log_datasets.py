@@ -7,18 +7,18 @@ import pathlib
 import numpy as np
 import pytest
 
-from controller import cli
-from controller.core.openloop import TableProfile
-from controller.core.thermal import ThermalModel
-from controller.runlog.datasets import (
+from smactl.controller import cli
+from smactl.controller.core.openloop import TableProfile
+from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.runlog.datasets import (
     ThermalModelMissingError,
     dataset_from_log,
     datasets_from_logs,
     eq13_temperature,
     read_run,
 )
-from controller.runlog.mcaplog import RunLogger, Topics
-from controller.workflows.identify import run_and_log, run_sim
+from smactl.controller.runlog.mcaplog import RunLogger, Topics
+from smactl.controller.workflows.identify import run_and_log, run_sim
 
 SHORT = TableProfile((0.0, 8.0, 20.0, 28.0, 36.0, 40.0, 55.0), (0.0, 2.4, 3.6, 2.4, 0.0, 0.0, 0.0))
 
@@ -106,7 +106,7 @@ def test_errors_name_the_file_and_the_channel(tmp_path: pathlib.Path) -> None:
 def test_excite_train_and_test_logs_train_the_hrnn(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from controller.ident.excitation import excitation_profile
+    from smactl.controller.ident.excitation import excitation_profile
 
     train_log = run_and_log(excitation_profile("train"), tmp_path, "excite-train",
                             show_progress=False, extra_metadata={"excitation": "train"})
@@ -125,8 +125,8 @@ def test_excite_train_and_test_logs_train_the_hrnn(
 def test_role_from_the_excitation_attachment(tmp_path: pathlib.Path) -> None:
     """The daemon path (`identify excite --config`) writes its own run metadata; the role
     comes from the excitation.yaml attachment it adds, so the test log need not be last."""
-    from controller.runlog.datasets import EXCITATION_ATTACHMENT
-    from controller.workflows.identify import excitation_yaml
+    from smactl.controller.runlog.datasets import EXCITATION_ATTACHMENT
+    from smactl.controller.workflows.identify import excitation_yaml
 
     paths = []
     for which in ("test", "train"):

@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from controller.cli.logs import add_cli
-from controller.runlog.mcaplog import (
+from smactl.controller.cli.logs import add_cli
+from smactl.controller.runlog.mcaplog import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
     RunLogger,
@@ -27,9 +27,9 @@ from controller.runlog.mcaplog import (
     encode_json,
     run_file_name,
 )
-from controller.runlog.mcapread import info, is_complete, read_attachment, read_messages
-from controller.runlog.mcaprecover import recover, recover_folder
-from controller.runtime.clock import SimClock
+from smactl.controller.runlog.mcapread import info, is_complete, read_attachment, read_messages
+from smactl.controller.runlog.mcaprecover import recover, recover_folder
+from smactl.controller.runtime.clock import SimClock
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -245,8 +245,8 @@ def test_info_on_crashed_file(tmp_path: Path) -> None:
 
 CHILD = r"""
 import sys
-from controller.runtime.clock import MonotonicClock
-from controller.runlog.mcaplog import RunLogger, Topics
+from smactl.controller.runtime.clock import MonotonicClock
+from smactl.controller.runlog.mcaplog import RunLogger, Topics
 clock = MonotonicClock()
 lg = RunLogger(sys.argv[1], clock=clock, flush_period_s=1.0, fsync_period_s=5.0)
 lg.attach_config("period_s: 0.02\n")
@@ -370,7 +370,7 @@ _values = st.one_of(
 @given(st.dictionaries(st.text(min_size=1, max_size=6), _values, max_size=8),
        st.lists(_values, max_size=3))
 def test_encode_json_fast_path_matches_plain_clean_and_dump(flat: dict, nested: list) -> None:
-    from controller.runlog.mcaplog import _clean, encode_json
+    from smactl.controller.runlog.mcaplog import _clean, encode_json
 
     for payload in (flat, {**flat, "nested": {"list": nested}}):
         expected = json.dumps(_clean(payload), separators=(",", ":"), allow_nan=False).encode()

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from controller.cli.logs import add_cli
-from controller.runlog.mcaplog import CONFIG_ATTACHMENT, RunLogger, Topics
-from controller.runlog.mcapread import (
+from smactl.controller.cli.logs import add_cli
+from smactl.controller.runlog.mcaplog import CONFIG_ATTACHMENT, RunLogger, Topics
+from smactl.controller.runlog.mcapread import (
     DamagedLogError,
     LogDamageWarning,
     NotMcapError,
@@ -22,8 +22,8 @@ from controller.runlog.mcapread import (
     read_attachment,
     read_messages,
 )
-from controller.runlog.mcaprecover import recover, recover_folder
-from controller.runtime.clock import SimClock
+from smactl.controller.runlog.mcaprecover import recover, recover_folder
+from smactl.controller.runtime.clock import SimClock
 
 N_CYCLES = 2000
 PER_CHUNK = 10  # cycles per chunk: flushed every 0.2 s at 50 Hz

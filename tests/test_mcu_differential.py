@@ -16,9 +16,9 @@ from collections import Counter
 
 import pytest
 
-from drivers.mcu import frame as fr
-from sim.devices import mcu_diff
-from sim.devices.virtual_mcu import McuConfig
+from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices import mcu_diff
+from smactl.sim.devices.virtual_mcu import McuConfig
 
 BOARD_ID = 0x5EED0003
 

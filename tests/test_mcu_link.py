@@ -11,8 +11,8 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
-from drivers.mcu import frame as fr
-from drivers.mcu.link import (
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.link import (
     LinkState,
     McuLink,
     McuLinkConfig,
@@ -22,7 +22,7 @@ from drivers.mcu.link import (
     WrongFirmwareError,
     percentile,
 )
-from sim.devices.virtual_mcu import McuConfig, VirtualMcu
+from smactl.sim.devices.virtual_mcu import McuConfig, VirtualMcu
 from tests.link_harness import applied
 
 PERIOD_S = 0.020
@@ -303,7 +303,7 @@ def test_error_permission_denied(virtual_mcu: VirtualMcu) -> None:
     os.chmod(virtual_mcu.slave_path, 0o600)
     code = (
         "import os, sys\n"
-        "from drivers.mcu.link import McuLink, PortPermissionError\n"
+        "from smactl.drivers.mcu.link import McuLink, PortPermissionError\n"
         "os.setgid(65534); os.setuid(65534)\n"
         "try:\n"
         f"    McuLink({virtual_mcu.slave_path!r}).connect()\n"

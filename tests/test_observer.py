@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.core import hrnn, hrnn_inverse, observer
-from controller.core.thermal import ThermalModel
+from smactl.controller.core import hrnn, hrnn_inverse, observer
+from smactl.controller.core.thermal import ThermalModel
 from tests.fixtures_control import make_model
 
 TH = ThermalModel()  # h 0.637 1/s, γ 2.47 K/(s V²), T∞ 20 °C
@@ -103,8 +103,8 @@ def test_backward_euler_recovers_from_initial_error() -> None:
 # ---------------------------------------------------------------- eq 15 on the plant (slow)
 @pytest.mark.slow
 def test_observer_converges_on_plant_data(trained_model: hrnn.HrnnModel) -> None:
-    from controller.ident.excitation import testing_volts
-    from sim.plant.hem import Plant, load_plant_params
+    from smactl.controller.ident.excitation import testing_volts
+    from smactl.sim.plant.hem import Plant, load_plant_params
 
     m, tab = trained_model, hrnn_inverse.tables(trained_model)
     plant = Plant(load_plant_params(), seed=3)  # noisy measured angle (σ 0.05°)

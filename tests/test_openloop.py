@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.core.openloop import PHASES, OpenLoop, RampProfile, StepProfile, TableProfile
+from smactl.controller.core.openloop import PHASES, OpenLoop, RampProfile, StepProfile, TableProfile
 
 DT = 0.02
 
@@ -70,7 +70,7 @@ def test_v_max_clamps_and_profiles_reject_bad_input() -> None:
 
 
 def test_runs_through_the_cycle_in_lockstep_and_stops_when_finished() -> None:
-    from controller.workflows.identify import run_sim
+    from smactl.controller.workflows.identify import run_sim
 
     prof = StepProfile(3.4, hold_s=10.0, off_s=2.0)
     r, _ = run_sim(prof)

@@ -65,8 +65,8 @@ def test_wheel_install_runs_init_demo_and_commission_outside_the_repo(
     work.mkdir()
     where = json.loads(_run([str(py), "-c", (
         "import json, controller, smactl_data;"
-        "from controller.config.controller_config import DEFAULT_MODEL;"
-        "from sim.plant.params import DEFAULT_PLANT_CONFIG;"
+        "from smactl.controller.config.controller_config import DEFAULT_MODEL;"
+        "from smactl.sim.plant.params import DEFAULT_PLANT_CONFIG;"
         "print(json.dumps([controller.__file__, str(DEFAULT_MODEL), str(DEFAULT_PLANT_CONFIG)]))"
     )], work))
     for path in where:  # the installed copy, not the checkout
@@ -97,8 +97,8 @@ def test_wheel_install_runs_init_demo_and_commission_outside_the_repo(
 
     # the daemon config's log folder: a copy's is beside it; the shipped one's is ./logs
     where = json.loads(_run([str(py), "-c", (
-        "import json; from controller.config import shipped;"
-        "from controller.config.daemon_config import load_daemon_config as L;"
+        "import json; from smactl.controller.config import shipped;"
+        "from smactl.controller.config.daemon_config import load_daemon_config as L;"
         "print(json.dumps([str(L('lab/sim.yaml').log_folder),"
         " str(L(shipped.data_file('sim.yaml')).log_folder)]))"
     )], work))

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from controller.core.controllers import Pi
-from controller.core.pi import PiGains, PiState, pi_step
+from smactl.controller.core.controllers import Pi
+from smactl.controller.core.pi import PiGains, PiState, pi_step
 
 PAPER = PiGains()
 V_MAX = 4.0

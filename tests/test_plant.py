@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.config.configfile import ConfigError
-from sim.plant.hem import (
+from smactl.controller.config.configfile import ConfigError
+from smactl.sim.plant.hem import (
     DEFAULT_PLANT_CONFIG,
     NoiseParams,
     Plant,

@@ -14,9 +14,9 @@ from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from controller.config.configfile import ConfigError
-from sim.plant import thermal
-from sim.plant.hem import (
+from smactl.controller.config.configfile import ConfigError
+from smactl.sim.plant import thermal
+from smactl.sim.plant.hem import (
     DEFAULT_PLANT_CONFIG,
     Plant,
     PlantParams,
@@ -264,8 +264,8 @@ def test_bad_thermal_config_names_file_and_key(tmp_path, changes, key, fragment)
 @pytest.mark.slow
 def test_identification_of_the_sleeved_plant_gives_the_papers_h_and_gamma(tmp_path) -> None:
     """A 3.4 V step (20 s on, 20 s off) in lockstep, analysed from its log as the lab would."""
-    from controller.core.openloop import StepProfile
-    from controller.workflows import identify as identify_cli
+    from smactl.controller.core.openloop import StepProfile
+    from smactl.controller.workflows import identify as identify_cli
 
     branch = identify_cli.sim_heating_curve(SLEEVE)
     log = identify_cli.run_and_log(StepProfile(3.4, 20.0, 20.0), tmp_path, "step",
@@ -280,8 +280,8 @@ def test_identification_of_the_sleeved_plant_gives_the_papers_h_and_gamma(tmp_pa
 def test_paper_eq25_reads_the_papers_h_on_a_still_air_sleeve() -> None:
     """The reading of thermal.py's docstring: a free tube (42 W/(m² K)) is ~4× slower than eq 13,
     yet the paper's eq 25 (angle decay after a 3.4 V step) returns about the paper's h."""
-    from controller.ident import identification as ide
-    from controller.workflows import identify as identify_cli
+    from smactl.controller.ident import identification as ide
+    from smactl.controller.workflows import identify as identify_cli
 
     p = dataclasses.replace(SLEEVE, sleeve=dataclasses.replace(SLEEVE.sleeve,
                                                                outer_film_w_per_m2_k=42.0))

@@ -10,10 +10,10 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from controller.cli.logs import add_cli
-from controller.runlog.mcaplog import RunLogger, Topics
-from controller.runlog.plot import load_series, plot_run, rms_error_deg
-from controller.runtime.clock import SimClock
+from smactl.controller.cli.logs import add_cli
+from smactl.controller.runlog.mcaplog import RunLogger, Topics
+from smactl.controller.runlog.plot import load_series, plot_run, rms_error_deg
+from smactl.controller.runtime.clock import SimClock
 
 
 def synthetic_run(folder: Path, seconds: float = 40.0, with_control: bool = True,

@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from controller.runtime.progress import Progress, progress_iter
+from smactl.controller.runtime.progress import Progress, progress_iter
 
 
 class FakeTty(io.StringIO):

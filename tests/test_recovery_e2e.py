@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 import yaml
 
-from controller.runlog.mcaplog import Topics
-from controller.runlog.mcapread import is_complete
+from smactl.controller.runlog.mcaplog import Topics
+from smactl.controller.runlog.mcapread import is_complete
 from tests.test_daemon_e2e import Bench, by_topic, start_bench
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]

@@ -6,7 +6,7 @@ import pathlib
 
 import pytest
 
-from controller.core import references
+from smactl.controller.core import references
 
 
 def test_sine_values() -> None:

@@ -19,15 +19,15 @@ import platform
 import numpy as np
 import pytest
 
-from controller import cli
-from controller.config.controller_config import ControllerConfig, build_controller
-from controller.core.openloop import OpenLoop, StepProfile
-from controller.core.pi import PiGains
-from controller.core.references import Reference
-from controller.runlog import fingerprint
-from controller.runlog.reader import read_run
-from controller.runtime import replay
-from controller.workflows.simrun import run_sim
+from smactl.controller import cli
+from smactl.controller.config.controller_config import ControllerConfig, build_controller
+from smactl.controller.core.openloop import OpenLoop, StepProfile
+from smactl.controller.core.pi import PiGains
+from smactl.controller.core.references import Reference
+from smactl.controller.runlog import fingerprint
+from smactl.controller.runlog.reader import read_run
+from smactl.controller.runtime import replay
+from smactl.controller.workflows.simrun import run_sim
 from tests.fixtures import make_fixtures
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
@@ -139,7 +139,7 @@ def test_a_changed_gain_is_reported_as_different(tmp_path: pathlib.Path) -> None
 
 
 def test_openloop_log_replays(tmp_path: pathlib.Path) -> None:
-    from controller.workflows.identify import run_sim as identify_sim
+    from smactl.controller.workflows.identify import run_sim as identify_sim
 
     prof = StepProfile(3.0, 1.0, 1.0)
     result, path = identify_sim(prof, log_folder=tmp_path)

@@ -22,12 +22,12 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers.mcu import frame as fr
-from drivers.mcu.machine import LinkMachine, McuLinkConfig
-from drivers.mcu.status import LinkState
-from sim.devices import mcu_diff
-from sim.devices.mcu_diff import NS_PER_MS, Step
-from sim.devices.virtual_mcu import McuConfig, McuModel
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig
+from smactl.drivers.mcu.status import LinkState
+from smactl.sim.devices import mcu_diff
+from smactl.sim.devices.mcu_diff import NS_PER_MS, Step
+from smactl.sim.devices.virtual_mcu import McuConfig, McuModel
 from tests.link_harness import Wire, applied, command, connect
 
 BOARD = 0x5EED0A15

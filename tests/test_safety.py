@@ -8,8 +8,8 @@ from dataclasses import replace
 
 import pytest
 
-from controller.config.daemon_config import SafetyConfig
-from controller.runtime.safety import (
+from smactl.controller.config.daemon_config import SafetyConfig
+from smactl.controller.runtime.safety import (
     Event,
     Inputs,
     Mode,

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from controller.runtime import sdnotify
-from controller.runtime.sdnotify import Notifier, watchdog_interval_s
+from smactl.controller.runtime import sdnotify
+from smactl.controller.runtime.sdnotify import Notifier, watchdog_interval_s
 
 
 @pytest.fixture

@@ -16,8 +16,8 @@ import time
 import pytest
 import yaml
 
-from drivers.mcu.link import McuLink, McuLinkConfig
-from drivers.tracker.igtl import IgtlTracker
+from smactl.drivers.mcu.link import McuLink, McuLinkConfig
+from smactl.drivers.tracker.igtl import IgtlTracker
 from tests.net_helpers import free_port, wait_for
 
 pytestmark = pytest.mark.slow
@@ -41,7 +41,7 @@ class Sim:
         path.write_text(yaml.safe_dump(cfg, sort_keys=False))
         self.csv_path = folder / "plant.csv"
         self.p = subprocess.Popen(
-            [sys.executable, "-m", "controller.cli", "sim", "--config", str(path),
+            [sys.executable, "-m", "smactl", "sim", "--config", str(path),
              "--csv", str(self.csv_path), "--csv-period", "0.01", *extra],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
         self.out: list[str] = []

@@ -8,10 +8,10 @@ from collections.abc import Callable, Iterator
 import pytest
 import serial
 
-from drivers.mcu import frame as fr
-from drivers.mcu.link import LinkState, McuLink, McuLinkConfig
-from drivers.mcu.vectors import VECTORS_BOARD_ID, load_vectors
-from sim.devices.simavr_mcu import SimavrMcu
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.link import LinkState, McuLink, McuLinkConfig
+from smactl.drivers.mcu.vectors import VECTORS_BOARD_ID, load_vectors
+from smactl.sim.devices.simavr_mcu import SimavrMcu
 from tests.fixtures_link import (
     NO_REPLY_WAIT_S,
     REPLY_WAIT_S,
@@ -234,7 +234,7 @@ def test_host_survives_harness_killed_and_restarted(
 
 
 def test_busy_port_is_reported(simavr_factory: Callable[..., SimavrMcu]) -> None:
-    from drivers.mcu.link import PortBusyError
+    from smactl.drivers.mcu.link import PortBusyError
 
     sim = simavr_factory(test_build=False)
     other = serial.Serial(sim.link_path, fr.DEFAULT_BAUD, exclusive=True)
@@ -246,7 +246,7 @@ def test_busy_port_is_reported(simavr_factory: Callable[..., SimavrMcu]) -> None
 
 
 def test_wrapper_reports_harness_errors(simavr_build: dict, link_dir) -> None:
-    from sim.devices.simavr_mcu import SimavrError
+    from smactl.sim.devices.simavr_mcu import SimavrError
 
     bad_elf = link_dir / "not-an-elf"
     bad_elf.write_text("hello")
@@ -275,7 +275,7 @@ def test_real_firmware_under_1_percent_corruption(
     output ever showed is one the host sent (duties are multiples of 100, the PWM is within 5)."""
     import random
 
-    from sim.devices.fault_proxy import HOST_TO_MCU, FaultConfig, FaultProxy
+    from smactl.sim.devices.fault_proxy import HOST_TO_MCU, FaultConfig, FaultProxy
 
     sim = simavr_factory()
     proxy = fault_proxy_factory(sim.link_path, FaultConfig(corrupt=0.01, seed=4242))

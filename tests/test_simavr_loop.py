@@ -8,7 +8,7 @@ import random
 
 import pytest
 
-from sim.devices import mcu_diff
+from smactl.sim.devices import mcu_diff
 
 pytestmark = pytest.mark.simavr
 
@@ -45,7 +45,7 @@ def test_flood_at_line_rate_cannot_keep_the_output_on(simavr_build: dict, patter
 def _split_after_burst(gap_ns: int, phase_ns: int) -> tuple[list[mcu_diff.Step], int]:
     """Per phase: HELLO, then a burst of garbage that keeps the loop busy for ms, the first half
     of a GET_STATUS at its tail, and `gap_ns` after the half's last byte the other half."""
-    from drivers.mcu import frame as fr
+    from smactl.drivers.mcu import frame as fr
 
     steps = []
     t = 100 * NS_PER_MS + phase_ns
@@ -73,7 +73,7 @@ def test_inter_byte_timeout_counts_from_the_bytes_arrival(
     """The loop is still busy with a burst when the half frame's bytes arrive: judged by when
     they arrived (the ISR's stamp), a 4.6 ms gap keeps the frame and a 6.4 ms one drops it,
     in every phase against the 1 ms tick."""
-    from drivers.mcu import frame as fr
+    from smactl.drivers.mcu import frame as fr
 
     steps, _ = _split_after_burst(round(gap_ms * NS_PER_MS), 0)
     replies = mcu_diff.run_simavr_script(steps, simavr_build["elf"], simavr_build["harness"],

@@ -13,8 +13,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from drivers.mcu import frame as fr
-from sim.devices.simavr_mcu import SimavrMcu
+from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices.simavr_mcu import SimavrMcu
 from tests.fixtures_link import exchange, hello_session, open_port
 
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]

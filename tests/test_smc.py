@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.core.smc import SmcGains, SmcState, sat, smc_step, switching_gain_bound
-from controller.core.thermal import ThermalModel
+from smactl.controller.core.smc import SmcGains, SmcState, sat, smc_step, switching_gain_bound
+from smactl.controller.core.thermal import ThermalModel
 
 TH = ThermalModel()  # h 0.637, γ 2.47, T∞ 20
 PAPER = SmcGains()  # k 24, φ 40, λP 0, λI 3, anti-windup on

@@ -48,7 +48,7 @@ def test_restart_policy_and_device_dependency() -> None:
 
 
 def test_daemon_exit_code_for_a_bad_config_is_the_one_the_unit_does_not_restart() -> None:
-    from controller.runtime.daemon import EXIT_CONFIG
+    from smactl.controller.runtime.daemon import EXIT_CONFIG
 
     assert str(EXIT_CONFIG) in directives()["RestartPreventExitStatus"]
 
@@ -106,7 +106,7 @@ def test_udev_rule_names_each_board_kind_and_pins_one_board() -> None:
 
 
 def _init_unit(tmp_path: pathlib.Path, folder: pathlib.Path) -> pathlib.Path:
-    from controller.workflows.init import init_folder
+    from smactl.controller.workflows.init import init_folder
 
     smactl = pathlib.Path(sys.executable).parent / "smactl"
     if not smactl.is_file():
@@ -125,7 +125,7 @@ def test_init_fills_in_this_installation(tmp_path: pathlib.Path) -> None:
 
 
 def test_init_unit_for_a_home_folder_reads_it() -> None:
-    from controller.workflows.init import unit_text
+    from smactl.controller.workflows.init import unit_text
 
     text = unit_text(UNIT.read_text(encoding="utf-8"), pathlib.Path("/home/lab/v/bin/smactl"),
                      pathlib.Path("/home/lab/smactl/hardware.yaml"))

@@ -12,10 +12,10 @@ import numpy as np
 import pyigtl
 import pytest
 
-from controller.core.geometry import BeamConvention, bending_angle
-from drivers.tracker.base import Pose, Tracker, TrackerSample
-from drivers.tracker.igtl import IgtlTracker
-from sim.devices.tracker_server import DEFAULT_BASE_POSE_M, TrackerServer
+from smactl.controller.core.geometry import BeamConvention, bending_angle
+from smactl.drivers.tracker.base import Pose, Tracker, TrackerSample
+from smactl.drivers.tracker.igtl import IgtlTracker
+from smactl.sim.devices.tracker_server import DEFAULT_BASE_POSE_M, TrackerServer
 from tests.net_helpers import free_port, wait_for
 
 CONV = BeamConvention(normal_axis=(0.0, 0.0, 1.0), length_m=0.088)
@@ -241,7 +241,7 @@ def test_pose_helpers() -> None:
 
 
 def test_from_config_takes_the_pairing_bound() -> None:
-    from controller.config.daemon_config import TrackerConfig
+    from smactl.controller.config.daemon_config import TrackerConfig
 
     tc = TrackerConfig(port=free_port(), max_age_s=0.2, max_pair_skew_s=0.004)
     c = IgtlTracker.from_config(tc, start=False)

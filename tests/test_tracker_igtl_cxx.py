@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.core.geometry import BeamConvention, beam_tip_pose, bending_angle
-from drivers.tracker.igtl import IgtlTracker
-from sim.devices.tracker_server import DEFAULT_BASE_POSE_M
+from smactl.controller.core.geometry import BeamConvention, beam_tip_pose, bending_angle
+from smactl.drivers.tracker.igtl import IgtlTracker
+from smactl.sim.devices.tracker_server import DEFAULT_BASE_POSE_M
 from tests.net_helpers import free_port, wait_for
 
 SOURCE = Path(__file__).parent / "igtl_cxx" / "igtl_test_server.cxx"

@@ -23,9 +23,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pyigtl.messages import CRC64
 
-from drivers.tracker import igtl_wire as wire
-from drivers.tracker.base import Pose
-from drivers.tracker.igtl import IgtlTracker, _Latest, pair_by_stamp
+from smactl.drivers.tracker import igtl_wire as wire
+from smactl.drivers.tracker.base import Pose
+from smactl.drivers.tracker.igtl import IgtlTracker, _Latest, pair_by_stamp
 from tests.net_helpers import free_port, wait_for
 
 MIB_ASCII, MIB_LATIN1, MIB_UTF8 = 3, 4, 106

@@ -14,9 +14,9 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
-from controller.config.daemon_config import load_daemon_config
-from controller.ident import tune as tn
+from smactl.controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
+from smactl.controller.config.daemon_config import load_daemon_config
+from smactl.controller.ident import tune as tn
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 TWIN = REPO / "config" / "twin-sim.yaml"
@@ -150,7 +150,7 @@ def test_dask_local_cluster_matches_serial() -> None:
 
 
 def test_twin_loads_and_its_plant_heats_and_bends() -> None:
-    from sim.plant.twin import TwinPlant, load_twin
+    from smactl.sim.plant.twin import TwinPlant, load_twin
 
     tw = load_twin(TWIN)
     th = tw.config.thermal
@@ -170,8 +170,8 @@ def test_twin_loads_and_its_plant_heats_and_bends() -> None:
 
 
 def test_twin_file_errors_name_the_key(tmp_path: pathlib.Path) -> None:
-    from controller.config.configfile import ConfigError
-    from sim.plant.twin import load_twin
+    from smactl.controller.config.configfile import ConfigError
+    from smactl.sim.plant.twin import load_twin
 
     p = tmp_path / "twin.yaml"
     p.write_text("thermal: {h_per_s: -1}\n")
@@ -183,7 +183,7 @@ def test_twin_file_errors_name_the_key(tmp_path: pathlib.Path) -> None:
 
 
 def test_evaluator_pickles_and_carries_no_plant() -> None:
-    from controller.workflows.tune import TwinEvaluator
+    from smactl.controller.workflows.tune import TwinEvaluator
 
     ev = TwinEvaluator(str(TWIN), 0.1, 0.0)
     back = pickle.loads(pickle.dumps(ev))
@@ -196,10 +196,10 @@ def test_evaluator_pickles_and_carries_no_plant() -> None:
 def test_tuning_never_touches_the_scored_plant(monkeypatch: pytest.MonkeyPatch) -> None:
     """While tuning, the simulated plant reproduce scores on (sim.plant.hem) is never built or
     stepped, and every lockstep run gets the twin's plant."""
-    import controller.runtime.lockstep as lockstep
-    import controller.workflows.tune as ct
-    import sim.plant.hem as hem
-    from sim.plant.twin import TwinPlant
+    import smactl.controller.runtime.lockstep as lockstep
+    import smactl.controller.workflows.tune as ct
+    import smactl.sim.plant.hem as hem
+    from smactl.sim.plant.twin import TwinPlant
 
     def forbidden(*_a: object, **_k: object) -> None:
         raise AssertionError("the scored plant was touched while tuning")
@@ -228,8 +228,8 @@ def test_tuning_never_touches_the_scored_plant(monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_reproduce_reads_tuned_gains(tmp_path: pathlib.Path) -> None:
-    from controller.config.configfile import ConfigError
-    from controller.workflows.reproduce import load_tuned
+    from smactl.controller.config.configfile import ConfigError
+    from smactl.controller.workflows.reproduce import load_tuned
 
     pi = tn.tune("pi", ControllerConfig(), quadratic, budget=16, seed=0)
     ii = tn.tune("iismc", ControllerConfig(), iismc_bowl, budget=20, seed=0)
@@ -268,9 +268,9 @@ def test_shipped_tuned_gains_load_in_the_daemon_config(tmp_path: pathlib.Path) -
 def test_options_and_thermal_tuned_with_travel_in_the_fragment(tmp_path: pathlib.Path) -> None:
     """Gains tuned with IISMC options on (or an identified thermal model) only mean something
     with those settings: the fragment carries them, and reproduce --tuned gets them back."""
-    from controller.core.thermal import ThermalModel
-    from controller.workflows.iismc_variants import controller_config
-    from controller.workflows.reproduce import load_tuned
+    from smactl.controller.core.thermal import ThermalModel
+    from smactl.controller.workflows.iismc_variants import controller_config
+    from smactl.controller.workflows.reproduce import load_tuned
 
     base = replace(controller_config("all", {}), thermal=ThermalModel(0.5, 2.0, 21.0))
     ii = tn.tune("iismc", base, iismc_bowl, budget=20, seed=0)
@@ -290,7 +290,7 @@ def test_options_and_thermal_tuned_with_travel_in_the_fragment(tmp_path: pathlib
 
 
 def test_changed_paths_lists_only_the_differences() -> None:
-    from controller.core.thermal import ThermalModel
+    from smactl.controller.core.thermal import ThermalModel
 
     cfg = replace(ControllerConfig(), thermal=ThermalModel(0.5), v_max_volts=3.0)
     assert tn.changed_paths(cfg, ControllerConfig()) == {"thermal.h_per_s": 0.5,
@@ -300,7 +300,7 @@ def test_changed_paths_lists_only_the_differences() -> None:
 
 def test_lag_study_variants_are_the_sleeved_plant_with_one_change(tmp_path: pathlib.Path) -> None:
     from benchmarks import lag_study as ls
-    from sim.plant.params import load_plant_params
+    from smactl.sim.plant.params import load_plant_params
 
     shipped = load_plant_params()
     for name, (change, varied, value) in ls.VARIANTS.items():

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
-from controller.ident import two_node as tn
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
+from smactl.controller.ident import two_node as tn
 
 DT_S = 0.02
 SLEEVE_X2 = TwoNodeThermal(2.7266, 24.64, 0.2298, 7.136)
@@ -100,9 +100,9 @@ def _plant_runs(params: object) -> list[tuple[np.ndarray, np.ndarray, np.ndarray
     import pathlib
     import tempfile
 
-    from controller.workflows import commission as cc
-    from controller.workflows.simrun import SIM_CONFIG
-    from sim.plant.variants import write_plant
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+    from smactl.sim.plant.variants import write_plant
 
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp)
@@ -115,8 +115,8 @@ def _plant_runs(params: object) -> list[tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def _variant(name: str) -> object:
-    from sim.plant.params import load_plant_params
-    from sim.plant.variants import variant_params
+    from smactl.sim.plant.params import load_plant_params
+    from smactl.sim.plant.variants import variant_params
 
     if name == "nominal":
         return load_plant_params()

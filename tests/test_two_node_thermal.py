@@ -10,13 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from controller.config import configfile
-from controller.config.controller_config import ControllerConfig, build_controller
-from controller.core import hrnn, hrnn_inverse, observer, smc
-from controller.core.controllers import Iismc
-from controller.core.iismc_options import IismcOptions
-from controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
-from sim.plant import thermal as plant_thermal
+from smactl.controller.config import configfile
+from smactl.controller.config.controller_config import ControllerConfig, build_controller
+from smactl.controller.core import hrnn, hrnn_inverse, observer, smc
+from smactl.controller.core.controllers import Iismc
+from smactl.controller.core.iismc_options import IismcOptions
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
+from smactl.sim.plant import thermal as plant_thermal
 from tests.fixtures_control import make_model
 
 TWO = TwoNodeThermal(h_ws_per_s=2.7266, mu=24.64, h_sa_per_s=0.2298, gamma_w_k_per_s_v2=7.136)
@@ -200,7 +200,7 @@ def test_config_keys(tmp_path) -> None:  # type: ignore[no-untyped-def]
 def test_twin_runs_the_two_node_model(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """The twin with ``thermal.sleeve``: its tendon follows the two-node model exactly; the file
     round-trips; a lag_s on top of a sleeve is an error naming the key."""
-    from sim.plant import twin as tw
+    from smactl.sim.plant import twin as tw
 
     th = tw.twin_thermal(TWO)
     assert th.two_node() == TWO and th.lag_s == 0.0

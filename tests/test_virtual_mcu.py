@@ -8,9 +8,9 @@ from collections.abc import Callable
 
 import pytest
 
-from drivers.mcu import frame as fr
-from drivers.mcu.vectors import load_vectors
-from sim.devices.virtual_mcu import McuConfig, McuModel, VirtualMcu
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.vectors import load_vectors
+from smactl.sim.devices.virtual_mcu import McuConfig, McuModel, VirtualMcu
 from tests.fixtures_link import NO_REPLY_WAIT_S, REPLY_WAIT_S, exchange, open_port, reply_mismatches
 
 SCENARIOS = load_vectors().scenarios()

@@ -13,11 +13,15 @@ import math
 import numpy as np
 import pytest
 
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import hrnn, references
-from controller.core.controllers import COLD_BAND_DEG, Iismc, Pi
-from controller.core.pi import PiState
-from controller.workflows.simrun import SimOptions, run_sim
+from smactl.controller.config.controller_config import (
+    DEFAULT_MODEL,
+    ControllerConfig,
+    build_controller,
+)
+from smactl.controller.core import hrnn, references
+from smactl.controller.core.controllers import COLD_BAND_DEG, Iismc, Pi
+from smactl.controller.core.pi import PiState
+from smactl.controller.workflows.simrun import SimOptions, run_sim
 
 MODEL = hrnn.load(DEFAULT_MODEL)
 
@@ -102,7 +106,7 @@ def test_cold_start_does_not_overshoot_the_sine() -> None:
 
 
 def test_reference_ramp_in_after_arming() -> None:
-    from controller.runtime.cycle import CycleState, commanded_deg
+    from smactl.controller.runtime.cycle import CycleState, commanded_deg
 
     st = CycleState(controller=None, ramp_from_deg=4.0, ramp_elapsed_s=0.0)
     cmd, elapsed = commanded_deg(1.0, st, 14.0, 0.25)
@@ -116,7 +120,7 @@ def test_reference_ramp_in_after_arming() -> None:
 def test_the_cycle_arms_warm_from_the_measured_angle() -> None:
     """Through the one cycle: the arming cycle's state is the controller's warm_state of the
     accepted angle (here a cold plant: the cold tendon), with the integral held."""
-    from controller.runtime.cycle import restart_state
+    from smactl.controller.runtime.cycle import restart_state
 
     c = iismc()
     warm = restart_state(c, 20.0, c.initial_state(), 0.0)

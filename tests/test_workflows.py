@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from controller.runtime.lockstep import RunResult
+from smactl.controller.runtime.lockstep import RunResult
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
@@ -26,7 +26,7 @@ def _run(reference: np.ndarray, true: np.ndarray, volts: np.ndarray, dt_s: float
 
 
 def test_second_period_scores_only_the_second_period() -> None:
-    from controller.workflows.scoring import second_period
+    from smactl.controller.workflows.scoring import second_period
 
     f, dt = 0.5, 0.02  # 2 s periods, 100 cycles each
     n = 200
@@ -46,8 +46,8 @@ def test_second_period_scores_only_the_second_period() -> None:
 
 
 def test_reproduce_rows_use_the_one_scorer() -> None:
-    from controller.workflows.reproduce import score
-    from controller.workflows.scoring import second_period
+    from smactl.controller.workflows.reproduce import score
+    from smactl.controller.workflows.scoring import second_period
 
     n = 200
     rng = np.random.default_rng(3)
@@ -58,8 +58,8 @@ def test_reproduce_rows_use_the_one_scorer() -> None:
 
 
 def test_the_model_cache_loads_a_file_once(tmp_path: pathlib.Path) -> None:
-    from controller.config.controller_config import DEFAULT_MODEL
-    from controller.workflows import models
+    from smactl.controller.config.controller_config import DEFAULT_MODEL
+    from smactl.controller.workflows import models
 
     path = tmp_path / "m.json"
     path.write_bytes(DEFAULT_MODEL.read_bytes())
@@ -73,7 +73,7 @@ def test_the_model_cache_loads_a_file_once(tmp_path: pathlib.Path) -> None:
 
 
 def test_recommended_is_the_all_variant_and_bad_options_are_value_errors() -> None:
-    from controller.workflows import iismc_variants as iv
+    from smactl.controller.workflows import iismc_variants as iv
 
     rec = iv.recommended()
     assert rec.iismc.estimate_thermal
@@ -87,10 +87,10 @@ def test_recommended_is_the_all_variant_and_bad_options_are_value_errors() -> No
 
 
 def test_commissioning_twin_score_pickles_with_paths_only(tmp_path: pathlib.Path) -> None:
-    from controller.config.controller_config import DEFAULT_MODEL
-    from controller.core.thermal import ThermalModel
-    from controller.workflows.commission import TwinScore
-    from controller.workflows.simrun import SIM_CONFIG
+    from smactl.controller.config.controller_config import DEFAULT_MODEL
+    from smactl.controller.core.thermal import ThermalModel
+    from smactl.controller.workflows.commission import TwinScore
+    from smactl.controller.workflows.simrun import SIM_CONFIG
 
     s = TwinScore(SIM_CONFIG, ThermalModel(0.5, 2.0, 21.0), str(DEFAULT_MODEL))
     assert pickle.loads(pickle.dumps(s)) == s
@@ -122,7 +122,7 @@ def test_nothing_below_the_cli_imports_it() -> None:
     below = [p for p in _py("controller", "drivers", "sim", "benchmarks")
              if "controller/cli" not in p.as_posix()]
     bad = [f"{p.relative_to(REPO)} imports {m}" for p in below for m in _imports(p)
-           if m == "controller.cli" or m.startswith("controller.cli.")]
+           if m == "smactl.controller.cli" or m.startswith("smactl.controller.cli.")]
     assert not bad, bad
 
 
@@ -141,7 +141,7 @@ def test_workflows_never_print_exit_or_parse_a_command_line() -> None:
             if isinstance(node, ast.Raise) and "SystemExit" in ast.dump(node):
                 bad.append(f"{p.name}:{node.lineno} raise SystemExit")
         bad += [f"{p.name} imports {m}" for m in _imports(p)
-                if m == "argparse" or m.startswith("controller.cli")]
+                if m == "argparse" or m.startswith("smactl.controller.cli")]
     assert not bad, bad
 
 
@@ -155,7 +155,7 @@ def test_a_benchmark_runs_from_a_checkout(script: str, tmp_path: pathlib.Path) -
 
 
 def test_studies_are_no_longer_commands(capsys: pytest.CaptureFixture[str]) -> None:
-    from controller import cli
+    from smactl.controller import cli
 
     for gone in (["lag-study", "--help"], ["iismc-study", "--help"], ["bench", "core"]):
         with pytest.raises(SystemExit) as exc:

@@ -1,5 +1,5 @@
 """The ``smactl`` command line: every subcommand's argparse lives in this package."""
 
-from controller.cli.main import build_parser, main
+from smactl.controller.cli.main import build_parser, main
 
 __all__ = ["build_parser", "main"]

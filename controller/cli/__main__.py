@@ -1,7 +1,7 @@
-"""``python -m controller.cli``: the same entry point as the ``smactl`` console script."""
+"""``python -m smactl``: the same entry point as the ``smactl`` console script."""
 
 import sys
 
-from controller.cli.main import main
+from smactl.controller.cli.main import main
 
 sys.exit(main())

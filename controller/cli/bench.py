@@ -13,8 +13,8 @@ import pathlib
 import sys
 from typing import Any
 
-from controller.cli import argtypes
-from controller.cli.jsonout import JSON_HELP, write_json
+from smactl.controller.cli import argtypes
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
 
 
 def add_cli(subparsers: Any) -> None:
@@ -36,7 +36,7 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from controller.runtime.bench_loop import DEFAULT_CONFIG, bench_loop, format_loop
+    from smactl.controller.runtime.bench_loop import DEFAULT_CONFIG, bench_loop, format_loop
 
     try:
         result = bench_loop(args.minutes, args.config or DEFAULT_CONFIG,

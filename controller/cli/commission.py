@@ -17,10 +17,10 @@ import pathlib
 import sys
 from typing import Any
 
-from controller.cli import argtypes
-from controller.config.configfile import ConfigError
-from controller.core import defaults
-from controller.workflows.commission import (
+from smactl.controller.cli import argtypes
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.core import defaults
+from smactl.controller.workflows.commission import (
     STAGES,
     Context,
     StageError,
@@ -46,7 +46,8 @@ def add_cli(subparsers: Any) -> None:
                    help="lockstep on the simulated plant instead of the bench")
     p.add_argument("--plant", default=None, metavar="SPEC",
                    help="with --sim: a plant YAML, or module:factory returning any object with "
-                   "the lockstep plant protocol (e.g. sim.plant.example_user_plant:make_plant)")
+                   "the lockstep plant protocol "
+                   "(e.g. smactl.sim.plant.example_user_plant:make_plant)")
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/commission"),
                    help="folder for stage files, logs, model, config, report")
     p.add_argument("--json", type=pathlib.Path, default=None, help="write the summary here")
@@ -71,7 +72,7 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from controller.workflows.simrun import SIM_CONFIG
+    from smactl.controller.workflows.simrun import SIM_CONFIG
 
     config = args.config
     if config is None:

@@ -14,10 +14,14 @@ import json
 import pathlib
 from typing import Any
 
-from controller.cli import argtypes
-from controller.cli.jsonout import JSON_HELP
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import hrnn, references, registry
+from smactl.controller.cli import argtypes
+from smactl.controller.cli.jsonout import JSON_HELP
+from smactl.controller.config.controller_config import (
+    DEFAULT_MODEL,
+    ControllerConfig,
+    build_controller,
+)
+from smactl.controller.core import hrnn, references, registry
 
 
 def add_cli(subparsers: Any) -> None:
@@ -39,9 +43,9 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from controller.runlog.plot import plot_run
-    from controller.runtime.progress import Progress
-    from controller.workflows.simrun import run_sim
+    from smactl.controller.runlog.plot import plot_run
+    from smactl.controller.runtime.progress import Progress
+    from smactl.controller.workflows.simrun import run_sim
 
     model = hrnn.load(args.model)
     cfg = ControllerConfig(kind=args.controller)

@@ -46,10 +46,10 @@ import pathlib
 import sys
 from typing import Any
 
-from controller.cli import argtypes
-from controller.config.configfile import ConfigError
-from controller.core import defaults
-from controller.workflows import identify as wf
+from smactl.controller.cli import argtypes
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.core import defaults
+from smactl.controller.workflows import identify as wf
 
 
 def _vs(value: float | None, true: float | None) -> str:

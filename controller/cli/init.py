@@ -23,7 +23,7 @@ def add_cli(subparsers: Any) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from controller.workflows.init import InitError, init_folder, next_steps
+    from smactl.controller.workflows.init import InitError, init_folder, next_steps
 
     try:
         result = init_folder(args.folder, force=args.force)

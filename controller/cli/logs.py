@@ -12,11 +12,11 @@ import sys
 import warnings
 from pathlib import Path
 
-from controller.cli.jsonout import JSON_HELP, write_json
-from controller.runlog.folderlock import FileInUseError, FolderLock, holder
-from controller.runlog.mcapread import LogDamageWarning, NotMcapError, info
-from controller.runlog.mcaprecover import recover, recover_folder
-from controller.runlog.plot import plot_run
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
+from smactl.controller.runlog.folderlock import FileInUseError, FolderLock, holder
+from smactl.controller.runlog.mcapread import LogDamageWarning, NotMcapError, info
+from smactl.controller.runlog.mcaprecover import recover, recover_folder
+from smactl.controller.runlog.plot import plot_run
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

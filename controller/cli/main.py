@@ -34,35 +34,36 @@ class Command:
 
 
 COMMANDS: tuple[Command, ...] = (
-    Command("init", "controller.cli.init",
+    Command("init", "smactl.controller.cli.init",
             "copy the shipped configs, unit file and udev rule into a folder"),
-    Command("demo", "controller.cli.demo",
+    Command("demo", "smactl.controller.cli.demo",
             "simulated closed-loop run (lockstep): prints the error, writes MCAP + PNG"),
-    Command("reproduce", "controller.cli.reproduce",
+    Command("reproduce", "smactl.controller.cli.reproduce",
             "the paper's Table 2 in simulation: IISMC vs PI on six references"),
-    Command("tune", "controller.cli.tune",
+    Command("tune", "smactl.controller.cli.tune",
             "tune a controller's gains on a twin plant (differential evolution)"),
-    Command("twin", "controller.cli.tune",
+    Command("twin", "smactl.controller.cli.tune",
             "commission a twin plant model from identification data"),
-    Command("bench", "controller.cli.bench",
+    Command("bench", "smactl.controller.cli.bench",
             "check this PC: the 50 Hz daemon loop against the simulated bench"),
-    Command("train", "controller.cli.train",
+    Command("train", "smactl.controller.cli.train",
             "train the HRNN (from the simulated plant, or from logged excitation runs)"),
-    Command("plot", "controller.cli.logs", "draw a run log like the paper's Figure 12 (PNG)"),
-    Command("log", "controller.cli.logs", "inspect and recover MCAP run logs"),
-    Command("run", "controller.cli.run", "run the 50 Hz control daemon"),
-    Command("sim", "controller.cli.simulate",
+    Command("plot", "smactl.controller.cli.logs",
+            "draw a run log like the paper's Figure 12 (PNG)"),
+    Command("log", "smactl.controller.cli.logs", "inspect and recover MCAP run logs"),
+    Command("run", "smactl.controller.cli.run", "run the 50 Hz control daemon"),
+    Command("sim", "smactl.controller.cli.simulate",
             "simulated bench: plant + MCU on a pty + tracker server"),
-    Command("proxy", "controller.cli.simulate",
+    Command("proxy", "smactl.controller.cli.simulate",
             "fault-injection proxy between host and MCU serial ports"),
-    Command("virtual-mcu", "controller.cli.simulate",
+    Command("virtual-mcu", "smactl.controller.cli.simulate",
             "the virtual MCU alone on a pty (protocol v2, byte-identical to the firmware); "
             "prints its PWM changes"),
-    Command("identify", "controller.cli.identify",
+    Command("identify", "smactl.controller.cli.identify",
             "open-loop identification runs: step, ramp (h, γ), excite (HRNN data)"),
-    Command("commission", "controller.cli.commission",
+    Command("commission", "smactl.controller.cli.commission",
             "a new beam from nothing to a validated model and gains (guided)"),
-    Command("replay", "controller.cli.replay",
+    Command("replay", "smactl.controller.cli.replay",
             "re-run a log's measurements through its controller; compare the volts"),
 )
 
@@ -140,7 +141,7 @@ def build_parser(command: str | None = None, *, full: bool = False) -> argparse.
 
 def _user_error(exc: BaseException) -> str | None:
     """The one-line message for an error a user can cause, or None for a bug (traceback)."""
-    configfile = sys.modules.get("controller.config.configfile")  # not imported here: slow
+    configfile = sys.modules.get("smactl.controller.config.configfile")  # not imported here: slow
     if configfile is not None and isinstance(exc, configfile.ConfigError):
         return f"config error: {exc}"
     if isinstance(exc, OSError) and exc.filename is not None:
@@ -148,14 +149,14 @@ def _user_error(exc: BaseException) -> str | None:
         names = f"{exc.filename}" + (f" -> {exc.filename2}" if exc.filename2 else "")
         return f"{names}: {what}"
     # error classes of modules that are already loaded (importing them here would be slow)
-    for module, cls in (("controller.core.hrnn", "HrnnModelError"),
-                        ("controller.runlog.mcapscan", "NotMcapError"),
-                        ("controller.runlog.mcapscan", "DamagedLogError"),
-                        ("controller.runlog.folderlock", "FolderLockedError"),
-                        ("controller.runlog.folderlock", "FileInUseError"),
-                        ("controller.runlog.datasets", "ThermalModelMissingError"),
-                        ("sim.devices.simavr_mcu", "SimavrError"),
-                        ("drivers.mcu.errors", "McuLinkError")):
+    for module, cls in (("smactl.controller.core.hrnn", "HrnnModelError"),
+                        ("smactl.controller.runlog.mcapscan", "NotMcapError"),
+                        ("smactl.controller.runlog.mcapscan", "DamagedLogError"),
+                        ("smactl.controller.runlog.folderlock", "FolderLockedError"),
+                        ("smactl.controller.runlog.folderlock", "FileInUseError"),
+                        ("smactl.controller.runlog.datasets", "ThermalModelMissingError"),
+                        ("smactl.sim.devices.simavr_mcu", "SimavrError"),
+                        ("smactl.drivers.mcu.errors", "McuLinkError")):
         loaded = sys.modules.get(module)
         if loaded is not None and isinstance(exc, getattr(loaded, cls)):
             return str(exc)

@@ -11,10 +11,10 @@ import sys
 import warnings
 from typing import Any
 
-from controller.cli import argtypes
-from controller.cli.jsonout import JSON_HELP, write_json
-from controller.config.configfile import ConfigError
-from controller.runtime.replay import DEFAULT_TOLERANCE_V, replay
+from smactl.controller.cli import argtypes
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.runtime.replay import DEFAULT_TOLERANCE_V, replay
 
 
 def add_cli(subparsers: Any) -> None:

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from controller.cli import argtypes
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
-from controller.core import defaults
-from controller.workflows.reproduce import (
+from smactl.controller.cli import argtypes
+from smactl.controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
+from smactl.controller.core import defaults
+from smactl.controller.workflows.reproduce import (
     REFERENCES,
     TUNED_GAINS,
     Reproduction,

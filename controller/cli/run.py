@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from controller.cli import argtypes
-from controller.config.configfile import ConfigError
-from controller.runtime.daemon import EXIT_CONFIG, run_daemon, setup_logging
+from smactl.controller.cli import argtypes
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.runtime.daemon import EXIT_CONFIG, run_daemon, setup_logging
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -13,8 +13,8 @@ import signal
 import sys
 import threading
 
-from controller.cli import argtypes
-from controller.config.configfile import ConfigError
+from smactl.controller.cli import argtypes
+from smactl.controller.config.configfile import ConfigError
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -35,7 +35,7 @@ def parse_window(text: str) -> tuple[float, float]:
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from sim.devices.bench_sim import run_sim
+    from smactl.sim.devices.bench_sim import run_sim
 
     try:
         return run_sim(args.config, args.mcu, args.csv, args.csv_period,
@@ -84,7 +84,7 @@ def _add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def _cmd_proxy(args: argparse.Namespace) -> int:
-    from sim.devices.fault_proxy import HOST_TO_MCU, MCU_TO_HOST, FaultConfig, FaultProxy
+    from smactl.sim.devices.fault_proxy import HOST_TO_MCU, MCU_TO_HOST, FaultConfig, FaultProxy
 
     directions = {
         "both": (HOST_TO_MCU, MCU_TO_HOST), "to-mcu": (HOST_TO_MCU,), "to-host": (MCU_TO_HOST,),
@@ -119,7 +119,7 @@ def _add_proxy(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def _add_virtual_mcu(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:  # type: ignore[type-arg]
-    from drivers.mcu import frame as fr
+    from smactl.drivers.mcu import frame as fr
 
     ap = subparsers.add_parser("virtual-mcu", help="the virtual MCU alone on a pty (protocol v2, "
                                "byte-identical to the firmware); prints its PWM changes")
@@ -136,7 +136,7 @@ def _add_virtual_mcu(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 
 
 def _cmd_virtual_mcu(args: argparse.Namespace) -> int:
-    from sim.devices.virtual_mcu import DEFAULT_BOARD_ID, McuConfig, VirtualMcu
+    from smactl.sim.devices.virtual_mcu import DEFAULT_BOARD_ID, McuConfig, VirtualMcu
 
     cfg = McuConfig(
         protocol_version=args.protocol_version, duty_max=args.duty_max,

@@ -23,16 +23,16 @@ import pathlib
 import sys
 from typing import Any
 
-from controller.cli import argtypes
-from controller.core import hrnn
-from controller.core.hrnn import DEFAULT_CHI
-from controller.core.thermal import ThermalModel
-from controller.workflows import train as wt
+from smactl.controller.cli import argtypes
+from smactl.controller.core import hrnn
+from smactl.controller.core.hrnn import DEFAULT_CHI
+from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.workflows import train as wt
 
 
 def parse_thermal(text: str) -> ThermalModel:
     """``"h,gamma,t_inf"`` (1/s, K/(s V²), °C) as a validated ThermalModel; ValueError if bad."""
-    from controller.config.configfile import ConfigError, from_mapping
+    from smactl.controller.config.configfile import ConfigError, from_mapping
 
     parts = [x.strip() for x in text.split(",")]
     if len(parts) != 3:

@@ -30,13 +30,13 @@ import sys
 import time
 from typing import Any
 
-from controller.cli import argtypes
-from controller.config.configfile import ConfigError
-from controller.config.controller_config import DEFAULT_MODEL
-from controller.core import defaults
-from controller.ident import tune as tn
-from controller.workflows.tune import DEFAULT_BUDGET, dask_client, process_map, tune_on_twin
-from controller.workflows.twin import build_twin_from_log, build_twin_from_sim
+from smactl.controller.cli import argtypes
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.config.controller_config import DEFAULT_MODEL
+from smactl.controller.core import defaults
+from smactl.controller.ident import tune as tn
+from smactl.controller.workflows.tune import DEFAULT_BUDGET, dask_client, process_map, tune_on_twin
+from smactl.controller.workflows.twin import build_twin_from_log, build_twin_from_sim
 
 
 def add_cli(subparsers: Any) -> None:
@@ -65,7 +65,7 @@ def add_cli(subparsers: Any) -> None:
     par.add_argument("--dask", metavar="ADDRESS", help="run candidates on a Dask scheduler")
     p.add_argument("--options", default=None, metavar="VARIANT",
                    help="iismc: tune with these IISMC options on (a variant of "
-                   "controller.workflows.iismc_variants: paper, +1, +2, +1+2, +3, +4, all); "
+                   "smactl.controller.workflows.iismc_variants: paper, +1, +2, +1+2, +3, +4, all); "
                    "written into the YAML")
     p.add_argument("-o", "--output", type=pathlib.Path, required=True, help="gains YAML")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
@@ -112,7 +112,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         return 2
     base_cfg = None
     if args.options is not None:
-        from controller.workflows import iismc_variants
+        from smactl.controller.workflows import iismc_variants
 
         if args.controller != "iismc" or args.options not in iismc_variants.VARIANTS:
             print(f"smactl tune: --options: an IISMC variant "

@@ -33,12 +33,12 @@ from collections.abc import Mapping
 from dataclasses import field
 from typing import Any, Literal
 
-from controller.config import configfile, shipped
-from controller.config.configfile import ConfigError
-from controller.core import defaults, hrnn, registry
-from controller.core.controllers import Controller
-from controller.core.smc import SmcGains
-from controller.core.thermal import ThermalModel, TwoNodeThermal
+from smactl.controller.config import configfile, shipped
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.core import defaults, hrnn, registry
+from smactl.controller.core.controllers import Controller
+from smactl.controller.core.smc import SmcGains
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 
 CONFIG_DIR = shipped.data_dir()  # the shipped defaults (package smactl_data = config/)
 DEFAULT_MODEL = CONFIG_DIR / "hrnn-default.json"

@@ -46,8 +46,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal
 
-from controller.config import configfile, controller_config, shipped
-from controller.config.configfile import (
+from smactl.controller.config import configfile, controller_config, shipped
+from smactl.controller.config.configfile import (
     DAY_S,
     HOST_RULE,
     HOUR_S,
@@ -55,16 +55,16 @@ from controller.config.configfile import (
     load_yaml_and_text,
     to_mapping,
 )
-from controller.config.controller_config import ControllerConfig, resolve_model_path
-from controller.core import references
-from controller.runlog import config as log_config
-from controller.runlog.config import LogConfig
-from controller.runtime import safety_config
-from controller.runtime.safety_config import SafetyConfig
-from drivers.mcu import config as mcu_config
-from drivers.mcu.config import McuConfig
-from drivers.tracker import config as tracker_config
-from drivers.tracker.config import GeometryConfig, TrackerConfig
+from smactl.controller.config.controller_config import ControllerConfig, resolve_model_path
+from smactl.controller.core import references
+from smactl.controller.runlog import config as log_config
+from smactl.controller.runlog.config import LogConfig
+from smactl.controller.runtime import safety_config
+from smactl.controller.runtime.safety_config import SafetyConfig
+from smactl.drivers.mcu import config as mcu_config
+from smactl.drivers.mcu.config import McuConfig
+from smactl.drivers.tracker import config as tracker_config
+from smactl.drivers.tracker.config import GeometryConfig, TrackerConfig
 
 __all__ = [
     "ConfigError",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller.core.controllers import StepResult
+from smactl.controller.core.controllers import StepResult
 
 
 @dataclass(frozen=True)

@@ -47,9 +47,9 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Generic, Protocol, TypeVar
 
-from controller.core import defaults, hrnn, hrnn_inverse
-from controller.core.hrnn import FloatArray, HrnnModel
-from controller.core.iismc_options import (
+from smactl.controller.core import defaults, hrnn, hrnn_inverse
+from smactl.controller.core.hrnn import FloatArray, HrnnModel
+from smactl.controller.core.iismc_options import (
     IismcOptions,
     RefCorrection,
     SoftStart,
@@ -59,10 +59,10 @@ from controller.core.iismc_options import (
     soft_start_step,
     soft_start_temp_ref,
 )
-from controller.core.observer import ObserverState, initial_observer, observer_step
-from controller.core.pi import PiGains, PiState, pi_step
-from controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
-from controller.core.thermal import ThermalModel, TwoNodeThermal
+from smactl.controller.core.observer import ObserverState, initial_observer, observer_step
+from smactl.controller.core.pi import PiGains, PiState, pi_step
+from smactl.controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 
 D = TypeVar("D")
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.core.hrnn import FloatArray
-from controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
+from smactl.controller.core.hrnn import FloatArray
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal, two_node_temperatures
 
 
 def eq13_temperature(

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import expit
 
-from controller.core import defaults
+from smactl.controller.core import defaults
 
 FloatArray = NDArray[np.float64]
 

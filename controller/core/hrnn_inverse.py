@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import expit
 
-from controller.core.hrnn import FloatArray, HrnnModel
+from smactl.controller.core.hrnn import FloatArray, HrnnModel
 
 DEFAULT_TOL_NORM = 1e-4  # tolerance on normalised temperature (≈ 0.006 K here)
 SEARCH_LO_NORM = -0.1  # the inverse searches a little beyond the training range

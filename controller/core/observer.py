@@ -34,10 +34,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from controller.core import hrnn, hrnn_inverse
-from controller.core.hrnn import FloatArray, HrnnModel
-from controller.core.hrnn_inverse import InverseTables
-from controller.core.thermal import AnyThermal, ThermalModel, TwoNodeThermal
+from smactl.controller.core import hrnn, hrnn_inverse
+from smactl.controller.core.hrnn import FloatArray, HrnnModel
+from smactl.controller.core.hrnn_inverse import InverseTables
+from smactl.controller.core.thermal import AnyThermal, ThermalModel, TwoNodeThermal
 
 OBSERVER_TOL_C = 1e-3  # solve the implicit step to 1 mK
 OBSERVER_SEARCH_C = 150.0  # the root lies within this distance of To (bounded by the dynamics)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.core.controllers import StepResult
+from smactl.controller.core.controllers import StepResult
 
 #: phase name → the number logged in the diagnostics (diagnostics are floats)
 PHASES: dict[str, float] = {"on": 1.0, "ramp": 2.0, "hold": 3.0, "off": 0.0, "table": 4.0,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from controller.core import defaults
+from smactl.controller.core import defaults
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from controller.core.hrnn import FloatArray
+from smactl.controller.core.hrnn import FloatArray
 
 Kind = Literal["sine", "ramp", "step", "constant", "csv"]
 

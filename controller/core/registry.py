@@ -23,12 +23,18 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from controller.core import hrnn
-from controller.core.constant import Constant, ConstantConfig, ConstantDiagnostics
-from controller.core.controllers import Controller, Iismc, IismcDiagnostics, Pi, PiDiagnostics
-from controller.core.iismc_options import IismcOptions
-from controller.core.openloop import OpenLoopDiagnostics
-from controller.core.pi import PiGains
+from smactl.controller.core import hrnn
+from smactl.controller.core.constant import Constant, ConstantConfig, ConstantDiagnostics
+from smactl.controller.core.controllers import (
+    Controller,
+    Iismc,
+    IismcDiagnostics,
+    Pi,
+    PiDiagnostics,
+)
+from smactl.controller.core.iismc_options import IismcOptions
+from smactl.controller.core.openloop import OpenLoopDiagnostics
+from smactl.controller.core.pi import PiGains
 
 #: (the ControllerConfig, the HRNN model when the entry needs one) -> the controller
 Factory = Callable[[Any, "hrnn.HrnnModel | None"], Controller]

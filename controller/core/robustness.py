@@ -19,10 +19,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from controller.core import hrnn, hrnn_inverse
-from controller.core.hrnn import Dataset, HrnnModel
-from controller.core.smc import switching_gain_bound
-from controller.core.thermal import ThermalModel
+from smactl.controller.core import hrnn, hrnn_inverse
+from smactl.controller.core.hrnn import Dataset, HrnnModel
+from smactl.controller.core.smc import switching_gain_bound
+from smactl.controller.core.thermal import ThermalModel
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from controller.core import defaults
-from controller.core.thermal import AnyThermal, TwoNodeThermal
+from smactl.controller.core import defaults
+from smactl.controller.core.thermal import AnyThermal, TwoNodeThermal
 
 
 @dataclass(frozen=True)

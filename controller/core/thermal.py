@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
-from controller.core import defaults
+from smactl.controller.core import defaults
 
 
 @dataclass(frozen=True)

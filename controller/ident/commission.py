@@ -55,11 +55,11 @@ from typing import Literal
 
 import numpy as np
 
-from controller.core import defaults, hrnn
-from controller.core.eq13 import eq13_temperature
-from controller.core.hrnn import FloatArray, HrnnModel
-from controller.core.robustness import GainBound
-from controller.core.thermal import ThermalModel
+from smactl.controller.core import defaults, hrnn
+from smactl.controller.core.eq13 import eq13_temperature
+from smactl.controller.core.hrnn import FloatArray, HrnnModel
+from smactl.controller.core.robustness import GainBound
+from smactl.controller.core.thermal import ThermalModel
 
 Level = Literal["good", "fair", "poor", "skipped", "failed"]
 
@@ -183,7 +183,7 @@ def thermal_verdict(c: Consistency, th: Thresholds = THRESHOLDS) -> Verdict:
             f"{100 * th.thermal_good:.0f} %, fair ≤ {100 * th.thermal_fair:.0f} %)")
     if level != "good":
         text += (" — the plant has a thermal lag one h cannot follow (e.g. a sleeve): identify "
-                 "the two-node model from these runs (controller.ident.two_node."
+                 "the two-node model from these runs (smactl.controller.ident.two_node."
                  "identify_two_node) and train the HRNN on its temperatures")
     return Verdict(level, text)
 
@@ -271,8 +271,8 @@ def hrnn_remedy(ev: FitEvidence, th: Thresholds = THRESHOLDS) -> str:
         if not ev.two_node:
             return ("the fit is worst where the temperature moves fastest: the training "
                     "temperatures lag the tendon" + because + " — identify the two-node "
-                    "thermal model (controller.ident.two_node.identify_two_node) and retrain "
-                    "on its temperatures")
+                    "thermal model (smactl.controller.ident.two_node.identify_two_node) and "
+                    "retrain on its temperatures")
         return ("the fit still grows with the rate on the two-node temperatures" + because
                 + " — slow the excitation (--excitation-stretch 2)")
     if ev.by_rate is not None or ev.thermal_fraction is not None:

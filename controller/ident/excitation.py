@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.core.openloop import TableProfile
+from smactl.controller.core.openloop import TableProfile
 
 SAMPLE_PERIOD_S = 0.1
 V_MAX = 4.0

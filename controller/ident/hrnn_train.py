@@ -24,8 +24,8 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 from scipy.optimize import least_squares, lsq_linear
 
-from controller.core import hrnn
-from controller.core.hrnn import Dataset, FloatArray, HrnnModel, Normalisation
+from smactl.controller.core import hrnn
+from smactl.controller.core.hrnn import Dataset, FloatArray, HrnnModel, Normalisation
 
 Method = Literal["lm", "lm-scipy", "nnls"]
 CONSTRAINT_WEIGHT = 1e3  # weight of the Σc = 1 row in the NNLS problem

@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from controller.core import defaults
+from smactl.controller.core import defaults
 
 __all__ = [
     "HeatingBranch",

@@ -44,10 +44,10 @@ from typing import Literal
 import numpy as np
 from scipy import optimize, signal
 
-from controller.core import defaults
-from controller.core.hrnn import FloatArray
-from controller.core.thermal import ThermalModel, TwoNodeThermal
-from controller.ident.commission import PAPER_RISE_K_PER_V2, Verdict, first_crossings
+from smactl.controller.core import defaults
+from smactl.controller.core.hrnn import FloatArray
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
+from smactl.controller.ident.commission import PAPER_RISE_K_PER_V2, Verdict, first_crossings
 
 Run = tuple[FloatArray, FloatArray, FloatArray]
 Choice = Literal["one-node", "two-node"]
@@ -121,7 +121,7 @@ class _Data:
 
 
 def _prepare(runs: Sequence[Run], n_levels: int, fractions: tuple[float, float]) -> _Data:
-    from controller.ident.commission import _smooth
+    from smactl.controller.ident.commission import _smooth
 
     if len(runs) < 2:
         raise ValueError("identify_two_node: needs at least two runs (steps and a ramp)")

@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from controller.config import configfile
+from smactl.controller.config import configfile
 
 SECTION = "log"
 

@@ -41,13 +41,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.config.configfile import from_mapping
-from controller.core.eq13 import eq13_temperature
-from controller.core.hrnn import Dataset
-from controller.core.thermal import ThermalModel, TwoNodeThermal
-from controller.runlog.mcapread import read_attachment
-from controller.runlog.reader import LoggedRun, read_run
-from controller.runlog.schema import CONFIG_ATTACHMENT
+from smactl.controller.config.configfile import from_mapping
+from smactl.controller.core.eq13 import eq13_temperature
+from smactl.controller.core.hrnn import Dataset
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
+from smactl.controller.runlog.mcapread import read_attachment
+from smactl.controller.runlog.reader import LoggedRun, read_run
+from smactl.controller.runlog.schema import CONFIG_ATTACHMENT
 
 __all__ = ["EXCITATION_ATTACHMENT", "LoggedRun", "ThermalModelMissingError",
            "controller_config_yaml", "datasets_from_logs", "eq13_temperature", "read_run"]

@@ -45,17 +45,17 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
-from controller.runlog.fingerprint import PLATFORM_METADATA, fingerprint
-from controller.runlog.folderlock import FileInUseError
-from controller.runlog.mcapscan import MAGIC
-from controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_payload
-from controller.runlog.schema import (
+from smactl.controller.runlog.fingerprint import PLATFORM_METADATA, fingerprint
+from smactl.controller.runlog.folderlock import FileInUseError
+from smactl.controller.runlog.mcapscan import MAGIC
+from smactl.controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_payload
+from smactl.controller.runlog.schema import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
     SCHEMAS,
     Topics,
 )
-from controller.runtime.clock import Clock, MonotonicClock, SimClock
+from smactl.controller.runtime.clock import Clock, MonotonicClock, SimClock
 
 __all__ = [
     "CONFIG_ATTACHMENT",

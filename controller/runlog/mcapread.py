@@ -20,8 +20,15 @@ from typing import Any
 
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
-from controller.runlog.mcapscan import MAGIC, Damage, DamagedLogError, NotMcapError, ScanEnd, scan
-from controller.runlog.schema import Topics
+from smactl.controller.runlog.mcapscan import (
+    MAGIC,
+    Damage,
+    DamagedLogError,
+    NotMcapError,
+    ScanEnd,
+    scan,
+)
+from smactl.controller.runlog.schema import Topics
 
 __all__ = [
     "DamagedLogError",

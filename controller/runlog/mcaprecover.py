@@ -24,10 +24,10 @@ from typing import Any
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from controller.runlog.folderlock import FileInUseError, locked_file
-from controller.runlog.mcaplog import PARTIAL_SUFFIX
-from controller.runlog.mcapread import LogScan, is_complete, walk
-from controller.runlog.mcapscan import MAGIC, NotMcapError
+from smactl.controller.runlog.folderlock import FileInUseError, locked_file
+from smactl.controller.runlog.mcaplog import PARTIAL_SUFFIX
+from smactl.controller.runlog.mcapread import LogScan, is_complete, walk
+from smactl.controller.runlog.mcapscan import MAGIC, NotMcapError
 
 __all__ = [
     "PARTIAL_SUFFIX",

@@ -21,8 +21,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from controller.runlog.reader import read_series
-from controller.runlog.schema import Topics
+from smactl.controller.runlog.reader import read_series
+from smactl.controller.runlog.schema import Topics
 
 #: (topic, field, label, style) per panel, in the order drawn
 PANELS: list[tuple[str, str, list[tuple[str, str, str, dict[str, Any]]]]] = [

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from controller.config.configfile import ConfigError, parse_yaml
-from controller.runlog.mcapread import info, read_attachment, read_messages
-from controller.runlog.schema import CONFIG_ATTACHMENT, Topics
+from smactl.controller.config.configfile import ConfigError, parse_yaml
+from smactl.controller.runlog.mcapread import info, read_attachment, read_messages
+from smactl.controller.runlog.schema import CONFIG_ATTACHMENT, Topics
 
 FloatArray = np.ndarray
 

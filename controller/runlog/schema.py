@@ -23,7 +23,7 @@ import typing
 from collections.abc import Mapping
 from typing import Any, Final, Literal, Union
 
-from controller.runlog import records
+from smactl.controller.runlog import records
 
 
 class Topics:
@@ -79,7 +79,7 @@ def _type_schema(tp: Any) -> dict[str, Any]:
 
 def _flattened(kind: str) -> dict[str, Any]:
     if kind == "diagnostics":
-        from controller.core import registry
+        from smactl.controller.core import registry
 
         props: dict[str, Any] = {}
         for d in registry.diagnostics_types():

@@ -45,11 +45,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.config import shipped
-from controller.runlog.mcapread import info
-from controller.runlog.reader import read_cycles
-from controller.runlog.schema import Topics
-from controller.runtime.progress import Progress
+from smactl.controller.config import shipped
+from smactl.controller.runlog.mcapread import info
+from smactl.controller.runlog.reader import read_cycles
+from smactl.controller.runlog.schema import Topics
+from smactl.controller.runtime.progress import Progress
 
 REPO = shipped.source_root()  # None for an installed smactl (the children then run from anywhere)
 DEFAULT_CONFIG = shipped.data_file("sim.yaml")
@@ -238,7 +238,7 @@ def bench_loop(
     folder = pathlib.Path(tempfile.mkdtemp(prefix="smactl-bench-loop-", dir=keep_folder))
     cfg = private_config(pathlib.Path(config), folder, overrides)
     load_start = os.getloadavg()
-    sim = subprocess.Popen([sys.executable, "-m", "controller.cli", "sim", "--config", str(cfg)],
+    sim = subprocess.Popen([sys.executable, "-m", "smactl", "sim", "--config", str(cfg)],
                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     daemon_err = folder / "daemon.stderr"
     try:
@@ -247,7 +247,7 @@ def bench_loop(
         sim_sampler.start()
         with daemon_err.open("w") as err:
             daemon = subprocess.Popen(
-                [sys.executable, "-m", "controller.cli", "run", "--config", str(cfg),
+                [sys.executable, "-m", "smactl", "run", "--config", str(cfg),
                  "--duration", f"{60.0 * minutes:g}"],
                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=err, text=True,
                 preexec_fn=None if fifo_priority is None else _fifo(fifo_priority))

@@ -42,12 +42,12 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from controller.core.controllers import Controller, StepResult
-from controller.core.geometry import AngleResult, BeamConvention, bending_angle, invalid
-from controller.core.pwm import volts_to_duty
-from controller.core.references import Reference
-from controller.runtime import safety
-from drivers.tracker.base import TrackerSample
+from smactl.controller.core.controllers import Controller, StepResult
+from smactl.controller.core.geometry import AngleResult, BeamConvention, bending_angle, invalid
+from smactl.controller.core.pwm import volts_to_duty
+from smactl.controller.core.references import Reference
+from smactl.controller.runtime import safety
+from smactl.drivers.tracker.base import TrackerSample
 
 
 def sample_angle(sample: TrackerSample, convention: BeamConvention) -> AngleResult:

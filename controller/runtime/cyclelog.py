@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from controller.core.geometry import matrix_to_quat_wxyz
-from controller.runlog.mcaplog import RunLogger
-from controller.runlog.records import (
+from smactl.controller.core.geometry import matrix_to_quat_wxyz
+from smactl.controller.runlog.mcaplog import RunLogger
+from smactl.controller.runlog.records import (
     AngleRecord,
     ControlRecord,
     McuRecord,
@@ -22,8 +22,8 @@ from controller.runlog.records import (
     TrackerRecord,
     to_payload,
 )
-from controller.runlog.schema import Topics
-from controller.runtime.cycle import CycleRecord
+from smactl.controller.runlog.schema import Topics
+from smactl.controller.runtime.cycle import CycleRecord
 
 
 def mcu_record(status: Any, link_state: str, misses: int, cycle: int, t_s: float,

@@ -47,29 +47,29 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controller.config.controller_config import build_controller, needs_model
-from controller.config.daemon_config import (
+from smactl.controller.config.controller_config import build_controller, needs_model
+from smactl.controller.config.daemon_config import (
     LoadedConfig,
     load_daemon_config,
     require_writable_log_folder,
     with_overrides,
 )
-from controller.core.controllers import Controller
-from controller.core.pwm import volts_to_duty
-from controller.runlog.folderlock import FolderLock, FolderLockedError
-from controller.runlog.mcaplog import RunLogger, Topics
-from controller.runlog.mcaprecover import recover_folder
-from controller.runlog.records import TimingRecord, to_payload
-from controller.runtime import cycle as cy
-from controller.runtime import safety
-from controller.runtime.clock import Clock, MonotonicClock
-from controller.runtime.cycle import sample_angle
-from controller.runtime.cyclelog import mcu_record, write_cycle
-from controller.runtime.devices import McuPort, open_mcu, open_tracker
-from controller.runtime.live import LivePublisher, start_live
-from controller.runtime.sdnotify import Notifier, watchdog_interval_s
-from drivers.mcu.link import McuLinkError, McuStatus, percentile
-from drivers.tracker.base import Tracker
+from smactl.controller.core.controllers import Controller
+from smactl.controller.core.pwm import volts_to_duty
+from smactl.controller.runlog.folderlock import FolderLock, FolderLockedError
+from smactl.controller.runlog.mcaplog import RunLogger, Topics
+from smactl.controller.runlog.mcaprecover import recover_folder
+from smactl.controller.runlog.records import TimingRecord, to_payload
+from smactl.controller.runtime import cycle as cy
+from smactl.controller.runtime import safety
+from smactl.controller.runtime.clock import Clock, MonotonicClock
+from smactl.controller.runtime.cycle import sample_angle
+from smactl.controller.runtime.cyclelog import mcu_record, write_cycle
+from smactl.controller.runtime.devices import McuPort, open_mcu, open_tracker
+from smactl.controller.runtime.live import LivePublisher, start_live
+from smactl.controller.runtime.sdnotify import Notifier, watchdog_interval_s
+from smactl.drivers.mcu.link import McuLinkError, McuStatus, percentile
+from smactl.drivers.tracker.base import Tracker
 
 __all__ = ["Daemon", "run_daemon", "sample_angle", "volts_to_duty"]
 

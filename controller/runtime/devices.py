@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from typing import Any, Protocol
 
-from controller.config.daemon_config import LoadedConfig
-from drivers.mcu.link import LinkState, McuStatus
-from drivers.tracker import registry as trackers
-from drivers.tracker.base import Tracker
+from smactl.controller.config.daemon_config import LoadedConfig
+from smactl.drivers.mcu.link import LinkState, McuStatus
+from smactl.drivers.tracker import registry as trackers
+from smactl.drivers.tracker.base import Tracker
 
 
 class McuPort(Protocol):
@@ -33,7 +33,7 @@ class McuPort(Protocol):
 
 def open_mcu(loaded: LoadedConfig) -> McuPort:
     """The serial link to the MCU of ``loaded``'s ``mcu`` section (not yet connected)."""
-    from drivers.mcu import link
+    from smactl.drivers.mcu import link
 
     mc = loaded.config.mcu
     return link.McuLink(loaded.mcu_port, link.McuLinkConfig(

@@ -63,9 +63,9 @@ from typing import Any
 
 import numpy as np
 
-from controller.core.geometry import BeamConvention, arc_chord_length_m, matrix_to_quat_wxyz
-from controller.runlog.mcaplog import encode_json
-from controller.runlog.records import (
+from smactl.controller.core.geometry import BeamConvention, arc_chord_length_m, matrix_to_quat_wxyz
+from smactl.controller.runlog.mcaplog import encode_json
+from smactl.controller.runlog.records import (
     LOG_LEVELS,
     EventRecord,
     FrameTransform,
@@ -77,9 +77,9 @@ from controller.runlog.records import (
     Vector3,
     to_payload,
 )
-from controller.runlog.schema import SCHEMAS, Topics
-from controller.runtime.cycle import CycleRecord
-from controller.runtime.cyclelog import records_of
+from smactl.controller.runlog.schema import SCHEMAS, Topics
+from smactl.controller.runtime.cycle import CycleRecord
+from smactl.controller.runtime.cyclelog import records_of
 
 log = logging.getLogger("smactl.live")
 

@@ -143,7 +143,7 @@ class FoxgloveClient:
 
 
 def main(argv: list[str]) -> int:
-    """``python -m controller.runtime.live_client URL``: subscribe to every channel until
+    """``python -m smactl.controller.runtime.live_client URL``: subscribe to every channel until
     SIGINT/SIGTERM, then print the message counts by topic as one JSON line."""
     import signal
 

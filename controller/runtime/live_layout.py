@@ -8,8 +8,8 @@ the controller asked for (``/control``), (c) the observed and the reference tend
 V², eq 10); beside them a 3-D panel in the tracker frame with the beam's arc (``/beam``) and the
 sensor frames (``/tracker/base``, ``/tracker/tip``), and a Log panel of ``/log``.
 
-``python -m controller.runtime.live_layout [PATH]`` writes it (default: the shipped file); a test
-checks that the shipped file is this function's output.
+``python -m smactl.controller.runtime.live_layout [PATH]`` writes it (default: the shipped file);
+a test checks that the shipped file is this function's output.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import pathlib
 import sys
 from typing import Any
 
-from controller.runtime.live import BEAM_TOPIC, TRACKER_FRAME
+from smactl.controller.runtime.live import BEAM_TOPIC, TRACKER_FRAME
 
 #: (title, [(message path, label, colour)]): Figure 12's panels (a)-(d)
 PLOTS: tuple[tuple[str, tuple[tuple[str, str, str], ...]], ...] = (
@@ -66,7 +66,7 @@ def layout_json() -> str:
 
 
 def main(argv: list[str]) -> int:
-    from controller.config import shipped
+    from smactl.controller.config import shipped
 
     path = pathlib.Path(argv[0]) if argv else shipped.data_file("foxglove-layout.json")
     path.write_text(layout_json(), encoding="utf-8")

@@ -28,11 +28,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controller.core.hrnn import FloatArray
-from controller.core.pwm import duty_to_volts
-from controller.runtime import cycle as cy
-from controller.runtime.clock import SimClock
-from drivers.tracker.base import TrackerSample
+from smactl.controller.core.hrnn import FloatArray
+from smactl.controller.core.pwm import duty_to_volts
+from smactl.controller.runtime import cycle as cy
+from smactl.controller.runtime.clock import SimClock
+from smactl.drivers.tracker.base import TrackerSample
 
 
 class PlantLike(Protocol):

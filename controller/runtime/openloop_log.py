@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from controller.core.openloop import Profile, RampProfile, StepProfile, TableProfile
+from smactl.controller.core.openloop import Profile, RampProfile, StepProfile, TableProfile
 
 OPENLOOP_ATTACHMENT = "openloop.yaml"
 DT_S = 0.02  # the 50 Hz loop

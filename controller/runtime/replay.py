@@ -47,18 +47,22 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.config.configfile import ConfigError, from_mapping
-from controller.config.controller_config import ControllerConfig, build_controller, needs_model
-from controller.config.daemon_config import McuConfig, SafetyConfig
-from controller.core import hrnn, registry
-from controller.core.controllers import Controller
-from controller.core.geometry import AngleResult, BeamConvention
-from controller.runlog import fingerprint as fpr
-from controller.runlog.mcapread import read_attachment
-from controller.runlog.reader import LoggedRun, read_run
-from controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
-from controller.runtime import cycle as cy
-from drivers.tracker.base import TrackerSample
+from smactl.controller.config.configfile import ConfigError, from_mapping
+from smactl.controller.config.controller_config import (
+    ControllerConfig,
+    build_controller,
+    needs_model,
+)
+from smactl.controller.config.daemon_config import McuConfig, SafetyConfig
+from smactl.controller.core import hrnn, registry
+from smactl.controller.core.controllers import Controller
+from smactl.controller.core.geometry import AngleResult, BeamConvention
+from smactl.controller.runlog import fingerprint as fpr
+from smactl.controller.runlog.mcapread import read_attachment
+from smactl.controller.runlog.reader import LoggedRun, read_run
+from smactl.controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
+from smactl.controller.runtime import cycle as cy
+from smactl.drivers.tracker.base import TrackerSample
 
 DEFAULT_TOLERANCE_V = 1e-9
 
@@ -133,8 +137,8 @@ def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]
     source = f"{run.path}:{CONFIG_ATTACHMENT}"
     cfg_map = run.config()
     if run.controller == "openloop":
-        from controller.core.openloop import OpenLoop
-        from controller.runtime.openloop_log import OPENLOOP_ATTACHMENT, profile_from_mapping
+        from smactl.controller.core.openloop import OpenLoop
+        from smactl.controller.runtime.openloop_log import OPENLOOP_ATTACHMENT, profile_from_mapping
 
         section = (cfg_map or {}).get("openloop")
         if not isinstance(section, dict):

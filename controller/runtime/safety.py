@@ -68,7 +68,7 @@ import enum
 import math
 from dataclasses import dataclass, field, replace
 
-from controller.runtime.safety_config import SafetyConfig
+from smactl.controller.runtime.safety_config import SafetyConfig
 
 ARM_CLEARABLE = frozenset({"mcu_not_armed", "mcu_fault"})
 

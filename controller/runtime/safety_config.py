@@ -16,8 +16,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from controller.config import configfile
-from controller.config.configfile import HOUR_S, ConfigError
+from smactl.controller.config import configfile
+from smactl.controller.config.configfile import HOUR_S, ConfigError
 
 SECTION = "safety"
 

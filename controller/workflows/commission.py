@@ -63,14 +63,18 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import defaults, hrnn, references
-from controller.core.iismc_options import IismcOptions
-from controller.core.openloop import StepProfile
-from controller.core.thermal import ThermalModel
-from controller.ident import commission as cm
-from controller.ident.excitation import excitation_profile
-from controller.runtime.lockstep import RunResult
+from smactl.controller.config.controller_config import (
+    DEFAULT_MODEL,
+    ControllerConfig,
+    build_controller,
+)
+from smactl.controller.core import defaults, hrnn, references
+from smactl.controller.core.iismc_options import IismcOptions
+from smactl.controller.core.openloop import StepProfile
+from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.ident import commission as cm
+from smactl.controller.ident.excitation import excitation_profile
+from smactl.controller.runtime.lockstep import RunResult
 
 STAGES = ("identify", "excite", "train", "tune", "validate", "report")
 STEP_A_V, STEP_B_V, STEP_HOLD_S, STEP_OFF_S = 3.3, 3.6, 20.0, 20.0
@@ -127,7 +131,7 @@ def load_plant(spec: str | None) -> tuple[Callable[[], Any] | None, Any]:
         return None, None
     path = pathlib.Path(spec)
     if path.suffix in (".yaml", ".yml") or path.is_file():
-        from sim.plant.hem import load_plant_params
+        from smactl.sim.plant.hem import load_plant_params
 
         return None, load_plant_params(path)
     mod_name, _, attr = spec.partition(":")
@@ -153,8 +157,8 @@ def _true_thermal(ctx: Context) -> dict[str, float] | None:
         return None
     p = ctx.plant_params
     if p is None:
-        from controller.workflows.simrun import load_sim_config
-        from sim.plant.hem import load_plant_params
+        from smactl.controller.workflows.simrun import load_sim_config
+        from smactl.sim.plant.hem import load_plant_params
 
         loaded = load_sim_config(ctx.config)
         p = load_plant_params(loaded.plant_path) if loaded.plant_path else load_plant_params()
@@ -169,7 +173,7 @@ def _true_thermal(ctx: Context) -> dict[str, float] | None:
 def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
                 excitation: str | None = None) -> pathlib.Path:
     """One open-loop run: lockstep (``--sim``) or through the daemon; returns its log."""
-    from controller.workflows import identify as ident
+    from smactl.controller.workflows import identify as ident
 
     if ctx.sim:
         folder = ctx.out / "logs" / stage
@@ -183,7 +187,7 @@ def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
             time.sleep(ctx.cool_s)
         path = ident.run_daemon_and_log(profile, ctx.config, kind,
                                         show_progress=ctx.show_progress, excitation=excitation)
-    from controller.runlog.reader import read_run
+    from smactl.controller.runlog.reader import read_run
 
     run = read_run(path)
     ctx.bench_s += float(run.t_s[-1] - run.t_s[0]) + (0.0 if ctx.sim else ctx.cool_s)
@@ -192,7 +196,7 @@ def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
 
 
 def _arrays(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from controller.runlog.reader import read_run
+    from smactl.controller.runlog.reader import read_run
 
     run = read_run(path)
     ran = np.isfinite(run.used_deg)  # from the first cycle the profile ran
@@ -210,8 +214,8 @@ def thermal_of(res: dict[str, Any]) -> ThermalModel:
 
 
 def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    from controller.ident import identification as ide
-    from controller.workflows import identify as ident
+    from smactl.controller.ident import identification as ide
+    from smactl.controller.workflows import identify as ident
 
     step_a = run_profile(ctx, StepProfile(STEP_A_V, STEP_HOLD_S, STEP_OFF_S), "step", "identify",
                          ctx.seed)
@@ -264,13 +268,13 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
 
 def _safety(ctx: Context) -> Any:
-    from controller.config.daemon_config import load_daemon_config
+    from smactl.controller.config.daemon_config import load_daemon_config
 
     return load_daemon_config(ctx.config, check_files=False).config.safety
 
 
 def stage_excite(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    from controller.runlog.reader import read_run
+    from smactl.controller.runlog.reader import read_run
 
     cap = float(ctx.results["identify"]["outputs"]["excitation_cap_volts"])
     logs, faults = {}, 0
@@ -291,9 +295,9 @@ def stage_excite(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
 
 def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    from controller.core.robustness import inverse_error
-    from controller.runlog.datasets import datasets_from_logs, describe_sources
-    from controller.workflows.train import train
+    from smactl.controller.core.robustness import inverse_error
+    from smactl.controller.runlog.datasets import datasets_from_logs, describe_sources
+    from smactl.controller.workflows.train import train
 
     thermal = thermal_of(ctx.results["identify"])
     logs = ctx.results["excite"]["outputs"]["logs"]
@@ -318,7 +322,7 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
 
 def _rate_hz(ctx: Context) -> float:
-    from controller.config.daemon_config import load_daemon_config
+    from smactl.controller.config.daemon_config import load_daemon_config
 
     return float(load_daemon_config(ctx.config, check_files=False).config.loop.rate_hz)
 
@@ -349,7 +353,7 @@ class TwinScore:
     tracker_noise: bool = True
 
     def twin(self) -> Any:
-        from controller.workflows.twin import tracker_of_sim_config, twin_of
+        from smactl.controller.workflows.twin import tracker_of_sim_config, twin_of
 
         tracker = tracker_of_sim_config(0.0, self.config)
         if not self.tracker_noise:
@@ -358,12 +362,12 @@ class TwinScore:
         return twin_of(self.thermal, self.model_path, tracker)
 
     def run(self, cfg: Any) -> RunResult:
-        from controller.workflows.twin import run_on_twin
+        from smactl.controller.workflows.twin import run_on_twin
 
         return run_on_twin(self.twin(), cfg, _validation_reference(), config=self.config)
 
     def __call__(self, cfg: Any) -> float:
-        from controller.workflows.scoring import second_period
+        from smactl.controller.workflows.scoring import second_period
 
         return second_period(self.run(cfg), VALIDATION[1]).rms_error_deg
 
@@ -371,9 +375,9 @@ class TwinScore:
 def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     thermal = thermal_of(ctx.results["identify"])
     model_path = ctx.results["train"]["outputs"]["model"]
-    from controller.ident import tune as tn
-    from controller.workflows.iismc_variants import recommended
-    from controller.workflows.tune import process_map
+    from smactl.controller.ident import tune as tn
+    from smactl.controller.workflows.iismc_variants import recommended
+    from smactl.controller.workflows.tune import process_map
 
     # Decision: the IISMC with its options on (reference correction, h/γ estimation, soft
     # start, Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both
@@ -416,7 +420,7 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     data["controller"] = section
     # keep relative paths pointing where the input's did; the log folder as the input's
     # config resolves it (a shipped default's: ./logs or $SMACTL_LOG_DIR, never the package)
-    from controller.config.daemon_config import load_daemon_config
+    from smactl.controller.config.daemon_config import load_daemon_config
 
     log_section = dict(data.get("log") or {})
     log_section["folder"] = str(load_daemon_config(ctx.config, check_files=False).log_folder)
@@ -435,7 +439,7 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
 
 def _run_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel,
                     label: str) -> RunResult:
-    from controller.workflows.simrun import SimOptions, run_sim
+    from smactl.controller.workflows.simrun import SimOptions, run_sim
 
     ref = _validation_reference()
     opts = SimOptions(config=ctx.config, plant_params=ctx.plant_params, plant=ctx.plant_factory,
@@ -453,8 +457,8 @@ def _section(cfg: Any, model: hrnn.HrnnModel) -> dict[str, Any]:
 
 
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    from controller.core.robustness import gain_bound, inverse_error
-    from controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.core.robustness import gain_bound, inverse_error
+    from smactl.controller.runlog.datasets import datasets_from_logs
 
     thermal = thermal_of(ctx.results["identify"])
     model = hrnn.load(ctx.results["train"]["outputs"]["model"])
@@ -495,7 +499,7 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
 
 def _smc(d: dict[str, Any]) -> Any:
-    from controller.core.smc import SmcGains
+    from smactl.controller.core.smc import SmcGains
 
     return SmcGains(**d)
 
@@ -505,8 +509,8 @@ def _bench_validation(ctx: Context, cfg: Any,
     """The closed loop through the daemon with the commissioned config; scored on the measured
     angle (no true angle on hardware). |u_eq| for bound (8) from the same reference on the
     twin."""
-    from controller.runlog.reader import read_run
-    from controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
+    from smactl.controller.runlog.reader import read_run
+    from smactl.controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
 
     kind, f, lo, hi = VALIDATION
     cfg_path = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
@@ -536,7 +540,7 @@ def _bench_validation(ctx: Context, cfg: Any,
 
 
 def stage_report(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    from controller.workflows.commission_report import write_report
+    from smactl.controller.workflows.commission_report import write_report
 
     md, figs = write_report(ctx.out, ctx.results, ctx.bench_s)
     for p in figs:

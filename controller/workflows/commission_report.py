@@ -30,9 +30,9 @@ def _plt() -> Any:
 
 
 def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
-    from controller.core.thermal import ThermalModel
-    from controller.runlog.datasets import eq13_temperature
-    from controller.workflows.commission import _arrays
+    from smactl.controller.core.thermal import ThermalModel
+    from smactl.controller.runlog.datasets import eq13_temperature
+    from smactl.controller.workflows.commission import _arrays
 
     plt = _plt()
     o = res["identify"]["outputs"]
@@ -65,8 +65,8 @@ def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
 
 
 def _datasets(res: dict[str, Any]) -> tuple[Any, Any, Any]:
-    from controller.core.thermal import ThermalModel
-    from controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.core.thermal import ThermalModel
+    from smactl.controller.runlog.datasets import datasets_from_logs
 
     th = ThermalModel(**res["identify"]["outputs"]["thermal"])
     logs = res["excite"]["outputs"]["logs"]
@@ -76,7 +76,7 @@ def _datasets(res: dict[str, Any]) -> tuple[Any, Any, Any]:
 
 def fig_hrnn(out: pathlib.Path, res: dict[str, Any], model: Any, data: tuple[Any, Any]
              ) -> pathlib.Path:
-    from controller.core import hrnn
+    from smactl.controller.core import hrnn
 
     plt = _plt()
     fit = res["train"]["outputs"]["fit"]
@@ -99,7 +99,7 @@ def fig_hrnn(out: pathlib.Path, res: dict[str, Any], model: Any, data: tuple[Any
 
 
 def fig_inverse(out: pathlib.Path, res: dict[str, Any], model: Any, test: Any) -> pathlib.Path:
-    from controller.core import hrnn, hrnn_inverse
+    from smactl.controller.core import hrnn, hrnn_inverse
 
     plt = _plt()
     tab = hrnn_inverse.tables(model)
@@ -172,7 +172,7 @@ def fig_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | Non
 
 def write_report(out: pathlib.Path, res: dict[str, Any],
                  bench_s: float) -> tuple[pathlib.Path, list[pathlib.Path]]:
-    from controller.core import hrnn
+    from smactl.controller.core import hrnn
 
     model = hrnn.load(res["train"]["outputs"]["model"])
     _, tr, te = _datasets(res)

@@ -29,14 +29,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from controller.core import defaults
-from controller.core.openloop import OpenLoop, Profile, RampProfile, StepProfile
-from controller.core.references import Reference
-from controller.ident import identification as ide
-from controller.ident.excitation import excitation_profile
-from controller.runlog.datasets import EXCITATION_ATTACHMENT, LoggedRun, read_run
-from controller.runtime.lockstep import RunResult
-from controller.runtime.openloop_log import DT_S, OPENLOOP_ATTACHMENT, profile_yaml
+from smactl.controller.core import defaults
+from smactl.controller.core.openloop import OpenLoop, Profile, RampProfile, StepProfile
+from smactl.controller.core.references import Reference
+from smactl.controller.ident import identification as ide
+from smactl.controller.ident.excitation import excitation_profile
+from smactl.controller.runlog.datasets import EXCITATION_ATTACHMENT, LoggedRun, read_run
+from smactl.controller.runtime.lockstep import RunResult
+from smactl.controller.runtime.openloop_log import DT_S, OPENLOOP_ATTACHMENT, profile_yaml
 
 __all__ = ["DT_S", "OPENLOOP_ATTACHMENT", "excitation_profile", "profile_yaml"]
 
@@ -75,8 +75,8 @@ def run_sim(
     logged (the profile attached as the ``openloop:`` section). ``plant``: a factory of any
     plant with the lockstep plant protocol (``controller.workflows.simrun.SimOptions.plant``); it
     replaces the HEM plant of ``params``."""
-    from controller.workflows.simrun import SimOptions
-    from controller.workflows.simrun import run_sim as simrun
+    from smactl.controller.workflows.simrun import SimOptions
+    from smactl.controller.workflows.simrun import run_sim as simrun
 
     ref = Reference("constant", 0.1)  # ignored by the open loop
     return simrun(OpenLoop(profile), ref, profile.duration_s + dt_s,
@@ -101,7 +101,7 @@ def run_and_log(
     """Run in simulation with a progress bar and write the MCAP log; returns its path.
     ``extra_metadata["excitation"]`` (train / test) is also attached as ``excitation.yaml``,
     as the daemon path does."""
-    from controller.runtime.progress import Progress
+    from smactl.controller.runtime.progress import Progress
 
     total = round(profile.duration_s / DT_S)
     bar = Progress(total, f"identify {kind} (sim)", "cycle", enabled=show_progress)
@@ -138,9 +138,9 @@ def run_daemon_and_log(
     ``config``; returns the MCAP log's path. ConfigError for a bad config, ValueError (for a
     person) if the run failed. ``excitation`` (train / test) is attached as
     ``excitation.yaml`` so that ``smactl train`` keeps the run's role."""
-    from controller.config.daemon_config import load_daemon_config
-    from controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
-    from controller.runtime.progress import Progress
+    from smactl.controller.config.daemon_config import load_daemon_config
+    from smactl.controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
+    from smactl.controller.runtime.progress import Progress
 
     rate_hz = load_daemon_config(config, check_files=False).config.loop.rate_hz  # ConfigError
     dt_s = 1.0 / rate_hz
@@ -214,7 +214,7 @@ def load_heating_curve(path: str | pathlib.Path) -> ide.HeatingBranch:
 def sim_heating_curve(params: Any = None) -> ide.HeatingBranch:
     """Simulated lab data: the plant material's heating branch, from a thermally slow copy of
     the plant (h = 0.005 1/s, ≤ 0.5 K/s) so the h and γ under test play no part in it."""
-    from sim.plant.hem import load_plant_params, simulate
+    from smactl.sim.plant.hem import load_plant_params, simulate
 
     p = load_plant_params() if params is None else params
     slow = dataclasses.replace(p, h_per_s=0.005, gamma_k_per_s_v2=0.005 * 100.0 / 16.0)
@@ -306,7 +306,7 @@ def run_profile(target: RunTarget, profile: Profile, kind: str, seed: int,
 
 def sim_plant(plant_path: pathlib.Path | None = None) -> Any:
     """The simulated HEM plant's parameters (``plant_path``; None: the shipped plant)."""
-    from sim.plant.hem import load_plant_params
+    from smactl.sim.plant.hem import load_plant_params
 
     return load_plant_params(plant_path)
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Any
 
-from controller.config.controller_config import ControllerConfig
-from controller.core.iismc_options import IismcOptions
-from controller.core.smc import SmcGains
+from smactl.controller.config.controller_config import ControllerConfig
+from smactl.controller.core.iismc_options import IismcOptions
+from smactl.controller.core.smc import SmcGains
 
 #: The "on" values of each addition (chosen by measurement, see docs/control.md). Keys of
 #: ``controller.iismc`` (IismcOptions); a key ``smc.<name>`` is one of ``controller.smc``.

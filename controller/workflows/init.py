@@ -22,7 +22,7 @@ import shutil
 import sys
 from dataclasses import dataclass
 
-from controller.config import shipped
+from smactl.controller.config import shipped
 
 UNIT_FILE = "smactl.service"
 RULES_FILE = "99-smactl.rules"

@@ -11,7 +11,7 @@ import functools
 import pathlib
 from typing import Any
 
-from controller.core import hrnn
+from smactl.controller.core import hrnn
 
 
 @functools.lru_cache(maxsize=16)
@@ -21,7 +21,7 @@ def _model(path: str) -> hrnn.HrnnModel:
 
 @functools.lru_cache(maxsize=8)
 def _twin(path: str) -> Any:
-    from sim.plant.twin import load_twin
+    from smactl.sim.plant.twin import load_twin
 
     return load_twin(path)
 

@@ -26,21 +26,25 @@ from typing import Any
 
 import numpy as np
 
-from controller.config import shipped
-from controller.config.configfile import (
+from smactl.controller.config import shipped
+from smactl.controller.config.configfile import (
     ConfigError,
     from_mapping,
     parse_yaml,
     read_text,
     to_mapping,
 )
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import defaults, hrnn, references
-from controller.core.hrnn import HrnnModel
-from controller.core.robustness import gain_bound, inverse_error
-from controller.ident.hrnn_train import Dataset
-from controller.runtime.lockstep import RunResult
-from controller.workflows.scoring import second_period
+from smactl.controller.config.controller_config import (
+    DEFAULT_MODEL,
+    ControllerConfig,
+    build_controller,
+)
+from smactl.controller.core import defaults, hrnn, references
+from smactl.controller.core.hrnn import HrnnModel
+from smactl.controller.core.robustness import gain_bound, inverse_error
+from smactl.controller.ident.hrnn_train import Dataset
+from smactl.controller.runtime.lockstep import RunResult
+from smactl.controller.workflows.scoring import second_period
 
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
 TUNED_GAINS = shipped.data_dir() / "tuned-gains.yaml"
@@ -53,7 +57,7 @@ def load_tuned(paths: list[pathlib.Path], base: Any) -> dict[str, tuple[Any, dic
     ``ConfigError`` naming the file and the key."""
     import yaml
 
-    from controller.ident.tune import merge_fragment
+    from smactl.controller.ident.tune import merge_fragment
 
     out: dict[str, tuple[Any, dict[str, Any]]] = {}
     for path in paths:
@@ -103,7 +107,7 @@ def run_reference(
     """One reference, two periods from cold. ``plant``: a factory of any plant with the
     lockstep plant protocol (``controller.workflows.simrun.SimOptions.plant``); it replaces the HEM
     plant of ``plant_params``."""
-    from controller.workflows.simrun import SimOptions, run_sim
+    from smactl.controller.workflows.simrun import SimOptions, run_sim
 
     ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
     ctrl = build_controller(controller_cfg, model=model)
@@ -222,9 +226,9 @@ def reproduce(
 ) -> Reproduction:
     """Table 2 (module docstring). ``on_run(done, total, what)`` before each run; with
     ``progress`` a progress display (``controller.runtime.progress``)."""
-    from controller.runtime.progress import progress_iter
-    from sim.plant.hem import load_plant_params, parse_perturbation, perturb
-    from sim.plant.hrnn_data import plant_datasets
+    from smactl.controller.runtime.progress import progress_iter
+    from smactl.sim.plant.hem import load_plant_params, parse_perturbation, perturb
+    from smactl.sim.plant.hrnn_data import plant_datasets
 
     nominal = load_plant_params()
     plant_params = perturb(nominal, **parse_perturbation(perturbation)) if perturbation else nominal
@@ -284,7 +288,7 @@ def reproduce(
 
 
 def _gains(cfg: Any, kind: str) -> dict[str, float]:
-    from controller.ident.tune import TUNABLE, get_path
+    from smactl.controller.ident.tune import TUNABLE, get_path
 
     return {p.path: float(get_path(cfg, p.path)) for p in TUNABLE[kind]}
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.runtime.lockstep import RunResult
+from smactl.controller.runtime.lockstep import RunResult
 
 
 @dataclass(frozen=True)

@@ -31,15 +31,15 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from controller.config import shipped
-from controller.config.daemon_config import LoadedConfig, load_daemon_config
-from controller.core import hrnn
-from controller.core.controllers import Controller
-from controller.core.defaults import ACTIVE_LENGTH_M
-from controller.core.references import Reference
-from controller.runtime import cycle as cy
-from controller.runtime.clock import SimClock
-from controller.runtime.lockstep import LockstepDevices, PlantLike, RunResult, run_lockstep
+from smactl.controller.config import shipped
+from smactl.controller.config.daemon_config import LoadedConfig, load_daemon_config
+from smactl.controller.core import hrnn
+from smactl.controller.core.controllers import Controller
+from smactl.controller.core.defaults import ACTIVE_LENGTH_M
+from smactl.controller.core.references import Reference
+from smactl.controller.runtime import cycle as cy
+from smactl.controller.runtime.clock import SimClock
+from smactl.controller.runtime.lockstep import LockstepDevices, PlantLike, RunResult, run_lockstep
 
 SIM_CONFIG = shipped.data_file("sim.yaml")  # package data: an installed smactl finds it too
 
@@ -60,10 +60,10 @@ def load_sim_config(path: pathlib.Path = SIM_CONFIG) -> LoadedConfig:
 
 
 def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> LockstepDevices:
-    from sim.devices.inprocess_mcu import InProcessMcu
-    from sim.devices.tracker_model import SimTracker, TrackerModel
-    from sim.devices.virtual_mcu import McuModel
-    from sim.plant.hem import Plant, load_plant_params
+    from smactl.sim.devices.inprocess_mcu import InProcessMcu
+    from smactl.sim.devices.tracker_model import SimTracker, TrackerModel
+    from smactl.sim.devices.virtual_mcu import McuModel
+    from smactl.sim.plant.hem import Plant, load_plant_params
 
     cfg = loaded.config
     sc, tc, geo = cfg.sim, cfg.tracker, cfg.tracker.geometry
@@ -142,8 +142,8 @@ def run_sim(
     if log_folder is None:
         return run_lockstep(cfg, devs, duration_s, period, progress), None
 
-    from controller.runlog.mcaplog import RunLogger
-    from controller.runtime.cyclelog import mcu_record, write_cycle
+    from smactl.controller.runlog.mcaplog import RunLogger
+    from smactl.controller.runtime.cyclelog import mcu_record, write_cycle
 
     logger = RunLogger(log_folder, name_prefix=name_prefix, clock=clock, fsync_period_s=None)
     try:

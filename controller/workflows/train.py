@@ -12,10 +12,10 @@ import pathlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from controller.core import hrnn
-from controller.core.hrnn import DEFAULT_CHI
-from controller.core.thermal import ThermalModel
-from controller.ident.hrnn_train import Dataset, FitReport, fit, normalisation_for
+from smactl.controller.core import hrnn
+from smactl.controller.core.hrnn import DEFAULT_CHI
+from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.ident.hrnn_train import Dataset, FitReport, fit, normalisation_for
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,7 @@ class TrainingData:
 
 def train_from_sim(dt_s: float = 0.02) -> TrainingData:
     """The Figure-6-style excitations recorded from the simulated plant."""
-    from sim.plant.hrnn_data import plant_datasets
+    from smactl.sim.plant.hrnn_data import plant_datasets
 
     train_data, test_data = plant_datasets(dt_s=dt_s)
     return TrainingData(train_data, test_data, f"simulated plant (config/plant.yaml), dt {dt_s} s")
@@ -37,7 +37,7 @@ def train_from_sim(dt_s: float = 0.02) -> TrainingData:
 def train_from_logs(logs: Sequence[pathlib.Path], thermal: ThermalModel | None,
                     temperature: str = "auto") -> TrainingData:
     """Datasets from logged excitation runs (ValueError naming the log if unusable)."""
-    from controller.runlog.datasets import datasets_from_logs, describe_sources
+    from smactl.controller.runlog.datasets import datasets_from_logs, describe_sources
 
     train_data, test_data = datasets_from_logs(list(logs), thermal, temperature)
     notes = tuple(describe_sources(list(logs), thermal, temperature))

@@ -25,14 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from controller.config.configfile import ConfigError
-from controller.config.controller_config import ControllerConfig
-from controller.core import defaults, references
-from controller.ident import tune as tn
-from controller.runtime.progress import Progress
-from controller.workflows import models
-from controller.workflows.scoring import second_period
-from controller.workflows.twin import run_on_twin
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.config.controller_config import ControllerConfig
+from smactl.controller.core import defaults, references
+from smactl.controller.ident import tune as tn
+from smactl.controller.runtime.progress import Progress
+from smactl.controller.workflows import models
+from smactl.controller.workflows.scoring import second_period
+from smactl.controller.workflows.twin import run_on_twin
 
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
 FAULT_PENALTY_DEG = 10.0

@@ -20,11 +20,15 @@ from typing import Any
 
 import numpy as np
 
-from controller.config.controller_config import DEFAULT_MODEL, ControllerConfig, build_controller
-from controller.core import defaults, hrnn, references
-from controller.core.thermal import ThermalModel
-from controller.runtime.lockstep import RunResult
-from controller.workflows.simrun import SIM_CONFIG, cycle_config, load_sim_config
+from smactl.controller.config.controller_config import (
+    DEFAULT_MODEL,
+    ControllerConfig,
+    build_controller,
+)
+from smactl.controller.core import defaults, hrnn, references
+from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.runtime.lockstep import RunResult
+from smactl.controller.workflows.simrun import SIM_CONFIG, cycle_config, load_sim_config
 
 
 def run_on_twin(twin: Any, cfg: ControllerConfig, reference: references.Reference, *,
@@ -33,12 +37,12 @@ def run_on_twin(twin: Any, cfg: ControllerConfig, reference: references.Referenc
                 periods: float = 2.0) -> RunResult:
     """``periods`` of ``reference`` with the controller ``cfg`` (its HRNN: ``controller_model``,
     else the twin's) on ``twin``'s plant (module docstring)."""
-    from controller.runtime.clock import SimClock
-    from controller.runtime.lockstep import LockstepDevices, run_lockstep
-    from sim.devices.inprocess_mcu import InProcessMcu
-    from sim.devices.tracker_model import SimTracker, TrackerModel
-    from sim.devices.virtual_mcu import McuModel
-    from sim.plant.twin import TwinPlant
+    from smactl.controller.runtime.clock import SimClock
+    from smactl.controller.runtime.lockstep import LockstepDevices, run_lockstep
+    from smactl.sim.devices.inprocess_mcu import InProcessMcu
+    from smactl.sim.devices.tracker_model import SimTracker, TrackerModel
+    from smactl.sim.devices.virtual_mcu import McuModel
+    from smactl.sim.plant.twin import TwinPlant
 
     loaded = load_sim_config(config)
     c = loaded.config
@@ -62,8 +66,8 @@ def run_on_twin(twin: Any, cfg: ControllerConfig, reference: references.Referenc
 def twin_of(thermal: ThermalModel, model_path: str | pathlib.Path, tracker: Any) -> Any:
     """An in-memory twin (``sim.plant.twin.Twin``) of an identified model, an HRNN file and a
     tracker (``TwinTracker``); the model comes from the workflows' cache."""
-    from controller.workflows.models import load_model
-    from sim.plant.twin import Twin, TwinConfig, TwinThermal
+    from smactl.controller.workflows.models import load_model
+    from smactl.sim.plant.twin import Twin, TwinConfig, TwinThermal
 
     th = TwinThermal(thermal.h_per_s, thermal.gamma_k_per_s_v2, thermal.t_inf_c)
     return Twin(TwinConfig(th, str(model_path), tracker), load_model(model_path),
@@ -72,7 +76,7 @@ def twin_of(thermal: ThermalModel, model_path: str | pathlib.Path, tracker: Any)
 
 def tracker_of_sim_config(latency_s: float, config: pathlib.Path = SIM_CONFIG) -> Any:
     """The tracker of a daemon config's ``sim`` section (noise, rate) with ``latency_s``."""
-    from sim.plant.twin import TwinTracker
+    from smactl.sim.plant.twin import TwinTracker
 
     sc = load_sim_config(config).config.sim
     return TwinTracker(latency_s, sc.position_noise_m, sc.orientation_noise_deg,
@@ -82,7 +86,7 @@ def tracker_of_sim_config(latency_s: float, config: pathlib.Path = SIM_CONFIG) -
 def write_twin(out: pathlib.Path, cfg: Any, twin_yaml: Any = None) -> Any:
     """Write the twin config ``cfg`` to ``out``; returns ``cfg``."""
     if twin_yaml is None:
-        from sim.plant.twin import twin_yaml
+        from smactl.sim.plant.twin import twin_yaml
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("# smactl twin: a plant model from identification data (sim/plant/twin.py)\n"
                    + twin_yaml(cfg))
@@ -101,10 +105,10 @@ def build_twin_from_sim(out: pathlib.Path, latency_s: float = 0.0,
                         model_path: pathlib.Path = DEFAULT_MODEL, volts: float = 3.4,
                         seed: int = 0) -> Any:
     """Commission a twin on the simulated bench (module docstring); writes ``out``."""
-    from controller.core.openloop import StepProfile
-    from controller.ident.identification import identify_step
-    from controller.workflows.identify import run_sim, sim_heating_curve
-    from sim.plant.twin import TwinConfig, TwinThermal
+    from smactl.controller.core.openloop import StepProfile
+    from smactl.controller.ident.identification import identify_step
+    from smactl.controller.workflows.identify import run_sim, sim_heating_curve
+    from smactl.sim.plant.twin import TwinConfig, TwinThermal
 
     res, _ = run_sim(StepProfile(volts, 20.0, 20.0), seed=seed)
     ok = np.isfinite(res.measured_deg)
@@ -127,8 +131,8 @@ def build_twin_from_log(out: pathlib.Path, log: pathlib.Path, model_path: pathli
                         heating_curve: pathlib.Path | None, latency_s: float,
                         t_inf_c: float) -> Any:
     """A twin from a logged step run (``smactl identify step``); writes ``out``."""
-    from controller.workflows.identify import analyse_step, load_heating_curve
-    from sim.plant.twin import TwinConfig, TwinThermal
+    from smactl.controller.workflows.identify import analyse_step, load_heating_curve
+    from smactl.sim.plant.twin import TwinConfig, TwinThermal
 
     branch = load_heating_curve(heating_curve) if heating_curve else None
     ident = analyse_step(log, branch, t_inf_c)

@@ -78,9 +78,9 @@ from collections.abc import Callable
 
 import serial
 
-from drivers.mcu import frame as fr
-from drivers.mcu.discovery import candidate_ports
-from drivers.mcu.errors import (
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.discovery import candidate_ports
+from smactl.drivers.mcu.errors import (
     McuLinkError,
     NoReplyError,
     PortBusyError,
@@ -89,10 +89,10 @@ from drivers.mcu.errors import (
     WrongBoardError,
     WrongFirmwareError,
 )
-from drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, Step, _PortGoneError
-from drivers.mcu.port import IO_ERRORS, open_serial
-from drivers.mcu.stats import LinkStats, percentile
-from drivers.mcu.status import LinkState, McuStatus
+from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, Step, _PortGoneError
+from smactl.drivers.mcu.port import IO_ERRORS, open_serial
+from smactl.drivers.mcu.stats import LinkStats, percentile
+from smactl.drivers.mcu.status import LinkState, McuStatus
 
 __all__ = [
     "IO_ERRORS", "LinkMachine", "LinkState", "LinkStats", "McuLink", "McuLinkConfig",

@@ -33,12 +33,12 @@ from collections import deque
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, replace
 
-from drivers.mcu import frame as fr
-from drivers.mcu.errors import WrongFirmwareError
-from drivers.mcu.stats import LinkCounters, LinkStats, snapshot
-from drivers.mcu.status import LinkState, McuStatus
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.errors import WrongFirmwareError
+from smactl.drivers.mcu.stats import LinkCounters, LinkStats, snapshot
+from smactl.drivers.mcu.status import LinkState, McuStatus
 
-log = logging.getLogger("drivers.mcu.link")
+log = logging.getLogger("smactl.drivers.mcu.link")
 
 
 @dataclass(frozen=True)

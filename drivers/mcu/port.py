@@ -13,8 +13,13 @@ import termios
 
 import serial
 
-from drivers.mcu.discovery import candidate_ports
-from drivers.mcu.errors import McuLinkError, PortBusyError, PortNotFoundError, PortPermissionError
+from smactl.drivers.mcu.discovery import candidate_ports
+from smactl.drivers.mcu.errors import (
+    McuLinkError,
+    PortBusyError,
+    PortNotFoundError,
+    PortPermissionError,
+)
 
 IO_ERRORS = (OSError, serial.SerialException, termios.error)
 

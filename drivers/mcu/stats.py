@@ -6,7 +6,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from drivers.mcu.status import LinkState, McuStatus
+from smactl.drivers.mcu.status import LinkState, McuStatus
 
 
 def percentile(values: list[float], q: float) -> float:

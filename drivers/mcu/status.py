@@ -5,7 +5,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from drivers.mcu import frame as fr
+from smactl.drivers.mcu import frame as fr
 
 
 class LinkState(enum.Enum):

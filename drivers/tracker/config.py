@@ -20,10 +20,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from controller.config import configfile
-from controller.config.configfile import HOST_RULE, HOUR_S, ConfigError
-from controller.core.geometry import BeamConvention
-from drivers.tracker.registry import TRACKERS
+from smactl.controller.config import configfile
+from smactl.controller.config.configfile import HOST_RULE, HOUR_S, ConfigError
+from smactl.controller.core.geometry import BeamConvention
+from smactl.drivers.tracker.registry import TRACKERS
 
 SECTION = "tracker"
 TRACKER_KINDS = tuple(TRACKERS)
@@ -57,7 +57,7 @@ class GeometryConfig:
 @dataclass(frozen=True)
 class TrackerConfig:
     kind: Literal[tuple(TRACKER_KINDS)] = field(  # type: ignore[valid-type]
-        default="igtl", metadata={"doc": "tracker driver (drivers.tracker.registry)"})
+        default="igtl", metadata={"doc": "tracker driver (smactl.drivers.tracker.registry)"})
     host: str = field(default="127.0.0.1", metadata=HOST_RULE)
     port: int = field(default=18944, metadata={"min": 1, "max": 65535})
     base_device: str = field(default="BaseToTracker", metadata=IGTL_NAME_RULE)

@@ -58,11 +58,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from drivers.tracker import igtl_wire as wire
-from drivers.tracker.base import Pose, TrackerSample
+from smactl.drivers.tracker import igtl_wire as wire
+from smactl.drivers.tracker.base import Pose, TrackerSample
 
 if TYPE_CHECKING:
-    from drivers.tracker.config import TrackerConfig
+    from smactl.drivers.tracker.config import TrackerConfig
 
 log = logging.getLogger(__name__)
 

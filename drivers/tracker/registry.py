@@ -13,11 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from drivers.tracker.base import Tracker
+from smactl.drivers.tracker.base import Tracker
 
 
 def _igtl(tc: Any) -> Tracker:
-    from drivers.tracker.igtl import IgtlTracker
+    from smactl.drivers.tracker.igtl import IgtlTracker
 
     return IgtlTracker.from_config(tc)
 

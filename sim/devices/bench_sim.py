@@ -42,12 +42,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, ClassVar, Protocol
 
-from controller.config.configfile import ConfigError
-from controller.config.daemon_config import LoadedConfig, load_daemon_config
-from drivers.mcu import frame as fr
-from sim.devices.tracker_server import TrackerServer
-from sim.devices.virtual_mcu import McuConfig, VirtualMcu
-from sim.plant.hem import Plant, duty_to_volts, load_plant_params
+from smactl.controller.config.configfile import ConfigError
+from smactl.controller.config.daemon_config import LoadedConfig, load_daemon_config
+from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices.tracker_server import TrackerServer
+from smactl.sim.devices.virtual_mcu import McuConfig, VirtualMcu
+from smactl.sim.plant.hem import Plant, duty_to_volts, load_plant_params
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LIVE_TOPIC = "/sim/plant"
@@ -113,7 +113,7 @@ class VirtualSource:
 
 class SimavrSource:
     def __init__(self, link_path: str, board_id: int | None = None) -> None:
-        from sim.devices.simavr_mcu import FIRMWARE_ELF, SimavrMcu
+        from smactl.sim.devices.simavr_mcu import FIRMWARE_ELF, SimavrMcu
 
         self.mcu = SimavrMcu(FIRMWARE_ELF, link_path, board_id=board_id).start()
         self._seen = 0
@@ -179,8 +179,8 @@ class BenchSim:
         self.unplugged = False
         self.live: Any = None
         if live_port is not None:
-            from controller.runlog.schema import json_schema
-            from controller.runtime.live import LivePublisher
+            from smactl.controller.runlog.schema import json_schema
+            from smactl.controller.runtime.live import LivePublisher
 
             try:
                 self.live = LivePublisher("127.0.0.1", live_port, name="smactl sim", channels={
@@ -243,7 +243,7 @@ class BenchSim:
         """The plant's true state to the live view (nothing without a subscriber)."""
         if self.live is None or not self.live.subscribed:
             return
-        from controller.runlog.records import to_payload
+        from smactl.controller.runlog.records import to_payload
 
         rec = SimPlantRecord(t_s, self.plant.angle_deg, self.plant.temp_c, self.duty,
                              duty_to_volts(self.duty, self.supply_volts), self.unplugged,

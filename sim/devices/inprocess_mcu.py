@@ -24,11 +24,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from drivers.mcu import frame as fr
-from drivers.mcu.machine import LinkMachine, McuLinkConfig, Step
-from drivers.mcu.stats import LinkStats
-from drivers.mcu.status import LinkState, McuStatus
-from sim.devices.virtual_mcu import McuModel
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig, Step
+from smactl.drivers.mcu.stats import LinkStats
+from smactl.drivers.mcu.status import LinkState, McuStatus
+from smactl.sim.devices.virtual_mcu import McuModel
 
 Filter = Callable[[bytes], bytes]
 

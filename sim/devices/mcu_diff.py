@@ -31,8 +31,8 @@ import random
 import subprocess
 from dataclasses import dataclass, replace
 
-from drivers.mcu import frame as fr
-from sim.devices.virtual_mcu import NS_PER_MS, McuConfig, McuModel
+from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices.virtual_mcu import NS_PER_MS, McuConfig, McuModel
 
 REPO = pathlib.Path(__file__).resolve().parent.parent.parent
 DIFF_DRIVER = REPO / "firmware" / "build" / "host" / "diff_proto"

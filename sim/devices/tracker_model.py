@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from controller.core.defaults import ACTIVE_LENGTH_M
-from controller.core.geometry import axis_angle_matrix, beam_tip_pose
-from drivers.tracker.base import Pose, TrackerSample
+from smactl.controller.core.defaults import ACTIVE_LENGTH_M
+from smactl.controller.core.geometry import axis_angle_matrix, beam_tip_pose
+from smactl.drivers.tracker.base import Pose, TrackerSample
 
 DEFAULT_BASE_POSE_M = np.array([
     [1.0, 0.0, 0.0, 0.10],

@@ -30,9 +30,9 @@ import numpy as np
 import pyigtl
 from numpy.typing import ArrayLike, NDArray
 
-from controller.core.defaults import ACTIVE_LENGTH_M
-from sim.devices.igtl_transport import IgtlServerTransport
-from sim.devices.tracker_model import (
+from smactl.controller.core.defaults import ACTIVE_LENGTH_M
+from smactl.sim.devices.igtl_transport import IgtlServerTransport
+from smactl.sim.devices.tracker_model import (
     DEFAULT_BASE_POSE_M,
     DEFAULT_ORIENTATION_NOISE_DEG,
     DEFAULT_POSITION_NOISE_M,

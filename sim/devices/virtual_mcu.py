@@ -42,7 +42,7 @@ import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from drivers.mcu import frame as fr
+from smactl.drivers.mcu import frame as fr
 
 log = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ fraction x stays where it is while the temperature moves between the cooling bra
 branch when the temperature leaves that band, so heating and cooling follow different curves
 and reversals inside the band make minor loops. The angle is θ_max · x.
 
-    smactl commission --sim --plant sim.plant.example_user_plant:make_plant --out logs/mine
+    smactl commission --sim --plant smactl.sim.plant.example_user_plant:make_plant --out logs/mine
 """
 
 from __future__ import annotations
@@ -72,5 +72,5 @@ class ExamplePlant:
 
 
 def make_plant() -> ExamplePlant:
-    """The factory ``--plant sim.plant.example_user_plant:make_plant`` names."""
+    """The factory ``--plant smactl.sim.plant.example_user_plant:make_plant`` names."""
     return ExamplePlant()

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erfcx
 
-from controller.core.pwm import duty_to_volts, volts_to_duty
-from sim.plant.params import (
+from smactl.controller.core.pwm import duty_to_volts, volts_to_duty
+from smactl.sim.plant.params import (
     DEFAULT_PLANT_CONFIG,
     NoiseParams,
     PlantParams,
@@ -44,7 +44,7 @@ from sim.plant.params import (
     parse_perturbation,
     perturb,
 )
-from sim.plant.thermal import discretise
+from smactl.sim.plant.thermal import discretise
 
 __all__ = [
     "DEFAULT_PLANT_CONFIG",

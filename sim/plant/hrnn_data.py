@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.core.hrnn import Dataset
-from controller.ident.excitation import SAMPLE_PERIOD_S, testing_volts, training_volts
-from sim.plant.hem import PlantParams, PlantState, load_plant_params, simulate
+from smactl.controller.core.hrnn import Dataset
+from smactl.controller.ident.excitation import SAMPLE_PERIOD_S, testing_volts, training_volts
+from smactl.sim.plant.hem import PlantParams, PlantState, load_plant_params, simulate
 
 
 def excitation_data(

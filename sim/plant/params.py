@@ -13,11 +13,11 @@ import pathlib
 from dataclasses import dataclass, field
 from typing import Literal
 
-from controller.config import shipped
-from controller.config.configfile import ConfigError, load
-from controller.core import defaults
-from sim.plant import thermal
-from sim.plant.thermal import SleeveGeometry, ThermalModel, ThermalModelName, WireName
+from smactl.controller.config import shipped
+from smactl.controller.config.configfile import ConfigError, load
+from smactl.controller.core import defaults
+from smactl.sim.plant import thermal
+from smactl.sim.plant.thermal import SleeveGeometry, ThermalModel, ThermalModelName, WireName
 
 DEFAULT_PLANT_CONFIG = shipped.data_file("plant.yaml")  # package smactl_data (= config/)
 

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.config.configfile import ConfigError, load
-from controller.core import defaults, hrnn
-from controller.core.thermal import TwoNodeThermal
+from smactl.controller.config.configfile import ConfigError, load
+from smactl.controller.core import defaults, hrnn
+from smactl.controller.core.thermal import TwoNodeThermal
 
 
 def _f(default: float, unit: str, doc: str, **limits: float) -> float:
@@ -143,7 +143,7 @@ def load_twin(path: str | pathlib.Path) -> Twin:
 def twin_yaml(cfg: TwinConfig) -> str:
     import yaml
 
-    from controller.config.configfile import to_mapping
+    from smactl.controller.config.configfile import to_mapping
 
     return yaml.safe_dump(to_mapping(cfg), sort_keys=False)
 

@@ -27,7 +27,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], str, float]] = {
 
 def variant_params(name: str) -> Any:
     """The shipped plant with the sleeve on and the variant's change (KeyError: unknown)."""
-    from sim.plant.params import load_plant_params
+    from smactl.sim.plant.params import load_plant_params
 
     change, _, _ = VARIANTS[name]
     base = load_plant_params()
@@ -40,7 +40,7 @@ def variant_params(name: str) -> Any:
 
 def write_plant(params: Any, path: pathlib.Path) -> None:
     """A plant's parameters as the plant YAML ``--plant`` and ``sim.plant`` read."""
-    from controller.config.configfile import to_mapping
+    from smactl.controller.config.configfile import to_mapping
 
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("# a plant variant (sim/plant/variants.py; keys: sim/plant/params.py)\n"
