@@ -64,7 +64,7 @@ def test_wheel_install_runs_init_demo_and_commission_outside_the_repo(
     work = tmp_path / "elsewhere"
     work.mkdir()
     where = json.loads(_run([str(py), "-c", (
-        "import json, controller, smactl_data;"
+        "import json, smactl.controller as controller, smactl_data;"
         "from smactl.controller.config.controller_config import DEFAULT_MODEL;"
         "from smactl.sim.plant.params import DEFAULT_PLANT_CONFIG;"
         "print(json.dumps([controller.__file__, str(DEFAULT_MODEL), str(DEFAULT_PLANT_CONFIG)]))"
@@ -72,6 +72,10 @@ def test_wheel_install_runs_init_demo_and_commission_outside_the_repo(
     for path in where:  # the installed copy, not the checkout
         assert pathlib.Path(path).is_relative_to(venv), where
     assert pathlib.Path(where[1]).is_file() and pathlib.Path(where[2]).is_file()
+    # one namespace: the wheel installs no generic top-level controller/drivers/sim
+    squat = subprocess.run([str(py), "-c", "import controller"], cwd=work, capture_output=True,
+                           text=True, check=False)
+    assert squat.returncode != 0 and "No module named 'controller'" in squat.stderr
 
     smactl = venv / "bin" / "smactl"
     assert _run([str(smactl), "--version"], work).strip() == "smactl 0.1.0"
@@ -105,7 +109,8 @@ def test_wheel_install_runs_init_demo_and_commission_outside_the_repo(
     assert where == [str(lab / "logs"), str(work / "logs")]
 
     # the simavr harness needs the source checkout: a clear message, exit 2
-    out = _run([str(smactl), "bench", "link", "--kind", "simavr", "-n", "5"], work, returncode=2)
+    out = _run([str(smactl), "sim", "--config", "lab/sim.yaml", "--mcu", "simavr"], work,
+               returncode=2)
     assert "source checkout" in out and "Traceback" not in out, out
 
     # nothing was written inside the installed package

@@ -45,6 +45,7 @@ from typing import IO, Any, ClassVar, Protocol
 from smactl.controller.config.configfile import ConfigError
 from smactl.controller.config.daemon_config import LoadedConfig, load_daemon_config
 from smactl.drivers.mcu import frame as fr
+from smactl.sim.devices.simavr_mcu import SimavrError
 from smactl.sim.devices.tracker_server import TrackerServer
 from smactl.sim.devices.virtual_mcu import McuConfig, VirtualMcu
 from smactl.sim.plant.hem import Plant, duty_to_volts, load_plant_params
@@ -283,6 +284,9 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
         except OSError as exc:  # a port in use, a pty or a folder it cannot make: exit 2
             why = exc.strerror if exc.strerror and exc.filename is None else exc
             print(f"smactl sim: cannot start: {why}", file=sys.stderr)
+            return 2
+        except SimavrError as exc:  # no harness or firmware to run: the user's to fix
+            print(f"smactl sim: cannot start: {exc}", file=sys.stderr)
             return 2
         except Exception as exc:
             print(f"smactl sim: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)

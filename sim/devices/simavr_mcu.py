@@ -137,7 +137,10 @@ class SimavrMcu:
         for path, what in ((self.harness, "harness (make -C sim/simavr)"),
                            (self.elf, "firmware ELF (make -C firmware)")):
             if not os.path.exists(path):
-                raise SimavrError(f"{what} not found: {path}")
+                where = ("" if (REPO / "sim/simavr/Makefile").is_file() else
+                         "; it is built in the smactl source checkout (an installed smactl"
+                         " does not carry the firmware and harness sources)")
+                raise SimavrError(f"{what} not found: {path}{where}")
         self._ready = False
         self.pty_path = None
         env = dict(os.environ, **self.env) if self.env else None
