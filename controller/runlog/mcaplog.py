@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import errno
 import fcntl
 import json
 import math
@@ -180,6 +181,26 @@ QUEUE_BOUND = 20_000
 (it drains right after every cycle); only a stalled disk can fill it."""
 
 
+class LogWriteError(OSError):
+    """The run log could not be written (disk full, a read-only or removed log folder, a file
+    size limit): the writer thread's I/O error, naming the file. Raised in the caller by the
+    first `log`/`event`/`maybe_flush`/`flush` after the failure, and by `close()`; the logger
+    accepts nothing after it (the daemon stops with zero duty and reports it on stderr, never
+    through this logger)."""
+
+
+def _log_error(exc: BaseException, path: Path) -> LogWriteError:
+    if isinstance(exc, LogWriteError):
+        return exc
+    if isinstance(exc, OSError):
+        reason = exc.strerror or str(exc)
+        err = LogWriteError(exc.errno or 0, f"cannot write the run log {path}: {reason}")
+    else:
+        err = LogWriteError(0, f"cannot write the run log {path}: {type(exc).__name__}: {exc}")
+    err.__cause__ = exc
+    return err
+
+
 class RunLogger:
     """One MCAP file for one run, written by a writer thread (the caller never does I/O).
 
@@ -207,9 +228,12 @@ class RunLogger:
       (None) is "block" on a `SimClock` (offline producers, faster than real time, must lose
       nothing) and "drop" otherwise (a real-time loop must never wait on the disk).
       Control records (flush, attachments, metadata, registrations) are never dropped.
-    - **Errors.** If the writer fails (disk full, a payload that is not JSON-able), the next
-      `log()` raises that error in the caller (the daemon then stops with zero duty), as the
-      synchronous writer did, one cycle later.
+    - **Errors.** If the writer fails (disk full, read-only folder, file size limit), the next
+      `log()` (or `event`, `maybe_flush`, `flush`, `close`) raises a `LogWriteError` naming the
+      file and the cause in the caller, one cycle later; the daemon then stops with zero duty
+      and exit 2. A log file removed under the writer (its folder deleted: Linux keeps writing
+      to the unlinked inode, silently) is found at the next flush (`st_nlink` 0) and is the
+      same error. A payload that is not JSON-able is raised once, as its own exception.
     - **The GIL.** On a real-time clock (not a `SimClock`) the logger lowers the interpreter's
       switch interval to `SWITCH_INTERVAL_S` (0.5 ms; CPython's default is 5 ms) unless it was
       already lower: if the writer still holds the GIL when the loop wakes (it was descheduled
@@ -290,6 +314,12 @@ class RunLogger:
         if register_defaults:
             for topic, (schema_name, schema) in SCHEMAS.items():
                 self.register(topic, schema_name, schema)
+
+    @property
+    def failure(self) -> LogWriteError | None:
+        """The writer's failure, if it failed (nothing is written after it)."""
+        f = self._failure
+        return f if isinstance(f, LogWriteError) else None
 
     # --- the caller's side: validate, enqueue ------------------------------------------------
 
@@ -499,7 +529,7 @@ class RunLogger:
                     self.fsyncs += 1
                     last_fsync = t
         except BaseException as exc:  # handed to the caller's next call
-            self._failure = exc
+            self._failure = _log_error(exc, self.path)
             with contextlib.suppress(Exception):
                 self._file.close()
 
@@ -565,6 +595,9 @@ class RunLogger:
     def _do_flush(self) -> None:
         t0 = time.perf_counter()
         self._writer.flush()
+        if os.fstat(self._file.fileno()).st_nlink == 0:
+            raise LogWriteError(errno.ENOENT, f"cannot write the run log {self.path}: the file "
+                                              f"was removed (log folder deleted?)")
         self.last_flush_ms = (time.perf_counter() - t0) * 1e3
         self.max_flush_ms = max(self.max_flush_ms, self.last_flush_ms)
         self.flushes += 1

@@ -28,8 +28,11 @@ the link re-arm the MCU (`allow_arm`, the link's arm policy hook) and re-arms th
 warm from the measured angle with the reference ramped in (`controller.runtime.cycle`); with
 `safety.rearm: manual` only after SIGUSR1.
 
-Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config or
-the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder).
+Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config,
+the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder), or a run
+log that cannot be written (at start-up, or later: the folder full, read-only or removed).
+A log failure in the loop zeroes the duty first, then says so on stderr (one line, no
+traceback) and nothing more goes to the log that failed.
 """
 
 from __future__ import annotations
@@ -58,7 +61,7 @@ from controller.core.controllers import Controller
 from controller.core.pwm import volts_to_duty
 from controller.runlog.cyclelog import mcu_record, write_cycle
 from controller.runlog.folderlock import FolderLock, FolderLockedError
-from controller.runlog.mcaplog import RunLogger, Topics
+from controller.runlog.mcaplog import LogWriteError, RunLogger, Topics
 from controller.runlog.mcaprecover import recover_folder
 from controller.runlog.records import TimingRecord, to_payload
 from controller.runtime import cycle as cy
@@ -240,7 +243,7 @@ class Daemon:
             if self.folder_lock is not None:
                 self.folder_lock.release()
             log.error("cannot open the log folder %s: %s", self.loaded.log_folder, exc)
-            return EXIT_FAILURE
+            return EXIT_CONFIG
         code = EXIT_OK
         try:
             logger.event("info", "start", f"smactl run {self.loaded.path}")
@@ -255,13 +258,21 @@ class Daemon:
             log.info("running %s at %g Hz; log %s", self.controller.name,
                      self.cfg.loop.rate_hz, logger.path)
             self.loop()
+        except LogWriteError as exc:
+            # the log folder is full, read-only or gone: zero duty first, then say so on
+            # stderr only (never through the writer that failed)
+            self.zero_duty()
+            log.error("%s: zero duty sent, stopping (exit %d)", exc, EXIT_CONFIG)
+            self.flags.stop_reason = "run log failed"
+            code = EXIT_CONFIG
         except StartupError as exc:
             log.error("%s", exc)
-            logger.event("error", "startup", str(exc))
+            self.log_event("error", "startup", str(exc))
             code = EXIT_FAILURE
         except Exception as exc:  # the loop failed: zero duty, finish the log, say why
+            self.zero_duty()
             log.exception("loop failed")
-            logger.event("error", "loop_failed", f"{type(exc).__name__}: {exc}")
+            self.log_event("error", "loop_failed", f"{type(exc).__name__}: {exc}")
             code = EXIT_FAILURE
         finally:
             self.shutdown()
@@ -379,6 +390,20 @@ class Daemon:
 
     # --- shutdown ----------------------------------------------------------------------------
 
+    def zero_duty(self) -> None:
+        """Command zero duty at once (the error paths, before anything else). Never raises."""
+        if self.link is not None:
+            with contextlib.suppress(Exception):
+                self.link.command(0.0)
+
+    def log_event(self, level: str, cause: str, message: str, **fields: object) -> None:
+        """An event in the run log, unless the log failed (then stderr has it). Never raises."""
+        lg = self.logger
+        if lg is None or lg.failure is not None:
+            return
+        with contextlib.suppress(Exception):
+            lg.event(level, cause, message, sequence=self.cycle, **fields)
+
     def shutdown(self) -> None:
         """Zero duty, close the port, finish the log, STOPPING=1. Never raises."""
         self.notifier.stopping()
@@ -387,7 +412,7 @@ class Daemon:
             status: McuStatus | None = None
             with contextlib.suppress(Exception):
                 status = self.link.command(0.0)
-            if lg is not None and status is not None:
+            if lg is not None and status is not None and lg.failure is None:
                 with contextlib.suppress(Exception):
                     lg.log(Topics.MCU, to_payload(mcu_record(
                         status, self.link.state.value, self._misses, self.cycle, math.nan,
@@ -405,9 +430,8 @@ class Daemon:
         parts = (f"{k}={v}" if isinstance(v, int) else f"{k}={v:.3g}" for k, v in summary.items())
         log.info("stopped (%s): %s", reason, ", ".join(parts))
         if lg is not None:
-            with contextlib.suppress(Exception):
-                lg.event("info", "stop", f"stopped ({reason}): zero duty sent, port closed",
-                         sequence=self.cycle, **summary)
+            self.log_event("info", "stop", f"stopped ({reason}): zero duty sent, port closed",
+                           **summary)
             with contextlib.suppress(Exception):
                 lg.close()
         if self.folder_lock is not None:
