@@ -277,6 +277,8 @@ def test_log_folder_without_permission(tmp_path: pathlib.Path) -> None:
         (b"# r\xe9glage\nloop: {rate_hz: 50}\n", "not UTF-8 text (byte 0xe9 at offset 3, line 1)"),
         ("loop: {rate_hz: 50}\n".encode("utf-16"), "not UTF-8 text (byte 0xff at offset 0"),
         (b"controller: {kind: pi}\nlog:\n  folder: afile/logs\n", "log.folder: "),
+        (b"", "the file is empty or only comments"),
+        (b"# all commented out\n# loop: {rate_hz: 50}\n\n", "the file is empty or only comments"),
     ],
 )
 def test_cli_run_exits_2_naming_the_file(tmp_path: pathlib.Path, content: bytes,
@@ -291,3 +293,12 @@ def test_cli_run_exits_2_naming_the_file(tmp_path: pathlib.Path, content: bytes,
     assert proc.returncode == 2, proc.stderr
     assert f"{path}: {expect}" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_an_empty_mapping_is_every_default_on_purpose(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "d.yaml"
+    path.write_text("{}\n")
+    assert load_daemon_config(path, check_files=False).config == DaemonConfig()
+    path.write_text("# nothing\n")
+    with pytest.raises(ConfigError, match=r"d\.yaml: the file is empty or only comments"):
+        load_daemon_config(path, check_files=False)

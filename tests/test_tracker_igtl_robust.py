@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import pathlib
 import socket
 import struct
 import threading
@@ -187,23 +188,82 @@ def test_non_utf8_names_and_large_images_are_skipped_not_disconnected() -> None:
         server.close()
 
 
-def test_undecodable_metadata_skips_that_message_only() -> None:
-    bad_utf8 = ((b"TransformStatus", MIB_UTF8, b"\xff\xfeOK"),)
-    unknown_mib = ((b"Note", 2025, b"x"),)
+def test_a_transform_with_undecodable_metadata_is_still_used_and_counted() -> None:
+    """Was: one mislabelled value (`Comment=Café` declared US-ASCII) dropped every TRANSFORM,
+    and the daemon asked whether PLUS was running. The pose is used; the error is counted."""
+    cafe = ((b"Comment", MIB_ASCII, "Café".encode("latin-1")),
+            (b"TransformStatus", MIB_ASCII, b"OK"))
+    unknown_mib = ((b"Note", 2025, b"x"), (b"TransformStatus", MIB_ASCII, b"OK"))
 
-    def extra(k: int, stamp: float) -> list[bytes]:
-        meta = bad_utf8 if k % 2 else unknown_mib
-        return [transform(b"TipToTracker", rot_z(-30.0), stamp, version=3, metadata=meta)]
+    def script(srv: ScriptServer, conn: socket.socket, _i: int) -> None:
+        k = 0
+        while not srv.stop.is_set():
+            stamp = time.time()
+            conn.sendall(transform(b"BaseToTracker", np.eye(4), stamp))
+            conn.sendall(transform(b"TipToTracker", rot_z(-30.0), stamp, version=3,
+                                   metadata=cafe if k % 2 else unknown_mib))
+            k += 1
+            time.sleep(0.01)
 
-    server, client = run_with(lambda srv, c, _i: srv.frames(c, extra), max_age_s=0.25)
+    server, client = run_with(script, max_age_s=0.25)
     try:
-        assert wait_for(lambda: client.malformed > 10 and client.messages > 20)
-        assert "not utf-8" in client.last_malformed or "MIBenum 2025" in client.last_malformed
-        assert "TipToTracker" in client.last_malformed
-        assert client.disconnects == 0
-        # the good tips of every frame still arrive: -30° never replaces them
-        assert client.read().valid, client.read().detail
-        assert tip_angle_deg(client) == pytest.approx(20.0, abs=1e-4)
+        assert wait_for(lambda: client.metadata_errors > 10 and client.messages > 20)
+        s = client.read()
+        assert s.valid, s.detail
+        assert tip_angle_deg(client) == pytest.approx(-30.0, abs=1e-4)
+        last = client.last_metadata_error
+        assert "TipToTracker" in last and ("not ascii" in last or "MIBenum 2025" in last), last
+        assert client.malformed == 0 and client.disconnects == 0
+        assert client.error_counts()["metadata_errors"] == client.metadata_errors
+    finally:
+        client.close()
+        server.close()
+
+
+def test_an_undecodable_status_value_is_not_ok() -> None:
+    bad_status = ((b"TransformStatus", MIB_UTF8, b"\xff\xfeOK"),)
+
+    def script(srv: ScriptServer, conn: socket.socket, _i: int) -> None:
+        while not srv.stop.is_set():
+            stamp = time.time()
+            conn.sendall(transform(b"BaseToTracker", np.eye(4), stamp))
+            conn.sendall(transform(b"TipToTracker", rot_z(20.0), stamp, version=3,
+                                   metadata=bad_status))
+            time.sleep(0.01)
+
+    server, client = run_with(script, max_age_s=0.25)
+    try:
+        assert wait_for(lambda: client.metadata_errors > 5 and client.messages > 10)
+        s = client.read()
+        assert not s.valid and "TransformStatus=" in s.detail, s.detail
+    finally:
+        client.close()
+        server.close()
+
+
+def test_bad_crcs_are_named_in_the_invalid_sample() -> None:
+    """Was: 1 s of bad CRCs showed only as "stale"."""
+    def script(srv: ScriptServer, conn: socket.socket, _i: int) -> None:
+        k = 0
+        while not srv.stop.is_set():
+            stamp = time.time()
+            msgs = [transform(b"BaseToTracker", np.eye(4), stamp),
+                    transform(b"TipToTracker", rot_z(20.0), stamp)]
+            if k >= 10:  # then every message of ours with one body byte flipped
+                msgs = [m[:-1] + bytes([m[-1] ^ 0xFF]) for m in msgs]
+            for m in msgs:
+                conn.sendall(m)
+            k += 1
+            time.sleep(0.01)
+
+    server, client = run_with(script, max_age_s=0.1)
+    try:
+        assert wait_for(lambda: client.crc_errors > 40)
+        s = client.read()
+        assert not s.valid
+        assert "stale" in s.detail and "rejected since the last good one" in s.detail, s.detail
+        assert "CRC mismatch" in s.detail, s.detail
+        assert client.error_counts()["crc_errors"] == client.crc_errors
     finally:
         client.close()
         server.close()
@@ -371,3 +431,51 @@ def test_wire_agrees_with_pyigtl_encoder() -> None:
 def test_wire_rejects_impossible_headers(header: bytes, cause: str) -> None:
     with pytest.raises(wire.StreamError, match=cause):
         wire.parse_header(header, 1 << 32)
+
+
+def test_the_daemon_reports_tracker_errors_as_events_with_counts(tmp_path: pathlib.Path) -> None:
+    from controller.config.daemon_config import load_daemon_config
+    from controller.core.controllers import Pi
+    from controller.runlog.mcaplog import RunLogger, Topics
+    from controller.runlog.mcapread import read_messages
+    from controller.runtime.daemon import Daemon
+
+    cafe = ((b"Comment", MIB_ASCII, "Café".encode("latin-1")),)
+
+    def script(srv: ScriptServer, conn: socket.socket, _i: int) -> None:
+        k = 0
+        while not srv.stop.is_set():
+            stamp = time.time()
+            base = transform(b"BaseToTracker", np.eye(4), stamp)
+            if k % 3 == 0:
+                base = base[:-1] + bytes([base[-1] ^ 0xFF])
+            conn.sendall(base)
+            conn.sendall(transform(b"TipToTracker", rot_z(20.0), stamp, version=3,
+                                   metadata=cafe))
+            k += 1
+            time.sleep(0.01)
+
+    server, client = run_with(script, max_age_s=0.25)
+    sim_yaml = pathlib.Path(__file__).resolve().parent.parent / "config" / "sim.yaml"
+    loaded = load_daemon_config(sim_yaml, check_files=False)
+    daemon = Daemon(loaded, tracker=client, controller=Pi())
+    daemon.logger = RunLogger(tmp_path, "t", fsync_period_s=None)
+    try:
+        assert wait_for(lambda: client.crc_errors > 5 and client.metadata_errors > 5)
+        daemon.report_tracker_errors(100.0)
+        assert wait_for(lambda: client.crc_errors > 15)
+        daemon.report_tracker_errors(101.0)  # CRC errors again; metadata only after 60 s
+        daemon.report_tracker_errors(161.0)
+    finally:
+        client.close()
+        server.close()
+        daemon.logger.close()
+    events = [m for _, _, m in read_messages(daemon.logger.path, [Topics.EVENTS])]
+    reports = [e for e in events if e["cause"] == "tracker_errors"]
+    assert len(reports) == 3, reports
+    first, second, third = reports
+    assert first["new_crc_errors"] > 5 and first["new_metadata_errors"] > 5
+    assert "CRC error" in first["message"] and "pose used" in first["message"]
+    assert "new_metadata_errors" not in second and second["new_crc_errors"] > 0
+    assert third["new_metadata_errors"] > 0  # the count held back for a minute
+    assert third["total_crc_errors"] >= first["new_crc_errors"] + second["new_crc_errors"]

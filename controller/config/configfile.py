@@ -169,13 +169,20 @@ def load_yaml(path: str | pathlib.Path) -> dict[str, Any]:
     return load_yaml_and_text(path)[0]
 
 
-def load_yaml_and_text(path: str | pathlib.Path) -> tuple[dict[str, Any], str]:
+def load_yaml_and_text(path: str | pathlib.Path, *,
+                       allow_empty: bool = True) -> tuple[dict[str, Any], str]:
     """:func:`load_yaml`, also returning the text as read (one read: what is validated is what
-    a run log stores)."""
+    a run log stores). An empty or comment-only file is an empty mapping, or with
+    ``allow_empty=False`` a ConfigError naming the file (a config that would silently run on
+    every default; an explicit ``{}`` still means "all defaults")."""
     path = pathlib.Path(path)
     text = read_text(path)
     data = parse_yaml(text, str(path))
     if data is None:
+        if not allow_empty:
+            raise ConfigError(f"{path}: the file is empty or only comments: nothing configured "
+                              f"(write {{}} to run on every default; config/sim.yaml is a "
+                              f"complete example)")
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")

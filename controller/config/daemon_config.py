@@ -381,7 +381,7 @@ def load_daemon_config(path: str | pathlib.Path, *, check_files: bool = True) ->
     sim's plant file) must exist.
     """
     p = pathlib.Path(path).expanduser().resolve()
-    data, text = load_yaml_and_text(p)
+    data, text = load_yaml_and_text(p, allow_empty=False)
     loaded = LoadedConfig(parse_daemon_config(data, str(p)), p, text)
     if check_files:
         cfg = loaded.config

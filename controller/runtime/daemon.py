@@ -79,6 +79,11 @@ __all__ = ["Daemon", "run_daemon", "sample_angle", "volts_to_duty"]
 log = logging.getLogger("smactl.daemon")
 
 EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
+METADATA_REPORT_S = 60.0  # undecodable tracker metadata (the pose still used): report period
+TRACKER_ERROR_NAMES = {"crc_errors": "CRC error(s) (message skipped)",
+                       "malformed": "undecodable message(s) (skipped)",
+                       "metadata_errors": "message(s) with undecodable metadata (pose used)",
+                       "decode_errors": "stream error(s) (reconnected)"}
 
 
 class StartupError(RuntimeError):
@@ -177,6 +182,9 @@ class Daemon:
         self.cycle = 0
         self.live: LivePublisher | None = None  # the Foxglove view (live.enabled)
         self._misses = 0  # link statistics, refreshed once a second (stats() sorts RTTs)
+        self._tracker_counts: dict[str, int] = {}  # the tracker's error totals last reported
+        self._metadata_pending = 0
+        self._metadata_reported_s = -math.inf
 
     # --- start-up ----------------------------------------------------------------------------
 
@@ -361,6 +369,7 @@ class Daemon:
                 self.notifier.watchdog()
                 next_wd = t_end + wd_period
             if t_end >= next_status:
+                self.report_tracker_errors(t_end)
                 self._misses = link.stats().misses
                 self.notifier.status(self.status_text(link_state))
                 next_status = t_end + cfg.loop.status_period_s
@@ -381,6 +390,38 @@ class Daemon:
                     log.warning("overrun at cycle %d: %.1f ms of work, %d slot(s) skipped "
                                 "(%d overruns so far)", self.cycle - 1, _ms(t_end - t_start),
                                 missed, st.overruns)
+
+    def report_tracker_errors(self, now_s: float) -> None:
+        """What the tracker received but could not use (CRC errors, undecodable messages,
+        stream errors) as a `tracker_errors` warning event with the counts since the last
+        report, once per status period while it happens; a TRANSFORM with undecodable metadata
+        (used anyway) the first time and then at most every `METADATA_REPORT_S`."""
+        counts_of = getattr(self.tracker, "error_counts", None)
+        if counts_of is None:
+            return
+        totals: dict[str, int] = dict(counts_of())
+        prev = self._tracker_counts
+        self._tracker_counts = totals
+        new = {k: v - prev.get(k, 0) for k, v in totals.items() if v > prev.get(k, 0)}
+        meta = new.pop("metadata_errors", 0) + self._metadata_pending
+        self._metadata_pending = 0
+        if meta and now_s - self._metadata_reported_s < METADATA_REPORT_S:
+            self._metadata_pending = meta  # reported later, with the count
+            meta = 0
+        if meta:
+            self._metadata_reported_s = now_s
+            new["metadata_errors"] = meta
+        if not new:
+            return
+        last = getattr(self.tracker, "last_errors", dict)()
+        parts = [f"{n} {TRACKER_ERROR_NAMES.get(k, k)}" for k, n in new.items()]
+        causes = "; ".join(f"{k}: {last[k]}" for k in new if last.get(k))
+        message = f"tracker: {', '.join(parts)} since the last report" + (
+            f" ({causes})" if causes else "")
+        log.warning("%s", message)
+        self.log_event("warning", "tracker_errors", message,
+                       **{f"new_{k}": v for k, v in new.items()},
+                       **{f"total_{k}": v for k, v in totals.items()})
 
     def status_text(self, link_state: str) -> str:
         s = self.safety_state

@@ -15,7 +15,15 @@ with back-off, clean stop) and so is the parser; the CRC-64 is pyigtl's.
 
 What arrives, and what happens to it:
 - a TRANSFORM of a configured device: CRC checked (mismatch: counted in `crc_errors`,
-  skipped), metadata decoded per its declared encoding, pose kept;
+  skipped), metadata decoded per its declared encoding, pose kept. Metadata that cannot be
+  decoded (a value not in its declared encoding, e.g. `Comment=Café` declared US-ASCII, or an
+  unknown MIBenum) does not drop the pose: it is decoded with replacement characters, counted
+  in `metadata_errors` and logged (the first time, then at most every 5 s with the count); a
+  `...Status` value that cannot be decoded is not "OK", so that sample is invalid;
+- while a sample is invalid, its `detail` also says how many messages of ours were rejected
+  since the last good one and why (1 s of bad CRCs reads "stale: ...; 50 message(s) of ours
+  rejected since the last good one (last: CRC mismatch)"); `error_counts()` gives the totals,
+  which the daemon reports as `tracker_errors` events;
 - anything else (other types, other devices, whatever their names' encoding): skipped by
   length without decoding; its body is read and discarded in chunks, never buffered whole, so
   a 100 MB IMAGE on the same connection costs no memory (`ignored`);
@@ -165,8 +173,14 @@ class IgtlTracker:
         self.ignored = 0  # other types / other devices, skipped by length
         self.malformed = 0  # messages of ours that could not be decoded, skipped
         self.decode_errors = 0  # stream errors and unexpected exceptions: reconnected
+        self.metadata_errors = 0  # transforms of ours with undecodable metadata: used
         self.last_error = ""
         self.last_malformed = ""
+        self.last_metadata_error = ""
+        self._metadata_logged_s = -math.inf
+        self._metadata_unlogged = 0
+        self._rejected_since_kept = 0  # messages of ours rejected since the last one kept
+        self._last_rejected = ""
         self._malformed_logged_s = -math.inf
         self._malformed_unlogged = 0
         if start:
@@ -232,6 +246,10 @@ class IgtlTracker:
                 problems.append(f"{name} {item.status_detail}")
         if oldest is not None and age > self.max_age_s:
             problems.append(f"stale: {age * 1e3:.0f} ms old (max {self.max_age_s * 1e3:.0f} ms)")
+        rejected = self._rejected_since_kept
+        if problems and rejected:
+            problems.append(f"{rejected} message(s) of ours rejected since the last good one "
+                            f"(last: {self._last_rejected})")
 
         def stamp(x: _Latest | None) -> float:
             return x.source_time_s if x is not None and x.source_time_s > 0 else math.nan
@@ -350,8 +368,36 @@ class IgtlTracker:
             except wire.WireError as exc:
                 self._malformed(header, str(exc))
 
+    def _metadata_error(self, header: wire.Header, cause: str) -> None:
+        """A TRANSFORM whose metadata could not be decoded: used anyway, counted, logged the
+        first time and then at most every `LOG_EVERY_S` with the count."""
+        self.metadata_errors += 1
+        self._metadata_unlogged += 1
+        self.last_metadata_error = f"{header.type_text} {header.name_text!r}: {cause}"
+        t = time.monotonic()
+        if t - self._metadata_logged_s >= LOG_EVERY_S:
+            log.warning("tracker: %d message(s) with undecodable metadata (used anyway), "
+                        "last: %s", self._metadata_unlogged, self.last_metadata_error)
+            self._metadata_logged_s = t
+            self._metadata_unlogged = 0
+
+    def error_counts(self) -> dict[str, int]:
+        """Totals of what was received but not used, or used with a problem (the daemon
+        reports their increase as events): CRC errors, undecodable messages (skipped),
+        messages with undecodable metadata (used), stream errors (reconnected)."""
+        return {"crc_errors": self.crc_errors, "malformed": self.malformed,
+                "metadata_errors": self.metadata_errors, "decode_errors": self.decode_errors}
+
+    def last_errors(self) -> dict[str, str]:
+        """The last cause of each kind in `error_counts` (empty: none yet)."""
+        return {"crc_errors": "CRC-64 of the body does not match the header",
+                "malformed": self.last_malformed, "metadata_errors": self.last_metadata_error,
+                "decode_errors": self.last_error if self.decode_errors else ""}
+
     def _malformed(self, header: wire.Header, cause: str) -> None:
         self.malformed += 1
+        self._rejected_since_kept += 1
+        self._last_rejected = f"undecodable: {cause}"
         self._malformed_unlogged += 1
         self.last_malformed = f"{header.type_text} {header.name_text!r}: {cause}"
         t = time.monotonic()
@@ -364,15 +410,22 @@ class IgtlTracker:
     def _handle(self, name: str, header: wire.Header, body: bytes) -> None:
         if not wire.crc_ok(header, body):
             self.crc_errors += 1
+            self._rejected_since_kept += 1
+            self._last_rejected = "CRC mismatch"
             return
-        content, metadata = wire.split_body(header, body)
+        meta_errors: list[str] = []
+        content, metadata = wire.split_body(header, body, meta_errors)
         T = wire.transform_matrix(content)
         status_ok, status_detail = True, ""
         for key, value in metadata.items():
+            # an undecodable status is not "OK" (its replacement characters never compare equal)
             if key.lower().endswith("status") and value.strip().upper() != "OK":
                 status_ok, status_detail = False, f"{key}={value}"
+        if meta_errors:
+            self._metadata_error(header, "; ".join(meta_errors))
         pose = Pose.from_matrix(T, self.position_scale)
         item = _Latest(pose, self._now(), header.timestamp_s, status_ok, status_detail)
         with self._lock:
             self._history[name].append(item)
+            self._rejected_since_kept = 0
         self.messages += 1

@@ -93,8 +93,12 @@ def crc_ok(header: Header, body: bytes) -> bool:
     return int(CRC64(body)) == header.crc
 
 
-def split_body(header: Header, body: bytes) -> tuple[bytes, dict[str, str]]:
-    """(content, metadata) of a body; version 1 has no metadata. `WireError` if malformed."""
+def split_body(header: Header, body: bytes,
+               errors: list[str] | None = None) -> tuple[bytes, dict[str, str]]:
+    """(content, metadata) of a body; version 1 has no metadata. `WireError` if malformed.
+    With an ``errors`` list, a metadata value (or key) that cannot be decoded (an unknown
+    MIBenum, bytes not in the declared encoding) is decoded with replacement characters and
+    its cause appended there instead of raising: the message stays usable."""
     if header.version < 2:
         return body, {}
     if len(body) < EXT_HEADER_SIZE:
@@ -108,12 +112,15 @@ def split_body(header: Header, body: bytes) -> tuple[bytes, dict[str, str]]:
                         f"body ({len(body)} bytes)")
     content = body[ext_size:len(body) - meta_total]
     meta = body[len(body) - meta_total:]
-    return content, parse_metadata(meta, meta_header_size)
+    return content, parse_metadata(meta, meta_header_size, errors)
 
 
-def parse_metadata(meta: bytes, meta_header_size: int) -> dict[str, str]:
+def parse_metadata(meta: bytes, meta_header_size: int,
+                   errors: list[str] | None = None) -> dict[str, str]:
     """Metadata header + keys/values. Keys are ASCII/UTF-8 by the protocol; values are
-    decoded by their MIBenum. `WireError` for an unknown encoding or undecodable text."""
+    decoded by their MIBenum. `WireError` for an unknown encoding or undecodable text, unless
+    an ``errors`` list is given (``split_body``): then the text is decoded with replacement
+    characters (U+FFFD) and the cause appended to it. Sizes that do not add up always raise."""
     if not meta:
         return {}
     if meta_header_size < 2:
@@ -132,12 +139,21 @@ def parse_metadata(meta: bytes, meta_header_size: int) -> dict[str, str]:
             raise WireError(f"metadata entry {i} runs past the end of the body")
         codec = MIB_CODECS.get(encoding)
         if codec is None:
-            raise WireError(f"metadata entry {i}: unknown value encoding (MIBenum {encoding})")
+            cause = f"metadata entry {i}: unknown value encoding (MIBenum {encoding})"
+            if errors is None:
+                raise WireError(cause)
+            errors.append(cause)
+            out[key_raw.decode("utf-8", "replace")] = value_raw.decode("ascii", "replace")
+            continue
         try:
             key = key_raw.decode("utf-8")
             out[key] = value_raw.decode(codec)
         except UnicodeDecodeError as exc:
-            raise WireError(f"metadata entry {i}: not {codec}: {exc}") from None
+            if errors is None:
+                raise WireError(f"metadata entry {i}: not {codec}: {exc}") from None
+            key = key_raw.decode("utf-8", "replace")
+            errors.append(f"metadata entry {i} ({key}): not {codec}: {exc}")
+            out[key] = value_raw.decode(codec, "replace")
     return out
 
 
