@@ -412,3 +412,94 @@ def test_a_noisy_beam_is_never_rejected() -> None:
     raw = list(20.0 + 5.0 * np.sin(np.arange(500) * 0.05) + rng.normal(0.0, 0.1, 500))
     res = _run_filter(CFG, raw)
     assert all(r[2] for r in res) and all(r[3] is Mode.ARMED for r in res)
+
+
+# --- the model check: samples against the thermal model's prediction -------------------------
+
+MODEL_CFG = replace(CFG, angle_max_deg=90.0)
+
+
+def _run_model(cfg: SafetyConfig, raw: list[float], change: list[float]
+               ) -> list[tuple[float, bool, Mode, tuple[str, ...]]]:
+    """Armed at raw[0], then each sample with the model's predicted change since the last
+    cycle: (used angle or NaN, accepted, mode, causes of the events) per sample."""
+    st = armed(cfg, raw[0])
+    out = []
+    for angle, d in zip(raw, change, strict=True):
+        st, meas, ev = filter_measurement(cfg, st, angle, True, "", DT, d)
+        ran = should_run(st, meas)
+        st, verdict = supervise(cfg, st, 1.0 if ran else 0.0,
+                                replace(OK, temp_obs_c=40.0 if ran else None, dt_s=DT))
+        out.append((meas.angle_deg if ran else math.nan, meas.fresh, verdict.mode,
+                    tuple(e.cause for e in ev + verdict.events)))
+    return out
+
+
+def test_a_sample_the_model_cannot_explain_is_held_then_faults() -> None:
+    """The beam at rest, the model predicting no motion: a 4.5° offset is within the rate bound
+    (1° + 200°/s · 20 ms = 5°) but not the model's tolerance (3° one cycle after an accepted
+    sample, 4° after four): held, then tracker_model."""
+    raw = [10.0] * 5 + [14.5] * 10
+    res = _run_model(MODEL_CFG, raw, [0.0] * len(raw))
+    assert all(r[1] for r in res[:5])
+    assert [r[1] for r in res[5:9]] == [False] * 4
+    assert res[5][3] == ("tracker_model",)  # its cause, in the event
+    assert all(r[0] == 10.0 for r in res[5:8])  # the held angle, never the 14.5°
+    assert res[8][2] is Mode.FAULT and "tracker_model" in res[8][3]
+
+
+def test_a_predicted_move_is_tracked_and_a_spike_on_it_is_not() -> None:
+    """The model predicts 1.5° per cycle: the beam doing that is accepted (a move far beyond
+    the noise allowance per cycle would need the rate bound alone); a 4.5° spike on top of it,
+    within the rate bound, is not used."""
+    raw = [10.0 + 1.5 * i for i in range(20)]
+    change = [1.5] * 20
+    res = _run_model(MODEL_CFG, raw, change)
+    assert all(r[1] for r in res) and all(r[2] is Mode.ARMED for r in res)
+    spiked = list(raw)
+    spiked[10] += 4.5
+    res = _run_model(MODEL_CFG, spiked, change)
+    assert not res[10][1] and res[10][0] == raw[9]
+    assert res[11][1] and res[11][2] is Mode.ARMED  # one glitch: held once, then tracked
+
+
+def test_without_a_model_the_rate_bound_alone_judges() -> None:
+    """NaN predicted change (the PI, open loop, the first cycle after arming): a 4° offset is
+    within the rate bound and accepted."""
+    raw = [10.0] * 5 + [14.0] * 10
+    res = _run_model(MODEL_CFG, raw, [math.nan] * len(raw))
+    assert all(r[1] for r in res) and all(r[2] is Mode.ARMED for r in res)
+    off = replace(MODEL_CFG, model_noise_deg=0.0)  # the model check switched off
+    res = _run_model(off, raw, [0.0] * len(raw))
+    assert all(r[1] for r in res)
+
+
+@pytest.mark.parametrize("rate", [-2.0, -1.5, -1.0, -0.75, 0.75, 1.0, 1.5, 2.0])
+def test_a_walking_bias_is_caught_by_the_drift_statistic(rate: float) -> None:
+    """A bias walking `rate` degrees per cycle on a beam the model says is at rest: each step
+    is within the model's tolerance, the accumulated innovation is not. Caught (held, then a
+    tracker_model fault) before the bias exceeds the drift limit plus what one allowance of
+    (limit / (|rate| − allowance) + 1) cycles adds; never accepted beyond that."""
+    cfg = MODEL_CFG
+    raw = [10.0] * 5 + [10.0 + rate * (i + 1) for i in range(60)]
+    res = _run_model(cfg, raw, [0.0] * len(raw))
+    first_held = next(i for i, r in enumerate(res) if not r[1])
+    k = cfg.drift_allowance_deg
+    cycles = cfg.drift_limit_deg / (abs(rate) - k) + 1
+    assert abs(raw[first_held] - 10.0) <= abs(rate) * (cycles + 1)
+    assert "tracker_model" in res[first_held][3]
+    fault = next(i for i, r in enumerate(res) if r[2] is Mode.FAULT)
+    assert fault == first_held + cfg.max_stale_cycles
+    used = [r[0] for r in res[:fault] if not math.isnan(r[0])]
+    assert max(abs(u - 10.0) for u in used) < abs(raw[first_held] - 10.0)
+
+
+def test_noise_on_a_predicted_beam_never_accumulates() -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(2)
+    true = 20.0 + 5.0 * np.sin(np.arange(2000) * 0.05)
+    raw = list(true + rng.normal(0.0, 0.3, true.size))
+    change = [0.0, *np.diff(true)]
+    res = _run_model(MODEL_CFG, raw, change)
+    assert all(r[1] for r in res) and all(r[2] is Mode.ARMED for r in res)

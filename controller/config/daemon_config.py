@@ -198,6 +198,25 @@ class SafetyConfig:
     noise_deg: float = field(
         default=1.0, metadata={"min": 0, "max": 90, "unit": "deg",
                                "doc": "tracker noise allowance on top of the rate bound"})
+    model_noise_deg: float = field(
+        default=3.0, metadata={"min": 0, "max": 90, "unit": "deg",
+                               "doc": "model check: how far a sample may be from the angle the "
+                                      "controller's model predicts (the angle it used, moved "
+                                      "as the observer says) one cycle after an accepted "
+                                      "sample; 0: model check off"})
+    model_rate_deg_per_s: float = field(
+        default=12.5, metadata={"min": 0, "max": 1e4, "unit": "deg/s",
+                                "doc": "model check: growth of that tolerance with the time "
+                                       "since the last accepted sample"})
+    drift_allowance_deg: float = field(
+        default=0.5, metadata={"min": 0, "max": 90, "unit": "deg",
+                               "doc": "model check (CUSUM): per-cycle innovation tolerated "
+                                      "before it accumulates"})
+    drift_limit_deg: float = field(
+        default=4.0, metadata={"exclusive_min": 0, "max": 360, "unit": "deg",
+                               "doc": "model check (CUSUM): accumulated innovation beyond the "
+                                      "allowance at which samples are rejected (a walking "
+                                      "bias)"})
     rebaseline_cycles: int = field(
         default=5, metadata={"min": 1, "max": 1000,
                              "doc": "consecutive mutually consistent samples that make a new "

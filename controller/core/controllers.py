@@ -17,7 +17,10 @@ A controller may also offer ``warm_state(measured_deg, previous, idle_s) -> stat
 to (re)start from when the loop arms with the beam at ``measured_deg``, its state when it last
 ran being ``previous``, ``idle_s`` ago (inf: never), the output zero since (the first arm and
 every re-arm after a fault; ``controller.runtime.cycle.restart_state``). A controller without
-it restarts from ``initial_state()``.
+it restarts from ``initial_state()``. A controller with a model of the beam may offer
+``predicted_change_deg(state, dt) -> float``: how far it expects the angle to move by the next
+sample (the IISMC's observer advanced without the measurement); the safety filter's model
+check uses it.
 
 A controller is one module plus one entry in ``controller.core.registry`` (kind → factory,
 config section, diagnostics type).
@@ -210,6 +213,23 @@ class Iismc:
         # a learned thermal estimate (options.estimate_thermal) survives the re-arm
         estimate = previous.estimate if previous is not None else ThermalEstimate()
         return IismcState(obs, f.copy(), SmcState(), integrate=False, estimate=estimate)
+
+    def predicted_change_deg(self, state: IismcState, dt: float) -> float:
+        """How far the model expects the angle to move by the next sample, ``dt`` after the step
+        that made ``state``: the observer (eq 15) advanced with the voltage it applied and no
+        measurement (L = 0), through the HRNN, minus its angle now. The safety filter judges
+        the next sample against the angle the controller used plus this
+        (``controller.runtime.safety``: a sample the thermal state cannot explain)."""
+        thermal = self.thermal
+        if self.options.estimate_thermal:
+            est = state.estimate
+            thermal = replace(thermal, h_per_s=thermal.h_per_s * est.h_scale,
+                              gamma_k_per_s_v2=thermal.gamma_k_per_s_v2 * est.gamma_scale)
+        obs = observer_step(self.model, self.tables, thermal, 0.0, state.observer,
+                            state.volts_prev, 0.0, dt)
+        norm = self.model.norm
+        return float(norm.norm_to_angle(obs.angle_norm)
+                     - norm.norm_to_angle(state.observer.angle_norm))
 
     def step(
         self, state: IismcState, measurement: float, reference: float, dt: float

@@ -10,7 +10,10 @@ Per cycle, in order (the daemon's loop as it has always been):
 1. geometry: the tracker sample → constant-curvature bending angle
    (``controller.core.geometry.bending_angle``; replay passes the logged angle instead);
 2. the safety filter (``safety.filter_measurement``: a sample further from the last accepted
-   one than the beam can move is rejected, a bad sample is held for a few cycles);
+   one than the beam can move, or one the controller's model cannot explain, is rejected; a
+   bad sample is held for a few cycles). The model's part: before the filter the controller
+   (if it has a model: ``predicted_change_deg``, the IISMC) says how far the angle should
+   have moved since its last step (:func:`predicted_change_deg`);
 3. the controller's step, only when ``safety.should_run`` (armed, usable angle), on the
    *commanded* reference: the reference ramped in after arming (below);
 4. the safety supervisor (``safety.supervise``) with the step's observed temperature, the
@@ -109,6 +112,18 @@ def restart_state(controller: Controller, measured_deg: float, previous: Any = N
     return warm(measured_deg, previous, idle_s)
 
 
+def predicted_change_deg(controller: Controller, state: CycleState, dt_s: float) -> float:
+    """How far the controller's model expects the angle to move by this cycle's sample, or NaN
+    (no model check): only a controller with ``predicted_change_deg`` (the IISMC's observer;
+    not the PI or open loop), and only when it ran on the previous cycle (its state then
+    describes the beam up to now, on the angle it was given)."""
+    predict = getattr(controller, "predicted_change_deg", None)
+    if predict is None or state.idle_s != 0.0 or state.finished:
+        return math.nan
+    value = float(predict(state.controller, dt_s))
+    return value if math.isfinite(value) else math.nan
+
+
 def commanded_deg(ramp_s: float, state: CycleState, reference_deg: float,
                   dt_s: float) -> tuple[float, float]:
     """(reference for the controller, new ramp elapsed) for a cycle that steps it."""
@@ -152,6 +167,7 @@ class CycleRecord:
     controller: str
     rearm_request: bool = False
     command_deg: float = math.nan  # the reference the controller got (ramped in after arming)
+    predicted_deg: float = math.nan  # the model's angle for this sample (NaN: no model check)
 
     @property
     def temp_obs_c(self) -> float:
@@ -178,8 +194,10 @@ def cycle(cfg: CycleConfig, state: CycleState,
     else:
         assert cfg.reference is not None, "CycleConfig.reference or CycleInputs.reference_deg"
         ref_deg = cfg.reference.angle_deg(inputs.t_s)
+    change = predicted_change_deg(cfg.controller, state, inputs.dt_s)
     s_state, meas, ev_meas = safety.filter_measurement(
-        cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail, inputs.dt_s)
+        cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail, inputs.dt_s,
+        change)
     ran = safety.should_run(s_state, meas)
     cstate, finished = state.controller, state.finished
     ramp_from, ramp_elapsed = state.ramp_from_deg, state.ramp_elapsed_s
@@ -209,7 +227,8 @@ def cycle(cfg: CycleConfig, state: CycleState,
         held=not meas.fresh, ran=ran, step=step, requested_volts=req_volts,
         volts=verdict.volts, duty=duty, mode=verdict.mode, reinit=verdict.reinit,
         events=ev_meas + verdict.events, controller=cfg.controller.name,
-        rearm_request=inputs.rearm_request, command_deg=cmd_deg)
+        rearm_request=inputs.rearm_request, command_deg=cmd_deg,
+        predicted_deg=meas.predicted_deg)
     new = replace(state, controller=cstate, safety=s_state, cycle=state.cycle + 1,
                   finished=finished, ramp_from_deg=ramp_from, ramp_elapsed_s=ramp_elapsed,
                   idle_s=idle_s)

@@ -123,11 +123,15 @@ def run_lockstep(
     dt_s: float = 0.02,
     progress: Callable[[int, int], None] | None = None,
     on_cycle: Callable[[cy.CycleRecord, Any, float], None] | None = None,
+    corrupt: Callable[[float, Any], Any] | None = None,
 ) -> RunResult:
     """Run the cycle against the simulated devices for ``duration_s`` (module docstring).
 
     ``on_cycle(record, mcu_status, true_temp_c)`` is called after each cycle's write (the
     logging hook). The error is scored on the plant's true angle at the cycle's instant.
+    ``corrupt(t_s, angle)`` (fault injection for the safety filter's tests and
+    scripts/measure_filter.py) returns the ``AngleResult`` the cycle gets instead of the
+    tracker sample's geometry (a spike, a walking bias).
     """
     plant, tracker, mcu, clock = devices.plant, devices.tracker, devices.mcu, devices.clock
     n = round(duration_s / dt_s)
@@ -148,7 +152,8 @@ def run_lockstep(
         true_deg, temp_c = plant.angle_deg, plant.temp_c
         sample = tracker.read()
         c0 = time.perf_counter()
-        state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample))
+        angle = None if corrupt is None else corrupt(t, cy.sample_angle(sample, cfg.convention))
+        state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample, angle=angle))
         cycle_s.append(time.perf_counter() - c0)
         # the link may arm the MCU only as the supervisor's recovery allows (as the daemon)
         status = mcu.command(rec.duty, allow_arm=cy.link_may_arm(state))

@@ -24,6 +24,30 @@ cycles; one more is a tracker fault with that cause. A real step larger than the
 therefore either is tracked within the rate bound (accepted once enough time has elapsed for
 the beam to have moved that far, within ``max_stale_cycles``) or faults as ``tracker_jump``.
 
+**The model check** (``tracker_model``), when the controller has a model of the beam (the
+IISMC: ``predicted_change_deg``, its observer advanced over the cycle with the voltage it
+applied and without the measurement) and ran on the previous cycle. The model's angle for this
+sample is the angle the controller used last cycle moved as the model says,
+``θ̂ = θ_accepted + Δθ_model``, and the innovation is ``ν = θ − θ̂``. Using the *increment* of the
+model, not the observer's own angle θo, removes the observer's steady lag behind θm (it is
+0.3° on the h × 0.75 γ × 1.25 plant with L = 2000 and 2° with the tuned L = 73: an absolute
+θm − θo would be a bias of the observer, not of the tracker). A sample is rejected if
+
+    |ν| > model_noise_deg + model_rate_deg_per_s · t_since_accepted
+
+(3° one cycle after an accepted sample, 4° after four; the largest |ν| measured over Table 2's
+references was 1.5° on nominal and perturbed plants and 2.3° on the lagged plant, where the
+single-node model is wrong), or if the two-sided CUSUM of ν over accepted samples,
+``g⁺ = max(0, g⁺ + ν − k)``, ``g⁻ = max(0, g⁻ − ν − k)`` with ``k = drift_allowance_deg``,
+exceeds ``drift_limit_deg`` (a bias walking faster than k per cycle; the largest statistic
+measured without a fault was 2.4°, limit 4°). The reference θ̂ follows accepted samples only,
+and only as far as the thermal model moves it; the CUSUM is not updated by rejected samples, so
+a run of rejections ends as a ``tracker_model`` fault. With the PI or open loop (no model), on
+the cycle after arming, and with ``model_noise_deg: 0`` the rate bound alone applies.
+
+Every rejection's cause is reported in an event: the first of a run of rejections and each
+change of cause within it.
+
 Baselines. At start-up the first valid sample in range is the baseline (the MCU is armed at
 zero duty and the beam at rest; a start-up glitch taken as the baseline makes the following
 true samples fail the rate bound, which faults as ``tracker_jump`` within
@@ -45,7 +69,8 @@ the defaults: 0.68 s at 50 Hz), by which time it is indistinguishable from a rea
                                     +--MCU armed, ---- REARMING --a hard cause--> FAULT
                                        all clean       (link may ARM the MCU)
 
-Causes: ``tracker_invalid``, ``tracker_jump``, ``angle_limit`` (tracker, held too long),
+Causes: ``tracker_invalid``, ``tracker_jump``, ``tracker_model``, ``angle_limit`` (tracker,
+held too long),
 ``temp_limit`` (observed temperature above ``temp_obs_max_c``, or not finite),
 ``controller_output`` (non-finite volts), ``loop_stall`` (this cycle came more than
 ``max_gap_s`` after the previous one: a host stall), ``mcu_link`` (link DEGRADED, LOST or
@@ -94,6 +119,10 @@ class SafetyState:
     since_good_s: float = 0.0  # time since it was accepted
     held_cycles: int = 0  # consecutive samples not accepted
     track: tuple[float, ...] = ()  # the latest mutually consistent raw samples (re-baselining)
+    drift_pos_deg: float = 0.0  # CUSUM of the model innovation, upwards (model check)
+    drift_neg_deg: float = 0.0  # and downwards
+    drift_cycles: int = 0  # accepted samples since both CUSUM statistics were last at zero
+    held_cause: str = ""  # the cause of the current run of rejections
     tracker_fault: tuple[str, str] | None = None  # (cause, message) once held too long
     sample_good: bool = False  # this cycle's tracker sample was accepted
     causes: frozenset[str] = frozenset()  # causes active in the last supervise()
@@ -115,6 +144,7 @@ class Measurement:
     angle_deg: float
     fresh: bool
     usable: bool  # a finite angle within the hold limit
+    predicted_deg: float = math.nan  # the model's angle for this sample (NaN: no model check)
 
 
 @dataclass(frozen=True)
@@ -140,14 +170,27 @@ def allowance_deg(cfg: SafetyConfig, elapsed_s: float) -> float:
     return cfg.noise_deg + min(cfg.max_rate_deg_per_s * max(elapsed_s, 0.0), cfg.max_jump_deg)
 
 
+def model_tolerance_deg(cfg: SafetyConfig, elapsed_s: float) -> float:
+    """How far a sample may be from the model's prediction, ``elapsed_s`` after the last
+    accepted sample (module docstring)."""
+    return cfg.model_noise_deg + cfg.model_rate_deg_per_s * max(elapsed_s, 0.0)
+
+
 def filter_measurement(
     cfg: SafetyConfig, state: SafetyState, angle_deg: float, valid: bool, detail: str,
-    dt_s: float,
+    dt_s: float, predicted_change_deg: float = math.nan,
 ) -> tuple[SafetyState, Measurement, tuple[Event, ...]]:
-    """Accept a sample or hold the last accepted angle (module docstring)."""
+    """Accept a sample or hold the last accepted angle (module docstring).
+    ``predicted_change_deg``: how far the controller's model says the angle moved since the
+    controller's last step (NaN: no model, the rate bound alone judges)."""
     elapsed = state.since_good_s + dt_s
     bad: tuple[str, str] | None = None
     track: tuple[float, ...] = ()
+    model_on = (cfg.model_noise_deg > 0 and state.has_baseline
+                and math.isfinite(predicted_change_deg))
+    predicted = state.last_good_deg + predicted_change_deg if model_on else math.nan
+    drift_pos, drift_neg, drift_cycles = ((state.drift_pos_deg, state.drift_neg_deg,
+                                           state.drift_cycles) if model_on else (0.0, 0.0, 0))
     if not valid or not math.isfinite(angle_deg):
         bad = ("tracker_invalid", f"tracker sample invalid: {detail or 'no angle'}")
     elif not cfg.angle_min_deg <= angle_deg <= cfg.angle_max_deg:
@@ -164,6 +207,23 @@ def filter_measurement(
                 bad = ("tracker_jump", f"angle moved {jump:.2f} deg from the last accepted "
                                        f"{state.last_good_deg:.2f} deg in {elapsed:.3f} s "
                                        f"(physically at most {limit:.2f} deg)")
+            elif model_on:
+                nu = angle_deg - predicted
+                tol = model_tolerance_deg(cfg, elapsed)
+                k = cfg.drift_allowance_deg
+                up, down = max(0.0, drift_pos + nu - k), max(0.0, drift_neg - nu - k)
+                if abs(nu) > tol:
+                    bad = ("tracker_model", f"angle {angle_deg:.2f} deg is {nu:+.2f} deg from "
+                                            f"the {predicted:.2f} deg the thermal model "
+                                            f"predicts (tolerance {tol:.2f} deg)")
+                elif max(up, down) > cfg.drift_limit_deg:
+                    bad = ("tracker_model", f"the samples drifted {up if up > down else -down:+.2f}"
+                                            f" deg beyond the thermal model's prediction over "
+                                            f"{drift_cycles + 1} cycles (limit "
+                                            f"{cfg.drift_limit_deg:g} deg): a walking bias")
+                else:
+                    drift_pos, drift_neg = up, down
+                    drift_cycles = drift_cycles + 1 if up > 0 or down > 0 else 0
         elif state.tracker_fault is not None and len(track) < cfg.rebaseline_cycles:
             bad = ("tracker_baseline", f"waiting for {cfg.rebaseline_cycles} consistent "
                                        f"samples ({len(track)} so far)")
@@ -177,23 +237,32 @@ def filter_measurement(
             events.append(Event("info", "tracker_ok",
                                 f"tracker good again after {state.held_cycles} bad sample(s)"))
         new = replace(state, last_good_deg=angle_deg, since_good_s=0.0, held_cycles=0,
-                      track=track, tracker_fault=None, sample_good=True)
-        return new, Measurement(angle_deg, fresh=True, usable=True), tuple(events)
+                      track=track, tracker_fault=None, sample_good=True, drift_pos_deg=drift_pos,
+                      drift_neg_deg=drift_neg, drift_cycles=drift_cycles, held_cause="")
+        return new, Measurement(angle_deg, fresh=True, usable=True,
+                                predicted_deg=predicted), tuple(events)
     if not state.has_baseline:
         # nothing accepted to hold: wait for a baseline (the tracker fault, if any, stays)
-        new = replace(state, since_good_s=elapsed, track=track, sample_good=False)
+        new = replace(state, since_good_s=elapsed, track=track, sample_good=False,
+                      drift_pos_deg=0.0, drift_neg_deg=0.0, drift_cycles=0)
         return new, Measurement(state.last_good_deg, fresh=False, usable=False), ()
     held = state.held_cycles + 1
-    if held == 1:
+    if held == 1 or bad[0] != state.held_cause:
+        # every rejection's cause is reported: the first of a run, and each change of cause
         events.append(Event("warning", bad[0],
                             f"{bad[1]}; holding {state.last_good_deg:.2f} deg for at most "
-                            f"{cfg.max_stale_cycles} cycle(s)"))
+                            f"{cfg.max_stale_cycles} cycle(s)"
+                            + ("" if held == 1 else f" (bad sample {held} in a row)")))
     fault = bad if held > cfg.max_stale_cycles else None
     if fault is not None:
         track = ()  # a new baseline from samples after the fault only
+        drift_pos = drift_neg = 0.0
+        drift_cycles = 0
     new = replace(state, since_good_s=elapsed, held_cycles=held, track=track,
-                  tracker_fault=fault, sample_good=False)
-    return new, Measurement(state.last_good_deg, fresh=False, usable=fault is None), tuple(events)
+                  tracker_fault=fault, sample_good=False, drift_pos_deg=drift_pos,
+                  drift_neg_deg=drift_neg, drift_cycles=drift_cycles, held_cause=bad[0])
+    return new, Measurement(state.last_good_deg, fresh=False, usable=fault is None,
+                            predicted_deg=predicted), tuple(events)
 
 
 def should_run(state: SafetyState, measurement: Measurement) -> bool:
