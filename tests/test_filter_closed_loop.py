@@ -1,0 +1,93 @@
+"""The safety filter's model check in the closed loop: the IISMC on the simulated plant
+(lockstep, config/sim.yaml's safety section), the tracker's angle corrupted by a spike or a
+walking bias (``run_lockstep(corrupt=...)``). scripts/measure_filter.py measures the same
+filter's false faults over Table 2's references on nominal, perturbed and lagged plants.
+
+What is held (measured): a spike of 5° or more lasting up to 30 cycles, on the
+rising or the falling half of the 0.1 Hz sine, is never used by the controller (held, then a
+tracker fault); one that lasts longer than the re-baseline rule's 0.68 s (safety module
+docstring) becomes the new baseline, as a real shift would. A bias walking 2°/cycle is caught
+before a biased sample of 5° is used; slower walks are not yet.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import pytest
+
+from controller.cli.simrun import SimOptions, cycle_config, devices, load_sim_config
+from controller.config import shipped
+from controller.config.controller_config import ControllerConfig, build_controller
+from controller.core import hrnn, references
+from controller.core.geometry import AngleResult
+from controller.runtime.clock import SimClock
+from controller.runtime.cycle import CycleRecord
+from controller.runtime.lockstep import run_lockstep
+
+pytestmark = pytest.mark.slow
+
+DT = 0.02
+BAD_DEG = 5.0
+
+
+def run(bias: Callable[[float], float], duration_s: float) -> list[CycleRecord]:
+    loaded = load_sim_config()
+    model = hrnn.load(shipped.data_file("hrnn-default.json"))
+    controller = build_controller(ControllerConfig(), model=model)
+    clock = SimClock(wall_epoch_ns=0)
+    devs = devices(loaded, SimOptions(), clock)
+    cfg = cycle_config(loaded, controller, references.Reference("sine", 0.1))
+
+    def corrupt(t_s: float, angle: AngleResult) -> AngleResult:
+        if not angle.valid:
+            return angle
+        return dataclasses.replace(angle, angle_deg=angle.angle_deg + bias(t_s))
+
+    recs: list[CycleRecord] = []
+    run_lockstep(cfg, devs, duration_s, DT, on_cycle=lambda rec, *_: recs.append(rec),
+                 corrupt=corrupt)
+    return recs
+
+
+def biased_samples_used(recs: list[CycleRecord], bias: Callable[[float], float],
+                        until_s: float = float("inf")) -> list[tuple[float, float]]:
+    """(t, bias) of every cycle whose controller ran on a fresh sample biased >= 5°."""
+    return [(r.t_s, bias(r.t_s)) for r in recs
+            if r.ran and not r.held and abs(bias(r.t_s)) >= BAD_DEG - 1e-9 and r.t_s < until_s]
+
+
+@pytest.mark.parametrize("at_s", [6.0, 11.0])  # falling, rising half of the sine
+@pytest.mark.parametrize("cycles", [1, 3, 10, 30])
+@pytest.mark.parametrize("height", [5.0, 8.0, 15.0, -5.0, -10.0])
+def test_a_spike_of_5_deg_or_more_is_never_used(height: float, cycles: int,
+                                                at_s: float) -> None:
+    def bias(t: float) -> float:
+        k = round((t - at_s) / DT)
+        return height if 0 <= k < cycles else 0.0
+
+    recs = run(bias, at_s + 3.0)
+    assert biased_samples_used(recs, bias) == []
+    rejected = [e for r in recs for e in r.events if e.level == "warning"]
+    assert rejected and rejected[0].cause in ("tracker_model", "tracker_jump"), rejected
+
+
+@pytest.mark.parametrize("rate", [2.0, -2.0])
+def test_a_fast_walk_is_caught_before_5_deg(rate: float) -> None:
+    at_s = 6.0
+
+    def bias(t: float) -> float:
+        k = round((t - at_s) / DT)
+        return 0.0 if k < 0 else max(-30.0, min(30.0, rate * (k + 1)))
+
+    recs = run(bias, at_s + 2.0)
+    fault = next((r.t_s for r in recs if r.mode.value == "fault"), None)
+    assert fault is not None, "the walk was never caught"
+    assert biased_samples_used(recs, bias, until_s=fault) == []
+    assert abs(bias(fault)) < 30.0
+
+
+def test_no_false_fault_on_the_nominal_plant() -> None:
+    recs = run(lambda _t: 0.0, 20.0)
+    assert not [e for r in recs for e in r.events if e.level in ("warning", "error")]
