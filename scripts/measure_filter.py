@@ -1,9 +1,13 @@
 #!/usr/bin/env python3
 """Measure the safety filter on the simulated bench: the beam's fastest rate, the model
-check's innovation (θm − θo, the observer's predicted angle) and false faults.
+check's innovation (θm − θ̂, the model's predicted angle), false faults, and walking biases.
 
     PYTHONPATH=. .venv/bin/python scripts/measure_filter.py [--plants nominal,weak,lag]
         [--controllers iismc,iismc-tuned,pi] [--json out.json]
+    PYTHONPATH=. .venv/bin/python scripts/measure_filter.py --walks 0.25,0.5,1,2,3,4
+        [--plants nominal] [--controllers iismc] [--starts 4]
+    either with [--safety drift_limit_deg=4,drift_allowance_deg=0.5] (overrides of the safety
+    section)
 
 Lockstep runs (no wall clock) of Table 2's six references, two periods each from cold, with
 config/sim.yaml's safety section and tracker noise, on: the nominal plant (config/plant.yaml),
@@ -11,6 +15,11 @@ h × 0.75 γ × 1.25 ("hot"), h × 1.25 γ × 0.75 ("weak"), and the PTFE sleeve
 the observer's single-node model is wrong there). Per run: faults, rejection causes, the largest
 |dθ/dt| of the true beam, and the innovation's RMS / largest |ν| / largest CUSUM statistic.
 A measurement, not a test (tests/test_safety.py has the grid of spikes and walks).
+
+``--walks RATES``: instead, a bias walking RATE deg/cycle (both signs, from 0 up to 30°) added
+to the tracker's angle from each of ``--starts`` start times over the second period of the
+0.1 Hz sine; per run, the bias of the first rejected sample and the largest bias of a sample
+the controller used before the fault ("caught before 5°": that is below 5°).
 """
 
 from __future__ import annotations
@@ -35,6 +44,17 @@ from controller.config.controller_config import ControllerConfig, build_controll
 from controller.core import defaults, hrnn, references  # noqa: E402
 from controller.runtime.clock import SimClock  # noqa: E402
 from controller.runtime.lockstep import run_lockstep  # noqa: E402
+
+SAFETY: dict[str, float] = {}  # --safety overrides of config/sim.yaml's safety section
+
+
+def sim_config() -> Any:
+    """config/sim.yaml, its safety section with the ``--safety`` overrides."""
+    loaded = load_sim_config()
+    if not SAFETY:
+        return loaded
+    safety = dataclasses.replace(loaded.config.safety, **SAFETY)
+    return dataclasses.replace(loaded, config=dataclasses.replace(loaded.config, safety=safety))
 
 
 def plant_params(name: str) -> Any:
@@ -76,7 +96,7 @@ def cusum_max(nu: np.ndarray, allowance_deg: float) -> float:
 
 
 def run(kind: str, freq: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
-    loaded = load_sim_config()
+    loaded = sim_config()
     ref = references.Reference(kind, freq)  # type: ignore[arg-type]
     controller = build_controller(controller_cfg(ctrl), model=model)
     clock = SimClock(wall_epoch_ns=0)
@@ -104,13 +124,82 @@ def run(kind: str, freq: float, plant: str, ctrl: str, model: Any) -> dict[str, 
             "rms_error_deg": result.rms_error_deg(ref.period_s, 2 * ref.period_s)}
 
 
+def walk(rate: float, start_s: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
+    """One run of the 0.1 Hz sine with a bias walking ``rate`` deg/cycle from ``start_s``."""
+    loaded = sim_config()
+    ref = references.Reference("sine", 0.1)
+    controller = build_controller(controller_cfg(ctrl), model=model)
+    clock = SimClock(wall_epoch_ns=0)
+    devs = devices(loaded, SimOptions(plant_params=plant_params(plant)), clock)
+    cfg = cycle_config(loaded, controller, ref)
+
+    def bias(t_s: float) -> float:
+        k = round((t_s - start_s) / 0.02)
+        return 0.0 if k < 0 else max(-30.0, min(30.0, rate * (k + 1)))
+
+    def corrupt(t_s: float, angle: Any) -> Any:
+        if not angle.valid:
+            return angle
+        return dataclasses.replace(angle, angle_deg=angle.angle_deg + bias(t_s))
+
+    recs: list[Any] = []
+    run_lockstep(cfg, devs, start_s + 3.0, 0.02, on_cycle=lambda rec, *_: recs.append(rec),
+                 corrupt=corrupt)
+    fault = next((r.t_s for r in recs if r.t_s >= start_s and r.mode.value == "fault"),
+                 math.inf)
+    used = [abs(bias(r.t_s)) for r in recs if r.ran and not r.held and r.t_s < fault]
+    first = next((abs(bias(r.t_s)) for r in recs if r.t_s >= start_s and r.held), math.nan)
+    causes = [e.cause for r in recs if r.t_s >= start_s for e in r.events
+              if e.level in ("warning", "error")]
+    return {"rate": rate, "start_s": start_s, "plant": plant, "controller": ctrl,
+            "first_rejected_bias_deg": first, "max_used_bias_deg": max(used, default=0.0),
+            "fault_after_s": fault - start_s, "cause": causes[0] if causes else ""}
+
+
+def main_walks(args: argparse.Namespace, model: Any) -> int:
+    rows = []
+    for plant in args.plants.split(","):
+        for ctrl in args.controllers.split(","):
+            for rate in (float(r) for r in args.walks.split(",")):
+                for sign in (1.0, -1.0):
+                    for i in range(args.starts):
+                        row = walk(sign * rate, 10.0 + 10.0 * i / args.starts, plant, ctrl,
+                                   model)
+                        rows.append(row)
+                        print(f"{plant:8s} {ctrl:12s} walk {row['rate']:+5.2f} deg/cycle from "
+                              f"{row['start_s']:5.2f} s: first rejected at bias "
+                              f"{row['first_rejected_bias_deg']:5.2f}, largest used "
+                              f"{row['max_used_bias_deg']:5.2f} deg, fault after "
+                              f"{row['fault_after_s']:.2f} s ({row['cause']})", flush=True)
+    for plant in args.plants.split(","):
+        for ctrl in args.controllers.split(","):
+            for rate in (float(r) for r in args.walks.split(",")):
+                sel = [r for r in rows if abs(r["rate"]) == rate and r["plant"] == plant
+                       and r["controller"] == ctrl]
+                caught = sum(r["max_used_bias_deg"] < 5.0 for r in sel)
+                worst = max(r["max_used_bias_deg"] for r in sel)
+                print(f"{plant} {ctrl} {rate:g} deg/cycle: caught before 5 deg in {caught}/"
+                      f"{len(sel)}; largest bias used {worst:.1f} deg")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", default="nominal,hot,weak,lag")
     ap.add_argument("--controllers", default="iismc,iismc-tuned,pi")
     ap.add_argument("--json", type=pathlib.Path, default=None)
+    ap.add_argument("--walks", default="", help="walk rates, deg/cycle (comma-separated)")
+    ap.add_argument("--starts", type=int, default=4, help="walk start times per rate and sign")
+    ap.add_argument("--safety", default="", help="safety overrides, e.g. drift_limit_deg=4")
     args = ap.parse_args()
+    for item in filter(None, args.safety.split(",")):
+        key, _, value = item.partition("=")
+        SAFETY[key.strip()] = float(value)
     model = hrnn.load(shipped.data_file("hrnn-default.json"))
+    if args.walks:
+        return main_walks(args, model)
     rows = []
     for plant in args.plants.split(","):
         for ctrl in args.controllers.split(","):

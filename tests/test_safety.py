@@ -479,19 +479,21 @@ def test_a_walking_bias_is_caught_by_the_drift_statistic(rate: float) -> None:
     """A bias walking `rate` degrees per cycle on a beam the model says is at rest: each step
     is within the model's tolerance, the accumulated innovation is not. Caught (held, then a
     tracker_model fault) before the bias exceeds the drift limit plus what one allowance of
-    (limit / (|rate| − allowance) + 1) cycles adds; never accepted beyond that."""
+    (limit / (|rate| − allowance) + 1) cycles adds; never accepted beyond that. From 40°, so
+    that the walk stays within the angle limits until the drift limit (13°) is reached."""
     cfg = MODEL_CFG
-    raw = [10.0] * 5 + [10.0 + rate * (i + 1) for i in range(60)]
+    base = 40.0
+    raw = [base] * 5 + [base + rate * (i + 1) for i in range(60)]
     res = _run_model(cfg, raw, [0.0] * len(raw))
     first_held = next(i for i, r in enumerate(res) if not r[1])
     k = cfg.drift_allowance_deg
     cycles = cfg.drift_limit_deg / (abs(rate) - k) + 1
-    assert abs(raw[first_held] - 10.0) <= abs(rate) * (cycles + 1)
+    assert abs(raw[first_held] - base) <= abs(rate) * (cycles + 1)
     assert "tracker_model" in res[first_held][3]
     fault = next(i for i, r in enumerate(res) if r[2] is Mode.FAULT)
     assert fault == first_held + cfg.max_stale_cycles
     used = [r[0] for r in res[:fault] if not math.isnan(r[0])]
-    assert max(abs(u - 10.0) for u in used) < abs(raw[first_held] - 10.0)
+    assert max(abs(u - base) for u in used) < abs(raw[first_held] - base)
 
 
 def test_noise_on_a_predicted_beam_never_accumulates() -> None:

@@ -213,10 +213,11 @@ class SafetyConfig:
                                "doc": "model check (CUSUM): per-cycle innovation tolerated "
                                       "before it accumulates"})
     drift_limit_deg: float = field(
-        default=4.0, metadata={"exclusive_min": 0, "max": 360, "unit": "deg",
-                               "doc": "model check (CUSUM): accumulated innovation beyond the "
-                                      "allowance at which samples are rejected (a walking "
-                                      "bias)"})
+        default=13.0, metadata={"exclusive_min": 0, "max": 360, "unit": "deg",
+                                "doc": "model check (CUSUM): accumulated innovation beyond the "
+                                       "allowance at which samples are rejected (a walking "
+                                       "bias); 13: above the 11.2 deg the model's own error "
+                                       "reaches on the lagged plant (docs/control.md)"})
     rebaseline_cycles: int = field(
         default=5, metadata={"min": 1, "max": 1000,
                              "doc": "consecutive mutually consistent samples that make a new "

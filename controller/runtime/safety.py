@@ -36,11 +36,16 @@ model, not the observer's own angle θo, removes the observer's steady lag behin
     |ν| > model_noise_deg + model_rate_deg_per_s · t_since_accepted
 
 (3° one cycle after an accepted sample, 4° after four; the largest |ν| measured over Table 2's
-references was 1.5° on nominal and perturbed plants and 2.3° on the lagged plant, where the
-single-node model is wrong), or if the two-sided CUSUM of ν over accepted samples,
-``g⁺ = max(0, g⁺ + ν − k)``, ``g⁻ = max(0, g⁻ − ν − k)`` with ``k = drift_allowance_deg``,
-exceeds ``drift_limit_deg`` (a bias walking faster than k per cycle; the largest statistic
-measured without a fault was 2.4°, limit 4°). The reference θ̂ follows accepted samples only,
+references was 0.6° on the nominal plant, 1.5° on the perturbed plants and 2.3° on the lagged
+plant, where the single-node model is wrong), or if the two-sided CUSUM of ν over accepted
+samples, ``g⁺ = max(0, g⁺ + ν − k)``, ``g⁻ = max(0, g⁻ − ν − k)`` with
+``k = drift_allowance_deg``, exceeds ``drift_limit_deg`` (a bias walking faster than k per
+cycle). The largest statistic measured without a fault (k = 0.5°) was 0.1° nominal, 2.4°
+perturbed, 3.5° lagged with the paper's IISMC and 11.2° lagged with the tuned one (the HRNN's
+minor loop is flat where the beam swings 16° in 0.3 s), so the limit is 13°: no false fault,
+but only walks of 4°/cycle or more (the per-sample tolerance) are caught before 5° of bias;
+slower ones at 15–30° or not at all (docs/control.md, "The safety filter's model check").
+The reference θ̂ follows accepted samples only,
 and only as far as the thermal model moves it; the CUSUM is not updated by rejected samples, so
 a run of rejections ends as a ``tracker_model`` fault. With the PI or open loop (no model), on
 the cycle after arming, and with ``model_noise_deg: 0`` the rate bound alone applies.
