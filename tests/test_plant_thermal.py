@@ -155,7 +155,9 @@ def test_calibration_identifies_as_the_target(lag, tube_id_mm, wall_mm, h_scale)
     sleeve = thermal.SleeveGeometry(tube_id_mm * 1e-3, (tube_id_mm + 2 * wall_mm) * 1e-3, lag)
     h = H * h_scale
     m = thermal.build("sleeve", "0.127mm", h, GAMMA, sleeve)
-    assert thermal.first_order_fit_h(m, h) == pytest.approx(h, rel=2e-3)
+    # rel 5e-3: the worst of 300 random draws over this domain was 3.5e-3 (lag 5.5, 0.35 mm
+    # wall: a first-order fit of a two-node response); 2e-3 failed about 1 run in 6
+    assert thermal.first_order_fit_h(m, h) == pytest.approx(h, rel=5e-3)
     assert m.steady_gain_k_per_v2 == pytest.approx(GAMMA / h, rel=1e-9)
     assert m.h_sa_per_s > 0 and m.gamma_w_k_per_s_v2 > GAMMA
 

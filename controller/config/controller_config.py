@@ -46,8 +46,8 @@ DEFAULT_MODEL = CONFIG_DIR / "hrnn-default.json"
 _KINDS = registry.configurable_kinds()
 
 _COMMON: list[tuple[str, Any, Any]] = [
-    ("kind", Literal[_KINDS], field(default="iismc",  # type: ignore[valid-type]
-                                    metadata={"doc": "controller (controller.core.registry)"})),
+    ("kind", Literal[_KINDS], field(  # type: ignore[valid-type]
+        default="iismc", metadata={"doc": "controller (smactl.controller.core.registry)"})),
     ("v_max_volts", float, field(
         default=4.0, metadata={"exclusive_min": 0, "max": 24, "unit": "V", "doc": "voltage cap"})),
     ("hrnn_model", str, field(

@@ -28,8 +28,11 @@ the link re-arm the MCU (`allow_arm`, the link's arm policy hook) and re-arms th
 warm from the measured angle with the reference ramped in (`controller.runtime.cycle`); with
 `safety.rearm: manual` only after SIGUSR1.
 
-Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config or
-the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder).
+Exit codes: 0 clean stop, 1 a device failed at start-up or the loop failed, 2 a bad config,
+the log folder locked by another daemon (`.smactl.lock`: one daemon per log folder), or a run
+log that cannot be written (at start-up, or later: the folder full, read-only or removed).
+A log failure in the loop zeroes the duty first, then says so on stderr (one line, no
+traceback) and nothing more goes to the log that failed.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ from smactl.controller.config.daemon_config import (
 from smactl.controller.core.controllers import Controller
 from smactl.controller.core.pwm import volts_to_duty
 from smactl.controller.runlog.folderlock import FolderLock, FolderLockedError
-from smactl.controller.runlog.mcaplog import RunLogger, Topics
+from smactl.controller.runlog.mcaplog import LogWriteError, RunLogger, Topics
 from smactl.controller.runlog.mcaprecover import recover_folder
 from smactl.controller.runlog.records import TimingRecord, to_payload
 from smactl.controller.runtime import cycle as cy
@@ -76,6 +79,11 @@ __all__ = ["Daemon", "run_daemon", "sample_angle", "volts_to_duty"]
 log = logging.getLogger("smactl.daemon")
 
 EXIT_OK, EXIT_FAILURE, EXIT_CONFIG = 0, 1, 2
+METADATA_REPORT_S = 60.0  # undecodable tracker metadata (the pose still used): report period
+TRACKER_ERROR_NAMES = {"crc_errors": "CRC error(s) (message skipped)",
+                       "malformed": "undecodable message(s) (skipped)",
+                       "metadata_errors": "message(s) with undecodable metadata (pose used)",
+                       "decode_errors": "stream error(s) (reconnected)"}
 
 
 class StartupError(RuntimeError):
@@ -174,6 +182,9 @@ class Daemon:
         self.cycle = 0
         self.live: LivePublisher | None = None  # the Foxglove view (live.enabled)
         self._misses = 0  # link statistics, refreshed once a second (stats() sorts RTTs)
+        self._tracker_counts: dict[str, int] = {}  # the tracker's error totals last reported
+        self._metadata_pending = 0
+        self._metadata_reported_s = -math.inf
 
     # --- start-up ----------------------------------------------------------------------------
 
@@ -240,7 +251,7 @@ class Daemon:
             if self.folder_lock is not None:
                 self.folder_lock.release()
             log.error("cannot open the log folder %s: %s", self.loaded.log_folder, exc)
-            return EXIT_FAILURE
+            return EXIT_CONFIG
         code = EXIT_OK
         try:
             logger.event("info", "start", f"smactl run {self.loaded.path}")
@@ -255,13 +266,21 @@ class Daemon:
             log.info("running %s at %g Hz; log %s", self.controller.name,
                      self.cfg.loop.rate_hz, logger.path)
             self.loop()
+        except LogWriteError as exc:
+            # the log folder is full, read-only or gone: zero duty first, then say so on
+            # stderr only (never through the writer that failed)
+            self.zero_duty()
+            log.error("%s: zero duty sent, stopping (exit %d)", exc, EXIT_CONFIG)
+            self.flags.stop_reason = "run log failed"
+            code = EXIT_CONFIG
         except StartupError as exc:
             log.error("%s", exc)
-            logger.event("error", "startup", str(exc))
+            self.log_event("error", "startup", str(exc))
             code = EXIT_FAILURE
         except Exception as exc:  # the loop failed: zero duty, finish the log, say why
+            self.zero_duty()
             log.exception("loop failed")
-            logger.event("error", "loop_failed", f"{type(exc).__name__}: {exc}")
+            self.log_event("error", "loop_failed", f"{type(exc).__name__}: {exc}")
             code = EXIT_FAILURE
         finally:
             self.shutdown()
@@ -350,6 +369,7 @@ class Daemon:
                 self.notifier.watchdog()
                 next_wd = t_end + wd_period
             if t_end >= next_status:
+                self.report_tracker_errors(t_end)
                 self._misses = link.stats().misses
                 self.notifier.status(self.status_text(link_state))
                 next_status = t_end + cfg.loop.status_period_s
@@ -371,6 +391,38 @@ class Daemon:
                                 "(%d overruns so far)", self.cycle - 1, _ms(t_end - t_start),
                                 missed, st.overruns)
 
+    def report_tracker_errors(self, now_s: float) -> None:
+        """What the tracker received but could not use (CRC errors, undecodable messages,
+        stream errors) as a `tracker_errors` warning event with the counts since the last
+        report, once per status period while it happens; a TRANSFORM with undecodable metadata
+        (used anyway) the first time and then at most every `METADATA_REPORT_S`."""
+        counts_of = getattr(self.tracker, "error_counts", None)
+        if counts_of is None:
+            return
+        totals: dict[str, int] = dict(counts_of())
+        prev = self._tracker_counts
+        self._tracker_counts = totals
+        new = {k: v - prev.get(k, 0) for k, v in totals.items() if v > prev.get(k, 0)}
+        meta = new.pop("metadata_errors", 0) + self._metadata_pending
+        self._metadata_pending = 0
+        if meta and now_s - self._metadata_reported_s < METADATA_REPORT_S:
+            self._metadata_pending = meta  # reported later, with the count
+            meta = 0
+        if meta:
+            self._metadata_reported_s = now_s
+            new["metadata_errors"] = meta
+        if not new:
+            return
+        last = getattr(self.tracker, "last_errors", dict)()
+        parts = [f"{n} {TRACKER_ERROR_NAMES.get(k, k)}" for k, n in new.items()]
+        causes = "; ".join(f"{k}: {last[k]}" for k in new if last.get(k))
+        message = f"tracker: {', '.join(parts)} since the last report" + (
+            f" ({causes})" if causes else "")
+        log.warning("%s", message)
+        self.log_event("warning", "tracker_errors", message,
+                       **{f"new_{k}": v for k, v in new.items()},
+                       **{f"total_{k}": v for k, v in totals.items()})
+
     def status_text(self, link_state: str) -> str:
         s = self.safety_state
         causes = ",".join(sorted(s.causes)) or "-"
@@ -378,6 +430,20 @@ class Daemon:
                 f"safety={s.mode.value} causes={causes} faults={s.faults}")
 
     # --- shutdown ----------------------------------------------------------------------------
+
+    def zero_duty(self) -> None:
+        """Command zero duty at once (the error paths, before anything else). Never raises."""
+        if self.link is not None:
+            with contextlib.suppress(Exception):
+                self.link.command(0.0)
+
+    def log_event(self, level: str, cause: str, message: str, **fields: object) -> None:
+        """An event in the run log, unless the log failed (then stderr has it). Never raises."""
+        lg = self.logger
+        if lg is None or lg.failure is not None:
+            return
+        with contextlib.suppress(Exception):
+            lg.event(level, cause, message, sequence=self.cycle, **fields)
 
     def shutdown(self) -> None:
         """Zero duty, close the port, finish the log, STOPPING=1. Never raises."""
@@ -387,7 +453,7 @@ class Daemon:
             status: McuStatus | None = None
             with contextlib.suppress(Exception):
                 status = self.link.command(0.0)
-            if lg is not None and status is not None:
+            if lg is not None and status is not None and lg.failure is None:
                 with contextlib.suppress(Exception):
                     lg.log(Topics.MCU, to_payload(mcu_record(
                         status, self.link.state.value, self._misses, self.cycle, math.nan,
@@ -405,9 +471,8 @@ class Daemon:
         parts = (f"{k}={v}" if isinstance(v, int) else f"{k}={v:.3g}" for k, v in summary.items())
         log.info("stopped (%s): %s", reason, ", ".join(parts))
         if lg is not None:
-            with contextlib.suppress(Exception):
-                lg.event("info", "stop", f"stopped ({reason}): zero duty sent, port closed",
-                         sequence=self.cycle, **summary)
+            self.log_event("info", "stop", f"stopped ({reason}): zero duty sent, port closed",
+                           **summary)
             with contextlib.suppress(Exception):
                 lg.close()
         if self.folder_lock is not None:
