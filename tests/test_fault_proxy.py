@@ -116,6 +116,7 @@ def test_duplicate_and_delay_reach_the_other_side(
         port.close()
 
 
+@pytest.mark.realtime  # wall-clock bounds: seen at 0.5+ s on a loaded 2-core machine
 def test_link_degrades_when_replies_are_dropped(
     virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
 ) -> None:
@@ -126,12 +127,13 @@ def test_link_degrades_when_replies_are_dropped(
         assert link.command(0.25).ok
         proxy.set_config(FaultConfig(drop=1.0, directions=(MCU_TO_HOST,)))
         t0 = time.monotonic()
-        while link.state is LinkState.OK and time.monotonic() - t0 < 2.0:
+        while link.state is LinkState.OK and time.monotonic() - t0 < 5.0:
             st = link.command(0.3)
             time.sleep(0.02)
-        # DEGRADED after half the MCU's 200 ms command timeout of silence, not per miss
+        # DEGRADED after half the MCU's 200 ms command timeout of silence, not per miss (the
+        # upper bound is generous: a loaded machine delays the loop, not the rule)
         assert not st.ok and link.state is LinkState.DEGRADED
-        assert 0.09 <= time.monotonic() - t0 <= 0.5
+        assert 0.09 <= time.monotonic() - t0 <= 1.5
         assert virtual_mcu.duty == applied(0.3)  # commands still arrive; only the replies are lost
     finally:
         link.close()
