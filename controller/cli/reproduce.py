@@ -4,7 +4,10 @@ Argparse and printing around ``controller.workflows.reproduce`` (whose docstring
 runs are made and scored): the table beside the paper's hardware figures, the HRNN's quality,
 bound (8), the PNG plots, and optionally a JSON summary (``--json``). ``--tuned [GAINS.yaml
 ...]`` adds the rows ``pi-tuned`` and ``iismc-tuned`` (default file config/tuned-gains.yaml);
-``--perturb`` changes the scored plant only.
+``--perturb`` changes the scored plant only. ``--seeds N`` (default 5 with ``--tuned``, else 1)
+runs everything over N tracker-noise seeds and prints every figure as mean ± 95 % interval and
+each ratio's verdict (win / loss / no difference shown); with one seed the single-run tables.
+``--workers`` runs the runs on local processes.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from smactl.controller.workflows.reproduce import (
     load_tuned,
     reproduce,
 )
+from smactl.controller.workflows.tune import process_map
 
 
 def format_table(rows: list[RunRow]) -> str:
@@ -83,9 +87,54 @@ def format_tuned(by: dict[tuple[str, float, str], RunRow]) -> str:
     return "\n".join(lines)
 
 
+def _pm(fig: dict[str, Any], digits: int = 3) -> str:
+    hw = fig.get("half_width")
+    return f"{fig['mean']:.{digits}f} ± " + ("—" if hw is None else f"{hw:.{digits}f}")
+
+
+def _ci(fig: dict[str, Any]) -> str:
+    lo, hi = fig.get("low"), fig.get("high")
+    span = "[—]" if lo is None or hi is None else f"[{lo:.2f}, {hi:.2f}]"
+    return f"{fig['mean']:.2f} {span}"
+
+
+def format_stats(stat: dict[str, Any]) -> str:
+    """The figures of ``controller.workflows.reproduce.statistics``: per controller mean ± 95 %
+    interval over the seeds, then each ratio with its interval and verdict."""
+    seeds, cs = stat["seeds"], list(stat["controllers"])
+    conf = round(100 * stat["confidence"])
+    first = stat["controllers"][cs[0]]["references"]
+    refs = [f"{r['reference']:5s} {r['freq_hz']:5.3f} Hz" for r in first]
+    lines = [f"{len(seeds)} tracker-noise seeds ({', '.join(map(str, seeds))}): mean ± {conf} % "
+             "interval (Student t over seeds)",
+             "RMS error (deg)  | " + " ".join(f"{c:>15s}" for c in cs), "-" * (19 + 16 * len(cs))]
+    for i, label in enumerate(refs):
+        lines.append(f"{label:16s} | " + " ".join(
+            f"{_pm(stat['controllers'][c]['references'][i]['rms_error_deg']):>15s}" for c in cs))
+    lines.append(f"{'mean of six':16s} | " + " ".join(
+        f"{_pm(stat['controllers'][c]['mean']['rms_error_deg']):>15s}" for c in cs))
+    lines.append(f"{'RMS volts, mean':16s} | " + " ".join(
+        f"{_pm(stat['controllers'][c]['mean']['rms_volts'], 2):>15s}" for c in cs))
+    for rt in stat["ratios"]:
+        lines += ["", f"{rt['pair']} (RMS error ratio, paired by seed; {conf} % interval)",
+                  f"{'reference':16s} | {'ratio [interval]':>20s} | verdict", "-" * 60]
+        for label, r in zip(refs, rt["references"], strict=True):
+            lines.append(f"{label:16s} | {_ci(r['ratio']):>20s} | {r['verdict']}")
+        m = rt["mean"]
+        lines.append(f"{'mean of six':16s} | {_ci(m['ratio']):>20s} | {m['verdict']}")
+        wins = sum(r["verdict"] == "win" for r in rt["references"])
+        losses = sum(r["verdict"] == "loss" for r in rt["references"])
+        lines.append(f"{rt['numerator']} wins {wins}, loses {losses}, no difference shown on "
+                     f"{len(refs) - wins - losses} of {len(refs)} references")
+    return "\n".join(lines)
+
+
 def print_reproduction(r: Reproduction, out: Any = sys.stdout) -> None:
     model, fit, inv, bound = r.model, r.model.training.get("fit", {}), r.inverse, r.bound
-    print(format_table(r.rows), file=out)
+    if len(r.seeds) > 1:
+        print(format_stats(r.stats), file=out)
+    else:
+        print(format_table(r.rows), file=out)
     print(
         f"HRNN: {model.n_neurons} neurons ({fit.get('method', '?')}), cost (19) train"
         f" {_fmt(fit.get('train_cost'))} / test {_fmt(fit.get('test_cost'))}, test RMS"
@@ -135,6 +184,12 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--tuned", nargs="*", type=pathlib.Path, default=None, metavar="GAINS.yaml",
                    help="add pi-tuned and iismc-tuned rows with gains from smactl tune "
                         "(default file: config/tuned-gains.yaml)")
+    p.add_argument("--seeds", type=argtypes.positive_int, default=None, metavar="N",
+                   help="run everything over N tracker-noise seeds (config/sim.yaml's sim.seed + "
+                        "0..N-1) and report mean ± 95 %% interval and win/loss per reference "
+                        "(default 5 with --tuned, else 1)")
+    p.add_argument("--workers", type=argtypes.positive_int, default=1,
+                   help="local processes for the runs (default 1)")
     p.set_defaults(func=_cli)
 
 
@@ -149,8 +204,15 @@ def _cli(args: argparse.Namespace) -> int:
     tuned = None
     if args.tuned is not None:
         tuned = load_tuned(args.tuned or [TUNED_GAINS], cfg)
-    r = reproduce(args.model, args.perturb, args.out, cfg, plots=not args.no_plots,
-                  tracker_noise=args.tracker_noise, tuned=tuned, latency_s=args.latency_ms / 1e3)
+    seeds = args.seeds if args.seeds is not None else (5 if tuned is not None else 1)
+    map_fn, pool = process_map(args.workers)
+    try:
+        r = reproduce(args.model, args.perturb, args.out, cfg, plots=not args.no_plots,
+                      tracker_noise=args.tracker_noise, tuned=tuned,
+                      latency_s=args.latency_ms / 1e3, seeds=seeds, map_fn=map_fn)
+    finally:
+        if pool is not None:
+            pool.shutdown()
     print_reproduction(r)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

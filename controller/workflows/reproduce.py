@@ -15,6 +15,16 @@ Tuned gains (:func:`load_tuned`) add the rows ``pi-tuned`` and ``iismc-tuned``: 
 tuned here: a reproduce run must not see the plant it is scored on while tuning. A gains file
 holds one or more YAML documents, each what ``smactl tune -o`` writes (``controller: {kind,
 pi/smc/observer_l...}`` and ``tuning:`` provenance); the last document of a kind wins.
+
+Seeds (``seeds``): every (reference, controller) runs once per tracker-noise seed; the seeds
+are config/sim.yaml's ``sim.seed`` + 0, 1, …, N − 1 (:func:`noise_seeds`), so the first seed is
+the single-seed run and a rerun draws the same noise. Each seed seeds its own generator
+(``numpy.random.default_rng(seed)``, through ``SeedSequence``: distinct seeds give independent
+streams), and one seed gives every controller the same noise realisation, so the runs of two
+controllers are paired by seed. :func:`statistics` reports every figure as its mean over the
+seeds ± a 95 % Student-t interval and, for the pairs of :data:`PAIRS`, the t interval of the
+per-seed ratio with its verdict (``controller.core.stats``; docs/tuning.md, "Statistics over
+seeds"). Runs go through ``map_fn`` (``controller.workflows.tune.process_map``) when given.
 """
 
 from __future__ import annotations
@@ -40,15 +50,20 @@ from smactl.controller.config.controller_config import (
     build_controller,
 )
 from smactl.controller.core import defaults, hrnn, references
+from smactl.controller.core import stats as st
 from smactl.controller.core.hrnn import HrnnModel
 from smactl.controller.core.robustness import gain_bound, inverse_error
 from smactl.controller.ident.hrnn_train import Dataset
 from smactl.controller.runtime.lockstep import RunResult
+from smactl.controller.workflows import models
 from smactl.controller.workflows.scoring import second_period
 
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
 TUNED_GAINS = shipped.data_dir() / "tuned-gains.yaml"
 TUNED_KINDS = ("pi", "iismc")
+# (numerator, denominator) of the ratios :func:`statistics` reports, where both rows ran
+PAIRS: tuple[tuple[str, str], ...] = (("iismc", "pi"), ("iismc-tuned", "pi-tuned"),
+                                      ("iismc", "pi-tuned"))
 
 
 def load_tuned(paths: list[pathlib.Path], base: Any) -> dict[str, tuple[Any, dict[str, Any]]]:
@@ -92,6 +107,19 @@ class RunRow:
     controller: str
     rms_error_deg: float
     rms_volts: float
+    seed: int | None = None  # the tracker-noise seed; None: config/sim.yaml's
+
+
+def noise_seeds(n: int = 1, first: int | None = None) -> list[int]:
+    """``n`` tracker-noise seeds ``first``, ``first`` + 1, …; ``first`` None: config/sim.yaml's
+    ``sim.seed`` (module docstring)."""
+    if n < 1:
+        raise ValueError(f"seeds: at least 1 expected, got {n}")
+    if first is None:
+        from smactl.controller.workflows.simrun import load_sim_config
+
+        first = int(load_sim_config().config.sim.seed)
+    return [first + i for i in range(n)]
 
 
 def run_reference(
@@ -103,23 +131,112 @@ def run_reference(
     tracker_noise: float = 1.0,
     latency_s: float = 0.0,
     plant: Any = None,
+    seed: int | None = None,
 ) -> RunResult:
     """One reference, two periods from cold. ``plant``: a factory of any plant with the
     lockstep plant protocol (``controller.workflows.simrun.SimOptions.plant``); it replaces the HEM
-    plant of ``plant_params``."""
+    plant of ``plant_params``. ``seed``: the tracker's noise seed (None: config/sim.yaml's)."""
     from smactl.controller.workflows.simrun import SimOptions, run_sim
 
     ref = references.Reference(kind, freq_hz)  # type: ignore[arg-type]
     ctrl = build_controller(controller_cfg, model=model)
     opts = SimOptions(plant_params=plant_params, noise=tracker_noise, latency_s=latency_s,
-                      plant=plant)
+                      plant=plant, seed=seed)
     return run_sim(ctrl, ref, 2.0 * ref.period_s, opts)[0]
 
 
-def score(result: RunResult, kind: str, freq_hz: float, label: str | None = None) -> RunRow:
+def score(result: RunResult, kind: str, freq_hz: float, label: str | None = None,
+          seed: int | None = None) -> RunRow:
     """The run's row: its second-period score (``controller.workflows.scoring``)."""
     s = second_period(result, freq_hz)
-    return RunRow(kind, freq_hz, label or result.controller, s.rms_error_deg, s.rms_volts)
+    return RunRow(kind, freq_hz, label or result.controller, s.rms_error_deg, s.rms_volts, seed)
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One run of :func:`reproduce`; picklable (paths and numbers) for a process pool."""
+
+    kind: str
+    freq_hz: float
+    controller: str  # the row's label
+    cfg: ControllerConfig
+    model_path: str
+    plant_params: Any
+    tracker_noise: float
+    latency_s: float
+    seed: int
+    keep: bool  # return the RunResult (the plots' seed)
+
+
+def run_job(job: RunJob) -> tuple[RunRow, float, RunResult | None]:
+    """The job's row, its largest |u_eq| (NaN for a controller without one) and, if
+    ``job.keep``, its RunResult."""
+    model = models.load_model(job.model_path)
+    res = run_reference(job.kind, job.freq_hz, job.cfg, model, job.plant_params,
+                        job.tracker_noise, job.latency_s, seed=job.seed)
+    u_eq = res.diagnostics.get("u_eq")
+    u_eq_max = float(np.nanmax(np.abs(u_eq))) if u_eq is not None and np.size(u_eq) else np.nan
+    return score(res, job.kind, job.freq_hz, job.controller, job.seed), u_eq_max, \
+        (res if job.keep else None)
+
+
+def _label(kind: str, freq_hz: float) -> str:
+    return f"{kind} {freq_hz:g} Hz"
+
+
+def _figure(values: list[float], confidence: float) -> dict[str, Any]:
+    return {**st.t_interval(values, confidence).as_dict(), "per_seed": [float(v) for v in values]}
+
+
+def statistics(rows: list[RunRow], confidence: float = st.CONFIDENCE) -> dict[str, Any]:
+    """Every figure of ``rows`` over their seeds (module docstring), JSON-ready:
+
+    ``{"seeds", "confidence", "controllers": {c: {"references": [{reference, freq_hz,
+    rms_error_deg, rms_volts}], "mean": {rms_error_deg, rms_volts}}}, "ratios": [{"pair",
+    "numerator", "denominator", "references": [{reference, freq_hz, ratio, verdict}],
+    "mean": {ratio, verdict}}]}``, each figure an interval (``controller.core.stats.Interval``
+    as a dict) with its ``per_seed`` values. The mean's figures are, per seed, the mean over
+    the references (for a ratio: the ratio of the two means), then the interval over seeds."""
+    seeds = sorted({r.seed for r in rows}, key=lambda s: -1 if s is None else s)
+    controllers = list(dict.fromkeys(r.controller for r in rows))
+    by = {(r.reference, r.freq_hz, r.controller, r.seed): r for r in rows}
+
+    def vals(c: str, kind: str, f: float, attr: str) -> list[float]:
+        return [float(getattr(by[(kind, f, c, s)], attr)) for s in seeds]
+
+    def means(c: str, attr: str) -> list[float]:
+        return [float(np.mean([getattr(by[(k, f, c, s)], attr) for k, f in REFERENCES]))
+                for s in seeds]
+
+    out: dict[str, Any] = {"seeds": seeds, "confidence": confidence,
+                           "interval": "Student t over seeds", "controllers": {}, "ratios": []}
+    for c in controllers:
+        out["controllers"][c] = {
+            "references": [{"reference": k, "freq_hz": f,
+                            "rms_error_deg": _figure(vals(c, k, f, "rms_error_deg"), confidence),
+                            "rms_volts": _figure(vals(c, k, f, "rms_volts"), confidence)}
+                           for k, f in REFERENCES],
+            "mean": {a: _figure(means(c, a), confidence) for a in ("rms_error_deg", "rms_volts")},
+        }
+    for a, b in PAIRS:
+        if a not in controllers or b not in controllers:
+            continue
+
+        def ratio(num: list[float], den: list[float]) -> dict[str, Any]:
+            r = st.paired_ratios(num, den)
+            iv = st.t_interval(r, confidence)
+            return {"ratio": {**iv.as_dict(), "per_seed": [float(x) for x in r]},
+                    "verdict": st.verdict(iv)}
+
+        out["ratios"].append({
+            "pair": f"{a}/{b}", "numerator": a, "denominator": b,
+            "references": [{"reference": k, "freq_hz": f,
+                            **ratio(vals(a, k, f, "rms_error_deg"),
+                                    vals(b, k, f, "rms_error_deg"))}
+                           for k, f in REFERENCES],
+            "mean": ratio(means(a, "rms_error_deg"), means(b, "rms_error_deg")),
+        })
+    return out
 
 
 def _plots(
@@ -203,13 +320,20 @@ def _plots(
 
 @dataclass(frozen=True)
 class Reproduction:
-    rows: list[RunRow]
+    rows: list[RunRow]  # one per (reference, controller, seed)
     summary: dict[str, Any]  # what ``--json`` writes
     model: HrnnModel
     inverse: Any  # controller.core.robustness.InverseError on the nominal plant's test data
     bound: Any  # controller.core.robustness bound (8)
     u_eq_max: float
     plots: list[pathlib.Path] = field(default_factory=list)
+    seeds: list[int] = field(default_factory=list)
+    stats: dict[str, Any] = field(default_factory=dict)  # :func:`statistics` of the rows
+
+    def rows_of(self, seed: int | None = None) -> list[RunRow]:
+        """The rows of one seed (default: the first)."""
+        s = self.seeds[0] if seed is None and self.seeds else seed
+        return [r for r in self.rows if r.seed == s]
 
 
 def reproduce(
@@ -223,49 +347,68 @@ def reproduce(
     tuned: dict[str, tuple[Any, dict[str, Any]]] | None = None,
     latency_s: float = 0.0,
     on_run: Callable[[int, int, str], None] | None = None,
+    seeds: int | list[int] = 1,
+    map_fn: Callable[..., Any] | None = None,
+    confidence: float = st.CONFIDENCE,
 ) -> Reproduction:
-    """Table 2 (module docstring). ``on_run(done, total, what)`` before each run; with
-    ``progress`` a progress display (``controller.runtime.progress``)."""
+    """Table 2 (module docstring). ``seeds``: a number of tracker-noise seeds
+    (:func:`noise_seeds`) or the seeds themselves. ``on_run(done, total, what)`` as each run
+    ends; with ``progress`` a progress display (``controller.runtime.progress``); ``map_fn``
+    (``map``-like) runs the jobs, e.g. on a process pool."""
     from smactl.controller.runtime.progress import progress_iter
     from smactl.sim.plant.hem import load_plant_params, parse_perturbation, perturb
     from smactl.sim.plant.hrnn_data import plant_datasets
 
+    seed_list = noise_seeds(seeds) if isinstance(seeds, int) else [int(x) for x in seeds]
+    if not seed_list or len(set(seed_list)) != len(seed_list):
+        raise ValueError(f"seeds: distinct seeds expected, got {seed_list}")
     nominal = load_plant_params()
     plant_params = perturb(nominal, **parse_perturbation(perturbation)) if perturbation else nominal
-    model = hrnn.load(model_path)
+    model = models.load_model(model_path)
     cfg = controller_cfg or ControllerConfig()
-    results: dict[tuple[str, float, str], RunResult] = {}
-    rows: list[RunRow] = []
     configs: dict[str, Any] = {c: replace(cfg, kind=c) for c in ("iismc", "pi")}
     for c, (tcfg, _) in (tuned or {}).items():
         configs[f"{c}-tuned"] = tcfg
-    jobs = [(k, f, c) for k, f in REFERENCES for c in configs]
-    for n, (bar, (kind, f, c)) in enumerate(progress_iter(jobs, "reproduce", "run",
-                                                           enabled=progress)):
-        bar.note(f"{c} {kind} {f} Hz")
+    jobs = [RunJob(k, f, c, configs[c], str(model_path), plant_params, tracker_noise, latency_s,
+                   s, plots and s == seed_list[0])
+            for s in seed_list for k, f in REFERENCES for c in configs]
+    results: dict[tuple[str, float, str], RunResult] = {}
+    rows: list[RunRow] = []
+    u_eq_max = 0.0
+    done = (map_fn or map)(run_job, jobs)
+    for n, (bar, (row, u_eq, res)) in enumerate(progress_iter(done, "reproduce", "run",
+                                                               total=len(jobs),
+                                                               enabled=progress)):
+        what = f"{row.controller} {row.reference} {row.freq_hz} Hz seed {row.seed}"
+        bar.note(what)
         if on_run is not None:
-            on_run(n, len(jobs), f"{c} {kind} {f} Hz")
-        res = run_reference(kind, f, configs[c], model, plant_params, tracker_noise, latency_s)
-        results[(kind, f, c)] = res
-        rows.append(score(res, kind, f, c))
+            on_run(n, len(jobs), what)
+        rows.append(row)
+        if res is not None:
+            results[(row.reference, row.freq_hz, row.controller)] = res
+        if row.controller == "iismc" and np.isfinite(u_eq):
+            u_eq_max = max(u_eq_max, u_eq)
     # Model quality on the nominal plant's data (the model is the controller's nominal model).
     dt_s = float(model.training.get("sample_period_s", 0.02))
     data = plant_datasets(nominal, dt_s=dt_s)
     inv = inverse_error(model, data[1], cfg.inverse_tol_norm)
-    u_eq_max = max(float(np.nanmax(np.abs(r.diagnostics["u_eq"]))) for r in _iismc(results))
     bound = gain_bound(cfg.thermal, inv.max_k, u_eq_max, cfg.smc.k_switch)
     fit = model.training.get("fit", {})
+    stat = statistics(rows, confidence)
     summary: dict[str, Any] = {
         "runs": [
             {
                 "reference": r.reference,
                 "freq_hz": r.freq_hz,
                 "controller": r.controller,
+                "seed": r.seed,
                 "rms_error_deg": r.rms_error_deg,
                 "rms_volts": r.rms_volts,
             }
             for r in rows
         ],
+        "seeds": seed_list,
+        "statistics": stat,
         "hrnn": {
             "neurons": model.n_neurons,
             "train_cost": fit.get("train_cost"),
@@ -284,14 +427,10 @@ def reproduce(
         "loop": "the daemon's cycle, simulated devices of config/sim.yaml",
     }
     written = _plots(out_dir, results, model, data) if plots else []
-    return Reproduction(rows, summary, model, inv, bound, u_eq_max, written)
+    return Reproduction(rows, summary, model, inv, bound, u_eq_max, written, seed_list, stat)
 
 
 def _gains(cfg: Any, kind: str) -> dict[str, float]:
     from smactl.controller.ident.tune import TUNABLE, get_path
 
     return {p.path: float(get_path(cfg, p.path)) for p in TUNABLE[kind]}
-
-
-def _iismc(results: dict[tuple[str, float, str], RunResult]) -> list[RunResult]:
-    return [r for (_, _, c), r in results.items() if c == "iismc"]
