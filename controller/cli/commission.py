@@ -26,8 +26,8 @@ from smactl.controller.workflows.commission import (
     StageError,
     _jsonable,
     commission,
-    load_plant,
 )
+from smactl.controller.workflows.simrun import load_plant
 
 
 def _echo(msg: str) -> None:

@@ -7,7 +7,9 @@ bound (8), the PNG plots, and optionally a JSON summary (``--json``). ``--tuned 
 ``--perturb`` changes the scored plant only. ``--seeds N`` (default 5 with ``--tuned``, else 1)
 runs everything over N tracker-noise seeds and prints every figure as mean ± 95 % interval and
 each ratio's verdict (win / loss / no difference shown); with one seed the single-run tables.
-``--workers`` runs the runs on local processes.
+``--workers`` runs the runs on local processes. ``--plant SPEC --model HRNN.json --tuned A.yaml
+[B.yaml]`` scores those gains (either kind or both, rows ``<kind>-tuned``) on any plant: a plant
+YAML or ``module:factory``, as ``smactl commission --plant``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from smactl.controller.core import defaults
 from smactl.controller.workflows.reproduce import (
     REFERENCES,
     TUNED_GAINS,
+    TUNED_KINDS,
     Reproduction,
     RunRow,
     load_tuned,
@@ -105,13 +108,15 @@ def format_stats(stat: dict[str, Any]) -> str:
     conf = round(100 * stat["confidence"])
     first = stat["controllers"][cs[0]]["references"]
     refs = [f"{r['reference']:5s} {r['freq_hz']:5.3f} Hz" for r in first]
-    lines = [f"{len(seeds)} tracker-noise seeds ({', '.join(map(str, seeds))}): mean ± {conf} % "
+    mean = f"mean of {len(refs)}"
+    lines = [f"{len(seeds)} tracker-noise seed{'s' if len(seeds) != 1 else ''} "
+             f"({', '.join(map(str, seeds))}): mean ± {conf} % "
              "interval (Student t over seeds)",
              "RMS error (deg)  | " + " ".join(f"{c:>15s}" for c in cs), "-" * (19 + 16 * len(cs))]
     for i, label in enumerate(refs):
         lines.append(f"{label:16s} | " + " ".join(
             f"{_pm(stat['controllers'][c]['references'][i]['rms_error_deg']):>15s}" for c in cs))
-    lines.append(f"{'mean of six':16s} | " + " ".join(
+    lines.append(f"{mean:16s} | " + " ".join(
         f"{_pm(stat['controllers'][c]['mean']['rms_error_deg']):>15s}" for c in cs))
     lines.append(f"{'RMS volts, mean':16s} | " + " ".join(
         f"{_pm(stat['controllers'][c]['mean']['rms_volts'], 2):>15s}" for c in cs))
@@ -121,7 +126,7 @@ def format_stats(stat: dict[str, Any]) -> str:
         for label, r in zip(refs, rt["references"], strict=True):
             lines.append(f"{label:16s} | {_ci(r['ratio']):>20s} | {r['verdict']}")
         m = rt["mean"]
-        lines.append(f"{'mean of six':16s} | {_ci(m['ratio']):>20s} | {m['verdict']}")
+        lines.append(f"{mean:16s} | {_ci(m['ratio']):>20s} | {m['verdict']}")
         wins = sum(r["verdict"] == "win" for r in rt["references"])
         losses = sum(r["verdict"] == "loss" for r in rt["references"])
         lines.append(f"{rt['numerator']} wins {wins}, loses {losses}, no difference shown on "
@@ -129,9 +134,10 @@ def format_stats(stat: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def print_reproduction(r: Reproduction, out: Any = sys.stdout) -> None:
+def print_reproduction(r: Reproduction, out: Any = None) -> None:
+    out = sys.stdout if out is None else out
     model, fit, inv, bound = r.model, r.model.training.get("fit", {}), r.inverse, r.bound
-    if len(r.seeds) > 1:
+    if len(r.seeds) > 1 or not {"iismc", "pi"} <= {x.controller for x in r.rows}:
         print(format_stats(r.stats), file=out)
     else:
         print(format_table(r.rows), file=out)
@@ -141,6 +147,10 @@ def print_reproduction(r: Reproduction, out: Any = sys.stdout) -> None:
         f" {_fmt(fit.get('test_rms_deg'))}°, Σw² = {model.constraint_sum:.4f}",
         file=out,
     )
+    if inv is None or bound is None:  # another plant than the shipped one: no data of it here
+        for p in r.plots:
+            print(f"wrote {p}", file=out)
+        return
     print(
         f"inverse HRNN vs plant temperature on testing data: max {inv.max_k:.2f} K,"
         f" RMS {inv.rms_k:.2f} K (paper, hardware: max 11.3 K)",
@@ -188,6 +198,9 @@ def add_cli(subparsers: Any) -> None:
                    help="run everything over N tracker-noise seeds (config/sim.yaml's sim.seed + "
                         "0..N-1) and report mean ± 95 %% interval and win/loss per reference "
                         "(default 5 with --tuned, else 1)")
+    p.add_argument("--plant", default=None, metavar="SPEC",
+                   help="score the --tuned gains on this plant: a plant YAML or module:factory "
+                        "(as commission --plant); rows <kind>-tuned only")
     p.add_argument("--workers", type=argtypes.positive_int, default=1,
                    help="local processes for the runs (default 1)")
     p.set_defaults(func=_cli)
@@ -202,14 +215,23 @@ def _cli(args: argparse.Namespace) -> int:
             pi=replace(cfg.pi, anti_windup=False),
         )
     tuned = None
+    if args.plant is not None and not args.tuned:
+        print("smactl reproduce: --plant needs the gains to score: --tuned A.yaml [B.yaml]",
+              file=sys.stderr)
+        return 2
     if args.tuned is not None:
-        tuned = load_tuned(args.tuned or [TUNED_GAINS], cfg)
+        tuned = load_tuned(args.tuned or [TUNED_GAINS], cfg,
+                           require=() if args.plant is not None else TUNED_KINDS)
     seeds = args.seeds if args.seeds is not None else (5 if tuned is not None else 1)
     map_fn, pool = process_map(args.workers)
     try:
         r = reproduce(args.model, args.perturb, args.out, cfg, plots=not args.no_plots,
                       tracker_noise=args.tracker_noise, tuned=tuned,
-                      latency_s=args.latency_ms / 1e3, seeds=seeds, map_fn=map_fn)
+                      latency_s=args.latency_ms / 1e3, seeds=seeds, map_fn=map_fn,
+                      plant_spec=args.plant)
+    except ValueError as exc:
+        print(f"smactl reproduce: {exc}", file=sys.stderr)
+        return 2
     finally:
         if pool is not None:
             pool.shutdown()

@@ -50,7 +50,6 @@ a bench would take them (on the simulator they run faster than real time).
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import math
 import os
@@ -75,6 +74,7 @@ from smactl.controller.core.thermal import ThermalModel
 from smactl.controller.ident import commission as cm
 from smactl.controller.ident.excitation import excitation_profile
 from smactl.controller.runtime.lockstep import RunResult
+from smactl.controller.workflows.simrun import load_plant  # noqa: F401  (its old home)
 
 STAGES = ("identify", "excite", "train", "tune", "validate", "report")
 STEP_A_V, STEP_B_V, STEP_HOLD_S, STEP_OFF_S = 3.3, 3.6, 20.0, 20.0
@@ -121,34 +121,6 @@ class Context:
 
 
 # --- plants ----------------------------------------------------------------------------------
-
-
-def load_plant(spec: str | None) -> tuple[Callable[[], Any] | None, Any]:
-    """``--plant``: None (the config's), a plant YAML (HEM parameters), or ``module:factory``
-    (a callable returning a fresh object with the lockstep plant protocol). Returns
-    (factory or None, HEM params or None); ValueError naming the spec if unusable."""
-    if spec is None:
-        return None, None
-    path = pathlib.Path(spec)
-    if path.suffix in (".yaml", ".yml") or path.is_file():
-        from smactl.sim.plant.hem import load_plant_params
-
-        return None, load_plant_params(path)
-    mod_name, _, attr = spec.partition(":")
-    if not mod_name or not attr:
-        raise ValueError(f"--plant {spec!r}: give a plant YAML or module:factory")
-    try:
-        factory = getattr(importlib.import_module(mod_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"--plant {spec!r}: cannot load it: {exc}") from None
-    if not callable(factory):
-        raise ValueError(f"--plant {spec!r}: {attr} is not callable")
-    probe = factory()
-    for name in ("step", "temp_c", "angle_deg"):
-        if not hasattr(probe, name):
-            raise ValueError(f"--plant {spec!r}: the plant has no {name!r} (the lockstep plant "
-                             "protocol: step(volts, dt_s), temp_c, angle_deg)")
-    return factory, None
 
 
 def _true_thermal(ctx: Context) -> dict[str, float] | None:

@@ -16,6 +16,14 @@ tuned here: a reproduce run must not see the plant it is scored on while tuning.
 holds one or more YAML documents, each what ``smactl tune -o`` writes (``controller: {kind,
 pi/smc/observer_l...}`` and ``tuning:`` provenance); the last document of a kind wins.
 
+Any plant (``plant_spec``, ``smactl reproduce --plant SPEC --model HRNN.json --tuned A.yaml
+[B.yaml]``): SPEC is a plant YAML (HEM parameters; ``perturbation`` still applies) or
+``module:factory`` (``controller.workflows.simrun.load_plant``, as commissioning reads it). Then
+only the tuned gains run (rows ``<kind>-tuned``, one kind or both): the paper's gains come with
+the shipped thermal model, which is not that plant's; and the model's quality and bound (8),
+computed on the shipped plant's data, are left out (None). Each worker loads the factory from
+the spec itself, so a process pool needs nothing but the string.
+
 Seeds (``seeds``): every (reference, controller) runs once per tracker-noise seed; the seeds
 are config/sim.yaml's ``sim.seed`` + 0, 1, …, N − 1 (:func:`noise_seeds`), so the first seed is
 the single-seed run and a rerun draws the same noise. Each seed seeds its own generator
@@ -29,6 +37,7 @@ seeds"). Runs go through ``map_fn`` (``controller.workflows.tune.process_map``) 
 
 from __future__ import annotations
 
+import functools
 import pathlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -66,10 +75,12 @@ PAIRS: tuple[tuple[str, str], ...] = (("iismc", "pi"), ("iismc-tuned", "pi-tuned
                                       ("iismc", "pi-tuned"))
 
 
-def load_tuned(paths: list[pathlib.Path], base: Any) -> dict[str, tuple[Any, dict[str, Any]]]:
+def load_tuned(paths: list[pathlib.Path], base: Any,
+               require: tuple[str, ...] = TUNED_KINDS) -> dict[str, tuple[Any, dict[str, Any]]]:
     """kind → (the ``base`` controller config with the file's tuned gains, its provenance),
-    from the YAML documents of ``paths`` (module docstring). A bad file or key is a
-    ``ConfigError`` naming the file and the key."""
+    from the YAML documents of ``paths`` (module docstring). A bad file or key, a kind of
+    ``require`` missing, or no gains at all, is a ``ConfigError`` naming the file and the
+    key."""
     import yaml
 
     from smactl.controller.ident.tune import merge_fragment
@@ -93,8 +104,9 @@ def load_tuned(paths: list[pathlib.Path], base: Any) -> dict[str, tuple[Any, dic
             merged = merge_fragment({"controller": to_mapping(base)}, doc)["controller"]
             cfg = from_mapping(ControllerConfig, merged, source=str(where), prefix="controller")
             out[kind] = (cfg, dict(doc.get("tuning") or {}))
-    missing = [k for k in TUNED_KINDS if k not in out]
-    if missing:
+    missing = [k for k in require if k not in out]
+    if missing or not out:
+        missing = missing or list(TUNED_KINDS)
         raise ConfigError(f"{', '.join(map(str, paths))}: no tuned gains for "
                           f"{', '.join(missing)}")
     return out
@@ -166,14 +178,23 @@ class RunJob:
     latency_s: float
     seed: int
     keep: bool  # return the RunResult (the plots' seed)
+    plant_spec: str | None = None  # a ``module:factory`` plant, loaded in the worker
+
+
+@functools.lru_cache(maxsize=4)
+def _factory(spec: str) -> Any:
+    from smactl.controller.workflows.simrun import load_plant
+
+    return load_plant(spec)[0]
 
 
 def run_job(job: RunJob) -> tuple[RunRow, float, RunResult | None]:
     """The job's row, its largest |u_eq| (NaN for a controller without one) and, if
     ``job.keep``, its RunResult."""
     model = models.load_model(job.model_path)
+    plant = _factory(job.plant_spec) if job.plant_spec else None
     res = run_reference(job.kind, job.freq_hz, job.cfg, model, job.plant_params,
-                        job.tracker_noise, job.latency_s, seed=job.seed)
+                        job.tracker_noise, job.latency_s, plant=plant, seed=job.seed)
     u_eq = res.diagnostics.get("u_eq")
     u_eq_max = float(np.nanmax(np.abs(u_eq))) if u_eq is not None and np.size(u_eq) else np.nan
     return score(res, job.kind, job.freq_hz, job.controller, job.seed), u_eq_max, \
@@ -268,8 +289,13 @@ def _plots(
         written.append(out_dir / "fig09-hrnn.png")
         fig.savefig(written[-1], dpi=110)
         plt.close(fig)
+    ran = {c for _, _, c in results}
+    num, den = next(((n, d) for n, d in (("iismc", "pi"), ("iismc-tuned", "pi-tuned"))
+                     if n in ran), (None, None))
+    if num is None:
+        return written
     # Figure 10: IISMC on the 0.05 Hz sine, with the plant's true temperature.
-    r = results[("sine", 0.05, "iismc")]
+    r = results[("sine", 0.05, num)]
     d = r.diagnostics
     fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     ax[0].plot(r.time_s, r.reference_deg, "k--", label="reference")
@@ -296,11 +322,14 @@ def _plots(
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
     # Figures 13 and 14: IISMC vs PI, three frequencies each.
+    if den not in ran:
+        return written
     for kind, fig_no in (("sine", 13), ("ramp", 14)):
         freqs = [f for k, f in REFERENCES if k == kind]
-        fig, axes = plt.subplots(len(freqs), 1, figsize=(9, 9))
+        fig, grid = plt.subplots(len(freqs), 1, figsize=(9, 9), squeeze=False)
+        axes = grid[:, 0]
         for a, f in zip(axes, freqs, strict=True):
-            ri, rp = results[(kind, f, "iismc")], results[(kind, f, "pi")]
+            ri, rp = results[(kind, f, num)], results[(kind, f, den)]
             a.plot(ri.time_s, ri.reference_deg, "k--", lw=1, label="reference")
             a.plot(ri.time_s, ri.true_deg, "C0", label="IISMC")
             a.plot(rp.time_s, rp.true_deg, "C3", label="PI")
@@ -324,7 +353,7 @@ class Reproduction:
     summary: dict[str, Any]  # what ``--json`` writes
     model: HrnnModel
     inverse: Any  # controller.core.robustness.InverseError on the nominal plant's test data
-    bound: Any  # controller.core.robustness bound (8)
+    bound: Any  # controller.core.robustness bound (8); both None with a plant_spec
     u_eq_max: float
     plots: list[pathlib.Path] = field(default_factory=list)
     seeds: list[int] = field(default_factory=list)
@@ -350,11 +379,13 @@ def reproduce(
     seeds: int | list[int] = 1,
     map_fn: Callable[..., Any] | None = None,
     confidence: float = st.CONFIDENCE,
+    plant_spec: str | None = None,
 ) -> Reproduction:
     """Table 2 (module docstring). ``seeds``: a number of tracker-noise seeds
     (:func:`noise_seeds`) or the seeds themselves. ``on_run(done, total, what)`` as each run
     ends; with ``progress`` a progress display (``controller.runtime.progress``); ``map_fn``
-    (``map``-like) runs the jobs, e.g. on a process pool."""
+    (``map``-like) runs the jobs, e.g. on a process pool. ``plant_spec``: score on that plant,
+    the tuned rows only (module docstring); a spec that cannot be used is a ValueError."""
     from smactl.controller.runtime.progress import progress_iter
     from smactl.sim.plant.hem import load_plant_params, parse_perturbation, perturb
     from smactl.sim.plant.hrnn_data import plant_datasets
@@ -362,15 +393,30 @@ def reproduce(
     seed_list = noise_seeds(seeds) if isinstance(seeds, int) else [int(x) for x in seeds]
     if not seed_list or len(set(seed_list)) != len(seed_list):
         raise ValueError(f"seeds: distinct seeds expected, got {seed_list}")
-    nominal = load_plant_params()
-    plant_params = perturb(nominal, **parse_perturbation(perturbation)) if perturbation else nominal
+    factory_spec: str | None = None
+    if plant_spec is None:
+        nominal = load_plant_params()
+    else:
+        from smactl.controller.workflows.simrun import load_plant
+
+        if not tuned:
+            raise ValueError(f"--plant {plant_spec}: give the gains to score (--tuned A.yaml)")
+        factory, nominal = load_plant(plant_spec)
+        if factory is not None:
+            if perturbation:
+                raise ValueError(f"--plant {plant_spec}: --perturb changes a HEM plant (a plant "
+                                 "YAML), not a module:factory plant")
+            factory_spec = plant_spec
+    plant_params = (perturb(nominal, **parse_perturbation(perturbation))
+                    if perturbation and nominal is not None else nominal)
     model = models.load_model(model_path)
     cfg = controller_cfg or ControllerConfig()
-    configs: dict[str, Any] = {c: replace(cfg, kind=c) for c in ("iismc", "pi")}
+    configs: dict[str, Any] = ({} if plant_spec is not None else
+                               {c: replace(cfg, kind=c) for c in ("iismc", "pi")})
     for c, (tcfg, _) in (tuned or {}).items():
         configs[f"{c}-tuned"] = tcfg
     jobs = [RunJob(k, f, c, configs[c], str(model_path), plant_params, tracker_noise, latency_s,
-                   s, plots and s == seed_list[0])
+                   s, plots and s == seed_list[0], factory_spec)
             for s in seed_list for k, f in REFERENCES for c in configs]
     results: dict[tuple[str, float, str], RunResult] = {}
     rows: list[RunRow] = []
@@ -388,11 +434,14 @@ def reproduce(
             results[(row.reference, row.freq_hz, row.controller)] = res
         if row.controller == "iismc" and np.isfinite(u_eq):
             u_eq_max = max(u_eq_max, u_eq)
-    # Model quality on the nominal plant's data (the model is the controller's nominal model).
-    dt_s = float(model.training.get("sample_period_s", 0.02))
-    data = plant_datasets(nominal, dt_s=dt_s)
-    inv = inverse_error(model, data[1], cfg.inverse_tol_norm)
-    bound = gain_bound(cfg.thermal, inv.max_k, u_eq_max, cfg.smc.k_switch)
+    # Model quality on the nominal plant's data (the model is the controller's nominal model);
+    # not for another plant (module docstring).
+    inv = bound = data = None
+    if plant_spec is None:
+        dt_s = float(model.training.get("sample_period_s", 0.02))
+        data = plant_datasets(nominal, dt_s=dt_s)
+        inv = inverse_error(model, data[1], cfg.inverse_tol_norm)
+        bound = gain_bound(cfg.thermal, inv.max_k, u_eq_max, cfg.smc.k_switch)
     fit = model.training.get("fit", {})
     stat = statistics(rows, confidence)
     summary: dict[str, Any] = {
@@ -417,8 +466,9 @@ def reproduce(
             "constraint_sum": model.constraint_sum,
             "method": fit.get("method"),
         },
-        "inverse_error": {"max_k": inv.max_k, "rms_k": inv.rms_k},
-        "switching_gain_bound": bound.as_dict(),
+        "inverse_error": None if inv is None else {"max_k": inv.max_k, "rms_k": inv.rms_k},
+        "switching_gain_bound": None if bound is None else bound.as_dict(),
+        "plant": plant_spec,
         "perturbation": perturbation or None,
         "tracker_noise": tracker_noise,
         "tracker_latency_s": latency_s,

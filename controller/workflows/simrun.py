@@ -20,11 +20,13 @@ Any plant: ``SimOptions(plant=factory)`` runs a user's plant model instead of th
 from the plant's initial state. The tracker then takes the beam length of the config's
 ``tracker.geometry.length_m`` (the HEM plant's own length otherwise). Every lockstep entry
 point passes this through (``reproduce``, ``identify``, ``commission --sim``); see
-docs/commissioning.md and sim/plant/example_user_plant.py.
+docs/commissioning.md and sim/plant/example_user_plant.py. :func:`load_plant` reads the command
+line's ``--plant SPEC`` (a plant YAML or ``module:factory``) for all of them.
 """
 
 from __future__ import annotations
 
+import importlib
 import pathlib
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -53,6 +55,34 @@ class SimOptions:
     dropout_at: Callable[[float], Iterable[str]] | None = None  # tracker dropouts (tests)
     latency_s: float = 0.0
     plant: Callable[[], PlantLike] | None = None  # a user's plant (module docstring)
+
+
+def load_plant(spec: str | None) -> tuple[Callable[[], Any] | None, Any]:
+    """``--plant``: None (the config's), a plant YAML (HEM parameters), or ``module:factory``
+    (a callable returning a fresh object with the lockstep plant protocol). Returns
+    (factory or None, HEM params or None); ValueError naming the spec if unusable."""
+    if spec is None:
+        return None, None
+    path = pathlib.Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.is_file():
+        from smactl.sim.plant.hem import load_plant_params
+
+        return None, load_plant_params(path)
+    mod_name, _, attr = spec.partition(":")
+    if not mod_name or not attr:
+        raise ValueError(f"--plant {spec!r}: give a plant YAML or module:factory")
+    try:
+        factory = getattr(importlib.import_module(mod_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"--plant {spec!r}: cannot load it: {exc}") from None
+    if not callable(factory):
+        raise ValueError(f"--plant {spec!r}: {attr} is not callable")
+    probe = factory()
+    for name in ("step", "temp_c", "angle_deg"):
+        if not hasattr(probe, name):
+            raise ValueError(f"--plant {spec!r}: the plant has no {name!r} (the lockstep plant "
+                             "protocol: step(volts, dt_s), temp_c, angle_deg)")
+    return factory, None
 
 
 def load_sim_config(path: pathlib.Path = SIM_CONFIG) -> LoadedConfig:
