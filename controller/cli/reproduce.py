@@ -97,8 +97,8 @@ def _pm(fig: dict[str, Any], digits: int = 3) -> str:
 
 def _ci(fig: dict[str, Any]) -> str:
     lo, hi = fig.get("low"), fig.get("high")
-    span = "[—]" if lo is None or hi is None else f"[{lo:.2f}, {hi:.2f}]"
-    return f"{fig['mean']:.2f} {span}"
+    span = "[—]" if lo is None or hi is None else f"[{lo:.3f}, {hi:.3f}]"
+    return f"{fig['mean']:.3f} {span}"
 
 
 def format_stats(stat: dict[str, Any]) -> str:
@@ -122,11 +122,11 @@ def format_stats(stat: dict[str, Any]) -> str:
         f"{_pm(stat['controllers'][c]['mean']['rms_volts'], 2):>15s}" for c in cs))
     for rt in stat["ratios"]:
         lines += ["", f"{rt['pair']} (RMS error ratio, paired by seed; {conf} % interval)",
-                  f"{'reference':16s} | {'ratio [interval]':>20s} | verdict", "-" * 60]
+                  f"{'reference':16s} | {'ratio [interval]':>23s} | verdict", "-" * 63]
         for label, r in zip(refs, rt["references"], strict=True):
-            lines.append(f"{label:16s} | {_ci(r['ratio']):>20s} | {r['verdict']}")
+            lines.append(f"{label:16s} | {_ci(r['ratio']):>23s} | {r['verdict']}")
         m = rt["mean"]
-        lines.append(f"{mean:16s} | {_ci(m['ratio']):>20s} | {m['verdict']}")
+        lines.append(f"{mean:16s} | {_ci(m['ratio']):>23s} | {m['verdict']}")
         wins = sum(r["verdict"] == "win" for r in rt["references"])
         losses = sum(r["verdict"] == "loss" for r in rt["references"])
         lines.append(f"{rt['numerator']} wins {wins}, loses {losses}, no difference shown on "
