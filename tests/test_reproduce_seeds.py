@@ -83,3 +83,26 @@ def test_seeds_are_reproducible_independent_and_paired(one_reference: None) -> N
     out = io.StringIO()
     print_reproduction(single, out)
     assert "paper: IISMC err" in out.getvalue()  # one seed: the single-run table
+
+
+def test_cli_defaults_to_five_seeds_with_tuned_and_one_without(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from smactl.controller.cli import reproduce as cli
+    from smactl.controller.cli.main import main
+
+    seen: list[tuple[int, bool]] = []
+
+    class Stop(Exception):
+        pass
+
+    def fake(*_a: object, seeds: int = 1, map_fn: object = None, **_k: object) -> None:
+        seen.append((seeds, map_fn is not None))
+        raise Stop
+
+    monkeypatch.setattr(cli, "reproduce", fake)
+    for argv, want in ((["reproduce", "--tuned"], (5, False)), (["reproduce"], (1, False)),
+                       (["reproduce", "--tuned", "--seeds", "3"], (3, False)),
+                       (["reproduce", "--seeds", "2", "--workers", "2"], (2, True))):
+        with pytest.raises(Stop):
+            main(argv)
+        assert seen.pop() == want, argv
