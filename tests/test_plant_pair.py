@@ -342,3 +342,23 @@ def test_bad_inputs_are_refused() -> None:
         plant.step(1.0, 1.0, 0.0)
     with pytest.raises(ValueError, match="differ in length"):
         simulate_pair(PP10, np.zeros(3), np.zeros(2), DT)
+
+
+def test_each_tendon_keeps_its_own_thermal_model() -> None:
+    """A on eq 13, B in its PTFE sleeve with twice the lag: each temperature is its own single
+    plant's (the beam couples the mechanics only); with latent heat on B the pair still runs."""
+    b = dataclasses.replace(PP10.tendon_b, thermal_model="sleeve",
+                            sleeve=dataclasses.replace(PP10.tendon_b.sleeve, lag_scale=2.0))
+    params = validated(PairParams(PP10.tendon_a, b))
+    rng = np.random.default_rng(5)
+    va, vb = (np.repeat(rng.uniform(0.0, 4.5, 12), 25) for _ in range(2))
+    temps, th, final = simulate_pair(params, va, vb, DT)
+    np.testing.assert_allclose(temps[:, 0], hem.simulate(PP10.tendon_a, va, DT)[0], atol=1e-9)
+    t_b, _, s_b = hem.simulate(b, vb, DT)
+    np.testing.assert_allclose(temps[:, 1], t_b, atol=1e-9)
+    assert final.tendon_a.sleeve_temp_c is None
+    assert final.tendon_b.sleeve_temp_c == pytest.approx(s_b.sleeve_temp_c, abs=1e-9)
+    assert np.ptp(th) > 5.0
+    latent = validated(PairParams(PP10.tendon_a, dataclasses.replace(b, latent_heat_k=29.0)))
+    temps2, th2, _ = simulate_pair(latent, va, vb, DT)
+    assert np.all(np.isfinite(th2)) and not np.array_equal(temps2[:, 1], temps[:, 1])
