@@ -4,7 +4,9 @@ Argparse and printing around ``controller.workflows.train``.
 
 ``smactl train --sim`` records the Figure-6-style excitations from the simulated plant and
 trains on them; the model shipped in ``config/hrnn-default.json`` was made this way
-(``smactl train --sim --method nnls -o config/hrnn-default.json``). Training from logged
+(``smactl train --sim --method nnls -o config/hrnn-default.json``); the antagonistic pair's
+per-tendon models ``config/hrnn-pair-a.json`` and ``-b.json`` with ``smactl train --sim
+--pair-tendon a -o config/hrnn-pair-a.json`` (and ``b``). Training from logged
 excitation runs (``smactl train LOG…``) reads the ``/angle`` and ``/temperature`` channels
 of MCAP logs written by ``smactl identify excite``.
 
@@ -54,6 +56,9 @@ def add_cli(subparsers: Any) -> None:
     )
     p.add_argument("logs", nargs="*", type=pathlib.Path, help="MCAP logs of excitation runs")
     p.add_argument("--sim", action="store_true", help="record the excitations from the plant")
+    p.add_argument("--pair-tendon", choices=("a", "b"), default=None,
+                   help="with --sim: one tendon of the antagonistic pair (config/plant-pair.yaml),"
+                   " the other at the antagonistic IISMC's bias temperature")
     p.add_argument("--method", choices=("nnls", "lm"), default="nnls",
                    help="nnls: the convex problem in c = w² ≥ 0 (a global optimum); lm: "
                         "Levenberg-Marquardt on the weights w (the paper's way)")
@@ -76,7 +81,12 @@ def _cli(args: argparse.Namespace) -> int:
     if args.sim == bool(args.logs):
         print("smactl train: give either --sim or one or more MCAP logs", file=sys.stderr)
         return 2
-    if args.sim:
+    if args.pair_tendon is not None and not args.sim:
+        print("smactl train: --pair-tendon needs --sim", file=sys.stderr)
+        return 2
+    if args.sim and args.pair_tendon is not None:
+        data = wt.train_from_pair(args.pair_tendon, dt_s=args.dt)
+    elif args.sim:
         data = wt.train_from_sim(args.dt)
     else:
         try:

@@ -8,6 +8,7 @@ guess: ``controller.runlog.datasets``).
 
 from __future__ import annotations
 
+import math
 import pathlib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,6 +33,27 @@ def train_from_sim(dt_s: float = 0.02) -> TrainingData:
 
     train_data, test_data = plant_datasets(dt_s=dt_s)
     return TrainingData(train_data, test_data, f"simulated plant (config/plant.yaml), dt {dt_s} s")
+
+
+def train_from_pair(tendon: str, bias_temp_c: float | None = None, dt_s: float = 0.02,
+                    stretch: float = 1.0) -> TrainingData:
+    """One tendon of the antagonistic pair (config/plant-pair.yaml): the scaled excitation on
+    ``tendon`` ("a" or "b"), the other held at the bias voltage of ``bias_temp_c`` (default:
+    the antagonistic IISMC's, ``controller.core.antagonistic.DEFAULT_BIAS_TEMP_C``) in its own
+    thermal model; the bend towards the tendon (``sim.plant.hrnn_data.pair_datasets``)."""
+    from smactl.controller.core.antagonistic import DEFAULT_BIAS_TEMP_C
+    from smactl.sim.plant.hrnn_data import pair_datasets
+    from smactl.sim.plant.pair import load_pair_params
+
+    params = load_pair_params()
+    bias_c = DEFAULT_BIAS_TEMP_C if bias_temp_c is None else bias_temp_c
+    other = params.tendons[1 if tendon == "a" else 0]
+    bias_v = math.sqrt(max(other.h_per_s * (bias_c - other.t_inf_c)
+                           / other.gamma_k_per_s_v2, 0.0))
+    train_data, test_data = pair_datasets(params, tendon, bias_v, dt_s, stretch=stretch)
+    return TrainingData(train_data, test_data,
+                        f"pair plant (config/plant-pair.yaml), tendon {tendon}, the other at "
+                        f"{bias_c:g} °C ({bias_v:.3f} V), dt {dt_s} s")
 
 
 def train_from_logs(logs: Sequence[pathlib.Path], thermal: ThermalModel | None,

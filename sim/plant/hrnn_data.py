@@ -12,6 +12,7 @@ import numpy as np
 from smactl.controller.core.hrnn import Dataset
 from smactl.controller.ident.excitation import SAMPLE_PERIOD_S, testing_volts, training_volts
 from smactl.sim.plant.hem import PlantParams, PlantState, load_plant_params, simulate
+from smactl.sim.plant.pair_params import PairParams
 
 
 def excitation_data(
@@ -51,4 +52,46 @@ def plant_datasets(
         if noise_deg > 0:
             angle_deg = angle_deg + rng.normal(0.0, noise_deg, angle_deg.shape)
         out.append(Dataset(np.asarray(temp_c, float), np.asarray(angle_deg, float)))
+    return out[0], out[1]
+
+
+# The pair's excitation: the single tendon's Figure-6-style voltages scaled so their major loop
+# peaks at 4 V (the controllers' v_max) instead of 3.8 V: against the antagonist's spring the
+# pair needs ~3.8-4 V for the 20° of the bandwidth sine (docs/plant.md: ±24.5° at 4 V).
+PAIR_VOLT_SCALE = 4.0 / 3.8
+
+
+def pair_datasets(
+    params: PairParams | None = None,
+    tendon: str = "a",
+    bias_volts: float = 0.0,
+    dt_s: float = DEFAULT_TRAIN_DT_S,
+    volt_scale: float = PAIR_VOLT_SCALE,
+    stretch: float = 1.0,
+) -> tuple[Dataset, Dataset]:
+    """(training, testing) datasets of one tendon of the antagonistic pair (issue 16).
+
+    The active tendon (``"a"`` or ``"b"``) is driven by the excitation scaled by ``volt_scale``
+    (``stretch`` < 1 shortens it in time, for tests), the other is held at ``bias_volts``; the
+    dataset is the active tendon's temperature and the beam's bend *towards* it (θ for A, −θ for
+    B), so each tendon's HRNN maps its own temperature to a non-negative angle, the other at its
+    bias (docs/control.md, "The antagonistic pair").
+    """
+    from smactl.controller.ident.excitation import TESTING, TRAINING
+    from smactl.sim.plant.pair import load_pair_params, simulate_pair
+
+    if tendon not in ("a", "b"):
+        raise ValueError(f"tendon must be 'a' or 'b', got {tendon!r}")
+    p = params if params is not None else load_pair_params()
+    out = []
+    for which in ("train", "test"):
+        exc = TRAINING if which == "train" else TESTING
+        n = round(stretch * exc.duration_s / dt_s)
+        drive = np.interp(dt_s * np.arange(n), [stretch * t for t in exc.times_s],
+                          exc.volts) * volt_scale
+        hold = np.full(drive.shape, float(bias_volts))
+        va, vb = (drive, hold) if tendon == "a" else (hold, drive)
+        temps, angle, _ = simulate_pair(p, va, vb, dt_s)
+        col, sign = (0, 1.0) if tendon == "a" else (1, -1.0)
+        out.append(Dataset(np.asarray(temps[:, col], float), sign * np.asarray(angle, float)))
     return out[0], out[1]
