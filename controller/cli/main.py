@@ -44,6 +44,8 @@ COMMANDS: tuple[Command, ...] = (
             "tune a controller's gains on a twin plant (differential evolution)"),
     Command("twin", "smactl.controller.cli.tune",
             "commission a twin plant model from identification data"),
+    Command("bandwidth", "smactl.controller.cli.bandwidth",
+            "sine bandwidth: the single tendon vs the antagonistic pair (lockstep)"),
     Command("bench", "smactl.controller.cli.bench",
             "check this PC: the 50 Hz daemon loop against the simulated bench"),
     Command("train", "smactl.controller.cli.train",

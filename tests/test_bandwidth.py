@@ -1,0 +1,34 @@
+"""``smactl bandwidth`` and controller.workflows.bandwidth on a coarse grid (issue 16's target)."""
+
+from __future__ import annotations
+
+import json
+
+
+def test_bandwidth_workflow_on_a_coarse_grid() -> None:
+    from smactl.controller.workflows import bandwidth as wb
+
+    opts = wb.BandwidthOptions(freqs_hz=(0.05, 0.4), settle_s=4.0, stop_after_fail=False)
+    res = wb.bandwidth(opts)
+    assert [r.freq_hz for r in res.single] == [0.05, 0.4] == [r.freq_hz for r in res.pair]
+    for runs in (res.single, res.pair):
+        assert runs[1].rms_error_deg > runs[0].rms_error_deg  # 0.4 Hz is far out of reach
+        assert runs[1].rms_error_deg > opts.limit_deg
+        assert all(r.mean_v2 > 0 for r in runs)
+    d = res.to_dict()
+    assert {"single_hz", "pair_hz"} <= set(d)
+    assert d["single_hz"] in (0.0, 0.05) and d["pair_hz"] in (0.0, 0.05)
+
+
+
+def test_bandwidth_command(tmp_path) -> None:
+    from smactl.controller.cli.main import main
+
+    out, png = tmp_path / "bw.json", tmp_path / "bw.png"
+    rc = main(["bandwidth", "--freqs", "0.5", "--only", "pair", "--json", str(out),
+               "--plot", str(png)])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["pair_hz"] == 0.0 and data["single_hz"] == 0.0 and len(data["pair"]) == 1
+    assert png.stat().st_size > 1000
+    assert main(["bandwidth", "--freqs", "0,1"]) == 2
