@@ -16,7 +16,7 @@ def test_bandwidth_workflow_on_a_coarse_grid() -> None:
         assert runs[1].rms_error_deg > opts.limit_deg
         assert all(r.mean_v2 > 0 for r in runs)
     d = res.to_dict()
-    assert {"single_hz", "pair_hz"} <= set(d)
+    assert {"single_hz", "pair_hz"} <= set(d) and d["single_centre_deg"] == 35.0
     assert d["single_hz"] in (0.0, 0.05) and d["pair_hz"] in (0.0, 0.05)
 
 
@@ -25,10 +25,12 @@ def test_bandwidth_command(tmp_path) -> None:
     from smactl.controller.cli.main import main
 
     out, png = tmp_path / "bw.json", tmp_path / "bw.png"
-    rc = main(["bandwidth", "--freqs", "0.5", "--only", "pair", "--json", str(out),
+    rc = main(["bandwidth", "--freqs", "0.5", "--only", "pair", "--single-centre", "25",
+               "--json", str(out),
                "--plot", str(png)])
     assert rc == 0
     data = json.loads(out.read_text())
     assert data["pair_hz"] == 0.0 and data["single_hz"] == 0.0 and len(data["pair"]) == 1
+    assert data["single_centre_deg"] == 25.0 and data["single"] == []
     assert png.stat().st_size > 1000
     assert main(["bandwidth", "--freqs", "0,1"]) == 2

@@ -32,6 +32,9 @@ def add_cli(subparsers: Any) -> None:
                         "20 = the ambient: no bias)")
     p.add_argument("--assist", type=float, default=1.0,
                    help="share of the active tendon's unmet cooling demand the idle one heats")
+    p.add_argument("--single-centre", type=float, default=None, dest="single_centre",
+                   help="the single tendon's sine centre, ° (default 35, the middle of its "
+                        "model's 0-70°)")
     p.add_argument("--only", choices=("single", "pair"), default=None, help="one sweep only")
     p.add_argument("--all", action="store_true",
                    help="run every frequency (default: stop each sweep at its first failure)")
@@ -54,6 +57,8 @@ def _cli(args: argparse.Namespace) -> int:
             if not freqs or any(not f > 0 for f in freqs):
                 raise ValueError("frequencies must be positive")
             opts = replace(opts, freqs_hz=freqs)
+        if args.single_centre is not None:
+            opts = replace(opts, single_centre_deg=args.single_centre)
         if args.bias_temp is not None:
             opts = replace(opts, bias_temp_c=args.bias_temp)
         if args.assist < 0:

@@ -3,8 +3,9 @@
 The bandwidth is the highest sine frequency at which the RMS error (reference − true angle) over
 the second period stays ≤ ``limit_deg`` (1°) for a sine of ``amplitude_deg`` (20°): the single
 tendon about the middle of its range (``SINGLE_CENTRE_DEG`` = 35°, the middle of the shipped
-HRNN's 0–70°), the pair about 0°. Frequencies are tried in rising order on a grid; the result
-is the last grid frequency before the first that fails (0 if the first fails).
+HRNN's 0–70°; ``single_centre_deg`` to move it), the pair about 0°. Frequencies are tried in
+rising order on a grid; the result is the last grid frequency before the first that fails (0 if
+the first fails).
 
 The loop (one per plant, 50 Hz, lockstep, no link or duty quantisation): the plant is stepped
 with the voltages held over the period, the tracker model of config/sim.yaml (1.4 mm position,
@@ -55,6 +56,7 @@ class BandwidthOptions:
     bias_temp_c: float = DEFAULT_BIAS_TEMP_C
     assist: float = 1.0
     seed: int = 0
+    single_centre_deg: float = SINGLE_CENTRE_DEG
     stop_after_fail: bool = True  # stop each sweep at its first failing frequency
 
 
@@ -85,7 +87,7 @@ class BandwidthResult:
                 "ratio": (self.pair_hz / self.single_hz) if self.single_hz > 0 else None,
                 "amplitude_deg": o.amplitude_deg, "limit_deg": o.limit_deg,
                 "v_max_volts": o.v_max_volts, "bias_temp_c": o.bias_temp_c,
-                "assist": o.assist, "single_centre_deg": SINGLE_CENTRE_DEG,
+                "assist": o.assist, "single_centre_deg": o.single_centre_deg,
                 "pair_centre_deg": PAIR_CENTRE_DEG, "single": rows(self.single),
                 "pair": rows(self.pair)}
 
@@ -128,7 +130,7 @@ def run_single(freq_hz: float, opts: BandwidthOptions,
         state, res = ctl.step(state, theta_m, ref, SAMPLE_PERIOD_S)
         return plant.step(res.volts, SAMPLE_PERIOD_S), res.volts * res.volts
 
-    return _sine_run(freq_hz, opts, SINGLE_CENTRE_DEG, step, tracker)
+    return _sine_run(freq_hz, opts, opts.single_centre_deg, step, tracker)
 
 
 def pair_controller(opts: BandwidthOptions) -> PairIismc:
