@@ -21,10 +21,11 @@ from smactl.controller.runtime.safety import (
     should_run,
     supervise,
 )
+from smactl.drivers.mcu.status import LinkState, McuFault
 
 CFG = SafetyConfig(max_stale_cycles=3, angle_min_deg=-10, angle_max_deg=60, max_jump_deg=10,
                    temp_obs_max_c=110, v_max_volts=4.5, rearm="auto", rearm_clear_cycles=5)
-OK = Inputs(temp_obs_c=40.0, link_state="ok", mcu_fault="NONE")
+OK = Inputs(temp_obs_c=40.0, link_state=LinkState.OK, mcu_fault=McuFault.NONE)
 DT = 0.02
 
 
@@ -55,7 +56,7 @@ def test_starts_safe_until_first_clean_cycle() -> None:
     st = SafetyState()
     st, _, ran, verdict, _ = cycle(CFG, st, math.nan, valid=False)
     assert not ran and verdict.volts == 0.0 and verdict.mode is Mode.STARTING
-    st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
+    st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state=LinkState.LOST))
     assert verdict.mode is Mode.STARTING and verdict.volts == 0.0
     st, _, _, verdict, _ = cycle(CFG, st, 10.0)
     assert verdict.mode is Mode.ARMED and verdict.reinit
@@ -186,18 +187,20 @@ def test_non_finite_controller_output_faults() -> None:
     assert causes(events, "error") == ["controller_output"]
 
 
-@pytest.mark.parametrize("link", ["degraded", "lost", "closed"])
-def test_link_not_ok_faults(link: str) -> None:
+@pytest.mark.parametrize("link", [LinkState.DEGRADED, LinkState.LOST, LinkState.CLOSED,
+                                  LinkState.WRONG_BOARD])
+def test_link_not_ok_faults(link: LinkState) -> None:
     st = armed()
     st, _, _, verdict, events = cycle(CFG, st, 10.0, inputs=replace(OK, link_state=link))
     assert verdict.mode is Mode.FAULT and verdict.volts == 0.0
     assert causes(events, "error") == ["mcu_link"]
-    assert link in events[0].message
+    assert link.value in events[0].message
 
 
 def test_mcu_fault_faults() -> None:
     st = armed()
-    st, _, _, verdict, events = cycle(CFG, st, 10.0, inputs=replace(OK, mcu_fault="COMM_TIMEOUT"))
+    st, _, _, verdict, events = cycle(CFG, st, 10.0,
+                                      inputs=replace(OK, mcu_fault=McuFault.COMM_TIMEOUT))
     assert verdict.mode is Mode.FAULT and causes(events, "error") == ["mcu_fault"]
 
 
@@ -208,7 +211,7 @@ def test_a_host_stall_is_a_fault() -> None:
     assert causes(events, "error") == ["loop_stall"]
 
 
-NOT_ARMED = Inputs(temp_obs_c=None, link_state="not_armed", mcu_fault="COMM_TIMEOUT")
+NOT_ARMED = Inputs(temp_obs_c=None, link_state=LinkState.NOT_ARMED, mcu_fault=McuFault.COMM_TIMEOUT)
 
 
 def test_mcu_watchdog_fault_recovers_by_rearming_the_link() -> None:
@@ -238,7 +241,7 @@ def test_rearming_aborts_on_a_hard_cause() -> None:
         st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=NOT_ARMED)
     assert verdict.mode is Mode.REARMING
     st, _, _, verdict, events = cycle(CFG, st, 10.0, inputs=replace(NOT_ARMED,
-                                                                    link_state="lost"))
+                                                                    link_state=LinkState.LOST))
     assert verdict.mode is Mode.FAULT and "rearm_aborted" in causes(events)
     assert not link_may_arm(st)
 
@@ -259,7 +262,7 @@ def test_manual_mode_arms_the_link_only_after_the_request() -> None:
 
 def test_auto_rearm_after_clear_cycles_with_fresh_controller() -> None:
     st = armed()
-    lost = replace(OK, link_state="lost")
+    lost = replace(OK, link_state=LinkState.LOST)
     st, _, _, verdict, _ = cycle(CFG, st, 10.0, inputs=lost)
     assert verdict.mode is Mode.FAULT
     for _ in range(10):  # stays safe while the cause lasts; the controller is not stepped
@@ -280,7 +283,7 @@ def test_auto_rearm_after_clear_cycles_with_fresh_controller() -> None:
 
 def test_a_dirty_cycle_restarts_the_clear_count() -> None:
     st = armed()
-    st, *_ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
+    st, *_ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state=LinkState.LOST))
     for _ in range(CFG.rearm_clear_cycles - 1):
         st, *_ = cycle(CFG, st, 10.0)
     st, _, _, verdict, _ = cycle(CFG, st, math.nan, valid=False)  # no fresh sample: not clean
@@ -312,7 +315,7 @@ def test_tracker_fault_clears_when_samples_return() -> None:
 def test_manual_rearm_waits_for_request() -> None:
     cfg = replace(CFG, rearm="manual")
     st = armed(cfg)
-    st, *_ = cycle(cfg, st, 10.0, inputs=replace(OK, link_state="degraded"))
+    st, *_ = cycle(cfg, st, 10.0, inputs=replace(OK, link_state=LinkState.DEGRADED))
     ready_events = []
     for _ in range(3 * cfg.rearm_clear_cycles):
         st, _, _, verdict, events = cycle(cfg, st, 10.0)
@@ -327,7 +330,7 @@ def test_manual_rearm_waits_for_request() -> None:
 def test_manual_request_while_cause_active_is_dropped() -> None:
     cfg = replace(CFG, rearm="manual")
     st = armed(cfg)
-    lost = replace(OK, link_state="lost")
+    lost = replace(OK, link_state=LinkState.LOST)
     st, *_ = cycle(cfg, st, 10.0, inputs=lost)
     st = request_rearm(st)
     st, *_ = cycle(cfg, st, 10.0, inputs=lost)
@@ -338,9 +341,10 @@ def test_manual_request_while_cause_active_is_dropped() -> None:
 
 def test_new_cause_during_fault_is_reported() -> None:
     st = armed()
-    st, *_ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state="lost"))
+    st, *_ = cycle(CFG, st, 10.0, inputs=replace(OK, link_state=LinkState.LOST))
     st, _, _, _, events = cycle(CFG, st, 10.0,
-                                inputs=replace(OK, link_state="lost", mcu_fault="OVERCURRENT"))
+                                inputs=replace(OK, link_state=LinkState.LOST,
+                                               mcu_fault=McuFault.UNKNOWN))
     assert causes(events, "warning") == ["mcu_fault"]
 
 

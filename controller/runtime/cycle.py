@@ -50,6 +50,7 @@ from smactl.controller.core.geometry import AngleResult, BeamConvention, bending
 from smactl.controller.core.pwm import volts_to_duty
 from smactl.controller.core.references import Reference
 from smactl.controller.runtime import safety
+from smactl.drivers.mcu.status import LinkState, McuFault, McuStatus
 from smactl.drivers.tracker.base import TrackerSample
 
 
@@ -74,8 +75,8 @@ class CycleConfig:
 class McuFeedback:
     """What the supervisor needs from the last MCU write."""
 
-    link_state: str = "ok"  # drivers.mcu.link.LinkState value after the write
-    fault_name: str = "NONE"  # the MCU's fault in its reply
+    link_state: LinkState = LinkState.OK  # the port's state after the write
+    fault: McuFault = McuFault.NONE  # the MCU's fault in its reply
     fresh: bool = True  # the reply was to this write
 
 
@@ -83,8 +84,8 @@ class McuFeedback:
 class CycleState:
     controller: Any
     safety: safety.SafetyState = field(default_factory=safety.SafetyState)
-    link_state: str = "ok"
-    mcu_fault: str = "NONE"
+    link_state: LinkState = LinkState.OK
+    mcu_fault: McuFault = McuFault.NONE
     cycle: int = 0  # index of the next cycle
     finished: bool = False  # an open-loop profile has played out
     ramp_from_deg: float = math.nan  # the angle the reference ramps in from (NaN: no ramp)
@@ -92,7 +93,7 @@ class CycleState:
     idle_s: float = math.inf  # time since the controller last ran (inf: never)
 
 
-def initial_state(cfg: CycleConfig, link_state: str = "ok") -> CycleState:
+def initial_state(cfg: CycleConfig, link_state: LinkState = LinkState.OK) -> CycleState:
     return CycleState(cfg.controller.initial_state(), link_state=link_state)
 
 
@@ -237,16 +238,17 @@ def cycle(cfg: CycleConfig, state: CycleState,
 
 def after_write(state: CycleState, fb: McuFeedback) -> CycleState:
     """Fold the MCU's reply to this cycle's write into the state (for the next supervisor):
-    a fresh reply gives the MCU's fault; while the link is down the fault is unknown ("NONE":
+    a fresh reply gives the MCU's fault; while the link is down the fault is unknown (NONE:
     the link cause covers it)."""
     fault = state.mcu_fault
     if fb.fresh:
-        fault = fb.fault_name
-    elif fb.link_state != "ok":
-        fault = "NONE"
+        fault = fb.fault
+    elif fb.link_state is not LinkState.OK:
+        fault = McuFault.NONE
     return replace(state, link_state=fb.link_state, mcu_fault=fault)
 
 
-def feedback(status: Any, link_state: str) -> McuFeedback:
-    """McuFeedback of a ``drivers.mcu.link.McuStatus`` and the port's state after the write."""
-    return McuFeedback(link_state, status.fault_name, bool(status.fresh))
+def feedback(status: McuStatus, link_state: LinkState) -> McuFeedback:
+    """McuFeedback of a ``drivers.mcu.status.McuStatus`` and the port's state after the
+    write."""
+    return McuFeedback(link_state, status.mcu_fault, bool(status.fresh))

@@ -296,7 +296,7 @@ class Daemon:
         wd_period = wd / 2.0 if wd else math.inf
         ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
                               cfg.mcu.supply_volts, self.reference)
-        state = cy.initial_state(ccfg, link_state=link.state.value)
+        state = cy.initial_state(ccfg, link_state=link.state)
         last_log_ms = last_cpu_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
@@ -334,13 +334,13 @@ class Daemon:
             # link may arm the MCU only as the supervisor's recovery allows (safety module
             # docstring: REARMING after the causes cleared, with rearm: manual on SIGUSR1)
             status = link.command(rec.duty, allow_arm=cy.link_may_arm(state))
-            link_state = link.state.value
+            link_state = link.state
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
             t_write = clock.now()
 
             # log (and the live view: a hand-off, timed with the log)
-            mcu_rec = mcu_record(status, link_state, self._misses, rec.cycle, t_s)
+            mcu_rec = mcu_record(status, link_state.value, self._misses, rec.cycle, t_s)
             timing = TimingRecord(
                 cycle=rec.cycle, lateness_ms=_ms(lateness), t_s=t_s,
                 read_ms=_ms(t_read - t_start), control_ms=_ms(t_ctrl - t_read),
@@ -371,7 +371,7 @@ class Daemon:
             if t_end >= next_status:
                 self.report_tracker_errors(t_end)
                 self._misses = link.stats().misses
-                self.notifier.status(self.status_text(link_state))
+                self.notifier.status(self.status_text(link_state.value))
                 next_status = t_end + cfg.loop.status_period_s
 
             # next slot; on an overrun skip the missed slots

@@ -32,6 +32,7 @@ from smactl.controller.core.hrnn import FloatArray
 from smactl.controller.core.pwm import duty_to_volts
 from smactl.controller.runtime import cycle as cy
 from smactl.controller.runtime.clock import SimClock
+from smactl.drivers.mcu.status import LinkState, McuStatus
 from smactl.drivers.tracker.base import TrackerSample
 
 
@@ -59,10 +60,10 @@ class SimMcuLike(Protocol):
 
     def connect(self) -> Any: ...
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> Any: ...
+    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus: ...
 
     @property
-    def state(self) -> Any: ...
+    def state(self) -> LinkState: ...
 
     def close(self) -> None: ...
 
@@ -141,7 +142,7 @@ def run_lockstep(
     mcu.connect()
     tracker.observe(t0, plant.angle_deg)
     next_sample = 1
-    state = cy.initial_state(cfg, link_state=_state_value(mcu.state))
+    state = cy.initial_state(cfg, link_state=mcu.state)
     rows: list[tuple[float, ...]] = []
     diags: list[Any] = []
     modes: list[str] = []
@@ -157,7 +158,7 @@ def run_lockstep(
         cycle_s.append(time.perf_counter() - c0)
         # the link may arm the MCU only as the supervisor's recovery allows (as the daemon)
         status = mcu.command(rec.duty, allow_arm=cy.link_may_arm(state))
-        state = cy.after_write(state, cy.feedback(status, _state_value(mcu.state)))
+        state = cy.after_write(state, cy.feedback(status, mcu.state))
         if on_cycle is not None:
             on_cycle(rec, status, temp_c)
         # the plant over [t, t + dt): the applied duty's volts, observed at sample instants
@@ -191,10 +192,6 @@ def run_lockstep(
         cfg.controller.name, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
         _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults,
         np.asarray(cycle_s))
-
-
-def _state_value(state: Any) -> str:
-    return str(getattr(state, "value", state))
 
 
 def _diagnostic_arrays(diags: list[Any]) -> dict[str, FloatArray]:

@@ -62,6 +62,7 @@ from smactl.controller.runlog.mcapread import read_attachment
 from smactl.controller.runlog.reader import LoggedRun, read_run
 from smactl.controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
 from smactl.controller.runtime import cycle as cy
+from smactl.drivers.mcu.status import LinkState, McuFault
 from smactl.drivers.tracker.base import TrackerSample
 
 DEFAULT_TOLERANCE_V = 1e-9
@@ -268,12 +269,13 @@ def _replay_cycle(run: LoggedRun,
     safety_cfg = _section(run, SafetyConfig, "safety")
     supply = _section(run, McuConfig, "mcu").supply_volts
     ccfg = cy.CycleConfig(ctrl, safety_cfg, BeamConvention(), supply, None)
-    state = cy.initial_state(ccfg, link_state="ok")
+    state = cy.initial_state(ccfg, link_state=LinkState.OK)
     req = np.zeros(run.n)
     volts = np.zeros(run.n)
     mismatch = np.zeros(run.n, bool)
     reinits = 0
     no_sample = TrackerSample(None, None, math.nan, False)
+    link_states, faults = logged_feedback(run)
     for k in range(run.n):
         valid = run.valid[k] and math.isfinite(float(run.measured_deg[k]))
         angle = AngleResult(float(run.measured_deg[k]), valid, "logged", detail=run.detail[k])
@@ -283,9 +285,21 @@ def _replay_cycle(run: LoggedRun,
         req[k], volts[k] = rec.requested_volts, rec.volts
         reinits += rec.reinit
         mismatch[k] = bool(run.safety[k]) and rec.mode.value != run.safety[k]
-        state = cy.after_write(state, cy.McuFeedback(run.link_state[k], run.mcu_fault[k],
+        state = cy.after_write(state, cy.McuFeedback(link_states[k], faults[k],
                                                      run.mcu_fresh[k]))
     return req, volts, mismatch, reinits
+
+
+def logged_feedback(run: LoggedRun) -> tuple[list[LinkState], list[McuFault]]:
+    """The logged ``/mcu link_state`` and ``fault`` strings as the cycle's enums; ValueError
+    naming the log, the cycle and the string for one the link does not know."""
+    def parse(k: int, conv: Any, value: str) -> Any:
+        try:
+            return conv(value)
+        except ValueError as exc:
+            raise ValueError(f"{run.path}: /mcu of cycle {int(run.cycle[k])}: {exc}") from None
+    return ([parse(k, LinkState.parse, v) for k, v in enumerate(run.link_state)],
+            [parse(k, McuFault.parse, v) for k, v in enumerate(run.mcu_fault)])
 
 
 def _replay_legacy(run: LoggedRun, ctrl: Controller, period: float) -> np.ndarray:

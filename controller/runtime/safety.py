@@ -99,6 +99,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from smactl.controller.runtime.safety_config import SafetyConfig
+from smactl.drivers.mcu.status import LinkState, McuFault
 
 ARM_CLEARABLE = frozenset({"mcu_not_armed", "mcu_fault"})
 
@@ -157,8 +158,8 @@ class Inputs:
     """Everything `supervise` judges besides the controller's volts."""
 
     temp_obs_c: float | None = None  # None: no observer (PI, or the controller did not run)
-    link_state: str = "ok"  # drivers.mcu.status.LinkState value of the last command
-    mcu_fault: str = "NONE"  # fault name of the MCU's last fresh status
+    link_state: LinkState = LinkState.OK  # the link's state after the last command
+    mcu_fault: McuFault = McuFault.NONE  # the fault of the MCU's last fresh status
     dt_s: float = 0.0  # time since the previous cycle (0: unknown, not judged)
 
 
@@ -303,12 +304,12 @@ def active_causes(
     if inputs.dt_s > cfg.max_gap_s:
         causes["loop_stall"] = (f"{inputs.dt_s:.3f} s since the previous cycle (limit "
                                 f"{cfg.max_gap_s:g} s): the host stalled")
-    if inputs.link_state == "not_armed":
+    if inputs.link_state is LinkState.NOT_ARMED:
         causes["mcu_not_armed"] = "MCU not armed (link up)"
-    elif inputs.link_state != "ok":
-        causes["mcu_link"] = f"MCU link {inputs.link_state}"
-    if inputs.mcu_fault not in ("NONE", ""):
-        causes["mcu_fault"] = f"MCU reports fault {inputs.mcu_fault}"
+    elif inputs.link_state is not LinkState.OK:
+        causes["mcu_link"] = f"MCU link {inputs.link_state.value}"
+    if inputs.mcu_fault is not McuFault.NONE:
+        causes["mcu_fault"] = f"MCU reports fault {inputs.mcu_fault.value}"
     return causes
 
 

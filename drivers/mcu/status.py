@@ -1,4 +1,10 @@
-"""What the link reports each call: its state and the MCU's last status."""
+"""What the link reports each call: its state and the MCU's last status.
+
+`LinkState` and `McuFault` are the typed seam to the runtime: the cycle (`CycleState`,
+`McuFeedback`) and the safety supervisor (`safety.Inputs`) carry them as enums; the run log
+writes their `value` (the strings it always wrote), and replay turns the logged strings back
+with `LinkState.parse` / `McuFault.parse` (an unknown string is a ValueError naming it).
+"""
 
 from __future__ import annotations
 
@@ -15,6 +21,46 @@ class LinkState(enum.Enum):
     LOST = "lost"
     NOT_ARMED = "not_armed"  # handshaken and answering, but the MCU is not armed
     WRONG_BOARD = "wrong_board"  # another board (IDENT board_id) answers: never armed
+
+    @classmethod
+    def parse(cls, value: str) -> LinkState:
+        """The state of a logged ``/mcu link_state`` string (ValueError naming an unknown one)."""
+        try:
+            return cls(value)
+        except ValueError:
+            known = ", ".join(s.value for s in cls)
+            raise ValueError(f"unknown MCU link state {value!r} (known: {known})") from None
+
+
+class McuFault(enum.Enum):
+    """The MCU's latched fault (firmware/PROTOCOL.md, `frame.FaultCode`) as the supervisor
+    judges it; the value is the name the status and the run log carry."""
+
+    NONE = "NONE"
+    COMM_TIMEOUT = "COMM_TIMEOUT"  # its command watchdog expired while armed
+    WATCHDOG_RESET = "WATCHDOG_RESET"  # its hardware watchdog reset it
+    BROWNOUT = "BROWNOUT"  # it booted after a brown-out
+    UNKNOWN = "UNKNOWN"  # a code the protocol does not define (named 'UNKNOWN(n)')
+
+    @classmethod
+    def of_code(cls, code: int) -> McuFault:
+        """The fault of a STATUS/IDENT fault code (a code the protocol lacks: UNKNOWN)."""
+        try:
+            return cls(fr.FaultCode(code).name)
+        except ValueError:
+            return cls.UNKNOWN
+
+    @classmethod
+    def parse(cls, name: str) -> McuFault:
+        """The fault of a logged ``/mcu fault`` string: a `frame.code_name` of a FaultCode
+        ('UNKNOWN(n)' included); ValueError naming any other string."""
+        if name.startswith("UNKNOWN(") and name.endswith(")") and name[8:-1].isdigit():
+            return cls.UNKNOWN
+        try:
+            return cls(name)
+        except ValueError:
+            known = ", ".join(f.value for f in cls if f is not cls.UNKNOWN)
+            raise ValueError(f"unknown MCU fault {name!r} (known: {known}, UNKNOWN(n))") from None
 
 
 @dataclass(frozen=True)
@@ -38,6 +84,11 @@ class McuStatus:
     fresh: bool  # the fields come from this call's reply
     error: str | None  # why `ok` is False, in words
     link_state: LinkState
+
+    @property
+    def mcu_fault(self) -> McuFault:
+        """`fault` as the supervisor's enum."""
+        return McuFault.of_code(self.fault)
 
     @classmethod
     def unknown(cls, state: LinkState, error: str) -> McuStatus:

@@ -1,0 +1,50 @@
+"""The typed seam between the MCU link and the runtime: LinkState and McuFault through the
+cycle, the log's strings back to the enums in replay (an unknown string named)."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from smactl.controller.runtime import cycle as cy
+from smactl.controller.runtime.replay import logged_feedback
+from smactl.drivers.mcu import frame as fr
+from smactl.drivers.mcu.status import LinkState, McuFault, McuStatus
+
+
+def test_every_firmware_fault_code_has_its_enum_and_name() -> None:
+    for code in fr.FaultCode:
+        fault = McuFault.of_code(code)
+        assert fault.value == fr.code_name(fr.FaultCode, code) == code.name
+        assert McuFault.parse(code.name) is fault
+    assert McuFault.of_code(77) is McuFault.UNKNOWN
+    assert McuFault.parse(fr.code_name(fr.FaultCode, 77)) is McuFault.UNKNOWN
+
+
+def test_the_logged_strings_parse_back_and_unknown_ones_are_named() -> None:
+    for s in LinkState:
+        assert LinkState.parse(s.value) is s
+    with pytest.raises(ValueError, match="'sleepy'"):
+        LinkState.parse("sleepy")
+    with pytest.raises(ValueError, match="'OVERCURRENT'"):
+        McuFault.parse("OVERCURRENT")
+
+
+def test_feedback_carries_the_enums() -> None:
+    st = McuStatus.unknown(LinkState.LOST, "gone")
+    st = McuStatus(**{**st.__dict__, "fault": int(fr.FaultCode.COMM_TIMEOUT),
+                      "fault_name": "COMM_TIMEOUT", "fresh": True})
+    fb = cy.feedback(st, LinkState.NOT_ARMED)
+    assert fb == cy.McuFeedback(LinkState.NOT_ARMED, McuFault.COMM_TIMEOUT, True)
+
+
+def test_replay_names_an_unknown_logged_string() -> None:
+    run = types.SimpleNamespace(path="x.mcap", cycle=np.array([0, 1]),
+                                link_state=("ok", "not_armed"), mcu_fault=("NONE", "BROWNOUT"))
+    assert logged_feedback(run) == ([LinkState.OK, LinkState.NOT_ARMED],
+                                    [McuFault.NONE, McuFault.BROWNOUT])
+    run.mcu_fault = ("NONE", "MELTED")
+    with pytest.raises(ValueError, match=r"x\.mcap: /mcu of cycle 1: unknown MCU fault 'MELTED'"):
+        logged_feedback(run)
