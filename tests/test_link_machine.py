@@ -107,15 +107,19 @@ def test_watchdog_expiry_is_reported_not_armed_and_rearmed_when_allowed() -> Non
     assert command(wire, m, 0.3).ok
     wire.advance(0.3)  # the host stalls longer than the MCU's 200 ms watchdog
     assert wire.model.fault == fr.FaultCode.COMM_TIMEOUT and not wire.model.armed
-    for _ in range(5):
-        st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=False)).result
+    m.deactivate()  # the supervisor's FAULT: duty 0, no arming
+    for i in range(5):
+        st = wire.drive(m, m.command(0.0, wire.now_s)).result
         assert st is not None
         assert m.state is LinkState.NOT_ARMED and st.link_state is LinkState.NOT_ARMED
         assert not st.ok and st.fresh and not st.armed and st.fault_name == "COMM_TIMEOUT"
-        assert st.error is not None and "COMM_TIMEOUT" in st.error and "not allowed" in st.error
+        # the first call's SET_DUTY 0 gets the fault in its STATUS; then GET_STATUS each call
+        assert st.error is not None and "COMM_TIMEOUT" in st.error
+        assert i == 0 or "not allowed" in st.error
         assert wire.model.duty == 0 and not wire.model.armed
         wire.advance(PERIOD_S)
-    st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=True)).result
+    m.activate()
+    st = wire.drive(m, m.command(0.3, wire.now_s)).result
     assert st is not None and st.ok and st.duty == applied(0.3) and m.state is LinkState.OK
     assert wire.model.armed and wire.model.duty == fr.applied_duty(3000)
 
@@ -126,11 +130,13 @@ def test_mcu_reset_is_rehandshaken_and_rearmed_when_allowed() -> None:
     assert command(wire, m, 0.5).ok
     wire.advance(PERIOD_S)
     wire.model.boot(wire.now_s, fr.ResetCause.EXTRF)
-    st = wire.drive(m, m.command(0.5, wire.now_s, allow_arm=False)).result
+    m.deactivate()
+    st = wire.drive(m, m.command(0.5, wire.now_s)).result
     assert st is not None and not st.ok and m.state is LinkState.NOT_ARMED
     # v3: the rebooted MCU has no session: BAD_SESSION, a new handshake (identity checked)
     assert m.stats().session_losses == 1 and "reset" in (st.error or "")
     wire.advance(PERIOD_S)
+    m.activate()
     assert command(wire, m, 0.5).ok and wire.model.duty == fr.applied_duty(5000)
 
 
@@ -244,7 +250,7 @@ def test_a_host_stall_is_not_a_lost_link() -> None:
     connect(wire, m)
     assert command(wire, m, 0.3).ok
     wire.advance(0.6)
-    st = wire.drive(m, m.command(0.3, wire.now_s, allow_arm=True)).result
+    st = wire.drive(m, m.command(0.3, wire.now_s)).result
     assert st is not None and st.fault_name == "COMM_TIMEOUT"
     assert m.state is LinkState.NOT_ARMED and m.stats().losses == 0
     wire.advance(PERIOD_S)
@@ -271,5 +277,26 @@ def test_expiry_before_the_first_command_is_rearmed_at_once() -> None:
     connect(wire, m)
     wire.advance(0.3)
     assert wire.model.fault == fr.FaultCode.COMM_TIMEOUT
+    st = command(wire, m, 0.3)
+    assert st.ok and m.state is LinkState.OK and wire.model.duty == fr.applied_duty(3000)
+
+
+def test_deactivated_the_link_sends_zero_and_never_arms_until_activated() -> None:
+    """activate()/deactivate(): the supervisor's arming decision as the port's lifecycle."""
+    wire, m = make()
+    connect(wire, m)
+    assert command(wire, m, 0.3).ok and wire.model.duty == fr.applied_duty(3000)
+    m.deactivate()
+    wire.advance(PERIOD_S)
+    st = command(wire, m, 0.3)  # a caller's bug: the port keeps zero anyway
+    assert not st.ok and st.duty == 0.0 and wire.model.duty == 0 and "deactivated" in (st.error
+                                                                                       or "")
+    assert command(wire, m, 0.0).ok
+    wire.advance(0.3)  # the MCU's watchdog expires: deactivated, it is not re-armed
+    for _ in range(5):
+        st = command(wire, m, 0.0)
+        assert m.state is LinkState.NOT_ARMED and not wire.model.armed
+        wire.advance(PERIOD_S)
+    m.activate()
     st = command(wire, m, 0.3)
     assert st.ok and m.state is LinkState.OK and wire.model.duty == fr.applied_duty(3000)

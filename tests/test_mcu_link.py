@@ -104,14 +104,16 @@ def test_command_watchdog_expiry_is_not_armed_until_allowed(
     assert link.command(0.3).ok and virtual_mcu.duty == applied(0.3)
     time.sleep(0.3)  # host stall longer than the MCU's 200 ms command watchdog
     assert virtual_mcu.duty == 0.0
+    link.deactivate()
     for _ in range(5):
-        st = link.command(0.3, allow_arm=False)
+        st = link.command(0.3)
         assert link.state is LinkState.NOT_ARMED and st.link_state is LinkState.NOT_ARMED
         assert not st.ok and st.fresh and st.duty == 0.0 and virtual_mcu.duty == 0.0
         assert st.fault_name == "COMM_TIMEOUT" and st.cmd_timeouts == 1
         assert st.error is not None and "COMM_TIMEOUT" in st.error
         time.sleep(PERIOD_S)
-    st = link.command(0.3, allow_arm=True)
+    link.activate()
+    st = link.command(0.3)
     assert st.ok and st.armed and st.fault == 0 and virtual_mcu.duty == applied(0.3)
     assert link.state is LinkState.OK
 
@@ -210,9 +212,11 @@ def test_mcu_reset_on_same_port_is_detected(
     time.sleep(0.05)
     virtual_mcu.reset(fr.ResetCause.EXTRF)
     assert virtual_mcu.duty == 0.0
-    st = link.command(0.5, allow_arm=False)
+    link.deactivate()
+    st = link.command(0.5)
     assert not st.ok and link.state is LinkState.NOT_ARMED and virtual_mcu.duty == 0.0
     assert link.stats().mcu_resets == 1
+    link.activate()
     run_until(link, 0.5, lambda: link.state is LinkState.OK, 3)  # re-armed once allowed
     assert link.command(0.5).ok and virtual_mcu.duty == applied(0.5)
     assert link.stats().mcu_resets == 1

@@ -48,3 +48,28 @@ def test_replay_names_an_unknown_logged_string() -> None:
     run.mcu_fault = ("NONE", "MELTED")
     with pytest.raises(ValueError, match=r"x\.mcap: /mcu of cycle 1: unknown MCU fault 'MELTED'"):
         logged_feedback(run)
+
+
+class _Port:
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def activate(self) -> None:
+        self.calls.append("activate")
+
+    def deactivate(self) -> None:
+        self.calls.append("deactivate")
+
+
+def test_arming_calls_the_port_only_when_the_decision_changes() -> None:
+    from dataclasses import replace
+
+    from smactl.controller.runtime import safety
+
+    port, arming = _Port(), cy.Arming()
+    base = cy.CycleState(controller=None)
+    modes = [safety.Mode.STARTING, safety.Mode.ARMED, safety.Mode.FAULT, safety.Mode.FAULT,
+             safety.Mode.REARMING, safety.Mode.ARMED]
+    got = [arming.apply(replace(base, safety=safety.SafetyState(mode=m)), port) for m in modes]
+    assert got == [True, True, False, False, True, True]
+    assert port.calls == ["activate", "deactivate", "activate"]

@@ -227,20 +227,21 @@ def test_a_board_swapped_behind_the_open_port_is_never_armed(
     m = LinkMachine(McuLinkConfig(board_id=BOARD if configured else None))
     connect(wire, m)
     assert command(wire, m, 0.4).ok
-    allow: bool | None = None
     if situation == "after_our_watchdog_expired":
         wire.advance(0.3)  # the host stalled: our board's COMM_TIMEOUT latched
     elif situation == "holding_not_armed":
         wire.advance(0.3)
-        st = wire.drive(m, m.command(0.4, wire.now_s, allow_arm=False)).result
+        m.deactivate()
+        st = wire.drive(m, m.command(0.4, wire.now_s)).result
         assert st is not None and m.state is LinkState.NOT_ARMED
-        allow = False
     b = _swap(wire, m, collide)  # the port stays open: no reopen, no port error
     opens = wire.opens
     states = []
     for i in range(50):
         wire.advance(PERIOD_S)
-        st = wire.drive(m, m.command(0.4, wire.now_s, allow_arm=allow if i < 5 else True)).result
+        if i == 5:
+            m.activate()
+        st = wire.drive(m, m.command(0.4, wire.now_s)).result
         assert st is not None and not st.ok
         states.append(m.state)
         assert not b.armed and b.duty == 0, (i, b.status(wire.now_s))

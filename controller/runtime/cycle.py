@@ -28,7 +28,9 @@ Soft start. After arming at the measured angle θa the controller does not get t
 ``safety.rearm_ramp_s`` of armed cycles (0: no ramp): the step into the first cycle is zero,
 and θr is followed exactly once the ramp is done. ``CycleRecord.reference_deg`` stays the
 schedule's reference (what replay feeds back); ``CycleRecord.command_deg`` is the ramped one.
-The link's arm policy: the caller passes ``allow_arm=link_may_arm(state)`` to its MCU write.
+The link's arm policy: before each MCU write the caller's :class:`Arming` takes the
+supervisor's decision (``link_may_arm(state)``, once per cycle) and calls the port's
+``activate()`` or ``deactivate()`` when it changes (the first cycle counts as a change).
 
 The MCU write is I/O and stays outside: the caller sends ``record.duty`` to its MCU port, then
 :func:`after_write` folds the reply (``McuFeedback``: link state, MCU fault, freshness) into the
@@ -43,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 from smactl.controller.core.controllers import Controller, StepResult
 from smactl.controller.core.geometry import AngleResult, BeamConvention, bending_angle, invalid
@@ -98,8 +100,33 @@ def initial_state(cfg: CycleConfig, link_state: LinkState = LinkState.OK) -> Cyc
 
 
 def link_may_arm(state: CycleState) -> bool:
-    """The ``allow_arm`` for this cycle's MCU write (``safety.link_may_arm``)."""
+    """May the link arm the MCU at this cycle's write (``safety.link_may_arm``)?"""
     return safety.link_may_arm(state.safety)
+
+
+class Activatable(Protocol):
+    def activate(self) -> None: ...
+
+    def deactivate(self) -> None: ...
+
+
+@dataclass
+class Arming:
+    """The supervisor's arming decision carried to an MCU port as lifecycle transitions:
+    ``apply`` before each write computes ``link_may_arm`` once and calls ``activate()`` /
+    ``deactivate()`` only when it differs from the last one applied (None: none yet)."""
+
+    applied: bool | None = None
+
+    def apply(self, state: CycleState, port: Activatable) -> bool:
+        may_arm = link_may_arm(state)
+        if may_arm != self.applied:
+            if may_arm:
+                port.activate()
+            else:
+                port.deactivate()
+            self.applied = may_arm
+        return may_arm
 
 
 def restart_state(controller: Controller, measured_deg: float, previous: Any = None,

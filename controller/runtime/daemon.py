@@ -24,7 +24,8 @@ finished, exit 0. SIGUSR1 requests a re-arm when `safety.rearm` is manual.
 Recovery (`controller.runtime.safety`, module docstring): after any fault — the MCU's command
 watchdog (a host stall over `mcu.command_timeout_ms`), an MCU reset, link loss, tracker loss,
 a stall (`safety.max_gap_s`) — the daemon holds zero duty until the causes clear, then lets
-the link re-arm the MCU (`allow_arm`, the link's arm policy hook) and re-arms the controller
+the link re-arm the MCU (the port is deactivated in FAULT and activated again when the
+supervisor allows arming: `cycle.Arming`) and re-arms the controller
 warm from the measured angle with the reference ramped in (`controller.runtime.cycle`); with
 `safety.rearm: manual` only after SIGUSR1.
 
@@ -297,6 +298,7 @@ class Daemon:
         ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
                               cfg.mcu.supply_volts, self.reference)
         state = cy.initial_state(ccfg, link_state=link.state)
+        arming = cy.Arming()
         last_log_ms = last_cpu_ms = math.nan
         last_warn = -math.inf
         next_status = next_wd = clock.now()
@@ -332,8 +334,10 @@ class Daemon:
 
             # write, and the reply back into the state for the next cycle's supervisor; the
             # link may arm the MCU only as the supervisor's recovery allows (safety module
-            # docstring: REARMING after the causes cleared, with rearm: manual on SIGUSR1)
-            status = link.command(rec.duty, allow_arm=cy.link_may_arm(state))
+            # docstring: REARMING after the causes cleared, with rearm: manual on SIGUSR1): the
+            # port is activated/deactivated when that decision changes
+            arming.apply(state, link)
+            status = link.command(rec.duty)
             link_state = link.state
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
@@ -435,6 +439,7 @@ class Daemon:
         """Command zero duty at once (the error paths, before anything else). Never raises."""
         if self.link is not None:
             with contextlib.suppress(Exception):
+                self.link.deactivate()  # never arm on the way out
                 self.link.command(0.0)
 
     def log_event(self, level: str, cause: str, message: str, **fields: object) -> None:
@@ -452,6 +457,7 @@ class Daemon:
         if self.link is not None:
             status: McuStatus | None = None
             with contextlib.suppress(Exception):
+                self.link.deactivate()  # never arm on the way out
                 status = self.link.command(0.0)
             if lg is not None and status is not None and lg.failure is None:
                 with contextlib.suppress(Exception):

@@ -1,8 +1,11 @@
 """The daemon's devices through interfaces and factories (never by class name in the loop).
 
-- ``McuPort``: what the loop uses of an MCU link (``connect``, ``command(duty) -> McuStatus``,
-  ``state``, ``stats``, ``close``). ``drivers.mcu.link.McuLink`` (serial) is one; lockstep runs
-  use ``sim.devices.inprocess_mcu.InProcessMcu``.
+- ``McuPort``: what the loop uses of an MCU link (``connect``, ``activate``/``deactivate``,
+  ``command(duty) -> McuStatus``, ``state``, ``stats``, ``close``). ``activate()``: from now on
+  the link may ARM the MCU when it finds it not armed (after its identity check);
+  ``deactivate()``: it must not arm and sends duty 0. The runner calls them when the
+  supervisor's decision (``cycle.link_may_arm``) changes. ``drivers.mcu.link.McuLink``
+  (serial) is one; lockstep runs use ``sim.devices.inprocess_mcu.InProcessMcu``.
 - :func:`open_mcu`: the configured MCU port (the serial link on ``mcu.port``).
 - :func:`open_tracker`: the configured tracker, by ``tracker.kind`` through
   ``drivers.tracker.registry``.
@@ -21,7 +24,11 @@ from smactl.drivers.tracker.base import Tracker
 class McuPort(Protocol):
     def connect(self) -> Any: ...
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus: ...
+    def activate(self) -> None: ...
+
+    def deactivate(self) -> None: ...
+
+    def command(self, duty: float) -> McuStatus: ...
 
     @property
     def state(self) -> LinkState: ...

@@ -55,12 +55,16 @@ class SimTrackerLike(Protocol):
 
 
 class SimMcuLike(Protocol):
-    """The daemon's MCU port (connect, command, state, stats, close) plus what the plant
-    needs: the duty applied at a time."""
+    """The daemon's MCU port (connect, activate/deactivate, command, state, close) plus what
+    the plant needs: the duty applied at a time."""
 
     def connect(self) -> Any: ...
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus: ...
+    def activate(self) -> None: ...
+
+    def deactivate(self) -> None: ...
+
+    def command(self, duty: float) -> McuStatus: ...
 
     @property
     def state(self) -> LinkState: ...
@@ -143,6 +147,7 @@ def run_lockstep(
     tracker.observe(t0, plant.angle_deg)
     next_sample = 1
     state = cy.initial_state(cfg, link_state=mcu.state)
+    arming = cy.Arming()
     rows: list[tuple[float, ...]] = []
     diags: list[Any] = []
     modes: list[str] = []
@@ -157,7 +162,8 @@ def run_lockstep(
         state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample, angle=angle))
         cycle_s.append(time.perf_counter() - c0)
         # the link may arm the MCU only as the supervisor's recovery allows (as the daemon)
-        status = mcu.command(rec.duty, allow_arm=cy.link_may_arm(state))
+        arming.apply(state, mcu)
+        status = mcu.command(rec.duty)
         state = cy.after_write(state, cy.feedback(status, mcu.state))
         if on_cycle is not None:
             on_cycle(rec, status, temp_c)

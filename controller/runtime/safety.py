@@ -8,7 +8,9 @@ Each cycle the loop calls, in order:
 2. the controller, only if ``should_run(state, measurement)`` (armed and a usable angle);
 3. ``supervise(cfg, state, volts, inputs)`` after it: the allowed volts (zero unless armed; the
    controller's volts clamped to [0, v_max_volts]) and the transitions;
-4. the MCU write with ``allow_arm=link_may_arm(state)`` (the link's arm policy hook).
+4. the MCU write, the port activated (may arm the MCU) or deactivated (never arms, duty 0) as
+   ``link_may_arm(state)`` says (``cycle.Arming``: the port's ``activate()`` / ``deactivate()``
+   when the decision changes).
 
 **The measurement filter cannot be walked.** A sample is accepted only if it is within the
 physically possible distance of the *last accepted* angle:
@@ -84,8 +86,9 @@ expired, it was reset), ``mcu_fault`` (the MCU reports a fault). The last two ar
 *arm-clearable*: only arming the MCU clears them (ARM clears the MCU's latched fault), so they do
 not count against the clean cycles; every other cause is *hard* and must clear by itself first.
 In FAULT and REARMING the output is zero and the controller is not stepped. The link may arm the
-MCU (``link_may_arm``) only in STARTING (the start-up arming), REARMING and ARMED (where the link
-never arms on the call that finds the MCU disarmed, and the next cycle is a FAULT): with
+MCU (``link_may_arm``: the runner activates the port) only in STARTING (the start-up arming),
+REARMING and ARMED (where the link never arms on the call that finds the MCU disarmed, and the
+next cycle is a FAULT); entering FAULT deactivates the port (it never arms, duty 0): with
 ``rearm: manual`` it therefore arms only after a SIGUSR1 request, once the hard causes cleared.
 A manual request is dropped if a hard cause is active when it arrives (arm-clearable causes do
 not drop it). Arming returns ``reinit=True``: the loop restarts the controller warm from the

@@ -1,6 +1,7 @@
 """`McuLink`: the host end of the serial link to the tendon-driver MCU (firmware/PROTOCOL.md).
 
-The daemon calls `link.command(duty, allow_arm=...)` once per 50 Hz cycle. A call never blocks
+The daemon calls `link.command(duty)` once per 50 Hz cycle, and `link.activate()` /
+`link.deactivate()` when its safety supervisor's arming decision changes. A call never blocks
 longer than `command_budget_s` (12 ms by default, well inside the 20 ms period) and never
 raises for a transient problem; the returned `McuStatus` says whether the MCU is applying what
 was asked (`ok`) and, when not, why (`error`).
@@ -42,16 +43,20 @@ above the MCU's DUTY_MAX. A brown-out (fault BROWNOUT) is never re-armed but by 
 
 Arm policy. `connect()` arms (`auto_arm`). After that the link never arms on its own
 initiative: every ARM after a fault, a reset or a reconnect is part of the recovery of a
-`command()` call whose caller allowed it (`allow_arm=True`, default `McuLinkConfig.allow_arm`),
-or an explicit `arm()`, and only of a board whose IDENT was checked. The call that finds the
+`command()` call while the link is activated (`activate()`; a new link is active; and
+`McuLinkConfig.allow_arm`, default True: False means no command ever arms), or an explicit
+`arm()`, and only of a board whose IDENT was checked. `deactivate()` (the supervisor's FAULT)
+forbids arming and makes every command() send duty 0 until `activate()`; neither does I/O, the
+next command() acts on it. The call that finds the
 MCU disarmed never re-arms it: it reports NOT_ARMED (with the MCU's fault) so the caller sees
 the fault once; the next allowed call arms. One exception: an expiry before any duty was
 applied since the ARM (the caller's start-up took longer than the MCU timeout between
 connect() and its first command) lost nothing and is re-armed within the same call.
 Until then the link stays NOT_ARMED and each call sends GET_STATUS (the
-report stays fresh, the fault visible). The daemon passes its safety mode: `rearm: auto` ->
-allowed; `rearm: manual` -> allowed only once SIGUSR1 asked for a re-arm. Arming only enables
-the MCU's output at duty 0; the duty the caller sends is its own (safety) decision.
+report stays fresh, the fault visible). The daemon activates and deactivates the link as its
+safety mode changes (`safety.link_may_arm`): deactivated in FAULT, activated again in REARMING
+(`rearm: auto` after the causes cleared; `rearm: manual` only once SIGUSR1 asked). Arming only
+enables the MCU's output at duty 0; the duty the caller sends is its own (safety) decision.
 
 `connect()` is the blocking start-up: open the port (plain errors for a missing, busy or
 forbidden port), poll HELLO through the Uno's bootloader reset, check the protocol version,
@@ -163,14 +168,27 @@ class McuLink:
         assert m.ident is not None
         return m.ident
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus:
-        """SET_DUTY (duty 0..1) with retries within the budget; `allow_arm`: may this call ARM
-        the MCU if it finds it not armed (None: `McuLinkConfig.allow_arm`)."""
+    def command(self, duty: float) -> McuStatus:
+        """SET_DUTY (duty 0..1) with retries within the budget; while activated it may ARM the
+        MCU if it finds it not armed, while deactivated it sends duty 0 and never arms."""
         if not (math.isfinite(duty) and 0.0 <= duty <= 1.0):
             raise ValueError(f"duty {duty!r} outside 0..1")
         if not self.machine.started:
             raise McuLinkError("McuLink.command() before connect()")
-        return self._result(self.machine.command(duty, self._clock(), allow_arm))
+        return self._result(self.machine.command(duty, self._clock()))
+
+    @property
+    def active(self) -> bool:
+        return self.machine.active
+
+    def activate(self) -> None:
+        """The following command()s may ARM the MCU when they find it not armed (after the
+        identity check). No I/O."""
+        self.machine.activate()
+
+    def deactivate(self) -> None:
+        """The following command()s never ARM and send duty 0. No I/O."""
+        self.machine.deactivate()
 
     def arm(self) -> McuStatus:
         """ARM (clears a latched fault; duty stays 0). One request, bounded wait."""

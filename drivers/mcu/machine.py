@@ -10,7 +10,7 @@ An operation (`command`, `simple`, `recover`, `close`) is written as a generator
 what it needs from the outside (`_Req`: a request and its wait; `_Write`: bytes to write without
 waiting; `_Open`/`_Close`: the port) and gets the answer back. The driver loop is:
 
-    step = machine.command(duty, now, allow_arm)
+    step = machine.command(duty, now)
     while not step.finished:
         if step.close_port: close it
         if step.open_port: try to open it -> step = machine.opened(ok, now); continue
@@ -52,7 +52,9 @@ class McuLinkConfig:
     watchdog_timeout_ms: int | None = None  # SET_TIMEOUT at connect (20..2000), None: keep
     board_id: int | None = None  # the board to arm (IDENT); None: the one seen at first connect
     auto_arm: bool = True  # ARM in connect()
-    allow_arm: bool = True  # command(allow_arm=None): may the link ARM when it finds it needed
+    # may the link ARM on its own (in a command(), while activated) when it finds the MCU not
+    # armed; False: only an explicit ARM (`simple(ARM)`, McuLink.arm()) arms it
+    allow_arm: bool = True
     degraded_after_s: float | None = None  # silence -> DEGRADED; None: 0.5 x MCU timeout
     lost_after_s: float | None = None  # silence -> LOST (re-handshake); None: 2.5 x timeout
     backoff_initial_s: float = 0.1  # reopening a port that failed
@@ -155,6 +157,10 @@ class LinkMachine:
         self.ident: fr.Ident | None = None
         self.phase = Phase.CLOSED
         self.started = False
+        # The caller's arming decision (`activate`/`deactivate`; the daemon's supervisor):
+        # active, a command() may ARM an MCU it finds not armed; inactive, it never arms and
+        # sends duty 0 whatever it is asked.
+        self.active = True
         self.armed = False  # what the host believes: the MCU was armed by us and not since lost
         self.why_not_armed = "not armed yet"
         self.disarm_news = False  # this call found the MCU disarmed: report it, ARM next call
@@ -271,11 +277,21 @@ class LinkMachine:
         for."""
         return self.phase is Phase.RUN and (self.armed or not arm or self.brownout_hold)
 
-    def command(self, duty: float, now_s: float, allow_arm: bool | None = None) -> Step:
-        """SET_DUTY (duty 0..1, already validated), with the retries and recovery steps that
-        fit the budget; `allow_arm` None: the config's `allow_arm`."""
-        allow = self.config.allow_arm if allow_arm is None else allow_arm
-        return self._begin(self._op_command(duty, allow), now_s)
+    def activate(self) -> None:
+        """From the next command() on, the link may ARM the MCU when it finds it not armed
+        (after the identity check; never after a brown-out; never if `config.allow_arm` is
+        False). No I/O."""
+        self.active = True
+
+    def deactivate(self) -> None:
+        """From the next command() on, the link never arms the MCU and sends duty 0. No I/O."""
+        self.active = False
+
+    def command(self, duty: float, now_s: float) -> Step:
+        """SET_DUTY (duty 0..1, already validated; 0 while deactivated), with the retries and
+        recovery steps that fit the budget."""
+        return self._begin(self._op_command(duty, self.active and self.config.allow_arm),
+                           now_s)
 
     def simple(self, type_: int, now_s: float) -> Step:
         """ARM, DISARM or GET_STATUS, with retries within the budget."""
@@ -432,7 +448,7 @@ class LinkMachine:
 
     def _op_command(self, duty: float, allow_arm: bool) -> Op:
         self.counts.commands += 1
-        raw = round(duty * fr.DUTY_FULL)
+        raw = round(duty * fr.DUTY_FULL) if self.active else 0
         sent_duty = False
         try:
             while True:
@@ -465,7 +481,11 @@ class LinkMachine:
                     # or a mangled frame: retry with a new counter
                     continue
                 self.counts.consecutive_misses = 0
-                return self._duty_report(reply, raw, rtt, seq)
+                report = self._duty_report(reply, raw, rtt, seq)
+                if not self.active and duty > 0.0:
+                    report = replace(report, ok=False, error=report.error or (
+                        f"link deactivated: duty 0 sent, not the {duty:.4f} asked"))
+                return report
         except _PortGoneError as exc:
             yield from self._lose_port(f"port failed: {exc}")
             return self._not_running()

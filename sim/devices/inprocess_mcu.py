@@ -14,7 +14,8 @@ corrupt) for fault studies. Waiting for a reply advances the wire's own clock, n
 each port call starts at the lockstep clock's ``now()`` or the wire's time, whichever is later.
 
 :class:`InProcessMcu` implements what the daemon uses of a port (``connect()``,
-``command(duty, allow_arm) -> McuStatus``, ``state``, ``stats()``, ``close()``) with the link's
+``activate()``, ``deactivate()``, ``command(duty) -> McuStatus``, ``state``, ``stats()``,
+``close()``) with the link's
 own types; ``applied_duty(now)`` is what the plant sees (the model's duty after its watchdogs
 ran to ``now``; the lockstep runner calls it at every integration boundary).
 """
@@ -125,11 +126,21 @@ class InProcessMcu:
         self.ident = m.ident
         return m.ident
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus:
+    def command(self, duty: float) -> McuStatus:
         if not 0.0 <= duty <= 1.0:
             raise ValueError(f"duty {duty!r} outside 0..1")
         self.wire.advance_to(self.now())
-        return self._result(self.machine.command(duty, self.wire.now_s, allow_arm))
+        return self._result(self.machine.command(duty, self.wire.now_s))
+
+    @property
+    def active(self) -> bool:
+        return self.machine.active
+
+    def activate(self) -> None:
+        self.machine.activate()
+
+    def deactivate(self) -> None:
+        self.machine.deactivate()
 
     @property
     def state(self) -> LinkState:
