@@ -73,3 +73,29 @@ def test_arming_calls_the_port_only_when_the_decision_changes() -> None:
     got = [arming.apply(replace(base, safety=safety.SafetyState(mode=m)), port) for m in modes]
     assert got == [True, True, False, False, True, True]
     assert port.calls == ["activate", "deactivate", "activate"]
+
+
+def test_one_port_class_over_two_transports() -> None:
+    from smactl.drivers.mcu.errors import NoReplyError
+    from smactl.drivers.mcu.link import McuLink
+    from smactl.drivers.mcu.port import SerialTransport
+    from smactl.sim.devices.inprocess_mcu import InProcessMcu, Wire
+    from smactl.sim.devices.virtual_mcu import McuModel
+
+    assert isinstance(McuLink("/dev/smactl-none").transport, SerialTransport)
+    t = [0.0]
+    mcu = InProcessMcu(McuModel(), lambda: t[0])
+    assert isinstance(mcu, McuLink) and isinstance(mcu.transport, Wire)
+    mcu.connect()
+    assert mcu.command(0.3).ok and mcu.applied_duty(0.0) == pytest.approx(0.3, abs=1e-3)
+    mcu.deactivate()
+    t[0] = 0.02
+    st = mcu.command(0.3)
+    assert not st.ok and st.duty == 0.0 and mcu.applied_duty(0.02) == 0.0
+    mcu.close()
+    assert mcu.state is LinkState.CLOSED
+
+    deaf = InProcessMcu(McuModel(), lambda: 0.0)
+    deaf.wire.to_host = lambda data: b""  # the model's replies never arrive
+    with pytest.raises(NoReplyError, match="no reply to HELLO from the in-process MCU"):
+        deaf.connect()

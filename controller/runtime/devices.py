@@ -4,8 +4,9 @@
   ``command(duty) -> McuStatus``, ``state``, ``stats``, ``close``). ``activate()``: from now on
   the link may ARM the MCU when it finds it not armed (after its identity check);
   ``deactivate()``: it must not arm and sends duty 0. The runner calls them when the
-  supervisor's decision (``cycle.link_may_arm``) changes. ``drivers.mcu.link.McuLink``
-  (serial) is one; lockstep runs use ``sim.devices.inprocess_mcu.InProcessMcu``.
+  supervisor's decision (``cycle.link_may_arm``) changes. ``drivers.mcu.link.McuLink`` is
+  the one implementation, over a transport: a serial port here (``SerialTransport``), the
+  virtual-time wire in lockstep runs (``sim.devices.inprocess_mcu.InProcessMcu``).
 - :func:`open_mcu`: the configured MCU port (the serial link on ``mcu.port``).
 - :func:`open_tracker`: the configured tracker, by ``tracker.kind`` through
   ``drivers.tracker.registry``.

@@ -1,4 +1,9 @@
-"""`McuLink`: the host end of the serial link to the tendon-driver MCU (firmware/PROTOCOL.md).
+"""`McuLink`: the host end of the link to the tendon-driver MCU (firmware/PROTOCOL.md).
+
+One port class over a transport (`drivers.mcu.transport.Transport`): a serial port
+(`McuLink("/dev/ttyACM0")`: `drivers.mcu.port.SerialTransport`) for the daemon and the bench, or
+the virtual-time wire into the firmware's Python twin for lockstep runs
+(`sim.devices.inprocess_mcu.InProcessMcu`). Everything below holds for both.
 
 The daemon calls `link.command(duty)` once per 50 Hz cycle, and `link.activate()` /
 `link.deactivate()` when its safety supervisor's arming decision changes. A call never blocks
@@ -65,7 +70,11 @@ optionally SET_TIMEOUT, ARM. Only a wrong firmware raises from `command`.
 The parts (this module composes them and re-exports their names):
 - `drivers.mcu.machine`: `LinkMachine`, the protocol logic, I/O-free (bytes and time in, bytes
   out), and `McuLinkConfig`;
-- `drivers.mcu.port`: opening the serial port (exclusive, low latency, plain errors);
+- `drivers.mcu.transport`: the `Transport` interface and `drive`, the one executor of the
+  machine's steps (this class over a serial port, lockstep runs over the virtual-time wire:
+  one port class, two transports);
+- `drivers.mcu.port`: opening the serial port (exclusive, low latency, plain errors) and
+  `SerialTransport`;
 - `drivers.mcu.discovery`: the ports present, by stable name;
 - `drivers.mcu.stats`: counters, `LinkStats`, `percentile`;
 - `drivers.mcu.status`: `LinkState`, `McuStatus`;
@@ -77,11 +86,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import select
 import time
 from collections.abc import Callable
-
-import serial
 
 from smactl.drivers.mcu import frame as fr
 from smactl.drivers.mcu.discovery import candidate_ports
@@ -94,33 +100,38 @@ from smactl.drivers.mcu.errors import (
     WrongBoardError,
     WrongFirmwareError,
 )
-from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, Step, _PortGoneError
-from smactl.drivers.mcu.port import IO_ERRORS, open_serial
+from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, PortGoneError, Step
+from smactl.drivers.mcu.port import IO_ERRORS, SerialTransport, open_serial
 from smactl.drivers.mcu.stats import LinkStats, percentile
 from smactl.drivers.mcu.status import LinkState, McuStatus
+from smactl.drivers.mcu.transport import Transport, drive
 
 __all__ = [
     "IO_ERRORS", "LinkMachine", "LinkState", "LinkStats", "McuLink", "McuLinkConfig",
-    "McuLinkError", "McuStatus", "NoReplyError", "PortBusyError", "PortNotFoundError",
-    "PortPermissionError", "WrongBoardError", "WrongFirmwareError", "candidate_ports",
-    "open_serial", "percentile",
+    "McuLinkError", "McuStatus", "NoReplyError", "PortBusyError", "PortGoneError",
+    "PortNotFoundError", "PortPermissionError", "SerialTransport", "Transport", "WrongBoardError",
+    "WrongFirmwareError", "candidate_ports", "open_serial", "percentile",
 ]
 
 log = logging.getLogger(__name__)
 
 
 class McuLink:
-    """A `LinkMachine` on a real serial port, paced by a clock."""
+    """The MCU port: a `LinkMachine` driven over a transport (`drivers.mcu.transport`): a
+    serial port (`port` a path: `SerialTransport`, paced by `clock`) or any other `Transport`
+    (the lockstep runs' virtual-time wire, `sim.devices.inprocess_mcu`). `max_connect_steps`
+    caps connect()'s handshake requests besides `connect_timeout_s` (None: the time alone)."""
 
     def __init__(
-        self, port: str, config: McuLinkConfig | None = None,
-        clock: Callable[[], float] = time.monotonic,
+        self, port: str | Transport, config: McuLinkConfig | None = None,
+        clock: Callable[[], float] = time.monotonic, max_connect_steps: int | None = None,
     ) -> None:
-        self.port = port
         self.config = config or McuLinkConfig()
-        self._clock = clock
-        self._ser: serial.Serial | None = None
-        self.machine = LinkMachine(self.config, port)
+        self.transport: Transport = (SerialTransport(port, self.config.baud, clock)
+                                     if isinstance(port, str) else port)
+        self.port = self.transport.name
+        self.max_connect_steps = max_connect_steps
+        self.machine = LinkMachine(self.config, self.port)
 
     # -- public API ------------------------------------------------------------------------
 
@@ -138,16 +149,17 @@ class McuLink:
     def connect(self) -> fr.Ident:
         """Open, handshake (HELLO until IDENT, version check), SET_TIMEOUT, ARM. Blocks up to
         `connect_timeout_s`; raises a `McuLinkError` subclass with a plain message."""
-        cfg, m = self.config, self.machine
-        self._close_port()
-        self._ser = open_serial(self.port, cfg.baud)
-        self._flush_input()
-        m.start(self._clock())
-        deadline = self._clock() + cfg.connect_timeout_s
+        cfg, m, t = self.config, self.machine, self.transport
+        t.sync()
+        t.connect()
+        m.start(t.now())
+        deadline = t.now() + cfg.connect_timeout_s
         heard = False
+        steps = 0
         while not m.ready(cfg.auto_arm):
-            if self._clock() > deadline:
-                self._close_port()
+            if t.now() > deadline or (self.max_connect_steps is not None
+                                      and steps >= self.max_connect_steps):
+                t.close()
                 what = "HELLO" if not heard else (m.phase.value if m.phase is not Phase.RUN
                                                   else "ARM")
                 raise NoReplyError(
@@ -155,13 +167,14 @@ class McuLink:
                     f"is the smactl firmware flashed and the baud rate {cfg.baud}? (wrong "
                     f"firmware or protocol version, or not an smactl MCU)"
                 )
+            steps += 1
             try:
-                self._drive(m.recover(cfg.hello_wait_s, self._clock(), cfg.auto_arm))
-            except _PortGoneError as exc:
-                self._close_port()
+                self._drive(m.recover(cfg.hello_wait_s, t.now(), cfg.auto_arm))
+            except PortGoneError as exc:
+                t.close()
                 raise McuLinkError(f"serial port {self.port} failed during connect: {exc}") from exc
             if m.wrong_board is not None:
-                self._close_port()
+                t.close()
                 m.started = False
                 raise WrongBoardError(m.wrong_board)
             heard = heard or m.ident is not None
@@ -175,7 +188,8 @@ class McuLink:
             raise ValueError(f"duty {duty!r} outside 0..1")
         if not self.machine.started:
             raise McuLinkError("McuLink.command() before connect()")
-        return self._result(self.machine.command(duty, self._clock()))
+        self.transport.sync()
+        return self._result(self.machine.command(duty, self.transport.now()))
 
     @property
     def active(self) -> bool:
@@ -202,15 +216,18 @@ class McuLink:
 
     def send_test_hang(self) -> None:
         """Test builds only: make the MCU spin until its hardware watchdog resets it."""
-        with contextlib.suppress(_PortGoneError):
-            self._write(fr.encode_test_hang(self.machine.next_seq(), self.machine.next_auth()))
+        with contextlib.suppress(PortGoneError):
+            self.transport.write(fr.encode_test_hang(self.machine.next_seq(),
+                                                     self.machine.next_auth()))
 
     def close(self) -> None:
         """SET_DUTY 0 and DISARM, best effort, then close the port."""
-        if self._ser is None:
+        t = self.transport
+        t.sync()
+        if not t.is_open:
             self.machine.phase = Phase.CLOSED
-        self._drive(self.machine.close(self._clock()))
-        self._close_port()
+        self._drive(self.machine.close(t.now()))
+        t.close()
 
     def __enter__(self) -> McuLink:
         self.connect()
@@ -222,9 +239,11 @@ class McuLink:
     # -- driving the machine ---------------------------------------------------------------
 
     def _simple(self, type_: int) -> McuStatus:
-        if self._ser is None:
+        t = self.transport
+        t.sync()
+        if not t.is_open:
             self.machine.phase = Phase.CLOSED
-        return self._result(self.machine.simple(type_, self._clock()))
+        return self._result(self.machine.simple(type_, t.now()))
 
     def _result(self, step: Step) -> McuStatus:
         report = self._drive(step).result
@@ -232,100 +251,9 @@ class McuLink:
         return report
 
     def _drive(self, step: Step) -> Step:
-        """Carry out Steps until the machine's operation is finished."""
+        """Carry out Steps over the transport until the machine's operation is finished."""
         try:
-            while not step.finished:
-                step = self._carry_out(step)
+            return drive(self.machine, self.transport, step)
         except WrongFirmwareError:
-            self._close_port()
+            self.transport.close()
             raise
-        return step
-
-    def _carry_out(self, step: Step) -> Step:
-        m = self.machine
-        if step.close_port:
-            self._close_port()
-        if step.open_port:
-            try:
-                self._ser = open_serial(self.port, self.config.baud)
-            except McuLinkError as exc:
-                log.debug("reopen failed: %s", exc)
-                return m.opened(False, self._clock())
-            self._flush_input()
-            return m.opened(True, self._clock())
-        if step.send:
-            try:
-                early = self._read_available()
-                if early is not None:
-                    return early
-                self._write(step.send)
-            except _PortGoneError as exc:
-                return m.port_failed(str(exc), self._clock())
-        if step.wait_until_s is None:
-            return m.resume(self._clock())
-        try:
-            return self._wait(step.wait_until_s)
-        except _PortGoneError as exc:
-            return m.port_failed(str(exc), self._clock())
-
-    def _wait(self, until_s: float) -> Step:
-        ser = self._ser
-        if ser is None:
-            raise _PortGoneError("port closed")
-        try:
-            fd = ser.fileno()
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-        while True:
-            remaining = until_s - self._clock()
-            if remaining <= 0:
-                return self.machine.expire(self._clock())
-            try:
-                ready, _, _ = select.select([fd], [], [], remaining)
-            except (OSError, ValueError) as exc:
-                raise _PortGoneError(str(exc)) from exc
-            if not ready:
-                continue
-            step = self.machine.receive(self._read(), self._clock())
-            if step is not None:
-                return step
-
-    # -- I/O -------------------------------------------------------------------------------
-
-    def _read_available(self) -> Step | None:
-        """Feed what arrived since the last wait (stale replies, or a late one that counts)."""
-        if self._ser is None:
-            raise _PortGoneError("port closed")
-        try:
-            waiting = self._ser.in_waiting
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-        if not waiting:
-            return None
-        return self.machine.receive(self._read(), self._clock())
-
-    def _read(self) -> bytes:
-        assert self._ser is not None
-        try:
-            return bytes(self._ser.read(4096))
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-
-    def _write(self, data: bytes) -> None:
-        if self._ser is None:
-            raise _PortGoneError("port closed")
-        try:
-            self._ser.write(data)
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-
-    def _flush_input(self) -> None:
-        with contextlib.suppress(*IO_ERRORS):
-            assert self._ser is not None
-            self._ser.reset_input_buffer()
-
-    def _close_port(self) -> None:
-        ser, self._ser = self._ser, None
-        if ser is not None:
-            with contextlib.suppress(*IO_ERRORS):
-                ser.close()

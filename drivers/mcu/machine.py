@@ -8,7 +8,8 @@ proto.c and of the simulator's McuModel.
 
 An operation (`command`, `simple`, `recover`, `close`) is written as a generator that yields
 what it needs from the outside (`_Req`: a request and its wait; `_Write`: bytes to write without
-waiting; `_Open`/`_Close`: the port) and gets the answer back. The driver loop is:
+waiting; `_Open`/`_Close`: the port) and gets the answer back. The driver loop
+(`drivers.mcu.transport.drive`, over a serial port or the virtual-time wire) is:
 
     step = machine.command(duty, now)
     while not step.finished:
@@ -21,7 +22,7 @@ waiting; `_Open`/`_Close`: the port) and gets the answer back. The driver loop i
             time up -> step = machine.expire(now)
 
 Only `WrongFirmwareError` escapes an operation (from `receive`, when IDENT names another
-protocol version); `_PortGoneError` escapes `port_failed` only from `recover` (connect()
+protocol version); `PortGoneError` escapes `port_failed` only from `recover` (connect()
 reports it).
 """
 
@@ -77,8 +78,10 @@ class McuLinkConfig:
             raise ValueError(f"lost_after_s={lost} is shorter than degraded_after_s={d}")
 
 
-class _PortGoneError(Exception):
-    pass
+class PortGoneError(Exception):
+    """The transport under the link failed (the device went): raised by a transport's I/O,
+    handed to the machine by `port_failed`."""
+
 
 
 class Phase(enum.Enum):
@@ -360,7 +363,7 @@ class LinkMachine:
     def port_failed(self, reason: str, now_s: float) -> Step:
         """Writing or reading the port failed (device gone)."""
         self._now = now_s
-        return self._advance(_PortGoneError(reason))
+        return self._advance(PortGoneError(reason))
 
     # -- the driver of the generators ------------------------------------------------------
 
@@ -392,7 +395,7 @@ class LinkMachine:
         try:
             if first:
                 need = next(op)
-            elif isinstance(value, _PortGoneError):
+            elif isinstance(value, PortGoneError):
                 need = op.throw(value)
             else:
                 need = op.send(value)
@@ -486,7 +489,7 @@ class LinkMachine:
                     report = replace(report, ok=False, error=report.error or (
                         f"link deactivated: duty 0 sent, not the {duty:.4f} asked"))
                 return report
-        except _PortGoneError as exc:
+        except PortGoneError as exc:
             yield from self._lose_port(f"port failed: {exc}")
             return self._not_running()
         if sent_duty and self.phase is Phase.RUN:
@@ -530,7 +533,7 @@ class LinkMachine:
                     self.armed = False
                     self.why_not_armed = "disarmed by the host"
                 return self._report(reply, ok=reply.fault == 0, rtt=rtt, seq=seq, error=None)
-        except _PortGoneError as exc:
+        except PortGoneError as exc:
             yield from self._lose_port(f"port failed: {exc}")
             return self._not_running()
         return self._stale(f"no STATUS for {name}")
@@ -551,7 +554,7 @@ class LinkMachine:
                 self._call_end_s = self._now + self._try_wait_s
                 try:
                     yield from self._exchange(make, kind)
-                except _PortGoneError:
+                except PortGoneError:
                     break
         yield _Close()
         self.started = False
