@@ -28,7 +28,9 @@ Soft start. After arming at the measured angle θa the controller does not get t
 ``safety.rearm_ramp_s`` of armed cycles (0: no ramp): the step into the first cycle is zero,
 and θr is followed exactly once the ramp is done. ``CycleRecord.reference_deg`` stays the
 schedule's reference (what replay feeds back); ``CycleRecord.command_deg`` is the ramped one.
-The link's arm policy: the caller passes ``allow_arm=link_may_arm(state)`` to its MCU write.
+The link's arm policy: before each MCU write the caller's :class:`Arming` takes the
+supervisor's decision (``link_may_arm(state)``, once per cycle) and calls the port's
+``activate()`` or ``deactivate()`` when it changes (the first cycle counts as a change).
 
 The MCU write is I/O and stays outside: the caller sends ``record.duty`` to its MCU port, then
 :func:`after_write` folds the reply (``McuFeedback``: link state, MCU fault, freshness) into the
@@ -43,13 +45,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 from smactl.controller.core.controllers import Controller, StepResult
 from smactl.controller.core.geometry import AngleResult, BeamConvention, bending_angle, invalid
 from smactl.controller.core.pwm import volts_to_duty
 from smactl.controller.core.references import Reference
 from smactl.controller.runtime import safety
+from smactl.drivers.mcu.status import LinkState, McuFault, McuStatus
 from smactl.drivers.tracker.base import TrackerSample
 
 
@@ -74,8 +77,8 @@ class CycleConfig:
 class McuFeedback:
     """What the supervisor needs from the last MCU write."""
 
-    link_state: str = "ok"  # drivers.mcu.link.LinkState value after the write
-    fault_name: str = "NONE"  # the MCU's fault in its reply
+    link_state: LinkState = LinkState.OK  # the port's state after the write
+    fault: McuFault = McuFault.NONE  # the MCU's fault in its reply
     fresh: bool = True  # the reply was to this write
 
 
@@ -83,8 +86,8 @@ class McuFeedback:
 class CycleState:
     controller: Any
     safety: safety.SafetyState = field(default_factory=safety.SafetyState)
-    link_state: str = "ok"
-    mcu_fault: str = "NONE"
+    link_state: LinkState = LinkState.OK
+    mcu_fault: McuFault = McuFault.NONE
     cycle: int = 0  # index of the next cycle
     finished: bool = False  # an open-loop profile has played out
     ramp_from_deg: float = math.nan  # the angle the reference ramps in from (NaN: no ramp)
@@ -92,13 +95,38 @@ class CycleState:
     idle_s: float = math.inf  # time since the controller last ran (inf: never)
 
 
-def initial_state(cfg: CycleConfig, link_state: str = "ok") -> CycleState:
+def initial_state(cfg: CycleConfig, link_state: LinkState = LinkState.OK) -> CycleState:
     return CycleState(cfg.controller.initial_state(), link_state=link_state)
 
 
 def link_may_arm(state: CycleState) -> bool:
-    """The ``allow_arm`` for this cycle's MCU write (``safety.link_may_arm``)."""
+    """May the link arm the MCU at this cycle's write (``safety.link_may_arm``)?"""
     return safety.link_may_arm(state.safety)
+
+
+class Activatable(Protocol):
+    def activate(self) -> None: ...
+
+    def deactivate(self) -> None: ...
+
+
+@dataclass
+class Arming:
+    """The supervisor's arming decision carried to an MCU port as lifecycle transitions:
+    ``apply`` before each write computes ``link_may_arm`` once and calls ``activate()`` /
+    ``deactivate()`` only when it differs from the last one applied (None: none yet)."""
+
+    applied: bool | None = None
+
+    def apply(self, state: CycleState, port: Activatable) -> bool:
+        may_arm = link_may_arm(state)
+        if may_arm != self.applied:
+            if may_arm:
+                port.activate()
+            else:
+                port.deactivate()
+            self.applied = may_arm
+        return may_arm
 
 
 def restart_state(controller: Controller, measured_deg: float, previous: Any = None,
@@ -237,16 +265,17 @@ def cycle(cfg: CycleConfig, state: CycleState,
 
 def after_write(state: CycleState, fb: McuFeedback) -> CycleState:
     """Fold the MCU's reply to this cycle's write into the state (for the next supervisor):
-    a fresh reply gives the MCU's fault; while the link is down the fault is unknown ("NONE":
+    a fresh reply gives the MCU's fault; while the link is down the fault is unknown (NONE:
     the link cause covers it)."""
     fault = state.mcu_fault
     if fb.fresh:
-        fault = fb.fault_name
-    elif fb.link_state != "ok":
-        fault = "NONE"
+        fault = fb.fault
+    elif fb.link_state is not LinkState.OK:
+        fault = McuFault.NONE
     return replace(state, link_state=fb.link_state, mcu_fault=fault)
 
 
-def feedback(status: Any, link_state: str) -> McuFeedback:
-    """McuFeedback of a ``drivers.mcu.link.McuStatus`` and the port's state after the write."""
-    return McuFeedback(link_state, status.fault_name, bool(status.fresh))
+def feedback(status: McuStatus, link_state: LinkState) -> McuFeedback:
+    """McuFeedback of a ``drivers.mcu.status.McuStatus`` and the port's state after the
+    write."""
+    return McuFeedback(link_state, status.mcu_fault, bool(status.fresh))

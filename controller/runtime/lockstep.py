@@ -32,6 +32,7 @@ from smactl.controller.core.hrnn import FloatArray
 from smactl.controller.core.pwm import duty_to_volts
 from smactl.controller.runtime import cycle as cy
 from smactl.controller.runtime.clock import SimClock
+from smactl.drivers.mcu.status import LinkState, McuStatus
 from smactl.drivers.tracker.base import TrackerSample
 
 
@@ -54,15 +55,19 @@ class SimTrackerLike(Protocol):
 
 
 class SimMcuLike(Protocol):
-    """The daemon's MCU port (connect, command, state, stats, close) plus what the plant
-    needs: the duty applied at a time."""
+    """The daemon's MCU port (connect, activate/deactivate, command, state, close) plus what
+    the plant needs: the duty applied at a time."""
 
     def connect(self) -> Any: ...
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> Any: ...
+    def activate(self) -> None: ...
+
+    def deactivate(self) -> None: ...
+
+    def command(self, duty: float) -> McuStatus: ...
 
     @property
-    def state(self) -> Any: ...
+    def state(self) -> LinkState: ...
 
     def close(self) -> None: ...
 
@@ -141,7 +146,8 @@ def run_lockstep(
     mcu.connect()
     tracker.observe(t0, plant.angle_deg)
     next_sample = 1
-    state = cy.initial_state(cfg, link_state=_state_value(mcu.state))
+    state = cy.initial_state(cfg, link_state=mcu.state)
+    arming = cy.Arming()
     rows: list[tuple[float, ...]] = []
     diags: list[Any] = []
     modes: list[str] = []
@@ -156,8 +162,9 @@ def run_lockstep(
         state, rec = cy.cycle(cfg, state, cy.CycleInputs(t, dt_s, sample, angle=angle))
         cycle_s.append(time.perf_counter() - c0)
         # the link may arm the MCU only as the supervisor's recovery allows (as the daemon)
-        status = mcu.command(rec.duty, allow_arm=cy.link_may_arm(state))
-        state = cy.after_write(state, cy.feedback(status, _state_value(mcu.state)))
+        arming.apply(state, mcu)
+        status = mcu.command(rec.duty)
+        state = cy.after_write(state, cy.feedback(status, mcu.state))
         if on_cycle is not None:
             on_cycle(rec, status, temp_c)
         # the plant over [t, t + dt): the applied duty's volts, observed at sample instants
@@ -191,10 +198,6 @@ def run_lockstep(
         cfg.controller.name, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
         _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults,
         np.asarray(cycle_s))
-
-
-def _state_value(state: Any) -> str:
-    return str(getattr(state, "value", state))
 
 
 def _diagnostic_arrays(diags: list[Any]) -> dict[str, FloatArray]:

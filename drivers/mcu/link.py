@@ -1,6 +1,12 @@
-"""`McuLink`: the host end of the serial link to the tendon-driver MCU (firmware/PROTOCOL.md).
+"""`McuLink`: the host end of the link to the tendon-driver MCU (firmware/PROTOCOL.md).
 
-The daemon calls `link.command(duty, allow_arm=...)` once per 50 Hz cycle. A call never blocks
+One port class over a transport (`drivers.mcu.transport.Transport`): a serial port
+(`McuLink("/dev/ttyACM0")`: `drivers.mcu.port.SerialTransport`) for the daemon and the bench, or
+the virtual-time wire into the firmware's Python twin for lockstep runs
+(`sim.devices.inprocess_mcu.InProcessMcu`). Everything below holds for both.
+
+The daemon calls `link.command(duty)` once per 50 Hz cycle, and `link.activate()` /
+`link.deactivate()` when its safety supervisor's arming decision changes. A call never blocks
 longer than `command_budget_s` (12 ms by default, well inside the 20 ms period) and never
 raises for a transient problem; the returned `McuStatus` says whether the MCU is applying what
 was asked (`ok`) and, when not, why (`error`).
@@ -42,16 +48,20 @@ above the MCU's DUTY_MAX. A brown-out (fault BROWNOUT) is never re-armed but by 
 
 Arm policy. `connect()` arms (`auto_arm`). After that the link never arms on its own
 initiative: every ARM after a fault, a reset or a reconnect is part of the recovery of a
-`command()` call whose caller allowed it (`allow_arm=True`, default `McuLinkConfig.allow_arm`),
-or an explicit `arm()`, and only of a board whose IDENT was checked. The call that finds the
+`command()` call while the link is activated (`activate()`; a new link is active; and
+`McuLinkConfig.allow_arm`, default True: False means no command ever arms), or an explicit
+`arm()`, and only of a board whose IDENT was checked. `deactivate()` (the supervisor's FAULT)
+forbids arming and makes every command() send duty 0 until `activate()`; neither does I/O, the
+next command() acts on it. The call that finds the
 MCU disarmed never re-arms it: it reports NOT_ARMED (with the MCU's fault) so the caller sees
 the fault once; the next allowed call arms. One exception: an expiry before any duty was
 applied since the ARM (the caller's start-up took longer than the MCU timeout between
 connect() and its first command) lost nothing and is re-armed within the same call.
 Until then the link stays NOT_ARMED and each call sends GET_STATUS (the
-report stays fresh, the fault visible). The daemon passes its safety mode: `rearm: auto` ->
-allowed; `rearm: manual` -> allowed only once SIGUSR1 asked for a re-arm. Arming only enables
-the MCU's output at duty 0; the duty the caller sends is its own (safety) decision.
+report stays fresh, the fault visible). The daemon activates and deactivates the link as its
+safety mode changes (`safety.link_may_arm`): deactivated in FAULT, activated again in REARMING
+(`rearm: auto` after the causes cleared; `rearm: manual` only once SIGUSR1 asked). Arming only
+enables the MCU's output at duty 0; the duty the caller sends is its own (safety) decision.
 
 `connect()` is the blocking start-up: open the port (plain errors for a missing, busy or
 forbidden port), poll HELLO through the Uno's bootloader reset, check the protocol version,
@@ -60,7 +70,11 @@ optionally SET_TIMEOUT, ARM. Only a wrong firmware raises from `command`.
 The parts (this module composes them and re-exports their names):
 - `drivers.mcu.machine`: `LinkMachine`, the protocol logic, I/O-free (bytes and time in, bytes
   out), and `McuLinkConfig`;
-- `drivers.mcu.port`: opening the serial port (exclusive, low latency, plain errors);
+- `drivers.mcu.transport`: the `Transport` interface and `drive`, the one executor of the
+  machine's steps (this class over a serial port, lockstep runs over the virtual-time wire:
+  one port class, two transports);
+- `drivers.mcu.port`: opening the serial port (exclusive, low latency, plain errors) and
+  `SerialTransport`;
 - `drivers.mcu.discovery`: the ports present, by stable name;
 - `drivers.mcu.stats`: counters, `LinkStats`, `percentile`;
 - `drivers.mcu.status`: `LinkState`, `McuStatus`;
@@ -72,11 +86,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import select
 import time
 from collections.abc import Callable
-
-import serial
 
 from smactl.drivers.mcu import frame as fr
 from smactl.drivers.mcu.discovery import candidate_ports
@@ -89,33 +100,38 @@ from smactl.drivers.mcu.errors import (
     WrongBoardError,
     WrongFirmwareError,
 )
-from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, Step, _PortGoneError
-from smactl.drivers.mcu.port import IO_ERRORS, open_serial
+from smactl.drivers.mcu.machine import LinkMachine, McuLinkConfig, Phase, PortGoneError, Step
+from smactl.drivers.mcu.port import IO_ERRORS, SerialTransport, open_serial
 from smactl.drivers.mcu.stats import LinkStats, percentile
 from smactl.drivers.mcu.status import LinkState, McuStatus
+from smactl.drivers.mcu.transport import Transport, drive
 
 __all__ = [
     "IO_ERRORS", "LinkMachine", "LinkState", "LinkStats", "McuLink", "McuLinkConfig",
-    "McuLinkError", "McuStatus", "NoReplyError", "PortBusyError", "PortNotFoundError",
-    "PortPermissionError", "WrongBoardError", "WrongFirmwareError", "candidate_ports",
-    "open_serial", "percentile",
+    "McuLinkError", "McuStatus", "NoReplyError", "PortBusyError", "PortGoneError",
+    "PortNotFoundError", "PortPermissionError", "SerialTransport", "Transport", "WrongBoardError",
+    "WrongFirmwareError", "candidate_ports", "open_serial", "percentile",
 ]
 
 log = logging.getLogger(__name__)
 
 
 class McuLink:
-    """A `LinkMachine` on a real serial port, paced by a clock."""
+    """The MCU port: a `LinkMachine` driven over a transport (`drivers.mcu.transport`): a
+    serial port (`port` a path: `SerialTransport`, paced by `clock`) or any other `Transport`
+    (the lockstep runs' virtual-time wire, `sim.devices.inprocess_mcu`). `max_connect_steps`
+    caps connect()'s handshake requests besides `connect_timeout_s` (None: the time alone)."""
 
     def __init__(
-        self, port: str, config: McuLinkConfig | None = None,
-        clock: Callable[[], float] = time.monotonic,
+        self, port: str | Transport, config: McuLinkConfig | None = None,
+        clock: Callable[[], float] = time.monotonic, max_connect_steps: int | None = None,
     ) -> None:
-        self.port = port
         self.config = config or McuLinkConfig()
-        self._clock = clock
-        self._ser: serial.Serial | None = None
-        self.machine = LinkMachine(self.config, port)
+        self.transport: Transport = (SerialTransport(port, self.config.baud, clock)
+                                     if isinstance(port, str) else port)
+        self.port = self.transport.name
+        self.max_connect_steps = max_connect_steps
+        self.machine = LinkMachine(self.config, self.port)
 
     # -- public API ------------------------------------------------------------------------
 
@@ -133,16 +149,17 @@ class McuLink:
     def connect(self) -> fr.Ident:
         """Open, handshake (HELLO until IDENT, version check), SET_TIMEOUT, ARM. Blocks up to
         `connect_timeout_s`; raises a `McuLinkError` subclass with a plain message."""
-        cfg, m = self.config, self.machine
-        self._close_port()
-        self._ser = open_serial(self.port, cfg.baud)
-        self._flush_input()
-        m.start(self._clock())
-        deadline = self._clock() + cfg.connect_timeout_s
+        cfg, m, t = self.config, self.machine, self.transport
+        t.sync()
+        t.connect()
+        m.start(t.now())
+        deadline = t.now() + cfg.connect_timeout_s
         heard = False
+        steps = 0
         while not m.ready(cfg.auto_arm):
-            if self._clock() > deadline:
-                self._close_port()
+            if t.now() > deadline or (self.max_connect_steps is not None
+                                      and steps >= self.max_connect_steps):
+                t.close()
                 what = "HELLO" if not heard else (m.phase.value if m.phase is not Phase.RUN
                                                   else "ARM")
                 raise NoReplyError(
@@ -150,27 +167,42 @@ class McuLink:
                     f"is the smactl firmware flashed and the baud rate {cfg.baud}? (wrong "
                     f"firmware or protocol version, or not an smactl MCU)"
                 )
+            steps += 1
             try:
-                self._drive(m.recover(cfg.hello_wait_s, self._clock(), cfg.auto_arm))
-            except _PortGoneError as exc:
-                self._close_port()
+                self._drive(m.recover(cfg.hello_wait_s, t.now(), cfg.auto_arm))
+            except PortGoneError as exc:
+                t.close()
                 raise McuLinkError(f"serial port {self.port} failed during connect: {exc}") from exc
             if m.wrong_board is not None:
-                self._close_port()
+                t.close()
                 m.started = False
                 raise WrongBoardError(m.wrong_board)
             heard = heard or m.ident is not None
         assert m.ident is not None
         return m.ident
 
-    def command(self, duty: float, allow_arm: bool | None = None) -> McuStatus:
-        """SET_DUTY (duty 0..1) with retries within the budget; `allow_arm`: may this call ARM
-        the MCU if it finds it not armed (None: `McuLinkConfig.allow_arm`)."""
+    def command(self, duty: float) -> McuStatus:
+        """SET_DUTY (duty 0..1) with retries within the budget; while activated it may ARM the
+        MCU if it finds it not armed, while deactivated it sends duty 0 and never arms."""
         if not (math.isfinite(duty) and 0.0 <= duty <= 1.0):
             raise ValueError(f"duty {duty!r} outside 0..1")
         if not self.machine.started:
             raise McuLinkError("McuLink.command() before connect()")
-        return self._result(self.machine.command(duty, self._clock(), allow_arm))
+        self.transport.sync()
+        return self._result(self.machine.command(duty, self.transport.now()))
+
+    @property
+    def active(self) -> bool:
+        return self.machine.active
+
+    def activate(self) -> None:
+        """The following command()s may ARM the MCU when they find it not armed (after the
+        identity check). No I/O."""
+        self.machine.activate()
+
+    def deactivate(self) -> None:
+        """The following command()s never ARM and send duty 0. No I/O."""
+        self.machine.deactivate()
 
     def arm(self) -> McuStatus:
         """ARM (clears a latched fault; duty stays 0). One request, bounded wait."""
@@ -184,15 +216,18 @@ class McuLink:
 
     def send_test_hang(self) -> None:
         """Test builds only: make the MCU spin until its hardware watchdog resets it."""
-        with contextlib.suppress(_PortGoneError):
-            self._write(fr.encode_test_hang(self.machine.next_seq(), self.machine.next_auth()))
+        with contextlib.suppress(PortGoneError):
+            self.transport.write(fr.encode_test_hang(self.machine.next_seq(),
+                                                     self.machine.next_auth()))
 
     def close(self) -> None:
         """SET_DUTY 0 and DISARM, best effort, then close the port."""
-        if self._ser is None:
+        t = self.transport
+        t.sync()
+        if not t.is_open:
             self.machine.phase = Phase.CLOSED
-        self._drive(self.machine.close(self._clock()))
-        self._close_port()
+        self._drive(self.machine.close(t.now()))
+        t.close()
 
     def __enter__(self) -> McuLink:
         self.connect()
@@ -204,9 +239,11 @@ class McuLink:
     # -- driving the machine ---------------------------------------------------------------
 
     def _simple(self, type_: int) -> McuStatus:
-        if self._ser is None:
+        t = self.transport
+        t.sync()
+        if not t.is_open:
             self.machine.phase = Phase.CLOSED
-        return self._result(self.machine.simple(type_, self._clock()))
+        return self._result(self.machine.simple(type_, t.now()))
 
     def _result(self, step: Step) -> McuStatus:
         report = self._drive(step).result
@@ -214,100 +251,9 @@ class McuLink:
         return report
 
     def _drive(self, step: Step) -> Step:
-        """Carry out Steps until the machine's operation is finished."""
+        """Carry out Steps over the transport until the machine's operation is finished."""
         try:
-            while not step.finished:
-                step = self._carry_out(step)
+            return drive(self.machine, self.transport, step)
         except WrongFirmwareError:
-            self._close_port()
+            self.transport.close()
             raise
-        return step
-
-    def _carry_out(self, step: Step) -> Step:
-        m = self.machine
-        if step.close_port:
-            self._close_port()
-        if step.open_port:
-            try:
-                self._ser = open_serial(self.port, self.config.baud)
-            except McuLinkError as exc:
-                log.debug("reopen failed: %s", exc)
-                return m.opened(False, self._clock())
-            self._flush_input()
-            return m.opened(True, self._clock())
-        if step.send:
-            try:
-                early = self._read_available()
-                if early is not None:
-                    return early
-                self._write(step.send)
-            except _PortGoneError as exc:
-                return m.port_failed(str(exc), self._clock())
-        if step.wait_until_s is None:
-            return m.resume(self._clock())
-        try:
-            return self._wait(step.wait_until_s)
-        except _PortGoneError as exc:
-            return m.port_failed(str(exc), self._clock())
-
-    def _wait(self, until_s: float) -> Step:
-        ser = self._ser
-        if ser is None:
-            raise _PortGoneError("port closed")
-        try:
-            fd = ser.fileno()
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-        while True:
-            remaining = until_s - self._clock()
-            if remaining <= 0:
-                return self.machine.expire(self._clock())
-            try:
-                ready, _, _ = select.select([fd], [], [], remaining)
-            except (OSError, ValueError) as exc:
-                raise _PortGoneError(str(exc)) from exc
-            if not ready:
-                continue
-            step = self.machine.receive(self._read(), self._clock())
-            if step is not None:
-                return step
-
-    # -- I/O -------------------------------------------------------------------------------
-
-    def _read_available(self) -> Step | None:
-        """Feed what arrived since the last wait (stale replies, or a late one that counts)."""
-        if self._ser is None:
-            raise _PortGoneError("port closed")
-        try:
-            waiting = self._ser.in_waiting
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-        if not waiting:
-            return None
-        return self.machine.receive(self._read(), self._clock())
-
-    def _read(self) -> bytes:
-        assert self._ser is not None
-        try:
-            return bytes(self._ser.read(4096))
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-
-    def _write(self, data: bytes) -> None:
-        if self._ser is None:
-            raise _PortGoneError("port closed")
-        try:
-            self._ser.write(data)
-        except IO_ERRORS as exc:
-            raise _PortGoneError(str(exc)) from exc
-
-    def _flush_input(self) -> None:
-        with contextlib.suppress(*IO_ERRORS):
-            assert self._ser is not None
-            self._ser.reset_input_buffer()
-
-    def _close_port(self) -> None:
-        ser, self._ser = self._ser, None
-        if ser is not None:
-            with contextlib.suppress(*IO_ERRORS):
-                ser.close()
