@@ -343,3 +343,90 @@ def test_fit_evidence_from_a_lagging_temperature() -> None:
     ev_ok = cm.fit_evidence(m, temp, noisy, dt, thermal_fraction=0.01)
     assert ev_ok.by_rate is not None and ev_ok.by_rate.growth < 1.5
     assert "more data" in cm.hrnn_remedy(ev_ok)
+
+
+# --- one thermal node or two (issue 18, item 1) ------------------------------------------------
+
+
+def _sim_ctx(tmp_path: pathlib.Path, params: object | None) -> object:
+    """A commissioning context on the simulator: the shipped plant (``params`` None), or
+    ``params`` written as a plant YAML (``sim.plant.variants.write_plant``)."""
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+    from smactl.sim.plant.variants import write_plant
+
+    spec = None
+    if params is not None:
+        spec = str(tmp_path / "plant.yaml")
+        write_plant(params, pathlib.Path(spec))
+    ctx = cc.Context(out=tmp_path / "c", config=SIM_CONFIG, sim=True, plant_spec=spec,
+                     show_progress=False)
+    if spec is not None:
+        ctx.plant_factory, ctx.plant_params = cc.load_plant(spec)
+    return ctx
+
+
+@pytest.mark.slow
+def test_identify_stays_one_node_on_the_shipped_plant(tmp_path: pathlib.Path) -> None:
+    """The shipped single-node plant: the data do not support two nodes; the later stages get
+    eq 13 as before (the step pair's h, the nominal γ), and no ``thermal_sleeve``."""
+    from smactl.controller.workflows import commission as cc
+
+    ctx = _sim_ctx(tmp_path, None)
+    cc.commission(ctx, until="identify")  # type: ignore[arg-type]
+    res = ctx.results["identify"]  # type: ignore[attr-defined]
+    o = res["outputs"]
+    assert o["thermal_model"] == "one-node" and o["thermal_sleeve"] is None
+    assert o["two_node"]["choice"] == "one-node" and o["two_node"]["error"] is None
+    th = ThermalModel(**o["thermal"])
+    assert th.gamma_k_per_s_v2 == pytest.approx(cm.nominal_gamma(th.h_per_s))
+    assert cc.model_of(res) == th and cc.controller_thermal(res) == (th, None)
+    assert cc.tune_base(res).thermal_sleeve is None and cc.tune_base(res).iismc.estimate_thermal
+    assert "one-node thermal model (eq 13)" in res["verdict"]["text"]
+    assert res["verdict"]["level"] == "good"
+
+
+@pytest.mark.slow
+def test_a_lagged_plant_is_commissioned_with_two_nodes(tmp_path: pathlib.Path) -> None:
+    """sleeve × 4 (a lag one h cannot follow): the identify stage chooses two nodes, the HRNN
+    is trained on the two-node tendon temperatures, the twin runs the two-node model and the
+    commissioned config loads with ``controller.thermal_sleeve`` (the observer, u_eq and Tr
+    limits use it)."""
+    from smactl.controller.config.controller_config import build_controller
+    from smactl.controller.config.daemon_config import load_daemon_config
+    from smactl.controller.core import hrnn
+    from smactl.controller.core.controllers import Iismc
+    from smactl.controller.core.thermal import TwoNodeThermal
+    from smactl.controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.workflows import commission as cc
+    from smactl.sim.plant.variants import variant_params
+
+    params = variant_params("sleeve-x4")
+    ctx = _sim_ctx(tmp_path, params)
+    cc.commission(ctx, until="train")  # type: ignore[arg-type]
+    res = ctx.results  # type: ignore[attr-defined]
+    o = res["identify"]["outputs"]
+    assert o["thermal_model"] == "two-node", res["identify"]["verdict"]
+    two = TwoNodeThermal(**o["thermal_sleeve"])
+    assert two.lag_s == pytest.approx(1.0 / params.thermal.poles_per_s()[0], rel=0.10)
+    assert res["identify"]["verdict"]["text"].startswith("two-node thermal model")
+    assert o["consistency_two_node"]["spread_k"] < o["consistency"]["spread_k"]
+    # train: the HRNN's eq-13 temperatures are the two-node model's tendon node
+    model = hrnn.load(res["train"]["outputs"]["model"])
+    assert model.training["thermal_sleeve"] == o["thermal_sleeve"]
+    logs = res["excite"]["outputs"]["logs"]
+    _, test = datasets_from_logs([logs["train"], logs["test"]], two, "eq13")
+    rms = float(np.sqrt(np.mean((hrnn.predict_deg(model, test.temp_c) - test.angle_deg) ** 2)))
+    assert rms == pytest.approx(res["train"]["outputs"]["fit"]["test_rms_deg"], rel=1e-6)
+    # tune: the twin runs the two-node model; the controller uses it (no h/γ estimate)
+    score = cc.TwinScore(ctx.config, cc.model_of(res["identify"]),  # type: ignore[attr-defined]
+                         res["train"]["outputs"]["model"])
+    assert score.twin().config.thermal.two_node() == two
+    base = cc.tune_base(res["identify"])
+    assert base.thermal_sleeve == two and base.thermal == two.first_order()
+    assert not base.iismc.estimate_thermal
+    path = cc.write_config(ctx, base, pathlib.Path(res["train"]["outputs"]["model"]))  # type: ignore[arg-type]
+    loaded = load_daemon_config(path).config.controller
+    assert loaded.thermal_sleeve == two
+    ctrl = build_controller(loaded, config_dir=path.parent)
+    assert isinstance(ctrl, Iismc) and ctrl.model_thermal == two

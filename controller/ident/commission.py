@@ -59,7 +59,7 @@ from smactl.controller.core import defaults, hrnn
 from smactl.controller.core.eq13 import eq13_temperature
 from smactl.controller.core.hrnn import FloatArray, HrnnModel
 from smactl.controller.core.robustness import GainBound
-from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 
 Level = Literal["good", "fair", "poor", "skipped", "failed"]
 
@@ -145,13 +145,14 @@ def first_crossings(t_s: FloatArray, angle_deg: FloatArray,
 
 def thermal_consistency(
     runs: Sequence[tuple[FloatArray, FloatArray, FloatArray]],
-    thermal: ThermalModel,
+    thermal: ThermalModel | TwoNodeThermal,
     n_levels: int = 8,
     fractions: tuple[float, float] = (0.2, 0.8),
 ) -> Consistency:
     """Eq-13 temperature (``thermal``, from the logged voltage) at the first crossing of
     ``n_levels`` angles between ``fractions`` of the lowest run's peak, for each (t_s, volts,
-    angle_deg) run; their spread. Runs start cold (module docstring)."""
+    angle_deg) run; their spread. Runs start cold (module docstring). A two-node model gives
+    its tendon node's temperatures (``controller.core.eq13.eq13_temperature``)."""
     if len(runs) < 2:
         raise ValueError("thermal_consistency: needs at least two runs")
     peak = min(float(np.max(_smooth(np.asarray(a, float)))) for _, _, a in runs)
@@ -174,7 +175,11 @@ def thermal_consistency(
 # --- verdicts --------------------------------------------------------------------------------
 
 
-def thermal_verdict(c: Consistency, th: Thresholds = THRESHOLDS) -> Verdict:
+def thermal_verdict(c: Consistency, th: Thresholds = THRESHOLDS,
+                    remedy: str | None = None) -> Verdict:
+    """The first-order model's consistency verdict; ``remedy`` replaces the default advice
+    (identify the two-node model) when it is not good — commissioning passes its own once the
+    two-node model has been tried."""
     frac = c.fraction
     level = _level(frac, th.thermal_good, th.thermal_fair)
     text = (f"first-order thermal model: equal angles at eq-13 temperatures within "
@@ -182,9 +187,10 @@ def thermal_verdict(c: Consistency, th: Thresholds = THRESHOLDS) -> Verdict:
             f"({100 * frac:.1f} % of the {c.rise_k:.0f} K rise; good ≤ "
             f"{100 * th.thermal_good:.0f} %, fair ≤ {100 * th.thermal_fair:.0f} %)")
     if level != "good":
-        text += (" — the plant has a thermal lag one h cannot follow (e.g. a sleeve): identify "
-                 "the two-node model from these runs (smactl.controller.ident.two_node."
-                 "identify_two_node) and train the HRNN on its temperatures")
+        text += " — " + (remedy if remedy is not None else (
+            "the plant has a thermal lag one h cannot follow (e.g. a sleeve): identify the "
+            "two-node model from these runs (smactl.controller.ident.two_node."
+            "identify_two_node) and train the HRNN on its temperatures"))
     return Verdict(level, text)
 
 

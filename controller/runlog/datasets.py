@@ -96,7 +96,11 @@ def thermal_model_of(run: LoggedRun) -> ThermalModel | None:
                         prefix="controller.thermal")
 
 
-def format_thermal(th: ThermalModel) -> str:
+def format_thermal(th: ThermalModel | TwoNodeThermal) -> str:
+    if isinstance(th, TwoNodeThermal):
+        return (f"two nodes: h_ws = {th.h_ws_per_s:.4g} 1/s, μ = {th.mu:.4g}, h_sa = "
+                f"{th.h_sa_per_s:.4g} 1/s, γ_w = {th.gamma_w_k_per_s_v2:.4g} K/(s V²), "
+                f"T∞ = {th.t_inf_c:.4g} °C (lag {th.lag_s:.2f} s)")
     return (f"h = {th.h_per_s:.4g} 1/s, γ = {th.gamma_k_per_s_v2:.4g} K/(s V²), "
             f"T∞ = {th.t_inf_c:.4g} °C")
 
@@ -212,7 +216,7 @@ def datasets_from_logs(
 
 
 def describe_sources(paths: Iterable[str | os.PathLike[str]],
-                     thermal: ThermalModel | None = None,
+                     thermal: ThermalModel | TwoNodeThermal | None = None,
                      temperature: str = "auto") -> list[str]:
     """One line per log: its role and which temperature it gives, with the eq-13 values."""
     out = []

@@ -70,7 +70,7 @@ from smactl.controller.config.controller_config import (
 from smactl.controller.core import defaults, hrnn, references
 from smactl.controller.core.iismc_options import IismcOptions
 from smactl.controller.core.openloop import StepProfile
-from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 from smactl.controller.ident import commission as cm
 from smactl.controller.ident.excitation import excitation_profile
 from smactl.controller.runtime.lockstep import RunResult
@@ -179,7 +179,29 @@ def _arrays(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def thermal_of(res: dict[str, Any]) -> ThermalModel:
+    """The identify stage's eq-13 model (the step pair's h, γ, T∞)."""
     return ThermalModel(**res["outputs"]["thermal"])
+
+
+def sleeve_of(res: dict[str, Any]) -> TwoNodeThermal | None:
+    """The identify stage's two-node model where the data chose it (else None)."""
+    sl = res["outputs"].get("thermal_sleeve")
+    return None if sl is None else TwoNodeThermal(**sl)
+
+
+def model_of(res: dict[str, Any]) -> ThermalModel | TwoNodeThermal:
+    """The thermal model the later stages use: the two-node model where the identify stage
+    chose it (the HRNN's eq-13 temperatures are its tendon node's), else eq 13."""
+    sl = sleeve_of(res)
+    return thermal_of(res) if sl is None else sl
+
+
+def controller_thermal(res: dict[str, Any]) -> tuple[ThermalModel, TwoNodeThermal | None]:
+    """``controller.thermal`` and ``controller.thermal_sleeve`` of the commissioned config: with
+    two nodes, ``thermal`` is the two-node model's first-order summary (same steady state, h
+    the slow pole; for the places that need one h) and the sleeve is set; else eq 13 and None."""
+    sl = sleeve_of(res)
+    return (thermal_of(res), None) if sl is None else (sl.first_order(), sl)
 
 
 # --- stages ----------------------------------------------------------------------------------
@@ -222,11 +244,29 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
                     "temperature scale is carried into the HRNN)")
     thermal = ThermalModel(h, gamma, ctx.t_inf_c)
     cons = cm.thermal_consistency(runs, thermal)
-    verdict = cm.thermal_verdict(cons)
+    two, two_out, cons2 = _identify_two_node(runs, thermal)
+    if two is not None and two.choice == "two-node":
+        sleeve: TwoNodeThermal | None = two.two_node
+        assert cons2 is not None
+        v2 = cm.thermal_verdict(cons2)
+        verdict = cm.Verdict(v2.level, (
+            f"{two.verdict.text}; with it equal angles agree to {100 * cons2.fraction:.1f} % "
+            f"of the rise across the steps and the ramp (one node: {100 * cons.fraction:.1f} "
+            "%)"))
+    else:
+        sleeve = None
+        v1 = cm.thermal_verdict(cons, remedy=(
+            "and the two-node model does not explain the spread either (below): check that "
+            "every run started cold, the tracker's noise and T∞"))
+        why = (two.verdict.text if two is not None
+               else f"two-node fit not possible ({two_out['error']})")
+        verdict = cm.Verdict(v1.level, f"{v1.text}; {why}")
     ctx.say(f"  h = {h:.4g} 1/s ({h_method}; pair residual "
             f"{100 * pair.rms_relative_residual:.2f} %; paper eq 25: {eq25:.4g}, biased)")
     ctx.say(f"  γ = {gamma:.4g} K/(s V²) ({g_method})")
     ctx.say(f"  T∞ = {ctx.t_inf_c:g} °C (--t-inf-c; measure the room)")
+    ctx.say(f"  thermal model: {'two nodes' if sleeve is not None else 'one node'} — "
+            + (two.verdict.text if two is not None else f"two-node fit: {two_out['error']}"))
     true = _true_thermal(ctx)
     if true is not None:
         ctx.say(f"  [simulated plant: apparent h {true['h_per_s']:.4g}, γ "
@@ -235,8 +275,33 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
            "h_pair_residual": pair.rms_relative_residual, "h_eq25_per_s": eq25,
            "logs": {"step_a": str(step_a), "step_b": str(step_b), "ramp": str(ramp)},
            "excitation_cap_volts": v_cap, "excitation_cap_deg": until_deg,
-           "consistency": dataclasses.asdict(cons), "true": true}
+           "consistency": dataclasses.asdict(cons), "true": true,
+           "thermal_model": "two-node" if sleeve is not None else "one-node",
+           "thermal_sleeve": None if sleeve is None else dataclasses.asdict(sleeve),
+           "two_node": two_out,
+           "consistency_two_node": None if cons2 is None else dataclasses.asdict(cons2)}
     return out, verdict
+
+
+def _identify_two_node(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                       thermal: ThermalModel) -> tuple[Any, dict[str, Any], Any]:
+    """One node or two from the identify stage's runs (``controller.ident.two_node``), with the
+    eq-13 model's steady rise per V² (γ/h: nominal, or eq 26 on a heating curve): the
+    identification (None when the fit is not possible), its record for the stage's outputs,
+    and the thermal consistency with the two-node model (None without one)."""
+    from smactl.controller.ident.two_node import identify_two_node
+
+    try:
+        two = identify_two_node(runs, t_inf_c=thermal.t_inf_c,
+                                steady_gain_k_per_v2=thermal.gamma_k_per_s_v2 / thermal.h_per_s)
+    except ValueError as exc:
+        return None, {"choice": "one-node", "error": str(exc)}, None
+    rec = {"choice": two.choice, "verdict": two.verdict.text, "rms_one": two.rms_one,
+           "rms_two": two.rms_two, "delta_bic": two.delta_bic,
+           "n_residuals": two.n_residuals, "lag_s": two.lag_s,
+           "one_node_fit": dataclasses.asdict(two.one_node),
+           "two_node_fit": dataclasses.asdict(two.two_node), "error": None}
+    return two, rec, cm.thermal_consistency(runs, two.two_node)
 
 
 def _safety(ctx: Context) -> Any:
@@ -271,7 +336,7 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.runlog.datasets import datasets_from_logs, describe_sources
     from smactl.controller.workflows.train import train
 
-    thermal = thermal_of(ctx.results["identify"])
+    thermal = model_of(ctx.results["identify"])  # the two-node model where chosen
     logs = ctx.results["excite"]["outputs"]["logs"]
     paths = [logs["train"], logs["test"]]
     for line in describe_sources(paths, thermal, "eq13"):
@@ -280,7 +345,9 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     dt_s = 1.0 / _rate_hz(ctx)
     model, rep = train(train_data, test_data, "nnls", sample_period_s=dt_s,
                        source=f"smactl commission ({', '.join(paths)})")
-    model = model.with_weights(model.weights_sq, thermal=dataclasses.asdict(thermal))
+    fo, sleeve = controller_thermal(ctx.results["identify"])
+    extra = {} if sleeve is None else {"thermal_sleeve": dataclasses.asdict(sleeve)}
+    model = model.with_weights(model.weights_sq, thermal=dataclasses.asdict(fo), **extra)
     path = ctx.out / MODEL_FILE
     hrnn.save(model, path)
     inv = inverse_error(model, test_data)
@@ -320,7 +387,7 @@ class TwinScore:
     twin's own seed). Picklable for a process pool: it carries paths and numbers."""
 
     config: pathlib.Path
-    thermal: ThermalModel
+    thermal: ThermalModel | TwoNodeThermal  # the identified model (two nodes: thermal.sleeve)
     model_path: str
     tracker_noise: bool = True
 
@@ -345,17 +412,13 @@ class TwinScore:
 
 
 def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    thermal = thermal_of(ctx.results["identify"])
+    _, sleeve = controller_thermal(ctx.results["identify"])
     model_path = ctx.results["train"]["outputs"]["model"]
     from smactl.controller.ident import tune as tn
-    from smactl.controller.workflows.iismc_variants import recommended
     from smactl.controller.workflows.tune import process_map
 
-    # Decision: the IISMC with its options on (reference correction, h/γ estimation, soft
-    # start, Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both
-    # perturbed plants (docs/tuning.md). The gains start from the paper's.
-    base = dataclasses.replace(recommended(), thermal=thermal)
-    score = TwinScore(ctx.config, thermal, model_path)
+    base = tune_base(ctx.results["identify"])
+    score = TwinScore(ctx.config, model_of(ctx.results["identify"]), model_path)
     base_score = score(base)
     map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
     try:
@@ -376,7 +439,26 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
             f"wrote {cfg_path}")
     return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
              "iismc": dataclasses.asdict(cfg.iismc),
+             "thermal_sleeve": None if sleeve is None else dataclasses.asdict(sleeve),
              "config": str(cfg_path), "tuned": tuned}, verdict)
+
+
+def tune_base(identify: dict[str, Any]) -> Any:
+    """The controller the tune stage starts from, for the identify stage's result ``identify``.
+
+    Decision: the IISMC with its options on (reference correction, h/γ estimation, soft start,
+    Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both perturbed
+    plants (docs/tuning.md). The gains start from the paper's. With the two-node model
+    (``controller.thermal_sleeve``) the online h/γ estimate is off: it estimates a single
+    node's h and γ and cannot be combined with the sleeve (``controller.core.controllers``)."""
+    from smactl.controller.workflows.iismc_variants import recommended
+
+    thermal, sleeve = controller_thermal(identify)
+    base = dataclasses.replace(recommended(), thermal=thermal, thermal_sleeve=sleeve)
+    if sleeve is not None:
+        base = dataclasses.replace(base, iismc=dataclasses.replace(base.iismc,
+                                                                   estimate_thermal=False))
+    return base
 
 
 def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Path:
@@ -386,6 +468,11 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     section["kind"] = "iismc"
     section["hrnn_model"] = os.path.relpath(model_path, ctx.out)
     section["thermal"] = {k: float(v) for k, v in dataclasses.asdict(cfg.thermal).items()}
+    if cfg.thermal_sleeve is not None:  # the two-node model: the observer, u_eq, Tr limits
+        section["thermal_sleeve"] = {k: float(v) for k, v in
+                                     dataclasses.asdict(cfg.thermal_sleeve).items()}
+    else:
+        section.pop("thermal_sleeve", None)  # one node (an input's sleeve is not this beam's)
     section["smc"] = dataclasses.asdict(cfg.smc)
     section["observer_l"] = float(cfg.observer_l)
     section["iismc"] = dataclasses.asdict(cfg.iismc)
@@ -403,7 +490,8 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
         if isinstance(v, str) and not os.path.isabs(v):
             sec["plant"] = str((ctx.config.parent / v).resolve())
     header = (f"# Written by `smactl commission` from {ctx.config}: controller.thermal "
-              "(identified), controller.hrnn_model (trained), controller.smc (gains).\n")
+              "(identified; with controller.thermal_sleeve where the data chose two nodes), "
+              "controller.hrnn_model (trained), controller.smc (gains).\n")
     path = ctx.out / CONFIG_FILE
     path.write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return path
@@ -425,17 +513,19 @@ def _run_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel,
 
 def _section(cfg: Any, model: hrnn.HrnnModel) -> dict[str, Any]:
     d = dataclasses.asdict(cfg)
-    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "smc", "iismc")}
+    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "thermal_sleeve",
+                              "smc", "iismc")}
 
 
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.core.robustness import gain_bound, inverse_error
     from smactl.controller.runlog.datasets import datasets_from_logs
 
-    thermal = thermal_of(ctx.results["identify"])
+    thermal, sleeve = controller_thermal(ctx.results["identify"])
     model = hrnn.load(ctx.results["train"]["outputs"]["model"])
     tuned = ctx.results["tune"]["outputs"]
-    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, smc=_smc(tuned["smc"]),
+    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, thermal_sleeve=sleeve,
+                              smc=_smc(tuned["smc"]),
                               observer_l=float(tuned.get("observer_l", defaults.L_OBSERVER)),
                               iismc=IismcOptions(**tuned.get("iismc", {})))
     ref = _validation_reference()
@@ -454,7 +544,8 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     else:
         rms, arrays, u_eq = _bench_validation(ctx, cfg, model)
     logs = ctx.results["excite"]["outputs"]["logs"]
-    _, test = datasets_from_logs([logs["train"], logs["test"]], thermal, "eq13")
+    _, test = datasets_from_logs([logs["train"], logs["test"]],
+                                 model_of(ctx.results["identify"]), "eq13")
     inv = inverse_error(model, test)
     bound = gain_bound(thermal, inv.max_k, u_eq, cfg.smc.k_switch)
     v_track = cm.validation_verdict(rms, baseline, VALIDATION[3] - VALIDATION[2])
@@ -503,7 +594,8 @@ def _bench_validation(ctx: Context, cfg: Any,
     period = 1.0 / f
     w = (run.t_s >= period) & np.isfinite(run.measured_deg)
     rms = float(np.sqrt(np.mean((run.reference_deg[w] - run.measured_deg[w]) ** 2)))
-    twin = TwinScore(ctx.config, cfg.thermal, ctx.results["train"]["outputs"]["model"],
+    twin = TwinScore(ctx.config, model_of(ctx.results["identify"]),
+                     ctx.results["train"]["outputs"]["model"],
                      tracker_noise=False).run(cfg)
     u_eq = float(np.nanmax(np.abs(twin.diagnostics["u_eq"])))
     arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg, "angle_deg": run.measured_deg,

@@ -65,10 +65,10 @@ def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
 
 
 def _datasets(res: dict[str, Any]) -> tuple[Any, Any, Any]:
-    from smactl.controller.core.thermal import ThermalModel
     from smactl.controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.workflows.commission import model_of
 
-    th = ThermalModel(**res["identify"]["outputs"]["thermal"])
+    th = model_of(res["identify"])  # the HRNN's training temperatures (two nodes if chosen)
     logs = res["excite"]["outputs"]["logs"]
     tr, te = datasets_from_logs([logs["train"], logs["test"]], th, "eq13")
     return th, tr, te
@@ -205,6 +205,13 @@ def write_report(out: pathlib.Path, res: dict[str, Any],
         tt = idn["true"]
         lines.append(f"- simulated plant ({tt['thermal_model']}): apparent h "
                      f"{tt['h_per_s']:.4g} 1/s, γ {tt['gamma_k_per_s_v2']:.4g} K/(s V²)")
+    sl = idn.get("thermal_sleeve")
+    if sl:
+        two = idn["two_node"]
+        lines.append(f"- two-node model (tendon + sleeve, chosen: {two['verdict']}): h_ws "
+                     f"{sl['h_ws_per_s']:.4g} 1/s, μ {sl['mu']:.4g}, h_sa {sl['h_sa_per_s']:.4g}"
+                     f" 1/s, γ_w {sl['gamma_w_k_per_s_v2']:.4g} K/(s V²); the HRNN's "
+                     "temperatures, the twin and `controller.thermal_sleeve` use it")
     lines += ["", "![identification](fig-identification.png)", "",
               "## HRNN", "", "![hrnn](fig-hrnn.png)", "", "![inverse](fig-inverse.png)", ""]
     if fv is not None:

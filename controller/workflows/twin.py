@@ -26,7 +26,7 @@ from smactl.controller.config.controller_config import (
     build_controller,
 )
 from smactl.controller.core import defaults, hrnn, references
-from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 from smactl.controller.runtime.lockstep import RunResult
 from smactl.controller.workflows.simrun import SIM_CONFIG, cycle_config, load_sim_config
 
@@ -63,14 +63,25 @@ def run_on_twin(twin: Any, cfg: ControllerConfig, reference: references.Referenc
                         periods * reference.period_s, 1.0 / c.loop.rate_hz)
 
 
-def twin_of(thermal: ThermalModel, model_path: str | pathlib.Path, tracker: Any) -> Any:
-    """An in-memory twin (``sim.plant.twin.Twin``) of an identified model, an HRNN file and a
-    tracker (``TwinTracker``); the model comes from the workflows' cache."""
-    from smactl.controller.workflows.models import load_model
-    from smactl.sim.plant.twin import Twin, TwinConfig, TwinThermal
+def twin_config_of(thermal: ThermalModel | TwoNodeThermal, model_path: str | pathlib.Path,
+                   tracker: Any, source: str = "") -> Any:
+    """The twin config (``sim.plant.twin.TwinConfig``) of an identified model — eq 13, or the
+    two-node model as ``thermal.sleeve`` (``sim.plant.twin.twin_thermal``) — an HRNN file and
+    a tracker (``TwinTracker``)."""
+    from smactl.sim.plant.twin import TwinConfig, twin_thermal
 
-    th = TwinThermal(thermal.h_per_s, thermal.gamma_k_per_s_v2, thermal.t_inf_c)
-    return Twin(TwinConfig(th, str(model_path), tracker), load_model(model_path),
+    return TwinConfig(twin_thermal(thermal), str(model_path), tracker, source=source)
+
+
+def twin_of(thermal: ThermalModel | TwoNodeThermal, model_path: str | pathlib.Path,
+            tracker: Any) -> Any:
+    """An in-memory twin (``sim.plant.twin.Twin``) of an identified model (eq 13 or two
+    nodes), an HRNN file and a tracker (``TwinTracker``); the model comes from the workflows'
+    cache."""
+    from smactl.controller.workflows.models import load_model
+    from smactl.sim.plant.twin import Twin
+
+    return Twin(twin_config_of(thermal, model_path, tracker), load_model(model_path),
                 str(model_path))
 
 
