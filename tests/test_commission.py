@@ -430,3 +430,32 @@ def test_a_lagged_plant_is_commissioned_with_two_nodes(tmp_path: pathlib.Path) -
     assert loaded.thermal_sleeve == two
     ctrl = build_controller(loaded, config_dir=path.parent)
     assert isinstance(ctrl, Iismc) and ctrl.model_thermal == two
+
+
+def test_train_evidence_chooses_the_remedy_from_the_identify_stage() -> None:
+    """The train stage's HRNN verdict: its remedy from ``fit_evidence`` with the consistency of
+    the model the temperatures came from — one node and inconsistent: identify the two-node
+    model; two nodes and consistent, the residual uniform in the rate: more data, not a
+    slower excitation."""
+    from smactl.controller.core import hrnn
+    from smactl.controller.workflows.commission import train_evidence
+    from tests.fixtures_control import make_model
+
+    tf = np.linspace(0.3, 0.7, 12)
+    m = make_model(tf, tf - 0.1, np.full(12, 1 / 12), chi=80.0)
+    dt = 0.02
+    t = np.arange(0.0, 60.0, dt)
+    temp = 50.0 + 20.0 * np.sin(2 * np.pi * t / 8.0)
+    noise = np.random.default_rng(0).normal(0.0, 1.0, t.size)
+    test = hrnn.Dataset(temp, hrnn.predict_deg(m, temp) + noise)
+    one = {"outputs": {"thermal_sleeve": None, "consistency": {"spread_k": 7.0, "rise_k": 40.0},
+                       "consistency_two_node": {"spread_k": 0.1, "rise_k": 40.0}}}
+    ev = train_evidence(one, m, test, dt)
+    assert ev.thermal_fraction == pytest.approx(7.0 / 40.0) and not ev.two_node
+    v = cm.hrnn_verdict(1.5, 50.0, evidence=ev)
+    assert v.level == "poor" and "identify the two-node" in v.text and "stretch" not in v.text
+    two = {"outputs": {**one["outputs"], "thermal_sleeve": {"mu": 12.0}}}
+    ev = train_evidence(two, m, test, dt)
+    assert ev.thermal_fraction == pytest.approx(0.1 / 40.0) and ev.two_node
+    v = cm.hrnn_verdict(1.5, 50.0, evidence=ev)
+    assert "more data" in v.text and "stretch" not in v.text

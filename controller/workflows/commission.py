@@ -13,11 +13,17 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
    h from the step pair (no material data), γ from the heating curve if the lab has one
    (``--heating-curve``), else the nominal γ (``controller.ident.commission``: the temperature
    scale is carried consistently into the HRNN), T∞ from ``--t-inf-c`` (a thermometer).
-   Verdict: the first-order model's consistency across rates.
+   Then one node or two (``controller.ident.two_node.identify_two_node`` on the same runs:
+   tendon + sleeve where ΔBIC and the noise floor support it). Verdict: which model and why
+   (both residuals, ΔBIC, the consistency across rates with each). Where two nodes are chosen
+   the later stages use them: the HRNN's temperatures, the twin (``thermal.sleeve``), and the
+   commissioned config's ``controller.thermal_sleeve`` (observer eq 15, u_eq eq 10, Tr limits).
 2. ``excite``    the paper's training and testing excitations (train/test roles kept in the
    logs), optionally stretched in time (``--excitation-stretch``).
-3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (as on the
-   hardware, also on the simulator); the model file. Verdict: test RMS against the angle range.
+3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (its tendon
+   node with two nodes; as on the hardware, also on the simulator); the model file. Verdict:
+   test RMS against the angle range, the remedy from the evidence (``fit_evidence``: the
+   residual against the temperature's rate, the thermal consistency).
 4. ``tune``      the IISMC's gains, its options on, on the twin (the identified model as a
    plant, ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a
    local process pool (all cores). Writes the commissioned config (options included).
@@ -352,12 +358,30 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     hrnn.save(model, path)
     inv = inverse_error(model, test_data)
     span = float(train_data.angle_deg.max() - train_data.angle_deg.min())
-    verdict = cm.hrnn_verdict(rep.test_rms_deg, span)
+    ev = train_evidence(ctx.results["identify"], model, test_data, dt_s)
+    verdict = cm.hrnn_verdict(rep.test_rms_deg, span, evidence=ev)
     ctx.say(f"  HRNN {rep.n_neurons} neurons: RMS train {rep.train_rms_deg:.3f}°, test "
             f"{rep.test_rms_deg:.3f}°; inverse max {inv.max_k:.2f} K, RMS {inv.rms_k:.2f} K; "
             f"wrote {path}")
     return ({"model": str(path), "fit": rep.as_dict(), "angle_range_deg": span,
-             "inverse_error": dataclasses.asdict(inv)}, verdict)
+             "inverse_error": dataclasses.asdict(inv),
+             "evidence": dataclasses.asdict(ev)}, verdict)
+
+
+def train_evidence(identify: dict[str, Any], model: hrnn.HrnnModel, test: hrnn.Dataset,
+                   dt_s: float) -> cm.FitEvidence:
+    """The evidence the HRNN verdict's remedy is chosen from (``controller.ident.commission.
+    fit_evidence``): the testing residual against the training temperature's rate, the thermal
+    consistency of the model the temperatures came from (the two-node model's where the
+    identify stage chose it, else eq 13's), and whether that model has two nodes."""
+    o = identify["outputs"]
+    two = o.get("thermal_sleeve") is not None
+    cons = o.get("consistency_two_node") if two else o.get("consistency")
+    frac = None
+    if cons and float(cons["rise_k"]) > 0:
+        frac = float(cons["spread_k"]) / float(cons["rise_k"])
+    return cm.fit_evidence(model, test.temp_c, test.angle_deg, dt_s, thermal_fraction=frac,
+                           two_node=two)
 
 
 def _rate_hz(ctx: Context) -> float:
