@@ -459,3 +459,70 @@ def test_train_evidence_chooses_the_remedy_from_the_identify_stage() -> None:
     assert ev.thermal_fraction == pytest.approx(0.1 / 40.0) and ev.two_node
     v = cm.hrnn_verdict(1.5, 50.0, evidence=ev)
     assert "more data" in v.text and "stretch" not in v.text
+
+
+# --- the twin commissioning tuned on (issue 18, item 6) ----------------------------------------
+
+
+def _twin_ctx(tmp_path: pathlib.Path, sleeve: dict[str, float] | None) -> tuple[object, object]:
+    """A context whose identify stage found eq 13 (h 0.6) and, with ``sleeve``, two nodes; the
+    trained model a copy of the shipped one; and the tune stage's twin score."""
+    import shutil
+
+    from smactl.controller.config.controller_config import DEFAULT_MODEL
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+
+    out = tmp_path / "c"
+    out.mkdir()
+    model = out / cc.MODEL_FILE
+    shutil.copy(DEFAULT_MODEL, model)
+    ctx = cc.Context(out=out, config=SIM_CONFIG, sim=True)
+    th = ThermalModel(0.6, cm.nominal_gamma(0.6), 21.0)
+    ctx.results["identify"] = {"outputs": {
+        "thermal": dataclasses.asdict(th), "thermal_sleeve": sleeve,
+        "thermal_model": "one-node" if sleeve is None else "two-node",
+        "h_method": "step pair", "gamma_method": "nominal"}}
+    score = cc.TwinScore(SIM_CONFIG, cc.model_of(ctx.results["identify"]), str(model))
+    return ctx, score
+
+
+@pytest.mark.parametrize("sleeve", [None, {"h_ws_per_s": 2.7, "mu": 24.0, "h_sa_per_s": 0.2,
+                                           "gamma_w_k_per_s_v2": 7.0, "t_inf_c": 21.0}])
+def test_commissioning_writes_the_twin_it_tuned_on(tmp_path: pathlib.Path,
+                                                   sleeve: dict[str, float] | None) -> None:
+    """``DIR/twin.yaml`` is the tune stage's twin: ``smactl tune --twin`` (its evaluator)
+    loads the same thermal model (two nodes as ``thermal.sleeve``), HRNN and tracker, and its
+    plant gives the same angles."""
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.tune import TwinEvaluator
+    from smactl.sim.plant.twin import TwinPlant
+
+    ctx, score = _twin_ctx(tmp_path, sleeve)
+    path = cc.write_commissioned_twin(ctx, score)  # type: ignore[arg-type]
+    assert path == ctx.out / "twin.yaml"  # type: ignore[attr-defined]
+    text = path.read_text()
+    assert text.startswith("# smactl twin") and "hrnn_model: hrnn-commissioned.json" in text
+    got, want = TwinEvaluator(str(path)).twin(), score.twin()  # type: ignore[attr-defined]
+    assert got.config.thermal == want.config.thermal
+    assert got.config.tracker == want.config.tracker
+    assert (got.config.thermal.two_node() is None) == (sleeve is None)
+    assert np.array_equal(got.model.weights_sq, want.model.weights_sq)
+    a, b = TwinPlant(got.config.thermal, got.model), TwinPlant(want.config.thermal, want.model)
+    for v in (3.5, 3.5, 0.0, 2.0):
+        assert a.step(v, 5.0) == b.step(v, 5.0)
+
+
+@pytest.mark.slow
+def test_the_commissioned_twin_tunes_the_baseline(tmp_path: pathlib.Path) -> None:
+    """`smactl tune --controller pi --twin DIR/twin.yaml` runs on it (one population, budget 8)."""
+    from smactl.controller.workflows import commission as cc
+
+    ctx, score = _twin_ctx(tmp_path, {"h_ws_per_s": 2.7, "mu": 24.0, "h_sa_per_s": 0.2,
+                                      "gamma_w_k_per_s_v2": 7.0, "t_inf_c": 21.0})
+    path = cc.write_commissioned_twin(ctx, score)  # type: ignore[arg-type]
+    out = tmp_path / "pi.yaml"
+    assert cli.main(["tune", "--controller", "pi", "--twin", str(path), "--budget", "8",
+                     "--workers", "1", "--no-progress", "-o", str(out)]) == 0
+    tuning = yaml.safe_load(out.read_text())["tuning"]
+    assert math.isfinite(tuning["score"]) and tuning["twin"] == str(path)

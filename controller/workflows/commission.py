@@ -26,7 +26,9 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
    residual against the temperature's rate, the thermal consistency).
 4. ``tune``      the IISMC's gains, its options on, on the twin (the identified model as a
    plant, ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a
-   local process pool (all cores). Writes the commissioned config (options included).
+   local process pool (all cores). Writes the commissioned config (options included) and the
+   twin it tuned on, ``DIR/twin.yaml`` (``smactl twin -o``'s format: ``smactl tune --twin``
+   reads it).
 5. ``validate``  a short closed loop (0.1 Hz sine, 5°–25°, two periods, the second scored) with
    the commissioned config; on the simulator also the shipped model and gains on the same run
    (the baseline). Verdicts: tracking, and the inverse HRNN's error against bound (8).
@@ -88,6 +90,7 @@ RAMP_UNTIL_MAX_DEG, RAMP_SAFETY_MARGIN_DEG, RAMP_HOLD_S, RAMP_OFF_S = 50.0, 10.0
 VALIDATION = ("sine", 0.1, 5.0, 25.0)  # kind, Hz, low, high: two periods, the second scored
 MODEL_FILE = "hrnn-commissioned.json"
 CONFIG_FILE = "commissioned.yaml"
+TWIN_FILE = "twin.yaml"  # the twin the tune stage tuned on (``smactl twin -o``'s format)
 
 
 class StageError(RuntimeError):
@@ -415,14 +418,28 @@ class TwinScore:
     model_path: str
     tracker_noise: bool = True
 
-    def twin(self) -> Any:
-        from smactl.controller.workflows.twin import tracker_of_sim_config, twin_of
+    def tracker(self) -> Any:
+        from smactl.controller.workflows.twin import tracker_of_sim_config
 
         tracker = tracker_of_sim_config(0.0, self.config)
         if not self.tracker_noise:
             tracker = dataclasses.replace(tracker, position_noise_m=0.0,
                                           orientation_noise_deg=0.0)
-        return twin_of(self.thermal, self.model_path, tracker)
+        return tracker
+
+    def twin(self) -> Any:
+        from smactl.controller.workflows.twin import twin_of
+
+        return twin_of(self.thermal, self.model_path, self.tracker())
+
+    def write(self, path: pathlib.Path, source: str) -> pathlib.Path:
+        """This twin as a twin file (``smactl twin -o``'s format, ``sim.plant.twin``), its
+        HRNN path relative to the file's folder; ``smactl tune --twin PATH`` reads it."""
+        from smactl.controller.workflows.twin import twin_config_of, write_twin
+
+        rel = os.path.relpath(pathlib.Path(self.model_path).resolve(), path.parent.resolve())
+        write_twin(path, twin_config_of(self.thermal, rel, self.tracker(), source))
+        return path
 
     def run(self, cfg: Any) -> RunResult:
         from smactl.controller.workflows.twin import run_on_twin
@@ -459,12 +476,25 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
                          f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
                          f"twin; {gains}")
     cfg_path = write_config(ctx, cfg, pathlib.Path(model_path))
+    twin_path = write_commissioned_twin(ctx, score)
     ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
-            f"wrote {cfg_path}")
+            f"wrote {cfg_path} and the twin {twin_path}")
     return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
              "iismc": dataclasses.asdict(cfg.iismc),
              "thermal_sleeve": None if sleeve is None else dataclasses.asdict(sleeve),
-             "config": str(cfg_path), "tuned": tuned}, verdict)
+             "config": str(cfg_path), "twin": str(twin_path), "tuned": tuned}, verdict)
+
+
+def write_commissioned_twin(ctx: Context, score: TwinScore) -> pathlib.Path:
+    """``DIR/twin.yaml``: the twin the tune stage tuned on (the identified model, two nodes
+    where chosen, the trained HRNN, the config's tracker noise), for ``smactl tune --twin``."""
+    ident = ctx.results["identify"]["outputs"]
+    kind = ident.get("thermal_model", "one-node")
+    return score.write(ctx.out / TWIN_FILE, (
+        f"smactl commission --out {ctx.out}: the twin the tune stage tuned on ({kind} thermal "
+        f"model identified from the step pair and the ramp; h by {ident['h_method']}, γ "
+        f"{ident['gamma_method']}; HRNN {MODEL_FILE} trained on the excitations; tracker "
+        f"noise of {ctx.config}'s sim section, latency 0)"))
 
 
 def tune_base(identify: dict[str, Any]) -> Any:
