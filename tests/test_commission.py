@@ -420,10 +420,16 @@ def test_a_lagged_plant_is_commissioned_with_two_nodes(tmp_path: pathlib.Path) -
     assert rms == pytest.approx(res["train"]["outputs"]["fit"]["test_rms_deg"], rel=1e-6)
     # tune: the twin runs the two-node model; the controller uses it (no h/γ estimate)
     score = cc.TwinScore(ctx.config, cc.model_of(res["identify"]),  # type: ignore[attr-defined]
+    ev = res["train"]["outputs"]["evidence"]  # the HRNN verdict's evidence: two-node's
+    assert ev["two_node"] and ev["thermal_fraction"] < cm.THRESHOLDS.thermal_good
+    assert "stretch" not in res["train"]["verdict"]["text"]
                          res["train"]["outputs"]["model"])
     assert score.twin().config.thermal.two_node() == two
     base = cc.tune_base(res["identify"])
     assert base.thermal_sleeve == two and base.thermal == two.first_order()
+    from smactl.sim.plant.twin import load_twin
+
+    assert load_twin(cc.write_commissioned_twin(ctx, score)).config.thermal.two_node() == two  # type: ignore[arg-type]
     assert not base.iismc.estimate_thermal
     path = cc.write_config(ctx, base, pathlib.Path(res["train"]["outputs"]["model"]))  # type: ignore[arg-type]
     loaded = load_daemon_config(path).config.controller
