@@ -2,9 +2,10 @@
 
 For one lag-study variant (default ``sleeve-x4``): commission it as a lab would (``smactl
 commission --sim --plant VARIANT --until train``: step pair and ramp → eq 13; the paper's
-excitations → HRNN on eq-13 temperatures); identify the two-node model from the same identify
-runs (``controller.ident.two_node.identify_two_node``); train a second HRNN on the same
-excitation logs with the two-node temperatures; then run the IISMC at the shipped gains (the
+excitations); identify the two-node model from the same identify runs
+(``controller.ident.two_node.identify_two_node``); train an HRNN on the excitation logs with
+each model's temperatures (eq 13's: what commissioning did before it chose between the two);
+then run the IISMC at the shipped gains (the
 paper's law, ``ControllerConfig()``) with each (model, HRNN) pair in lockstep on the variant
 plant over Table 2's six references (second period RMS error, ``smactl reproduce``'s scoring).
 
@@ -74,17 +75,18 @@ def measure(variant: str, out: pathlib.Path, workers: int) -> dict[str, Any]:
     logs = ctx.results["excite"]["outputs"]["logs"]
     paths = [logs["train"], logs["test"]]
     dt_s = 1.0 / 50.0
-    models: dict[str, str] = {"one-node": ctx.results["train"]["outputs"]["model"]}
+    # both HRNNs trained here: commissioning's own train stage now uses the two-node model
+    # where its identify stage chooses it (issue 18), so its model is not the one-node side
+    models: dict[str, str] = {}
     fits: dict[str, dict[str, Any]] = {}
     for name, th in (("one-node", one), ("two-node", two)):
         train_data, test_data = datasets_from_logs(paths, th, "eq13")
         mp = folder / f"hrnn-{name}.json"
-        if name == "two-node":
-            if not mp.is_file():
-                m, _ = train(train_data, test_data, "nnls", sample_period_s=dt_s,
-                             source=f"measure_two_node {variant}")
-                hrnn.save(m, mp)
-            models[name] = str(mp)
+        if not mp.is_file():
+            m, _ = train(train_data, test_data, "nnls", sample_period_s=dt_s,
+                         source=f"measure_two_node {variant}")
+            hrnn.save(m, mp)
+        models[name] = str(mp)
         m = hrnn.load(models[name])
         test_rms = float(np.sqrt(np.mean((hrnn.predict_deg(m, test_data.temp_c)
                                           - test_data.angle_deg) ** 2)))

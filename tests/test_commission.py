@@ -74,7 +74,9 @@ def test_hrnn_remedy_lag_from_the_rate() -> None:
 
 def test_hrnn_remedy_lag_from_the_thermal_consistency() -> None:
     ev = cm.FitEvidence(thermal_fraction=0.19, by_rate=_rate_evidence(1.0))
-    assert "identify_two_node" in cm.hrnn_remedy(ev)
+    text = cm.hrnn_remedy(ev)
+    assert "identify_two_node" in text
+    assert "not consistent across rates" in text and "moves fastest" not in text  # the why
 
 
 def test_hrnn_remedy_uniform_residual() -> None:
@@ -418,18 +420,18 @@ def test_a_lagged_plant_is_commissioned_with_two_nodes(tmp_path: pathlib.Path) -
     _, test = datasets_from_logs([logs["train"], logs["test"]], two, "eq13")
     rms = float(np.sqrt(np.mean((hrnn.predict_deg(model, test.temp_c) - test.angle_deg) ** 2)))
     assert rms == pytest.approx(res["train"]["outputs"]["fit"]["test_rms_deg"], rel=1e-6)
-    # tune: the twin runs the two-node model; the controller uses it (no h/γ estimate)
-    score = cc.TwinScore(ctx.config, cc.model_of(res["identify"]),  # type: ignore[attr-defined]
     ev = res["train"]["outputs"]["evidence"]  # the HRNN verdict's evidence: two-node's
     assert ev["two_node"] and ev["thermal_fraction"] < cm.THRESHOLDS.thermal_good
     assert "stretch" not in res["train"]["verdict"]["text"]
+    # tune: the twin runs the two-node model; the controller uses it (no h/γ estimate)
+    score = cc.TwinScore(ctx.config, cc.model_of(res["identify"]),  # type: ignore[attr-defined]
                          res["train"]["outputs"]["model"])
     assert score.twin().config.thermal.two_node() == two
-    base = cc.tune_base(res["identify"])
-    assert base.thermal_sleeve == two and base.thermal == two.first_order()
     from smactl.sim.plant.twin import load_twin
 
     assert load_twin(cc.write_commissioned_twin(ctx, score)).config.thermal.two_node() == two  # type: ignore[arg-type]
+    base = cc.tune_base(res["identify"])
+    assert base.thermal_sleeve == two and base.thermal == two.first_order()
     assert not base.iismc.estimate_thermal
     path = cc.write_config(ctx, base, pathlib.Path(res["train"]["outputs"]["model"]))  # type: ignore[arg-type]
     loaded = load_daemon_config(path).config.controller

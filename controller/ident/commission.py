@@ -274,12 +274,15 @@ def hrnn_remedy(ev: FitEvidence, th: Thresholds = THRESHOLDS) -> str:
         why.append(f"thermal consistency {100 * ev.thermal_fraction:.1f} %")
     because = f" ({'; '.join(why)})" if why else ""
     if lag_rate or lag_thermal:
+        head = ("the fit is worst where the temperature moves fastest" if lag_rate else
+                "the thermal model is not consistent across rates")
         if not ev.two_node:
-            return ("the fit is worst where the temperature moves fastest: the training "
-                    "temperatures lag the tendon" + because + " — identify the two-node "
-                    "thermal model (smactl.controller.ident.two_node.identify_two_node) and "
-                    "retrain on its temperatures")
-        return ("the fit still grows with the rate on the two-node temperatures" + because
+            return (head + ": the training temperatures lag the tendon" + because + " — "
+                    "identify the two-node thermal model (smactl.controller.ident.two_node."
+                    "identify_two_node) and retrain on its temperatures")
+        return (("the fit still grows with the rate" if lag_rate else
+                 "the thermal model is still not consistent across rates")
+                + " on the two-node temperatures" + because
                 + " — slow the excitation (--excitation-stretch 2)")
     if ev.by_rate is not None or ev.thermal_fraction is not None:
         return ("the residual is uniform in the rate and the thermal model is consistent"
