@@ -74,7 +74,9 @@ def test_hrnn_remedy_lag_from_the_rate() -> None:
 
 def test_hrnn_remedy_lag_from_the_thermal_consistency() -> None:
     ev = cm.FitEvidence(thermal_fraction=0.19, by_rate=_rate_evidence(1.0))
-    assert "identify_two_node" in cm.hrnn_remedy(ev)
+    text = cm.hrnn_remedy(ev)
+    assert "identify_two_node" in text
+    assert "not consistent across rates" in text and "moves fastest" not in text  # the why
 
 
 def test_hrnn_remedy_uniform_residual() -> None:
@@ -343,3 +345,192 @@ def test_fit_evidence_from_a_lagging_temperature() -> None:
     ev_ok = cm.fit_evidence(m, temp, noisy, dt, thermal_fraction=0.01)
     assert ev_ok.by_rate is not None and ev_ok.by_rate.growth < 1.5
     assert "more data" in cm.hrnn_remedy(ev_ok)
+
+
+# --- one thermal node or two (issue 18, item 1) ------------------------------------------------
+
+
+def _sim_ctx(tmp_path: pathlib.Path, params: object | None) -> object:
+    """A commissioning context on the simulator: the shipped plant (``params`` None), or
+    ``params`` written as a plant YAML (``sim.plant.variants.write_plant``)."""
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+    from smactl.sim.plant.variants import write_plant
+
+    spec = None
+    if params is not None:
+        spec = str(tmp_path / "plant.yaml")
+        write_plant(params, pathlib.Path(spec))
+    ctx = cc.Context(out=tmp_path / "c", config=SIM_CONFIG, sim=True, plant_spec=spec,
+                     show_progress=False)
+    if spec is not None:
+        ctx.plant_factory, ctx.plant_params = cc.load_plant(spec)
+    return ctx
+
+
+@pytest.mark.slow
+def test_identify_stays_one_node_on_the_shipped_plant(tmp_path: pathlib.Path) -> None:
+    """The shipped single-node plant: the data do not support two nodes; the later stages get
+    eq 13 as before (the step pair's h, the nominal γ), and no ``thermal_sleeve``."""
+    from smactl.controller.workflows import commission as cc
+
+    ctx = _sim_ctx(tmp_path, None)
+    cc.commission(ctx, until="identify")  # type: ignore[arg-type]
+    res = ctx.results["identify"]  # type: ignore[attr-defined]
+    o = res["outputs"]
+    assert o["thermal_model"] == "one-node" and o["thermal_sleeve"] is None
+    assert o["two_node"]["choice"] == "one-node" and o["two_node"]["error"] is None
+    th = ThermalModel(**o["thermal"])
+    assert th.gamma_k_per_s_v2 == pytest.approx(cm.nominal_gamma(th.h_per_s))
+    assert cc.model_of(res) == th and cc.controller_thermal(res) == (th, None)
+    assert cc.tune_base(res).thermal_sleeve is None and cc.tune_base(res).iismc.estimate_thermal
+    assert "one-node thermal model (eq 13)" in res["verdict"]["text"]
+    assert res["verdict"]["level"] == "good"
+
+
+@pytest.mark.slow
+def test_a_lagged_plant_is_commissioned_with_two_nodes(tmp_path: pathlib.Path) -> None:
+    """sleeve × 4 (a lag one h cannot follow): the identify stage chooses two nodes, the HRNN
+    is trained on the two-node tendon temperatures, the twin runs the two-node model and the
+    commissioned config loads with ``controller.thermal_sleeve`` (the observer, u_eq and Tr
+    limits use it)."""
+    from smactl.controller.config.controller_config import build_controller
+    from smactl.controller.config.daemon_config import load_daemon_config
+    from smactl.controller.core import hrnn
+    from smactl.controller.core.controllers import Iismc
+    from smactl.controller.core.thermal import TwoNodeThermal
+    from smactl.controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.workflows import commission as cc
+    from smactl.sim.plant.variants import variant_params
+
+    params = variant_params("sleeve-x4")
+    ctx = _sim_ctx(tmp_path, params)
+    cc.commission(ctx, until="train")  # type: ignore[arg-type]
+    res = ctx.results  # type: ignore[attr-defined]
+    o = res["identify"]["outputs"]
+    assert o["thermal_model"] == "two-node", res["identify"]["verdict"]
+    two = TwoNodeThermal(**o["thermal_sleeve"])
+    assert two.lag_s == pytest.approx(1.0 / params.thermal.poles_per_s()[0], rel=0.10)
+    assert res["identify"]["verdict"]["text"].startswith("two-node thermal model")
+    assert o["consistency_two_node"]["spread_k"] < o["consistency"]["spread_k"]
+    # train: the HRNN's eq-13 temperatures are the two-node model's tendon node
+    model = hrnn.load(res["train"]["outputs"]["model"])
+    assert model.training["thermal_sleeve"] == o["thermal_sleeve"]
+    logs = res["excite"]["outputs"]["logs"]
+    _, test = datasets_from_logs([logs["train"], logs["test"]], two, "eq13")
+    rms = float(np.sqrt(np.mean((hrnn.predict_deg(model, test.temp_c) - test.angle_deg) ** 2)))
+    assert rms == pytest.approx(res["train"]["outputs"]["fit"]["test_rms_deg"], rel=1e-6)
+    ev = res["train"]["outputs"]["evidence"]  # the HRNN verdict's evidence: two-node's
+    assert ev["two_node"] and ev["thermal_fraction"] < cm.THRESHOLDS.thermal_good
+    assert "stretch" not in res["train"]["verdict"]["text"]
+    # tune: the twin runs the two-node model; the controller uses it (no h/γ estimate)
+    score = cc.TwinScore(ctx.config, cc.model_of(res["identify"]),  # type: ignore[attr-defined]
+                         res["train"]["outputs"]["model"])
+    assert score.twin().config.thermal.two_node() == two
+    from smactl.sim.plant.twin import load_twin
+
+    assert load_twin(cc.write_commissioned_twin(ctx, score)).config.thermal.two_node() == two  # type: ignore[arg-type]
+    base = cc.tune_base(res["identify"])
+    assert base.thermal_sleeve == two and base.thermal == two.first_order()
+    assert not base.iismc.estimate_thermal
+    path = cc.write_config(ctx, base, pathlib.Path(res["train"]["outputs"]["model"]))  # type: ignore[arg-type]
+    loaded = load_daemon_config(path).config.controller
+    assert loaded.thermal_sleeve == two
+    ctrl = build_controller(loaded, config_dir=path.parent)
+    assert isinstance(ctrl, Iismc) and ctrl.model_thermal == two
+
+
+def test_train_evidence_chooses_the_remedy_from_the_identify_stage() -> None:
+    """The train stage's HRNN verdict: its remedy from ``fit_evidence`` with the consistency of
+    the model the temperatures came from — one node and inconsistent: identify the two-node
+    model; two nodes and consistent, the residual uniform in the rate: more data, not a
+    slower excitation."""
+    from smactl.controller.core import hrnn
+    from smactl.controller.workflows.commission import train_evidence
+    from tests.fixtures_control import make_model
+
+    tf = np.linspace(0.3, 0.7, 12)
+    m = make_model(tf, tf - 0.1, np.full(12, 1 / 12), chi=80.0)
+    dt = 0.02
+    t = np.arange(0.0, 60.0, dt)
+    temp = 50.0 + 20.0 * np.sin(2 * np.pi * t / 8.0)
+    noise = np.random.default_rng(0).normal(0.0, 1.0, t.size)
+    test = hrnn.Dataset(temp, hrnn.predict_deg(m, temp) + noise)
+    one = {"outputs": {"thermal_sleeve": None, "consistency": {"spread_k": 7.0, "rise_k": 40.0},
+                       "consistency_two_node": {"spread_k": 0.1, "rise_k": 40.0}}}
+    ev = train_evidence(one, m, test, dt)
+    assert ev.thermal_fraction == pytest.approx(7.0 / 40.0) and not ev.two_node
+    v = cm.hrnn_verdict(1.5, 50.0, evidence=ev)
+    assert v.level == "poor" and "identify the two-node" in v.text and "stretch" not in v.text
+    two = {"outputs": {**one["outputs"], "thermal_sleeve": {"mu": 12.0}}}
+    ev = train_evidence(two, m, test, dt)
+    assert ev.thermal_fraction == pytest.approx(0.1 / 40.0) and ev.two_node
+    v = cm.hrnn_verdict(1.5, 50.0, evidence=ev)
+    assert "more data" in v.text and "stretch" not in v.text
+
+
+# --- the twin commissioning tuned on (issue 18, item 6) ----------------------------------------
+
+
+def _twin_ctx(tmp_path: pathlib.Path, sleeve: dict[str, float] | None) -> tuple[object, object]:
+    """A context whose identify stage found eq 13 (h 0.6) and, with ``sleeve``, two nodes; the
+    trained model a copy of the shipped one; and the tune stage's twin score."""
+    import shutil
+
+    from smactl.controller.config.controller_config import DEFAULT_MODEL
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+
+    out = tmp_path / "c"
+    out.mkdir()
+    model = out / cc.MODEL_FILE
+    shutil.copy(DEFAULT_MODEL, model)
+    ctx = cc.Context(out=out, config=SIM_CONFIG, sim=True)
+    th = ThermalModel(0.6, cm.nominal_gamma(0.6), 21.0)
+    ctx.results["identify"] = {"outputs": {
+        "thermal": dataclasses.asdict(th), "thermal_sleeve": sleeve,
+        "thermal_model": "one-node" if sleeve is None else "two-node",
+        "h_method": "step pair", "gamma_method": "nominal"}}
+    score = cc.TwinScore(SIM_CONFIG, cc.model_of(ctx.results["identify"]), str(model))
+    return ctx, score
+
+
+@pytest.mark.parametrize("sleeve", [None, {"h_ws_per_s": 2.7, "mu": 24.0, "h_sa_per_s": 0.2,
+                                           "gamma_w_k_per_s_v2": 7.0, "t_inf_c": 21.0}])
+def test_commissioning_writes_the_twin_it_tuned_on(tmp_path: pathlib.Path,
+                                                   sleeve: dict[str, float] | None) -> None:
+    """``DIR/twin.yaml`` is the tune stage's twin: ``smactl tune --twin`` (its evaluator)
+    loads the same thermal model (two nodes as ``thermal.sleeve``), HRNN and tracker, and its
+    plant gives the same angles."""
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.tune import TwinEvaluator
+    from smactl.sim.plant.twin import TwinPlant
+
+    ctx, score = _twin_ctx(tmp_path, sleeve)
+    path = cc.write_commissioned_twin(ctx, score)  # type: ignore[arg-type]
+    assert path == ctx.out / "twin.yaml"  # type: ignore[attr-defined]
+    text = path.read_text()
+    assert text.startswith("# smactl twin") and "hrnn_model: hrnn-commissioned.json" in text
+    got, want = TwinEvaluator(str(path)).twin(), score.twin()  # type: ignore[attr-defined]
+    assert got.config.thermal == want.config.thermal
+    assert got.config.tracker == want.config.tracker
+    assert (got.config.thermal.two_node() is None) == (sleeve is None)
+    assert np.array_equal(got.model.weights_sq, want.model.weights_sq)
+    a, b = TwinPlant(got.config.thermal, got.model), TwinPlant(want.config.thermal, want.model)
+    for v in (3.5, 3.5, 0.0, 2.0):
+        assert a.step(v, 5.0) == b.step(v, 5.0)
+
+
+@pytest.mark.slow
+def test_the_commissioned_twin_tunes_the_baseline(tmp_path: pathlib.Path) -> None:
+    """`smactl tune --controller pi --twin DIR/twin.yaml` runs on it (one population, budget 8)."""
+    from smactl.controller.workflows import commission as cc
+
+    ctx, score = _twin_ctx(tmp_path, {"h_ws_per_s": 2.7, "mu": 24.0, "h_sa_per_s": 0.2,
+                                      "gamma_w_k_per_s_v2": 7.0, "t_inf_c": 21.0})
+    path = cc.write_commissioned_twin(ctx, score)  # type: ignore[arg-type]
+    out = tmp_path / "pi.yaml"
+    assert cli.main(["tune", "--controller", "pi", "--twin", str(path), "--budget", "8",
+                     "--workers", "1", "--no-progress", "-o", str(out)]) == 0
+    tuning = yaml.safe_load(out.read_text())["tuning"]
+    assert math.isfinite(tuning["score"]) and tuning["twin"] == str(path)

@@ -13,14 +13,22 @@ The stages, in order (each one's outputs in ``DIR/stages/NN-name.json``, its mes
    h from the step pair (no material data), γ from the heating curve if the lab has one
    (``--heating-curve``), else the nominal γ (``controller.ident.commission``: the temperature
    scale is carried consistently into the HRNN), T∞ from ``--t-inf-c`` (a thermometer).
-   Verdict: the first-order model's consistency across rates.
+   Then one node or two (``controller.ident.two_node.identify_two_node`` on the same runs:
+   tendon + sleeve where ΔBIC and the noise floor support it). Verdict: which model and why
+   (both residuals, ΔBIC, the consistency across rates with each). Where two nodes are chosen
+   the later stages use them: the HRNN's temperatures, the twin (``thermal.sleeve``), and the
+   commissioned config's ``controller.thermal_sleeve`` (observer eq 15, u_eq eq 10, Tr limits).
 2. ``excite``    the paper's training and testing excitations (train/test roles kept in the
    logs), optionally stretched in time (``--excitation-stretch``).
-3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (as on the
-   hardware, also on the simulator); the model file. Verdict: test RMS against the angle range.
+3. ``train``     the HRNN on eq-13 temperatures computed with the identified model (its tendon
+   node with two nodes; as on the hardware, also on the simulator); the model file. Verdict:
+   test RMS against the angle range, the remedy from the evidence (``fit_evidence``: the
+   residual against the temperature's rate, the thermal consistency).
 4. ``tune``      the IISMC's gains, its options on, on the twin (the identified model as a
    plant, ``sim.plant.twin.TwinPlant``) through ``controller.ident.tune``, candidates on a
-   local process pool (all cores). Writes the commissioned config (options included).
+   local process pool (all cores). Writes the commissioned config (options included) and the
+   twin it tuned on, ``DIR/twin.yaml`` (``smactl twin -o``'s format: ``smactl tune --twin``
+   reads it).
 5. ``validate``  a short closed loop (0.1 Hz sine, 5°–25°, two periods, the second scored) with
    the commissioned config; on the simulator also the shipped model and gains on the same run
    (the baseline). Verdicts: tracking, and the inverse HRNN's error against bound (8).
@@ -70,7 +78,7 @@ from smactl.controller.config.controller_config import (
 from smactl.controller.core import defaults, hrnn, references
 from smactl.controller.core.iismc_options import IismcOptions
 from smactl.controller.core.openloop import StepProfile
-from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 from smactl.controller.ident import commission as cm
 from smactl.controller.ident.excitation import excitation_profile
 from smactl.controller.runtime.lockstep import RunResult
@@ -82,6 +90,7 @@ RAMP_UNTIL_MAX_DEG, RAMP_SAFETY_MARGIN_DEG, RAMP_HOLD_S, RAMP_OFF_S = 50.0, 10.0
 VALIDATION = ("sine", 0.1, 5.0, 25.0)  # kind, Hz, low, high: two periods, the second scored
 MODEL_FILE = "hrnn-commissioned.json"
 CONFIG_FILE = "commissioned.yaml"
+TWIN_FILE = "twin.yaml"  # the twin the tune stage tuned on (``smactl twin -o``'s format)
 
 
 class StageError(RuntimeError):
@@ -179,7 +188,29 @@ def _arrays(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def thermal_of(res: dict[str, Any]) -> ThermalModel:
+    """The identify stage's eq-13 model (the step pair's h, γ, T∞)."""
     return ThermalModel(**res["outputs"]["thermal"])
+
+
+def sleeve_of(res: dict[str, Any]) -> TwoNodeThermal | None:
+    """The identify stage's two-node model where the data chose it (else None)."""
+    sl = res["outputs"].get("thermal_sleeve")
+    return None if sl is None else TwoNodeThermal(**sl)
+
+
+def model_of(res: dict[str, Any]) -> ThermalModel | TwoNodeThermal:
+    """The thermal model the later stages use: the two-node model where the identify stage
+    chose it (the HRNN's eq-13 temperatures are its tendon node's), else eq 13."""
+    sl = sleeve_of(res)
+    return thermal_of(res) if sl is None else sl
+
+
+def controller_thermal(res: dict[str, Any]) -> tuple[ThermalModel, TwoNodeThermal | None]:
+    """``controller.thermal`` and ``controller.thermal_sleeve`` of the commissioned config: with
+    two nodes, ``thermal`` is the two-node model's first-order summary (same steady state, h
+    the slow pole; for the places that need one h) and the sleeve is set; else eq 13 and None."""
+    sl = sleeve_of(res)
+    return (thermal_of(res), None) if sl is None else (sl.first_order(), sl)
 
 
 # --- stages ----------------------------------------------------------------------------------
@@ -222,11 +253,29 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
                     "temperature scale is carried into the HRNN)")
     thermal = ThermalModel(h, gamma, ctx.t_inf_c)
     cons = cm.thermal_consistency(runs, thermal)
-    verdict = cm.thermal_verdict(cons)
+    two, two_out, cons2 = _identify_two_node(runs, thermal)
+    if two is not None and two.choice == "two-node":
+        sleeve: TwoNodeThermal | None = two.two_node
+        assert cons2 is not None
+        v2 = cm.thermal_verdict(cons2)
+        verdict = cm.Verdict(v2.level, (
+            f"{two.verdict.text}; with it equal angles agree to {100 * cons2.fraction:.1f} % "
+            f"of the rise across the steps and the ramp (one node: {100 * cons.fraction:.1f} "
+            "%)"))
+    else:
+        sleeve = None
+        v1 = cm.thermal_verdict(cons, remedy=(
+            "and the two-node model does not explain the spread either (below): check that "
+            "every run started cold, the tracker's noise and T∞"))
+        why = (two.verdict.text if two is not None
+               else f"two-node fit not possible ({two_out['error']})")
+        verdict = cm.Verdict(v1.level, f"{v1.text}; {why}")
     ctx.say(f"  h = {h:.4g} 1/s ({h_method}; pair residual "
             f"{100 * pair.rms_relative_residual:.2f} %; paper eq 25: {eq25:.4g}, biased)")
     ctx.say(f"  γ = {gamma:.4g} K/(s V²) ({g_method})")
     ctx.say(f"  T∞ = {ctx.t_inf_c:g} °C (--t-inf-c; measure the room)")
+    ctx.say(f"  thermal model: {'two nodes' if sleeve is not None else 'one node'} — "
+            + (two.verdict.text if two is not None else f"two-node fit: {two_out['error']}"))
     true = _true_thermal(ctx)
     if true is not None:
         ctx.say(f"  [simulated plant: apparent h {true['h_per_s']:.4g}, γ "
@@ -235,8 +284,33 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
            "h_pair_residual": pair.rms_relative_residual, "h_eq25_per_s": eq25,
            "logs": {"step_a": str(step_a), "step_b": str(step_b), "ramp": str(ramp)},
            "excitation_cap_volts": v_cap, "excitation_cap_deg": until_deg,
-           "consistency": dataclasses.asdict(cons), "true": true}
+           "consistency": dataclasses.asdict(cons), "true": true,
+           "thermal_model": "two-node" if sleeve is not None else "one-node",
+           "thermal_sleeve": None if sleeve is None else dataclasses.asdict(sleeve),
+           "two_node": two_out,
+           "consistency_two_node": None if cons2 is None else dataclasses.asdict(cons2)}
     return out, verdict
+
+
+def _identify_two_node(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                       thermal: ThermalModel) -> tuple[Any, dict[str, Any], Any]:
+    """One node or two from the identify stage's runs (``controller.ident.two_node``), with the
+    eq-13 model's steady rise per V² (γ/h: nominal, or eq 26 on a heating curve): the
+    identification (None when the fit is not possible), its record for the stage's outputs,
+    and the thermal consistency with the two-node model (None without one)."""
+    from smactl.controller.ident.two_node import identify_two_node
+
+    try:
+        two = identify_two_node(runs, t_inf_c=thermal.t_inf_c,
+                                steady_gain_k_per_v2=thermal.gamma_k_per_s_v2 / thermal.h_per_s)
+    except ValueError as exc:
+        return None, {"choice": "one-node", "error": str(exc)}, None
+    rec = {"choice": two.choice, "verdict": two.verdict.text, "rms_one": two.rms_one,
+           "rms_two": two.rms_two, "delta_bic": two.delta_bic,
+           "n_residuals": two.n_residuals, "lag_s": two.lag_s,
+           "one_node_fit": dataclasses.asdict(two.one_node),
+           "two_node_fit": dataclasses.asdict(two.two_node), "error": None}
+    return two, rec, cm.thermal_consistency(runs, two.two_node)
 
 
 def _safety(ctx: Context) -> Any:
@@ -271,7 +345,7 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.runlog.datasets import datasets_from_logs, describe_sources
     from smactl.controller.workflows.train import train
 
-    thermal = thermal_of(ctx.results["identify"])
+    thermal = model_of(ctx.results["identify"])  # the two-node model where chosen
     logs = ctx.results["excite"]["outputs"]["logs"]
     paths = [logs["train"], logs["test"]]
     for line in describe_sources(paths, thermal, "eq13"):
@@ -280,17 +354,37 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     dt_s = 1.0 / _rate_hz(ctx)
     model, rep = train(train_data, test_data, "nnls", sample_period_s=dt_s,
                        source=f"smactl commission ({', '.join(paths)})")
-    model = model.with_weights(model.weights_sq, thermal=dataclasses.asdict(thermal))
+    fo, sleeve = controller_thermal(ctx.results["identify"])
+    extra = {} if sleeve is None else {"thermal_sleeve": dataclasses.asdict(sleeve)}
+    model = model.with_weights(model.weights_sq, thermal=dataclasses.asdict(fo), **extra)
     path = ctx.out / MODEL_FILE
     hrnn.save(model, path)
     inv = inverse_error(model, test_data)
     span = float(train_data.angle_deg.max() - train_data.angle_deg.min())
-    verdict = cm.hrnn_verdict(rep.test_rms_deg, span)
+    ev = train_evidence(ctx.results["identify"], model, test_data, dt_s)
+    verdict = cm.hrnn_verdict(rep.test_rms_deg, span, evidence=ev)
     ctx.say(f"  HRNN {rep.n_neurons} neurons: RMS train {rep.train_rms_deg:.3f}°, test "
             f"{rep.test_rms_deg:.3f}°; inverse max {inv.max_k:.2f} K, RMS {inv.rms_k:.2f} K; "
             f"wrote {path}")
     return ({"model": str(path), "fit": rep.as_dict(), "angle_range_deg": span,
-             "inverse_error": dataclasses.asdict(inv)}, verdict)
+             "inverse_error": dataclasses.asdict(inv),
+             "evidence": dataclasses.asdict(ev)}, verdict)
+
+
+def train_evidence(identify: dict[str, Any], model: hrnn.HrnnModel, test: hrnn.Dataset,
+                   dt_s: float) -> cm.FitEvidence:
+    """The evidence the HRNN verdict's remedy is chosen from (``controller.ident.commission.
+    fit_evidence``): the testing residual against the training temperature's rate, the thermal
+    consistency of the model the temperatures came from (the two-node model's where the
+    identify stage chose it, else eq 13's), and whether that model has two nodes."""
+    o = identify["outputs"]
+    two = o.get("thermal_sleeve") is not None
+    cons = o.get("consistency_two_node") if two else o.get("consistency")
+    frac = None
+    if cons and float(cons["rise_k"]) > 0:
+        frac = float(cons["spread_k"]) / float(cons["rise_k"])
+    return cm.fit_evidence(model, test.temp_c, test.angle_deg, dt_s, thermal_fraction=frac,
+                           two_node=two)
 
 
 def _rate_hz(ctx: Context) -> float:
@@ -320,18 +414,32 @@ class TwinScore:
     twin's own seed). Picklable for a process pool: it carries paths and numbers."""
 
     config: pathlib.Path
-    thermal: ThermalModel
+    thermal: ThermalModel | TwoNodeThermal  # the identified model (two nodes: thermal.sleeve)
     model_path: str
     tracker_noise: bool = True
 
-    def twin(self) -> Any:
-        from smactl.controller.workflows.twin import tracker_of_sim_config, twin_of
+    def tracker(self) -> Any:
+        from smactl.controller.workflows.twin import tracker_of_sim_config
 
         tracker = tracker_of_sim_config(0.0, self.config)
         if not self.tracker_noise:
             tracker = dataclasses.replace(tracker, position_noise_m=0.0,
                                           orientation_noise_deg=0.0)
-        return twin_of(self.thermal, self.model_path, tracker)
+        return tracker
+
+    def twin(self) -> Any:
+        from smactl.controller.workflows.twin import twin_of
+
+        return twin_of(self.thermal, self.model_path, self.tracker())
+
+    def write(self, path: pathlib.Path, source: str) -> pathlib.Path:
+        """This twin as a twin file (``smactl twin -o``'s format, ``sim.plant.twin``), its
+        HRNN path relative to the file's folder; ``smactl tune --twin PATH`` reads it."""
+        from smactl.controller.workflows.twin import twin_config_of, write_twin
+
+        rel = os.path.relpath(pathlib.Path(self.model_path).resolve(), path.parent.resolve())
+        write_twin(path, twin_config_of(self.thermal, rel, self.tracker(), source))
+        return path
 
     def run(self, cfg: Any) -> RunResult:
         from smactl.controller.workflows.twin import run_on_twin
@@ -345,17 +453,13 @@ class TwinScore:
 
 
 def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    thermal = thermal_of(ctx.results["identify"])
+    _, sleeve = controller_thermal(ctx.results["identify"])
     model_path = ctx.results["train"]["outputs"]["model"]
     from smactl.controller.ident import tune as tn
-    from smactl.controller.workflows.iismc_variants import recommended
     from smactl.controller.workflows.tune import process_map
 
-    # Decision: the IISMC with its options on (reference correction, h/γ estimation, soft
-    # start, Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both
-    # perturbed plants (docs/tuning.md). The gains start from the paper's.
-    base = dataclasses.replace(recommended(), thermal=thermal)
-    score = TwinScore(ctx.config, thermal, model_path)
+    base = tune_base(ctx.results["identify"])
+    score = TwinScore(ctx.config, model_of(ctx.results["identify"]), model_path)
     base_score = score(base)
     map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
     try:
@@ -372,11 +476,43 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
                          f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
                          f"twin; {gains}")
     cfg_path = write_config(ctx, cfg, pathlib.Path(model_path))
+    twin_path = write_commissioned_twin(ctx, score)
     ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
-            f"wrote {cfg_path}")
+            f"wrote {cfg_path} and the twin {twin_path}")
     return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
              "iismc": dataclasses.asdict(cfg.iismc),
-             "config": str(cfg_path), "tuned": tuned}, verdict)
+             "thermal_sleeve": None if sleeve is None else dataclasses.asdict(sleeve),
+             "config": str(cfg_path), "twin": str(twin_path), "tuned": tuned}, verdict)
+
+
+def write_commissioned_twin(ctx: Context, score: TwinScore) -> pathlib.Path:
+    """``DIR/twin.yaml``: the twin the tune stage tuned on (the identified model, two nodes
+    where chosen, the trained HRNN, the config's tracker noise), for ``smactl tune --twin``."""
+    ident = ctx.results["identify"]["outputs"]
+    kind = ident.get("thermal_model", "one-node")
+    return score.write(ctx.out / TWIN_FILE, (
+        f"smactl commission --out {ctx.out}: the twin the tune stage tuned on ({kind} thermal "
+        f"model identified from the step pair and the ramp; h by {ident['h_method']}, γ "
+        f"{ident['gamma_method']}; HRNN {MODEL_FILE} trained on the excitations; tracker "
+        f"noise of {ctx.config}'s sim section, latency 0)"))
+
+
+def tune_base(identify: dict[str, Any]) -> Any:
+    """The controller the tune stage starts from, for the identify stage's result ``identify``.
+
+    Decision: the IISMC with its options on (reference correction, h/γ estimation, soft start,
+    Tr-rate filter): tuned alike, it beat the paper's law on the nominal and both perturbed
+    plants (docs/tuning.md). The gains start from the paper's. With the two-node model
+    (``controller.thermal_sleeve``) the online h/γ estimate is off: it estimates a single
+    node's h and γ and cannot be combined with the sleeve (``controller.core.controllers``)."""
+    from smactl.controller.workflows.iismc_variants import recommended
+
+    thermal, sleeve = controller_thermal(identify)
+    base = dataclasses.replace(recommended(), thermal=thermal, thermal_sleeve=sleeve)
+    if sleeve is not None:
+        base = dataclasses.replace(base, iismc=dataclasses.replace(base.iismc,
+                                                                   estimate_thermal=False))
+    return base
 
 
 def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Path:
@@ -386,6 +522,11 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     section["kind"] = "iismc"
     section["hrnn_model"] = os.path.relpath(model_path, ctx.out)
     section["thermal"] = {k: float(v) for k, v in dataclasses.asdict(cfg.thermal).items()}
+    if cfg.thermal_sleeve is not None:  # the two-node model: the observer, u_eq, Tr limits
+        section["thermal_sleeve"] = {k: float(v) for k, v in
+                                     dataclasses.asdict(cfg.thermal_sleeve).items()}
+    else:
+        section.pop("thermal_sleeve", None)  # one node (an input's sleeve is not this beam's)
     section["smc"] = dataclasses.asdict(cfg.smc)
     section["observer_l"] = float(cfg.observer_l)
     section["iismc"] = dataclasses.asdict(cfg.iismc)
@@ -403,7 +544,8 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
         if isinstance(v, str) and not os.path.isabs(v):
             sec["plant"] = str((ctx.config.parent / v).resolve())
     header = (f"# Written by `smactl commission` from {ctx.config}: controller.thermal "
-              "(identified), controller.hrnn_model (trained), controller.smc (gains).\n")
+              "(identified; with controller.thermal_sleeve where the data chose two nodes), "
+              "controller.hrnn_model (trained), controller.smc (gains).\n")
     path = ctx.out / CONFIG_FILE
     path.write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return path
@@ -425,17 +567,19 @@ def _run_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel,
 
 def _section(cfg: Any, model: hrnn.HrnnModel) -> dict[str, Any]:
     d = dataclasses.asdict(cfg)
-    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "smc", "iismc")}
+    return {k: d[k] for k in ("kind", "v_max_volts", "observer_l", "thermal", "thermal_sleeve",
+                              "smc", "iismc")}
 
 
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.core.robustness import gain_bound, inverse_error
     from smactl.controller.runlog.datasets import datasets_from_logs
 
-    thermal = thermal_of(ctx.results["identify"])
+    thermal, sleeve = controller_thermal(ctx.results["identify"])
     model = hrnn.load(ctx.results["train"]["outputs"]["model"])
     tuned = ctx.results["tune"]["outputs"]
-    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, smc=_smc(tuned["smc"]),
+    cfg = dataclasses.replace(ControllerConfig(), thermal=thermal, thermal_sleeve=sleeve,
+                              smc=_smc(tuned["smc"]),
                               observer_l=float(tuned.get("observer_l", defaults.L_OBSERVER)),
                               iismc=IismcOptions(**tuned.get("iismc", {})))
     ref = _validation_reference()
@@ -454,7 +598,8 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     else:
         rms, arrays, u_eq = _bench_validation(ctx, cfg, model)
     logs = ctx.results["excite"]["outputs"]["logs"]
-    _, test = datasets_from_logs([logs["train"], logs["test"]], thermal, "eq13")
+    _, test = datasets_from_logs([logs["train"], logs["test"]],
+                                 model_of(ctx.results["identify"]), "eq13")
     inv = inverse_error(model, test)
     bound = gain_bound(thermal, inv.max_k, u_eq, cfg.smc.k_switch)
     v_track = cm.validation_verdict(rms, baseline, VALIDATION[3] - VALIDATION[2])
@@ -503,7 +648,8 @@ def _bench_validation(ctx: Context, cfg: Any,
     period = 1.0 / f
     w = (run.t_s >= period) & np.isfinite(run.measured_deg)
     rms = float(np.sqrt(np.mean((run.reference_deg[w] - run.measured_deg[w]) ** 2)))
-    twin = TwinScore(ctx.config, cfg.thermal, ctx.results["train"]["outputs"]["model"],
+    twin = TwinScore(ctx.config, model_of(ctx.results["identify"]),
+                     ctx.results["train"]["outputs"]["model"],
                      tracker_noise=False).run(cfg)
     u_eq = float(np.nanmax(np.abs(twin.diagnostics["u_eq"])))
     arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg, "angle_deg": run.measured_deg,
