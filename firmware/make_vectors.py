@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes firmware/vectors.txt (protocol v3) from the scenarios below.
+"""Writes firmware/vectors.txt (protocol v4) from the scenarios below.
 
     python firmware/make_vectors.py > firmware/vectors.txt
 
@@ -31,10 +31,15 @@ from smactl.drivers.mcu import frame as fr
 BOARD_ID = 0x5EED0001
 H, D, S, A, T, X = (fr.MsgType.HELLO, fr.MsgType.SET_DUTY, fr.MsgType.GET_STATUS,
                     fr.MsgType.ARM, fr.MsgType.SET_TIMEOUT, fr.MsgType.DISARM)
+D2 = fr.MsgType.SET_DUTY2  # v4: both channels of the pair
 
 
 def u16(v: int) -> bytes:
     return struct.pack("<H", v)
+
+
+def u16x2(a: int, b: int) -> bytes:
+    return struct.pack("<HH", a, b)
 
 
 HELLO = ("hello",)
@@ -42,8 +47,8 @@ SC: dict[str, list[tuple[str, tuple, str]]] = {
     "boot": [
         ("1_status_before_hello", (S, b"", {"session": 0, "ctr": 1}),
          "ERROR code=6 request_type=3"),
-        ("2_hello", HELLO, "IDENT protocol_version=3 channels=1 timeout_ms=200 session=1 fault=0"),
-        ("3_status", (S, b""), "STATUS flags=0 fault=0 duty=0"),
+        ("2_hello", HELLO, "IDENT protocol_version=4 channels=2 timeout_ms=200 session=1 fault=0"),
+        ("3_status", (S, b""), "STATUS flags=0 fault=0 duty=0 duty_b=0"),
         ("4_duty_disarmed", (D, u16(5000)), "ERROR code=4 request_type=2"),
         ("5_duty0_disarmed", (D, u16(0)), "STATUS duty=0"),
     ],
@@ -93,7 +98,7 @@ SC: dict[str, list[tuple[str, tuple, str]]] = {
         ("3_arm_again_zeroes", (A, b""), "STATUS flags=1 fault=0 duty=0"),
         ("4_disarm", (X, b""), "STATUS flags=0 duty=0"),
         ("5_duty_after_disarm", (D, u16(100)), "ERROR code=4 request_type=2"),
-        ("6_hello_does_not_arm", HELLO, "IDENT protocol_version=3 session=2"),
+        ("6_hello_does_not_arm", HELLO, "IDENT protocol_version=4 session=2"),
         ("7_still_disarmed", (S, b""), "STATUS flags=0 fault=0 duty=0"),
     ],
     "range": [
@@ -127,7 +132,7 @@ SC: dict[str, list[tuple[str, tuple, str]]] = {
         ("13_unknown_no_ctr", ("raw", 0x33, b""), "ERROR code=1 request_type=51"),
         ("14_last_ctr", (S, b"", {"ctr": 0xFFFFFFFF}), "STATUS flags=1"),
         ("15_nothing_after_it", (S, b"", {"ctr": 0xFFFFFFFF}), "ERROR code=5 request_type=3"),
-        ("16_hello_new_session", HELLO, "IDENT protocol_version=3 session=2"),
+        ("16_hello_new_session", HELLO, "IDENT protocol_version=4 session=2"),
         ("17_hello_disarmed", (S, b"", {"ctr": 1}), "STATUS flags=0 duty=0"),
         ("18_old_session_replayed", (D, u16(2500), {"session": 1, "ctr": 0xFFFFFFFF}),
          "ERROR code=6 request_type=2"),
@@ -139,7 +144,7 @@ SC: dict[str, list[tuple[str, tuple, str]]] = {
         ("1_status", (S, b""), "STATUS frames_ok=2"),
         ("2_status_echoed", ("reply", 0x82, fr.Status(1, 0, 0, 5, 1, 0, 0, 0, 1).payload()),
          "NONE"),
-        ("3_ident_echoed", ("reply", 0x81, fr.Ident(3, 0, 3, 1, 200, 10000, 1, 7, 0, 1).payload()),
+        ("3_ident_echoed", ("reply", 0x81, fr.Ident(4, 0, 4, 2, 200, 10000, 1, 7, 0, 1).payload()),
          "NONE"),
         ("4_error_echoed", ("reply", 0xFF, b"\x01\x33"), "NONE"),
         ("5_counted", (S, b""), "STATUS frames_ok=3 crc_errors=0 framing_errors=0"),
@@ -152,8 +157,46 @@ SC: dict[str, list[tuple[str, tuple, str]]] = {
         ("4_duty_5", (D, u16(5)), "STATUS duty=10"),
         ("5_duty_4000", (D, u16(4000)), "STATUS duty=4004"),
     ],
+    # v4: SET_DUTY2 drives both channels of an antagonistic pair in one frame, under the rules
+    # of SET_DUTY per channel; SET_DUTY drives channel A and turns B off (a single tendon)
+    "pair": [
+        ("1_duty2_disarmed", (D2, u16x2(0, 100)), "ERROR code=4 request_type=7"),
+        ("2_duty2_zero_disarmed", (D2, u16x2(0, 0)), "STATUS flags=0 duty=0 duty_b=0"),
+        ("3_arm", (A, b""), "STATUS flags=1 duty=0 duty_b=0"),
+        ("4_duty2", (D2, u16x2(2500, 1250)), "STATUS flags=1 fault=0 duty=2500 duty_b=1250"),
+        ("5_status", (S, b""), "STATUS flags=1 duty=2500 duty_b=1250"),
+        ("6_set_duty_zeroes_b", (D, u16(3000)), "STATUS flags=1 duty=2998 duty_b=0"),
+        ("7_b_only", (D2, u16x2(0, 5000)), "STATUS flags=1 duty=0 duty_b=5000"),
+        ("8_b_too_big", (D2, u16x2(100, 10001)), "ERROR code=3 request_type=7"),
+        ("9_a_too_big", (D2, u16x2(65535, 0)), "ERROR code=3 request_type=7"),
+        ("10_unchanged", (S, b""), "STATUS flags=1 duty=0 duty_b=5000"),
+        ("11_len10", (D2, u16(100)), "ERROR code=2 request_type=7"),
+        ("12_len13", (D2, u16x2(100, 100) + b"\x00"), "ERROR code=2 request_type=7"),
+        ("13_quant", (D2, u16x2(4, 5)), "STATUS flags=1 duty=0 duty_b=10"),
+        ("14_disarm_both_off", (X, b""), "STATUS flags=0 duty=0 duty_b=0"),
+        ("15_arm", (A, b""), "STATUS flags=1"),
+        ("16_duty2", (D2, u16x2(1250, 2500)), "STATUS duty=1250 duty_b=2500"),
+        ("17_arm_both_off", (A, b""), "STATUS flags=1 duty=0 duty_b=0"),
+        ("18_duty2", (D2, u16x2(1250, 2500)), "STATUS duty=1250 duty_b=2500"),
+        ("19_hello", HELLO, "IDENT protocol_version=4 channels=2 session=2"),
+        ("20_hello_both_off", (S, b""), "STATUS flags=0 duty=0 duty_b=0"),
+    ],
+    # v4: the freshness rule holds for SET_DUTY2 as for every command
+    "pair_fresh": [
+        ("1_arm", (A, b"", {"ctr": 10}), "STATUS flags=1"),
+        ("2_duty2", (D2, u16x2(2500, 1250), {"ctr": 11}), "STATUS duty=2500 duty_b=1250"),
+        ("3_duplicate", (D2, u16x2(5000, 5000), {"ctr": 11}), "ERROR code=5 request_type=7"),
+        ("4_replayed", (D2, u16x2(5000, 5000), {"ctr": 3}), "ERROR code=5 request_type=7"),
+        ("5_wrong_session", (D2, u16x2(5000, 5000), {"session": 2, "ctr": 12}),
+         "ERROR code=6 request_type=7"),
+        ("6_unchanged", (S, b"", {"ctr": 12}), "STATUS flags=1 duty=2500 duty_b=1250"),
+        ("7_hello", HELLO, "IDENT session=2"),
+        ("8_old_session_replayed", (D2, u16x2(5000, 5000), {"session": 1, "ctr": 13}),
+         "ERROR code=6 request_type=7"),
+        ("9_off", (S, b"", {"ctr": 1}), "STATUS flags=0 duty=0 duty_b=0"),
+    ],
     "ident": [
-        ("1_hello", HELLO, "IDENT protocol_version=3 fw_major=0 fw_minor=3 channels=1 session=1"),
+        ("1_hello", HELLO, "IDENT protocol_version=4 fw_major=0 fw_minor=4 channels=2 session=1"),
         ("2_hello_again", HELLO, "IDENT session=2"),
     ],
 }
@@ -197,7 +240,7 @@ def render() -> list[str]:
 
 
 HEADER = """\
-# smactl serial protocol v3 test vectors (see PROTOCOL.md). Read by the C and Python tests.
+# smactl serial protocol v4 test vectors (see PROTOCOL.md). Read by the C and Python tests.
 # Written by firmware/make_vectors.py (the exchanges); edit that, not this file.
 """
 
@@ -205,12 +248,18 @@ HEADER = """\
 def main() -> int:
     here = pathlib.Path(__file__).resolve().parent
     old = (here / "vectors.txt").read_text().splitlines()
+    made = ("ident_reply", "status_reply", "set_duty2")  # written below, not kept
     keep = [line for line in old if line.startswith(("frame |", "reject |"))
-            and "ident_reply" not in line]
-    ident = fr.encode_reply(1, fr.Ident(3, 0, 3, 1, 200, 10000, 8, 0x12345678, 2, 0x00010002))
+            and line.split(" | ")[1] not in made]
+    ident = fr.encode_reply(1, fr.Ident(4, 0, 4, 2, 200, 10000, 8, 0x12345678, 2, 0x00010002))
+    # v4 STATUS: 23 bytes, channel B's applied duty (1250) last
+    status = fr.encode_reply(9, fr.Status(1, 0, 2500, 123456, 10, 0, 0, 0, 1, 3, 2, 1250))
+    duty2 = fr.encode_set_duty2(11, 2500, 1250, fr.Auth(0x12345678, 1))
     frames = [line for line in keep if line.startswith("frame")]
     rejects = [line for line in keep if line.startswith("reject")]
+    frames.append(f"frame | status_reply | {status.hex()} | 0x82 9 {status[4:-2].hex()}")
     frames.append(f"frame | ident_reply | {ident.hex()} | 0x81 1 {ident[4:-2].hex()}")
+    frames.append(f"frame | set_duty2 | {duty2.hex()} | 0x07 11 {duty2[4:-2].hex()}")
     print(HEADER, end="")
     print("# frame | name | hex | type seq payload  (the codec only: any TYPE, any payload)")
     print("\n".join(frames))

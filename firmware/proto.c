@@ -1,4 +1,4 @@
-/* smactl serial protocol v3: framing, CRC and command handling.  See proto.h and PROTOCOL.md. */
+/* smactl serial protocol v4: framing, CRC and command handling.  See proto.h and PROTOCOL.md. */
 #include "proto.h"
 
 #include <string.h>
@@ -226,6 +226,7 @@ static size_t reply_status(const proto_dev_t *d, const proto_parser_t *p, uint8_
     pl[16] = d->reset_cause;
     put_u16(&pl[17], d->tx_dropped);
     put_u16(&pl[19], d->rx_errors);
+    put_u16(&pl[21], d->duty_b); /* v4 */
     return proto_encode(reply, PROTO_MAX_FRAME, seq, PROTO_REPLY_STATUS, pl, sizeof pl);
 }
 
@@ -263,6 +264,8 @@ static int expected_len(uint8_t type)
     case PROTO_CMD_SET_DUTY:
     case PROTO_CMD_SET_TIMEOUT:
         return 2;
+    case PROTO_CMD_SET_DUTY2:
+        return 4;
 #if TEST_HANG
     case PROTO_CMD_TEST_HANG:
         return 0;
@@ -277,20 +280,24 @@ static size_t execute(proto_dev_t *d, const proto_parser_t *p, const proto_frame
                       uint32_t now_ms, uint8_t *reply, uint8_t *effects)
 {
     switch (f->type) {
-    case PROTO_CMD_SET_DUTY: {
-        uint16_t duty = get_u16(&f->payload[PROTO_AUTH_LEN]);
-        if (duty > PROTO_DUTY_FULL) {
+    case PROTO_CMD_SET_DUTY:    /* channel A; B goes off (a single tendon, as in v3) */
+    case PROTO_CMD_SET_DUTY2: { /* v4: both channels at once, or neither */
+        uint16_t duty_a = get_u16(&f->payload[PROTO_AUTH_LEN]);
+        uint16_t duty_b = f->type == PROTO_CMD_SET_DUTY2
+                              ? get_u16(&f->payload[PROTO_AUTH_LEN + 2u])
+                              : 0u;
+        if (duty_a > PROTO_DUTY_FULL || duty_b > PROTO_DUTY_FULL) {
             return reply_error(f->seq, PROTO_ERR_BAD_ARG, f->type, reply);
         }
-        if (duty > 0 && (!d->armed || d->fault != PROTO_FAULT_NONE)) {
+        if ((duty_a > 0 || duty_b > 0) && (!d->armed || d->fault != PROTO_FAULT_NONE)) {
             return reply_error(f->seq, PROTO_ERR_NOT_ARMED, f->type, reply);
         }
-        d->clamped = duty > (uint16_t)DUTY_MAX;
-        if (d->clamped) {
-            duty = (uint16_t)DUTY_MAX;
-        }
-        d->pwm_ticks = proto_duty_to_ticks(duty);
-        d->duty = proto_ticks_to_duty(d->pwm_ticks); /* what the pin does, never > DUTY_MAX */
+        /* The ceiling per channel: neither output ever exceeds DUTY_MAX. */
+        d->clamped = duty_a > (uint16_t)DUTY_MAX || duty_b > (uint16_t)DUTY_MAX;
+        d->pwm_ticks = proto_duty_to_ticks(duty_a); /* <= PROTO_TICKS_MAX */
+        d->pwm_ticks_b = proto_duty_to_ticks(duty_b);
+        d->duty = proto_ticks_to_duty(d->pwm_ticks); /* what the pins do, never > DUTY_MAX */
+        d->duty_b = proto_ticks_to_duty(d->pwm_ticks_b);
         break;
     }
 
@@ -303,6 +310,8 @@ static size_t execute(proto_dev_t *d, const proto_parser_t *p, const proto_frame
         d->clamped = 0;
         d->pwm_ticks = 0;
         d->duty = 0;
+        d->pwm_ticks_b = 0;
+        d->duty_b = 0;
         break;
 
     case PROTO_CMD_SET_TIMEOUT: {
@@ -318,6 +327,8 @@ static size_t execute(proto_dev_t *d, const proto_parser_t *p, const proto_frame
         d->armed = 0;
         d->pwm_ticks = 0;
         d->duty = 0;
+        d->pwm_ticks_b = 0;
+        d->duty_b = 0;
         break;
 
 #if TEST_HANG
@@ -366,6 +377,8 @@ size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t
         d->armed = 0;
         d->pwm_ticks = 0;
         d->duty = 0;
+        d->pwm_ticks_b = 0;
+        d->duty_b = 0;
         return reply_ident(d, f->seq, reply);
     }
     if (f->len != (uint8_t)(want + PROTO_AUTH_LEN)) {
@@ -392,6 +405,8 @@ uint8_t proto_dev_tick(proto_dev_t *d, uint32_t now_ms)
     d->armed = 0;
     d->pwm_ticks = 0;
     d->duty = 0;
+    d->pwm_ticks_b = 0;
+    d->duty_b = 0;
     d->fault = PROTO_FAULT_COMM_TIMEOUT;
     d->cmd_timeouts++;
     return 1;

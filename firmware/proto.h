@@ -1,5 +1,5 @@
 /*
- * smactl serial protocol v3: framing, CRC and command handling (see PROTOCOL.md).
+ * smactl serial protocol v4: framing, CRC and command handling (see PROTOCOL.md).
  *
  * Plain C99, no hardware access, no dynamic memory: the same file is compiled into the AVR
  * firmware (avr-gcc) and into the host unit tests and fuzzer (gcc, sanitizers).  Time enters
@@ -25,10 +25,10 @@ extern "C" {
 #define TEST_HANG 0 /* 1 only in the test build: enables the TEST_HANG command */
 #endif
 
-#define PROTO_VERSION 3u
+#define PROTO_VERSION 4u
 #define PROTO_FW_MAJOR 0u
-#define PROTO_FW_MINOR 3u
-#define PROTO_CHANNELS 1u
+#define PROTO_FW_MINOR 4u
+#define PROTO_CHANNELS 2u /* v4: A on OC1A (pin 9), B on OC1B (pin 10); SET_DUTY drives A alone */
 
 /* ---- wire format ---------------------------------------------------------------------- */
 
@@ -55,6 +55,7 @@ extern "C" {
 #define PROTO_CMD_ARM 0x04u
 #define PROTO_CMD_SET_TIMEOUT 0x05u
 #define PROTO_CMD_DISARM 0x06u
+#define PROTO_CMD_SET_DUTY2 0x07u /* v4: duty_a and duty_b in one frame (an antagonistic pair) */
 #define PROTO_CMD_TEST_HANG 0x7Fu
 
 /* replies (MCU -> host) */
@@ -63,7 +64,7 @@ extern "C" {
 #define PROTO_REPLY_ERROR 0xFFu
 #define PROTO_REPLY_BIT 0x80u /* TYPE >= 0x80: a reply; the MCU ignores such frames */
 #define PROTO_IDENT_LEN 18u
-#define PROTO_STATUS_LEN 21u
+#define PROTO_STATUS_LEN 23u /* v4: duty_b at offset 21 */
 #define PROTO_ERROR_LEN 2u
 /* v3: every command but HELLO starts with session u32 and counter u32 (the freshness rule) */
 #define PROTO_AUTH_LEN 8u
@@ -160,8 +161,10 @@ typedef struct {
     uint16_t hellos;     /* sessions begun in this epoch */
     uint32_t session;    /* proto_session(board_id, epoch, hellos); 0: none (no HELLO since boot) */
     uint32_t last_ctr;   /* counter of the last command accepted in this session */
-    uint16_t pwm_ticks;  /* PWM high ticks of 1024 to apply now, 0..PROTO_TICKS_MAX */
+    uint16_t pwm_ticks;  /* channel A: PWM high ticks of 1024 to apply now, 0..PROTO_TICKS_MAX */
     uint16_t duty;       /* the duty those ticks give, 0..DUTY_MAX, in 0.01 % (STATUS) */
+    uint16_t pwm_ticks_b; /* channel B (v4), as pwm_ticks; SET_DUTY sets it to 0 */
+    uint16_t duty_b;      /* the duty pwm_ticks_b gives (STATUS duty_b) */
     uint16_t timeout_ms; /* command watchdog period */
     uint32_t last_rx_ms; /* time of the last accepted command (it feeds the watchdog) */
     uint16_t cmd_timeouts;
@@ -170,8 +173,8 @@ typedef struct {
     uint32_t board_id;
 } proto_dev_t;
 
-/* Boot state: disarmed, duty 0; BROWNOUT latched if reset_cause has BORF, else WATCHDOG_RESET
- * if it has WDRF. */
+/* Boot state: disarmed, both channels duty 0; BROWNOUT latched if reset_cause has BORF, else
+ * WATCHDOG_RESET if it has WDRF. */
 void proto_dev_init(proto_dev_t *d, uint8_t reset_cause, uint32_t board_id, uint16_t epoch,
                     uint32_t now_ms);
 
@@ -194,22 +197,23 @@ uint32_t proto_session(uint32_t board_id, uint16_t epoch, uint16_t hellos);
  * returns its length (0: no reply).  *effects gets PROTO_EFFECT_* bits.  The parser supplies the
  * link counters for STATUS (it may be NULL: counters read as 0).  Order of the checks: a reply
  * TYPE is ignored (no reply, no effect); unknown TYPE -> UNKNOWN_CMD, wrong LEN -> BAD_LENGTH
- * (neither touches the session state); HELLO -> a new session (disarmed, duty 0), IDENT; any
+ * (neither touches the session state); HELLO -> a new session (disarmed, both duties 0), IDENT; any
  * other command whose session is not the current one -> BAD_SESSION, whose counter is not above
  * the last accepted one's -> STALE; else it is executed and its counter remembered.  Only a
  * command answered by something other than ERROR feeds the watchdog (HELLO does not). */
 size_t proto_handle(proto_dev_t *d, const proto_parser_t *p, const proto_frame_t *f,
                     uint32_t now_ms, uint8_t *reply, uint8_t *effects);
 
-/* Command watchdog: armed and no accepted command for more than timeout_ms -> duty 0, disarm,
- * latch COMM_TIMEOUT.  Returns 1 when it tripped on this call. */
+/* Command watchdog: armed and no accepted command for more than timeout_ms -> both duties 0,
+ * disarm, latch COMM_TIMEOUT.  Returns 1 when it tripped on this call. */
 uint8_t proto_dev_tick(proto_dev_t *d, uint32_t now_ms);
 
 /* PWM quantisation.  A commanded duty d (0.01 %, already <= DUTY_MAX) gives
  * ticks = min(round(d * 1024 / 10000), PROTO_TICKS_MAX), so 1..4 give 0 ticks (off) and the
  * applied duty never exceeds DUTY_MAX.  The applied duty reported in STATUS is
- * round(ticks * 10000 / 1024).  Ticks 0: the caller disconnects OC1A and drives the pin low;
- * otherwise OCR1A = ticks - 1 (the pin is high for OCR1A + 1 of 1024 clocks). */
+ * round(ticks * 10000 / 1024).  Ticks 0: the caller disconnects OC1A (OC1B) and drives the pin
+ * low; otherwise OCR1A (OCR1B) = ticks - 1 (the pin is high for OCR1x + 1 of 1024 clocks).  The
+ * same for both channels, each with its own ceiling check. */
 uint16_t proto_duty_to_ticks(uint16_t duty);
 uint16_t proto_ticks_to_duty(uint16_t ticks);
 

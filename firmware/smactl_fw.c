@@ -2,16 +2,19 @@
  * smactl tendon driver firmware: Arduino Uno (ATmega328P, 16 MHz), bare avr-libc.
  *
  * Hardware use (why: see firmware/README.md):
- *   PWM    OC1A = PB1 = Arduino pin 9, Timer1 fast PWM 10-bit (mode 7, TOP 0x3FF), no prescaler:
- *          16 MHz / 1024 = 15.625 kHz, 1024 steps.  Duty 0: OC1A disconnected, PB1 driven low.
+ *   PWM    channel A: OC1A = PB1 = Arduino pin 9; channel B (v4): OC1B = PB2 = Arduino pin 10.
+ *          Timer1 fast PWM 10-bit (mode 7, TOP 0x3FF), no prescaler: 16 MHz / 1024 = 15.625 kHz,
+ *          1024 steps, both channels on the one timer.  Duty 0 on a channel: its compare output
+ *          disconnected and its pin driven low.
  *   clock  Timer0 CTC, /64, OCR0A 249: a 1 kHz tick -> millis.
  *   UART0  250000 8N1 (U2X, UBRR 7: exact at 16 MHz) or BAUD=115200 (UBRR 16, +2.1 %, outside
  *          the datasheet's +-1.5 %), 64-byte RX and TX rings, interrupts.  FE0/DOR0 and a full
  *          RX ring count in rx_errors; a reply the full TX ring cannot take counts in tx_dropped.
  *   WDT    250 ms, reset in loop() only when the 1 kHz tick has advanced (a dead clock ISR
  *          resets the MCU); MCUSR saved and the WDT disabled in .init3.
- *   pin    PB1 driven low in .init1, the first code after the reset vector (before the stack
- *          and the C runtime): it floats only from reset to there (and through a bootloader).
+ *   pins   PB1 and PB2 driven low in .init1, the first code after the reset vector (before the
+ *          stack and the C runtime): they float only from reset to there (and through a
+ *          bootloader).
  *   EEPROM bytes 0-3: the board id (little-endian), made at the first boot (proto_board_id);
  *          bytes 4-5: the boot epoch, +1 at every boot (the session numbers' high half).
  *
@@ -35,21 +38,25 @@
 #endif
 
 #define PWM_TOP 0x3FFu
-#define PWM_PIN_BIT PB1 /* OC1A, Arduino pin 9 */
+#define PWM_PIN_BIT PB1   /* channel A: OC1A, Arduino pin 9 */
+#define PWM_PIN_B_BIT PB2 /* channel B: OC1B, Arduino pin 10 (v4) */
 #define RING_SIZE 64u   /* power of two */
 #define RING_MASK (RING_SIZE - 1u)
 #define EPOCH_EEPROM ((uint16_t *)4) /* EEPROM bytes 4-5: the boot epoch */
 
 /* ---- the output pin: low at the earliest point this program controls ---------------------- */
 
-/* .init1 runs right after the reset vector's jump, before .init2 sets up the stack and r1: two
- * single-instruction I/O writes that need neither.  PORTB is 0 after reset; cbi keeps it so. */
+/* .init1 runs right after the reset vector's jump, before .init2 sets up the stack and r1:
+ * single-instruction I/O writes that need neither.  PORTB is 0 after reset; cbi keeps it so.
+ * Channel A's pin first (as in v3), then channel B's. */
 void pin_low_at_reset(void) __attribute__((naked, used, section(".init1")));
 void pin_low_at_reset(void)
 {
     __asm__ __volatile__("cbi %0, %1\n\t"
-                         "sbi %2, %1" ::"I"(_SFR_IO_ADDR(PORTB)),
-                         "I"(PB1), "I"(_SFR_IO_ADDR(DDRB)));
+                         "sbi %2, %1\n\t"
+                         "cbi %0, %3\n\t"
+                         "sbi %2, %3" ::"I"(_SFR_IO_ADDR(PORTB)),
+                         "I"(PB1), "I"(_SFR_IO_ADDR(DDRB)), "I"(PB2));
 }
 
 /* ---- reset cause: read before the C runtime, WDT off so a watchdog reset cannot loop ------ */
@@ -184,7 +191,8 @@ static void uart_init(void)
 
 /* ---- PWM ---------------------------------------------------------------------------------- */
 
-static uint16_t g_applied; /* PWM high ticks of 1024 now on the pin */
+static uint16_t g_applied;   /* channel A: PWM high ticks of 1024 now on pin 9 */
+static uint16_t g_applied_b; /* channel B: on pin 10 */
 
 static void pwm_off(void)
 {
@@ -193,28 +201,45 @@ static void pwm_off(void)
     OCR1A = 0;
 }
 
+static void pwm_off_b(void)
+{
+    TCCR1A &= (uint8_t)~(_BV(COM1B1) | _BV(COM1B0)); /* OC1B disconnected */
+    PORTB &= (uint8_t)~_BV(PWM_PIN_B_BIT);            /* ... and the pin driven low */
+    OCR1B = 0;
+}
+
 static void pwm_init(void)
 {
-    PORTB &= (uint8_t)~_BV(PWM_PIN_BIT); /* already so since .init1; kept for clarity */
-    DDRB |= _BV(PWM_PIN_BIT);
+    PORTB &= (uint8_t)~(_BV(PWM_PIN_BIT) | _BV(PWM_PIN_B_BIT)); /* already so since .init1 */
+    DDRB |= _BV(PWM_PIN_BIT) | _BV(PWM_PIN_B_BIT);
     TCCR1A = _BV(WGM11) | _BV(WGM10); /* mode 7: fast PWM, 10-bit, TOP 0x3FF */
     TCCR1B = _BV(WGM12) | _BV(CS10);  /* clk/1 */
     pwm_off();
+    pwm_off_b();
     g_applied = 0;
+    g_applied_b = 0;
 }
 
-static void pwm_apply(uint16_t ticks)
+static void pwm_apply(uint16_t ticks, uint16_t ticks_b)
 {
-    if (ticks == g_applied) {
-        return;
+    if (ticks != g_applied) {
+        if (ticks == 0) {
+            pwm_off();
+        } else {
+            OCR1A = (uint16_t)(ticks - 1u); /* high for OCR1A + 1 of 1024; double-buffered */
+            TCCR1A |= _BV(COM1A1);          /* non-inverting */
+        }
+        g_applied = ticks;
     }
-    if (ticks == 0) {
-        pwm_off();
-    } else {
-        OCR1A = (uint16_t)(ticks - 1u); /* high for OCR1A + 1 of 1024; double-buffered */
-        TCCR1A |= _BV(COM1A1);          /* non-inverting */
+    if (ticks_b != g_applied_b) {
+        if (ticks_b == 0) {
+            pwm_off_b();
+        } else {
+            OCR1B = (uint16_t)(ticks_b - 1u); /* OCR1B is double-buffered like OCR1A */
+            TCCR1A |= _BV(COM1B1);
+        }
+        g_applied_b = ticks_b;
     }
-    g_applied = ticks;
 }
 
 /* ---- protocol glue ------------------------------------------------------------------------ */
@@ -225,7 +250,8 @@ static uint32_t g_now;
 
 static void sync_output(void)
 {
-    pwm_apply(g_dev.armed ? g_dev.pwm_ticks : 0u); /* disarmed is always off */
+    /* disarmed is always off, on both channels */
+    pwm_apply(g_dev.armed ? g_dev.pwm_ticks : 0u, g_dev.armed ? g_dev.pwm_ticks_b : 0u);
 }
 
 static void on_frame(void *ctx, const proto_frame_t *f)
@@ -301,7 +327,7 @@ static uint16_t boot_epoch(void)
 
 static void setup(void)
 {
-    pwm_init(); /* output off before anything else */
+    pwm_init(); /* both outputs off before anything else */
     TCCR0A = _BV(WGM01);             /* CTC */
     TCCR0B = _BV(CS01) | _BV(CS00);  /* clk/64 */
     OCR0A = (uint8_t)(F_CPU / 64UL / 1000UL - 1UL);

@@ -167,7 +167,7 @@ def test_harness_smoke(harness_build: pathlib.Path, tmp_path: pathlib.Path) -> N
         # IDENT: LEN 18, SEQ echoed, CRC computed by avr-libc's _crc_xmodem_update on the MCU
         assert reply[:4] == bytes([0x7E, 18, 5, 0x81]), reply.hex()
         assert binascii.crc_hqx(reply[1:22], 0xFFFF) == struct.unpack(">H", reply[22:24])[0]
-        assert reply[4] == 3 and reply[7] == 1  # protocol version 3, one channel
+        assert reply[4] == 4 and reply[7] == 2  # protocol version 4, two channels
         board_id = struct.unpack("<I", reply[13:17])[0]
         # the first session of epoch 0 (the EEPROM was erased), as the host computes it
         from smactl.drivers.mcu import frame as fr

@@ -211,6 +211,22 @@ def test_status_vector_decodes_to_fields() -> None:
     status = fr.decode_reply(parse(vec.data)[0])
     assert isinstance(status, fr.Status)
     assert (status.flags, status.duty, status.uptime_ms, status.frames_ok) == (1, 2500, 123456, 10)
+    assert (status.tx_dropped, status.rx_errors, status.duty_b) == (3, 2, 1250)  # v4: duty_b
+
+
+def test_set_duty2_vector_round_trips() -> None:
+    """v4: SET_DUTY2 carries the session, the counter, duty_a and duty_b (12 bytes)."""
+    vec = next(v for v in VECTORS.frames if v.name == "set_duty2")
+    f = parse(vec.data)[0]
+    assert f.type == fr.MsgType.SET_DUTY2 == 0x07
+    assert len(f.payload) == fr.COMMAND_PAYLOAD_LEN[fr.MsgType.SET_DUTY2] == 12
+    assert fr.split_auth(f)[0] == fr.Auth(0x12345678, 1)
+    assert fr.decode_u16x2_args(f) == (2500, 1250)
+    assert fr.encode_set_duty2(11, 2500, 1250, fr.Auth(0x12345678, 1)) == vec.data
+    with pytest.raises(fr.FrameError):
+        fr.encode_set_duty2(1, 0, 0x10000, fr.Auth(1, 1))
+    with pytest.raises(fr.FrameError):
+        fr.decode_u16x2_args(fr.Frame(0, fr.MsgType.SET_DUTY2, bytes(10)))
 
 
 def test_decode_reply_rejects_wrong_length_and_type() -> None:

@@ -57,7 +57,7 @@ def test_handshake_arms(virtual_mcu: VirtualMcu, link_to: Callable[..., McuLink]
     link = link_to(virtual_mcu)
     assert link.state is LinkState.CLOSED
     ident = link.connect()
-    assert ident.protocol_version == fr.PROTOCOL_VERSION and ident.channels == 1
+    assert ident.protocol_version == fr.PROTOCOL_VERSION and ident.channels == fr.CHANNELS == 2
     assert link.state is LinkState.OK
     assert virtual_mcu.status().armed and virtual_mcu.duty == 0.0
 

@@ -183,7 +183,7 @@ def test_model_tx_ring_drops_and_counts() -> None:
     got = fr.FrameParser().feed(out, 0.0)
     st = model.status(0.1)
     assert st.tx_dropped > 0 and len(got) + st.tx_dropped == 8
-    assert all(f.encode() in out for f in got) and len(out) == 27 * len(got)
+    assert all(f.encode() in out for f in got) and len(out) == 29 * len(got)
 
 
 def test_model_ident_board_id() -> None:
@@ -191,7 +191,7 @@ def test_model_ident_board_id() -> None:
     s = hello(model)
     ident = model_exchange(model, fr.encode_hello(1), 0.0)
     assert isinstance(ident, fr.Ident) and ident.board_id == 0xCAFE0001
-    assert ident.protocol_version == fr.PROTOCOL_VERSION == 3
+    assert ident.protocol_version == fr.PROTOCOL_VERSION == 4
     assert ident.session == fr.session_number(0xCAFE0001, 0, 2) != s.session
     assert ident.fault == 0
 

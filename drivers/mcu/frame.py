@@ -1,4 +1,4 @@
-"""Frame codec of the smactl serial protocol v3 (the spec is `firmware/PROTOCOL.md`).
+"""Frame codec of the smactl serial protocol v4 (the spec is `firmware/PROTOCOL.md`).
 
 Wire format: ``0x7E | LEN | SEQ | TYPE | PAYLOAD[LEN] | CRC_HI | CRC_LO``. Multi-byte payload
 fields are little-endian; the CRC-16/CCITT-FALSE over LEN..PAYLOAD is big-endian.
@@ -15,7 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4  # v4: two PWM channels (SET_DUTY2, STATUS duty_b); the host speaks v4 only
+CHANNELS = 2  # PWM channels of the v4 firmware (IDENT `channels`): A on pin 9, B on pin 10
 DEFAULT_BAUD = 250000  # exact at 16 MHz with U2X (115200 is +2.1 % off: a build option only)
 START = 0x7E
 REPLY_BIT = 0x80  # TYPE >= 0x80 is a reply; the MCU ignores reply-typed frames (echo loops)
@@ -42,6 +43,7 @@ class MsgType(IntEnum):
     ARM = 0x04
     SET_TIMEOUT = 0x05
     DISARM = 0x06
+    SET_DUTY2 = 0x07  # v4: duty_a and duty_b (an antagonistic pair) in one frame
     TEST_HANG = 0x7F
     IDENT = 0x81
     STATUS = 0x82
@@ -86,6 +88,7 @@ COMMAND_PAYLOAD_LEN: dict[int, int] = {
     MsgType.ARM: AUTH_LEN,
     MsgType.SET_TIMEOUT: AUTH_LEN + 2,
     MsgType.DISARM: AUTH_LEN,
+    MsgType.SET_DUTY2: AUTH_LEN + 4,
     MsgType.TEST_HANG: AUTH_LEN,
 }
 
@@ -285,9 +288,10 @@ class FrameParser:
 
 _IDENT = struct.Struct("<BBBBHHBIBI")
 _AUTH = struct.Struct("<II")
-_STATUS = struct.Struct("<BBHIHHHHBHH")
+_STATUS = struct.Struct("<BBHIHHHHBHHH")  # v4: 23 bytes, duty_b last
 _ERROR = struct.Struct("<BB")
 _U16 = struct.Struct("<H")
+_U16X2 = struct.Struct("<HH")
 
 
 @dataclass(frozen=True)
@@ -324,6 +328,7 @@ class Status:
     reset_cause: int
     tx_dropped: int = 0  # replies dropped because the MCU's TX ring was full (wraps)
     rx_errors: int = 0  # UART framing/overrun errors (FE0/DOR0, RX ring full) (wraps)
+    duty_b: int = 0  # v4: channel B's applied duty, as `duty` (0 after SET_DUTY)
 
     @property
     def armed(self) -> bool:
@@ -341,7 +346,7 @@ class Status:
         return _STATUS.pack(
             self.flags, self.fault, self.duty, self.uptime_ms, self.frames_ok,
             self.crc_errors, self.framing_errors, self.cmd_timeouts, self.reset_cause,
-            self.tx_dropped, self.rx_errors,
+            self.tx_dropped, self.rx_errors, self.duty_b,
         )
 
 
@@ -411,6 +416,15 @@ def encode_set_duty(seq: int, duty: int, auth: Auth) -> bytes:
     return encode_command(seq, MsgType.SET_DUTY, auth, _U16.pack(duty))
 
 
+def encode_set_duty2(seq: int, duty_a: int, duty_b: int, auth: Auth) -> bytes:
+    """SET_DUTY2 (v4): channel A's and channel B's duty in one frame, protocol units 0..10000
+    (0.01 %) each."""
+    for name, duty in (("duty_a", duty_a), ("duty_b", duty_b)):
+        if not 0 <= duty <= 0xFFFF:
+            raise FrameError(f"{name} {duty} does not fit u16")
+    return encode_command(seq, MsgType.SET_DUTY2, auth, _U16X2.pack(duty_a, duty_b))
+
+
 def encode_get_status(seq: int, auth: Auth) -> bytes:
     return encode_command(seq, MsgType.GET_STATUS, auth)
 
@@ -435,7 +449,7 @@ def encode_test_hang(seq: int, auth: Auth) -> bytes:
 
 class HostSession:
     """The host's side of one session: the number from the MCU's IDENT and the counter, one up
-    for every request (a retry is a new request). Tests use it to speak v3 by hand."""
+    for every request (a retry is a new request). Tests use it to speak v4 by hand."""
 
     def __init__(self, session: int, ctr: int = 0) -> None:
         self.session = session
@@ -451,6 +465,9 @@ class HostSession:
 
     def set_duty(self, seq: int, duty: int) -> bytes:
         return encode_set_duty(seq, duty, self.next())
+
+    def set_duty2(self, seq: int, duty_a: int, duty_b: int) -> bytes:
+        return encode_set_duty2(seq, duty_a, duty_b, self.next())
 
     def get_status(self, seq: int) -> bytes:
         return encode_get_status(seq, self.next())
@@ -479,3 +496,12 @@ def decode_u16_arg(frame: Frame) -> int:
         raise FrameError(f"arguments have {len(args)} bytes, expected 2")
     return int(_U16.unpack(args)[0])
 
+
+
+def decode_u16x2_args(frame: Frame) -> tuple[int, int]:
+    """(duty_a, duty_b) of SET_DUTY2 after the auth (MCU side); FrameError on a bad length."""
+    _auth, args = split_auth(frame)
+    if len(args) != _U16X2.size:
+        raise FrameError(f"arguments have {len(args)} bytes, expected 4")
+    a, b = _U16X2.unpack(args)
+    return int(a), int(b)

@@ -183,9 +183,9 @@ static size_t gen_valid(uint8_t *out, size_t cap)
     uint8_t len;
     uint32_t r = rnd_below(10);
     if (r < 7) { /* a command, usually with the right length */
-        static const uint8_t cmds[] = {1, 2, 3, 4, 5, 6, 0x7F};
+        static const uint8_t cmds[] = {1, 2, 3, 4, 5, 6, 7, 0x7F};
         type = cmds[rnd_below(sizeof cmds)];
-        len = (type == 2 || type == 5) ? 2 : 0;
+        len = (type == 2 || type == 5) ? 2 : (type == 7 ? 4 : 0);
         if (rnd_below(10) == 0) {
             len = (uint8_t)rnd_below(33);
         }
@@ -273,10 +273,13 @@ typedef struct {
 
 static int invariants_hold(const proto_dev_t *d)
 {
-    if (d->duty > DUTY_MAX || d->duty > 10000) {
+    if (d->duty > DUTY_MAX || d->duty > 10000 || d->duty_b > DUTY_MAX || d->duty_b > 10000) {
         return 0;
     }
-    if (!d->armed && d->duty != 0) {
+    if (d->pwm_ticks > PROTO_TICKS_MAX || d->pwm_ticks_b > PROTO_TICKS_MAX) {
+        return 0; /* v4: neither channel past its ceiling */
+    }
+    if (!d->armed && (d->duty != 0 || d->duty_b != 0 || d->pwm_ticks_b != 0)) {
         return 0;
     }
     if (d->fault != PROTO_FAULT_NONE && d->armed) {

@@ -197,6 +197,13 @@ static int set_duty(mcu_t *m, uint16_t duty, uint32_t now, proto_frame_t *out)
     return mcu_cmd(m, PROTO_CMD_SET_DUTY, pl, 2, now, out);
 }
 
+/* v4: SET_DUTY2, both channels in one frame */
+static int set_duty2(mcu_t *m, uint16_t a, uint16_t b, uint32_t now, proto_frame_t *out)
+{
+    uint8_t pl[4] = {u16_byte(a, 0), u16_byte(a, 1), u16_byte(b, 0), u16_byte(b, 1)};
+    return mcu_cmd(m, PROTO_CMD_SET_DUTY2, pl, 4, now, out);
+}
+
 /* ---- the shared vectors -------------------------------------------------------------------- */
 
 typedef struct {
@@ -212,7 +219,8 @@ static const field_t STATUS_FIELDS[] = {
     {"flags", 0, 1},           {"fault", 1, 1},           {"duty", 2, 2},
     {"uptime_ms", 4, 4},       {"frames_ok", 8, 2},       {"crc_errors", 10, 2},
     {"framing_errors", 12, 2}, {"cmd_timeouts", 14, 2},   {"reset_cause", 16, 1},
-    {"tx_dropped", 17, 2},     {"rx_errors", 19, 2},      {NULL, 0, 0}};
+    {"tx_dropped", 17, 2},     {"rx_errors", 19, 2},      {"duty_b", 21, 2},
+    {NULL, 0, 0}};
 static const field_t ERROR_FIELDS[] = {{"code", 0, 1}, {"request_type", 1, 1}, {NULL, 0, 0}};
 
 static void test_frame_vector(const vector_t *v)
@@ -728,6 +736,100 @@ static void test_watchdog_reset_boot(void)
           "duty after ARM");
 }
 
+/* v4: the pair.  Both channels follow the rules of SET_DUTY, each with its own ceiling; every
+ * way to off (watchdog, DISARM, HELLO, ARM) turns both off; SET_DUTY drives A and zeroes B. */
+static void test_pair(void)
+{
+    mcu_t m;
+    proto_frame_t r;
+    uint16_t ceiling = proto_ticks_to_duty(PROTO_TICKS_MAX);
+    mcu_boot(&m, PROTO_RESET_PORF, 0);
+    check(set_duty2(&m, 0, 100, 1, &r) && field(&r, 0, 1) == PROTO_ERR_NOT_ARMED &&
+              m.d.pwm_ticks_b == 0,
+          "pair", "B on while disarmed");
+    check(set_duty2(&m, 0, 0, 1, &r) && r.type == PROTO_REPLY_STATUS && r.len == PROTO_STATUS_LEN,
+          "pair", "0, 0 disarmed refused");
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 2, &r);
+    check(set_duty2(&m, 2500, 1250, 3, &r) && field(&r, 2, 2) == 2500 &&
+              field(&r, 21, 2) == 1250 && m.d.pwm_ticks == 256 && m.d.pwm_ticks_b == 128,
+          "pair", "2500/1250 applied %u/%u", (unsigned)field(&r, 2, 2),
+          (unsigned)field(&r, 21, 2));
+    /* the ceiling on each channel, alone and both at once */
+    check(set_duty2(&m, 10000, 10000, 4, &r) && field(&r, 2, 2) == ceiling &&
+              field(&r, 21, 2) == ceiling && m.d.pwm_ticks == PROTO_TICKS_MAX &&
+              m.d.pwm_ticks_b == PROTO_TICKS_MAX &&
+              ((field(&r, 0, 1) & PROTO_FLAG_CLAMPED) != 0) == (DUTY_MAX < 10000),
+          "pair", "both at full: %u/%u, ceiling %u", (unsigned)field(&r, 2, 2),
+          (unsigned)field(&r, 21, 2), ceiling);
+    check(set_duty2(&m, 100, 10000, 5, &r) && field(&r, 21, 2) == ceiling &&
+              m.d.pwm_ticks_b <= PROTO_TICKS_MAX && field(&r, 21, 2) <= DUTY_MAX &&
+              ((field(&r, 0, 1) & PROTO_FLAG_CLAMPED) != 0) == (DUTY_MAX < 10000),
+          "pair", "B at full: %u", (unsigned)field(&r, 21, 2));
+    check(set_duty2(&m, 10000, 100, 5, &r) && field(&r, 2, 2) == ceiling &&
+              ((field(&r, 0, 1) & PROTO_FLAG_CLAMPED) != 0) == (DUTY_MAX < 10000),
+          "pair", "A at full: %u", (unsigned)field(&r, 2, 2));
+    check(set_duty2(&m, 1000, 10001, 6, &r) && field(&r, 0, 1) == PROTO_ERR_BAD_ARG &&
+              m.d.duty == ceiling && m.d.pwm_ticks_b == proto_duty_to_ticks(100),
+          "pair", "B 10001 not refused or changed an output");
+    check(set_duty2(&m, 65535, 0, 6, &r) && field(&r, 0, 1) == PROTO_ERR_BAD_ARG, "pair",
+          "A 65535 not refused");
+    check(set_duty2(&m, 4, 5, 7, &r) && field(&r, 2, 2) == 0 && field(&r, 21, 2) == 10 &&
+              field(&r, 0, 1) == PROTO_FLAG_ARMED,
+          "pair", "quantisation per channel, CLAMPED cleared");
+    /* SET_DUTY (one channel) drives A and turns B off, as a v3 host expects */
+    set_duty2(&m, 1250, 2500, 8, &r);
+    check(set_duty(&m, 3000, 9, &r) && field(&r, 2, 2) == 2998 && field(&r, 21, 2) == 0 &&
+              m.d.pwm_ticks_b == 0,
+          "pair", "SET_DUTY left B at %u", (unsigned)field(&r, 21, 2));
+    /* every way to off turns both off */
+    set_duty2(&m, 1250, 2500, 10, &r);
+    mcu_cmd(&m, PROTO_CMD_DISARM, NULL, 0, 11, &r);
+    check(field(&r, 2, 2) == 0 && field(&r, 21, 2) == 0 && m.d.pwm_ticks_b == 0, "pair",
+          "DISARM left B on");
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 12, &r);
+    set_duty2(&m, 1250, 2500, 13, &r);
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 14, &r);
+    check(field(&r, 21, 2) == 0 && m.d.pwm_ticks_b == 0, "pair", "ARM left B on");
+    set_duty2(&m, 1250, 2500, 15, &r);
+    proto_frame_t ident;
+    mcu_cmd(&m, PROTO_CMD_HELLO, NULL, 0, 16, &ident);
+    check(!m.d.armed && m.d.pwm_ticks == 0 && m.d.pwm_ticks_b == 0 && m.d.duty_b == 0, "pair",
+          "HELLO left B on");
+    check(field(&ident, 0, 1) == 4 && field(&ident, 3, 1) == 2, "pair", "IDENT v%u, %u channels",
+          (unsigned)field(&ident, 0, 1), (unsigned)field(&ident, 3, 1));
+    /* the command watchdog turns both off */
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 1000, &r);
+    check(set_duty2(&m, 0, 5000, 1010, &r) && field(&r, 21, 2) == 5000, "pair", "B 5000");
+    check(proto_dev_tick(&m.d, 1210) == 0 && m.d.pwm_ticks_b == 512, "pair", "tripped early");
+    check(proto_dev_tick(&m.d, 1211) == 1 && m.d.pwm_ticks == 0 && m.d.pwm_ticks_b == 0 &&
+              m.d.duty_b == 0 && m.d.fault == PROTO_FAULT_COMM_TIMEOUT,
+          "pair", "watchdog left B on");
+    check(set_duty2(&m, 0, 100, 1220, &r) && field(&r, 0, 1) == PROTO_ERR_NOT_ARMED, "pair",
+          "B accepted after the trip");
+    /* SET_DUTY2 feeds the watchdog like SET_DUTY; a refused one does not */
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 2000, &r);
+    set_duty2(&m, 100, 100, 2150, &r);
+    check(proto_dev_tick(&m.d, 2300) == 0, "pair", "SET_DUTY2 did not feed the watchdog");
+    set_duty2(&m, 100, 10001, 2340, &r); /* BAD_ARG */
+    check(proto_dev_tick(&m.d, 2351) == 1, "pair", "a refused SET_DUTY2 fed the watchdog");
+    /* the freshness rule holds for SET_DUTY2 */
+    mcu_cmd(&m, PROTO_CMD_ARM, NULL, 0, 3000, &r);
+    uint8_t fr2[PROTO_MAX_FRAME];
+    uint8_t args[4] = {0x10, 0x27, 0x10, 0x27}; /* 10000, 10000 */
+    size_t n2 = auth_frame(fr2, 77, PROTO_CMD_SET_DUTY2, m.session, m.ctr, args, 4);
+    mcu_send(&m, fr2, n2, 3001);
+    check(m.d.pwm_ticks_b == 0 && reply_error_code(&m) == PROTO_ERR_STALE, "pair",
+          "a replayed counter drove B");
+    n2 = auth_frame(fr2, 78, PROTO_CMD_SET_DUTY2, m.session ^ 1u, m.ctr + 1u, args, 4);
+    mcu_send(&m, fr2, n2, 3002);
+    check(m.d.pwm_ticks_b == 0 && reply_error_code(&m) == PROTO_ERR_BAD_SESSION, "pair",
+          "another session drove B");
+    n2 = auth_frame(fr2, 79, PROTO_CMD_SET_DUTY2, m.session, m.ctr + 1u, args, 2);
+    mcu_send(&m, fr2, n2, 3003);
+    check(m.d.pwm_ticks_b == 0 && reply_error_code(&m) == PROTO_ERR_BAD_LENGTH, "pair",
+          "SET_DUTY2 of LEN 10 not refused");
+}
+
 static void test_duty_rules(void)
 {
     mcu_t m;
@@ -855,6 +957,7 @@ int main(int argc, char **argv)
     test_command_watchdog();
     test_watchdog_reset_boot();
     test_duty_rules();
+    test_pair();
     test_test_hang();
     test_duty_to_ticks();
     test_disarm_keeps_fault_arm_clears();

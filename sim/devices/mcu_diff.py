@@ -18,10 +18,10 @@ Two firmware sides:
   write so the TX ring never fills), and masks STATUS `uptime_ms` (a reply can fall either side
   of a millisecond tick); the CRCs of both sides are still checked.
 
-Step kinds: valid commands (fresh SEQ), duplicates and replayed older SEQs, multi-frame writes,
-corrupted and truncated frames, reply-typed frames (echoes), unknown TYPEs and wrong lengths,
-garbage, false starts with a frame behind them, frames split across a gap, and gaps long
-enough for the command watchdog.
+Step kinds: valid commands (fresh SEQ; v4's two-channel SET_DUTY2 among them), duplicates
+and replayed older SEQs, multi-frame writes, corrupted and truncated frames, reply-typed frames
+(echoes), unknown TYPEs and wrong lengths, garbage, false starts with a frame behind them, frames
+split across a gap, and gaps long enough for the command watchdog.
 """
 
 from __future__ import annotations
@@ -104,11 +104,11 @@ class _Gen:
         r = self.rng.random()
         seq = self.fresh()
         if r < 0.35:
-            duty = self.rng.choice(
-                [0, 1, 4, 5, 100, 2500, 3000, 5000, 6005, 9999, 10000, 10001, 65535]
-                + [self.rng.randrange(10001) for _ in range(4)]
-            )
-            out = fr.encode_set_duty(seq, duty, self.auth())
+            duty = self._duty()
+            if self.rng.random() < 0.4:  # v4: the pair's two duties in one frame
+                out = fr.encode_set_duty2(seq, duty, self._duty(), self.auth())
+            else:
+                out = fr.encode_set_duty(seq, duty, self.auth())
         elif r < 0.5:
             out = fr.encode_get_status(seq, self.auth())
         elif r < 0.65:
@@ -126,13 +126,19 @@ class _Gen:
                                              self.shadow.hellos + self.hellos_ahead)
             self.ctr = 0
         elif r < 0.92:
-            out = fr.encode(seq, self.rng.choice([0x00, 0x07, 0x33, 0x7E, 0x7F]),
+            out = fr.encode(seq, self.rng.choice([0x00, 0x08, 0x33, 0x7E, 0x7F]),
                             self.auth().payload() if self.rng.random() < 0.5 else b"")
         else:
-            t = self.rng.choice([1, 2, 3, 4, 5, 6])
-            out = fr.encode(seq, t, bytes(self.rng.choice([0, 1, 3, 7, 9, 11, 32])))
+            t = self.rng.choice([1, 2, 3, 4, 5, 6, 7])
+            out = fr.encode(seq, t, bytes(self.rng.choice([0, 1, 3, 7, 9, 11, 12, 13, 32])))
         self.history.append(out)
         return out
+
+    def _duty(self) -> int:
+        return self.rng.choice(
+            [0, 1, 4, 5, 100, 2500, 3000, 5000, 6005, 9999, 10000, 10001, 65535]
+            + [self.rng.randrange(10001) for _ in range(4)]
+        )
 
     def reply_frame(self) -> bytes:
         seq = self.rng.randrange(256)

@@ -1,4 +1,4 @@
-"""A virtual tendon-driver MCU speaking protocol v3 (`firmware/PROTOCOL.md`) on a real pty.
+"""A virtual tendon-driver MCU speaking protocol v4 (`firmware/PROTOCOL.md`) on a real pty.
 
 Two parts:
 - `McuModel`: the firmware's behaviour as a pure state machine (bytes and a time in, reply
@@ -23,7 +23,8 @@ Two parts:
 - `VirtualMcu`: a pty server around the model in a thread. The slave side is put in raw mode
   and reached through a symlink at a path the caller chooses, so the host talks to it with
   pyserial exactly as to a USB serial port. The applied duty is exposed (`duty`, `events`, a
-  queue and a callback) so a plant can be driven by it.
+  queue and a callback) so a plant can be driven by it; v4's channel B (`duty_b`, the events'
+  `duty_b`) too, for an antagonistic pair.
 
 Run standalone: ``smactl virtual-mcu --link /tmp/smactl-mcu`` (controller.cli.simulate).
 """
@@ -55,8 +56,8 @@ DEFAULT_BOARD_ID = 0x5EED0001
 class McuConfig:
     protocol_version: int = fr.PROTOCOL_VERSION
     fw_major: int = 0
-    fw_minor: int = 3
-    channels: int = 1
+    fw_minor: int = 4
+    channels: int = fr.CHANNELS  # what IDENT reports (the v4 firmware: 2)
     duty_max: int = fr.DUTY_FULL  # compile-time ceiling, 0..10000
     timeout_ms: int = 200  # command watchdog at boot
     test_build: bool = False  # TEST_HANG answered (spins) instead of UNKNOWN_CMD
@@ -110,8 +111,10 @@ class McuModel:
         self.last_byte_ms = 0
         self.frames_ok = 0  # command frames only: reply-typed ones are dropped uncounted
         self.armed = False
-        self.ticks = 0  # PWM high ticks of 1024
+        self.ticks = 0  # channel A: PWM high ticks of 1024
         self.duty = 0  # what those ticks give, 0.01 %
+        self.ticks_b = 0  # channel B (v4): the same
+        self.duty_b = 0
         self.clamped = False
         if reset_cause & fr.ResetCause.BORF:
             self.fault = fr.FaultCode.BROWNOUT
@@ -159,6 +162,7 @@ class McuModel:
             crc_errors=c.crc_errors & 0xFFFF, framing_errors=c.framing_errors & 0xFFFF,
             cmd_timeouts=self.cmd_timeouts & 0xFFFF, reset_cause=self.reset_cause,
             tx_dropped=self.tx_dropped & 0xFFFF, rx_errors=self.rx_errors & 0xFFFF,
+            duty_b=self.duty_b,
         )
 
     def ident(self) -> fr.Ident:
@@ -225,7 +229,7 @@ class McuModel:
 
     def _watchdog(self, now_ms: int) -> None:
         if self.armed and now_ms - self.last_rx_ms > self.timeout_ms:
-            self.ticks = self.duty = 0
+            self._off()
             self.armed = False
             self.fault = fr.FaultCode.COMM_TIMEOUT
             self.cmd_timeouts += 1
@@ -299,7 +303,7 @@ class McuModel:
                     break
             self.last_ctr = 0
             self.armed = False
-            self.ticks = self.duty = 0
+            self._off()
             return self.ident()
         auth, _args = fr.split_auth(f)
         if self.session == 0 or auth.session != self.session:
@@ -316,32 +320,42 @@ class McuModel:
 
     def _execute(self, f: fr.Frame, now_ms: int) -> fr.Reply | None:
         t = f.type
-        if t == fr.MsgType.SET_DUTY:
-            duty = fr.decode_u16_arg(f)
-            if duty > fr.DUTY_FULL:
+        if t in (fr.MsgType.SET_DUTY, fr.MsgType.SET_DUTY2):
+            # SET_DUTY drives channel A and turns B off; SET_DUTY2 (v4) both, or neither
+            duty_a, duty_b = (fr.decode_u16x2_args(f) if t == fr.MsgType.SET_DUTY2
+                              else (fr.decode_u16_arg(f), 0))
+            if duty_a > fr.DUTY_FULL or duty_b > fr.DUTY_FULL:
                 return fr.ErrorReply(fr.ErrorCode.BAD_ARG, t)
-            if duty > 0 and (not self.armed or self.fault):
+            if (duty_a > 0 or duty_b > 0) and (not self.armed or self.fault):
                 return fr.ErrorReply(fr.ErrorCode.NOT_ARMED, t)
-            self.clamped = duty > self.config.duty_max
-            self.ticks = fr.pwm_ticks(duty, self.config.duty_max)
+            duty_max = self.config.duty_max  # the ceiling, per channel
+            self.clamped = duty_a > duty_max or duty_b > duty_max
+            self.ticks = fr.pwm_ticks(duty_a, duty_max)
             self.duty = fr.ticks_duty(self.ticks)
+            self.ticks_b = fr.pwm_ticks(duty_b, duty_max)
+            self.duty_b = fr.ticks_duty(self.ticks_b)
         elif t == fr.MsgType.ARM:
             self.fault = fr.FaultCode.NONE
             self.armed = True
             self.clamped = False
-            self.ticks = self.duty = 0  # as the firmware: armed, but off until SET_DUTY
+            self._off()  # as the firmware: armed, but off until SET_DUTY
         elif t == fr.MsgType.SET_TIMEOUT:
             timeout_ms = fr.decode_u16_arg(f)
             if not fr.TIMEOUT_MIN_MS <= timeout_ms <= fr.TIMEOUT_MAX_MS:
                 return fr.ErrorReply(fr.ErrorCode.BAD_ARG, t)
             self.timeout_ms = timeout_ms
         elif t == fr.MsgType.DISARM:  # a latched fault stays latched (only ARM clears it)
-            self.ticks = self.duty = 0
+            self._off()
             self.armed = False
         elif t == fr.MsgType.TEST_HANG:
             self.hung_since_ns = self.boot_ns + now_ms * NS_PER_MS
             return None
         return self._status(now_ms)
+
+    def _off(self) -> None:
+        """Both channels off (HELLO, ARM, DISARM, the command watchdog)."""
+        self.ticks = self.duty = 0
+        self.ticks_b = self.duty_b = 0
 
 
 def _ns(t_s: float) -> int:
@@ -356,7 +370,8 @@ DutyCallback = Callable[[float, float], None]
 @dataclass(frozen=True)
 class DutyEvent:
     t_s: float  # time.monotonic() when the MCU applied it
-    duty: float  # 0..1
+    duty: float  # 0..1, channel A
+    duty_b: float = 0.0  # 0..1, channel B (v4; 0 for a single tendon)
 
 
 @dataclass
@@ -472,9 +487,15 @@ class VirtualMcu:
 
     @property
     def duty(self) -> float:
-        """Applied duty, 0..1."""
+        """Applied duty of channel A, 0..1."""
         with self._lock:
             return self.model.duty / fr.DUTY_FULL
+
+    @property
+    def duty_b(self) -> float:
+        """Applied duty of channel B (v4), 0..1."""
+        with self._lock:
+            return self.model.duty_b / fr.DUTY_FULL
 
     def status(self) -> fr.Status:
         with self._lock:
@@ -485,9 +506,10 @@ class VirtualMcu:
 
     def _record_duty(self, now_s: float) -> None:
         duty = self.model.duty / fr.DUTY_FULL
-        last = self.events[-1].duty if self.events else 0.0
-        if duty != last:
-            event = DutyEvent(now_s, duty)
+        duty_b = self.model.duty_b / fr.DUTY_FULL
+        last = (self.events[-1].duty, self.events[-1].duty_b) if self.events else (0.0, 0.0)
+        if (duty, duty_b) != last:
+            event = DutyEvent(now_s, duty, duty_b)
             self.events.append(event)
             self.duty_queue.put(event)
             if self.on_duty is not None:
