@@ -103,6 +103,18 @@ def test_simavr_firmware_and_model_agree(simavr_build: dict) -> None:
     assert last is not None and last.cmd_timeouts > 5, last
 
 
+def _pair_exercised(accepted: list[fr.Frame], outputs: list[bytes]) -> tuple[int, int]:
+    """(SET_DUTY2 commands accepted, STATUS replies with channel B on): v4's second channel
+    has to be driven under the same timing as the first."""
+    duty2 = sum(1 for f in accepted if f.type == fr.MsgType.SET_DUTY2)
+    b_on = 0
+    for out in outputs:
+        for f in fr.FrameParser().feed(out, 0.0):
+            reply = fr.decode_reply(f)
+            b_on += isinstance(reply, fr.Status) and reply.duty_b > 0
+    return duty2, b_on
+
+
 def _replays_applied(steps: list[mcu_diff.Step], accepted: list[fr.Frame]) -> int:
     """Commands accepted more than once by (session, counter): a replay applied. With the
     generator's replayed and far-replayed frames there are plenty of chances."""
@@ -127,6 +139,8 @@ def test_host_build_and_model_agree_under_hostile_timing(diff_driver: None, seed
     kinds = Counter(k for s in steps for k in s.what.split("+"))
     assert kinds["replayed"] > 50 and kinds["replayed-far"] > 50, kinds
     assert _replays_applied(steps, accepted) == 0
+    duty2, b_on = _pair_exercised(accepted, firmware)
+    assert duty2 > 50 and b_on > 20, (duty2, b_on)
 
 
 @pytest.mark.simavr
@@ -145,3 +159,5 @@ def test_simavr_firmware_and_model_agree_under_hostile_timing(simavr_build: dict
     assert census["STATUS"] > 100 and census["STALE"] > 10 and census["BAD_SESSION"] > 10, census
     assert last is not None and last.framing_errors > 20, last
     assert _replays_applied(steps, accepted) == 0
+    duty2, b_on = _pair_exercised(accepted, firmware)
+    assert duty2 > 10 and b_on > 5, (duty2, b_on)

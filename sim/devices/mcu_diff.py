@@ -215,15 +215,24 @@ class _Gen:
         return t_ns
 
 
-def _edge_clear(t_ns: int, n_bytes: int, byte_ns: int, guard_ns: int = 30_000) -> int:
+# simavr 1.6's UART model takes a little longer per byte than the wire (measured at 250000
+# baud: the last byte of an n-byte write is stamped about 15 us + n x 3.4..4.2 us after the
+# model's arrival time, firmware/README.md), so a long write drifts behind the model's clock.
+SIMAVR_UART_LAG_PER_BYTE_NS = 4_500
+
+
+def _edge_clear(t_ns: int, n_bytes: int, byte_ns: int, guard_ns: int = 30_000,
+                lag_per_byte_ns: int = SIMAVR_UART_LAG_PER_BYTE_NS) -> int:
     """`t_ns` moved later (by < 1 ms) so that the first and the last byte of a write starting
     there arrive at least `guard_ns` from a tick of the 1 ms clock (simavr: an ISR stamps a byte
-    some cycles after it arrived; a byte that close to a tick could be stamped either side)."""
+    some cycles after it arrived; a byte that close to a tick could be stamped either side), in
+    the model's timing and in simavr's, which lags by up to `lag_per_byte_ns` a byte."""
     for shift in range(0, NS_PER_MS, 10_000):
         ok = True
         for k in (1, n_bytes):
-            phase = (t_ns + shift + k * byte_ns) % NS_PER_MS
-            if phase < guard_ns or phase > NS_PER_MS - guard_ns:
+            at = t_ns + shift + k * byte_ns
+            lo, hi = at - guard_ns, at + k * lag_per_byte_ns + guard_ns
+            if lo // NS_PER_MS != hi // NS_PER_MS:
                 ok = False
         if ok:
             return t_ns + shift
@@ -283,7 +292,10 @@ def generate(
                 gap = g.rng.randrange(0, 10 * NS_PER_MS)
             else:
                 gap = g.gap_ns()
-            # the next write starts after this one is on the wire (steps never overlap)
+            # the next write starts after this one is on the wire (steps never overlap; robust:
+            # nor in simavr, whose UART lags the wire a little)
+            if robust and hostile:
+                wire_ns += len(piece) * SIMAVR_UART_LAG_PER_BYTE_NS
             t += max(gap, wire_ns) if not hostile else wire_ns + gap
             if robust:
                 g.shadow.advance_ns(t - 1)
