@@ -5,7 +5,8 @@ One port class over a transport (`drivers.mcu.transport.Transport`): a serial po
 the virtual-time wire into the firmware's Python twin for lockstep runs
 (`sim.devices.inprocess_mcu.InProcessMcu`). Everything below holds for both.
 
-The daemon calls `link.command(duty)` once per 50 Hz cycle, and `link.activate()` /
+The daemon calls `link.command(duty)` once per 50 Hz cycle (an antagonistic pair:
+`link.command_pair(duty_a, duty_b)`, with `McuLinkConfig(channels=2)`), and `link.activate()` /
 `link.deactivate()` when its safety supervisor's arming decision changes. A call never blocks
 longer than `command_budget_s` (12 ms by default, well inside the 20 ms period) and never
 raises for a transient problem; the returned `McuStatus` says whether the MCU is applying what
@@ -32,11 +33,13 @@ States (`link.state`), judged on time, not on consecutive misses:
   is a `WrongBoardError`.
 - CLOSED: before connect() / after close().
 
-Protocol v3 (firmware/PROTOCOL.md). HELLO refuses a firmware of another protocol version
-(`WrongFirmwareError`, saying what to flash). Every command carries the session the MCU's IDENT
-announced and a counter one up per request, so a retry is a new counter (and a new SEQ, which
-only pairs replies with requests). ERROR STALE (a replayed or duplicated frame reached the MCU)
-is counted (`stats().stale_errors`) and retried with a new counter, never answered with HELLO.
+Protocol v4 (firmware/PROTOCOL.md; v4 = v3 plus the second PWM channel). HELLO refuses a
+firmware of another protocol version, v3 included (`WrongFirmwareError`, saying what to flash),
+and a pair link (`channels=2`) a board whose IDENT reports fewer than two channels. Every
+command carries the session the MCU's IDENT announced and a counter one up per request, so a
+retry is a new counter (and a new SEQ, which only pairs replies with requests). ERROR STALE (a
+replayed or duplicated frame reached the MCU) is counted (`stats().stale_errors`) and retried
+with a new counter, never answered with HELLO.
 ERROR BAD_SESSION (the MCU was reset, or is not in our session) drops the session
 (`stats().session_losses`) and goes back to the handshake: HELLO, the IDENT's version and board
 id checked, then ARM if allowed. So does an unexpected NOT_ARMED: every way back to RUN goes
@@ -190,6 +193,22 @@ class McuLink:
             raise McuLinkError("McuLink.command() before connect()")
         self.transport.sync()
         return self._result(self.machine.command(duty, self.transport.now()))
+
+    def command_pair(self, duty_a: float, duty_b: float) -> McuStatus:
+        """SET_DUTY2 (protocol v4): both tendons of an antagonistic pair (duties 0..1) in one
+        frame, with `command`'s retries, recovery and arming rules; `McuStatus.duty` and
+        `duty_b` report what each channel applies. Needs `McuLinkConfig.channels` 2 (so the
+        handshake refused any board without two channels)."""
+        for name, duty in (("duty_a", duty_a), ("duty_b", duty_b)):
+            if not (math.isfinite(duty) and 0.0 <= duty <= 1.0):
+                raise ValueError(f"{name} {duty!r} outside 0..1")
+        if self.config.channels < 2:
+            raise McuLinkError("McuLink.command_pair() needs McuLinkConfig(channels=2) (mcu."
+                               "channels: 2): a one-channel link never checked the board has two")
+        if not self.machine.started:
+            raise McuLinkError("McuLink.command_pair() before connect()")
+        self.transport.sync()
+        return self._result(self.machine.command_pair(duty_a, duty_b, self.transport.now()))
 
     @property
     def active(self) -> bool:

@@ -62,8 +62,14 @@ class McuLinkConfig:
     backoff_max_s: float = 2.0
     rtt_window: int = 500
     inter_byte_timeout_s: float = fr.INTER_BYTE_TIMEOUT_S
+    # PWM channels the host drives: 1, one tendon (`command`); 2, an antagonistic pair
+    # (`command_pair`), which needs a board whose IDENT reports 2 channels (protocol v4): any
+    # other is refused at the handshake (WrongFirmwareError), never driven on one channel
+    channels: int = 1
 
     def __post_init__(self) -> None:
+        if self.channels not in (1, 2):
+            raise ValueError(f"channels={self.channels}: 1 (one tendon) or 2 (a pair)")
         t = self.watchdog_timeout_ms
         if t is not None and not fr.TIMEOUT_MIN_MS <= t <= fr.TIMEOUT_MAX_MS:
             raise ValueError(
@@ -292,9 +298,15 @@ class LinkMachine:
 
     def command(self, duty: float, now_s: float) -> Step:
         """SET_DUTY (duty 0..1, already validated; 0 while deactivated), with the retries and
-        recovery steps that fit the budget."""
+        recovery steps that fit the budget. It drives channel A; a v4 MCU turns B off."""
         return self._begin(self._op_command(duty, self.active and self.config.allow_arm),
                            now_s)
+
+    def command_pair(self, duty_a: float, duty_b: float, now_s: float) -> Step:
+        """SET_DUTY2 (v4; duties 0..1, already validated; both 0 while deactivated): both
+        channels of an antagonistic pair in one frame, as `command` does for one."""
+        return self._begin(
+            self._op_command(duty_a, self.active and self.config.allow_arm, duty_b), now_s)
 
     def simple(self, type_: int, now_s: float) -> Step:
         """ARM, DISARM or GET_STATUS, with retries within the budget."""
@@ -449,10 +461,19 @@ class LinkMachine:
 
     # -- operation bodies ------------------------------------------------------------------
 
-    def _op_command(self, duty: float, allow_arm: bool) -> Op:
+    def _op_command(self, duty: float, allow_arm: bool, duty_b: float | None = None) -> Op:
+        """One channel (`duty_b` None: SET_DUTY) or the pair (SET_DUTY2)."""
         self.counts.commands += 1
         raw = round(duty * fr.DUTY_FULL) if self.active else 0
+        raw_b = round(duty_b * fr.DUTY_FULL) if self.active and duty_b is not None else 0
         sent_duty = False
+        name = "SET_DUTY" if duty_b is None else "SET_DUTY2"
+
+        def request(s: int) -> bytes:
+            if duty_b is None:
+                return fr.encode_set_duty(s, raw, self.next_auth())
+            return fr.encode_set_duty2(s, raw, raw_b, self.next_auth())
+
         try:
             while True:
                 yield from self._check_silence()
@@ -471,23 +492,23 @@ class LinkMachine:
                         continue
                     return (yield from self._not_armed_status())
                 sent_duty = True
-                reply, rtt, seq = yield from self._exchange(
-                    lambda s: fr.encode_set_duty(s, raw, self.next_auth()), ("SET_DUTY", raw))
+                reply, rtt, seq = yield from self._exchange(request, (name, raw, raw_b))
                 if reply is None or isinstance(reply, fr.Ident):
                     continue
                 if isinstance(reply, fr.ErrorReply):
                     self._on_error(reply, seq)
                     if reply.code == fr.ErrorCode.BAD_ARG:  # a retry would get the same
-                        return replace(self._stale("MCU error BAD_ARG for SET_DUTY"),
+                        return replace(self._stale(f"MCU error BAD_ARG for {name}"),
                                        rtt_s=rtt, seq=seq)
                     # NOT_ARMED or BAD_SESSION: HELLO (identity, a new session) next; STALE
                     # or a mangled frame: retry with a new counter
                     continue
                 self.counts.consecutive_misses = 0
-                report = self._duty_report(reply, raw, rtt, seq)
-                if not self.active and duty > 0.0:
+                report = self._duty_report(reply, raw, rtt, seq, raw_b)
+                if not self.active and (duty > 0.0 or (duty_b or 0.0) > 0.0):
+                    asked = f"{duty:.4f}" if duty_b is None else f"{duty:.4f}, {duty_b:.4f}"
                     report = replace(report, ok=False, error=report.error or (
-                        f"link deactivated: duty 0 sent, not the {duty:.4f} asked"))
+                        f"link deactivated: duty 0 sent, not the {asked} asked"))
                 return report
         except PortGoneError as exc:
             yield from self._lose_port(f"port failed: {exc}")
@@ -497,7 +518,7 @@ class LinkMachine:
             c.misses += 1
             c.consecutive_misses += 1
             tries = self.config.max_tries - self._tries_left
-            return self._stale(f"no reply to SET_DUTY ({tries} tries)")
+            return self._stale(f"no reply to {name} ({tries} tries)")
         return self._not_running()
 
     def _op_simple(self, type_: int) -> Op:
@@ -661,17 +682,20 @@ class LinkMachine:
     # -- replies ---------------------------------------------------------------------------
 
     def _duty_report(
-        self, reply: fr.Status, raw: int, rtt: float | None, seq: int
+        self, reply: fr.Status, raw: int, rtt: float | None, seq: int, raw_b: int = 0
     ) -> McuStatus:
         if self._mcu_reset_seen(reply):
             return self._report(reply, ok=False, rtt=rtt, seq=seq, error="MCU reset")
         duty_max = self.ident.duty_max if self.ident else fr.DUTY_FULL
         expected = fr.applied_duty(raw, duty_max)
+        expected_b = fr.applied_duty(raw_b, duty_max)  # SET_DUTY: channel B off (0)
         # STATUS reports the applied duty (ceiling, then the PWM's 1/1024 steps). Within one
         # PWM step of what the firmware would apply counts as applied: an MCU that reports the
-        # exact duty (the simulator) is as right as one that reports its quantised ticks.
-        ok = (reply.fault == fr.FaultCode.NONE and reply.duty <= duty_max
-              and abs(reply.duty - expected) <= DUTY_TOLERANCE)
+        # exact duty (the simulator) is as right as one that reports its quantised ticks. The
+        # same for channel B (v4), each under its own ceiling.
+        ok = (reply.fault == fr.FaultCode.NONE
+              and reply.duty <= duty_max and abs(reply.duty - expected) <= DUTY_TOLERANCE
+              and reply.duty_b <= duty_max and abs(reply.duty_b - expected_b) <= DUTY_TOLERANCE)
         if reply.armed and not reply.fault:
             self._applied_since_arm = True
         error = None
@@ -680,6 +704,8 @@ class LinkMachine:
             self._on_fault(reply)
         elif reply.duty != expected:
             error = f"MCU applies duty {reply.duty}, commanded {expected}"
+        elif reply.duty_b != expected_b:
+            error = f"MCU applies duty_b {reply.duty_b}, commanded {expected_b}"
         return self._report(reply, ok=ok, rtt=rtt, seq=seq, error=error)
 
     def _report(
@@ -879,13 +905,23 @@ class LinkMachine:
         self._silent_since_s = None
 
     def _check_version(self, ident: fr.Ident) -> None:
+        pair = self.config.channels > 1
+        why = ""
         if ident.protocol_version != fr.PROTOCOL_VERSION:
+            why = (f"the MCU speaks protocol version {ident.protocol_version} (firmware "
+                   f"{ident.fw_major}.{ident.fw_minor}), this host speaks version "
+                   f"{fr.PROTOCOL_VERSION}")
+            if pair:
+                why += " (a tendon pair needs protocol 4's two PWM channels)"
+        elif ident.channels < self.config.channels:
+            # A pair on a board with one output would drive one tendon of two: refused.
+            why = (f"a tendon pair needs {self.config.channels} PWM channels, the MCU reports "
+                   f"{ident.channels} (firmware {ident.fw_major}.{ident.fw_minor})")
+        if why:
             self.started = False
             self.phase = Phase.CLOSED
             raise WrongFirmwareError(
-                f"wrong firmware or protocol version on {self.port_name}: the MCU speaks "
-                f"protocol version {ident.protocol_version} (firmware {ident.fw_major}."
-                f"{ident.fw_minor}), this host speaks version {fr.PROTOCOL_VERSION}; flash the "
+                f"wrong firmware or protocol version on {self.port_name}: {why}; flash the "
                 f"firmware of protocol version {fr.PROTOCOL_VERSION} from this repository "
                 f"(make -C firmware upload PORT={self.port_name})"
             )

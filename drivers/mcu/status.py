@@ -84,6 +84,7 @@ class McuStatus:
     fresh: bool  # the fields come from this call's reply
     error: str | None  # why `ok` is False, in words
     link_state: LinkState
+    duty_b: float = 0.0  # v4: channel B's applied duty 0..1 (0 after a one-channel command)
 
     @property
     def mcu_fault(self) -> McuFault:
@@ -109,5 +110,5 @@ class McuStatus:
             uptime_ms=st.uptime_ms, frames_ok=st.frames_ok, crc_errors=st.crc_errors,
             framing_errors=st.framing_errors, cmd_timeouts=st.cmd_timeouts,
             reset_cause=st.reset_cause, rtt_s=rtt_s, seq=seq, fresh=True, error=error,
-            link_state=state,
+            link_state=state, duty_b=st.duty_b / fr.DUTY_FULL,
         )

@@ -133,3 +133,8 @@ class InProcessMcu(McuLink):
         """The duty the MCU applies at ``now_s`` (its watchdogs run first), 0..1."""
         self.model.tick(max(now_s, self.wire.now_s))
         return self.model.duty / fr.DUTY_FULL
+
+    def applied_duties(self, now_s: float) -> tuple[float, float]:
+        """Both channels' duties at ``now_s`` (v4: A, B), 0..1 each."""
+        self.model.tick(max(now_s, self.wire.now_s))
+        return self.model.duty / fr.DUTY_FULL, self.model.duty_b / fr.DUTY_FULL
