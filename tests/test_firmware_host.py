@@ -142,11 +142,17 @@ def test_harness_smoke(harness_build: pathlib.Path, tmp_path: pathlib.Path) -> N
         assert os.readlink(link) == m.group(1)
         # Power-up: PB1 is an input (the gate pull-down holds the MOSFET off) until .init1
         # drives it low, a few cycles in; then the harness reports it low.
+        # v4: the same for PB2 (channel B, pin 10), two instructions after PB1.
         assert lines.next(2.0) == "pwm t_us=0 duty=0 drive=float"
+        assert lines.next(2.0) == "pwm_b t_us=0 duty=0 drive=float"
         driven = lines.next(2.0)
         m = re.fullmatch(r"driven t_us=0 cycles=(\d+) level=low", driven)
         assert m is not None and int(m.group(1)) < 32, driven
+        driven_b = lines.next(2.0)
+        m_b = re.fullmatch(r"driven_b t_us=0 cycles=(\d+) level=low", driven_b)
+        assert m_b is not None and int(m.group(1)) < int(m_b.group(1)) < 32, driven_b
         assert re.fullmatch(r"pwm t_us=\d+ duty=0 drive=low", lines.next(2.0))
+        assert re.fullmatch(r"pwm_b t_us=\d+ duty=0 drive=low", lines.next(2.0))
 
         fd = os.open(link, os.O_RDWR | os.O_NOCTTY)
         try:

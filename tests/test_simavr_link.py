@@ -65,7 +65,7 @@ def test_handshake(simavr_factory: Callable[..., SimavrMcu], links: list[McuLink
     sim = simavr_factory(test_build=False)
     link = connect(sim, links)
     assert link.ident is not None and link.ident.protocol_version == fr.PROTOCOL_VERSION
-    assert link.ident.channels == 1 and link.ident.timeout_ms == 200
+    assert link.ident.channels == 2 and link.ident.timeout_ms == 200  # v4: A and B
     assert link.ident.reset_cause & fr.ResetCause.PORF
     assert link.state is LinkState.OK and sim.duty_raw == 0
 

@@ -386,6 +386,7 @@ class SimavrTrace:
     resets: list[int]  # t_ns
     awake_cycles: list[int]  # per step: cycles the CPU was not asleep
     cycles: list[int]  # per step: cycles simulated
+    duty_b: list[tuple[int, int]] | None = None  # channel B (v4, OC1B): (t_ns, duty 0..10000)
 
 
 def run_simavr_trace(
@@ -411,6 +412,7 @@ def run_simavr_trace(
     if proc.returncode != 0:
         raise RuntimeError(f"{harness} --script failed ({proc.returncode}): {proc.stderr[-2000:]}")
     duty: list[tuple[int, int]] = []
+    duty_b: list[tuple[int, int]] = []
     resets: list[int] = []
     awake: list[int] = []
     cycles: list[int] = []
@@ -425,9 +427,11 @@ def run_simavr_trace(
             resets.append(int(fields["t_ns"]))
         elif "duty" in fields:
             duty.append((int(fields["t_ns"]), int(fields["duty"])))
+        elif "duty_b" in fields:
+            duty_b.append((int(fields["t_ns"]), int(fields["duty_b"])))
     got = proc.stdout.splitlines()
     replies = [b"" if line == "-" else bytes.fromhex(line) for line in got]
-    return SimavrTrace(replies, duty, resets, awake, cycles)
+    return SimavrTrace(replies, duty, resets, awake, cycles, duty_b)
 
 
 # --- comparison ---------------------------------------------------------------------------

@@ -6,9 +6,10 @@ and prints, line buffered: ``ready pty=<slave> link=<LINK_PATH>`` once,
 ``pwm t_us=<sim µs> duty=<0..10000> drive=<float|low|high|pwm>`` at every change of the applied
 duty or of how the pin is driven (float: PB1 is an input, only the gate pull-down holds the
 MOSFET off), ``driven t_us=<µs> cycles=<n> level=<low|high>`` when PB1 first becomes an output
-after power-up or a reset, and ``reset t_us=<µs>`` on an MCU reset. `--board-id` preloads the
-EEPROM's board id (two instances with different ids are two boards). SIGTERM/SIGINT: exit 0;
-errors: exit 2 with a message on stderr.
+after power-up or a reset, the same for channel B (protocol v4: OC1B, Uno pin 10, PB2) as
+``pwm_b ...`` and ``driven_b ...``, and ``reset t_us=<µs>`` on an MCU reset. `--board-id`
+preloads the EEPROM's board id (two instances with different ids are two boards).
+SIGTERM/SIGINT: exit 0; errors: exit 2 with a message on stderr.
 
 `SimavrMcu(elf, link_path, board_id=...).start()` runs it and keeps the duty history (simulated
 and host times) so tests, benchmarks and a plant can follow the PWM output.
@@ -49,6 +50,16 @@ class PwmEvent:
     @property
     def duty(self) -> float:
         return self.duty_raw / DUTY_FULL
+
+    @property
+    def duty_b_raw(self) -> int:
+        with self._cond:
+            return self.history_b[-1].duty_raw if self.history_b else 0
+
+    @property
+    def duty_b(self) -> float:
+        """Channel B's applied duty (v4), 0..1."""
+        return self.duty_b_raw / DUTY_FULL
 
     @property
     def floating(self) -> bool:
@@ -119,9 +130,11 @@ class SimavrMcu:
         self.harness = str(harness)
         self.env = env
         self.pty_path: str | None = None
-        self.history: list[PwmEvent] = []
+        self.history: list[PwmEvent] = []  # channel A (OC1A, pin 9)
+        self.history_b: list[PwmEvent] = []  # channel B (OC1B, pin 10; v4)
         self.resets: list[ResetEvent] = []
         self.driven: list[DrivenEvent] = []
+        self.driven_b: list[DrivenEvent] = []
         self.other_lines: list[str] = []
         self._stderr: list[str] = []
         self._proc: subprocess.Popen[str] | None = None
@@ -242,6 +255,16 @@ class SimavrMcu:
     def duty(self) -> float:
         return self.duty_raw / DUTY_FULL
 
+    @property
+    def duty_b_raw(self) -> int:
+        with self._cond:
+            return self.history_b[-1].duty_raw if self.history_b else 0
+
+    @property
+    def duty_b(self) -> float:
+        """Channel B's applied duty (v4), 0..1."""
+        return self.duty_b_raw / DUTY_FULL
+
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until `predicate()` (evaluated under the event lock) holds, or time out."""
         with self._cond:
@@ -269,15 +292,15 @@ class SimavrMcu:
                     if words and words[0] == "ready":
                         self.pty_path = fields.get("pty")
                         self._ready = True
-                    elif words and words[0] == "pwm":
-                        self.history.append(PwmEvent(
+                    elif words and words[0] in ("pwm", "pwm_b"):
+                        (self.history if words[0] == "pwm" else self.history_b).append(PwmEvent(
                             int(fields["t_us"]), int(fields["duty"]), now,
                             fields.get("drive", "low"),
                         ))
-                    elif words and words[0] == "driven":
-                        self.driven.append(DrivenEvent(
-                            int(fields["t_us"]), int(fields["cycles"]), fields["level"], now
-                        ))
+                    elif words and words[0] in ("driven", "driven_b"):
+                        (self.driven if words[0] == "driven" else self.driven_b).append(
+                            DrivenEvent(int(fields["t_us"]), int(fields["cycles"]),
+                                        fields["level"], now))
                     elif words and words[0] == "reset":
                         self.resets.append(ResetEvent(int(fields["t_us"]), now))
                     else:

@@ -20,9 +20,12 @@
  *                                                pin's drive changes.  drive: float (PB1 an input:
  *                                                only the gate pull-down holds the MOSFET off; duty
  *                                                then reads 0), low, high, pwm
+ *   pwm_b t_us=<µs> duty=<0..10000> drive=<d>    the same for channel B (protocol v4): OC1B,
+ *                                                Uno pin 10, PB2
  *   driven t_us=<µs> cycles=<n> level=<low|high> after power-up and after every reset: the
  *                                                instruction cycles until PB1 became an output,
  *                                                and its level then (checked every instruction)
+ *   driven_b t_us=<µs> cycles=<n> level=<..>     the same for PB2 (channel B)
  *   reset t_us=<µs>                              the MCU reset (watchdog); it reboots at once
  * t_us is simulated time since start (it keeps counting across resets).  duty is in 0.01 %
  * units, computed from Timer1's registers: 0 when OC1A is disconnected and the pin low, or the
@@ -81,9 +84,12 @@
 #define A_ICR1H 0x87
 #define A_OCR1AL 0x88
 #define A_OCR1AH 0x89
+#define A_OCR1BL 0x8A
+#define A_OCR1BH 0x8B
 #define A_TCCR1A 0x80
 #define A_TCCR1B 0x81
-#define PB_PWM 1 /* PB1 = OC1A = Arduino pin 9 */
+#define PB_PWM 1   /* PB1 = OC1A = Arduino pin 9: channel A */
+#define PB_PWM_B 2 /* PB2 = OC1B = Arduino pin 10: channel B (protocol v4) */
 
 static volatile sig_atomic_t g_stop;
 static const char *const DRIVE_NAMES[] = {"float", "low", "high", "pwm"};
@@ -163,16 +169,22 @@ static uint16_t reg16(uint16_t lo)
     return (uint16_t)(g_avr->data[lo] | ((uint16_t)g_avr->data[lo + 1] << 8));
 }
 
-/* Duty on OC1A in 0.01 % units from the Timer1 and port B registers; *drive gets how the pin
- * is driven (an input floats: the gate pull-down alone holds the MOSFET off). */
-static int applied_duty_drive(int *drive);
-static int applied_duty_raw(void);
+/* Duty on OC1A (ch 0) or OC1B (ch 1) in 0.01 % units from the Timer1 and port B registers;
+ * *drive gets how the pin is driven (an input floats: the gate pull-down alone holds the MOSFET
+ * off). */
+static int applied_duty_drive(int ch, int *drive);
+static int applied_duty_raw(int ch);
 
-static int applied_duty_drive(int *drive)
+static int channel_pin(int ch)
 {
-    int duty = applied_duty_raw();
+    return ch == 0 ? PB_PWM : PB_PWM_B;
+}
+
+static int applied_duty_drive(int ch, int *drive)
+{
+    int duty = applied_duty_raw(ch);
     const uint8_t *d = g_avr->data;
-    if (!((d[A_DDRB] >> PB_PWM) & 1)) {
+    if (!((d[A_DDRB] >> channel_pin(ch)) & 1)) {
         *drive = DRIVE_FLOAT;
     } else if (duty == 0) {
         *drive = DRIVE_LOW;
@@ -184,22 +196,23 @@ static int applied_duty_drive(int *drive)
     return duty;
 }
 
-static int applied_duty_raw(void)
+static int applied_duty_raw(int ch)
 {
     const uint8_t *d = g_avr->data;
-    int is_output = (d[A_DDRB] >> PB_PWM) & 1;
-    int port_high = (d[A_PORTB] >> PB_PWM) & 1;
+    int pin = channel_pin(ch);
+    int is_output = (d[A_DDRB] >> pin) & 1;
+    int port_high = (d[A_PORTB] >> pin) & 1;
     if (!is_output) {
         return 0; /* input: reported as drive=float; the gate pull-down holds it off */
     }
     uint8_t a = d[A_TCCR1A], b = d[A_TCCR1B];
-    int com = (a >> 6) & 3;
+    int com = (a >> (ch == 0 ? 6 : 4)) & 3; /* COM1A1:0 or COM1B1:0 */
     int wgm = (a & 3) | ((b >> 1) & 0x0C);
     int clock = b & 7;
     if (com == 0 || clock == 0) {
-        return port_high ? 10000 : 0; /* plain port pin (timer stopped: OC1A latch, ~pin) */
+        return port_high ? 10000 : 0; /* plain port pin (timer stopped: OC1x latch, ~pin) */
     }
-    uint32_t ocr = reg16(A_OCR1AL);
+    uint32_t ocr = reg16(ch == 0 ? A_OCR1AL : A_OCR1BL);
     uint32_t top;
     int fast;
     switch (wgm) {
@@ -215,7 +228,7 @@ static int applied_duty_raw(void)
     default: return port_high ? 10000 : 0; /* non-PWM modes: toggling, report the pin */
     }
     if (com == 1) {
-        return port_high ? 10000 : 0; /* toggle mode: not a PWM on OC1A in these modes */
+        return port_high ? 10000 : 0; /* toggle mode: not a PWM on OC1x in these modes */
     }
     uint32_t duty;
     if (top == 0) {
@@ -319,6 +332,7 @@ static int g_trace;
 static avr_cycle_count_t g_origin;
 static uint64_t g_awake_cycles;
 static int g_trace_duty = -1;
+static int g_trace_duty_b = -1;
 static int g_trace_resets;
 static int g_seen_resets;
 
@@ -359,10 +373,15 @@ static void run_until(avr_cycle_count_t cycle)
                 g_trace_resets = g_resets;
                 fprintf(stderr, "trace t_ns=%llu reset\n", t);
             }
-            int duty = applied_duty_raw();
+            int duty = applied_duty_raw(0);
             if (duty != g_trace_duty) {
                 g_trace_duty = duty;
                 fprintf(stderr, "trace t_ns=%llu duty=%d\n", t, duty);
+            }
+            int duty_b = applied_duty_raw(1);
+            if (duty_b != g_trace_duty_b) {
+                g_trace_duty_b = duty_b;
+                fprintf(stderr, "trace t_ns=%llu duty_b=%d\n", t, duty_b);
             }
         }
     }
@@ -586,13 +605,19 @@ int main(int argc, char **argv)
     uint64_t last_cycle = g_avr->cycle;
     uint64_t next_pinstats = PINSTATS_CYCLES, window_start = 0;
     int drive;
-    int duty = applied_duty_drive(&drive);
-    int state = duty * 4 + drive; /* duty and drive, reported together */
-    int pending = state;          /* the previous sample's (see the debounce below) */
+    int state[2], pending[2]; /* per channel: duty and drive, reported together */
+    static const char *const PWM_WORD[2] = {"pwm", "pwm_b"};
+    for (int ch = 0; ch < 2; ch++) {
+        int duty = applied_duty_drive(ch, &drive);
+        state[ch] = duty * 4 + drive;
+        pending[ch] = state[ch]; /* the previous sample's (see the debounce below) */
+    }
     unsigned long transients = 0;
     int resets_seen = 0;
-    printf("pwm t_us=0 duty=%d drive=%s\n", duty, DRIVE_NAMES[drive]);
-    int waiting_drive = 1;          /* until PB1 is an output after power-up or a reset */
+    printf("pwm t_us=0 duty=%d drive=%s\n", state[0] / 4, DRIVE_NAMES[state[0] % 4]);
+    printf("pwm_b t_us=0 duty=%d drive=%s\n", state[1] / 4, DRIVE_NAMES[state[1] % 4]);
+    int waiting_drive = 1;   /* until PB1 is an output after power-up or a reset */
+    int waiting_drive_b = 1; /* the same for PB2 (channel B) */
     const char *stop_env = getenv("SMACTL_SIMAVR_STOP_TIMER0_MS");
     uint64_t stop_timer0_us = stop_env ? strtoull(stop_env, NULL, 10) * 1000ull : 0;
     uint64_t reset_cycle = now_cycles();
@@ -618,6 +643,14 @@ int main(int argc, char **argv)
                        ((g_avr->data[A_PORTB] >> PB_PWM) & 1) ? "high" : "low");
                 waiting_drive = 0;
             }
+            if (waiting_drive_b && ((g_avr->data[A_DDRB] >> PB_PWM_B) & 1)) {
+                uint64_t c = now_cycles();
+                printf("driven_b t_us=%llu cycles=%llu level=%s\n",
+                       (unsigned long long)(c * 1000000ull / MCU_HZ),
+                       (unsigned long long)(c - reset_cycle),
+                       ((g_avr->data[A_PORTB] >> PB_PWM_B) & 1) ? "high" : "low");
+                waiting_drive_b = 0;
+            }
             if (g_resets != resets_seen) {
                 break;
             }
@@ -628,6 +661,7 @@ int main(int argc, char **argv)
             resets_seen = g_resets;
             printf("reset t_us=%llu\n", (unsigned long long)t_us);
             waiting_drive = 1;
+            waiting_drive_b = 1;
             reset_cycle = cyc;
         }
         /* A 16-bit OCR1A write reaches simavr's register image one byte at a time (the chip
@@ -635,19 +669,21 @@ int main(int argc, char **argv)
          * half-written value that the real timer never uses. A change is reported only once
          * two consecutive samples (one slice apart) agree; a value seen once is a transient,
          * counted and described on stderr so it is never silently hidden. */
-        int d = applied_duty_drive(&drive) * 4 + drive;
-        if (pending != state && d != pending) {
-            transients++;
-            fprintf(stderr, "smactl-simavr: transient duty %d drive %s before t_us=%llu not "
-                    "reported (%lu so far)\n", pending / 4, DRIVE_NAMES[pending % 4],
-                    (unsigned long long)t_us, transients);
+        for (int ch = 0; ch < 2; ch++) {
+            int d = applied_duty_drive(ch, &drive) * 4 + drive;
+            if (pending[ch] != state[ch] && d != pending[ch]) {
+                transients++;
+                fprintf(stderr, "smactl-simavr: transient %s duty %d drive %s before t_us=%llu "
+                        "not reported (%lu so far)\n", PWM_WORD[ch], pending[ch] / 4,
+                        DRIVE_NAMES[pending[ch] % 4], (unsigned long long)t_us, transients);
+            }
+            if (d != state[ch] && d == pending[ch]) {
+                state[ch] = d;
+                printf("%s t_us=%llu duty=%d drive=%s\n", PWM_WORD[ch],
+                       (unsigned long long)t_us, state[ch] / 4, DRIVE_NAMES[state[ch] % 4]);
+            }
+            pending[ch] = d;
         }
-        if (d != state && d == pending) {
-            state = d;
-            printf("pwm t_us=%llu duty=%d drive=%s\n", (unsigned long long)t_us, state / 4,
-                   DRIVE_NAMES[state % 4]);
-        }
-        pending = d;
         if (pinstats && cyc >= next_pinstats) {
             uint64_t high = g_pin_high + (g_pin_level ? cyc - g_pin_since : 0);
             uint64_t window = cyc - window_start;
