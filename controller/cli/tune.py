@@ -16,6 +16,11 @@ the second period scored, plus optional voltage/chatter penalties ``--penalty-vo
 default all cores) or on a Dask cluster (``--dask ADDRESS``). ``--budget N`` candidate
 evaluations (6 N plant runs), the same for both controllers.
 
+``--ensemble SPEC`` (``default``, or an ensemble YAML file) scores each candidate over an
+ensemble of twins made from the twin file (``controller.workflows.ensemble``: h, γ, T∞, latency,
+lag, noise seed and angle-model error varied; mean + CVaR of the members' errors) and searches
+with DE then a compass search (``--popsize-per-param``, ``--refine-fraction`` override it).
+
 Argparse and printing around ``controller.workflows.tune`` and ``controller.workflows.twin``.
 """
 
@@ -67,6 +72,14 @@ def add_cli(subparsers: Any) -> None:
                    help="iismc: tune with these IISMC options on (a variant of "
                    "smactl.controller.workflows.iismc_variants: paper, +1, +2, +1+2, +3, +4, all); "
                    "written into the YAML")
+    p.add_argument("--ensemble", default=None, metavar="SPEC",
+                   help="score over an ensemble of twins made from the twin: 'default' or an "
+                   "ensemble YAML file (docs/tuning.md, 'Tuning over an ensemble')")
+    p.add_argument("--popsize-per-param", type=argtypes.positive_int, default=None,
+                   help="DE population per gain (default 4; 2 with --ensemble)")
+    p.add_argument("--refine-fraction", type=float, default=None,
+                   help="share of the budget for the compass search after DE, 0..0.9 "
+                   "(default 0; 0.4 with --ensemble)")
     p.add_argument("-o", "--output", type=pathlib.Path, required=True, help="gains YAML")
     p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.set_defaults(func=_cmd_tune)
@@ -110,6 +123,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.budget < 1:
         print("smactl tune: --budget must be >= 1", file=sys.stderr)
         return 2
+    if args.refine_fraction is not None and not 0.0 <= args.refine_fraction <= 0.9:
+        print("smactl tune: --refine-fraction must be in 0..0.9", file=sys.stderr)
+        return 2
     base_cfg = None
     if args.options is not None:
         from smactl.controller.workflows import iismc_variants
@@ -139,13 +155,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         res = tune_on_twin(
             args.controller, twin_path, args.budget, args.seed, base_cfg=base_cfg,
             penalty_volts=args.penalty_volts, penalty_chatter=args.penalty_chatter,
-            map_fn=map_fn, progress=not args.no_progress,
+            map_fn=map_fn, progress=not args.no_progress, ensemble=args.ensemble,
+            popsize_per_param=args.popsize_per_param, refine_fraction=args.refine_fraction,
             provenance={"twin": str(twin_path), "command": "smactl " + shlex.join(sys.argv[1:]),
                         "penalty_volts": args.penalty_volts,
                         "penalty_chatter": args.penalty_chatter, "parallel": where,
                         "options": args.options or "paper",
-                        "score_definition": "mean RMS error (deg) over Table 2's six references,"
-                                            " second period, on the twin (+ penalties)"})
+                        "score_definition": _score_definition(args.ensemble)})
         wall = time.monotonic() - t0
     except (ValueError, ConfigError) as exc:
         print(f"smactl tune: {exc}", file=sys.stderr)
@@ -159,7 +175,19 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(res.to_yaml())
     gains = ", ".join(f"{k} {v:.4g} (was {res.base_gains[k]:g})" for k, v in res.gains.items())
-    print(f"{args.controller}: score {res.score:.4f} after {res.evaluations} candidates "
-          f"({6 * res.evaluations} plant runs, {wall:.0f} s on {where}); {gains}; "
+    runs = int(res.provenance.get("plant_runs_per_candidate", 6))
+    over = (f" over {res.provenance['ensemble_members']} twins ({args.ensemble})"
+            if args.ensemble else "")
+    print(f"{args.controller}: score {res.score:.4f}{over} after {res.evaluations} candidates "
+          f"({runs * res.evaluations} plant runs, {wall:.0f} s on {where}); {gains}; "
           f"wrote {args.output}")
     return 0
+
+
+def _score_definition(ensemble: str | None) -> str:
+    if ensemble is None:
+        return ("mean RMS error (deg) over Table 2's six references, second period, on the twin"
+                " (+ penalties)")
+    return ("ensemble objective (docs/tuning.md, 'Tuning over an ensemble'): (1 - b) mean + b "
+            "CVaR_q of the members' weighted RMS errors (deg, + penalties), ensemble "
+            f"{ensemble}")

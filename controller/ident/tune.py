@@ -22,6 +22,17 @@ L-BFGS polish is off (it would spend evaluations outside the budget, serially), 
 the first population (Latin hypercube for the rest). ``TuneResult.evaluations`` reports what
 was spent.
 
+Convergence within the budget (decision, for tuning over an ensemble of twins): with
+``refine_fraction f > 0`` DE gets the first ``(1 − f) × budget`` evaluations (whole
+generations) and a compass search (a parallel pattern search, deterministic) spends the rest
+around DE's best: each step evaluates the 2n points ``x ± s_i e_i`` in one ``map_fn`` call
+(clipped to the bounds), moves to the best one if it improves, else halves the steps; the
+first steps are a tenth of each bound's width. With a smaller population
+(``popsize_per_param`` 2: PI 5, IISMC 10) the IISMC's five gains then get several DE
+generations *and* a local search in the same budget as the PI's two. ``TuneResult.convergence``
+holds (evaluations done, best score so far) after every ``map_fn`` call, the curve a lab
+plots.
+
 Parallelism: the candidates of a generation are independent. ``map_fn(func, iterable)`` (any
 ``map``-like: ``ProcessPoolExecutor.map``, :func:`dask_map` of a ``distributed.Client``, or
 the builtin ``map``) evaluates them; ``updating="deferred"`` always, so that a serial and a
@@ -210,6 +221,18 @@ class TuneResult:
     # settings of the base config that differ from its defaults and were not tuned (IISMC
     # options, an identified thermal model): part of what was tuned, so part of the fragment
     fixed: dict[str, Any] = field(default_factory=dict)
+    # (evaluations done, best score so far) after each batch of candidates (a DE generation
+    # or a compass step): the best-score-vs-evaluations curve
+    convergence: tuple[tuple[int, float], ...] = ()
+
+    def best_so_far(self) -> list[float]:
+        """The best score after each evaluation of :attr:`history`, in order."""
+        out: list[float] = []
+        best = math.inf
+        for e in self.history:
+            best = min(best, e.score)
+            out.append(best)
+        return out
 
     def config(self, base_cfg: Any) -> Any:
         """``base_cfg`` with the tuned gains (and ``kind``) set."""
@@ -234,7 +257,9 @@ class TuneResult:
         return {**self.fragment(), "tuning": {
             "score": float(self.score), "evaluations": self.evaluations, "budget": self.budget,
             "seed": self.seed, "base_gains": {k: float(v) for k, v in self.base_gains.items()},
-            **self.provenance}}
+            **self.provenance,
+            **({"convergence": [[int(n), float(b)] for n, b in self.convergence]}
+               if self.convergence else {})}}
 
     def to_yaml(self) -> str:
         import yaml
@@ -279,23 +304,29 @@ def tune(
     *,
     params: Sequence[Param] | None = None,
     popsize_per_param: int = 4,
+    refine_fraction: float = 0.0,
     progress: Callable[[int, float], None] | None = None,
     provenance: Mapping[str, Any] | None = None,
 ) -> TuneResult:
     """Minimise ``evaluate`` over the gains of ``kind`` (module docstring) with at most
-    ``budget`` evaluations. ``progress(evaluations_done, best_score)`` after each generation."""
+    ``budget`` evaluations: DE, then (``refine_fraction`` > 0) a compass search with the rest.
+    ``progress(evaluations_done, best_score)`` after each generation or compass step."""
     from scipy.optimize import differential_evolution
 
+    if not 0.0 <= refine_fraction < 1.0:
+        raise ValueError(f"refine_fraction must be in [0, 1), got {refine_fraction}")
     ps = tuple(params) if params is not None else params_of(kind)
     n = len(ps)
     pop = population_size(n, popsize_per_param)
-    generations = budget // pop - 1
+    de_budget = budget - math.floor(refine_fraction * budget)
+    generations = de_budget // pop - 1
     if generations < 0:
         raise ValueError(f"budget {budget} is below one population ({pop} candidates for "
                          f"{n} parameters)")
     base = set_path(base_cfg, "kind", kind)
     objective = Objective(base, ps, evaluate)
     history: list[Evaluation] = []
+    convergence: list[tuple[int, float]] = []
     best = [math.inf]
     inner = map_fn if map_fn is not None else map
 
@@ -306,6 +337,7 @@ def tune(
             history.append(Evaluation(dict(zip((p.path for p in ps), values_from_x(ps, x),
                                                strict=True)), s))
             best[0] = min(best[0], s)
+        convergence.append((len(history), best[0]))
         if progress is not None:
             progress(len(history), best[0])
         return scores
@@ -319,15 +351,56 @@ def tune(
     res = differential_evolution(
         objective, bounds, maxiter=generations, popsize=1, init=init,
         tol=0.0, atol=0.0, polish=False, updating="deferred", workers=recorded_map, rng=rng)
-    values = values_from_x(ps, res.x)
+    x_best, f_best = np.asarray(res.x, dtype=float), float(res.fun)
+    if refine_fraction:
+        x_best, f_best = compass_search(objective, x_best, f_best, bounds,
+                                        budget - len(history), recorded_map)
+    values = values_from_x(ps, x_best)
     return TuneResult(
-        kind, dict(zip((p.path for p in ps), values, strict=True)), float(res.fun),
+        kind, dict(zip((p.path for p in ps), values, strict=True)), f_best,
         tuple(history), len(history), int(budget), int(seed),
         {p.path: float(get_path(base, p.path)) for p in ps},
         {"date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+         "search": (f"differential evolution, population {pop}"
+                    + (f", then compass search ({budget - pop * (generations + 1)} of {budget})"
+                       if refine_fraction else "")),
          **dict(provenance or {})},
         {k: v for k, v in changed_paths(base, type(base)()).items()
-         if k != "kind" and k not in {p.path for p in ps}})
+         if k != "kind" and k not in {p.path for p in ps}},
+        tuple(convergence))
+
+
+def compass_search(objective: Callable[[Any], float], x0: np.ndarray, f0: float,
+                   bounds: Sequence[tuple[float, float]], budget: int, map_fn: MapFn,
+                   first_step: float = 0.1, min_step: float = 1e-3
+                   ) -> tuple[np.ndarray, float]:
+    """A bounded compass (pattern) search from ``x0`` (score ``f0``) with at most ``budget``
+    evaluations, each step's 2n points in one ``map_fn`` call (module docstring). Steps start
+    at ``first_step`` × each bound's width and stop halving below ``min_step`` × it."""
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
+    step = first_step * (hi - lo)
+    x, f = np.asarray(x0, dtype=float), float(f0)
+    left = int(budget)
+    while left > 0 and np.any(step >= min_step * (hi - lo)):
+        trial: list[np.ndarray] = []
+        for i in range(len(x)):
+            for sign in (1.0, -1.0):
+                y = x.copy()
+                y[i] = min(max(y[i] + sign * step[i], lo[i]), hi[i])
+                if y[i] != x[i] and not any(np.array_equal(y, t) for t in trial):
+                    trial.append(y)
+        if not trial:
+            break
+        trial = trial[:left]
+        scores = list(map_fn(objective, trial))
+        left -= len(trial)
+        k = int(np.argmin(scores))
+        if scores[k] < f:
+            x, f = trial[k], float(scores[k])
+        else:
+            step = step / 2.0
+    return x, f
 
 
 def _latin_hypercube(rng: np.random.Generator, pop: int,

@@ -14,6 +14,12 @@ in parallel through a ``map_fn`` (:func:`process_map` for local processes, or
 
 The evaluator (:class:`TwinEvaluator`) holds only the twin file's path and the penalties: the
 scored plant (``sim.plant.hem``) is never built while tuning.
+
+With ``ensemble`` (an ``EnsembleSpec``, ``"default"`` or an ensemble YAML file;
+``controller.workflows.ensemble``) each candidate is scored over an ensemble of twins made from
+the twin file instead (``ensemble.EnsembleEvaluator``: mean + CVaR of the members' normalised
+errors), and the search defaults to DE with population 2 per parameter, then a compass search
+with 40 % of the budget (:data:`ENSEMBLE_SEARCH`), so both controllers converge in one budget.
 """
 
 from __future__ import annotations
@@ -37,6 +43,10 @@ from smactl.controller.workflows.twin import run_on_twin
 REFERENCES: tuple[tuple[str, float], ...] = tuple(defaults.TABLE2)
 FAULT_PENALTY_DEG = 10.0
 DEFAULT_BUDGET = 60
+#: (popsize_per_param, refine_fraction) of ``controller.ident.tune.tune``: one twin, and an
+#: ensemble (docs/tuning.md, "Tuning over an ensemble")
+TWIN_SEARCH = (4, 0.0)
+ENSEMBLE_SEARCH = (2, 0.4)
 
 
 @dataclass(frozen=True)
@@ -94,11 +104,35 @@ def dask_client(address: str) -> Any:
 def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: int = 0, *,
                  base_cfg: Any = None, penalty_volts: float = 0.0, penalty_chatter: float = 0.0,
                  map_fn: tn.MapFn | None = None, progress: bool = True,
-                 provenance: dict[str, Any] | None = None) -> tn.TuneResult:
-    """Tune ``kind``'s gains on the twin file (module docstring); a bad twin file is a
-    ``ConfigError`` before any candidate runs."""
-    ev = TwinEvaluator(str(twin_path), penalty_volts, penalty_chatter)
-    ev.twin()  # a bad twin file fails here, once, with its ConfigError
+                 provenance: dict[str, Any] | None = None,
+                 ensemble: Any = None, popsize_per_param: int | None = None,
+                 refine_fraction: float | None = None,
+                 weights: dict[str, float] | None = None) -> tn.TuneResult:
+    """Tune ``kind``'s gains on the twin file, or over ``ensemble`` made from it (an
+    ``EnsembleSpec``, ``"default"`` or a YAML path; module docstring); a bad twin or ensemble
+    file is a ``ConfigError`` before any candidate runs. ``weights``: the ensemble's reference
+    weights if already computed (else six yardstick runs here)."""
+    prov = dict(provenance or {})
+    evaluate: Any
+    if ensemble is None:
+        evaluate = TwinEvaluator(str(twin_path), penalty_volts, penalty_chatter)
+        evaluate.twin()  # a bad twin file fails here, once, with its ConfigError
+        search = TWIN_SEARCH
+    else:
+        from smactl.controller.workflows import ensemble as en
+
+        spec = ensemble if isinstance(ensemble, en.EnsembleSpec) else en.load_spec(ensemble)
+        evaluate = en.ensemble_evaluator(twin_path, spec, penalty_volts=penalty_volts,
+                                         penalty_chatter=penalty_chatter, weights=weights)
+        search = ENSEMBLE_SEARCH
+        prov.setdefault("ensemble", spec.name or str(ensemble))
+        prov["ensemble_members"] = len(spec.members)
+        prov["plant_runs_per_candidate"] = evaluate.runs_per_candidate()
+        prov["cvar_fraction"] = spec.cvar_fraction
+        prov["cvar_weight"] = spec.cvar_weight
+        prov["reference_weights"] = {k: round(v, 4) for k, v in evaluate.weights}
+    pop = popsize_per_param if popsize_per_param is not None else search[0]
+    refine = refine_fraction if refine_fraction is not None else search[1]
     bar = Progress(budget, f"tune {kind}", "cand", enabled=progress)
 
     def on_gen(done: int, best: float) -> None:
@@ -106,7 +140,8 @@ def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: in
         bar.note(f"best {best:.4f}")
 
     try:
-        return tn.tune(kind, base_cfg if base_cfg is not None else ControllerConfig(), ev,
-                       budget, seed, map_fn, progress=on_gen, provenance=provenance)
+        return tn.tune(kind, base_cfg if base_cfg is not None else ControllerConfig(), evaluate,
+                       budget, seed, map_fn, popsize_per_param=pop, refine_fraction=refine,
+                       progress=on_gen, provenance=prov)
     finally:
         bar.close()

@@ -34,9 +34,11 @@ from smactl.controller.workflows.simrun import SIM_CONFIG, cycle_config, load_si
 def run_on_twin(twin: Any, cfg: ControllerConfig, reference: references.Reference, *,
                 config: pathlib.Path = SIM_CONFIG,
                 controller_model: hrnn.HrnnModel | None = None,
-                periods: float = 2.0) -> RunResult:
+                periods: float = 2.0, angle_error: Any = None) -> RunResult:
     """``periods`` of ``reference`` with the controller ``cfg`` (its HRNN: ``controller_model``,
-    else the twin's) on ``twin``'s plant (module docstring)."""
+    else the twin's) on ``twin``'s plant (module docstring); ``angle_error``
+    (``sim.plant.twin.AngleError``) makes the plant's angle model differ from the twin's HRNN
+    (tuning over an ensemble, ``controller.workflows.ensemble``)."""
     from smactl.controller.runtime.clock import SimClock
     from smactl.controller.runtime.lockstep import LockstepDevices, run_lockstep
     from smactl.sim.devices.inprocess_mcu import InProcessMcu
@@ -57,7 +59,8 @@ def run_on_twin(twin: Any, cfg: ControllerConfig, reference: references.Referenc
                          latency_s=tw.latency_s, max_age_s=c.tracker.max_age_s + tw.latency_s)
     mcu = InProcessMcu(McuModel(now_s=clock.now()), clock.now,
                        watchdog_timeout_ms=c.mcu.command_timeout_ms)
-    devs = LockstepDevices(TwinPlant(twin.config.thermal, twin.model), tracker, mcu, clock)
+    devs = LockstepDevices(TwinPlant(twin.config.thermal, twin.model, angle_error), tracker,
+                           mcu, clock)
     ctrl = build_controller(cfg, model=controller_model or twin.model)
     return run_lockstep(cycle_config(loaded, ctrl, reference), devs,
                         periods * reference.period_s, 1.0 / c.loop.rate_hz)

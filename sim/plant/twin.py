@@ -148,15 +148,45 @@ def twin_yaml(cfg: TwinConfig) -> str:
     return yaml.safe_dump(to_mapping(cfg), sort_keys=False)
 
 
+@dataclass(frozen=True)
+class AngleError:
+    """An angle model that is not the controller's own HRNN, for tuning over an ensemble of
+    twins (``controller.workflows.ensemble``): the plant's HRNN sees the tendon temperature
+    shifted by ``temp_shift_k`` (transformation temperatures off), and its angle is scaled by
+    ``scale`` about the cold angle and offset by ``offset_deg``. The identity by default."""
+
+    scale: float = _f(1.0, "1", "angle scale about the cold angle", exclusive_min=0, max=10)
+    offset_deg: float = _f(0.0, "deg", "angle offset", min=-90, max=90)
+    temp_shift_k: float = _f(0.0, "K", "shift of the temperature the HRNN sees", min=-50,
+                             max=50)
+
+    @property
+    def identity(self) -> bool:
+        return self.scale == 1.0 and self.offset_deg == 0.0 and self.temp_shift_k == 0.0
+
+
 class TwinPlant:
     """Eq 13 (+ optional lag), or the two-node model → HRNN forward model (eq 16–17), from a
-    cold, straight start."""
+    cold, straight start; ``angle_error`` (:class:`AngleError`) makes the angle model differ
+    from the HRNN given."""
 
-    def __init__(self, thermal: TwinThermal, model: hrnn.HrnnModel) -> None:
+    def __init__(self, thermal: TwinThermal, model: hrnn.HrnnModel,
+                 angle_error: AngleError | None = None) -> None:
         self.thermal = thermal
         self.model = model
+        self.angle_error = angle_error if angle_error is not None and not \
+            angle_error.identity else None
         self._two = thermal.two_node()
         self.reset()
+
+    def _angle(self, temp_c: float) -> float:
+        """The HRNN forward step on ``temp_c`` (with the angle error, if any)."""
+        err = self.angle_error
+        if err is None:
+            self._f, angle = hrnn.step(self.model, self._f, temp_c)
+            return angle
+        self._f, angle = hrnn.step(self.model, self._f, temp_c + err.temp_shift_k)
+        return self._cold_deg + err.scale * (angle - self._cold_deg) + err.offset_deg
 
     def reset(self) -> None:
         t_inf = self.thermal.t_inf_c
@@ -164,7 +194,10 @@ class TwinPlant:
         self._lumped_c = t_inf
         self._tendon_c = t_inf
         self._f = self.model.initial_state()
-        self._f, self._angle_deg = hrnn.step(self.model, self._f, t_inf)
+        self._cold_deg = 0.0
+        if self.angle_error is not None:
+            _, self._cold_deg = hrnn.step(self.model, self._f, t_inf)
+        self._angle_deg = self._angle(t_inf)
 
     def step(self, volts: float, dt_s: float) -> float:
         """Advance ``dt_s`` at constant ``volts``; returns the angle (degrees)."""
@@ -175,7 +208,7 @@ class TwinPlant:
         if self._two is not None:
             self._tendon_c, self._sleeve_c = self._two.step_exact(
                 self._tendon_c, self._sleeve_c, volts, dt_s)
-            self._f, self._angle_deg = hrnn.step(self.model, self._f, self._tendon_c)
+            self._angle_deg = self._angle(self._tendon_c)
             return self._angle_deg
         th = self.thermal
         t_ss = th.t_inf_c + th.gamma_k_per_s_v2 * volts * volts / th.h_per_s  # eq 13 at rest
@@ -189,7 +222,7 @@ class TwinPlant:
             self._tendon_c = mid + (self._tendon_c - mid) * b
         else:
             self._tendon_c = self._lumped_c
-        self._f, self._angle_deg = hrnn.step(self.model, self._f, self._tendon_c)
+        self._angle_deg = self._angle(self._tendon_c)
         return self._angle_deg
 
     @property
