@@ -7,7 +7,8 @@ check's innovation (θm − θ̂, the model's predicted angle), false faults, an
     PYTHONPATH=. .venv/bin/python benchmarks/measure_filter.py --walks 0.25,0.5,1,2,3,4
         [--plants nominal] [--controllers iismc] [--starts 4]
     either with [--safety drift_limit_deg=4,drift_allowance_deg=0.5] (overrides of the safety
-    section)
+    section) and/or [--commissioned-window] (per plant and controller, the window check's limit
+    `smactl commission` would set there: from a run of its validation reference without bias)
 
 Lockstep runs (no wall clock) of Table 2's six references, two periods each from cold, with
 config/sim.yaml's safety section and tracker noise, on: the nominal plant (config/plant.yaml),
@@ -95,8 +96,21 @@ def cusum_max(nu: np.ndarray, allowance_deg: float) -> float:
     return peak
 
 
-def run(kind: str, freq: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
+WINDOW: dict[tuple[str, str], float] = {}  # --commissioned-window: (plant, ctrl) -> limit
+
+
+def config_for(plant: str, ctrl: str) -> Any:
+    """sim_config() with the commissioned window limit for (plant, ctrl), if measured."""
     loaded = sim_config()
+    if (plant, ctrl) not in WINDOW:
+        return loaded
+    safety = dataclasses.replace(loaded.config.safety,
+                                 drift_window_limit_deg=WINDOW[plant, ctrl])
+    return dataclasses.replace(loaded, config=dataclasses.replace(loaded.config, safety=safety))
+
+
+def run(kind: str, freq: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
+    loaded = config_for(plant, ctrl)
     ref = references.Reference(kind, freq)  # type: ignore[arg-type]
     controller = build_controller(controller_cfg(ctrl), model=model)
     clock = SimClock(wall_epoch_ns=0)
@@ -110,7 +124,7 @@ def run(kind: str, freq: float, plant: str, ctrl: str, model: Any) -> dict[str, 
     nu = nu[np.isfinite(nu)]
     csum = np.concatenate([[0.0], np.cumsum(nu)])
     win = {w: round(float(np.abs(csum[w:] - csum[:-w]).max()), 2) if nu.size > w else math.nan
-           for w in (5, 25)}
+           for w in (5, 25, 50)}
     causes = Counter(e.cause for r in recs for e in r.events if e.level in ("warning", "error"))
     rate = np.abs(np.diff(result.true_deg)) / 0.02
     return {"reference": f"{kind} {freq:g}", "plant": plant, "controller": ctrl,
@@ -120,13 +134,31 @@ def run(kind: str, freq: float, plant: str, ctrl: str, model: Any) -> dict[str, 
             "nu_max_deg": float(np.abs(nu).max()) if nu.size else math.nan,
             "cusum_max_deg": cusum_max(nu, loaded.config.safety.drift_allowance_deg),
             "nu_mean_deg": float(nu.mean()) if nu.size else math.nan,
-            "window_sum_max_deg": win,
+            "window_sum_max_deg": win, "window_peak_deg": result.window_peak_deg,
             "rms_error_deg": result.rms_error_deg(ref.period_s, 2 * ref.period_s)}
+
+
+def commissioned_window(plant: str, ctrl: str, model: Any) -> float:
+    """``safety.drift_window_limit_deg`` as `smactl commission` sets it: from the window peak of
+    a run without bias of its validation reference (the 0.1 Hz sine, 5–25°), with the window
+    check off."""
+    from smactl.controller.runtime.safety import window_limit_deg
+    from smactl.controller.workflows.commission import _validation_reference
+
+    loaded = sim_config()
+    safety = dataclasses.replace(loaded.config.safety, drift_window_limit_deg=0.0)
+    loaded = dataclasses.replace(loaded, config=dataclasses.replace(loaded.config, safety=safety))
+    ref = _validation_reference()
+    controller = build_controller(controller_cfg(ctrl), model=model)
+    clock = SimClock(wall_epoch_ns=0)
+    devs = devices(loaded, SimOptions(plant_params=plant_params(plant)), clock)
+    res = run_lockstep(cycle_config(loaded, controller, ref), devs, 2.0 * ref.period_s, 0.02)
+    return window_limit_deg(res.window_peak_deg) if res.window_peak_deg > 0 else 0.0
 
 
 def walk(rate: float, start_s: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
     """One run of the 0.1 Hz sine with a bias walking ``rate`` deg/cycle from ``start_s``."""
-    loaded = sim_config()
+    loaded = config_for(plant, ctrl)
     ref = references.Reference("sine", 0.1)
     controller = build_controller(controller_cfg(ctrl), model=model)
     clock = SimClock(wall_epoch_ns=0)
@@ -193,11 +225,20 @@ def main() -> int:
     ap.add_argument("--walks", default="", help="walk rates, deg/cycle (comma-separated)")
     ap.add_argument("--starts", type=int, default=4, help="walk start times per rate and sign")
     ap.add_argument("--safety", default="", help="safety overrides, e.g. drift_limit_deg=4")
+    ap.add_argument("--commissioned-window", action="store_true",
+                    help="per plant and controller, the window limit commissioning would set "
+                         "(from a run of its validation reference without bias)")
     args = ap.parse_args()
     for item in filter(None, args.safety.split(",")):
         key, _, value = item.partition("=")
-        SAFETY[key.strip()] = float(value)
+        SAFETY[key.strip()] = int(value) if key.strip().endswith("_cycles") else float(value)
     model = hrnn.load(shipped.data_file("hrnn-default.json"))
+    if args.commissioned_window:
+        for plant in args.plants.split(","):
+            for ctrl in args.controllers.split(","):
+                WINDOW[plant, ctrl] = commissioned_window(plant, ctrl, model)
+                print(f"{plant:8s} {ctrl:12s} commissioned window limit "
+                      f"{WINDOW[plant, ctrl]:.2f} deg", flush=True)
     if args.walks:
         return main_walks(args, model)
     rows = []

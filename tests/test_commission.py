@@ -253,6 +253,15 @@ def test_commission_sim_end_to_end_on_a_users_plant(tmp_path: pathlib.Path) -> N
 
     loaded = load_daemon_config(out / "commissioned.yaml")  # a valid config, the model found
     assert loaded.config.controller.thermal.h_per_s == ident["thermal"]["h_per_s"]
+    # the safety filter's window check, set from what the validation run's model check saw
+    val = json.loads((out / "stages" / "05-validate.json").read_text())["outputs"]
+    from smactl.controller.runtime.safety import window_limit_deg
+
+    assert val["window_peak_deg"] > 0
+    assert val["drift_window_limit_deg"] == window_limit_deg(val["window_peak_deg"])
+    assert loaded.config.safety.drift_window_limit_deg == pytest.approx(
+        window_limit_deg(val["window_peak_deg"]), abs=1e-3)
+    assert (out / "commissioned.yaml").read_text().startswith("# Written by `smactl commission`")
     report = (out / "report.md").read_text()
     for fig in ("fig-identification.png", "fig-hrnn.png", "fig-inverse.png",
                 "fig-validation.png"):

@@ -509,3 +509,56 @@ def test_noise_on_a_predicted_beam_never_accumulates() -> None:
     change = [0.0, *np.diff(true)]
     res = _run_model(MODEL_CFG, raw, change)
     assert all(r[1] for r in res) and all(r[2] is Mode.ARMED for r in res)
+
+
+WINDOW_CFG = replace(MODEL_CFG, drift_window_limit_deg=2.5, drift_window_cycles=50)
+
+
+@pytest.mark.parametrize("rate", [-0.5, -0.25, -0.1, 0.1, 0.25, 0.5])
+def test_a_slow_walk_is_caught_by_the_window_sum(rate: float) -> None:
+    """A walk far below the CUSUM's allowance (0.5°/cycle) on a beam the model says is at rest:
+    the innovations' sum over the window exceeds 2.5° once the bias does, so the first held
+    sample is the first beyond 2.5° (plus one step), then held and a tracker_model fault."""
+    base = 40.0
+    raw = [base] * 5 + [base + rate * (i + 1) for i in range(200)]
+    res = _run_model(WINDOW_CFG, raw, [0.0] * len(raw))
+    first_held = next(i for i, r in enumerate(res) if not r[1])
+    assert 2.5 < abs(raw[first_held] - base) <= 2.5 + abs(rate) + 1e-9
+    assert "tracker_model" in res[first_held][3]
+    fault = next(i for i, r in enumerate(res) if r[2] is Mode.FAULT)
+    assert fault == first_held + WINDOW_CFG.max_stale_cycles
+    used = [r[0] for r in res[:fault] if not math.isnan(r[0])]
+    assert max(abs(u - base) for u in used) <= 2.5
+    # off (the library default): the same walk is accepted as far as the CUSUM lets it
+    res = _run_model(replace(WINDOW_CFG, drift_window_limit_deg=0.0), raw[:60],
+                     [0.0] * 60)
+    assert all(r[1] for r in res)
+
+
+def test_the_window_forgets_an_old_offset_and_tracks_the_peak() -> None:
+    """Two steps of 2° each, 60 cycles apart (longer than the 50-cycle window), within the
+    per-sample tolerance: each sum stays below 2.5°, so both are accepted; the state's
+    window_peak_deg is the largest accepted sum (2°), and noise on a predicted sine never
+    accumulates to the limit."""
+    import numpy as np
+
+    raw = [40.0] * 5 + [42.0] * 60 + [44.0] * 60
+    st = armed(WINDOW_CFG, raw[0])
+    for angle in raw:
+        st, meas, _ = filter_measurement(WINDOW_CFG, st, angle, True, "", DT, 0.0)
+        assert meas.fresh
+    assert st.window_peak_deg == pytest.approx(2.0)
+    rng = np.random.default_rng(3)
+    true = 20.0 + 5.0 * np.sin(np.arange(2000) * 0.05)
+    res = _run_model(WINDOW_CFG, list(true + rng.normal(0.0, 0.3, true.size)),
+                     [0.0, *np.diff(true)])
+    assert all(r[1] for r in res)
+
+
+def test_window_limit_from_a_measured_peak() -> None:
+    from smactl.controller.runtime.safety import WINDOW_FLOOR_DEG, window_limit_deg
+
+    assert window_limit_deg(0.3) == WINDOW_FLOOR_DEG
+    assert window_limit_deg(1.9) == pytest.approx(3.8)
+    assert window_limit_deg(2.5) == 0.0  # the model does not fit: off
+    assert window_limit_deg(0.0) == 0.0  # no model check ran: off

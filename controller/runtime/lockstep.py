@@ -97,6 +97,9 @@ class RunResult:
     safety: tuple[str, ...] = ()  # the supervisor's mode per cycle
     faults: int = 0
     cycle_s: FloatArray | None = None  # wall time of each cycle() call (benchmarks)
+    # the safety filter's largest accepted |sum of model innovations| over its window (deg;
+    # 0 with no model check): what commissioning sets safety.drift_window_limit_deg from
+    window_peak_deg: float = 0.0
 
     def window(self, t0_s: float, t1_s: float) -> np.ndarray:
         return (self.time_s >= t0_s - 1e-9) & (self.time_s < t1_s - 1e-9)
@@ -118,7 +121,7 @@ class RunResult:
                          self.measured_deg[:n], self.true_deg[:n], self.temp_true_c[:n],
                          self.volts[:n], {k: v[:n] for k, v in self.diagnostics.items()},
                          cut(self.requested_volts), cut(self.duty), self.safety[:n],
-                         self.faults, cut(self.cycle_s))
+                         self.faults, cut(self.cycle_s), self.window_peak_deg)
 
 
 def run_lockstep(
@@ -197,7 +200,7 @@ def run_lockstep(
     return RunResult(
         cfg.controller.name, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
         _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults,
-        np.asarray(cycle_s))
+        np.asarray(cycle_s), state.safety.window_peak_deg)
 
 
 def _diagnostic_arrays(diags: list[Any]) -> dict[str, FloatArray]:

@@ -47,6 +47,11 @@ perturbed, 3.5° lagged with the paper's IISMC and 11.2° lagged with the tuned 
 minor loop is flat where the beam swings 16° in 0.3 s), so the limit is 13°: no false fault,
 but only walks of 4°/cycle or more (the per-sample tolerance) are caught before 5° of bias;
 slower ones at 15–30° or not at all (docs/control.md, "The safety filter's model check").
+The window check catches slower walks where the model fits: a sample is also rejected when
+the innovations of the last ``drift_window_cycles`` accepted samples and its own sum beyond
+``drift_window_limit_deg`` (0, off, by default; `smactl commission` sets it from what its
+validation run accepted, :func:`window_limit_deg`, and leaves it off where the model does not
+fit the beam). ``SafetyState.window_peak_deg`` keeps the largest accepted sum.
 The reference θ̂ follows accepted samples only,
 and only as far as the thermal model moves it; the CUSUM is not updated by rejected samples, so
 a run of rejections ends as a ``tracker_model`` fault. With the PI or open loop (no model), on
@@ -131,6 +136,8 @@ class SafetyState:
     drift_pos_deg: float = 0.0  # CUSUM of the model innovation, upwards (model check)
     drift_neg_deg: float = 0.0  # and downwards
     drift_cycles: int = 0  # accepted samples since both CUSUM statistics were last at zero
+    nu_window: tuple[float, ...] = ()  # innovations of the latest accepted samples (window)
+    window_peak_deg: float = 0.0  # the largest |sum over the window| accepted (commissioning)
     held_cause: str = ""  # the cause of the current run of rejections
     tracker_fault: tuple[str, str] | None = None  # (cause, message) once held too long
     sample_good: bool = False  # this cycle's tracker sample was accepted
@@ -174,6 +181,25 @@ class Verdict:
     events: tuple[Event, ...] = field(default_factory=tuple)
 
 
+#: commissioning's window limit: this × the largest window sum its validation run accepted,
+#: at least WINDOW_FLOOR_DEG, and off where that sum exceeds WINDOW_FIT_MAX_DEG (the model does
+#: not fit the beam: its own window error then varies 2–4× between references, measured in
+#: docs/control.md, "The safety filter's model check", so one run cannot set a safe limit)
+WINDOW_MARGIN = 2.0
+WINDOW_FLOOR_DEG = 2.5
+WINDOW_FIT_MAX_DEG = 2.0
+
+
+def window_limit_deg(peak_deg: float) -> float:
+    """``drift_window_limit_deg`` for a controller whose run without bias accepted window sums
+    up to ``peak_deg``: twice that, at least :data:`WINDOW_FLOOR_DEG`; 0 (off) when the run
+    made no model check or ``peak_deg`` exceeds :data:`WINDOW_FIT_MAX_DEG`."""
+    peak = float(peak_deg)
+    if not 0.0 < peak <= WINDOW_FIT_MAX_DEG:
+        return 0.0
+    return max(WINDOW_FLOOR_DEG, WINDOW_MARGIN * peak)
+
+
 def allowance_deg(cfg: SafetyConfig, elapsed_s: float) -> float:
     """How far the angle may have moved in ``elapsed_s``: noise + the rate bound, capped."""
     return cfg.noise_deg + min(cfg.max_rate_deg_per_s * max(elapsed_s, 0.0), cfg.max_jump_deg)
@@ -200,6 +226,8 @@ def filter_measurement(
     predicted = state.last_good_deg + predicted_change_deg if model_on else math.nan
     drift_pos, drift_neg, drift_cycles = ((state.drift_pos_deg, state.drift_neg_deg,
                                            state.drift_cycles) if model_on else (0.0, 0.0, 0))
+    nu_window = state.nu_window if model_on else ()
+    window_peak = state.window_peak_deg
     if not valid or not math.isfinite(angle_deg):
         bad = ("tracker_invalid", f"tracker sample invalid: {detail or 'no angle'}")
     elif not cfg.angle_min_deg <= angle_deg <= cfg.angle_max_deg:
@@ -221,6 +249,8 @@ def filter_measurement(
                 tol = model_tolerance_deg(cfg, elapsed)
                 k = cfg.drift_allowance_deg
                 up, down = max(0.0, drift_pos + nu - k), max(0.0, drift_neg - nu - k)
+                window = (*nu_window, nu)[-cfg.drift_window_cycles:]
+                walked = math.fsum(window)
                 if abs(nu) > tol:
                     bad = ("tracker_model", f"angle {angle_deg:.2f} deg is {nu:+.2f} deg from "
                                             f"the {predicted:.2f} deg the thermal model "
@@ -230,9 +260,17 @@ def filter_measurement(
                                             f" deg beyond the thermal model's prediction over "
                                             f"{drift_cycles + 1} cycles (limit "
                                             f"{cfg.drift_limit_deg:g} deg): a walking bias")
+                elif 0 < cfg.drift_window_limit_deg < abs(walked):
+                    bad = ("tracker_model", f"the samples moved {walked:+.2f} deg away from the "
+                                            f"thermal model's prediction over the last "
+                                            f"{len(window)} accepted cycles (window limit "
+                                            f"{cfg.drift_window_limit_deg:g} deg): a walking "
+                                            f"bias")
                 else:
                     drift_pos, drift_neg = up, down
                     drift_cycles = drift_cycles + 1 if up > 0 or down > 0 else 0
+                    nu_window = window
+                    window_peak = max(window_peak, abs(walked))
         elif state.tracker_fault is not None and len(track) < cfg.rebaseline_cycles:
             bad = ("tracker_baseline", f"waiting for {cfg.rebaseline_cycles} consistent "
                                        f"samples ({len(track)} so far)")
@@ -247,13 +285,14 @@ def filter_measurement(
                                 f"tracker good again after {state.held_cycles} bad sample(s)"))
         new = replace(state, last_good_deg=angle_deg, since_good_s=0.0, held_cycles=0,
                       track=track, tracker_fault=None, sample_good=True, drift_pos_deg=drift_pos,
-                      drift_neg_deg=drift_neg, drift_cycles=drift_cycles, held_cause="")
+                      drift_neg_deg=drift_neg, drift_cycles=drift_cycles, held_cause="",
+                      nu_window=nu_window, window_peak_deg=window_peak)
         return new, Measurement(angle_deg, fresh=True, usable=True,
                                 predicted_deg=predicted), tuple(events)
     if not state.has_baseline:
         # nothing accepted to hold: wait for a baseline (the tracker fault, if any, stays)
         new = replace(state, since_good_s=elapsed, track=track, sample_good=False,
-                      drift_pos_deg=0.0, drift_neg_deg=0.0, drift_cycles=0)
+                      drift_pos_deg=0.0, drift_neg_deg=0.0, drift_cycles=0, nu_window=())
         return new, Measurement(state.last_good_deg, fresh=False, usable=False), ()
     held = state.held_cycles + 1
     if held == 1 or bad[0] != state.held_cause:
@@ -267,9 +306,11 @@ def filter_measurement(
         track = ()  # a new baseline from samples after the fault only
         drift_pos = drift_neg = 0.0
         drift_cycles = 0
+        nu_window = ()
     new = replace(state, since_good_s=elapsed, held_cycles=held, track=track,
                   tracker_fault=fault, sample_good=False, drift_pos_deg=drift_pos,
-                  drift_neg_deg=drift_neg, drift_cycles=drift_cycles, held_cause=bad[0])
+                  drift_neg_deg=drift_neg, drift_cycles=drift_cycles, held_cause=bad[0],
+                  nu_window=nu_window)
     return new, Measurement(state.last_good_deg, fresh=False, usable=fault is None,
                             predicted_deg=predicted), tuple(events)
 

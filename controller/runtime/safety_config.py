@@ -77,6 +77,16 @@ class SafetyConfig:
                                        "allowance at which samples are rejected (a walking "
                                        "bias); 13: above the 11.2 deg the model's own error "
                                        "reaches on the lagged plant (docs/control.md)"})
+    drift_window_cycles: int = field(
+        default=50, metadata={"min": 2, "max": 1000,
+                              "doc": "model check (window): accepted samples over which the "
+                                     "innovations are summed"})
+    drift_window_limit_deg: float = field(
+        default=0.0, metadata={"min": 0, "max": 360, "unit": "deg",
+                               "doc": "model check (window): |sum of the innovations| over the "
+                                      "window at which a sample is rejected (a slow walking "
+                                      "bias); 0: off. Set by `smactl commission` from the "
+                                      "largest sum its validation run measured (docs/control.md)"})
     rebaseline_cycles: int = field(
         default=5, metadata={"min": 1, "max": 1000,
                              "doc": "consecutive mutually consistent samples that make a new "

@@ -595,8 +595,10 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
         arrays = {"t_s": res.time_s, "reference_deg": res.reference_deg, "angle_deg": res.true_deg,
                   "volts": res.volts, "baseline_deg": base.true_deg, "baseline_volts": base.volts}
         u_eq = float(np.nanmax(np.abs(res.diagnostics["u_eq"])))
+        peak = res.window_peak_deg
     else:
-        rms, arrays, u_eq = _bench_validation(ctx, cfg, model)
+        rms, arrays, u_eq, peak = _bench_validation(ctx, cfg, model)
+    window = set_window_limit(ctx, peak)
     logs = ctx.results["excite"]["outputs"]["logs"]
     _, test = datasets_from_logs([logs["train"], logs["test"]],
                                  model_of(ctx.results["identify"]), "eq13")
@@ -612,7 +614,38 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     return ({"reference": VALIDATION[0], "freq_hz": VALIDATION[1], "rms_error_deg": rms,
              "baseline_rms_error_deg": baseline, "tracking": dataclasses.asdict(v_track),
              "inverse": dataclasses.asdict(v_inv), "bound": bound.as_dict(),
-             "inverse_error": dataclasses.asdict(inv)}, verdict)
+             "inverse_error": dataclasses.asdict(inv), "window_peak_deg": peak,
+             "drift_window_limit_deg": window}, verdict)
+
+
+def set_window_limit(ctx: Context, peak_deg: float) -> float:
+    """The safety filter's window check (``safety.drift_window_limit_deg``) in the commissioned
+    config, from the largest window sum of model innovations the validation run accepted:
+    ``safety.window_limit_deg(peak)`` — twice it, at least 2.5°, and 0 (off) where the run made
+    no model check or the sum exceeds 2° (the model does not fit this beam well enough for one
+    run to set a limit that never fires on its own error). Decision: set per beam, never shipped
+    on (docs/control.md, "The safety filter's model check")."""
+    from smactl.controller.runtime.safety import WINDOW_FIT_MAX_DEG, window_limit_deg
+
+    limit = window_limit_deg(peak_deg)
+    path = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
+    text = path.read_text(encoding="utf-8")
+    header = "".join(line for line in text.splitlines(keepends=True) if line.startswith("#"))
+    data = yaml.safe_load(text) or {}
+    sec = dict(data.get("safety") or {})
+    sec["drift_window_limit_deg"] = round(limit, 3)
+    data["safety"] = sec
+    path.write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    if not peak_deg > 0:
+        ctx.say("  safety window check off: the validation run made no model check")
+    elif limit == 0:
+        ctx.say(f"  safety window check off: the model's innovations summed to {peak_deg:.2f}° "
+                f"over the window (above {WINDOW_FIT_MAX_DEG:g}°: the model does not fit this "
+                "beam closely enough to tell a slow tracker walk from its own error)")
+    else:
+        ctx.say(f"  safety window check: the model's innovations summed to at most "
+                f"{peak_deg:.2f}° over the window; limit {limit:.2f}° written to {path}")
+    return limit
 
 
 def _smc(d: dict[str, Any]) -> Any:
@@ -621,8 +654,8 @@ def _smc(d: dict[str, Any]) -> Any:
     return SmcGains(**d)
 
 
-def _bench_validation(ctx: Context, cfg: Any,
-                      model: hrnn.HrnnModel) -> tuple[float, dict[str, np.ndarray], float]:
+def _bench_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel
+                      ) -> tuple[float, dict[str, np.ndarray], float, float]:
     """The closed loop through the daemon with the commissioned config; scored on the measured
     angle (no true angle on hardware). |u_eq| for bound (8) from the same reference on the
     twin."""
@@ -654,7 +687,7 @@ def _bench_validation(ctx: Context, cfg: Any,
     u_eq = float(np.nanmax(np.abs(twin.diagnostics["u_eq"])))
     arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg, "angle_deg": run.measured_deg,
               "volts": run.volts}
-    return rms, arrays, u_eq
+    return rms, arrays, u_eq, started[0].safety_state.window_peak_deg
 
 
 def stage_report(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
