@@ -34,7 +34,9 @@ BOARD = 0x5EED0A15
 OTHER = 0x0BAD0B0D
 DISTANCES = (1, 129, 255, 1000)
 PERIOD_S = 0.020
-GAP_NS = 2 * NS_PER_MS  # between the script's writes: the 200 ms command watchdog stays fed
+# between writes: a v4 STATUS reply (29 bytes, 1.2 ms at 250000 baud) after a 14-byte command
+# ends within it, and the 200 ms command watchdog stays fed
+GAP_NS = 4 * NS_PER_MS
 
 
 @pytest.fixture(scope="module")
