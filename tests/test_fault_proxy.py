@@ -159,6 +159,9 @@ def test_proxy_reopens_a_restarted_mcu(
         link.close()
 
 
+STAMP_SLACK_S = 0.02
+
+
 @pytest.mark.slow
 def test_10000_commands_under_1_percent_corruption(
     virtual_mcu: VirtualMcu, fault_proxy_factory: Callable[..., FaultProxy]
@@ -187,10 +190,15 @@ def test_10000_commands_under_1_percent_corruption(
     # frame accepted would show a value never sent, or sent long before: 3 in 10 000 chances).
     times = [t for t, _ in sent]
     applied_events = [e for e in virtual_mcu.events if e.duty != 0.0]
+    # The virtual MCU stamps the bytes of a read with the time select() woke it, before the
+    # read: on a loaded machine bytes sent just after that instant are in the same read, so the
+    # window reaches STAMP_SLACK_S past the event's stamp (seen in CI with another pytest
+    # session busy beside this one: a duty applied at a stamp before its command was sent).
     for event in applied_events:
         i = bisect.bisect_right(times, event.t_s)
-        recent = {applied(d) for _, d in sent[max(0, i - 3) : i]}
-        assert event.duty in recent, (event, sent[max(0, i - 3) : i])
+        j = bisect.bisect_right(times, event.t_s + STAMP_SLACK_S)
+        recent = {applied(d) for _, d in sent[max(0, i - 3) : j]}
+        assert event.duty in recent, (event, sent[max(0, i - 3) : j])
     mcu_status = virtual_mcu.status()
     stats = link.stats()
     h2m, m2h = proxy.stats[HOST_TO_MCU], proxy.stats[MCU_TO_HOST]
