@@ -67,10 +67,10 @@ from smactl.controller.core import defaults, references
 from smactl.controller.core.pi import PiGains
 from smactl.controller.workflows import models
 from smactl.controller.workflows.scoring import second_period
+from smactl.controller.workflows.tune import FAULT_PENALTY_DEG
 from smactl.controller.workflows.twin import run_on_twin
 from smactl.sim.plant.twin import AngleError
 
-FAULT_PENALTY_DEG = 10.0
 #: the lag of ``lag_scale`` 1 on a twin that identified none (first order, seconds)
 UNMODELLED_LAG_S = 0.1
 #: the normalisation's yardstick: config/tuned-gains.yaml's PI (kp V/rad, ki V/(rad s))
