@@ -113,6 +113,7 @@ def fuzzed(tmp_path_factory: pytest.TempPathFactory) -> list[Outcome]:
     return out
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_every_mutant_accepted_and_valid_or_rejected_naming_the_file(
     fuzzed: list[Outcome],
 ) -> None:
@@ -208,6 +209,7 @@ def test_sample_as_real_processes(fuzzed: list[Outcome], tmp_path: pathlib.Path)
         for cmd, v in codes.items()))
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_plant_file_mutants(tmp_path: pathlib.Path) -> None:
     """config/plant.yaml mutants: a ConfigError naming the file, or parameters with which the
     plant runs and stays finite (every key is bounded, so no accepted value can blow it up)."""

@@ -37,7 +37,7 @@ def test_one_volts_to_duty_for_loop_and_simulator() -> None:
 
 
 def test_registry_drives_config_and_factory() -> None:
-    assert registry.configurable_kinds() == ("iismc", "pi", "constant")
+    assert registry.configurable_kinds() == ("iismc", "pi", "constant", "pair-iismc", "pair-pi")
     cfg = from_mapping(ControllerConfig, {"kind": "constant", "constant": {"volts": 2.5}},
                        source="f.yaml", prefix="controller")
     c = build_controller(cfg)

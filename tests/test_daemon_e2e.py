@@ -168,7 +168,7 @@ def check_complete_log(path: pathlib.Path, min_cycles: int) -> dict[str, list[di
     assert is_complete(path), f"{path} was not finished"
     msgs = by_topic(path)
     for topic in Topics.ALL:
-        if topic not in (Topics.EVENTS, Topics.LOG):
+        if topic not in (Topics.EVENTS, Topics.LOG, *Topics.PAIR_ONLY):
             assert len(msgs[topic]) >= min_cycles, (topic, len(msgs[topic]))
     causes = [e["cause"] for e in msgs[Topics.EVENTS]]
     assert causes[0] == "start" and "armed" in causes and causes[-1] == "stop", causes

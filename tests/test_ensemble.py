@@ -188,6 +188,7 @@ def _tiny_serial() -> tn.TuneResult:
     return _tiny_tune()
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_ensemble_tune_serial_matches_process_pool() -> None:
     serial = _tiny_serial()
     with ProcessPoolExecutor(max_workers=2) as pool:
@@ -197,6 +198,7 @@ def test_ensemble_tune_serial_matches_process_pool() -> None:
     assert par.gains == serial.gains and par.history == serial.history
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_ensemble_tune_on_a_local_dask_cluster() -> None:
     distributed = pytest.importorskip("distributed", reason="dask.distributed not installed "
                                       "(pip install 'smactl[dask]')")
@@ -208,6 +210,7 @@ def test_ensemble_tune_on_a_local_dask_cluster() -> None:
     assert dk.gains == serial.gains and dk.score == serial.score
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_tune_on_twin_accepts_an_ensemble(tmp_path: pathlib.Path) -> None:
     from smactl.controller.workflows.tune import tune_on_twin
 

@@ -70,6 +70,7 @@ def test_step_pair_h_within_5_percent(
     assert rel(pair.h_per_s, plant.h_per_s) < 0.05
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_ramp_gamma_within_10_percent(
     tmp_path: pathlib.Path, step_logs, branch, plant  # type: ignore[no-untyped-def]
 ) -> None:

@@ -30,12 +30,14 @@ def short_log(folder: pathlib.Path, drop_true_c: bool = False) -> pathlib.Path:
     return path
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_true_temperature_is_used_when_logged(tmp_path: pathlib.Path) -> None:
     d = dataset_from_log(short_log(tmp_path))
     assert d.temperature_source == "true_c"
     assert d.dataset.temp_c.size == 2750 and d.dataset.temp_c.max() > 60.0
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_eq13_temperature_when_not_logged_matches_the_plant(tmp_path: pathlib.Path) -> None:
     true = read_run(short_log(tmp_path / "a")).true_c
     d = dataset_from_log(short_log(tmp_path / "b", drop_true_c=True), ThermalModel())
@@ -45,6 +47,7 @@ def test_eq13_temperature_when_not_logged_matches_the_plant(tmp_path: pathlib.Pa
     np.testing.assert_allclose(d.dataset.temp_c, true[1:], atol=0.05)
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_training_refuses_to_guess_the_thermal_model(
     tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -76,6 +79,7 @@ def test_eq13_by_hand() -> None:
     np.testing.assert_allclose(temp, [20.0, t1, 20.0 + (t1 - 20.0) * np.exp(-0.5)])
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_one_log_is_split_at_a_cold_rest(tmp_path: pathlib.Path) -> None:
     train, test = datasets_from_logs([short_log(tmp_path)])
     assert train.temp_c.size + test.temp_c.size == 2750

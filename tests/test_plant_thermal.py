@@ -155,9 +155,11 @@ def test_calibration_identifies_as_the_target(lag, tube_id_mm, wall_mm, h_scale)
     sleeve = thermal.SleeveGeometry(tube_id_mm * 1e-3, (tube_id_mm + 2 * wall_mm) * 1e-3, lag)
     h = H * h_scale
     m = thermal.build("sleeve", "0.127mm", h, GAMMA, sleeve)
-    # rel 5e-3: the worst of 300 random draws over this domain was 3.5e-3 (lag 5.5, 0.35 mm
-    # wall: a first-order fit of a two-node response); 2e-3 failed about 1 run in 6
-    assert thermal.first_order_fit_h(m, h) == pytest.approx(h, rel=5e-3)
+    # rel 7.5e-3: a first-order fit of a two-node response is off most at the domain's
+    # heaviest sleeve; the worst found on a grid over lag 4.5-6, bore 0.2-0.4 mm, wall
+    # 0.25-0.4 mm, h x0.6-1.5 was 5.2e-3 (lag 6, bore and wall 0.4 mm, h x1.05; a random draw
+    # near there failed the earlier 5e-3), so 7.5e-3 holds over the whole domain with margin
+    assert thermal.first_order_fit_h(m, h) == pytest.approx(h, rel=7.5e-3)
     assert m.steady_gain_k_per_v2 == pytest.approx(GAMMA / h, rel=1e-9)
     assert m.h_sa_per_s > 0 and m.gamma_w_k_per_s_v2 > GAMMA
 

@@ -66,6 +66,7 @@ def test_plots_of_the_tuned_rows_on_a_user_plant(monkeypatch: pytest.MonkeyPatch
                                                "fig14-ramp.png"]  # no Figure 9: no plant data
 
 
+@pytest.mark.slow  # > 5 s: out of the quick subset and scripts/test's second pass
 def test_a_plant_yaml_is_the_hem_plant_and_perturbs(one_reference: None,
                                                     gains: tuple[pathlib.Path, ...]) -> None:
     tuned = rp.load_tuned([gains[0]], ControllerConfig(), require=())

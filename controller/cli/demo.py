@@ -4,6 +4,8 @@ The quickest look at the whole control core: the shipped HRNN model, the IISMC w
 gains and the HEM plant on a simulated clock (no wall-clock waiting), through the daemon's own
 cycle with the simulated tracker and MCU of config/sim.yaml (``controller.workflows.simrun``), every
 cycle logged to an MCAP file by the daemon's writer, then ``smactl plot``'s Figure-12-style PNG.
+``--controller pair-iismc`` (or ``pair-pi``) runs the antagonistic pair instead: the bench,
+models and settings of config/sim-pair.yaml, the reference over −20…+20°.
 """
 
 from __future__ import annotations
@@ -16,12 +18,16 @@ from typing import Any
 
 from smactl.controller.cli import argtypes
 from smactl.controller.cli.jsonout import JSON_HELP
+from smactl.controller.config import shipped
 from smactl.controller.config.controller_config import (
     DEFAULT_MODEL,
     ControllerConfig,
     build_controller,
 )
 from smactl.controller.core import hrnn, references, registry
+
+PAIR_CONFIG = "sim-pair.yaml"  # the pair's simulated bench (--controller pair-iismc | pair-pi)
+PAIR_RANGE_DEG = (-20.0, 20.0)
 
 
 def add_cli(subparsers: Any) -> None:
@@ -47,10 +53,22 @@ def _cli(args: argparse.Namespace) -> int:
     from smactl.controller.runtime.progress import Progress
     from smactl.controller.workflows.simrun import run_sim
 
-    model = hrnn.load(args.model)
-    cfg = ControllerConfig(kind=args.controller)
-    ctrl = build_controller(cfg, model=model)
-    ref = references.Reference(args.reference, args.freq)
+    pair = registry.entry(args.controller).channels == 2
+    if pair:  # a tendon pair: config/sim-pair.yaml's bench, models and settings, ±20°
+        from smactl.controller.workflows.simrun import SimOptions, load_sim_config
+
+        loaded = load_sim_config(shipped.data_file(PAIR_CONFIG))
+        cfg = dataclasses.replace(loaded.config.controller, kind=args.controller)
+        ctrl = build_controller(cfg, loaded.path.parent)
+        model = getattr(ctrl, "model_a", None)
+        opts = SimOptions(config=loaded.path)
+        ref = references.Reference(args.reference, args.freq, *PAIR_RANGE_DEG)
+    else:
+        model = hrnn.load(args.model)
+        cfg = ControllerConfig(kind=args.controller)
+        ctrl = build_controller(cfg, model=model)
+        opts = None
+        ref = references.Reference(args.reference, args.freq)
     duration = args.periods * ref.period_s
     bar = Progress(round(duration / 0.02), "simulating", "cycle")
 
@@ -60,7 +78,8 @@ def _cli(args: argparse.Namespace) -> int:
     note: dict[str, Any] = {"controller": args.controller, "reference": args.reference,
                             "freq_hz": args.freq}
     result, mcap_path = run_sim(
-        ctrl, ref, duration, progress=progress, log_folder=args.logs, name_prefix="smactl-demo",
+        ctrl, ref, duration, opts, progress=progress, log_folder=args.logs,
+        name_prefix="smactl-demo",
         controller_section=dataclasses.asdict(cfg), model=model, metadata=note)
     assert mcap_path is not None
     bar.close()
@@ -71,7 +90,8 @@ def _cli(args: argparse.Namespace) -> int:
     png = mcap_path.with_suffix(".png")
     plot_run(mcap_path, png)
     print(
-        f"{args.controller} tracking a {args.freq} Hz {args.reference} (5°–25°): RMS error"
+        f"{args.controller} tracking a {args.freq} Hz {args.reference} "
+        f"({'−20…+20' if pair else '5–25'}°): RMS error"
         f" {rms:.3f}° over the last period, RMS voltage {rms_v:.2f} V"
     )
     print(f"wrote {mcap_path}\nwrote {png}")

@@ -95,9 +95,11 @@ def build_controller(
     config_dir: pathlib.Path | None = None,
     model: hrnn.HrnnModel | None = None,
     source: str = "<config>",
+    model_b: hrnn.HrnnModel | None = None,
 ) -> Controller:
     """The configured controller, through the registry. ``model`` overrides the model file
-    (replay, tests); it is loaded only for a kind that needs one."""
+    (replay, tests); it is loaded only for a kind that needs one; ``model_b`` likewise tendon
+    B's of a pair kind (``controller.pair_iismc.hrnn_model_b``)."""
     e = registry.entry(cfg.kind)
     if e.build is None:
         raise ConfigError(f"{source}: controller.kind: {cfg.kind!r} cannot be configured")
@@ -107,4 +109,27 @@ def build_controller(
             model = hrnn.load(path)
         except hrnn.HrnnModelError as exc:
             raise ConfigError(f"{source}: controller.hrnn_model: {exc}") from None
+    if e.model_b is not None:
+        if model_b is None:
+            key = f"controller.{e.section}.{e.model_b}"
+            try:
+                model_b = hrnn.load(resolve_model_b_path(cfg, config_dir))
+            except hrnn.HrnnModelError as exc:
+                raise ConfigError(f"{source}: {key}: {exc}") from None
+        return e.build(cfg, (model, model_b))
     return e.build(cfg, model if e.needs_model else None)
+
+
+def resolve_model_b_path(cfg: Any, config_dir: pathlib.Path | None) -> pathlib.Path | None:
+    """Tendon B's HRNN file of a pair controller (None for a one-tendon kind): relative to the
+    config file's folder, or to the shipped config folder when there is no file (library use)."""
+    e = registry.entry(cfg.kind)
+    if e.model_b is None or e.section is None:
+        return None
+    p = pathlib.Path(getattr(getattr(cfg, e.section), e.model_b))
+    return p if p.is_absolute() else (config_dir or CONFIG_DIR) / p
+
+
+def channels(cfg: Any) -> int:
+    """PWM channels the configured controller drives (1, or 2 for a tendon pair)."""
+    return registry.entry(cfg.kind).channels

@@ -55,8 +55,13 @@ from smactl.controller.config.configfile import (
     load_yaml_and_text,
     to_mapping,
 )
-from smactl.controller.config.controller_config import ControllerConfig, resolve_model_path
-from smactl.controller.core import references
+from smactl.controller.config.controller_config import (
+    ControllerConfig,
+    needs_model,
+    resolve_model_b_path,
+    resolve_model_path,
+)
+from smactl.controller.core import references, registry
 from smactl.controller.runlog import config as log_config
 from smactl.controller.runlog.config import LogConfig
 from smactl.controller.runtime import safety_config
@@ -291,8 +296,12 @@ def load_daemon_config(path: str | pathlib.Path, *, check_files: bool = True) ->
     loaded = LoadedConfig(parse_daemon_config(data, str(p)), p, text)
     if check_files:
         cfg = loaded.config
-        if cfg.controller.kind == "iismc":
+        if needs_model(cfg.controller):
             _require_file(p, "controller.hrnn_model", loaded.model_path)
+        model_b = resolve_model_b_path(cfg.controller, p.parent)
+        if model_b is not None:  # a tendon pair's tendon B
+            e = registry.entry(cfg.controller.kind)
+            _require_file(p, f"controller.{e.section}.{e.model_b}", model_b)
         if cfg.reference.kind == "csv":
             _check_csv_reference(loaded)
         if loaded.plant_path is not None:

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from smactl.controller.core import defaults, hrnn_inverse
 from smactl.controller.core.hrnn import FloatArray, HrnnModel
@@ -50,6 +51,9 @@ from smactl.controller.core.observer import ObserverState, initial_observer, obs
 from smactl.controller.core.pi import PiGains
 from smactl.controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
 from smactl.controller.core.thermal import ThermalModel
+
+#: the shipped per-tendon HRNNs of config/plant-pair.yaml's pair (A, B), in the config folder
+DEFAULT_MODEL_B = "hrnn-pair-b.json"
 
 #: the other tendon's observed HRNN angle above which it is pulling (its own model then explains
 #: part of the angle) and the measurement does not correct this tendon's observer
@@ -118,6 +122,7 @@ class PairIismc:
     inverse_tol_norm: float = hrnn_inverse.DEFAULT_TOL_NORM
     tr_slew_fraction: float = 1.0
     name: str = "pair-iismc"
+    channels: ClassVar[int] = 2  # two voltages out: the runtime drives both PWM channels
 
     def __post_init__(self) -> None:
         if not self.v_max_volts > 0 or not self.assist >= 0:
@@ -228,6 +233,7 @@ class PairPi:
     v_max_volts: float = 4.0
     bias_volts: float = 0.0
     name: str = "pair-pi"
+    channels: ClassVar[int] = 2
 
     def __post_init__(self) -> None:
         if not (self.v_max_volts > 0 and 0.0 <= self.bias_volts <= self.v_max_volts):
@@ -253,12 +259,44 @@ class PairPi:
         return PairPiState(integral), PairStepResult(va, vb, diag)
 
 
+@dataclass(frozen=True)
+class PairIismcConfig:
+    """``controller.pair_iismc``: what the antagonistic IISMC adds to the IISMC's settings
+    (tendon A's HRNN is ``controller.hrnn_model``; ``smc``, ``observer_l``, ``v_max_volts``,
+    ``inverse_tol_norm`` and ``thermal`` are shared by both tendons)."""
+
+    hrnn_model_b: str = field(default=DEFAULT_MODEL_B, metadata={
+        "doc": "tendon B's HRNN model file (relative to the config)"})
+    bias_temp_c: float = field(default=DEFAULT_BIAS_TEMP_C, metadata={
+        "min": -50, "max": 200, "unit": "C",
+        "doc": "co-contraction bias temperature of the idle tendon (<= t_inf: none)"})
+    assist: float = field(default=1.0, metadata={
+        "min": 0, "max": 100, "doc": "x the active tendon's unmet cooling demand given to B"})
+    thermal_b: ThermalModel | None = field(default=None, metadata={
+        "doc": "tendon B's eq-13 model (null: controller.thermal for both)"})
+
+
+@dataclass(frozen=True)
+class PairPiConfig:
+    """``controller.pair_pi``: the PI pair's gains (the PI's units) and the idle tendon's
+    bias voltage."""
+
+    kp: float = field(default=PiGains().kp, metadata={"min": 0, "max": 1e4, "unit": "V/rad"})
+    ki: float = field(default=PiGains().ki, metadata={"min": 0, "max": 1e4,
+                                                       "unit": "V/(rad s)"})
+    anti_windup: bool = True
+    bias_volts: float = field(default=0.0, metadata={"min": 0, "max": 48, "unit": "V"})
+
+
 __all__ = [
     "DEFAULT_BIAS_TEMP_C",
+    "DEFAULT_MODEL_B",
     "PairIismc",
+    "PairIismcConfig",
     "PairIismcDiagnostics",
     "PairIismcState",
     "PairPi",
+    "PairPiConfig",
     "PairPiDiagnostics",
     "PairPiState",
     "PairStepResult",

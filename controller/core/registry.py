@@ -24,6 +24,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from smactl.controller.core import hrnn
+from smactl.controller.core.antagonistic import (
+    PairIismc,
+    PairIismcConfig,
+    PairIismcDiagnostics,
+    PairPi,
+    PairPiConfig,
+    PairPiDiagnostics,
+)
 from smactl.controller.core.constant import Constant, ConstantConfig, ConstantDiagnostics
 from smactl.controller.core.controllers import (
     Controller,
@@ -36,8 +44,9 @@ from smactl.controller.core.iismc_options import IismcOptions
 from smactl.controller.core.openloop import OpenLoopDiagnostics
 from smactl.controller.core.pi import PiGains
 
-#: (the ControllerConfig, the HRNN model when the entry needs one) -> the controller
-Factory = Callable[[Any, "hrnn.HrnnModel | None"], Controller]
+#: (the ControllerConfig, the HRNN model when the entry needs one; for an entry with
+#: ``model_b`` the pair (A, B)) -> the controller
+Factory = Callable[[Any, Any], Controller]
 
 
 @dataclass(frozen=True)
@@ -49,6 +58,9 @@ class ControllerEntry:
     config_type: type | None = None
     needs_model: bool = False  # the HRNN model file is loaded (and attached to logs)
     doc: str = ""
+    # a second HRNN (an antagonistic pair's tendon B): the field of its section naming the file
+    model_b: str | None = None
+    channels: int = 1  # PWM channels the controller drives (2: an antagonistic pair)
 
 
 def _iismc(cfg: Any, model: hrnn.HrnnModel | None) -> Controller:
@@ -56,6 +68,19 @@ def _iismc(cfg: Any, model: hrnn.HrnnModel | None) -> Controller:
     return Iismc(model, cfg.thermal, cfg.smc, cfg.observer_l, cfg.v_max_volts,
                  cfg.inverse_tol_norm, options=cfg.iismc,
                  thermal_sleeve=getattr(cfg, "thermal_sleeve", None))
+
+
+def _pair_iismc(cfg: Any, models: Any) -> Controller:
+    model_a, model_b = models
+    pc = cfg.pair_iismc
+    return PairIismc(model_a, model_b, cfg.thermal, pc.thermal_b or cfg.thermal, cfg.smc,
+                     cfg.observer_l, cfg.v_max_volts, pc.bias_temp_c, pc.assist,
+                     cfg.inverse_tol_norm)
+
+
+def _pair_pi(cfg: Any, _models: Any) -> Controller:
+    pc = cfg.pair_pi
+    return PairPi(PiGains(pc.kp, pc.ki, pc.anti_windup), cfg.v_max_volts, pc.bias_volts)
 
 
 CONTROLLERS: Mapping[str, ControllerEntry] = {e.kind: e for e in (
@@ -66,6 +91,11 @@ CONTROLLERS: Mapping[str, ControllerEntry] = {e.kind: e for e in (
     ControllerEntry("constant", ConstantDiagnostics,
                     lambda c, _m: Constant(c.constant.volts, c.v_max_volts), "constant",
                     ConstantConfig, doc="constant volts, open loop (bench check)"),
+    ControllerEntry("pair-iismc", PairIismcDiagnostics, _pair_iismc, "pair_iismc",
+                    PairIismcConfig, needs_model=True, model_b="hrnn_model_b", channels=2,
+                    doc="antagonistic IISMC: a tendon pair, both directions (two channels)"),
+    ControllerEntry("pair-pi", PairPiDiagnostics, _pair_pi, "pair_pi", PairPiConfig,
+                    channels=2, doc="PI pair baseline: signed PI, the idle tendon at its bias"),
     ControllerEntry("openloop", OpenLoopDiagnostics,
                     doc="identification profiles (smactl identify), built from a profile"),
 )}

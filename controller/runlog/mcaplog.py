@@ -53,6 +53,7 @@ from smactl.controller.runlog.records import LOG_LEVELS, LogRecord, Time, to_pay
 from smactl.controller.runlog.schema import (
     CONFIG_ATTACHMENT,
     MODEL_ATTACHMENT,
+    MODEL_B_ATTACHMENT,
     SCHEMAS,
     Topics,
 )
@@ -429,6 +430,12 @@ class RunLogger:
         """The HRNN model (JSON bytes or a JSON-able dict) as attachment `hrnn_model.json`."""
         data = model if isinstance(model, bytes) else encode_json(model)
         self.attach(MODEL_ATTACHMENT, data, "application/json")
+
+    def attach_model_b(self, model: bytes | Mapping[str, Any]) -> None:
+        """A tendon pair's tendon B HRNN as attachment `hrnn_model_b.json` (A's is
+        `attach_model`'s)."""
+        data = model if isinstance(model, bytes) else encode_json(model)
+        self.attach(MODEL_B_ATTACHMENT, data, "application/json")
 
     def metadata(self, name: str, data: Mapping[str, Any]) -> None:
         self._put((_META, name, {str(k): str(v) for k, v in data.items()}), control=True)

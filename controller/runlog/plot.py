@@ -1,11 +1,11 @@
-"""`smactl plot FILE`: a run log drawn like the paper's Figure 12 (four stacked panels).
-
-(a) measured vs reference bending angle, (b) the voltage the controller asked for, (c)
-reference, observed (and, in simulation, true) SMA temperature, (d) the equivalent and
-switching control contributions u_eq and u_sw. Warning and error events are drawn as thin
-vertical lines on every panel; samples marked invalid leave a gap in the measured angle. A
-missing topic leaves its panel empty with a note instead of failing; a crashed (unfinished) log
-plots what is readable.
+"""`smactl plot FILE`: a run log drawn like the paper's Figure 12 (four stacked panels). (a)
+measured vs reference bending angle, (b) the voltage the controller asked for, (c) reference,
+observed (and, in simulation, true) SMA temperature, (d) the equivalent and switching control
+contributions u_eq and u_sw. A tendon pair's log adds tendon B's voltage and temperatures (the
+single-tendon lines are then tendon A's) and the pair law's terms. Warning and error events are
+drawn as thin vertical lines on every panel; samples marked invalid leave a gap in the measured
+angle. A missing topic leaves its panel empty with a note instead of failing; a crashed
+(unfinished) log plots what is readable.
 
 Bad input is an error, not an empty figure: a file that is not MCAP, or a log with no cycle on
 any plotted topic, raises ValueError naming the file (`smactl plot`, in controller.cli.logs,
@@ -31,17 +31,25 @@ PANELS: list[tuple[str, str, list[tuple[str, str, str, dict[str, Any]]]]] = [
         (Topics.ANGLE, "measured_deg", "measured θm", {"color": "tab:blue", "lw": 1.2}),
     ]),
     ("(b) plant input", "voltage [V]", [
-        (Topics.CONTROL, "volts", "V", {"color": "tab:green", "lw": 1.0}),
+        (Topics.CONTROL, "volts", "V (a pair: tendon A)", {"color": "tab:green", "lw": 1.0}),
+        (Topics.TENDON_B, "volts", "V tendon B", {"color": "tab:olive", "lw": 1.0}),
     ]),
     ("(c) SMA temperature", "temperature [°C]", [
         (Topics.TEMPERATURE, "reference_c", "reference Tr", {"color": "k", "ls": "--", "lw": 1.0}),
         (Topics.TEMPERATURE, "observed_c", "observed To", {"color": "tab:red", "lw": 1.2}),
         (Topics.TEMPERATURE, "true_c", "true T (sim)", {"color": "tab:orange", "lw": 0.8,
                                                          "alpha": 0.8}),
+        (Topics.TENDON_B, "temp_ref_c", "reference Tr B", {"color": "0.4", "ls": ":",
+                                                           "lw": 1.0}),
+        (Topics.TENDON_B, "temp_obs_c", "observed To B", {"color": "tab:pink", "lw": 1.2}),
     ]),
     ("(d) control contributions", "u = V² [V²]", [
         (Topics.CONTROL, "u_eq", "u_eq (equivalent)", {"color": "tab:purple", "lw": 1.0}),
         (Topics.CONTROL, "u_sw", "u_sw (switching)", {"color": "tab:brown", "lw": 1.0}),
+        (Topics.CONTROL, "u_active", "u active tendon (pair)", {"color": "tab:purple",
+                                                                 "lw": 1.0}),
+        (Topics.CONTROL, "assist_v2", "assist to the idle one (pair)", {"color": "tab:cyan",
+                                                                        "lw": 1.0}),
     ]),
 ]
 
@@ -61,7 +69,7 @@ def load_series(mcap_path: str | os.PathLike[str], on_damage: str = "warn"
 
     Raises NotMcapError (a ValueError) for a file that is not MCAP; damaged chunks: see
     `read_messages(on_damage=...)` (default here: a LogDamageWarning, intact chunks plotted)."""
-    wanted = {Topics.ANGLE, Topics.CONTROL, Topics.TEMPERATURE, Topics.EVENTS}
+    wanted = {Topics.ANGLE, Topics.CONTROL, Topics.TEMPERATURE, Topics.TENDON_B, Topics.EVENTS}
     raw: list[tuple[str, int, dict[str, Any]]] = read_series(mcap_path, wanted,
                                                              on_damage=on_damage)
     series: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))

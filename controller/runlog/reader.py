@@ -3,11 +3,12 @@
 :func:`read_cycles` gives, per topic, the payloads by ``cycle`` (the shutdown's ``final``
 message left out); :func:`read_series` every message of some topics with its log time (plot);
 :func:`read_run` the per-cycle arrays of a run (:class:`LoggedRun`): the angle, control,
-temperature, tracker and MCU channels matched by their ``cycle`` field. Fields a log does not
-have (older logs, lockstep logs without ``/mcu``) read as NaN / defaults, as the records of
-``controller.runlog.records`` define them. The angle the controller saw is ``/angle used_deg``
-when logged, else ``measured_deg`` (logs older than the safety filter); the voltage it asked for
-is ``/control requested_volts`` when logged, else ``volts``.
+temperature, tracker and MCU channels matched by their ``cycle`` field (and a tendon pair's
+``/tendon/b``: ``volts`` etc. are then tendon A's, the ``*_b`` arrays tendon B's). Fields a log
+does not have (older logs, lockstep logs without ``/mcu``) read as NaN / defaults, as the
+records of ``controller.runlog.records`` define them. The angle the controller saw is ``/angle
+used_deg`` when logged, else ``measured_deg`` (logs older than the safety filter); the voltage
+it asked for is ``/control requested_volts`` when logged, else ``volts``.
 """
 
 from __future__ import annotations
@@ -77,6 +78,17 @@ class LoggedRun:
     mcu_fresh: tuple[bool, ...] = ()  # /mcu fresh
     safety: tuple[str, ...] = ()  # /control safety
     duty: FloatArray | None = None  # /control duty
+    # a tendon pair's tendon B (/tendon/b; None for one tendon): allowed and requested volts,
+    # duty, observed and true temperature
+    volts_b: FloatArray | None = None
+    requested_volts_b: FloatArray | None = None
+    duty_b: FloatArray | None = None
+    observed_b_c: FloatArray | None = None
+    true_b_c: FloatArray | None = None
+
+    @property
+    def pair(self) -> bool:
+        return self.volts_b is not None
 
     @property
     def n(self) -> int:
@@ -107,7 +119,7 @@ def read_run(path: str | os.PathLike[str]) -> LoggedRun:
     if not p.is_file():
         raise ValueError(f"{p}: no such file")
     rows = read_cycles(p, (Topics.ANGLE, Topics.CONTROL, Topics.TEMPERATURE, Topics.TRACKER,
-                           Topics.MCU))
+                           Topics.MCU, Topics.TENDON_B))
     for topic in (Topics.ANGLE, Topics.CONTROL):
         if not rows[topic]:
             raise ValueError(f"{p}: no {topic} messages with a cycle number: not a run log")
@@ -134,6 +146,11 @@ def read_run(path: str | os.PathLike[str]) -> LoggedRun:
     first = rows[Topics.CONTROL][int(cycles[0])]
     cfg = read_attachment(p, CONFIG_ATTACHMENT)
     has_dt = any("dt_s" in rows[Topics.CONTROL].get(c, {}) for c in cl)
+    pair = bool(rows[Topics.TENDON_B])
+
+    def col_b(key: str) -> FloatArray | None:
+        return col(Topics.TENDON_B, key) if pair else None
+
     return LoggedRun(
         path=str(p),
         cycle=cycles,
@@ -157,4 +174,9 @@ def read_run(path: str | os.PathLike[str]) -> LoggedRun:
         mcu_fresh=tuple(bool(v) for v in raw(Topics.MCU, "fresh", False)),
         safety=tuple(str(v or "") for v in raw(Topics.CONTROL, "safety", "")),
         duty=col(Topics.CONTROL, "duty"),
+        volts_b=col_b("volts"),
+        requested_volts_b=col_b("requested_volts"),
+        duty_b=col_b("duty"),
+        observed_b_c=col_b("temp_obs_c"),
+        true_b_c=col_b("true_c"),
     )

@@ -132,6 +132,25 @@ class ControlRecord:
 
 
 @dataclass(frozen=True)
+class TendonRecord:
+    """``/tendon/a``, ``/tendon/b``: one tendon of an antagonistic pair (written for a pair
+    only; ``/control`` and ``/temperature`` then carry tendon A's values as channel A)."""
+
+    SCHEMA_NAME: ClassVar[str] = "smactl.Tendon"
+    volts: float = field(metadata={"doc": "allowed by the safety supervisor", "unit": "V"})
+    duty: float = field(metadata={"doc": "V²/Vs², 0..1, commanded on this tendon's channel"})
+    t_s: float = NAN
+    cycle: int = 0
+    requested_volts: float = field(default=NAN, metadata={"doc": "the controller's output",
+                                                          "unit": "V"})
+    applied_duty: float = field(default=NAN, metadata={
+        "doc": "the MCU's reply: the duty its channel applies"})
+    temp_obs_c: float = field(default=NAN, metadata={"doc": "observed (eq 15)", "unit": "C"})
+    temp_ref_c: float = field(default=NAN, metadata={"doc": "reference", "unit": "C"})
+    true_c: float | None = field(default=None, metadata={"doc": "the plant's (simulation)"})
+
+
+@dataclass(frozen=True)
 class McuRecord:
     SCHEMA_NAME: ClassVar[str] = "smactl.Mcu"
     applied_duty: float
@@ -148,6 +167,8 @@ class McuRecord:
     ok: bool = False
     error: str = ""
     final: bool = field(default=False, metadata={"doc": "the shutdown's zero-duty command"})
+    applied_duty_b: float = field(default=NAN, metadata={
+        "doc": "channel B's applied duty (a tendon pair; null with one tendon)"})
 
 
 @dataclass(frozen=True)
@@ -262,6 +283,8 @@ RECORD_OF_TOPIC: dict[str, type] = {
     "/temperature": TemperatureRecord,
     "/control": ControlRecord,
     "/mcu": McuRecord,
+    "/tendon/a": TendonRecord,
+    "/tendon/b": TendonRecord,
     "/timing": TimingRecord,
     "/events": EventRecord,
     "/log": LogRecord,

@@ -36,19 +36,23 @@ class Topics:
     TEMPERATURE: Final = "/temperature"  # records.TemperatureRecord
     CONTROL: Final = "/control"  # records.ControlRecord (+ the controller's diagnostics)
     MCU: Final = "/mcu"  # records.McuRecord
+    TENDON_A: Final = "/tendon/a"  # records.TendonRecord (a tendon pair only)
+    TENDON_B: Final = "/tendon/b"  # records.TendonRecord (a tendon pair only)
     TIMING: Final = "/timing"  # records.TimingRecord
     EVENTS: Final = "/events"  # records.EventRecord
     LOG: Final = "/log"  # records.LogRecord (foxglove.Log)
 
     ALL: Final = (
-        TRACKER_BASE, TRACKER_TIP, TRACKER, ANGLE, TEMPERATURE, CONTROL, MCU, TIMING, EVENTS,
-        LOG,
+        TRACKER_BASE, TRACKER_TIP, TRACKER, ANGLE, TEMPERATURE, CONTROL, MCU, TENDON_A,
+        TENDON_B, TIMING, EVENTS, LOG,
     )
+    PAIR_ONLY: Final = (TENDON_A, TENDON_B)
 
 
 #: Attachment names that make a log self-sufficient for replay.
 CONFIG_ATTACHMENT: Final = "config.yaml"
 MODEL_ATTACHMENT: Final = "hrnn_model.json"
+MODEL_B_ATTACHMENT: Final = "hrnn_model_b.json"  # a tendon pair's tendon B
 
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
 _SCALAR = {float: "number", int: "integer", bool: "boolean", str: "string"}

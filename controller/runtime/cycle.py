@@ -36,6 +36,15 @@ The MCU write is I/O and stays outside: the caller sends ``record.duty`` to its 
 :func:`after_write` folds the reply (``McuFeedback``: link state, MCU fault, freshness) into the
 state, so that the next cycle's supervisor sees it, exactly as the daemon did.
 
+Two channels. A controller with ``channels = 2`` (an antagonistic pair,
+``controller.core.antagonistic``) returns a voltage per tendon (A, B). The supervisor judges the
+pair as one output: it sees the larger of the two requests (non-finite if either is) and the
+hotter tendon's observed temperature, so a fault in either zeroes both; armed, each is clamped
+to [0, v_max_volts] and then the co-contraction limit applies (``safety.limit_pair``: never
+both above ``safety.cocontraction_max_volts``). The record's ``volts``/``duty`` are channel A's
+(the single tendon's channel), ``volts_b``/``duty_b`` channel B's (NaN for one tendon); the
+caller writes both in one frame (``McuLink.command_pair``).
+
 ``dt`` is the caller's: the daemon and lockstep give the loop period (times the slots elapsed
 after an overrun), replay gives the logged ``dt_s``. ``t_s`` is the cycle's time on the loop's
 schedule; the reference is evaluated at it unless the caller passes ``reference_deg`` (replay).
@@ -93,6 +102,11 @@ class CycleState:
     ramp_from_deg: float = math.nan  # the angle the reference ramps in from (NaN: no ramp)
     ramp_elapsed_s: float = 0.0  # armed time since the ramp started
     idle_s: float = math.inf  # time since the controller last ran (inf: never)
+
+
+def channels(controller: Controller) -> int:
+    """PWM channels a controller drives: its ``channels`` (2: a tendon pair), else 1."""
+    return int(getattr(controller, "channels", 1))
 
 
 def initial_state(cfg: CycleConfig, link_state: LinkState = LinkState.OK) -> CycleState:
@@ -185,7 +199,7 @@ class CycleRecord:
     used_deg: float  # what the controller got; NaN when it did not run
     held: bool  # the safety filter held the last good angle
     ran: bool  # the controller was stepped
-    step: StepResult[Any] | None  # its result (None when it did not run)
+    step: StepResult[Any] | Any  # its result (a PairStepResult for a pair; None: not run)
     requested_volts: float  # the controller's output (0 when it did not run)
     volts: float  # allowed by the supervisor
     duty: float  # V²/Vs² of volts, 0..1
@@ -196,16 +210,40 @@ class CycleRecord:
     rearm_request: bool = False
     command_deg: float = math.nan  # the reference the controller got (ramped in after arming)
     predicted_deg: float = math.nan  # the model's angle for this sample (NaN: no model check)
+    # channel B of a tendon pair (NaN with one tendon): the controller's, allowed, V²/Vs²
+    requested_volts_b: float = math.nan
+    volts_b: float = math.nan
+    duty_b: float = math.nan
+
+    @property
+    def pair(self) -> bool:
+        return math.isfinite(self.duty_b)
+
+    def _temp(self, name: str, i: int) -> float:
+        t = None if self.step is None else getattr(self.step, name)
+        if isinstance(t, tuple):
+            t = t[i]
+        elif i:
+            t = None
+        return math.nan if t is None else float(t)
 
     @property
     def temp_obs_c(self) -> float:
-        t = None if self.step is None else self.step.temp_obs_c
-        return math.nan if t is None else t
+        """The observed temperature (tendon A's of a pair), NaN if none."""
+        return self._temp("temp_obs_c", 0)
 
     @property
     def temp_ref_c(self) -> float:
-        t = None if self.step is None else self.step.temp_ref_c
-        return math.nan if t is None else t
+        return self._temp("temp_ref_c", 0)
+
+    @property
+    def temp_obs_b_c(self) -> float:
+        """Tendon B's observed temperature (NaN with one tendon)."""
+        return self._temp("temp_obs_c", 1)
+
+    @property
+    def temp_ref_b_c(self) -> float:
+        return self._temp("temp_ref_c", 1)
 
 
 def cycle(cfg: CycleConfig, state: CycleState,
@@ -230,37 +268,66 @@ def cycle(cfg: CycleConfig, state: CycleState,
     cstate, finished = state.controller, state.finished
     ramp_from, ramp_elapsed = state.ramp_from_deg, state.ramp_elapsed_s
     idle_s = state.idle_s + inputs.dt_s
-    step: StepResult[Any] | None = None
+    step: Any = None
     cmd_deg = math.nan
+    pair = channels(cfg.controller) == 2
+    req_b = 0.0 if pair else math.nan
     if ran:
         cmd_deg, ramp_elapsed = commanded_deg(cfg.safety.rearm_ramp_s, state, ref_deg,
                                               inputs.dt_s)
         cstate, step = cfg.controller.step(cstate, meas.angle_deg, cmd_deg, inputs.dt_s)
-        req_volts, temp_obs, finished = step.volts, step.temp_obs_c, step.finished
+        finished = bool(getattr(step, "finished", False))
+        if pair:
+            (req_volts, req_b), temp_obs = step.volts, _hottest(step.temp_obs_c)
+        else:
+            req_volts, temp_obs = step.volts, step.temp_obs_c
         idle_s = 0.0
     else:
         req_volts, temp_obs = 0.0, None
+    judged = _larger(req_volts, req_b) if pair else req_volts
     s_state, verdict = safety.supervise(
-        cfg.safety, s_state, req_volts, safety.Inputs(temp_obs, state.link_state,
-                                                      state.mcu_fault, inputs.dt_s))
+        cfg.safety, s_state, judged, safety.Inputs(temp_obs, state.link_state,
+                                                   state.mcu_fault, inputs.dt_s))
+    volts_a, volts_b, ev_pair = verdict.volts, math.nan, ()
+    if pair:
+        live = verdict.mode is safety.Mode.ARMED and not verdict.reinit and ran
+        volts_a, volts_b = ((safety.clamp_volts(cfg.safety, req_volts),
+                             safety.clamp_volts(cfg.safety, req_b)) if live else (0.0, 0.0))
+        s_state, volts_a, volts_b, ev_pair = safety.limit_pair(cfg.safety, s_state, volts_a,
+                                                               volts_b)
     if verdict.reinit:
         # arming: warm from the measured angle (accepted this cycle: the supervisor's rule)
         cstate, finished = restart_state(cfg.controller, meas.angle_deg, state.controller,
                                          idle_s), False
         ramp_from, ramp_elapsed = meas.angle_deg, 0.0
-    duty = volts_to_duty(verdict.volts, cfg.supply_volts)
+    duty = volts_to_duty(volts_a, cfg.supply_volts)
     record = CycleRecord(
         cycle=state.cycle, t_s=inputs.t_s, dt_s=inputs.dt_s, sample=inputs.sample, angle=angle,
         reference_deg=ref_deg, used_deg=meas.angle_deg if ran else math.nan,
         held=not meas.fresh, ran=ran, step=step, requested_volts=req_volts,
-        volts=verdict.volts, duty=duty, mode=verdict.mode, reinit=verdict.reinit,
-        events=ev_meas + verdict.events, controller=cfg.controller.name,
+        volts=volts_a, duty=duty, mode=verdict.mode, reinit=verdict.reinit,
+        events=ev_meas + verdict.events + ev_pair, controller=cfg.controller.name,
         rearm_request=inputs.rearm_request, command_deg=cmd_deg,
-        predicted_deg=meas.predicted_deg)
+        predicted_deg=meas.predicted_deg, requested_volts_b=req_b, volts_b=volts_b,
+        duty_b=volts_to_duty(volts_b, cfg.supply_volts) if pair else math.nan)
     new = replace(state, controller=cstate, safety=s_state, cycle=state.cycle + 1,
                   finished=finished, ramp_from_deg=ramp_from, ramp_elapsed_s=ramp_elapsed,
                   idle_s=idle_s)
     return new, record
+
+
+def _larger(a: float, b: float) -> float:
+    """The pair's request as the supervisor judges it: the larger, NaN if either is not
+    finite (so a bad output on either tendon faults both)."""
+    return max(a, b) if math.isfinite(a) and math.isfinite(b) else math.nan
+
+
+def _hottest(temps: tuple[float | None, float | None] | None) -> float | None:
+    """The hotter tendon's observed temperature (NaN if either is not finite), or None."""
+    if temps is None or all(t is None for t in temps):
+        return None
+    vals = [math.nan if t is None else float(t) for t in temps]
+    return max(vals) if all(math.isfinite(v) for v in vals) else math.nan
 
 
 def after_write(state: CycleState, fb: McuFeedback) -> CycleState:

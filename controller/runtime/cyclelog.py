@@ -1,9 +1,9 @@
 """The one writer of a cycle's log messages: a ``CycleRecord`` → the channels' records.
 
-The daemon and the lockstep runs both log through :func:`write_cycle`, so a lockstep log has
-the daemon's channels and layout (``/timing`` only where a real clock timed the cycle;
-``/temperature true_c`` only where a simulated plant knows it). Events go to ``/events`` and, as
-``foxglove.Log``, to ``/log`` (``RunLogger.event``).
+The daemon and the lockstep runs both log through :func:`write_cycle`, so a lockstep log has the
+daemon's channels and layout (a tendon pair adds ``/tendon/a`` and ``/tendon/b``) (``/timing``
+only where a real clock timed the cycle; ``/temperature true_c`` only where a simulated plant
+knows it). Events go to ``/events`` and, as ``foxglove.Log``, to ``/log`` (``RunLogger.event``).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from smactl.controller.runlog.records import (
     ControlRecord,
     McuRecord,
     TemperatureRecord,
+    TendonRecord,
     TimingRecord,
     TrackerRecord,
     to_payload,
@@ -27,9 +28,11 @@ from smactl.controller.runtime.cycle import CycleRecord
 
 
 def mcu_record(status: Any, link_state: str, misses: int, cycle: int, t_s: float,
-               final: bool = False) -> McuRecord:
-    """The ``/mcu`` record of a ``drivers.mcu.link.McuStatus``."""
+               final: bool = False, pair: bool = False) -> McuRecord:
+    """The ``/mcu`` record of a ``drivers.mcu.link.McuStatus`` (``pair``: with channel B's
+    applied duty)."""
     return McuRecord(
+        applied_duty_b=float(status.duty_b) if pair else math.nan,
         applied_duty=status.duty, t_s=t_s, cycle=cycle, armed=status.armed,
         fault=status.fault_name, uptime_ms=float(status.uptime_ms),
         rtt_ms=math.nan if status.rtt_s is None else status.rtt_s * 1e3, link_state=link_state,
@@ -37,10 +40,32 @@ def mcu_record(status: Any, link_state: str, misses: int, cycle: int, t_s: float
         error=status.error or "", final=final)
 
 
-def records_of(rec: CycleRecord, true_c: float | None = None) -> list[tuple[str, Any]]:
-    """(topic, record) of a cycle's own channels (not the tracker poses, MCU or timing)."""
+def tendon_records(rec: CycleRecord, true_c: Any = None,
+                   applied: tuple[float, float] | None = None) -> list[tuple[str, Any]]:
+    """``/tendon/a`` and ``/tendon/b`` of a pair's cycle (``true_c``: the plant's pair of
+    temperatures; ``applied``: the MCU's applied duties); [] for one tendon."""
+    if not rec.pair:
+        return []
+    trues = true_c if isinstance(true_c, tuple) else (None, None)
+    got = applied or (math.nan, math.nan)
+    return [
+        (topic, TendonRecord(volts=v, duty=d, t_s=rec.t_s, cycle=rec.cycle, requested_volts=r,
+                             applied_duty=ad, temp_obs_c=to, temp_ref_c=tr, true_c=tc))
+        for topic, v, d, r, ad, to, tr, tc in (
+            (Topics.TENDON_A, rec.volts, rec.duty, rec.requested_volts, got[0], rec.temp_obs_c,
+             rec.temp_ref_c, trues[0]),
+            (Topics.TENDON_B, rec.volts_b, rec.duty_b, rec.requested_volts_b, got[1],
+             rec.temp_obs_b_c, rec.temp_ref_b_c, trues[1]))
+    ]
+
+
+def records_of(rec: CycleRecord, true_c: Any = None) -> list[tuple[str, Any]]:
+    """(topic, record) of a cycle's own channels (not the tracker poses, MCU or timing).
+    ``true_c``: the plant's temperature (a pair for a tendon pair: ``/temperature`` gets A's)."""
     a, c, t = rec.angle, rec.cycle, rec.t_s
     diag = {} if rec.step is None else dict(vars(rec.step.diagnostics))
+    if isinstance(true_c, tuple):
+        true_c = true_c[0]
     return [
         (Topics.TRACKER, TrackerRecord(
             valid=a.valid, t_s=t, cycle=c, age_ms=rec.sample.age_s * 1e3,
@@ -70,7 +95,7 @@ def write_cycle(
     *,
     wall_ns: int,
     timing: TimingRecord | None = None,
-    true_c: float | None = None,
+    true_c: Any = None,
 ) -> None:
     """Log one cycle on every channel (module docstring), then its events."""
     c = rec.cycle
@@ -80,7 +105,8 @@ def write_cycle(
             logger.log_frame_transform(topic, "tracker", child, pose.position_m,
                                        matrix_to_quat_wxyz(pose.rotation), log_time_ns=wall_ns,
                                        sequence=c)
-    for topic, r in records_of(rec, true_c):
+    applied = (mcu.applied_duty, mcu.applied_duty_b) if mcu is not None else None
+    for topic, r in records_of(rec, true_c) + tendon_records(rec, true_c, applied):
         logger.log(topic, to_payload(r), log_time_ns=wall_ns, sequence=c)
     if mcu is not None:
         logger.log(Topics.MCU, to_payload(mcu), log_time_ns=wall_ns, sequence=c)

@@ -51,7 +51,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from smactl.controller.config.controller_config import build_controller, needs_model
+from smactl.controller.config.controller_config import (
+    build_controller,
+    needs_model,
+    resolve_model_b_path,
+)
 from smactl.controller.config.daemon_config import (
     LoadedConfig,
     load_daemon_config,
@@ -202,6 +206,9 @@ class Daemon:
         if (self._configured_controller and needs_model(self.cfg.controller)
                 and self.loaded.model_path.is_file()):
             logger.attach_model(self.loaded.model_path.read_bytes())
+            model_b = resolve_model_b_path(self.cfg.controller, self.loaded.folder)
+            if model_b is not None and model_b.is_file():  # a tendon pair's tendon B
+                logger.attach_model_b(model_b.read_bytes())
         for name, data in self.extra_attachments.items():
             logger.attach(name, data)
         logger.metadata("run", {"config_path": self.loaded.path,
@@ -337,14 +344,16 @@ class Daemon:
             # docstring: REARMING after the causes cleared, with rearm: manual on SIGUSR1): the
             # port is activated/deactivated when that decision changes
             arming.apply(state, link)
-            status = link.command(rec.duty)
+            status = (link.command_pair(rec.duty, rec.duty_b) if rec.pair
+                      else link.command(rec.duty))
             link_state = link.state
             state = cy.after_write(state, cy.feedback(status, link_state))
             self.last_status = status
             t_write = clock.now()
 
             # log (and the live view: a hand-off, timed with the log)
-            mcu_rec = mcu_record(status, link_state.value, self._misses, rec.cycle, t_s)
+            mcu_rec = mcu_record(status, link_state.value, self._misses, rec.cycle, t_s,
+                                 pair=rec.pair)
             timing = TimingRecord(
                 cycle=rec.cycle, lateness_ms=_ms(lateness), t_s=t_s,
                 read_ms=_ms(t_read - t_start), control_ms=_ms(t_ctrl - t_read),

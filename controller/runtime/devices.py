@@ -31,6 +31,8 @@ class McuPort(Protocol):
 
     def command(self, duty: float) -> McuStatus: ...
 
+    def command_pair(self, duty_a: float, duty_b: float) -> McuStatus: ...
+
     @property
     def state(self) -> LinkState: ...
 
@@ -41,13 +43,16 @@ class McuPort(Protocol):
 
 def open_mcu(loaded: LoadedConfig) -> McuPort:
     """The serial link to the MCU of ``loaded``'s ``mcu`` section (not yet connected)."""
+    from smactl.controller.config.controller_config import channels
     from smactl.drivers.mcu import link
 
     mc = loaded.config.mcu
+    # a tendon pair's controller drives two channels: the handshake then refuses a board
+    # without two (protocol v4), so a pair is never driven on one channel
     return link.McuLink(loaded.mcu_port, link.McuLinkConfig(
         baud=mc.baud, reply_timeout_s=mc.reply_timeout_s,
         connect_timeout_s=mc.connect_timeout_s, watchdog_timeout_ms=mc.command_timeout_ms,
-        board_id=mc.board_id))
+        board_id=mc.board_id, channels=channels(loaded.config.controller)))
 
 
 def open_tracker(loaded: LoadedConfig) -> Tracker:

@@ -16,9 +16,11 @@ Channels: the run log's, with the same topics, JSON payloads and JSON schemas
 (``controller.runlog.schema.SCHEMAS``): ``/angle``, ``/temperature``, ``/control`` (the
 controller's terms u_eq, u_sw with the IISMC), ``/mcu`` (duty, link state), ``/timing``,
 ``/tracker``, ``/tracker/base`` and ``/tracker/tip`` (``foxglove.FrameTransform``), ``/events``
-and ``/log`` (``foxglove.Log``); and one channel the log does not have, ``/beam``
-(``foxglove.SceneUpdate``, JSON): the constant-curvature arc from the base sensor to the tip as a
-line strip in the tracker frame (blue while armed, red in fault, grey while starting).
+and ``/log`` (``foxglove.Log``), a tendon pair's ``/tendon/a`` and ``/tendon/b``; and one
+channel the log does not have, ``/beam`` (``foxglove.SceneUpdate``, JSON): the
+constant-curvature arc from the base sensor to the tip as a line strip in the tracker frame
+(blue while armed, red in fault, grey while starting), bending to either side of the base
+tangent by the angle's sign (a pair bends both ways).
 
 What it costs the loop (the loop must not pay for a viewer):
 
@@ -79,7 +81,7 @@ from smactl.controller.runlog.records import (
 )
 from smactl.controller.runlog.schema import SCHEMAS, Topics
 from smactl.controller.runtime.cycle import CycleRecord
-from smactl.controller.runtime.cyclelog import records_of
+from smactl.controller.runtime.cyclelog import records_of, tendon_records
 
 log = logging.getLogger("smactl.live")
 
@@ -256,7 +258,9 @@ def cycle_messages(item: CycleItem, convention: BeamConvention,
         if (wanted(topic) and pose is not None and pose.rotation is not None
                 and pose.finite):
             yield topic, to_payload(_frame(t_ns, child, pose))
-    for topic, r in records_of(rec, item.true_c):
+    mcu = item.mcu
+    applied = None if mcu is None else (mcu.applied_duty, mcu.applied_duty_b)
+    for topic, r in records_of(rec, item.true_c) + tendon_records(rec, item.true_c, applied):
         if wanted(topic):
             yield topic, to_payload(r)
     if item.mcu is not None and wanted(Topics.MCU):

@@ -14,6 +14,11 @@ then the plant integrates to t+dt with the voltage of the duty the MCU *applies*
 ``V = Vs·√duty``, piecewise between the tracker's sample instants, where the tracker observes the
 plant's true angle. A run stops after ``duration_s`` or when an open-loop profile finishes.
 
+A tendon pair (a controller with two channels, ``cycle.channels``) runs the same way on a pair
+plant (``step(volts_a, volts_b, dt_s)``, ``temp_c`` a pair) and a two-channel MCU port
+(``command_pair``, ``applied_duties``): both duties go out in one frame and each tendon gets the
+voltage of the duty its channel applies.
+
 controller/runtime does not import sim/: the devices come in through the protocols below; the
 workflows compose them with sim/ (``controller.workflows.simrun``).
 """
@@ -66,12 +71,16 @@ class SimMcuLike(Protocol):
 
     def command(self, duty: float) -> McuStatus: ...
 
+    def command_pair(self, duty_a: float, duty_b: float) -> McuStatus: ...
+
     @property
     def state(self) -> LinkState: ...
 
     def close(self) -> None: ...
 
     def applied_duty(self, now_s: float) -> float: ...
+
+    def applied_duties(self, now_s: float) -> tuple[float, float]: ...
 
 
 @dataclass(frozen=True)
@@ -100,6 +109,10 @@ class RunResult:
     # the safety filter's largest accepted |sum of model innovations| over its window (deg;
     # 0 with no model check): what commissioning sets safety.drift_window_limit_deg from
     window_peak_deg: float = 0.0
+    # a tendon pair: tendon B's applied volts and true temperature (None with one tendon;
+    # ``volts`` and ``temp_true_c`` are then tendon A's)
+    volts_b: FloatArray | None = None
+    temp_true_b_c: FloatArray | None = None
 
     def window(self, t0_s: float, t1_s: float) -> np.ndarray:
         return (self.time_s >= t0_s - 1e-9) & (self.time_s < t1_s - 1e-9)
@@ -121,7 +134,16 @@ class RunResult:
                          self.measured_deg[:n], self.true_deg[:n], self.temp_true_c[:n],
                          self.volts[:n], {k: v[:n] for k, v in self.diagnostics.items()},
                          cut(self.requested_volts), cut(self.duty), self.safety[:n],
-                         self.faults, cut(self.cycle_s), self.window_peak_deg)
+                         self.faults, cut(self.cycle_s), self.window_peak_deg,
+                         cut(self.volts_b), cut(self.temp_true_b_c))
+
+    def mean_power_v2(self, t0_s: float, t1_s: float) -> float:
+        """Mean Σ V² over [t0, t1) (both tendons of a pair): the electrical power × R."""
+        w = self.window(t0_s, t1_s)
+        v2 = self.volts[w] ** 2
+        if self.volts_b is not None:
+            v2 = v2 + self.volts_b[w] ** 2
+        return float(np.mean(v2))
 
 
 def run_lockstep(
@@ -142,6 +164,11 @@ def run_lockstep(
     tracker sample's geometry (a spike, a walking bias).
     """
     plant, tracker, mcu, clock = devices.plant, devices.tracker, devices.mcu, devices.clock
+    pair = cy.channels(cfg.controller) == 2
+    plant_pair = isinstance(plant.temp_c, tuple)
+    if pair != plant_pair:
+        raise ValueError(f"controller {cfg.controller.name!r} drives {2 if pair else 1} "
+                         f"tendon(s), the plant has {2 if plant_pair else 1}")
     n = round(duration_s / dt_s)
     sp = tracker.sample_period_s
     supply = cfg.supply_volts
@@ -159,6 +186,7 @@ def run_lockstep(
         t = q * dt_s
         clock.sleep_until(t0 + t)
         true_deg, temp_c = plant.angle_deg, plant.temp_c
+        temp_a, temp_b = temp_c if pair else (temp_c, math.nan)
         sample = tracker.read()
         c0 = time.perf_counter()
         angle = None if corrupt is None else corrupt(t, cy.sample_angle(sample, cfg.convention))
@@ -166,19 +194,25 @@ def run_lockstep(
         cycle_s.append(time.perf_counter() - c0)
         # the link may arm the MCU only as the supervisor's recovery allows (as the daemon)
         arming.apply(state, mcu)
-        status = mcu.command(rec.duty)
+        status = mcu.command_pair(rec.duty, rec.duty_b) if pair else mcu.command(rec.duty)
         state = cy.after_write(state, cy.feedback(status, mcu.state))
         if on_cycle is not None:
             on_cycle(rec, status, temp_c)
         # the plant over [t, t + dt): the applied duty's volts, observed at sample instants
         t_end, t_seg = t + dt_s, t
-        volts_sq_s = 0.0
+        volts_sq_s = volts_b_sq_s = 0.0
         while True:
             ts = next_sample * sp
             seg_end = ts if ts <= t_end + 1e-12 else t_end
             if seg_end > t_seg:
-                v = duty_to_volts(mcu.applied_duty(t0 + t_seg), supply)
-                plant.step(v, seg_end - t_seg)
+                if pair:
+                    da, db = mcu.applied_duties(t0 + t_seg)
+                    v, vb = duty_to_volts(da, supply), duty_to_volts(db, supply)
+                    plant.step(v, vb, seg_end - t_seg)  # type: ignore[call-arg]
+                    volts_b_sq_s += vb * vb * (seg_end - t_seg)
+                else:
+                    v = duty_to_volts(mcu.applied_duty(t0 + t_seg), supply)
+                    plant.step(v, seg_end - t_seg)
                 volts_sq_s += v * v * (seg_end - t_seg)
                 t_seg = seg_end
             if ts <= t_end + 1e-12:
@@ -186,8 +220,9 @@ def run_lockstep(
                 next_sample += 1
                 continue
             break
-        rows.append((t, rec.reference_deg, rec.angle.angle_deg, true_deg, temp_c,
-                     math.sqrt(volts_sq_s / dt_s), rec.requested_volts, rec.duty))
+        rows.append((t, rec.reference_deg, rec.angle.angle_deg, true_deg, temp_a,
+                     math.sqrt(volts_sq_s / dt_s), rec.requested_volts, rec.duty,
+                     math.sqrt(volts_b_sq_s / dt_s), temp_b))
         diags.append(None if rec.step is None else rec.step.diagnostics)
         modes.append(rec.mode.value)
         if progress is not None and (q % 250 == 0 or q == n - 1):
@@ -196,11 +231,12 @@ def run_lockstep(
             break
     clock.sleep_until(t0 + len(rows) * dt_s)
     mcu.close()
-    arr = np.array(rows, dtype=float).reshape(-1, 8)
+    arr = np.array(rows, dtype=float).reshape(-1, 10)
     return RunResult(
         cfg.controller.name, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4], arr[:, 5],
         _diagnostic_arrays(diags), arr[:, 6], arr[:, 7], tuple(modes), state.safety.faults,
-        np.asarray(cycle_s), state.safety.window_peak_deg)
+        np.asarray(cycle_s), state.safety.window_peak_deg,
+        arr[:, 8] if pair else None, arr[:, 9] if pair else None)
 
 
 def _diagnostic_arrays(diags: list[Any]) -> dict[str, FloatArray]:

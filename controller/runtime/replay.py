@@ -60,7 +60,11 @@ from smactl.controller.core.geometry import AngleResult, BeamConvention
 from smactl.controller.runlog import fingerprint as fpr
 from smactl.controller.runlog.mcapread import read_attachment
 from smactl.controller.runlog.reader import LoggedRun, read_run
-from smactl.controller.runlog.schema import CONFIG_ATTACHMENT, MODEL_ATTACHMENT
+from smactl.controller.runlog.schema import (
+    CONFIG_ATTACHMENT,
+    MODEL_ATTACHMENT,
+    MODEL_B_ATTACHMENT,
+)
 from smactl.controller.runtime import cycle as cy
 from smactl.drivers.mcu.status import LinkState, McuFault
 from smactl.drivers.tracker.base import TrackerSample
@@ -178,7 +182,19 @@ def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]
         else:
             model_source = f"file {cfg.hrnn_model}"
             notes.append(f"no HRNN model attached: using {cfg.hrnn_model}")
-    ctrl = build_controller(cfg, None, model=model, source=source)
+    model_b = None
+    if registry.entry(cfg.kind).model_b is not None:  # a tendon pair: tendon B's HRNN
+        data = read_attachment(run.path, MODEL_B_ATTACHMENT)
+        if data is not None:
+            try:
+                model_b = hrnn.from_dict(json.loads(data),
+                                         source=f"{run.path}:{MODEL_B_ATTACHMENT}")
+            except (ValueError, hrnn.HrnnModelError) as exc:
+                raise ConfigError(f"{run.path}:{MODEL_B_ATTACHMENT}: {exc}") from None
+            model_source += f", tendon B's from {MODEL_B_ATTACHMENT}"
+        else:
+            notes.append("no tendon-B HRNN attached: using the config's file")
+    ctrl = build_controller(cfg, None, model=model, source=source, model_b=model_b)
     return ctrl, cfg_source, model_source, notes
 
 
@@ -215,9 +231,14 @@ def replay(path: str | pathlib.Path, tolerance_volts: float = DEFAULT_TOLERANCE_
         raise ValueError(f"{run.path}: /angle t_s is missing or not increasing")
     period = _period_s(run)
     if run.has_cycle_inputs:
-        rec_req, rec_volts, mismatch, reinits = _replay_cycle(run, ctrl)
+        rec_req, rec_volts, mismatch, reinits, rec_b = _replay_cycle(run, ctrl)
         logged = np.maximum(np.abs(rec_req - run.requested_volts),
                             np.abs(rec_volts - run.volts))
+        if rec_b is not None:  # a tendon pair: channel B's too
+            if run.requested_volts_b is None or run.volts_b is None:
+                raise ValueError(f"{run.path}: a pair controller's log without /tendon/b")
+            logged = np.maximum(logged, np.maximum(np.abs(rec_b[0] - run.requested_volts_b),
+                                                   np.abs(rec_b[1] - run.volts_b)))
         diff = np.where(np.isfinite(logged), logged, np.inf)
         mode = "cycle"
     else:
@@ -261,10 +282,12 @@ def compare_platform(run: LoggedRun) -> tuple[bool | None, list[str]]:
     return not differing, differing
 
 
-def _replay_cycle(run: LoggedRun,
-                  ctrl: Controller) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def _replay_cycle(run: LoggedRun, ctrl: Controller
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int,
+                             tuple[np.ndarray, np.ndarray] | None]:
     """The logged inputs through the one cycle: (requested volts, allowed volts, mode
-    mismatch per cycle, controller re-inits)."""
+    mismatch per cycle, controller re-inits, and for a tendon pair channel B's (requested,
+    allowed); channel A's are the first two)."""
     assert run.dt_s is not None
     safety_cfg = _section(run, SafetyConfig, "safety")
     supply = _section(run, McuConfig, "mcu").supply_volts
@@ -272,6 +295,8 @@ def _replay_cycle(run: LoggedRun,
     state = cy.initial_state(ccfg, link_state=LinkState.OK)
     req = np.zeros(run.n)
     volts = np.zeros(run.n)
+    pair = cy.channels(ctrl) == 2
+    req_b, volts_b = np.zeros(run.n), np.zeros(run.n)
     mismatch = np.zeros(run.n, bool)
     reinits = 0
     no_sample = TrackerSample(None, None, math.nan, False)
@@ -283,11 +308,12 @@ def _replay_cycle(run: LoggedRun,
             float(run.t_s[k]), float(run.dt_s[k]), no_sample, angle=angle,
             reference_deg=float(run.reference_deg[k]), rearm_request=run.rearm_request[k]))
         req[k], volts[k] = rec.requested_volts, rec.volts
+        req_b[k], volts_b[k] = rec.requested_volts_b, rec.volts_b
         reinits += rec.reinit
         mismatch[k] = bool(run.safety[k]) and rec.mode.value != run.safety[k]
         state = cy.after_write(state, cy.McuFeedback(link_states[k], faults[k],
                                                      run.mcu_fresh[k]))
-    return req, volts, mismatch, reinits
+    return req, volts, mismatch, reinits, (req_b, volts_b) if pair else None
 
 
 def logged_feedback(run: LoggedRun) -> tuple[list[LinkState], list[McuFault]]:

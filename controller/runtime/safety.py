@@ -147,6 +147,7 @@ class SafetyState:
     rearm_announced: bool = False
     clamped: bool = False
     faults: int = 0
+    pair_limited: bool = False  # a tendon pair: the co-contraction limit acted last cycle
 
     @property
     def has_baseline(self) -> bool:
@@ -355,6 +356,35 @@ def active_causes(
     if inputs.mcu_fault is not McuFault.NONE:
         causes["mcu_fault"] = f"MCU reports fault {inputs.mcu_fault.value}"
     return causes
+
+
+def clamp_volts(cfg: SafetyConfig, volts: float) -> float:
+    """An armed output's allowed volts: ``volts`` clamped to [0, v_max_volts]."""
+    return min(max(volts, 0.0), cfg.v_max_volts)
+
+
+def limit_pair(cfg: SafetyConfig, state: SafetyState, volts_a: float, volts_b: float
+               ) -> tuple[SafetyState, float, float, tuple[Event, ...]]:
+    """A tendon pair's co-contraction limit, after the clamps: never both tendons above
+    ``cocontraction_max_volts``; if both are, the smaller (B on a tie: the antagonist of the
+    default direction) is cut to the limit. An event when the limit starts and stops acting."""
+    limit = cfg.cocontraction_max_volts
+    limited = volts_a > limit and volts_b > limit
+    events: list[Event] = []
+    if limited:
+        if volts_a >= volts_b:
+            volts_b = limit
+        else:
+            volts_a = limit
+        if not state.pair_limited:
+            events.append(Event("warning", "cocontraction_limit",
+                                f"both tendons asked above {limit:g} V "
+                                "(safety.cocontraction_max_volts): the smaller cut to it"))
+    elif state.pair_limited:
+        events.append(Event("info", "cocontraction_limit", "co-contraction within limits again"))
+    if limited != state.pair_limited:
+        state = replace(state, pair_limited=limited)
+    return state, volts_a, volts_b, tuple(events)
 
 
 def supervise(

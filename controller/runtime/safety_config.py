@@ -97,6 +97,10 @@ class SafetyConfig:
                                        "stall) is a fault: zero duty, warm re-arm"})
     temp_obs_max_c: float = field(default=110.0, metadata={"min": 0, "max": 500, "unit": "C"})
     v_max_volts: float = field(default=4.5, metadata={"min": 0, "max": 48, "unit": "V"})
+    cocontraction_max_volts: float = field(
+        default=3.0, metadata={"min": 0, "max": 48, "unit": "V",
+                               "doc": "a tendon pair: never both tendons above this; the "
+                                      "smaller is cut to it (0: the pair never co-contracts)"})
     rearm: Literal["auto", "manual"] = field(
         default="auto", metadata={"doc": "manual: re-arm on SIGUSR1 once the cause cleared"})
     rearm_clear_cycles: int = field(

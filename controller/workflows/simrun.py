@@ -90,10 +90,13 @@ def load_sim_config(path: pathlib.Path = SIM_CONFIG) -> LoadedConfig:
 
 
 def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> LockstepDevices:
+    from smactl.drivers.mcu.machine import McuLinkConfig
     from smactl.sim.devices.inprocess_mcu import InProcessMcu
     from smactl.sim.devices.tracker_model import SimTracker, TrackerModel
     from smactl.sim.devices.virtual_mcu import McuModel
     from smactl.sim.plant.hem import Plant, load_plant_params
+    from smactl.sim.plant.pair import PairPlant
+    from smactl.sim.plant.pair_params import is_pair_file, load_pair_params
 
     cfg = loaded.config
     sc, tc, geo = cfg.sim, cfg.tracker, cfg.tracker.geometry
@@ -101,6 +104,9 @@ def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> Lockstep
     if opts.plant is not None:
         plant = opts.plant()
         length_m = getattr(plant, "length_m", None) or geo.length_m or ACTIVE_LENGTH_M
+    elif opts.plant_params is None and loaded.plant_path and is_pair_file(loaded.plant_path):
+        pair_params = load_pair_params(loaded.plant_path)  # a tendon pair (sim.plant)
+        plant, length_m = PairPlant(pair_params), pair_params.length_m
     else:
         params = opts.plant_params
         if params is None:
@@ -116,8 +122,9 @@ def devices(loaded: LoadedConfig, opts: SimOptions, clock: SimClock) -> Lockstep
     tracker = SimTracker(model, clock.now, sample_period_s=1.0 / sc.tracker_rate_hz,
                          latency_s=opts.latency_s, max_age_s=tc.max_age_s,
                          dropout_at=opts.dropout_at)
-    mcu = InProcessMcu(McuModel(now_s=clock.now()), clock.now,
-                       watchdog_timeout_ms=cfg.mcu.command_timeout_ms)
+    pair = isinstance(plant.temp_c, tuple)
+    mcu = InProcessMcu(McuModel(now_s=clock.now()), clock.now, config=McuLinkConfig(
+        watchdog_timeout_ms=cfg.mcu.command_timeout_ms, channels=2 if pair else 1))
     return LockstepDevices(plant, tracker, mcu, clock)
 
 
@@ -178,8 +185,13 @@ def run_sim(
     logger = RunLogger(log_folder, name_prefix=name_prefix, clock=clock, fsync_period_s=None)
     try:
         logger.attach_config(config_yaml(loaded, controller_section, extra_config))
+        model_b = getattr(controller, "model_b", None)
+        if model is None and model_b is not None:
+            model = getattr(controller, "model_a", None)
         if model is not None:
             logger.attach_model(hrnn.to_dict(model))
+        if model_b is not None:  # a tendon pair: tendon B's HRNN too, so the log replays
+            logger.attach_model_b(hrnn.to_dict(model_b))
         for name, data in (attachments or {}).items():
             logger.attach(name, data)
         logger.metadata("run", {"controller": controller.name, "lockstep": True,
@@ -188,7 +200,8 @@ def run_sim(
 
         def on_cycle(rec: cy.CycleRecord, status: Any, temp_c: float) -> None:
             ns = clock.wall_time_ns()
-            mcu = mcu_record(status, devs.mcu.state.value, 0, rec.cycle, rec.t_s)
+            mcu = mcu_record(status, devs.mcu.state.value, 0, rec.cycle, rec.t_s,
+                             pair=rec.pair)
             write_cycle(logger, rec, mcu, wall_ns=ns, true_c=temp_c if log_true_temp else None)
 
         result = run_lockstep(cfg, devs, duration_s, period, progress, on_cycle)

@@ -4,7 +4,9 @@ It reads the *daemon's* config (so the pair always agrees) and serves:
 
 - the MCU at `mcu.port` (a symlink to a pty, made where the config says): the Python virtual
   MCU (`sim.devices.virtual_mcu`) or the real firmware in simavr (`sim.devices.simavr_mcu`);
-- the HEM plant (`sim.plant.hem`, parameters from `sim.plant.params`, `config/plant.yaml`)
+- the HEM plant (`sim.plant.hem`, parameters from `sim.plant.params`, `config/plant.yaml`), or
+  an antagonistic pair (`sim.plant.pair`) when `sim.plant` is a pair file
+  (`config/plant-pair.yaml`, config/sim-pair.yaml): tendon A on the MCU's channel A, B on B,
   advanced in real time on absolute deadlines every `sim.step_s`, piecewise per applied duty
   change: each duty the MCU applies (with its time stamp) is held until the next, converted to
   the tendon's mean-power voltage `duty_to_volts(duty, mcu.supply_volts)`;
@@ -16,7 +18,8 @@ It reads the *daemon's* config (so the pair always agrees) and serves:
 Prints ``ready mcu=<path> tracker=<host>:<port>`` once serving (line-buffered), and with
 ``--csv FILE`` writes the plant's true state (t_s since ready, mono_s = time.monotonic(),
 duty, volts, temp_c, angle_deg) every `--csv-period` seconds (for tests and comparison with the
-daemon's log). Fault injection for tests: ``--dropout T0:T1`` (the tracker sends nothing) and
+daemon's log; a pair adds duty_b, volts_b, temp_b_c). Fault injection for tests:
+``--dropout T0:T1`` (the tracker sends nothing) and
 ``--unplug T0:T1`` (the USB cable is pulled: the virtual MCU's pty vanishes *and* its output
 goes to zero at once, since the Uno is powered by the cable; at T1 a freshly booted, disarmed MCU
 appears behind the same link), both in seconds after ready, repeatable. ``--live PORT`` serves
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import math
 import os
 import queue
 import signal
@@ -49,6 +53,8 @@ from smactl.sim.devices.simavr_mcu import SimavrError
 from smactl.sim.devices.tracker_server import TrackerServer
 from smactl.sim.devices.virtual_mcu import McuConfig, VirtualMcu
 from smactl.sim.plant.hem import Plant, duty_to_volts, load_plant_params
+from smactl.sim.plant.pair import PairPlant
+from smactl.sim.plant.pair_params import is_pair_file, load_pair_params
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 LIVE_TOPIC = "/sim/plant"
@@ -67,11 +73,15 @@ class SimPlantRecord:
     volts: float
     unplugged: bool
     dropout: bool
+    duty_b: float = math.nan  # a tendon pair's tendon B (NaN with one tendon)
+    volts_b: float = math.nan
+    temp_b_c: float = math.nan
 
 
 class DutySource(Protocol):
-    def drain(self) -> list[tuple[float, float]]:
-        """Duty changes (monotonic time, duty 0..1) since the last call, oldest first."""
+    def drain(self) -> list[tuple[float, float, float]]:
+        """Duty changes (monotonic time, channel A's duty 0..1, channel B's) since the last
+        call, oldest first."""
         ...
 
     def unplug(self) -> None: ...
@@ -88,12 +98,12 @@ class VirtualSource:
         self.mcu.start()
         self.path = link_path
 
-    def drain(self) -> list[tuple[float, float]]:
+    def drain(self) -> list[tuple[float, float, float]]:
         out = []
         with contextlib.suppress(queue.Empty):
             while True:
                 ev = self.mcu.duty_queue.get_nowait()
-                out.append((ev.t_s, ev.duty))
+                out.append((ev.t_s, ev.duty, ev.duty_b))
         return out
 
     def unplug(self) -> None:
@@ -117,13 +127,23 @@ class SimavrSource:
         from smactl.sim.devices.simavr_mcu import FIRMWARE_ELF, SimavrMcu
 
         self.mcu = SimavrMcu(FIRMWARE_ELF, link_path, board_id=board_id).start()
-        self._seen = 0
+        self._seen = self._seen_b = 0
+        self._duties = [0.0, 0.0]
 
-    def drain(self) -> list[tuple[float, float]]:
-        hist = self.mcu.history
-        new = hist[self._seen:]
-        self._seen += len(new)
-        return [(e.host_s, e.duty) for e in new]
+    def drain(self) -> list[tuple[float, float, float]]:
+        """Both channels' PWM changes (the harness reports each pin's edges apart), merged in
+        time order into (time, A, B) with the other channel's duty held."""
+        new_a = self.mcu.history[self._seen:]
+        new_b = self.mcu.history_b[self._seen_b:]
+        self._seen += len(new_a)
+        self._seen_b += len(new_b)
+        events = sorted([(e.host_s, 0, e.duty) for e in new_a]
+                        + [(e.host_s, 1, e.duty) for e in new_b], key=lambda x: (x[0], x[1]))
+        out = []
+        for t, ch, duty in events:
+            self._duties[ch] = duty
+            out.append((t, self._duties[0], self._duties[1]))
+        return out
 
     def unplug(self) -> None:
         raise NotImplementedError("--unplug needs --mcu virtual")
@@ -148,8 +168,12 @@ class BenchSim:
         if tc.host not in LOOPBACK:
             raise ConfigError(f"{loaded.path}: tracker.host: the simulator serves on loopback "
                               f"only, got {tc.host!r}")
-        self.params = load_plant_params(loaded.plant_path)
-        self.plant = Plant(self.params)
+        # a tendon pair when sim.plant is a pair file (config/plant-pair.yaml): two tendons on
+        # the MCU's two channels
+        self.pair = loaded.plant_path is not None and is_pair_file(loaded.plant_path)
+        self.params: Any = (load_pair_params(loaded.plant_path) if self.pair
+                            else load_plant_params(loaded.plant_path))
+        self.plant: Any = PairPlant(self.params) if self.pair else Plant(self.params)
         self.supply_volts = cfg.mcu.supply_volts
         self.step_s = sc.step_s
         self.mcu_kind = mcu_kind or sc.mcu
@@ -174,6 +198,7 @@ class BenchSim:
             self.tracker.stop()
             raise
         self.duty = 0.0
+        self.duty_b = 0.0  # a pair's channel B
         self.steps = 0
         self.dropouts = dropouts
         self.unplugs = unplugs
@@ -193,19 +218,39 @@ class BenchSim:
 
     def advance_to(self, t_now: float, t_sim: float) -> float:
         """Integrate the plant from `t_sim` to `t_now`, piecewise per applied duty."""
-        for t_ev, duty in self.source.drain():
+        for t_ev, duty, duty_b in self.source.drain():
             if t_ev > t_sim:
                 seg = min(t_ev, t_now) - t_sim
                 if seg > 0:
-                    self.plant.step(duty_to_volts(self.duty, self.supply_volts), seg)
+                    self._step(seg)
                     t_sim += seg
-            self.duty = duty
+            self.duty, self.duty_b = duty, duty_b
         if t_now > t_sim:
-            self.plant.step(duty_to_volts(self.duty, self.supply_volts), t_now - t_sim)
+            self._step(t_now - t_sim)
             t_sim = t_now
         self.tracker.set_angle(self.plant.angle_deg)
         self.steps += 1
         return t_sim
+
+    def _step(self, dt_s: float) -> None:
+        """The plant over ``dt_s`` at the held duties' voltages (both tendons of a pair)."""
+        v = duty_to_volts(self.duty, self.supply_volts)
+        if self.pair:
+            self.plant.step(v, duty_to_volts(self.duty_b, self.supply_volts), dt_s)
+        else:
+            self.plant.step(v, dt_s)
+
+    def csv_row(self, t_s: float, mono_s: float) -> list[str]:
+        """One ``--csv`` row (a pair appends tendon B's duty, volts and temperature; tendon
+        A's are the single tendon's columns)."""
+        temps = self.plant.temp_c if self.pair else (self.plant.temp_c,)
+        row = [f"{t_s:.4f}", f"{mono_s:.4f}", f"{self.duty:.4f}",
+               f"{duty_to_volts(self.duty, self.supply_volts):.4f}", f"{temps[0]:.4f}",
+               f"{self.plant.angle_deg:.4f}"]
+        if self.pair:
+            row += [f"{self.duty_b:.4f}", f"{duty_to_volts(self.duty_b, self.supply_volts):.4f}",
+                    f"{temps[1]:.4f}"]
+        return row
 
     def run(self, stop: threading.Event, on_ready: Callable[[], None] | None = None) -> None:
         if on_ready is not None:
@@ -233,9 +278,7 @@ class BenchSim:
             t_sim = self.advance_to(now, t_sim)
             if self._csv is not None and now >= next_csv:
                 next_csv += self.csv_period_s
-                v = duty_to_volts(self.duty, self.supply_volts)
-                self._csv.writerow([f"{now - t0:.4f}", f"{now:.4f}", f"{self.duty:.4f}", f"{v:.4f}",
-                                    f"{self.plant.temp_c:.4f}", f"{self.plant.angle_deg:.4f}"])
+                self._csv.writerow(self.csv_row(now - t0, now))
             if self.live is not None and now >= next_live:
                 next_live += LIVE_PERIOD_S
                 self.publish_live(now - t0, any(a <= now - t0 < b for a, b in self.dropouts))
@@ -246,9 +289,13 @@ class BenchSim:
             return
         from smactl.controller.runlog.records import to_payload
 
-        rec = SimPlantRecord(t_s, self.plant.angle_deg, self.plant.temp_c, self.duty,
+        temps = self.plant.temp_c if self.pair else (self.plant.temp_c, math.nan)
+        rec = SimPlantRecord(t_s, self.plant.angle_deg, temps[0], self.duty,
                              duty_to_volts(self.duty, self.supply_volts), self.unplugged,
-                             dropout)
+                             dropout,
+                             self.duty_b if self.pair else math.nan,
+                             duty_to_volts(self.duty_b, self.supply_volts) if self.pair
+                             else math.nan, temps[1])
         self.live.publish(LIVE_TOPIC, to_payload(rec), wall_ns=time.time_ns())
 
     def close(self) -> None:
@@ -275,7 +322,9 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
         csv_file = None
         if csv_path:
             csv_file = stack.enter_context(open(csv_path, "w", newline="", buffering=1))
-            csv_file.write("t_s,mono_s,duty,volts,temp_c,angle_deg\n")
+            pair = loaded.plant_path is not None and is_pair_file(loaded.plant_path)
+            csv_file.write("t_s,mono_s,duty,volts,temp_c,angle_deg"
+                           + (",duty_b,volts_b,temp_b_c\n" if pair else "\n"))
         try:
             sim = BenchSim(loaded, mcu_kind, csv_file, csv_period_s, dropouts, unplugs,
                            live_port)

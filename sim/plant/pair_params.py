@@ -85,6 +85,18 @@ def load_pair_params(path: str | pathlib.Path | None = None) -> PairParams:
     return params
 
 
+def is_pair_file(path: str | pathlib.Path) -> bool:
+    """Does the plant file describe a tendon pair (a top-level ``tendon_a``)? False for a
+    one-tendon file and for anything unreadable (its own loader then names the problem)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(pathlib.Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False
+    return isinstance(data, dict) and "tendon_a" in data
+
+
 def check_pair_params(params: PairParams, source: str = "<pair parameters>") -> None:
     """Cross-key checks; a :class:`ConfigError` names ``source`` and the offending key."""
     for name, tendon in (("tendon_a", params.tendon_a), ("tendon_b", params.tendon_b)):
