@@ -8,6 +8,15 @@ controller:
   kind: iismc                    # iismc | pi
   hrnn_model: hrnn-default.json  # trained HRNN (smactl train), next to this file
   v_max_volts: 4.0
+  # The ensemble-tuned IISMC, the winner on plants its tuning never saw (config/tuned-gains-
+  # ensemble.yaml, tuning seed 0; docs/tuning.md, "Ensemble results"). The paper's law is one
+  # option away: `scripts/demo --paper`, or delete observer_l, smc and iismc below (their
+  # defaults are the paper's gains, options off).
+  observer_l: 226.11356803403794
+  smc: {k_switch: 22.96383840459696, phi: 3.8487720972839705, lambda_p: 8.861129745535527,
+        lambda_i: 0.3920776406563686, tr_dot_tau_s: 0.04}
+  iismc: {ref_ki_per_s: 8.0, ref_correction_max_deg: 10.0, estimate_thermal: true,
+          soft_start_deg_per_s: 20.0, soft_start_k_per_s: 10.0}
 
 reference:
   kind: sine                     # sine | ramp | step | constant | csv
@@ -15,6 +24,7 @@ reference:
   low_deg: 5.0
   high_deg: 25.0
   duration_s: 0                  # 0: run until SIGTERM / Ctrl-C
+  start_within_deg: 1.0          # hold the start (15 deg) until the cold beam is there (0: off)
 
 loop:
   rate_hz: 50

@@ -15,11 +15,12 @@ from smactl.controller.config.configfile import ConfigError, from_mapping
 from smactl.controller.config.controller_config import ControllerConfig, build_controller
 from smactl.controller.core import pwm, registry
 from smactl.controller.core.constant import Constant, ConstantDiagnostics
-from smactl.controller.core.references import Reference
+from smactl.controller.core.references import Reference, sine
 from smactl.controller.runlog import records
 from smactl.controller.runlog.mcapread import read_messages
 from smactl.controller.runlog.reader import read_cycles, read_run
 from smactl.controller.runlog.schema import SCHEMAS, Topics, validate
+from smactl.controller.runtime import cycle as cy
 from smactl.controller.runtime import replay
 from smactl.controller.workflows.simrun import SimOptions, run_sim
 
@@ -173,3 +174,41 @@ def test_a_constant_run_log_replays_bit_identically(tmp_path: pathlib.Path) -> N
     assert path is not None
     rep = replay.replay(path, tolerance_volts=0.0)
     assert rep.controller == "constant" and rep.identical, rep.summary()
+
+
+def _gate_run(start_within_deg: float, angles: list[float]) -> list[cy.CycleRecord]:
+    """Cycles of a constant 1 V controller on the given measured angles, a sine reference
+    10…30° (its start, at t = 0, is 20°) and the start gate ``start_within_deg``."""
+    from smactl.controller.core.geometry import AngleResult, BeamConvention
+    from smactl.controller.runtime.safety_config import SafetyConfig
+    from smactl.drivers.tracker.base import TrackerSample
+
+    loose = SafetyConfig(max_jump_deg=90, max_rate_deg_per_s=1e4, noise_deg=90)
+    cfg = cy.CycleConfig(Constant(1.0, 4.0), loose, BeamConvention(), 5.0, sine(0.1, 10.0, 30.0),
+                         start_within_deg=start_within_deg)
+    state = cy.initial_state(cfg)
+    out = []
+    for k, a in enumerate(angles):
+        state, rec = cy.cycle(cfg, state, cy.CycleInputs(
+            k * 0.02, 0.02, TrackerSample(None, None, math.nan, False),
+            angle=AngleResult(a, True, "test")))
+        out.append(rec)
+    return out
+
+
+def test_start_gate_holds_the_start_until_the_beam_is_there() -> None:
+    # a cold beam at 0° rising 2° per cycle: within 1° of the 20° start at cycle 10
+    angles = [min(2.0 * k, 40.0) for k in range(40)]
+    held = _gate_run(1.0, angles)
+    start = next(i for i, r in enumerate(held) if "reference_start" in {e.cause for e in r.events})
+    assert start == 10 and all(r.reference_deg == 20.0 for r in held[: start + 1])
+    # from there on the schedule runs from 0 at the start cycle
+    ref = sine(0.1, 10.0, 30.0)
+    for k in range(start + 1, 40):
+        assert held[k].reference_deg == pytest.approx(ref.angle_deg((k - start) * 0.02))
+    assert sum("reference_start" in {e.cause for e in r.events} for r in held) == 1
+    # off (0): the loop's clock, as always
+    free = _gate_run(0.0, angles)
+    assert [r.reference_deg for r in free] == pytest.approx(
+        [ref.angle_deg(k * 0.02) for k in range(40)])
+    assert not any(e.cause == "reference_start" for r in free for e in r.events)

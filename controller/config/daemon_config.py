@@ -100,6 +100,10 @@ class ReferenceConfig:
     duration_s: float = field(
         default=0.0, metadata={"min": 0, "max": MAX_RUN_S, "unit": "s",
                                "doc": "0: run until stopped"})
+    start_within_deg: float = field(
+        default=0.0, metadata={"min": 0, "max": 90, "unit": "deg",
+                               "doc": "> 0: hold the reference's start until the beam is "
+                                      "within this of it, then start its clock (0: off)"})
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,13 @@ both above ``safety.cocontraction_max_volts``). The record's ``volts``/``duty`` 
 (the single tendon's channel), ``volts_b``/``duty_b`` channel B's (NaN for one tendon); the
 caller writes both in one frame (``McuLink.command_pair``).
 
+Start gate (``CycleConfig.start_within_deg``, from ``reference.start_within_deg``; 0, off, by
+default): the reference holds its t = 0 value until the controller first runs on an angle
+within that tolerance of it, then its schedule starts (:func:`reference_time`; an event says
+when). A cold beam cannot bend before its tendon reaches the transformation (about 1.5 s at
+4 V from 20 °C on the shipped plant), so without the gate a run's first half-period is scored
+against a trajectory that left without it.
+
 ``dt`` is the caller's: the daemon and lockstep give the loop period (times the slots elapsed
 after an overrun), replay gives the logged ``dt_s``. ``t_s`` is the cycle's time on the loop's
 schedule; the reference is evaluated at it unless the caller passes ``reference_deg`` (replay).
@@ -80,6 +87,8 @@ class CycleConfig:
     convention: BeamConvention
     supply_volts: float
     reference: Reference | None = None  # None: every CycleInputs carries reference_deg
+    # > 0: the reference's clock waits until the beam is at its start (reference_time below)
+    start_within_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,7 @@ class CycleState:
     ramp_from_deg: float = math.nan  # the angle the reference ramps in from (NaN: no ramp)
     ramp_elapsed_s: float = 0.0  # armed time since the ramp started
     idle_s: float = math.inf  # time since the controller last ran (inf: never)
+    ref_start_s: float = math.nan  # the cycle time the reference's clock started (start gate)
 
 
 def channels(controller: Controller) -> int:
@@ -164,6 +174,24 @@ def predicted_change_deg(controller: Controller, state: CycleState, dt_s: float)
         return math.nan
     value = float(predict(state.controller, dt_s))
     return value if math.isfinite(value) else math.nan
+
+
+def reference_time(cfg: CycleConfig, state: CycleState, t_s: float, ran: bool,
+                   measured_deg: float) -> tuple[float, float]:
+    """(time on the reference's schedule, the clock's start) for a cycle at ``t_s``.
+
+    Without a start gate (``start_within_deg`` 0) the schedule is the loop's time. With one, the
+    reference holds its value at 0 until the first cycle the controller runs on an angle
+    within ``start_within_deg`` of it — a cold beam heats to the trajectory's start before the
+    trajectory runs — and then its clock runs from that cycle on, through faults and re-arms."""
+    if cfg.start_within_deg <= 0.0:
+        return t_s, state.ref_start_s
+    if math.isfinite(state.ref_start_s):
+        return t_s - state.ref_start_s, state.ref_start_s
+    assert cfg.reference is not None
+    if ran and abs(measured_deg - cfg.reference.angle_deg(0.0)) <= cfg.start_within_deg:
+        return 0.0, t_s
+    return 0.0, math.nan
 
 
 def commanded_deg(ramp_s: float, state: CycleState, reference_deg: float,
@@ -255,16 +283,22 @@ def cycle(cfg: CycleConfig, state: CycleState,
         s_state = safety.request_rearm(s_state)
     angle = inputs.angle if inputs.angle is not None else sample_angle(inputs.sample,
                                                                        cfg.convention)
-    if inputs.reference_deg is not None:
-        ref_deg = inputs.reference_deg
-    else:
-        assert cfg.reference is not None, "CycleConfig.reference or CycleInputs.reference_deg"
-        ref_deg = cfg.reference.angle_deg(inputs.t_s)
     change = predicted_change_deg(cfg.controller, state, inputs.dt_s)
     s_state, meas, ev_meas = safety.filter_measurement(
         cfg.safety, s_state, angle.angle_deg, angle.valid, angle.detail, inputs.dt_s,
         change)
     ran = safety.should_run(s_state, meas)
+    ref_start = state.ref_start_s
+    if inputs.reference_deg is not None:
+        ref_deg = inputs.reference_deg
+    else:
+        assert cfg.reference is not None, "CycleConfig.reference or CycleInputs.reference_deg"
+        ref_t, ref_start = reference_time(cfg, state, inputs.t_s, ran, meas.angle_deg)
+        ref_deg = cfg.reference.angle_deg(ref_t)
+        if math.isfinite(ref_start) and not math.isfinite(state.ref_start_s):
+            ev_meas = (*ev_meas, safety.Event(
+                "info", "reference_start", f"the beam is at the reference's start "
+                f"({ref_deg:.2f} deg within {cfg.start_within_deg:g} deg): its clock starts"))
     cstate, finished = state.controller, state.finished
     ramp_from, ramp_elapsed = state.ramp_from_deg, state.ramp_elapsed_s
     idle_s = state.idle_s + inputs.dt_s
@@ -312,7 +346,7 @@ def cycle(cfg: CycleConfig, state: CycleState,
         duty_b=volts_to_duty(volts_b, cfg.supply_volts) if pair else math.nan)
     new = replace(state, controller=cstate, safety=s_state, cycle=state.cycle + 1,
                   finished=finished, ramp_from_deg=ramp_from, ramp_elapsed_s=ramp_elapsed,
-                  idle_s=idle_s)
+                  idle_s=idle_s, ref_start_s=ref_start)
     return new, record
 
 

@@ -303,7 +303,8 @@ class Daemon:
         wd = watchdog_interval_s()
         wd_period = wd / 2.0 if wd else math.inf
         ccfg = cy.CycleConfig(self.controller, cfg.safety, self.convention,
-                              cfg.mcu.supply_volts, self.reference)
+                              cfg.mcu.supply_volts, self.reference,
+                              start_within_deg=cfg.reference.start_within_deg)
         state = cy.initial_state(ccfg, link_state=link.state)
         arming = cy.Arming()
         last_log_ms = last_cpu_ms = math.nan

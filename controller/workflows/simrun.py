@@ -55,6 +55,9 @@ class SimOptions:
     dropout_at: Callable[[float], Iterable[str]] | None = None  # tracker dropouts (tests)
     latency_s: float = 0.0
     plant: Callable[[], PlantLike] | None = None  # a user's plant (module docstring)
+    # the config's reference.start_within_deg (the daemon's start gate); off by default, so
+    # the workflows' scored references run on the loop's clock as they always have
+    start_gate: bool = False
 
 
 def load_plant(spec: str | None) -> tuple[Callable[[], Any] | None, Any]:
@@ -141,10 +144,11 @@ def config_yaml(loaded: LoadedConfig, controller_section: Mapping[str, Any] | No
 
 
 def cycle_config(loaded: LoadedConfig, controller: Controller,
-                 reference: Reference | None) -> cy.CycleConfig:
+                 reference: Reference | None, start_gate: bool = False) -> cy.CycleConfig:
     cfg = loaded.config
     return cy.CycleConfig(controller, cfg.safety, cfg.tracker.geometry.convention(),
-                          cfg.mcu.supply_volts, reference)
+                          cfg.mcu.supply_volts, reference,
+                          start_within_deg=cfg.reference.start_within_deg if start_gate else 0.0)
 
 
 def run_sim(
@@ -175,7 +179,7 @@ def run_sim(
     period = dt_s if dt_s is not None else 1.0 / loaded.config.loop.rate_hz
     clock = SimClock(wall_epoch_ns=time.time_ns() if wall_epoch_ns is None else wall_epoch_ns)
     devs = devices(loaded, opts, clock)
-    cfg = cycle_config(loaded, controller, reference)
+    cfg = cycle_config(loaded, controller, reference, opts.start_gate)
     if log_folder is None:
         return run_lockstep(cfg, devs, duration_s, period, progress), None
 

@@ -308,8 +308,10 @@ class IgtlTracker:
             except (OSError, EOFError) as exc:
                 reason = f"{type(exc).__name__}: {exc}"
             except Exception as exc:  # stream error or decoder bug: reconnect
-                self.decode_errors += 1
                 reason = f"decode error: {type(exc).__name__}: {exc}"
+                # the message before the count, so a reader that sees the count sees its cause
+                self.last_error = reason
+                self.decode_errors += 1
             finally:
                 sock.close()
             if not self._stop.is_set():
