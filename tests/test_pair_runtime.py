@@ -184,3 +184,25 @@ def test_the_daemon_opens_a_two_channel_link_for_a_pair() -> None:
 
     assert open_mcu(load_daemon_config(PAIR_CONFIG)).config.channels == 2
     assert open_mcu(load_daemon_config(shipped.data_file("sim.yaml"))).config.channels == 1
+
+
+def test_a_re_armed_pair_starts_warm_from_its_observers_cooled_over_the_fault() -> None:
+    """A tracker dropout faults the pair mid-run; at the re-arm each tendon's observer is its
+    last estimate cooled at 0 V over the fault (``PairIismc.warm_state``), within a kelvin or
+    two of the plant's true temperatures — not the ambient of a cold restart (14–20 K off on
+    this run)."""
+    loaded = simrun.load_sim_config(PAIR_CONFIG)
+    ctrl = build_controller(loaded.config.controller, loaded.path.parent)
+    opts = simrun.SimOptions(config=PAIR_CONFIG, dropout_at=lambda t: (
+        ("base", "tip") if 12.0 <= t < 12.3 else ()))
+    res, _ = simrun.run_sim(ctrl, loaded.reference(), 14.0, opts)
+    modes = np.array(res.safety)
+    assert "fault" in modes
+    k = int(np.flatnonzero((modes[1:] == "armed") & (modes[:-1] != "armed"))[-1]) + 2
+    assert res.time_s[k] > 12.3  # the re-arm, not the start
+    obs = (res.diagnostics["temp_obs_a_c"][k], res.diagnostics["temp_obs_b_c"][k])
+    true = (res.temp_true_c[k], res.temp_true_b_c[k])  # type: ignore[index]
+    assert min(true) > 30.0  # both tendons warm (A was pulling, B at its bias)
+    assert obs == pytest.approx(true, abs=2.0)
+    cold = ctrl.initial_state()  # type: ignore[attr-defined]
+    assert all(abs(o.temp_c - t) > 10.0 for o, t in zip(cold.obs, true, strict=True))

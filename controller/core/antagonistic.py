@@ -45,7 +45,7 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from smactl.controller.core import defaults, hrnn_inverse
+from smactl.controller.core import defaults, hrnn, hrnn_inverse
 from smactl.controller.core.hrnn import FloatArray, HrnnModel
 from smactl.controller.core.observer import ObserverState, initial_observer, observer_step
 from smactl.controller.core.pi import PiGains
@@ -147,6 +147,34 @@ class PairIismc:
     def initial_state(self) -> PairIismcState:
         obs = tuple(initial_observer(m, t) for m, t in zip(self.models, self.thermals,
                                                             strict=True))
+        return PairIismcState((obs[0], obs[1]), (obs[0].f.copy(), obs[1].f.copy()),
+                              (SmcState(), SmcState()))
+
+    def warm_state(self, measured_deg: float, previous: PairIismcState | None = None,
+                   idle_s: float = math.inf) -> PairIismcState:
+        """The state to arm with after the controller last ran ``idle_s`` ago from ``previous``
+        (both outputs zero since; the runtime's re-arm, ``controller.runtime.cycle``): each
+        tendon's observer cooled at 0 V over ``idle_s`` (eq 14 with V = 0: T∞ + (To − T∞)·
+        e^(−h·idle_s)), its HRNN states stepped down to that
+        temperature from where they were (the cooling path the hysteresis took), the inverse
+        from the same states, the SMC integrals at zero and no previous voltage. With no
+        history (the first arm), the cold tendons of ``initial_state()``. Why: a re-armed pair
+        restarted cold believes the idle tendon, held at its bias, is at ambient, and heats it
+        at full power into co-contraction until the measurement corrects the observer (which
+        it cannot while that tendon is below its transformation: its bend is zero either way).
+        ``measured_deg`` is not used: below the transformation the angle says nothing of a
+        tendon's temperature, and above it the observer's correction does the rest."""
+        cold = self.initial_state()
+        if previous is None or not math.isfinite(idle_s):
+            return cold
+        obs = []
+        for i, (m, th) in enumerate(zip(self.models, self.thermals, strict=True)):
+            prev = previous.obs[i]
+            temp_c = th.t_inf_c + (prev.temp_c - th.t_inf_c) * math.exp(-th.h_per_s * idle_s)
+            if not math.isfinite(temp_c):
+                return cold
+            f, _ = hrnn.step(m, prev.f, temp_c)
+            obs.append(ObserverState(temp_c, f, hrnn.output(m, f)))
         return PairIismcState((obs[0], obs[1]), (obs[0].f.copy(), obs[1].f.copy()),
                               (SmcState(), SmcState()))
 
