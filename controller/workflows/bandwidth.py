@@ -7,15 +7,17 @@ HRNN's 0–70°; ``single_centre_deg`` to move it), the pair about 0°. Frequenc
 rising order on a grid; the result is the last grid frequency before the first that fails (0 if
 the first fails).
 
-The loop (one per plant, 50 Hz, lockstep, no link or duty quantisation): the plant is stepped
-with the voltages held over the period, the tracker model of config/sim.yaml (1.4 mm position,
-0.1° orientation noise per sensor, ``sim.devices.tracker_model``) gives noisy base and tip
-poses of the true angle, ``controller.core.geometry`` the measured angle (signed, the beam's
-normal axis given), and the controller steps on it. Each run first holds the reference at the
-sine's centre for ``settle_s`` (from the cold, straight beam), then runs two periods; the
-second is scored. The mean electrical power over the scored period is reported beside the error
-as Σ V² (V², summed over the tendons; the power is Σ V²/R, and the plant files carry no wire
-resistance, so it is left per ohm: both tendons are the same wire, the comparison holds).
+The loop (``controller.workflows.pair_loop.lockstep``, shared with the pair's fair fight
+``controller.workflows.pair_fight``; one per plant, 50 Hz, no link or duty quantisation): the
+plant is stepped with the voltages held over the period, the tracker model of config/sim.yaml
+(1.4 mm position, 0.1° orientation noise per sensor, ``sim.devices.tracker_model``) gives noisy
+base and tip poses of the true angle, ``controller.core.geometry`` the measured angle (signed,
+the beam's normal axis given), and the controller steps on it. Each run first holds the
+reference at the sine's centre for ``settle_s`` (from the cold, straight beam), then runs two
+periods; the second is scored. The mean electrical power over the scored period is reported
+beside the error as Σ V² (V², summed over the tendons; the power is Σ V²/R, and the plant files
+carry no wire resistance, so it is left per ohm: both tendons are the same wire, the comparison
+holds).
 
 The single tendon runs the default IISMC (config/hrnn-default.json, the shipped controller
 settings) on config/plant.yaml; the pair runs :class:`controller.core.antagonistic.PairIismc`
@@ -30,19 +32,22 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from smactl.controller.config import shipped
 from smactl.controller.core import hrnn
 from smactl.controller.core.antagonistic import DEFAULT_BIAS_TEMP_C, PairIismc
 from smactl.controller.core.controllers import Iismc
-from smactl.controller.core.geometry import BeamConvention, bending_angle
+from smactl.controller.workflows.pair_loop import (
+    SAMPLE_PERIOD_S,
+    StepFn,
+    Tracker,
+    lockstep,
+    pair_step_fn,
+)
 
 SINGLE_CENTRE_DEG = 35.0
 PAIR_CENTRE_DEG = 0.0
 DEFAULT_FREQS_HZ = (0.02, 0.025, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.15, 0.2,
                     0.25, 0.3)
-SAMPLE_PERIOD_S = 0.02
 PAIR_MODELS = ("hrnn-pair-a.json", "hrnn-pair-b.json")
 
 
@@ -92,27 +97,6 @@ class BandwidthResult:
                 "pair": rows(self.pair)}
 
 
-class _Tracker:
-    """The simulated tracker's angle: noisy poses of the true angle, then the geometry."""
-
-    def __init__(self, length_m: float, seed: int) -> None:
-        from smactl.controller.config.daemon_config import load_daemon_config
-        from smactl.sim.devices.tracker_model import TrackerModel
-
-        sc = load_daemon_config(shipped.data_file("sim.yaml")).config.sim
-        self.model = TrackerModel(length_m=length_m, position_noise_m=sc.position_noise_m,
-                                  orientation_noise_deg=sc.orientation_noise_deg, seed=seed)
-        self.convention = BeamConvention(normal_axis=(0.0, 0.0, 1.0), length_m=length_m)
-        self.last = 0.0
-
-    def angle_deg(self, true_deg: float) -> float:
-        base, tip = self.model.poses_m(true_deg)
-        r = bending_angle(base[:3, 3], base[:3, :3], tip[:3, 3], tip[:3, :3], self.convention)
-        if r.valid and math.isfinite(r.angle_deg):
-            self.last = r.angle_deg
-        return self.last
-
-
 def run_single(freq_hz: float, opts: BandwidthOptions,
                controller: Iismc | None = None) -> RunScore:
     """One sine on the single tendon with the default IISMC (module docstring)."""
@@ -122,7 +106,7 @@ def run_single(freq_hz: float, opts: BandwidthOptions,
     plant = Plant(params)
     ctl = controller if controller is not None else Iismc(
         hrnn.load(shipped.data_file("hrnn-default.json")), v_max_volts=opts.v_max_volts)
-    tracker = _Tracker(params.length_m, opts.seed)
+    tracker = Tracker(params.length_m, opts.seed)
     state = ctl.initial_state()
 
     def step(theta_m: float, ref: float) -> tuple[float, float]:
@@ -150,40 +134,26 @@ def run_pair(freq_hz: float, opts: BandwidthOptions, controller: Any = None) -> 
     from smactl.sim.plant.pair import PairPlant, load_pair_params
 
     params = load_pair_params()
-    plant = PairPlant(params)
     ctl = controller if controller is not None else pair_controller(opts)
-    tracker = _Tracker(params.length_m, opts.seed)
-    state = ctl.initial_state()
-
-    def step(theta_m: float, ref: float) -> tuple[float, float]:
-        nonlocal state
-        state, res = ctl.step(state, theta_m, ref, SAMPLE_PERIOD_S)
-        return plant.step(res.volts_a, res.volts_b, SAMPLE_PERIOD_S), res.power_w_per_ohm
-
-    return _sine_run(freq_hz, opts, PAIR_CENTRE_DEG, step, tracker)
+    step = pair_step_fn(ctl, PairPlant(params))
+    return _sine_run(freq_hz, opts, PAIR_CENTRE_DEG, step, Tracker(params.length_m, opts.seed))
 
 
-def _sine_run(freq_hz: float, opts: BandwidthOptions, centre_deg: float,
-              step: Callable[[float, float], tuple[float, float]], tracker: _Tracker
-              ) -> RunScore:
+def _sine_run(freq_hz: float, opts: BandwidthOptions, centre_deg: float, step: StepFn,
+              tracker: Tracker) -> RunScore:
+    """The hold at the centre, then two periods (``controller.workflows.pair_loop.lockstep``);
+    the second period scored."""
     n_settle = round(opts.settle_s / SAMPLE_PERIOD_S)
     n_period = round(1.0 / (freq_hz * SAMPLE_PERIOD_S))
-    true_deg = 0.0
-    err, v2 = [], []
-    for k in range(n_settle + 2 * n_period):
+
+    def ref_at(k: int) -> float:
         t = max(0, k - n_settle) * SAMPLE_PERIOD_S
-        ref = centre_deg + (opts.amplitude_deg * math.sin(2.0 * math.pi * freq_hz * t)
-                            if k >= n_settle else 0.0)
-        theta_m = tracker.angle_deg(true_deg)
-        true_deg, volts2 = step(theta_m, ref)
-        if k >= n_settle + n_period:
-            # the true angle at the end of the period against the reference of the next instant
-            t_next = (k + 1 - n_settle) * SAMPLE_PERIOD_S
-            ref_next = centre_deg + opts.amplitude_deg * math.sin(2 * math.pi * freq_hz * t_next)
-            err.append(ref_next - true_deg)
-            v2.append(volts2)
-    e, p = np.asarray(err), np.asarray(v2)
-    return RunScore(freq_hz, float(np.sqrt(np.mean(e * e))), float(np.mean(p)))
+        return centre_deg + (opts.amplitude_deg * math.sin(2.0 * math.pi * freq_hz * t)
+                             if k >= n_settle else 0.0)
+
+    trace = lockstep(ref_at, n_settle + 2 * n_period, step, tracker)
+    rms, v2 = trace.window(n_settle + n_period, n_settle + 2 * n_period)
+    return RunScore(freq_hz, rms, v2)
 
 
 def _sweep(run: Callable[[float, BandwidthOptions], RunScore], opts: BandwidthOptions
