@@ -43,13 +43,16 @@ from smactl.controller.ident import tune as tn
 from smactl.controller.workflows.tune import DEFAULT_BUDGET, dask_client, process_map, tune_on_twin
 from smactl.controller.workflows.twin import build_twin_from_log, build_twin_from_sim
 
+PAIR_KINDS = ("pair-iismc", "pair-pi")
+
 
 def add_cli(subparsers: Any) -> None:
     p: argparse.ArgumentParser = subparsers.add_parser(
         "tune", help="tune a controller's gains on a twin plant (differential evolution)")
-    p.add_argument("--controller", choices=sorted(tn.TUNABLE), required=True,
-                   help="controller whose gains to tune")
-    src = p.add_mutually_exclusive_group(required=True)
+    p.add_argument("--controller", choices=[*sorted(tn.TUNABLE), *PAIR_KINDS], required=True,
+                   help="controller whose gains to tune (pair-iismc, pair-pi: the antagonistic "
+                        "pair, on its tuning plants; no twin)")
+    src = p.add_mutually_exclusive_group()
     src.add_argument("--twin", type=pathlib.Path, help="twin file (smactl twin)")
     src.add_argument("--twin-from-sim", action="store_true",
                      help="commission a twin on the simulated bench first (smactl twin --from-sim)")
@@ -123,6 +126,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.budget < 1:
         print("smactl tune: --budget must be >= 1", file=sys.stderr)
         return 2
+    if args.controller in PAIR_KINDS:
+        return _cmd_tune_pair(args)
+    if args.twin is None and not args.twin_from_sim:
+        print("smactl tune: one of --twin, --twin-from-sim is required", file=sys.stderr)
+        return 2
     if args.refine_fraction is not None and not 0.0 <= args.refine_fraction <= 0.9:
         print("smactl tune: --refine-fraction must be in 0..0.9", file=sys.stderr)
         return 2
@@ -191,3 +199,62 @@ def _score_definition(ensemble: str | None) -> str:
     return ("ensemble objective (docs/tuning.md, 'Tuning over an ensemble'): (1 - b) mean + b "
             "CVaR_q of the members' weighted RMS errors (deg, + penalties), ensemble "
             f"{ensemble}")
+
+
+def _cmd_tune_pair(args: argparse.Namespace) -> int:
+    """``--controller pair-iismc|pair-pi``: ``controller.workflows.pair_fight.tune_pair`` on
+    its tuning plants (no twin; the search is fixed, the same for both)."""
+    from smactl.controller.runtime.progress import Progress
+    from smactl.controller.workflows import pair_fight as pf
+
+    unused = [name for name, given in (
+        ("--twin", args.twin is not None), ("--twin-from-sim", args.twin_from_sim),
+        ("--ensemble", args.ensemble is not None), ("--options", args.options is not None),
+        ("--popsize-per-param", args.popsize_per_param is not None),
+        ("--refine-fraction", args.refine_fraction is not None),
+        ("--penalty-volts", args.penalty_volts != 0.0),
+        ("--penalty-chatter", args.penalty_chatter != 0.0)) if given]
+    if unused:
+        print(f"smactl tune: --controller {args.controller} tunes on the pair's own tuning "
+              f"plants with one search for both pair controllers: {', '.join(unused)} "
+              "cannot be used with it", file=sys.stderr)
+        return 2
+    bar = Progress(args.budget, f"tune {args.controller}", "cand",
+                   enabled=not args.no_progress)
+
+    def on_gen(done: int, best: float) -> None:
+        bar.set(done)
+        bar.note(f"best {best:.4f}")
+
+    client = pool = None
+    try:
+        if args.dask:
+            client = dask_client(args.dask)
+            map_fn: tn.MapFn | None = tn.dask_map(client)
+            where = f"dask {args.dask}"
+        else:
+            map_fn, pool = process_map(args.workers)
+            where = f"{args.workers} local process(es)"
+        t0 = time.monotonic()
+        res = pf.tune_pair(args.controller, args.budget, args.seed, map_fn, progress=on_gen,
+                           provenance={"command": "smactl " + shlex.join(sys.argv[1:]),
+                                       "parallel": where})
+        wall = time.monotonic() - t0
+    except (ValueError, ConfigError) as exc:
+        print(f"smactl tune: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown()
+        if client is not None:
+            client.close()
+    res = dataclasses.replace(res, provenance={**res.provenance, "wall_s": round(wall, 1)})
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(res.to_yaml())
+    gains = ", ".join(f"{k} {v:.4g} (was {res.base_gains[k]:g})" for k, v in res.gains.items())
+    runs = int(res.provenance["plant_runs_per_candidate"])
+    print(f"{args.controller}: score {res.score:.4f} after {res.evaluations} candidates "
+          f"({runs * res.evaluations} plant runs, {wall:.0f} s on {where}); {gains}; "
+          f"wrote {args.output}")
+    return 0
