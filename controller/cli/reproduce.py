@@ -9,7 +9,8 @@ runs everything over N tracker-noise seeds and prints every figure as mean ± 95
 each ratio's verdict (win / loss / no difference shown); with one seed the single-run tables.
 ``--workers`` runs the runs on local processes. ``--plant SPEC --model HRNN.json --tuned A.yaml
 [B.yaml]`` scores those gains (either kind or both, rows ``<kind>-tuned``) on any plant: a plant
-YAML or ``module:factory``, as ``smactl commission --plant``.
+YAML or ``module:factory``, as ``smactl commission --plant``. ``--pair``: the antagonistic
+pair's bidirectional Table 2, tuned vs tuned (``controller.cli.pair_fight``).
 """
 
 from __future__ import annotations
@@ -203,10 +204,24 @@ def add_cli(subparsers: Any) -> None:
                         "(as commission --plant); rows <kind>-tuned only")
     p.add_argument("--workers", type=argtypes.positive_int, default=1,
                    help="local processes for the runs (default 1)")
+    p.add_argument("--pair", action="store_true",
+                   help="the antagonistic pair's bidirectional Table 2 (+-20 deg about 0): the "
+                        "tuned pair IISMC vs the tuned PI pair on config/plant-pair.yaml "
+                        "(--tuned default: config/tuned-gains-pair.yaml; --seeds default 5)")
+    p.add_argument("--with-default", action="store_true", dest="with_default",
+                   help="with --pair: also score the untuned antagonistic IISMC")
+    p.add_argument("--no-progress", action="store_true", help="no progress display")
     p.set_defaults(func=_cli)
 
 
 def _cli(args: argparse.Namespace) -> int:
+    if args.pair:
+        from smactl.controller.cli import pair_fight
+
+        return pair_fight.run(args)
+    if args.with_default:
+        print("smactl reproduce: --with-default needs --pair", file=sys.stderr)
+        return 2
     cfg = ControllerConfig()
     if args.no_anti_windup:
         cfg = replace(
@@ -226,6 +241,7 @@ def _cli(args: argparse.Namespace) -> int:
     map_fn, pool = process_map(args.workers)
     try:
         r = reproduce(args.model, args.perturb, args.out, cfg, plots=not args.no_plots,
+                      progress=not args.no_progress,
                       tracker_noise=args.tracker_noise, tuned=tuned,
                       latency_s=args.latency_ms / 1e3, seeds=seeds, map_fn=map_fn,
                       plant_spec=args.plant)

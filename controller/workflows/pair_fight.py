@@ -366,11 +366,13 @@ DEFAULT_LABEL = "pair-iismc-default"
 def fight(tuned: dict[str, tuple[PairControllerConfig, dict[str, Any]]], seeds: Sequence[int],
           map_fn: Callable[..., Iterable[PairRun]] | None = None, *,
           with_default: bool = False, confidence: float = st.CONFIDENCE,
-          on_run: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
+          on_run: Callable[[int, int, str], None] | None = None,
+          refs: Sequence[tuple[str, float]] = REFERENCES) -> dict[str, Any]:
     """The bidirectional Table 2 on the nominal pair (module docstring): the tuned IISMC and
     the tuned PI pair (``tuned``, from :func:`load_tuned`) over ``seeds``, and with
     ``with_default`` the untuned antagonistic IISMC (the bandwidth study's). The JSON-ready
-    summary: ``runs``, ``statistics`` (:func:`statistics`), ``tuned`` (gains, provenance)."""
+    summary: ``runs``, ``statistics`` (:func:`statistics`), ``tuned`` (gains, provenance).
+    ``refs``: a subset of Table 2's references (tests; the mean is then over those)."""
     seed_list = [int(s) for s in seeds]
     if not seed_list or len(set(seed_list)) != len(seed_list):
         raise ValueError(f"seeds: distinct seeds expected, got {seed_list}")
@@ -382,7 +384,7 @@ def fight(tuned: dict[str, tuple[PairControllerConfig, dict[str, Any]]], seeds: 
     configs = {IISMC_LABEL: tuned["pair-iismc"][0], PI_LABEL: tuned["pair-pi"][0]}
     if with_default:
         configs[DEFAULT_LABEL] = PairControllerConfig()
-    jobs = [PairJob(c, cfg, k, f, s) for s in seed_list for k, f in REFERENCES
+    jobs = [PairJob(c, cfg, k, f, s) for s in seed_list for k, f in refs
             for c, cfg in configs.items()]
     rows: list[PairRun] = []
     for n, row in enumerate((map_fn or map)(run_job, jobs)):
@@ -394,7 +396,7 @@ def fight(tuned: dict[str, tuple[PairControllerConfig, dict[str, Any]]], seeds: 
 
     return {
         "references": {"range_deg": [PAIR_LOW_DEG, PAIR_HIGH_DEG],
-                       "table2": [f"{k} {f:g}" for k, f in REFERENCES]},
+                       "table2": [f"{k} {f:g}" for k, f in refs]},
         "plant": "config/plant-pair.yaml (nominal)",
         "power": "mean sum of V^2 over the scored period, V^2 (= W x ohm: no resistance in "
                  "the plant files)",
