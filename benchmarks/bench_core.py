@@ -6,6 +6,10 @@ Measured, never asserted in tests (the machines are shared and noisy):
 - IISMC step time (observer + inverse + SMC; inverse and observer by safeguarded Newton) in a
   closed loop through the daemon's cycle with the shipped model, p50/p99/max in µs, its CPU
   time, the fastest of N re-timings (``--repeat``) and the HRNN probes; the same for the PI;
+- the antagonistic pair IISMC's step (``controller.core.antagonistic.PairIismc``: two observers,
+  one inverse, two eq-10 laws; the shipped pair HRNNs) in the pair's lockstep loop
+  (``controller.workflows.pair_loop``) on a 0.1 Hz ±20° sine, and its ratio to the single
+  IISMC's step (issue 16's target: within 2×);
 - plant speed, × real time;
 - HRNN training time and final cost for LM and for NNLS on the plant's data.
 """
@@ -125,6 +129,24 @@ def _min_of_repeats_us(
     }
 
 
+def pair_step_times_us(seconds: float = 60.0, repeat: int = 1) -> dict[str, float]:
+    """The antagonistic IISMC's step times in the pair's lockstep loop (module docstring):
+    p50/p99/max of the step, its CPU time and (``repeat`` > 1) the fastest of the re-timings."""
+    from smactl.controller.workflows import pair_fight as pf
+    from smactl.controller.workflows.pair_loop import SAMPLE_PERIOD_S, run_pair
+
+    controller = pf.build_controller(pf.PairControllerConfig())
+    timed = _Timed(controller, keep_inputs=repeat > 1)
+    ref = pf.pair_reference("sine", 0.1)
+    run_pair(timed, lambda k: ref.angle_deg(k * SAMPLE_PERIOD_S), round(seconds / SAMPLE_PERIOD_S))
+    out = _pcts_us(timed.times_s)
+    cpu = _pcts_us(timed.cpu_s)
+    out.update({"cpu_p50_us": cpu["p50_us"], "cpu_p99_us": cpu["p99_us"]})
+    if repeat > 1:
+        out.update(_min_of_repeats_us(controller, timed.inputs, repeat))
+    return out
+
+
 def bench_core(
     model_path: pathlib.Path = DEFAULT_MODEL,
     quick: bool = False,
@@ -139,6 +161,10 @@ def bench_core(
     out["pi_step"] = step_times_us(
         build_controller(ControllerConfig(kind="pi")), seconds, repeat=repeat
     )
+    out["pair_iismc_step"] = pair_step_times_us(seconds, repeat=repeat)
+    single, pair = out["iismc_step"], out["pair_iismc_step"]
+    out["pair_over_single"] = {k: pair[k] / single[k] for k in
+                               ("p50_us", "p99_us", "cpu_p50_us", "min_p50_us") if k in pair}
     if not train:
         return out
     from smactl.controller.workflows.train import train as train_model
@@ -185,6 +211,15 @@ def format_core(r: dict[str, Any]) -> str:
         f" {i['cycle_p50_us']:.0f} µs  p99 {i['cycle_p99_us']:.0f} µs",
         f"PI step: p50 {p['p50_us']:.1f} µs  p99 {p['p99_us']:.1f} µs",
     ]
+    if "pair_iismc_step" in r:
+        q, x = r["pair_iismc_step"], r["pair_over_single"]
+        lines.append(
+            f"pair IISMC step (two observers, one inverse, two eq-10 laws; pair lockstep, 0.1 Hz"
+            f" ±20° sine): p50 {q['p50_us']:.0f} µs  p99 {q['p99_us']:.0f} µs  CPU p50"
+            f" {q['cpu_p50_us']:.0f} µs ({q['steps']} steps); pair/single p50 {x['p50_us']:.2f}×"
+            f"  p99 {x['p99_us']:.2f}×  CPU p50 {x['cpu_p50_us']:.2f}×"
+            + (f"  fastest-of-repeats p50 {x['min_p50_us']:.2f}×" if "min_p50_us" in x else "")
+            + " (target ≤ 2×)")
     if "plant_x_realtime" not in r:
         return "\n".join(lines)
     lines.append(f"plant: {r['plant_x_realtime']:.0f}× real time (target ≥ 100×)")
