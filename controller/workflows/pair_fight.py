@@ -19,15 +19,16 @@ differential evolution, population 2 per gain, then a compass search with 40 % o
 (``controller.workflows.tune.ENSEMBLE_SEARCH``), the same budget of candidates and so the same
 number of plant runs. The tunable gains (:data:`PAIR_TUNABLE`): the IISMC's five
 (``smc.k_switch``, ``smc.phi``, ``smc.lambda_p``, ``smc.lambda_i``, ``observer_l``, the single
-tendon's bounds) and its bias temperature ``bias_temp_c`` (20–56 °C); the PI's ``pi.kp``,
-``pi.ki`` (the single PI's bounds) and ``bias_volts`` over the same co-contraction range (0 V to
-the steady voltage of 56 °C in the nominal thermal model, 3.05 V). ``assist`` stays 1 (the
-bandwidth study found it barely matters). The score of a candidate is the mean RMS error of six
-runs on three **tuning plants** (:data:`DEFAULT_TUNING_PLANTS`), each reference once, none the
-scoring plant: an asymmetric pair (A h ×1.03 γ ×0.97, B h ×0.97 γ ×1.03), T∞ +2 K and
-T∞ −2 K, each with its own tracker-noise seed (1001–1003, never a scoring seed). The
-perturbations are small because the pair has little heating headroom: 4 V holds 24.5° on the
-nominal plant, 19.9° with h ×1.05 γ ×0.95, so larger ones make the ±20° references infeasible.
+tendon's bounds, λP's ×5) and its bias temperature ``bias_temp_c`` (20–56 °C); the PI's
+``pi.kp``, ``pi.ki`` (the single PI's bounds ×10) and ``bias_volts`` over the same
+co-contraction range (0 V to the steady voltage of 56 °C in the nominal thermal model, 3.05 V).
+``assist`` stays 1 (the bandwidth study found it barely matters). The score of a candidate is
+the mean RMS error of six runs on three **tuning plants** (:data:`DEFAULT_TUNING_PLANTS`), each
+reference once, none the scoring plant: an asymmetric pair (A h ×1.03 γ ×0.97, B h ×0.97 γ
+×1.03), T∞ +2 K and T∞ −2 K, each with its own tracker-noise seed (1001–1003, never a scoring
+seed). The perturbations are small because the pair has little heating headroom: 4 V holds 24.5°
+on the nominal plant, 19.9° with h ×1.05 γ ×0.95, so larger ones make the ±20° references
+infeasible.
 
 **Scoring** (:func:`fight`): on the nominal config/plant-pair.yaml over N tracker-noise seeds
 (config/sim.yaml's ``sim.seed`` + 0 … N − 1, ``controller.workflows.reproduce.noise_seeds``),
@@ -79,12 +80,18 @@ def bias_volts_of(temp_c: float, h_per_s: float = defaults.H_PER_S,
     return math.sqrt(max(h_per_s * (temp_c - t_inf_c) / gamma_k_per_s_v2, 0.0))
 
 
-#: the tunable gains per pair controller (module docstring); the bias ranges match
+#: the tunable gains per pair controller (module docstring); the bias ranges match. The
+#: single tendon's bounds (``controller.ident.tune.TUNABLE``), widened where a first tuning at
+#: budget 60 put a pair optimum at (or next to) a bound: the PI's kp and ki ×10 (the
+#: antagonist's spring cuts the pair's angle per kelvin to about a quarter, so its PI needs
+#: higher gains: kp 357 of 400, ki 1000 of 1000) and the IISMC's λP ×5 (9.4 of 10)
 PAIR_TUNABLE: dict[str, tuple[tn.Param, ...]] = {
-    "pair-iismc": tn.TUNABLE["iismc"] + (tn.Param("bias_temp_c", defaults.T_INF_C,
-                                                  BIAS_TEMP_MAX_C),),
-    "pair-pi": tn.TUNABLE["pi"] + (tn.Param("bias_volts", 0.0,
-                                            round(bias_volts_of(BIAS_TEMP_MAX_C), 3)),),
+    "pair-iismc": (*(tn.Param(p.path, p.low, 50.0) if p.path == "smc.lambda_p" else p
+                     for p in tn.TUNABLE["iismc"]),
+                   tn.Param("bias_temp_c", defaults.T_INF_C, BIAS_TEMP_MAX_C)),
+    "pair-pi": (tn.Param("pi.kp", 0.5, 4000.0, log=True),
+                tn.Param("pi.ki", 0.5, 10000.0, log=True),
+                tn.Param("bias_volts", 0.0, round(bias_volts_of(BIAS_TEMP_MAX_C), 3))),
 }
 
 
