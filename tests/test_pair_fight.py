@@ -70,6 +70,18 @@ def test_both_pair_controllers_get_the_same_search_and_budget(monkeypatch) -> No
         assert r.to_dict()["controller"]["kind"] == r.kind
 
 
+def test_a_held_out_plant_perturbs_both_tendons() -> None:
+    nominal = pf.nominal_params()
+    assert pf.perturbed_params("") is nominal
+    q = pf.perturbed_params("h=0.98,t_inf=-1")
+    for a, b in zip(q.tendons, nominal.tendons, strict=True):
+        assert a.h_per_s == pytest.approx(0.98 * b.h_per_s)
+        assert a.t_inf_c == pytest.approx(b.t_inf_c - 1.0)
+        assert a.gamma_k_per_s_v2 == b.gamma_k_per_s_v2
+    with pytest.raises(ValueError):
+        pf.perturbed_params("h=-1")
+
+
 def _rows(num: list[float], den: list[float]) -> list[pf.PairRun]:
     out = []
     for s, (a, b) in enumerate(zip(num, den, strict=True)):
@@ -152,6 +164,8 @@ def test_cli_error_paths(tmp_path, capsys) -> None:
     assert main(["reproduce", "--pair", "--tuned", str(single)]) == 2
     assert "controller.kind" in capsys.readouterr().err
     assert main(["reproduce", "--with-default"]) == 2
+    assert main(["reproduce", "--pair", "--tuned", str(good), "--perturb", "h=abc"]) == 2
+    assert "h=abc" in capsys.readouterr().err
     out = str(tmp_path / "o.yaml")
     assert main(["tune", "--controller", "pair-pi", "--twin", "t.yaml", "-o", out]) == 2
     assert "--twin" in capsys.readouterr().err

@@ -4,7 +4,8 @@ Printing and argument checks around ``controller.workflows.pair_fight`` (whose d
 how the references are scaled, how both controllers were tuned and how they are scored).
 ``--tuned FILE ...`` (default config/tuned-gains-pair.yaml) must hold gains for both
 ``pair-iismc`` and ``pair-pi`` (``smactl tune --controller pair-iismc|pair-pi -o``);
-``--seeds N`` (default 5) tracker-noise seeds; ``--json F`` the summary.
+``--seeds N`` (default 5) tracker-noise seeds; ``--json F`` the summary; ``--perturb
+h=..,gamma=..,t_inf=..`` scores on the pair with both tendons perturbed so (a held-out plant).
 """
 
 from __future__ import annotations
@@ -15,8 +16,7 @@ import sys
 from typing import Any
 
 #: options of ``smactl reproduce`` that change the single tendon's runs and mean nothing here
-SINGLE_ONLY = (("--plant", "plant", None), ("--perturb", "perturb", ""),
-               ("--tracker-latency-ms", "latency_ms", 0.0),
+SINGLE_ONLY = (("--plant", "plant", None), ("--tracker-latency-ms", "latency_ms", 0.0),
                ("--tracker-noise", "tracker_noise", 1.0),
                ("--no-anti-windup", "no_anti_windup", False))
 
@@ -38,7 +38,7 @@ def format_fight(summary: dict[str, Any]) -> str:
     labels = list(stat["controllers"])
     conf = round(100 * stat["confidence"])
     seeds = stat["seeds"]
-    lines = [f"bidirectional Table 2 (±20° about 0°) on config/plant-pair.yaml, {len(seeds)} "
+    lines = [f"bidirectional Table 2 (±20° about 0°) on {summary['plant']}, {len(seeds)} "
              f"tracker-noise seed(s) ({', '.join(map(str, seeds))}): mean ± {conf} % interval; "
              "ΣV² = mean Σ V² (W·Ω)",
              f"{'reference':15s} | " + " | ".join(f"{c + ' err (°)':>20s} {'ΣV²':>11s}"
@@ -99,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         bar.note(what)
 
     try:
-        summary = pf.fight(tuned, seeds, map_fn, with_default=args.with_default, on_run=on_run)
+        summary = pf.fight(tuned, seeds, map_fn, with_default=args.with_default, on_run=on_run,
+                           perturbation=args.perturb)
     except ValueError as exc:
         print(f"smactl reproduce: {exc}", file=sys.stderr)
         return 2

@@ -298,10 +298,25 @@ class PairJob:
     kind: str
     freq_hz: float
     seed: int
+    params: Any = None  # a PairParams; None: the nominal plant
 
 
 def run_job(job: PairJob) -> PairRun:
-    return run_reference(job.cfg, job.kind, job.freq_hz, None, job.seed, job.label)
+    return run_reference(job.cfg, job.kind, job.freq_hz, job.params, job.seed, job.label)
+
+
+def perturbed_params(perturbation: str) -> Any:
+    """The nominal pair with ``perturbation`` (``smactl reproduce --perturb``'s syntax,
+    ``"h=0.98,gamma=1.02,t_inf=-1"``) applied to both tendons; "" is the nominal plant."""
+    if not perturbation:
+        return nominal_params()
+    from smactl.sim.plant.pair_params import validated
+    from smactl.sim.plant.params import parse_perturbation, perturb
+
+    kw = parse_perturbation(perturbation)
+    nominal = nominal_params()
+    a, b = (perturb(t, **kw) for t in nominal.tendons)
+    return validated(replace(nominal, tendon_a=a, tendon_b=b), f"--perturb {perturbation}")
 
 
 def _figure(values: Sequence[float], confidence: float) -> dict[str, Any]:
@@ -374,12 +389,15 @@ def fight(tuned: dict[str, tuple[PairControllerConfig, dict[str, Any]]], seeds: 
           map_fn: Callable[..., Iterable[PairRun]] | None = None, *,
           with_default: bool = False, confidence: float = st.CONFIDENCE,
           on_run: Callable[[int, int, str], None] | None = None,
-          refs: Sequence[tuple[str, float]] = REFERENCES) -> dict[str, Any]:
+          refs: Sequence[tuple[str, float]] = REFERENCES,
+          perturbation: str = "") -> dict[str, Any]:
     """The bidirectional Table 2 on the nominal pair (module docstring): the tuned IISMC and
     the tuned PI pair (``tuned``, from :func:`load_tuned`) over ``seeds``, and with
     ``with_default`` the untuned antagonistic IISMC (the bandwidth study's). The JSON-ready
     summary: ``runs``, ``statistics`` (:func:`statistics`), ``tuned`` (gains, provenance).
-    ``refs``: a subset of Table 2's references (tests; the mean is then over those)."""
+    ``refs``: a subset of Table 2's references (tests; the mean is then over those).
+    ``perturbation``: score on the nominal pair perturbed so (:func:`perturbed_params`), a
+    held-out plant; the controllers keep their nominal models."""
     seed_list = [int(s) for s in seeds]
     if not seed_list or len(set(seed_list)) != len(seed_list):
         raise ValueError(f"seeds: distinct seeds expected, got {seed_list}")
@@ -388,10 +406,11 @@ def fight(tuned: dict[str, tuple[PairControllerConfig, dict[str, Any]]], seeds: 
         if used & set(seed_list):
             raise ValueError(f"{kind}: tuned with tracker seed(s) {sorted(used & set(seed_list))}"
                              " that the scoring uses: pick other --seeds")
+    params = perturbed_params(perturbation)
     configs = {IISMC_LABEL: tuned["pair-iismc"][0], PI_LABEL: tuned["pair-pi"][0]}
     if with_default:
         configs[DEFAULT_LABEL] = PairControllerConfig()
-    jobs = [PairJob(c, cfg, k, f, s) for s in seed_list for k, f in refs
+    jobs = [PairJob(c, cfg, k, f, s, params) for s in seed_list for k, f in refs
             for c, cfg in configs.items()]
     rows: list[PairRun] = []
     for n, row in enumerate((map_fn or map)(run_job, jobs)):
@@ -404,7 +423,8 @@ def fight(tuned: dict[str, tuple[PairControllerConfig, dict[str, Any]]], seeds: 
     return {
         "references": {"range_deg": [PAIR_LOW_DEG, PAIR_HIGH_DEG],
                        "table2": [f"{k} {f:g}" for k, f in refs]},
-        "plant": "config/plant-pair.yaml (nominal)",
+        "plant": "config/plant-pair.yaml" + (f", perturbed {perturbation} (both tendons)"
+                                             if perturbation else " (nominal)"),
         "power": "mean sum of V^2 over the scored period, V^2 (= W x ohm: no resistance in "
                  "the plant files)",
         "runs": [vars(r) for r in rows],
