@@ -64,6 +64,14 @@ DEFAULT_BIAS_TEMP_C = 49.0
 SIDES = (1.0, -1.0)  # A, B
 
 
+def bias_volts(thermal: ThermalModel, bias_temp_c: float, v_max_volts: float = math.inf
+               ) -> float:
+    """The steady voltage that holds a tendon of eq-13 model ``thermal`` at ``bias_temp_c``
+    (√(h (T_bias − T∞) / ĝ)), at most ``v_max_volts``; 0 V where the bias is at or below T∞."""
+    u = thermal.h_per_s * (bias_temp_c - thermal.t_inf_c) / thermal.g_hat
+    return min(math.sqrt(max(u, 0.0)), v_max_volts)
+
+
 @dataclass(frozen=True)
 class PairStepResult:
     """Two voltages (A, B) and the step's diagnostics (a frozen dataclass of floats)."""
@@ -73,6 +81,7 @@ class PairStepResult:
     diagnostics: object
     temp_obs_c: tuple[float, float] | None = None
     temp_ref_c: tuple[float, float] | None = None
+    finished: bool = False  # an open-loop profile has played out (the loop may stop)
 
     @property
     def volts(self) -> tuple[float, float]:
@@ -140,9 +149,7 @@ class PairIismc:
 
     def bias_volts(self, i: int) -> float:
         """The steady voltage of ``bias_temp_c`` in tendon i's thermal model (0 if no bias)."""
-        th = self.thermals[i]
-        u = th.h_per_s * (self.bias_temp_c - th.t_inf_c) / th.g_hat
-        return min(math.sqrt(max(u, 0.0)), self.v_max_volts)
+        return bias_volts(self.thermals[i], self.bias_temp_c, self.v_max_volts)
 
     def initial_state(self) -> PairIismcState:
         obs = tuple(initial_observer(m, t) for m, t in zip(self.models, self.thermals,
@@ -300,4 +307,5 @@ __all__ = [
     "PairPiDiagnostics",
     "PairPiState",
     "PairStepResult",
+    "bias_volts",
 ]

@@ -19,15 +19,25 @@ Profiles:
 
 Diagnostics: :class:`OpenLoopDiagnostics` (``volts_cmd``, ``phase`` with the codes of
 :data:`PHASES`); ``StepResult.finished`` turns True once the profile has played out.
+
+A tendon pair (:class:`PairOpenLoop`, ``channels = 2``): one profile drives the chosen tendon
+(:class:`PairDrive`: ``"a"`` or ``"b"``) while the other is held at ``hold_volts`` (0 V: cold,
+or its co-contraction bias) for the whole run. The profile sees the bend *towards* the driven
+tendon (θ for A, −θ for B: ``sim.plant.pair``'s sign), so a ramp's ``until_deg`` is a bend
+towards it either way. Diagnostics :class:`PairOpenLoopDiagnostics`; the run's result is a
+``controller.core.antagonistic.PairStepResult`` (A's volts, B's volts).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import ClassVar
 
 import numpy as np
 
+from smactl.controller.core.antagonistic import SIDES, PairStepResult
 from smactl.controller.core.controllers import StepResult
 
 #: phase name → the number logged in the diagnostics (diagnostics are floats)
@@ -189,3 +199,72 @@ class OpenLoop:
                 state.t_s - state.reached_s >= p.hold_s + p.off_s - 1e-9
             )
         return state.t_s >= p.duration_s - 1e-9
+
+
+TENDONS = ("a", "b")
+
+
+@dataclass(frozen=True)
+class PairDrive:
+    """Which tendon of a pair a profile drives, and the other's fixed voltage."""
+
+    tendon: str  # "a" (positive angles) or "b"
+    hold_volts: float = 0.0  # the other tendon's voltage for the whole run
+
+    def __post_init__(self) -> None:
+        if self.tendon not in TENDONS:
+            raise ValueError(f"tendon must be 'a' or 'b', got {self.tendon!r}")
+        _check("hold_volts", self.hold_volts)
+
+    @property
+    def index(self) -> int:
+        """0 for A, 1 for B."""
+        return TENDONS.index(self.tendon)
+
+    @property
+    def side(self) -> float:
+        """+1 for A, −1 for B: the bend towards the tendon is ``side × θ``."""
+        return SIDES[self.index]
+
+
+@dataclass(frozen=True)
+class PairOpenLoopDiagnostics:
+    volts_cmd: float  # the driven tendon's profile voltage
+    phase: float  # PHASES code
+    volts_hold: float  # the other tendon's
+    side: float  # +1: A driven, −1: B driven
+
+
+@dataclass(frozen=True)
+class PairOpenLoop:
+    """An open-loop profile on one tendon of a pair, the other held (module docstring)."""
+
+    profile: Profile
+    drive: PairDrive
+    v_max_volts: float = 4.0  # a final clamp on both channels
+    name: str = field(default="pair-openloop")
+    channels: ClassVar[int] = 2  # two voltages out: the runtime drives both PWM channels
+
+    @cached_property
+    def _one(self) -> OpenLoop:
+        """The driven tendon's single-channel profile player."""
+        return OpenLoop(self.profile, self.v_max_volts)
+
+    def initial_state(self) -> OpenLoopState:
+        return self._one.initial_state()
+
+    @property
+    def duration_s(self) -> float:
+        return self.profile.duration_s
+
+    def finished(self, state: OpenLoopState) -> bool:
+        return self._one.finished(state)
+
+    def step(self, state: OpenLoopState, measurement: float, reference: float, dt: float
+             ) -> tuple[OpenLoopState, PairStepResult]:
+        d = self.drive
+        after, one = self._one.step(state, d.side * measurement, reference, dt)
+        hold = min(d.hold_volts, self.v_max_volts)
+        volts = (one.volts, hold) if d.index == 0 else (hold, one.volts)
+        diag = PairOpenLoopDiagnostics(one.volts, one.diagnostics.phase, hold, d.side)
+        return after, PairStepResult(volts[0], volts[1], diag, finished=one.finished)

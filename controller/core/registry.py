@@ -9,8 +9,9 @@ frozen config dataclass if it has settings, a frozen diagnostics dataclass of fl
 one line to ``CONTROLLERS`` below. Its settings then live under ``controller.<section>`` in the
 YAML config, and ``controller.kind: <kind>`` selects it.
 
-The open-loop profiles of ``smactl identify`` (``controller.core.openloop``) are registered too,
-with no factory: they are built from a profile, not from the ``controller:`` section, so
+The open-loop profiles of ``smactl identify`` (``controller.core.openloop``) and their pair
+form (``pair-openloop``: one tendon driven, the other held) are registered too, with no
+factory: they are built from a profile, not from the ``controller:`` section, so
 ``controller.kind`` cannot name them; their entry gives the log schema their diagnostics.
 
 Decision: the registry lives in ``controller.core`` (not ``controller.config``) because it names
@@ -41,7 +42,7 @@ from smactl.controller.core.controllers import (
     PiDiagnostics,
 )
 from smactl.controller.core.iismc_options import IismcOptions
-from smactl.controller.core.openloop import OpenLoopDiagnostics
+from smactl.controller.core.openloop import OpenLoopDiagnostics, PairOpenLoopDiagnostics
 from smactl.controller.core.pi import PiGains
 
 #: (the ControllerConfig, the HRNN model when the entry needs one; for an entry with
@@ -98,6 +99,8 @@ CONTROLLERS: Mapping[str, ControllerEntry] = {e.kind: e for e in (
                     channels=2, doc="PI pair baseline: signed PI, the idle tendon at its bias"),
     ControllerEntry("openloop", OpenLoopDiagnostics,
                     doc="identification profiles (smactl identify), built from a profile"),
+    ControllerEntry("pair-openloop", PairOpenLoopDiagnostics, channels=2,
+                    doc="a profile on one tendon of a pair, the other held (smactl commission)"),
 )}
 
 

@@ -111,13 +111,21 @@ TESTING = _segments(
 # fmt: on
 
 
-def excitation_profile(which: str, stretch: float = 1.0,
-                       cap_volts: float | None = None) -> TableProfile:
+# The antagonistic pair's excitation: these voltages scaled so that the major loop peaks at 4 V
+# (the controllers' v_max) instead of 3.8 V: against the antagonist's spring the pair needs
+# ~3.8-4 V for the 20° of the bandwidth sine (docs/plant.md: ±24.5° at 4 V).
+PAIR_VOLT_SCALE = 4.0 / 3.8
+
+
+def excitation_profile(which: str, stretch: float = 1.0, cap_volts: float | None = None,
+                       volt_scale: float = 1.0) -> TableProfile:
     """The excitation ``which`` (``train`` or ``test``) as an open-loop profile for the loop:
-    its times × ``stretch``, its voltage clipped at ``cap_volts`` (the major loop's top becomes
-    a plateau; the minor loops below it are unchanged)."""
+    its times × ``stretch``, its voltage × ``volt_scale`` (:data:`PAIR_VOLT_SCALE` for a tendon
+    of the pair) and clipped at ``cap_volts`` (the major loop's top becomes a plateau; the minor
+    loops below it are unchanged)."""
     exc = TRAINING if which == "train" else TESTING
-    volts = exc.volts if cap_volts is None else tuple(min(v, cap_volts) for v in exc.volts)
+    scaled = tuple(volt_scale * v for v in exc.volts)
+    volts = scaled if cap_volts is None else tuple(min(v, cap_volts) for v in scaled)
     return TableProfile(tuple(stretch * t for t in exc.times_s), volts,
                         exc.name if stretch == 1 else f"{exc.name}×{stretch:g}")
 

@@ -121,13 +121,17 @@ def excitation_role(run: LoggedRun) -> str:
 
 def dataset_from_log(path: str | os.PathLike[str],
                      thermal: ThermalModel | TwoNodeThermal | None = None,
-                     temperature: str = "auto") -> LoggedDataset:
+                     temperature: str = "auto", tendon: str | None = None) -> LoggedDataset:
     """One log's (temperature, angle) sequence (module docstring); ValueError if the channels
     are missing, :class:`ThermalModelMissingError` if eq 13 is needed and no thermal model is known.
-    ``thermal`` (the caller's, e.g. ``--thermal``) wins over the log's config."""
+    ``thermal`` (the caller's, e.g. ``--thermal``) wins over the log's config. ``tendon``
+    (``"a"``/``"b"``): one tendon of a pair's run (``LoggedRun.tendon``: its voltage and
+    temperature, the bend towards it); tendon B's eq-13 temperature needs ``thermal``."""
     if temperature not in TEMPERATURE_SOURCES:
         raise ValueError(f"temperature must be one of {TEMPERATURE_SOURCES}, got {temperature!r}")
     run = read_run(path)
+    if tendon is not None:
+        run = run.tendon(tendon)
     if any(run.safety):
         # a run through the cycle: the dataset starts where the profile did (the first cycle
         # only arms the supervisor; the controller does not run in it)
@@ -150,7 +154,7 @@ def dataset_from_log(path: str | os.PathLike[str],
     if np.any(np.diff(run.t_s) <= 0):
         raise ValueError(f"{run.path}: /angle t_s is not strictly increasing")
     th, th_src = thermal, "given"
-    if th is None:
+    if th is None and tendon != "b":  # the config's controller.thermal is tendon A's
         th, th_src = thermal_model_of(run), f"{run.path}:{CONFIG_ATTACHMENT}"
     if th is None:
         raise ThermalModelMissingError(
@@ -194,9 +198,11 @@ def datasets_from_logs(
     paths: Iterable[str | os.PathLike[str]],
     thermal: ThermalModel | TwoNodeThermal | None = None,
     temperature: str = "auto",
+    tendon: str | None = None,
 ) -> tuple[Dataset, Dataset]:
-    """(training, testing) datasets from logged excitation runs (module docstring)."""
-    logged = [dataset_from_log(p, thermal, temperature) for p in paths]
+    """(training, testing) datasets from logged excitation runs (module docstring); ``tendon``:
+    one tendon of a pair's runs (:func:`dataset_from_log`)."""
+    logged = [dataset_from_log(p, thermal, temperature, tendon) for p in paths]
     if not logged:
         raise ValueError("datasets_from_logs: no logs given")
     if len(logged) == 1:
@@ -217,11 +223,11 @@ def datasets_from_logs(
 
 def describe_sources(paths: Iterable[str | os.PathLike[str]],
                      thermal: ThermalModel | TwoNodeThermal | None = None,
-                     temperature: str = "auto") -> list[str]:
+                     temperature: str = "auto", tendon: str | None = None) -> list[str]:
     """One line per log: its role and which temperature it gives, with the eq-13 values."""
     out = []
     for p in paths:
-        d = dataset_from_log(p, thermal, temperature)
+        d = dataset_from_log(p, thermal, temperature, tendon)
         src = d.temperature_source
         if d.thermal is not None:
             src += f" ({format_thermal(d.thermal)}; from {d.thermal_source})"

@@ -13,6 +13,7 @@ it asked for is ``/control requested_volts`` when logged, else ``volts``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import pathlib
@@ -89,6 +90,32 @@ class LoggedRun:
     @property
     def pair(self) -> bool:
         return self.volts_b is not None
+
+    def tendon(self, which: str) -> LoggedRun:
+        """One tendon of a pair's run as a one-tendon run: its volts and temperatures in
+        ``volts`` etc., and the angles as the bend *towards* it, ``max(0, s θ)`` (s = +1 for
+        ``"a"``, −1 for ``"b"``; θ > 0 bends towards A), what its HRNN maps its temperature to
+        (``controller.core.antagonistic``). ValueError for a one-tendon run."""
+        if which not in ("a", "b"):
+            raise ValueError(f"tendon must be 'a' or 'b', got {which!r}")
+        if not self.pair:
+            raise ValueError(f"{self.path}: a one-tendon run has no tendon {which!r}")
+        side = 1.0 if which == "a" else -1.0
+
+        def bend(a: FloatArray) -> FloatArray:
+            return np.where(np.isfinite(a), np.maximum(0.0, side * a), a)
+
+        out = dataclasses.replace(self, measured_deg=bend(self.measured_deg),
+                                  used_deg=bend(self.used_deg))
+        if which == "a":
+            return out
+        assert self.volts_b is not None and self.requested_volts_b is not None
+        return dataclasses.replace(
+            out, volts=self.volts_b, requested_volts=self.requested_volts_b,
+            duty=self.duty_b,
+            true_c=self.true_b_c if self.true_b_c is not None else np.full(self.n, math.nan),
+            observed_c=(self.observed_b_c if self.observed_b_c is not None
+                        else np.full(self.n, math.nan)))
 
     @property
     def n(self) -> int:

@@ -3,8 +3,9 @@
 The controller is rebuilt from the log alone: the config attachment's ``controller:`` section
 (``ControllerConfig`` via ``configfile.from_mapping``) and the HRNN model attachment
 (``hrnn.from_dict``); an open-loop identification log (``controller: openloop``) is rebuilt from
-its ``openloop:`` section. A log without a config (``smactl demo``'s, for now) falls back to
-``ControllerConfig(kind=<the /control controller field>)`` with a warning.
+its ``openloop:`` section (a pair's, ``pair-openloop``, with its ``pair_openloop:`` section).
+A log without a config (``smactl demo``'s, for now) falls back to ``ControllerConfig(kind=<the
+/control controller field>)`` with a warning.
 
 Replay runs the logged inputs through the same cycle the run used
 (``controller.runtime.cycle``): per cycle the logged angle (``/angle measured_deg``, ``valid``,
@@ -141,23 +142,28 @@ def rebuild_controller(run: LoggedRun) -> tuple[Controller, str, str, list[str]]
     notes: list[str] = []
     source = f"{run.path}:{CONFIG_ATTACHMENT}"
     cfg_map = run.config()
-    if run.controller == "openloop":
-        from smactl.controller.core.openloop import OpenLoop
-        from smactl.controller.runtime.openloop_log import OPENLOOP_ATTACHMENT, profile_from_mapping
+    if run.controller in ("openloop", "pair-openloop"):
+        from smactl.controller.runtime.openloop_log import OPENLOOP_ATTACHMENT, openloop_controller
 
-        section = (cfg_map or {}).get("openloop")
-        if not isinstance(section, dict):
+        sections = cfg_map or {}
+        if not isinstance(sections.get("openloop"), dict):
             # The daemon keeps its own config.yaml and attaches the profile separately.
             extra = read_attachment(run.path, OPENLOOP_ATTACHMENT)
             if extra is not None:
-                section = (yaml.safe_load(extra) or {}).get("openloop")
+                sections = yaml.safe_load(extra) or {}
                 source = f"{run.path}:{OPENLOOP_ATTACHMENT}"
+        section, pair = sections.get("openloop"), sections.get("pair_openloop")
         if not isinstance(section, dict):
             raise ConfigError(f"{source}: openloop: missing (an open-loop log needs its profile)")
+        if run.controller == "pair-openloop" and not isinstance(pair, dict):
+            raise ConfigError(f"{source}: pair_openloop: missing (a pair's open-loop log names "
+                              "the driven tendon)")
         try:
-            return OpenLoop(profile_from_mapping(section)), "attachment", "none", notes
+            ctrl = openloop_controller(section, pair if run.controller == "pair-openloop"
+                                       else None)
         except ValueError as exc:
             raise ConfigError(f"{source}: {exc}") from None
+        return ctrl, "attachment", "none", notes
     if cfg_map is not None and "controller" in cfg_map:
         cfg = from_mapping(ControllerConfig, cfg_map["controller"] or {}, source=source,
                            prefix="controller")

@@ -30,7 +30,14 @@ import numpy as np
 import yaml
 
 from smactl.controller.core import defaults
-from smactl.controller.core.openloop import OpenLoop, Profile, RampProfile, StepProfile
+from smactl.controller.core.openloop import (
+    OpenLoop,
+    PairDrive,
+    PairOpenLoop,
+    Profile,
+    RampProfile,
+    StepProfile,
+)
 from smactl.controller.core.references import Reference
 from smactl.controller.ident import identification as ide
 from smactl.controller.ident.excitation import excitation_profile
@@ -69,21 +76,26 @@ def run_sim(
     log_true_temp: bool = True,
     plant: Any = None,
     attachments: dict[str, bytes] | None = None,
+    drive: PairDrive | None = None,
+    config: pathlib.Path | None = None,
 ) -> tuple[RunResult, pathlib.Path | None]:
     """Run ``profile`` through the daemon's cycle in lockstep with the simulated devices (noisy
     tracker, seeded); the run ends when the profile has played out. With ``log_folder`` it is
     logged (the profile attached as the ``openloop:`` section). ``plant``: a factory of any
     plant with the lockstep plant protocol (``controller.workflows.simrun.SimOptions.plant``); it
-    replaces the HEM plant of ``params``."""
-    from smactl.controller.workflows.simrun import SimOptions
+    replaces the HEM plant of ``params``. ``drive``: a tendon pair's run (``PairOpenLoop``: the
+    profile on ``drive.tendon``, the other at ``drive.hold_volts``), on the pair plant of
+    ``config`` (a daemon config whose ``sim.plant`` is a pair; default config/sim.yaml)."""
+    from smactl.controller.workflows.simrun import SIM_CONFIG, SimOptions
     from smactl.controller.workflows.simrun import run_sim as simrun
 
     ref = Reference("constant", 0.1)  # ignored by the open loop
-    return simrun(OpenLoop(profile), ref, profile.duration_s + dt_s,
-                  SimOptions(plant_params=params, seed=seed, plant=plant), dt_s=dt_s,
+    ctrl = OpenLoop(profile) if drive is None else PairOpenLoop(profile, drive)
+    opts = SimOptions(config=config or SIM_CONFIG, plant_params=params, seed=seed, plant=plant)
+    return simrun(ctrl, ref, profile.duration_s + dt_s, opts, dt_s=dt_s,
                   progress=progress, log_folder=log_folder, name_prefix=name_prefix,
-                  extra_config=yaml.safe_load(profile_yaml(profile, dt_s)), metadata=metadata,
-                  log_true_temp=log_true_temp, attachments=attachments)
+                  extra_config=yaml.safe_load(profile_yaml(profile, dt_s, drive)),
+                  metadata=metadata, log_true_temp=log_true_temp, attachments=attachments)
 
 
 def run_and_log(
@@ -97,10 +109,12 @@ def run_and_log(
     extra_metadata: dict[str, Any] | None = None,
     plant: Any = None,
     log_true_temp: bool = True,
+    drive: PairDrive | None = None,
+    config: pathlib.Path | None = None,
 ) -> pathlib.Path:
     """Run in simulation with a progress bar and write the MCAP log; returns its path.
     ``extra_metadata["excitation"]`` (train / test) is also attached as ``excitation.yaml``,
-    as the daemon path does."""
+    as the daemon path does. ``drive``, ``config``: a tendon pair's run (:func:`run_sim`)."""
     from smactl.controller.runtime.progress import Progress
 
     total = round(profile.duration_s / DT_S)
@@ -116,7 +130,7 @@ def run_and_log(
         _, path = run_sim(profile, seed=seed, params=params, progress=progress,
                           log_folder=folder, name_prefix=f"smactl-identify-{kind}",
                           metadata=meta, plant=plant, attachments=att,
-                          log_true_temp=log_true_temp)
+                          log_true_temp=log_true_temp, drive=drive, config=config)
     finally:
         bar.close()
     assert path is not None

@@ -10,7 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from smactl.controller.core.hrnn import Dataset
-from smactl.controller.ident.excitation import SAMPLE_PERIOD_S, testing_volts, training_volts
+from smactl.controller.ident.excitation import (
+    PAIR_VOLT_SCALE,
+    SAMPLE_PERIOD_S,
+    testing_volts,
+    training_volts,
+)
 from smactl.sim.plant.hem import PlantParams, PlantState, load_plant_params, simulate
 from smactl.sim.plant.pair_params import PairParams
 
@@ -54,11 +59,6 @@ def plant_datasets(
         out.append(Dataset(np.asarray(temp_c, float), np.asarray(angle_deg, float)))
     return out[0], out[1]
 
-
-# The pair's excitation: the single tendon's Figure-6-style voltages scaled so their major loop
-# peaks at 4 V (the controllers' v_max) instead of 3.8 V: against the antagonist's spring the
-# pair needs ~3.8-4 V for the 20° of the bandwidth sine (docs/plant.md: ±24.5° at 4 V).
-PAIR_VOLT_SCALE = 4.0 / 3.8
 
 
 def pair_datasets(
