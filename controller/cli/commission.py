@@ -5,7 +5,9 @@
                       [--restart-from STAGE] [--until STAGE]
 
 Argparse and printing around ``controller.workflows.commission`` (whose docstring lists the
-stages, resuming and the bench time).
+stages, resuming and the bench time). A config whose ``controller.kind`` drives a tendon pair
+(``pair-iismc``, ``pair-pi``; e.g. config/sim-pair.yaml) commissions the pair, with ``--sim``
+(``controller.workflows.commission_pair``: per-tendon stages).
 """
 
 from __future__ import annotations
@@ -27,7 +29,10 @@ from smactl.controller.workflows.commission import (
     _jsonable,
     commission,
 )
+from smactl.controller.workflows.commission_pair import PAIR_STAGES
 from smactl.controller.workflows.simrun import load_plant
+
+ALL_STAGES = tuple(dict.fromkeys(STAGES + PAIR_STAGES))  # one tendon's, then a pair's
 
 
 def _echo(msg: str) -> None:
@@ -58,14 +63,15 @@ def add_cli(subparsers: Any) -> None:
                    help=f"room temperature T∞, °C (default {defaults.T_INF_C:g}: measure it)")
     p.add_argument("--excitation-stretch", type=argtypes.positive, default=1.0, dest="stretch",
                    help="slow the training/testing excitations by this factor (a poor HRNN or "
-                   "thermal verdict suggests 2)")
+                   "thermal verdict suggests 2; below 1 shortens them: 0.1 for a quick look)")
     p.add_argument("--seed", type=argtypes.nonnegative_int, default=0,
                    help="tracker-noise seed (simulator)")
     p.add_argument("--cool-s", type=argtypes.nonnegative, default=10.0, dest="cool_s",
                    help="bench: wait this long before each run so the beam starts cold")
-    p.add_argument("--restart-from", choices=STAGES, default=None, dest="restart_from",
-                   help="discard this stage and the later ones, then run them again")
-    p.add_argument("--until", choices=STAGES, default=None,
+    p.add_argument("--restart-from", choices=ALL_STAGES, default=None, dest="restart_from",
+                   help="discard this stage and the later ones, then run them again (a pair: "
+                   f"{', '.join(PAIR_STAGES)})")
+    p.add_argument("--until", choices=ALL_STAGES, default=None,
                    help="stop after this stage (rerun later to continue)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cli)
@@ -87,8 +93,8 @@ def _cli(args: argparse.Namespace) -> int:
     if args.plant is not None and not args.sim:
         print("smactl commission: --plant needs --sim", file=sys.stderr)
         return 2
-    if not (math.isfinite(args.stretch) and 0.25 <= args.stretch <= 10):
-        print("smactl commission: --excitation-stretch must be within [0.25, 10]",
+    if not (math.isfinite(args.stretch) and 0.1 <= args.stretch <= 10):
+        print("smactl commission: --excitation-stretch must be within [0.1, 10]",
               file=sys.stderr)
         return 2
     try:

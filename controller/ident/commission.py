@@ -121,7 +121,7 @@ class Consistency:
         return self.spread_k / self.rise_k if self.rise_k > 0 else math.inf
 
 
-def _smooth(a: FloatArray, n: int = 9) -> FloatArray:
+def smooth(a: FloatArray, n: int = 9) -> FloatArray:
     """Centred moving median (tracker noise; ``n`` odd)."""
     pad = np.pad(a, n // 2, mode="edge")
     windows = np.lib.stride_tricks.sliding_window_view(pad, n)
@@ -131,7 +131,7 @@ def _smooth(a: FloatArray, n: int = 9) -> FloatArray:
 def first_crossings(t_s: FloatArray, angle_deg: FloatArray,
                     levels_deg: Sequence[float]) -> FloatArray:
     """Time at which the (smoothed) angle first rises through each level (NaN: never)."""
-    a = _smooth(np.asarray(angle_deg, float))
+    a = smooth(np.asarray(angle_deg, float))
     t = np.asarray(t_s, float)
     out = np.full(len(levels_deg), math.nan)
     for i, lv in enumerate(levels_deg):
@@ -155,7 +155,7 @@ def thermal_consistency(
     its tendon node's temperatures (``controller.core.eq13.eq13_temperature``)."""
     if len(runs) < 2:
         raise ValueError("thermal_consistency: needs at least two runs")
-    peak = min(float(np.max(_smooth(np.asarray(a, float)))) for _, _, a in runs)
+    peak = min(float(np.max(smooth(np.asarray(a, float)))) for _, _, a in runs)
     base = max(float(np.median(np.asarray(a, float)[:10])) for _, _, a in runs)
     if peak - base <= 1.0:
         raise ValueError("thermal_consistency: the runs' angles do not rise over a common range")

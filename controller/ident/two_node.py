@@ -121,12 +121,12 @@ class _Data:
 
 
 def _prepare(runs: Sequence[Run], n_levels: int, fractions: tuple[float, float]) -> _Data:
-    from smactl.controller.ident.commission import _smooth
+    from smactl.controller.ident.commission import smooth
 
     if len(runs) < 2:
         raise ValueError("identify_two_node: needs at least two runs (steps and a ramp)")
     arrs = [tuple(np.asarray(x, float) for x in r) for r in runs]
-    peak = min(float(np.max(_smooth(a))) for _, _, a in arrs)
+    peak = min(float(np.max(smooth(a))) for _, _, a in arrs)
     base = max(float(np.median(a[:10])) for _, _, a in arrs)
     if peak - base <= 1.0:
         raise ValueError("identify_two_node: the runs' angles do not rise over a common range")

@@ -77,10 +77,10 @@ from smactl.controller.config.controller_config import (
 )
 from smactl.controller.core import defaults, hrnn, references
 from smactl.controller.core.iismc_options import IismcOptions
-from smactl.controller.core.openloop import StepProfile
+from smactl.controller.core.openloop import PairDrive, StepProfile
 from smactl.controller.core.thermal import ThermalModel, TwoNodeThermal
 from smactl.controller.ident import commission as cm
-from smactl.controller.ident.excitation import excitation_profile
+from smactl.controller.ident.excitation import PAIR_VOLT_SCALE, excitation_profile
 from smactl.controller.runtime.lockstep import RunResult
 from smactl.controller.workflows.simrun import load_plant  # noqa: F401  (its old home)
 
@@ -113,6 +113,10 @@ class Context:
     plant_params: Any = None
     log_file: Any = None
     bench_s: float = 0.0
+    # one tendon of an antagonistic pair (``controller.workflows.commission_pair``'s view of
+    # the context): the profiles drive ``tendon``, the other is held at ``hold_volts``
+    tendon: str | None = None
+    hold_volts: float = 0.0
     results: dict[str, dict[str, Any]] = field(default_factory=dict)
     echo: Callable[[str], None] = field(default=lambda _msg: None, repr=False)
 
@@ -122,6 +126,16 @@ class Context:
         if self.log_file is not None:
             self.log_file.write(msg + "\n")
             self.log_file.flush()
+
+    def folder(self, stage: str) -> str:
+        """A stage's folder name under ``DIR/logs`` (a pair's tendon: ``stage-a``, ``stage-b``)."""
+        return stage if self.tendon is None else f"{stage}-{self.tendon}"
+
+    @property
+    def model_file(self) -> str:
+        """The trained HRNN's file name in ``DIR`` (a pair: one per tendon)."""
+        return MODEL_FILE if self.tendon is None else MODEL_FILE.replace(".json",
+                                                                          f"-{self.tendon}.json")
 
     def settings(self) -> dict[str, Any]:
         return {"sim": self.sim, "config": str(self.config), "plant": self.plant_spec,
@@ -140,9 +154,13 @@ def _true_thermal(ctx: Context) -> dict[str, float] | None:
     if p is None:
         from smactl.controller.workflows.simrun import load_sim_config
         from smactl.sim.plant.hem import load_plant_params
+        from smactl.sim.plant.pair import load_pair_params
 
         loaded = load_sim_config(ctx.config)
-        p = load_plant_params(loaded.plant_path) if loaded.plant_path else load_plant_params()
+        if ctx.tendon is not None:  # one tendon of the config's pair plant
+            p = load_pair_params(loaded.plant_path).tendons[("a", "b").index(ctx.tendon)]
+        else:
+            p = load_plant_params(loaded.plant_path) if loaded.plant_path else load_plant_params()
     th = p.thermal
     return {"h_per_s": th.h_per_s, "gamma_k_per_s_v2": th.gamma_k_per_s_v2,
             "t_inf_c": p.t_inf_c, "thermal_model": p.thermal_model}
@@ -157,11 +175,13 @@ def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
     from smactl.controller.workflows import identify as ident
 
     if ctx.sim:
-        folder = ctx.out / "logs" / stage
+        folder = ctx.out / "logs" / ctx.folder(stage)
         meta = {"excitation": excitation} if excitation else None
+        pair = {} if ctx.tendon is None else {
+            "drive": PairDrive(ctx.tendon, ctx.hold_volts), "config": ctx.config}
         path = ident.run_and_log(profile, folder, kind, seed=seed, params=ctx.plant_params,
                                  show_progress=ctx.show_progress, extra_metadata=meta,
-                                 plant=ctx.plant_factory)
+                                 plant=ctx.plant_factory, **pair)  # type: ignore[arg-type]
     else:
         if ctx.cool_s > 0:
             ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
@@ -176,10 +196,15 @@ def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
     return path
 
 
-def _arrays(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _arrays(path: str | pathlib.Path, tendon: str | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_s, volts, angle_deg) of a logged open-loop run from the cycle its profile started;
+    ``tendon``: that tendon of a pair's run (its volts, the bend towards it)."""
     from smactl.controller.runlog.reader import read_run
 
     run = read_run(path)
+    if tendon is not None:
+        run = run.tendon(tendon)
     ran = np.isfinite(run.used_deg)  # from the first cycle the profile ran
     k0 = int(np.argmax(ran)) if np.any(ran) else 0
     t, v, a = run.t_s[k0:], run.volts[k0:], run.measured_deg[k0:]
@@ -224,20 +249,14 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
                          ctx.seed)
     step_b = run_profile(ctx, StepProfile(STEP_B_V, STEP_HOLD_S, STEP_OFF_S), "step", "identify",
                          ctx.seed + 1)
-    until_deg = min(RAMP_UNTIL_MAX_DEG, _safety(ctx).angle_max_deg - RAMP_SAFETY_MARGIN_DEG)
+    until_deg = _ramp_target_deg(ctx)
     ramp_prof = dataclasses.replace(
-        ident.ramp_profile(defaults.RAMP_RATE_V_PER_S, until_deg, RAMP_HOLD_S),
+        ident.ramp_profile(defaults.RAMP_RATE_V_PER_S, until_deg, RAMP_HOLD_S,
+                           max_volts=_ramp_max_volts(ctx)),
         off_s=RAMP_OFF_S)
     ramp = run_profile(ctx, ramp_prof, "ramp", "identify", ctx.seed + 2)
-    runs = [_arrays(p) for p in (step_a, step_b, ramp)]
-    # the ramp stops rising at the first noisy sample past until_deg: the smoothed angle is
-    # sure to pass 1° below it
-    t_c = cm.first_crossings(runs[2][0], runs[2][2], [until_deg - 1.0])[0]
-    if not math.isfinite(t_c):
-        raise StageError(f"the ramp never reached {until_deg:g}° (up to "
-                         f"{ramp_prof.max_volts:g} V): check the tendon and the supply")
-    v_cap = float(np.interp(t_c, runs[2][0], runs[2][1]))
-    ctx.say(f"  ramp reached {until_deg:g}° at {v_cap:.3f} V: the excitations' ceiling")
+    runs = [_arrays(p, ctx.tendon) for p in (step_a, step_b, ramp)]
+    v_cap, until_deg = _excitation_cap(ctx, runs[2], until_deg, ramp_prof.max_volts)
     pair = ide.identify_step_pair(runs[0], runs[1])
     h, h_method = pair.h_per_s, "step pair (no material data)"
     eq25 = ide.identify_step(*runs[0], t_inf_c=ctx.t_inf_c).h_eq25_per_s
@@ -292,6 +311,53 @@ def stage_identify(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     return out, verdict
 
 
+def _ramp_target_deg(ctx: Context) -> float:
+    """The identification ramp's target: 10° short of the supervisor's limit on the side the
+    ramp bends (``angle_max_deg``; a pair's tendon B bends towards ``angle_min_deg``), at
+    most ``RAMP_UNTIL_MAX_DEG``."""
+    sa = _safety(ctx)
+    limit = -sa.angle_min_deg if ctx.tendon == "b" else sa.angle_max_deg
+    return min(RAMP_UNTIL_MAX_DEG, limit - RAMP_SAFETY_MARGIN_DEG)
+
+
+def _ramp_max_volts(ctx: Context) -> float:
+    """The ramp's voltage ceiling: 4 V for one tendon; a pair's tendon: the controller's
+    ``v_max_volts`` (the most the commissioned controller will ever apply)."""
+    if ctx.tendon is None:
+        return 4.0
+    from smactl.controller.config.daemon_config import load_daemon_config
+
+    return float(load_daemon_config(ctx.config, check_files=False).config.controller.v_max_volts)
+
+
+PAIR_RAMP_MIN_DEG = 10.0  # a pair's tendon must bend at least this far on its ramp
+
+
+def _excitation_cap(ctx: Context, ramp: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    until_deg: float, max_volts: float) -> tuple[float, float]:
+    """The excitations' voltage ceiling and the bend it gives, from the ramp run: the voltage
+    at which the (smoothed) angle passed 1° below ``until_deg`` (the ramp stops rising at the
+    first noisy sample past it). One tendon must get there (else a StageError). A pair's
+    tendon pulls against the antagonist's spring and may not reach it within ``max_volts``
+    (the controller's limit): then the ceiling is ``max_volts``, given a bend of at least
+    ``PAIR_RAMP_MIN_DEG``."""
+    t, v, a = ramp
+    t_c = cm.first_crossings(t, a, [until_deg - 1.0])[0]
+    if math.isfinite(t_c):
+        v_cap = float(np.interp(t_c, t, v))
+        ctx.say(f"  ramp reached {until_deg:g}° at {v_cap:.3f} V: the excitations' ceiling")
+        return v_cap, until_deg
+    peak = float(np.max(cm.smooth(a)))
+    if ctx.tendon is None or peak < PAIR_RAMP_MIN_DEG:
+        need = until_deg if ctx.tendon is None else PAIR_RAMP_MIN_DEG
+        raise StageError(f"the ramp never reached {need:g}° (up to {max_volts:g} V; at most "
+                         f"{peak:.1f}°): check the tendon and the supply")
+    ctx.say(f"  ramp: {peak:.1f}° towards tendon {ctx.tendon.upper()} at {max_volts:g} V "
+            f"(short of {until_deg:g}°, against the antagonist): the excitations' ceiling is "
+            f"{max_volts:g} V")
+    return max_volts, peak
+
+
 def _identify_two_node(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                        thermal: ThermalModel) -> tuple[Any, dict[str, Any], Any]:
     """One node or two from the identify stage's runs (``controller.ident.two_node``), with the
@@ -323,10 +389,11 @@ def stage_excite(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.runlog.reader import read_run
 
     cap = float(ctx.results["identify"]["outputs"]["excitation_cap_volts"])
+    scale = 1.0 if ctx.tendon is None else PAIR_VOLT_SCALE  # a pair's: peaks at 4 V
     logs, faults = {}, 0
     for i, which in enumerate(("train", "test")):
-        path = run_profile(ctx, excitation_profile(which, ctx.stretch, cap), f"excite-{which}",
-                           "excite", ctx.seed + 3 + i, excitation=which)
+        path = run_profile(ctx, excitation_profile(which, ctx.stretch, cap, scale),
+                           f"excite-{which}", "excite", ctx.seed + 3 + i, excitation=which)
         logs[which] = str(path)
         faults += sum(1 for m in read_run(path).safety if m == "fault")
     text = (f"training and testing excitations recorded (time × {ctx.stretch:g}, at most "
@@ -348,16 +415,16 @@ def stage_train(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     thermal = model_of(ctx.results["identify"])  # the two-node model where chosen
     logs = ctx.results["excite"]["outputs"]["logs"]
     paths = [logs["train"], logs["test"]]
-    for line in describe_sources(paths, thermal, "eq13"):
+    for line in describe_sources(paths, thermal, "eq13", ctx.tendon):
         ctx.say("  " + line)
-    train_data, test_data = datasets_from_logs(paths, thermal, "eq13")
+    train_data, test_data = datasets_from_logs(paths, thermal, "eq13", ctx.tendon)
     dt_s = 1.0 / _rate_hz(ctx)
     model, rep = train(train_data, test_data, "nnls", sample_period_s=dt_s,
                        source=f"smactl commission ({', '.join(paths)})")
     fo, sleeve = controller_thermal(ctx.results["identify"])
     extra = {} if sleeve is None else {"thermal_sleeve": dataclasses.asdict(sleeve)}
     model = model.with_weights(model.weights_sq, thermal=dataclasses.asdict(fo), **extra)
-    path = ctx.out / MODEL_FILE
+    path = ctx.out / ctx.model_file
     hrnn.save(model, path)
     inv = inverse_error(model, test_data)
     span = float(train_data.angle_deg.max() - train_data.angle_deg.min())
@@ -517,7 +584,7 @@ def tune_base(identify: dict[str, Any]) -> Any:
 
 def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Path:
     """The input config with the identified thermal model, the model file and the gains."""
-    data = yaml.safe_load(ctx.config.read_text(encoding="utf-8")) or {}
+    data = input_config(ctx)
     section = dict(data.get("controller") or {})
     section["kind"] = "iismc"
     section["hrnn_model"] = os.path.relpath(model_path, ctx.out)
@@ -531,8 +598,21 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
     section["observer_l"] = float(cfg.observer_l)
     section["iismc"] = dataclasses.asdict(cfg.iismc)
     data["controller"] = section
-    # keep relative paths pointing where the input's did; the log folder as the input's
-    # config resolves it (a shipped default's: ./logs or $SMACTL_LOG_DIR, never the package)
+    return write_commissioned_yaml(ctx, data, (
+        "controller.thermal (identified; with controller.thermal_sleeve where the data chose "
+        "two nodes), controller.hrnn_model (trained), controller.smc (gains)"))
+
+
+def input_config(ctx: Context) -> dict[str, Any]:
+    """The input daemon config as a mapping (the commissioned config starts from it)."""
+    return yaml.safe_load(ctx.config.read_text(encoding="utf-8")) or {}
+
+
+def write_commissioned_yaml(ctx: Context, data: dict[str, Any], what: str) -> pathlib.Path:
+    """``DIR/commissioned.yaml``: ``data`` (the input config with a new ``controller:``
+    section), its relative paths kept pointing where the input's did, the log folder as the
+    input's config resolves it (a shipped default's: ./logs or $SMACTL_LOG_DIR, never the
+    package), a header naming the input and ``what`` was commissioned."""
     from smactl.controller.config.daemon_config import load_daemon_config
 
     log_section = dict(data.get("log") or {})
@@ -543,9 +623,7 @@ def write_config(ctx: Context, cfg: Any, model_path: pathlib.Path) -> pathlib.Pa
         v = sec.get("plant")
         if isinstance(v, str) and not os.path.isabs(v):
             sec["plant"] = str((ctx.config.parent / v).resolve())
-    header = (f"# Written by `smactl commission` from {ctx.config}: controller.thermal "
-              "(identified; with controller.thermal_sleeve where the data chose two nodes), "
-              "controller.hrnn_model (trained), controller.smc (gains).\n")
+    header = f"# Written by `smactl commission` from {ctx.config}: {what}.\n"
     path = ctx.out / CONFIG_FILE
     path.write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return path
@@ -710,8 +788,47 @@ STAGE_FUNCS: dict[str, Callable[[Context], tuple[dict[str, Any], cm.Verdict]]] =
 # --- the sequence ----------------------------------------------------------------------------
 
 
-def stage_path(out: pathlib.Path, name: str) -> pathlib.Path:
-    return out / "stages" / f"{STAGES.index(name) + 1:02d}-{name}.json"
+StageFn = Callable[[Context], tuple[dict[str, Any], cm.Verdict]]
+
+
+@dataclass(frozen=True)
+class Flow:
+    """A commissioning sequence: its stages in order, what runs each, a check of the inputs
+    before any stage runs (StageError for a person), and the summary."""
+
+    stages: tuple[str, ...]
+    funcs: dict[str, StageFn]
+    check: Callable[[Context], None]
+    summary: Callable[[Context, float], dict[str, Any]]
+
+
+def check_single(ctx: Context) -> None:
+    """One tendon: on the simulator the config's own plant must be one tendon (a pair's
+    plant needs a pair controller, ``controller.kind: pair-iismc``)."""
+    if not ctx.sim or ctx.plant_factory is not None or ctx.plant_params is not None:
+        return
+    from smactl.controller.workflows.simrun import load_sim_config
+    from smactl.sim.plant.pair_params import is_pair_file
+
+    loaded = load_sim_config(ctx.config)
+    if loaded.plant_path and is_pair_file(loaded.plant_path):
+        raise StageError(
+            f"{ctx.config}: sim.plant {loaded.plant_path} is a tendon pair but controller.kind "
+            f"is {loaded.config.controller.kind!r} (one tendon): set controller.kind: "
+            "pair-iismc to commission the pair")
+
+
+def flow_for(ctx: Context) -> Flow:
+    """The pair's flow (``controller.workflows.commission_pair``) when the config's
+    controller drives two channels (``controller.kind: pair-iismc | pair-pi``), else one
+    tendon's."""
+    from smactl.controller.workflows import commission_pair
+
+    return commission_pair.PAIR_FLOW if commission_pair.is_pair_config(ctx.config) else SINGLE
+
+
+def stage_path(out: pathlib.Path, name: str, stages: tuple[str, ...] = STAGES) -> pathlib.Path:
+    return out / "stages" / f"{stages.index(name) + 1:02d}-{name}.json"
 
 
 def _write_json(path: pathlib.Path, data: Any) -> None:
@@ -728,32 +845,45 @@ def _jsonable(x: Any) -> Any:
     return str(x)
 
 
-def _check_settings(ctx: Context, restart_from: str | None) -> None:
+def _check_settings(ctx: Context, restart_from: str | None, stages: tuple[str, ...]) -> None:
     path = ctx.out / "commission.json"
     now = ctx.settings()
-    if path.is_file() and restart_from != "identify":
+    if path.is_file() and restart_from != stages[0]:
         before = json.loads(path.read_text(encoding="utf-8")).get("settings", {})
         changed = [k for k in now if before.get(k) != now[k]]
-        if changed and any(stage_path(ctx.out, s).is_file() for s in STAGES):
+        if changed and any(stage_path(ctx.out, s, stages).is_file() for s in stages):
             raise StageError(
                 f"{ctx.out}: earlier stages ran with other settings ({', '.join(changed)}: "
                 f"{[before.get(k) for k in changed]} now {[now[k] for k in changed]}); rerun "
-                "with --restart-from identify, or use another --out")
+                f"with --restart-from {stages[0]}, or use another --out")
     _write_json(path, {"settings": now})
 
 
+def _check_stage_names(flow: Flow, **given: str | None) -> None:
+    for option, name in given.items():
+        if name is not None and name not in flow.stages:
+            raise StageError(f"--{option.replace('_', '-')} {name}: not a stage of this "
+                             f"commissioning (its stages: {', '.join(flow.stages)})")
+
+
 def commission(ctx: Context, restart_from: str | None = None,
-               until: str | None = None) -> dict[str, Any]:
-    """Run the stages (module docstring); returns the summary (the ``--json`` content)."""
+               until: str | None = None, flow: Flow | None = None) -> dict[str, Any]:
+    """Run the stages (module docstring; a pair's: ``controller.workflows.commission_pair``,
+    chosen by :func:`flow_for` unless ``flow`` is given); returns the summary (the ``--json``
+    content)."""
+    flow = flow or flow_for(ctx)
+    stages = flow.stages
+    _check_stage_names(flow, restart_from=restart_from, until=until)
+    flow.check(ctx)
     (ctx.out / "stages").mkdir(parents=True, exist_ok=True)
-    _check_settings(ctx, restart_from)
+    _check_settings(ctx, restart_from, stages)
     if restart_from is not None:
-        for name in STAGES[STAGES.index(restart_from):]:
-            stage_path(ctx.out, name).unlink(missing_ok=True)
+        for name in stages[stages.index(restart_from):]:
+            stage_path(ctx.out, name, stages).unlink(missing_ok=True)
     wall0 = time.perf_counter()
-    last = STAGES.index(until) if until is not None else len(STAGES) - 1
-    for name in STAGES[: last + 1]:
-        sp = stage_path(ctx.out, name)
+    last = stages.index(until) if until is not None else len(stages) - 1
+    for name in stages[: last + 1]:
+        sp = stage_path(ctx.out, name, stages)
         if sp.is_file():
             ctx.results[name] = json.loads(sp.read_text(encoding="utf-8"))
             ctx.bench_s += float(ctx.results[name].get("bench_s", 0.0))
@@ -766,7 +896,7 @@ def commission(ctx: Context, restart_from: str | None = None,
             ctx.say(f"[{name}] …")
             t0, b0 = time.perf_counter(), ctx.bench_s
             try:
-                outputs, verdict = STAGE_FUNCS[name](ctx)
+                outputs, verdict = flow.funcs[name](ctx)
             except (ValueError, StageError) as exc:
                 ctx.say(f"[{name}] failed: {exc}")
                 raise StageError(f"stage {name} failed: {exc} (log: {sp.with_suffix('.log')})"
@@ -781,7 +911,7 @@ def commission(ctx: Context, restart_from: str | None = None,
         _write_json(sp, rec)
         ctx.results[name] = rec
         ctx.echo(f"[{name}] {verdict} ({seconds:.1f} s)")
-    return summary(ctx, time.perf_counter() - wall0)
+    return flow.summary(ctx, time.perf_counter() - wall0)
 
 
 def summary(ctx: Context, wall_s: float) -> dict[str, Any]:
@@ -801,3 +931,6 @@ def summary(ctx: Context, wall_s: float) -> dict[str, Any]:
         "config": ctx.results.get("tune", {}).get("outputs", {}).get("config"),
         "thermal": ctx.results.get("identify", {}).get("outputs", {}).get("thermal"),
     }
+
+
+SINGLE = Flow(STAGES, STAGE_FUNCS, check_single, summary)

@@ -29,7 +29,10 @@ def _plt() -> Any:
     return plt
 
 
-def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
+def fig_identification(out: pathlib.Path, res: dict[str, Any], tendon: str | None = None
+                       ) -> pathlib.Path:
+    """The identification figure; ``tendon``: one tendon of a pair (its runs' volts and the
+    bend towards it; ``fig-identification-a.png``)."""
     from smactl.controller.core.thermal import ThermalModel
     from smactl.controller.runlog.datasets import eq13_temperature
     from smactl.controller.workflows.commission import _arrays
@@ -39,7 +42,7 @@ def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
     th = ThermalModel(**o["thermal"])
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     for (name, path), color in zip(o["logs"].items(), ("C0", "C1", "C2"), strict=True):
-        t, v, a = _arrays(path)
+        t, v, a = _arrays(path, tendon)
         ax[0].plot(t, a, color, lw=1, label=f"{name} angle")
         ax[0].plot(t, 10 * v, color, lw=0.8, ls=":", label=f"{name} 10×V")
         ax[1].plot(eq13_temperature(t, v, th), a, color, lw=1, label=name)
@@ -48,7 +51,8 @@ def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
         ax[1].axhline(lv, color="0.85", lw=0.6, zorder=0)
     ax[0].set_xlabel("time (s)")
     ax[0].set_ylabel("angle (°), 10 × voltage (V)")
-    ax[0].set_title("(a) identification runs")
+    ax[0].set_title("(a) identification runs" if tendon is None else
+                    f"(a) identification runs, tendon {tendon.upper()} (bend towards it)")
     ax[0].legend(fontsize=7)
     ax[1].set_xlabel("eq-13 temperature of the identified model (°C)")
     ax[1].set_ylabel("angle (°)")
@@ -58,7 +62,8 @@ def fig_identification(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path:
     for a_ in ax:
         a_.grid(alpha=0.3)
     fig.tight_layout()
-    path = out / "fig-identification.png"
+    path = out / ("fig-identification.png" if tendon is None
+                  else f"fig-identification-{tendon}.png")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -74,8 +79,8 @@ def _datasets(res: dict[str, Any]) -> tuple[Any, Any, Any]:
     return th, tr, te
 
 
-def fig_hrnn(out: pathlib.Path, res: dict[str, Any], model: Any, data: tuple[Any, Any]
-             ) -> pathlib.Path:
+def fig_hrnn(out: pathlib.Path, res: dict[str, Any], model: Any, data: tuple[Any, Any],
+             name: str = "fig-hrnn.png") -> pathlib.Path:
     from smactl.controller.core import hrnn
 
     plt = _plt()
@@ -92,7 +97,7 @@ def fig_hrnn(out: pathlib.Path, res: dict[str, Any], model: Any, data: tuple[Any
     axes[0].legend()
     fig.suptitle(f"HRNN ({model.n_neurons} neurons) vs the beam (cf. paper Figure 9)")
     fig.tight_layout()
-    path = out / "fig-hrnn.png"
+    path = out / name
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -214,6 +219,112 @@ def write_report(out: pathlib.Path, res: dict[str, Any],
                      "temperatures, the twin and `controller.thermal_sleeve` use it")
     lines += ["", "![identification](fig-identification.png)", "",
               "## HRNN", "", "![hrnn](fig-hrnn.png)", "", "![inverse](fig-inverse.png)", ""]
+    if fv is not None:
+        lines += ["## Validation", "", "![validation](fig-validation.png)", ""]
+    lines += ["Thresholds: `controller/ident/commission.py` (module docstring).", ""]
+    md = out / "report.md"
+    md.write_text("\n".join(lines), encoding="utf-8")
+    return md, figs
+
+
+# --- an antagonistic pair (controller.workflows.commission_pair) -----------------------------
+
+
+def fig_pair_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | None:
+    """The pair's validation: tracking both ways (reference, commissioned, shipped pair) and
+    both tendons' voltages."""
+    npz = out / "validation.npz"
+    if not npz.is_file():
+        return None
+    plt = _plt()
+    d = np.load(npz)
+    v = res["validate"]["outputs"]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax[0].plot(d["t_s"], d["reference_deg"], "k--", lw=1, label="reference")
+    ax[0].plot(d["t_s"], d["angle_deg"], "C0", label=f"commissioned ({v['rms_error_deg']:.3f}°)")
+    ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
+               label=f"shipped pair ({v['baseline_rms_error_deg']:.3f}°)")
+    for key, style, label in (("volts", "C0", "commissioned A"), ("volts_b", "C0--", "B"),
+                              ("baseline_volts", "C3", "shipped A"),
+                              ("baseline_volts_b", "C3--", "B")):
+        ax[1].plot(d["t_s"], d[key], style, lw=0.8, label=label)
+    period = 1.0 / v["freq_hz"]
+    ax[0].axvspan(period, 2 * period, color="0.93", zorder=0)
+    ax[0].set_ylabel("angle (°; + towards A)")
+    ax[0].legend(fontsize=8)
+    ax[0].set_title(f"validation: {v['reference']} {v['freq_hz']:g} Hz, {v['low_deg']:g}…"
+                    f"{v['high_deg']:g}° (shaded: scored), RMS error", fontsize=9)
+    ax[1].set_ylabel("voltage (V)")
+    ax[1].set_xlabel("time (s)")
+    ax[1].legend(fontsize=7, ncol=4)
+    for a_ in ax:
+        a_.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out / "fig-validation.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _pair_tendon_lines(res: dict[str, Any], tendon: str) -> list[str]:
+    idn = res[f"identify-{tendon}"]["outputs"]
+    exc = res[f"excite-{tendon}"]["outputs"]
+    fit = res[f"train-{tendon}"]["outputs"]["fit"]
+    t = idn["thermal"]
+    true = idn.get("true") or {}
+    plant = (f"{true['h_per_s']:.4g}" if true else "—",
+             f"{true['gamma_k_per_s_v2']:.4g}" if true else "—")
+    cons = idn["consistency"]
+    return [
+        f"| {tendon.upper()} | {t['h_per_s']:.4g} | {plant[0]} | {t['gamma_k_per_s_v2']:.4g} | "
+        f"{plant[1]} | {idn['thermal_model']} | {100 * cons['spread_k'] / cons['rise_k']:.1f} % "
+        f"| {idn['excitation_cap_volts']:.3f} V | {exc['hold_volts']:.3f} V | "
+        f"{fit['test_rms_deg']:.3f}° ({res[f'train-{tendon}']['outputs']['angle_range_deg']:.0f}° "
+        "range) |"]
+
+
+def write_pair_report(out: pathlib.Path, res: dict[str, Any],
+                      bench_s: float) -> tuple[pathlib.Path, list[pathlib.Path]]:
+    """``report.md`` of a pair's commissioning, with per-tendon identification and HRNN
+    figures and the validation figure."""
+    from smactl.controller.core import hrnn
+    from smactl.controller.runlog.datasets import datasets_from_logs
+    from smactl.controller.workflows.commission import model_of
+
+    figs: list[pathlib.Path] = []
+    for x in ("a", "b"):
+        view = {"identify": res[f"identify-{x}"], "train": res[f"train-{x}"]}
+        figs.append(fig_identification(out, view, x))
+        logs = res[f"excite-{x}"]["outputs"]["logs"]
+        data = datasets_from_logs([logs["train"], logs["test"]], model_of(view["identify"]),
+                                  "eq13", x)
+        model = hrnn.load(res[f"train-{x}"]["outputs"]["model"])
+        figs.append(fig_hrnn(out, view, model, data, f"fig-hrnn-{x}.png"))
+    fv = fig_pair_validation(out, res)
+    if fv is not None:
+        figs.append(fv)
+    lines = [
+        "# Commissioning report: an antagonistic pair", "",
+        f"Config: `{res.get('tune', {}).get('outputs', {}).get('config', '?')}` (pair-iismc: "
+        "both tendons' models and thermal models; the input's gains).", "",
+        f"Bench time: {bench_s:.0f} s of runs.", "",
+        "| stage | seconds | verdict |", "|---|---:|---|",
+    ]
+    for name, r in res.items():
+        v = r["verdict"]
+        lines.append(f"| {name} | {r['seconds']:.1f} | **{v['level']}**: {v['text']} |")
+    lines += [
+        "", "## Per tendon", "",
+        "| tendon | h (1/s) | plant h | γ (K/(s V²)) | plant γ | model | consistency | "
+        "excitation ceiling | other held at | HRNN test RMS |",
+        "|---|---:|---:|---:|---:|---|---:|---:|---:|---|",
+        *_pair_tendon_lines(res, "a"), *_pair_tendon_lines(res, "b"), "",
+        "γ is nominal (h × 3.88 K/V²) without a heating curve; the plant's are its apparent "
+        "values. The tune stage is skipped for a pair (pair tuning is built separately).", "",
+    ]
+    for x in ("a", "b"):
+        lines += [f"![identification {x}](fig-identification-{x}.png)", "",
+                  f"![hrnn {x}](fig-hrnn-{x}.png)", ""]
     if fv is not None:
         lines += ["## Validation", "", "![validation](fig-validation.png)", ""]
     lines += ["Thresholds: `controller/ident/commission.py` (module docstring).", ""]
