@@ -53,6 +53,12 @@ from ``identify``.
 
 Bench time (reported): the open-loop and validation runs' durations plus the cool-down waits, as
 a bench would take them (on the simulator they run faster than real time).
+
+An antagonistic pair: a config whose ``controller.kind`` drives two channels runs the pair's
+sequence (:func:`flow_for`; ``controller.workflows.commission_pair``): per-tendon stages that
+call these stage functions on a one-tendon view of the :class:`Context` (``tendon``,
+``hold_volts``), through the same :func:`commission` (a :class:`Flow`: stages, functions, the
+inputs' check, the summary).
 """
 
 from __future__ import annotations

@@ -208,7 +208,7 @@ def load_pair_controller(config: pathlib.Path) -> tuple[Any, dict[str, Any]]:
     return build_controller(cfg, loaded.path.parent), dataclasses.asdict(cfg)
 
 
-def _run_validation(ctx: Context, config: pathlib.Path, label: str) -> Any:
+def _run_validation(ctx: Context, config: pathlib.Path, label: str) -> tuple[Any, str]:
     from smactl.controller.workflows.simrun import SimOptions, run_sim
 
     ctrl, section = load_pair_controller(config)
@@ -218,7 +218,7 @@ def _run_validation(ctx: Context, config: pathlib.Path, label: str) -> Any:
                         log_folder=ctx.out / "logs" / "validate",
                         name_prefix=f"validate-{label}", controller_section=section)
     ctx.say(f"  {label} ({config}): wrote {path}")
-    return res
+    return res, str(path)
 
 
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
@@ -226,8 +226,8 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
     period = validation_reference().period_s
     commissioned = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
-    res = _run_validation(ctx, commissioned, "commissioned")
-    base = _run_validation(ctx, shipped.data_file(SHIPPED_PAIR_CONFIG), "baseline")
+    res, log = _run_validation(ctx, commissioned, "commissioned")
+    base, base_log = _run_validation(ctx, shipped.data_file(SHIPPED_PAIR_CONFIG), "baseline")
     ctx.bench_s += float(res.time_s[-1] + 0.02)
     rms = res.rms_error_deg(period, 2 * period)
     baseline = base.rms_error_deg(period, 2 * period)
@@ -244,7 +244,8 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     return ({"reference": VALIDATION[0], "freq_hz": VALIDATION[1], "low_deg": VALIDATION[2],
              "high_deg": VALIDATION[3], "rms_error_deg": rms, "baseline_rms_error_deg": baseline,
              "faults": res.faults, "tracking": dataclasses.asdict(verdict),
-             "window_peak_deg": res.window_peak_deg, "drift_window_limit_deg": window}, verdict)
+             "window_peak_deg": res.window_peak_deg, "drift_window_limit_deg": window,
+             "logs": {"commissioned": log, "baseline": base_log}}, verdict)
 
 
 # --- report and summary ----------------------------------------------------------------------
