@@ -183,11 +183,11 @@ def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
     if ctx.sim:
         folder = ctx.out / "logs" / ctx.folder(stage)
         meta = {"excitation": excitation} if excitation else None
-        pair = {} if ctx.tendon is None else {
-            "drive": PairDrive(ctx.tendon, ctx.hold_volts), "config": ctx.config}
+        drive = None if ctx.tendon is None else PairDrive(ctx.tendon, ctx.hold_volts)
         path = ident.run_and_log(profile, folder, kind, seed=seed, params=ctx.plant_params,
                                  show_progress=ctx.show_progress, extra_metadata=meta,
-                                 plant=ctx.plant_factory, **pair)  # type: ignore[arg-type]
+                                 plant=ctx.plant_factory, drive=drive,
+                                 config=None if drive is None else ctx.config)
     else:
         if ctx.cool_s > 0:
             ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
@@ -326,14 +326,17 @@ def _ramp_target_deg(ctx: Context) -> float:
     return min(RAMP_UNTIL_MAX_DEG, limit - RAMP_SAFETY_MARGIN_DEG)
 
 
-def _ramp_max_volts(ctx: Context) -> float:
-    """The ramp's voltage ceiling: 4 V for one tendon; a pair's tendon: the controller's
-    ``v_max_volts`` (the most the commissioned controller will ever apply)."""
-    if ctx.tendon is None:
-        return 4.0
+def controller_v_max_volts(ctx: Context) -> float:
+    """The config's ``controller.v_max_volts``: the most the commissioned controller applies."""
     from smactl.controller.config.daemon_config import load_daemon_config
 
     return float(load_daemon_config(ctx.config, check_files=False).config.controller.v_max_volts)
+
+
+def _ramp_max_volts(ctx: Context) -> float:
+    """The ramp's voltage ceiling: 4 V for one tendon; a pair's tendon: the controller's
+    ``v_max_volts``."""
+    return 4.0 if ctx.tendon is None else controller_v_max_volts(ctx)
 
 
 PAIR_RAMP_MIN_DEG = 10.0  # a pair's tendon must bend at least this far on its ramp

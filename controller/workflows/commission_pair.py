@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from smactl.controller.core import references
-from smactl.controller.core.antagonistic import DEFAULT_BIAS_TEMP_C, bias_volts
+from smactl.controller.core.antagonistic import bias_volts
 from smactl.controller.ident import commission as cm
 from smactl.controller.workflows import commission as co
 from smactl.controller.workflows.commission import Context, Flow, StageError, StageFn
@@ -111,16 +111,15 @@ def tendon_view(ctx: Context, tendon: str, hold_volts: float = 0.0) -> Context:
 def _bias_temp_c(ctx: Context) -> float:
     from smactl.controller.config.daemon_config import load_daemon_config
 
-    cfg = load_daemon_config(ctx.config, check_files=False).config.controller
-    pc = getattr(cfg, "pair_iismc", None)
-    return float(pc.bias_temp_c) if pc is not None else DEFAULT_BIAS_TEMP_C
+    return float(load_daemon_config(ctx.config, check_files=False).config.controller
+                 .pair_iismc.bias_temp_c)
 
 
 def bias_hold_volts(ctx: Context, tendon: str) -> float:
     """The other tendon's hold while ``tendon`` is excited: ``bias_temp_c`` in the other's
     identified model (its first-order summary with two nodes), at most ``v_max_volts``."""
     thermal, _ = co.controller_thermal(ctx.results[f"identify-{other(tendon)}"])
-    return bias_volts(thermal, _bias_temp_c(ctx), co._ramp_max_volts(ctx))
+    return bias_volts(thermal, _bias_temp_c(ctx), co.controller_v_max_volts(ctx))
 
 
 def per_tendon(fn: StageFn, tendon: str, hold: Callable[[Context, str], float] | None = None
