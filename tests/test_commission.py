@@ -187,8 +187,9 @@ def test_resume_after_an_interruption(tmp_path: pathlib.Path, monkeypatch: pytes
     from smactl.controller.workflows import commission as cmd
 
     out = tmp_path / "c"
+    # 10 %-length excitations: the resume logic is what is tested, not the data (CI time)
     args = ["commission", "--sim", "--plant", USER_PLANT, "--out", str(out), "--no-progress",
-            "--until", "excite"]
+            "--until", "excite", "--excitation-stretch", "0.1"]
     real = cmd.run_profile
     calls: list[str] = []
     interrupt = [True]

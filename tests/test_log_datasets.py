@@ -112,12 +112,14 @@ def test_excite_train_and_test_logs_train_the_hrnn(
 ) -> None:
     from smactl.controller.ident.excitation import excitation_profile
 
-    train_log = run_and_log(excitation_profile("train"), tmp_path, "excite-train",
+    # the excitations at half length (CI time): measured train 0.12°, test 0.72° RMS on this
+    # machine, inside the bounds below that the full-length data were held to
+    train_log = run_and_log(excitation_profile("train", 0.5), tmp_path, "excite-train",
                             show_progress=False, extra_metadata={"excitation": "train"})
-    test_log = run_and_log(excitation_profile("test"), tmp_path, "excite-test", seed=1,
+    test_log = run_and_log(excitation_profile("test", 0.5), tmp_path, "excite-test", seed=1,
                            show_progress=False, extra_metadata={"excitation": "test"})
     train, test = datasets_from_logs([test_log, train_log])  # roles from the metadata
-    assert train.temp_c.size == 13300 and test.temp_c.size == 14500
+    assert train.temp_c.size == 6650 and test.temp_c.size == 7250
     model_path = tmp_path / "model.json"
     assert cli.main(["train", str(train_log), str(test_log), "-o", str(model_path)]) == 0
     out = capsys.readouterr().out

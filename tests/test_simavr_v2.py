@@ -20,6 +20,11 @@ from tests.fixtures_link import exchange, hello_session, open_port
 pytestmark = [pytest.mark.simavr, pytest.mark.realtime]
 
 ECHO_MARGIN_US = 2000  # the target: output off within timeout_ms + 2 ms of the last command
+# One Timer1 period (10-bit fast PWM at 16 MHz: 1024 clocks). A new duty is double-buffered and
+# shows on the pin at the next period's start, while the watchdog's off disconnects the pin at
+# once: the measured on-to-off time may fall short of the timeout by up to one period (CI saw
+# 199 942 us). Two periods of slack still catch a watchdog that fires a millisecond tick early.
+PWM_PERIOD_US = 1024 / 16
 
 
 @pytest.fixture
@@ -86,9 +91,10 @@ def test_echoing_line_turns_the_output_off(
     off = [e for e in sim.history if e.t_us > on[0].t_us and e.duty_raw == 0]
     assert off, f"output still on with an echoing line: {sim.history[-3:]}"
     # pwm lines carry the simulation slice's time (250 us) and need two agreeing samples;
-    # both edges carry the same delay, so the difference is the MCU's: <= 200 ms + 2 ms.
+    # both edges carry the same delay, so the difference is the MCU's: <= 200 ms + 2 ms (and
+    # not short of 200 ms by more than the PWM's double buffering, PWM_PERIOD_US above).
     delay_us = off[0].t_us - on[0].t_us
-    assert 200_000 < delay_us <= 200_000 + ECHO_MARGIN_US, delay_us
+    assert 200_000 - 2 * PWM_PERIOD_US < delay_us <= 200_000 + ECHO_MARGIN_US, delay_us
 
 
 def test_two_instances_report_their_own_board_ids(
