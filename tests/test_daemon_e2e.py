@@ -317,7 +317,14 @@ def test_tracker_dropout_and_link_loss_zero_duty_then_recover(tmp_path: pathlib.
     fault = next(e for e in events if e["cause"] == "tracker_invalid" and e["level"] == "error")
     assert fault["cycle"] - first_bad <= stale, (fault["cycle"], first_bad)
     assert ctrl[fault["cycle"]]["volts"] == 0.0 and ctrl[fault["cycle"]]["safety"] == "fault"
-    assert any(ctrl[c]["volts"] > 0 for c in range(first_bad, first_bad + stale))  # held
+    # held: until the fault the controller ran on the last good angle (its volts are its own:
+    # the tuned IISMC of config/sim.yaml may ask 0 V on any cycle)
+    angle = {m["cycle"]: m for m in msgs[Topics.ANGLE]}
+    held = range(first_bad, fault["cycle"])
+    assert len(held) >= 1
+    for c in held:
+        assert angle[c]["held"] and angle[c]["used_deg"] is not None, angle[c]
+        assert ctrl[c]["safety"] == "armed", ctrl[c]
     rearms = [e for e in events if e["cause"] == "rearm"]
     assert rearms and rearms[0]["cycle"] > invalid[-1], "no re-arm after the tracker returned"
     # every cycle between the fault and the re-arm commanded zero

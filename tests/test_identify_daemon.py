@@ -102,7 +102,11 @@ def test_identify_step_through_the_daemon(tmp_path: pathlib.Path) -> None:
     first_on = int(np.argmax(volts > 0))
     assert np.all(volts[first_on:first_on + on.size] == VOLTS)
     assert np.all(volts[first_on + on.size:] == 0.0)
-    assert len(ctrl) >= (HOLD_S + OFF_S) * 50
+    # every slot of the profile ran, but an overrun (a loaded machine) skips a slot and the
+    # profile's time moves on by its dt: one cycle fewer per skipped slot
+    timing = [m for _, _, m in read_messages(log, [Topics.TIMING]) if "cycle" in m]
+    overruns = int(timing[-1]["overruns"]) if timing else 0
+    assert len(ctrl) >= (HOLD_S + OFF_S) * 50 - overruns, (len(ctrl), overruns)
     duty = np.array([m["duty"] for m in armed])[volts > 0]
     assert np.allclose(duty, (VOLTS / 5.0) ** 2)  # duty = V²/Vs², Vs = 5 V (config/sim.yaml)
     # the beam bent while heated: the analysis had a real step to work on
