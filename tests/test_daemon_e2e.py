@@ -274,7 +274,12 @@ def test_sigterm_mid_run_zero_duty_and_complete_file(bench: Bench) -> None:
     assert np.max(np.diff(pets)) < 1.2  # every ~1 s (half of 2 s), never near the timeout
     statuses = [d for _, d in notify.got if d.startswith("STATUS=cycles=")]
     assert statuses and "link=ok" in statuses[-1] and "safety=armed" in statuses[-1]
-    msgs = check_complete_log(bench.log_file(), min_cycles=int(0.9 * 8 * RATE_HZ))
+    # every cycle the daemon had run by its last STATUS (at most a second before SIGTERM) is in
+    # the finished log; the daemon's start-up on a loaded machine (imports, the model's inverse
+    # tables, the handshake) took 1–2.5 s of the 9 s, so a wall-clock count would be a guess
+    ran = int(statuses[-1].split("cycles=")[1].split()[0])
+    assert ran >= 5 * RATE_HZ, statuses[-1]  # it ran for seconds, armed
+    msgs = check_complete_log(bench.log_file(), min_cycles=ran)
     assert "SIGTERM" in msgs[Topics.EVENTS][-1]["message"]
 
     time.sleep(0.3)  # let the sim write a few more CSV rows
