@@ -50,7 +50,7 @@ from typing import Any, Literal
 import numpy as np
 
 from smactl.controller.config import shipped
-from smactl.controller.config.configfile import ConfigError, from_mapping, parse_yaml, read_text
+from smactl.controller.config.configfile import ConfigError, from_mapping
 from smactl.controller.core import defaults, hrnn, references
 from smactl.controller.core import stats as st
 from smactl.controller.core.antagonistic import DEFAULT_BIAS_TEMP_C, PairIismc, PairPi
@@ -259,26 +259,16 @@ def load_tuned(paths: Sequence[pathlib.Path], require: Iterable[str] = KINDS
     """kind → (config, provenance) from the YAML documents of ``paths`` (what ``smactl tune
     --controller pair-iismc|pair-pi -o`` writes; the last document of a kind wins). A bad
     file or key, or a kind of ``require`` missing, is a ``ConfigError`` naming the file."""
-    import yaml
+    from smactl.controller.workflows.reproduce import gain_documents
 
     out: dict[str, tuple[PairControllerConfig, dict[str, Any]]] = {}
-    for path in paths:
-        text = read_text(path)
-        try:
-            docs = list(yaml.safe_load_all(text))
-        except yaml.YAMLError:
-            parse_yaml(text, str(path))  # raises the project's ConfigError, with the line
-            raise
-        for i, doc in enumerate(docs):
-            where = f"{path} (document {i + 1})"
-            if not isinstance(doc, dict) or not isinstance(doc.get("controller"), dict):
-                raise ConfigError(f"{where}: controller: a mapping is required")
-            cfg = from_mapping(PairControllerConfig, doc["controller"], source=where,
-                               prefix="controller")
-            if "kind" not in doc["controller"]:
-                raise ConfigError(f"{where}: controller.kind: one of {', '.join(KINDS)} "
-                                  "is required")
-            out[cfg.kind] = (cfg, dict(doc.get("tuning") or {}))
+    for where, doc in gain_documents(paths):
+        cfg = from_mapping(PairControllerConfig, doc["controller"], source=where,
+                           prefix="controller")
+        if "kind" not in doc["controller"]:
+            raise ConfigError(f"{where}: controller.kind: one of {', '.join(KINDS)} "
+                              "is required")
+        out[cfg.kind] = (cfg, dict(doc.get("tuning") or {}))
     missing = [k for k in require if k not in out]
     if missing:
         raise ConfigError(f"{', '.join(map(str, paths))}: no tuned gains for "

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import functools
 import pathlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -75,17 +75,12 @@ PAIRS: tuple[tuple[str, str], ...] = (("iismc", "pi"), ("iismc-tuned", "pi-tuned
                                       ("iismc", "pi-tuned"))
 
 
-def load_tuned(paths: list[pathlib.Path], base: Any,
-               require: tuple[str, ...] = TUNED_KINDS) -> dict[str, tuple[Any, dict[str, Any]]]:
-    """kind → (the ``base`` controller config with the file's tuned gains, its provenance),
-    from the YAML documents of ``paths`` (module docstring). A bad file or key, a kind of
-    ``require`` missing, or no gains at all, is a ``ConfigError`` naming the file and the
-    key."""
+def gain_documents(paths: Sequence[pathlib.Path]) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(where, document) of every YAML document of ``paths`` (what ``smactl tune -o`` writes),
+    in order; ``where`` names the file and the document. A file that is not YAML, or a
+    document without a ``controller:`` mapping, is a ``ConfigError`` naming it."""
     import yaml
 
-    from smactl.controller.ident.tune import merge_fragment
-
-    out: dict[str, tuple[Any, dict[str, Any]]] = {}
     for path in paths:
         text = read_text(path)
         try:
@@ -97,13 +92,26 @@ def load_tuned(paths: list[pathlib.Path], base: Any,
             where = f"{path} (document {i + 1})"
             if not isinstance(doc, dict) or not isinstance(doc.get("controller"), dict):
                 raise ConfigError(f"{where}: controller: a mapping is required")
-            kind = doc["controller"].get("kind")
-            if kind not in TUNED_KINDS:
-                raise ConfigError(f"{where}: controller.kind: one of {', '.join(TUNED_KINDS)}"
-                                  f" expected, got {kind!r}")
-            merged = merge_fragment({"controller": to_mapping(base)}, doc)["controller"]
-            cfg = from_mapping(ControllerConfig, merged, source=str(where), prefix="controller")
-            out[kind] = (cfg, dict(doc.get("tuning") or {}))
+            yield where, doc
+
+
+def load_tuned(paths: list[pathlib.Path], base: Any,
+               require: tuple[str, ...] = TUNED_KINDS) -> dict[str, tuple[Any, dict[str, Any]]]:
+    """kind → (the ``base`` controller config with the file's tuned gains, its provenance),
+    from the YAML documents of ``paths`` (module docstring). A bad file or key, a kind of
+    ``require`` missing, or no gains at all, is a ``ConfigError`` naming the file and the
+    key."""
+    from smactl.controller.ident.tune import merge_fragment
+
+    out: dict[str, tuple[Any, dict[str, Any]]] = {}
+    for where, doc in gain_documents(paths):
+        kind = doc["controller"].get("kind")
+        if kind not in TUNED_KINDS:
+            raise ConfigError(f"{where}: controller.kind: one of {', '.join(TUNED_KINDS)}"
+                              f" expected, got {kind!r}")
+        merged = merge_fragment({"controller": to_mapping(base)}, doc)["controller"]
+        cfg = from_mapping(ControllerConfig, merged, source=str(where), prefix="controller")
+        out[kind] = (cfg, dict(doc.get("tuning") or {}))
     missing = [k for k in require if k not in out]
     if missing or not out:
         missing = missing or list(TUNED_KINDS)
