@@ -40,7 +40,7 @@ from smactl.controller.config.configfile import ConfigError
 from smactl.controller.config.controller_config import DEFAULT_MODEL
 from smactl.controller.core import defaults
 from smactl.controller.ident import tune as tn
-from smactl.controller.workflows.tune import DEFAULT_BUDGET, dask_client, process_map, tune_on_twin
+from smactl.controller.workflows.tune import DEFAULT_BUDGET, candidate_map, tune_on_twin
 from smactl.controller.workflows.twin import build_twin_from_log, build_twin_from_sim
 
 PAIR_KINDS = ("pair-iismc", "pair-pi")
@@ -150,35 +150,24 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         twin_path = args.output.with_suffix(".twin.yaml")
         build_twin_from_sim(twin_path, args.latency_ms / 1e3)
         print(f"wrote {twin_path}", file=sys.stderr)
-    client = pool = None
     try:
-        if args.dask:
-            client = dask_client(args.dask)
-            map_fn: tn.MapFn | None = tn.dask_map(client)
-            where = f"dask {args.dask}"
-        else:
-            map_fn, pool = process_map(args.workers)
-            where = f"{args.workers} local process(es)"
-        t0 = time.monotonic()
-        res = tune_on_twin(
-            args.controller, twin_path, args.budget, args.seed, base_cfg=base_cfg,
-            penalty_volts=args.penalty_volts, penalty_chatter=args.penalty_chatter,
-            map_fn=map_fn, progress=not args.no_progress, ensemble=args.ensemble,
-            popsize_per_param=args.popsize_per_param, refine_fraction=args.refine_fraction,
-            provenance={"twin": str(twin_path), "command": "smactl " + shlex.join(sys.argv[1:]),
-                        "penalty_volts": args.penalty_volts,
-                        "penalty_chatter": args.penalty_chatter, "parallel": where,
-                        "options": args.options or "paper",
-                        "score_definition": _score_definition(args.ensemble)})
-        wall = time.monotonic() - t0
+        with candidate_map(args.workers, args.dask) as (map_fn, where):
+            t0 = time.monotonic()
+            res = tune_on_twin(
+                args.controller, twin_path, args.budget, args.seed, base_cfg=base_cfg,
+                penalty_volts=args.penalty_volts, penalty_chatter=args.penalty_chatter,
+                map_fn=map_fn, progress=not args.no_progress, ensemble=args.ensemble,
+                popsize_per_param=args.popsize_per_param, refine_fraction=args.refine_fraction,
+                provenance={"twin": str(twin_path),
+                            "command": "smactl " + shlex.join(sys.argv[1:]),
+                            "penalty_volts": args.penalty_volts,
+                            "penalty_chatter": args.penalty_chatter, "parallel": where,
+                            "options": args.options or "paper",
+                            "score_definition": _score_definition(args.ensemble)})
+            wall = time.monotonic() - t0
     except (ValueError, ConfigError) as exc:
         print(f"smactl tune: {exc}", file=sys.stderr)
         return 2
-    finally:
-        if pool is not None:
-            pool.shutdown()
-        if client is not None:
-            client.close()
     res = dataclasses.replace(res, provenance={**res.provenance, "wall_s": round(wall, 1)})
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(res.to_yaml())
@@ -226,29 +215,19 @@ def _cmd_tune_pair(args: argparse.Namespace) -> int:
         bar.set(done)
         bar.note(f"best {best:.4f}")
 
-    client = pool = None
     try:
-        if args.dask:
-            client = dask_client(args.dask)
-            map_fn: tn.MapFn | None = tn.dask_map(client)
-            where = f"dask {args.dask}"
-        else:
-            map_fn, pool = process_map(args.workers)
-            where = f"{args.workers} local process(es)"
-        t0 = time.monotonic()
-        res = pf.tune_pair(args.controller, args.budget, args.seed, map_fn, progress=on_gen,
-                           provenance={"command": "smactl " + shlex.join(sys.argv[1:]),
-                                       "parallel": where})
-        wall = time.monotonic() - t0
+        with candidate_map(args.workers, args.dask) as (map_fn, where):
+            t0 = time.monotonic()
+            res = pf.tune_pair(args.controller, args.budget, args.seed, map_fn,
+                               progress=on_gen,
+                               provenance={"command": "smactl " + shlex.join(sys.argv[1:]),
+                                           "parallel": where})
+            wall = time.monotonic() - t0
     except (ValueError, ConfigError) as exc:
         print(f"smactl tune: {exc}", file=sys.stderr)
         return 2
     finally:
         bar.close()
-        if pool is not None:
-            pool.shutdown()
-        if client is not None:
-            client.close()
     res = dataclasses.replace(res, provenance={**res.provenance, "wall_s": round(wall, 1)})
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(res.to_yaml())

@@ -24,8 +24,10 @@ with 40 % of the budget (:data:`ENSEMBLE_SEARCH`), so both controllers converge 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import pathlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,6 +101,27 @@ def dask_client(address: str) -> Any:
     except ImportError:
         raise ConfigError("--dask needs dask.distributed: pip install 'smactl[dask]'") from None
     return Client(address)
+
+
+@contextlib.contextmanager
+def candidate_map(workers: int, dask_address: str | None = None
+                  ) -> Iterator[tuple[tn.MapFn | None, str]]:
+    """(``map_fn``, where it runs) for a search's candidates: a Dask scheduler at
+    ``dask_address``, else a local pool of ``workers`` processes (serial for 1); the pool or
+    client is closed on the way out."""
+    client = pool = None
+    try:
+        if dask_address:
+            client = dask_client(dask_address)
+            yield tn.dask_map(client), f"dask {dask_address}"
+        else:
+            map_fn, pool = process_map(workers)
+            yield map_fn, f"{workers} local process(es)"
+    finally:
+        if pool is not None:
+            pool.shutdown()
+        if client is not None:
+            client.close()
 
 
 def tune_on_twin(kind: str, twin_path: str | pathlib.Path, budget: int, seed: int = 0, *,
