@@ -780,7 +780,13 @@ def _bench_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel
 def stage_report(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.workflows.commission_report import write_report
 
-    md, figs = write_report(ctx.out, ctx.results, ctx.bench_s)
+    return report_with(ctx, write_report)
+
+
+def report_with(ctx: Context, write: Callable[..., tuple[pathlib.Path, list[pathlib.Path]]]
+                ) -> tuple[dict[str, Any], cm.Verdict]:
+    """The report stage with a report writer (one tendon's or the pair's)."""
+    md, figs = write(ctx.out, ctx.results, ctx.bench_s)
     for p in figs:
         ctx.say(f"  wrote {p}")
     ctx.say(f"  wrote {md}")

@@ -253,12 +253,7 @@ def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 def stage_report(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.workflows.commission_report import write_pair_report
 
-    md, figs = write_pair_report(ctx.out, ctx.results, ctx.bench_s)
-    for p in figs:
-        ctx.say(f"  wrote {p}")
-    ctx.say(f"  wrote {md}")
-    return {"report": str(md), "figures": [str(p) for p in figs]}, cm.Verdict(
-        "good", f"report {md.name} with {len(figs)} figures")
+    return co.report_with(ctx, write_pair_report)
 
 
 def summary(ctx: Context, wall_s: float) -> dict[str, Any]:
