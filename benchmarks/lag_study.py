@@ -12,13 +12,21 @@ and nothing it could not:
 1. commission it (``smactl commission --sim --plant VARIANT --until train``: step pair and
    ramp → h, γ (nominal γ, no material data); the paper's excitations → HRNN). The excitations
    are slowed by the wire's published cooling-time ratio (a lab knows its wire's datasheet);
-2. build the twin from that (identified eq 13, the trained HRNN, the tracker of
-   config/sim.yaml with its own noise seed);
+2. build the twin from that: the thermal model commissioning identified (eq 13, or the
+   two-node tendon + sleeve model where the data chose it, docs/commissioning.md), the trained
+   HRNN, the tracker of config/sim.yaml with its own noise seed (commissioning's ``TwinScore``:
+   the twin its tune stage would use);
 3. tune the PI and the IISMC (with its options on, ``--options all``, as in
    config/tuned-gains.yaml) on the twin with the **same budget** (``--budget`` candidates, six
    references each; differential evolution, the paper's gains in the first population);
 4. score both on the variant plant itself (Table 2's six references, second period, mean RMS
-   error), which neither was tuned on.
+   error), which neither was tuned on, over ``--noise-seeds`` tracker-noise seeds: every figure
+   is a mean ± 95 % interval over them, and the ratio's interval is the paired one of
+   ``controller.core.stats`` (a "win" only where it lies below 1).
+
+The IISMC is tuned from commissioning's own starting point (``commission.tune_base``: the
+options on, the identified model with the sleeve where chosen, the h/γ estimate off with two
+nodes) when ``--options all``; another option variant takes the same thermal model.
 
 Reported per variant: the identified h, γ, the HRNN's test RMS, both tuned scores on the twin
 and on the plant, and the ratio IISMC-tuned / PI-tuned (< 1: the IISMC is better). ``--json``
@@ -60,30 +68,46 @@ class VariantResult:
     h_per_s: float
     gamma_k_per_s_v2: float
     plant_h_apparent_per_s: float
+    thermal_model: str  # what commissioning identified: one-node | two-node
     hrnn_test_rms_deg: float
     excitation_stretch: float
     pi_gains: dict[str, float]
     iismc_gains: dict[str, float]
     pi_twin_deg: float
     iismc_twin_deg: float
-    pi_rms_deg: list[float]  # per reference on the plant, Table 2's order
-    iismc_rms_deg: list[float]
+    pi_rms_deg: list[list[float]]  # [seed][reference] on the plant, Table 2's order
+    iismc_rms_deg: list[list[float]]
+    noise_seeds: list[int]
+
+    def _means(self, kind: str) -> list[float]:  # the mean over the references, per seed
+        return [float(np.mean(r)) for r in getattr(self, f"{kind}_rms_deg")]
 
     @property
     def pi_mean_deg(self) -> float:
-        return float(np.mean(self.pi_rms_deg))
+        return float(np.mean(self._means("pi")))
 
     @property
     def iismc_mean_deg(self) -> float:
-        return float(np.mean(self.iismc_rms_deg))
+        return float(np.mean(self._means("iismc")))
 
     @property
     def ratio(self) -> float:
         return self.iismc_mean_deg / self.pi_mean_deg
 
+    def statistics(self) -> dict[str, Any]:
+        """Mean ± 95 % interval of each controller's mean error, and the paired ratio's
+        interval over the noise seeds (``controller.core.stats``)."""
+        from smactl.controller.core import stats as st
+
+        pi, ii = self._means("pi"), self._means("iismc")
+        ratio = st.ratio_interval(ii, pi)
+        return {"pi": st.t_interval(pi).as_dict(), "iismc": st.t_interval(ii).as_dict(),
+                "ratio": ratio.as_dict(), "verdict": st.verdict(ratio)}
+
     def as_dict(self) -> dict[str, Any]:
         return {**dataclasses.asdict(self), "pi_mean_deg": self.pi_mean_deg,
-                "iismc_mean_deg": self.iismc_mean_deg, "ratio": self.ratio}
+                "iismc_mean_deg": self.iismc_mean_deg, "ratio": self.ratio,
+                "statistics": self.statistics()}
 
 
 def _stretch(params: Any) -> float:
@@ -127,24 +151,26 @@ def _tune(kind: str, twin: pathlib.Path, base_cfg: Any, budget: int, seed: int,
     return res
 
 
-def _score_one(job: tuple[str, float, Any, str, str]) -> float:
+def _score_one(job: tuple[str, float, Any, str, str, int]) -> float:
     """One reference on the variant plant (a process-pool job: paths and configs only)."""
     from smactl.controller.core import hrnn
     from smactl.controller.workflows.reproduce import run_reference, score
     from smactl.sim.plant.params import load_plant_params
 
-    kind, f, cfg, model_path, plant_yaml = job
-    res = run_reference(kind, f, cfg, hrnn.load(model_path), load_plant_params(plant_yaml))
+    kind, f, cfg, model_path, plant_yaml, seed = job
+    res = run_reference(kind, f, cfg, hrnn.load(model_path), load_plant_params(plant_yaml),
+                        seed=seed)
     return float(score(res, kind, f).rms_error_deg)
 
 
 def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: Any,
-                progress: bool, say: Any = print, options: str = "all") -> VariantResult:
-    from smactl.controller.core.thermal import ThermalModel
+                progress: bool, say: Any = print, options: str = "all",
+                noise_seeds: int = 5) -> VariantResult:
+    from smactl.controller.workflows import commission as cc
     from smactl.controller.workflows.iismc_variants import controller_config
+    from smactl.controller.workflows.reproduce import noise_seeds as seeds_of
+    from smactl.controller.workflows.simrun import SIM_CONFIG
     from smactl.controller.workflows.tune import REFERENCES
-    from smactl.controller.workflows.twin import tracker_of_sim_config, write_twin
-    from smactl.sim.plant.twin import TwinConfig, TwinThermal, twin_yaml
 
     folder = out / name
     params = variant_params(name)
@@ -156,51 +182,73 @@ def run_variant(name: str, out: pathlib.Path, budget: int, seed: int, map_fn: An
     ident = results["identify"]["outputs"]
     train = results["train"]["outputs"]
     th = ident["thermal"]
+    kind_model = str(ident.get("thermal_model", "one-node"))
     model_path = str(pathlib.Path(train["model"]).resolve())
-    say(f"{name}: identified h {th['h_per_s']:.4g} 1/s, γ {th['gamma_k_per_s_v2']:.4g} "
-        f"K/(s V²) (plant's apparent h {params.h_apparent_per_s:.4g}); HRNN test RMS "
+    say(f"{name}: identified {kind_model}, h {th['h_per_s']:.4g} 1/s, γ "
+        f"{th['gamma_k_per_s_v2']:.4g} K/(s V²) (plant's apparent h "
+        f"{params.h_apparent_per_s:.4g}); HRNN test RMS "
         f"{train['fit']['test_rms_deg']:.3f}° ({time.monotonic() - t0:.0f} s)")
     twin = folder / "twin.yaml"
-    write_twin(twin, TwinConfig(
-        TwinThermal(th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]), model_path,
-        tracker_of_sim_config(0.0),
-        source=f"lag_study {name}: commissioned on the variant plant"), twin_yaml)
-    base = dataclasses.replace(controller_config(options, {}), thermal=ThermalModel(
-        th["h_per_s"], th["gamma_k_per_s_v2"], th["t_inf_c"]))
+    cc.TwinScore(SIM_CONFIG, cc.model_of(results["identify"]), model_path).write(
+        twin, f"lag_study {name}: commissioned on the variant plant ({kind_model})")
+    if options == "all":
+        base = cc.tune_base(results["identify"])
+    else:
+        thermal, sleeve = cc.controller_thermal(results["identify"])
+        base = dataclasses.replace(controller_config(options, {}), thermal=thermal,
+                                   thermal_sleeve=sleeve)
+        if sleeve is not None:
+            base = dataclasses.replace(base, iismc=dataclasses.replace(
+                base.iismc, estimate_thermal=False))
+    tag = f"{options}-{kind_model}"
     tuned = {kind: _tune(kind, twin, base, budget, seed,
-                         folder / (f"{kind}-tuned.json" if kind == "pi"
-                                   else f"{kind}-{options}-tuned.json"), map_fn, progress)
+                         folder / (f"{kind}-{kind_model}-tuned.json" if kind == "pi"
+                                   else f"{kind}-{tag}-tuned.json"), map_fn, progress)
              for kind in ("pi", "iismc")}
-    scores_path = folder / f"scores-{options}.json"
+    seeds = seeds_of(noise_seeds, first=seed)
+    scores_path = folder / f"scores-{tag}.json"
     scores: dict[str, Any] = {}
     if scores_path.is_file():
         scores = json.loads(scores_path.read_text(encoding="utf-8"))
-    if scores.get("budget") != budget or scores.get("seed") != seed:
-        jobs = [(k, f, tuned[c].config(base), model_path, str(plant_yaml))
-                for c in ("pi", "iismc") for k, f in REFERENCES]
+    if (scores.get("budget"), scores.get("seed"), scores.get("noise_seeds")) != (
+            budget, seed, seeds):
+        jobs = [(k, f, tuned[c].config(base), model_path, str(plant_yaml), ns)
+                for c in ("pi", "iismc") for ns in seeds for k, f in REFERENCES]
         mapped = list(map_fn(_score_one, jobs)) if map_fn is not None else [
             _score_one(j) for j in jobs]
-        n = len(REFERENCES)
-        scores = {"budget": budget, "seed": seed, "pi": mapped[:n], "iismc": mapped[n:]}
+        n, m = len(REFERENCES), len(seeds)
+        rows = [mapped[i * n:(i + 1) * n] for i in range(2 * m)]
+        scores = {"budget": budget, "seed": seed, "noise_seeds": seeds, "pi": rows[:m],
+                  "iismc": rows[m:]}
         scores_path.write_text(json.dumps(scores, indent=2), encoding="utf-8")
     _, varied, value = VARIANTS[name]
     r = VariantResult(
         name, varied, value, th["h_per_s"], th["gamma_k_per_s_v2"], params.h_apparent_per_s,
-        float(train["fit"]["test_rms_deg"]), stretch, tuned["pi"].gains, tuned["iismc"].gains,
-        tuned["pi"].score, tuned["iismc"].score, list(scores["pi"]), list(scores["iismc"]))
+        kind_model, float(train["fit"]["test_rms_deg"]), stretch, tuned["pi"].gains,
+        tuned["iismc"].gains, tuned["pi"].score, tuned["iismc"].score, list(scores["pi"]),
+        list(scores["iismc"]), seeds)
     say(f"{name}: plant mean RMS error pi-tuned {r.pi_mean_deg:.3f}°, iismc-tuned "
         f"{r.iismc_mean_deg:.3f}° → ratio {r.ratio:.2f} ({time.monotonic() - t0:.0f} s)")
     return r
 
 
+def _num(x: float | None, digits: int = 2) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
 def format_table(rows: list[VariantResult]) -> str:
-    lines = ["| variant | identified h (1/s) | γ (K/(s V²)) | HRNN test RMS (°) | pi-tuned (°) "
-             "| iismc-tuned (°) | iismc / pi | on the twin: pi / iismc (°) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| variant | identified model | h (1/s) | γ (K/(s V²)) | HRNN test RMS (°) "
+             "| pi-tuned (°) | iismc-tuned (°) | iismc / pi [95 %] | on the twin: pi / iismc (°) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r.name} | {r.h_per_s:.3f} | {r.gamma_k_per_s_v2:.3f} | "
-                     f"{r.hrnn_test_rms_deg:.3f} | {r.pi_mean_deg:.3f} | {r.iismc_mean_deg:.3f} "
-                     f"| **{r.ratio:.2f}** | {r.pi_twin_deg:.3f} / {r.iismc_twin_deg:.3f} |")
+        st = r.statistics()
+        pi, ii, ra = st["pi"], st["iismc"], st["ratio"]
+        lines.append(f"| {r.name} | {r.thermal_model} | {r.h_per_s:.3f} | "
+                     f"{r.gamma_k_per_s_v2:.3f} | {r.hrnn_test_rms_deg:.3f} | "
+                     f"{pi['mean']:.3f} ± {_num(pi['half_width'], 3)} | "
+                     f"{ii['mean']:.3f} ± {_num(ii['half_width'], 3)} | "
+                     f"**{ra['mean']:.2f}** [{_num(ra['low'])}, {_num(ra['high'])}] | "
+                     f"{r.pi_twin_deg:.3f} / {r.iismc_twin_deg:.3f} |")
     return "\n".join(lines)
 
 
@@ -243,7 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                    help=f"tuning candidates per controller (default {DEFAULT_BUDGET})")
     p.add_argument("--seed", type=int, default=0,
-                   help="tuning and tracker-noise seed")
+                   help="tuning seed, and the first tracker-noise seed")
+    p.add_argument("--noise-seeds", type=int, default=5,
+                   help="tracker-noise seeds the scores are taken over (default 5)")
     p.add_argument("--options", default="all", metavar="VARIANT",
                    help="the IISMC's options while tuning (a variant of benchmarks/iismc_study.py; "
                    "default all, as config/tuned-gains.yaml; paper: the paper's law)")
@@ -286,7 +336,8 @@ def _cli(args: argparse.Namespace) -> int:
     try:
         for name in names:
             rows.append(run_variant(name, args.out, args.budget, args.seed, map_fn,
-                                    not args.no_progress, options=args.options))
+                                    not args.no_progress, options=args.options,
+                                    noise_seeds=args.noise_seeds))
     except (StageError, ConfigError, ValueError) as exc:
         print(f"lag_study: {exc}", file=sys.stderr)
         return 1

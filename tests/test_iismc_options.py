@@ -51,7 +51,8 @@ def test_ref_correction_integrates_clamps_and_holds_when_saturated() -> None:
 
 def test_estimator_converges_on_the_linear_regression() -> None:
     """ι = φᵀ(ρ* − ρ) with a heating/cooling excitation: ρ → ρ* (module doc, 2)."""
-    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0, estimate_min_gain_per_s=0.0)
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0,
+                     estimate_min_slope_fraction=0.0)
     true = (0.75, 1.25)
     est = ThermalEstimate()
     temp, h0, g0 = TH.t_inf_c, TH.h_per_s, TH.gamma_k_per_s_v2
@@ -59,21 +60,23 @@ def test_estimator_converges_on_the_linear_regression() -> None:
         volts = 2.5 if (k // 300) % 2 == 0 else 0.0  # 6 s heating, 6 s cooling
         p1, p2 = -h0 * (temp - TH.t_inf_c), g0 * volts * volts
         innov = p1 * (true[0] - est.h_scale) + p2 * (true[1] - est.gamma_scale)
-        est = estimate_step(o, est, h0, g0, temp, TH.t_inf_c, volts, innov, 100.0, DT)
+        est = estimate_step(o, est, h0, g0, temp, TH.t_inf_c, volts, innov, 1.0, DT)
         temp += DT * (-h0 * true[0] * (temp - TH.t_inf_c) + g0 * true[1] * volts * volts)
     assert est.h_scale == pytest.approx(true[0], abs=0.01)
     assert est.gamma_scale == pytest.approx(true[1], abs=0.01)
 
 
 def test_estimator_freezes_and_bounds() -> None:
-    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=50.0, estimate_min_gain_per_s=5.0)
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=50.0,
+                     estimate_min_slope_fraction=0.25)
     est = ThermalEstimate()
-    # observer blind (L·slope below the threshold): frozen whatever the innovation
-    assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 1.0, DT) == est
+    # the HRNN flat here (slope below the fraction of its steepest): frozen whatever ι says
+    assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 0.2, DT) == est
+    assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, float("nan"), DT) == est
     # cold and at rest: |φ| < 1 K/s, frozen
-    assert estimate_step(o, est, 0.637, 2.47, 20.5, 20.0, 0.0, 50.0, 100.0, DT) == est
+    assert estimate_step(o, est, 0.637, 2.47, 20.5, 20.0, 0.0, 50.0, 1.0, DT) == est
     for _ in range(200):
-        est = estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 1e3, 100.0, DT)
+        est = estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 1e3, 0.3, DT)
     assert est.h_scale == o.estimate_min_scale and est.gamma_scale == o.estimate_max_scale
 
 
@@ -189,15 +192,57 @@ def test_estimator_converges_to_the_plants_h_and_gamma() -> None:
 
     plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
     model = hrnn.load(_model_path())
-    # freeze threshold 5 1/s: with the paper's law the voltage has the excitation (the default
-    # 30 1/s trades full convergence for no drift once the Ṫr low-pass calms it; module doc)
-    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0, estimate_min_gain_per_s=5.0)
+    # freeze below 0.065 of the steepest slope (5 1/s of L·s at L = 2000, where the default
+    # HRNN peaks at 77 1/s): with the paper's law the voltage has the excitation
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=1.0,
+                     estimate_min_slope_fraction=0.065)
     r = _run(Iismc(model, options=o), references.sine(0.05), 40.0, plant)
     h_s, g_s = r.diagnostics["h_scale"][-1], r.diagnostics["gamma_scale"][-1]
     # the plant's nominal h, γ are the controller's (0.637, 2.47), so the truth is (0.75, 1.25)
     assert h_s == pytest.approx(0.75, abs=0.06)
     assert g_s == pytest.approx(1.25, abs=0.06)
 
+
+
+def test_steepest_slope_is_the_major_loops_largest() -> None:
+    """The freeze's scale (module doc, 2): the slope the estimator compares, dθ̂/dT̂ for the
+    states held fixed (the next step's response), at its largest over a heating and cooling
+    sweep, against central differences of eq (16)-(17) in ``hrnn`` itself."""
+    from smactl.controller.core import hrnn_inverse
+
+    model = hrnn.load(_model_path())
+    steepest = hrnn_inverse.steepest_slope_norm(hrnn_inverse.tables(model), model.initial_state())
+    f, fd, d = model.initial_state(), [], 1e-6
+    for x in np.concatenate([np.linspace(0.0, 1.0, 200), np.linspace(1.0, 0.0, 200)]):
+        f = hrnn.activation_step(model, f, float(x))
+        up = hrnn.output(model, hrnn.activation_step(model, f, float(x) + d))
+        down = hrnn.output(model, hrnn.activation_step(model, f, float(x) - d))
+        fd.append((up - down) / (2 * d))
+    assert steepest == pytest.approx(max(fd), rel=1e-4)
+    assert steepest > 0.0
+
+
+@pytest.mark.slow
+def test_the_estimate_runs_under_a_tuned_observer_gain() -> None:
+    """The shipped tuned IISMC (observer_l ~226, where the default HRNN's L·dθo/dTo peaks at
+    ~9 1/s) on a plant with h × 0.75, γ × 1.25: the estimate must move towards the truth.
+    Until the freeze was a fraction of the HRNN's slope it was a threshold of 30 1/s on L·s,
+    and under this gain the estimate never ran (h/h₀, γ/γ₀ stayed 1.00, 1.00)."""
+    import pathlib
+
+    from smactl.controller.config.controller_config import ControllerConfig, build_controller
+    from smactl.controller.workflows.reproduce import load_tuned
+    from smactl.sim.plant.hem import load_plant_params, perturb
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    cfg = load_tuned([root / "config" / "tuned-gains-ensemble.yaml"], ControllerConfig())
+    iismc_cfg = cfg["iismc"][0]
+    assert iismc_cfg.iismc.estimate_thermal and iismc_cfg.observer_l < 500.0
+    plant = perturb(load_plant_params(), h_scale=0.75, gamma_scale=1.25)
+    ctrl = build_controller(iismc_cfg, model=hrnn.load(_model_path()))
+    r = _run(ctrl, references.sine(0.05), 40.0, plant)  # type: ignore[arg-type]
+    h_s, g_s = r.diagnostics["h_scale"][-1], r.diagnostics["gamma_scale"][-1]
+    assert h_s < 0.95 and g_s > 1.05, (h_s, g_s)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("target_deg", [5.0, 15.0, 25.0])

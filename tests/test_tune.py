@@ -322,12 +322,19 @@ def test_lag_study_variants_are_the_sleeved_plant_with_one_change(tmp_path: path
 def test_lag_study_table_and_plot(tmp_path: pathlib.Path) -> None:
     from benchmarks import lag_study as ls
 
-    rows = [ls.VariantResult(n, v, x, 0.6, 2.4, 0.6, 0.6, 1.0, {}, {}, 0.2, 0.1,
-                             [0.3] * 6, [0.3 * r] * 6)
+    seeds = [0, 1, 2]
+    rows = [ls.VariantResult(n, v, x, 0.6, 2.4, 0.6, "two-node", 0.6, 1.0, {}, {}, 0.2, 0.1,
+                             [[0.3 + 0.01 * k] * 6 for k in seeds],
+                             [[(0.3 + 0.01 * k) * r] * 6 for k in seeds], seeds)
             for (n, (_, v, x)), r in zip(ls.VARIANTS.items(), (0.8, 0.9, 1.0, 1.2, 1.1, 1.3),
                                          strict=True)]
     assert rows[3].ratio == pytest.approx(1.2)
+    st = rows[3].statistics()
+    assert st["ratio"]["mean"] == pytest.approx(1.2) and st["verdict"] == "loss"
+    assert st["pi"]["low"] < 0.31 < st["pi"]["high"]
+    assert rows[0].statistics()["verdict"] == "win"
     table = ls.format_table(rows)
-    assert table.count("\n") == len(rows) + 1 and "**1.20**" in table
+    assert table.count("\n") == len(rows) + 1 and "**1.20** [1.20, 1.20]" in table
+    assert "two-node" in table
     png = ls.plot(rows, tmp_path / "ratio.png")
     assert png.stat().st_size > 10_000

@@ -162,6 +162,9 @@ class Iismc:
             raise ValueError("controller.iismc.estimate_thermal estimates the single node's h "
                              "and γ: it cannot be combined with controller.thermal_sleeve")
         object.__setattr__(self, "_tab", hrnn_inverse.tables(self.model))
+        steepest = (hrnn_inverse.steepest_slope_norm(self._tab, self.model.initial_state())
+                    if self.options.estimate_thermal else 1.0)
+        object.__setattr__(self, "_steepest_slope_norm", steepest)
 
     @property
     def model_thermal(self) -> ThermalModel | TwoNodeThermal:
@@ -282,10 +285,11 @@ class Iismc:
             span, t_min = model.norm.temp_span_c, model.norm.temp_min_c
             _, slope = hrnn_inverse.output_and_slope(
                 tab, hrnn_inverse.amplitudes(tab, state.observer.f), (obs.temp_c - t_min) / span)
+            steepest = self._steepest_slope_norm  # type: ignore[attr-defined]
             est = estimate_step(opts, est, self.thermal.h_per_s, self.thermal.gamma_k_per_s_v2,
                                 obs.temp_c, thermal.t_inf_c, state.volts_prev,
                                 self.gain_l * (theta_m - obs.angle_norm),
-                                self.gain_l * slope / span, dt)
+                                slope / steepest if steepest > 0.0 else 0.0, dt)
         soft, ref_deg = soft_start_step(opts, state.soft_start, reference, measurement, dt)
         corr = ref_correction_step(opts, state.ref_correction, ref_deg, measurement,
                                    state.volts_prev, self.v_max_volts, dt)

@@ -322,3 +322,16 @@ def inverse_temp_norm_bisection(
     """The same inverse by plain bisection: the reference for tests and the benchmark."""
     amp = amplitudes(tab, f_prev)
     return bisect_increasing(lambda t: output_at(tab, amp, t) - angle_norm, lo, hi, tol)
+
+
+def steepest_slope_norm(tab: InverseTables, f_start: FloatArray, points: int = 200) -> float:
+    """The largest dθ̂/dT̂ on the major loop: heating from T̂ = 0 to 1 from ``f_start`` (the
+    cold states), then cooling back to 0, in ``points`` steps each way. The scale against
+    which the online thermal estimate judges where the HRNN is informative
+    (``controller.core.iismc_options``, addition 2)."""
+    f = f_start
+    best = 0.0
+    for x in np.concatenate([np.linspace(0.0, 1.0, points), np.linspace(1.0, 0.0, points)]):
+        f = activation_step(tab, f, float(x))
+        best = max(best, output_and_slope(tab, amplitudes(tab, f), float(x))[1])
+    return best

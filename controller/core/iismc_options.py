@@ -33,19 +33,28 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    drives ρ towards ρ* along φ at a rate Γ independent of the signal size (ε = 1 K²/s²
    keeps it defined at rest). Excitation: h and γ are separable only when φ changes direction
    (heating with V² > 0 against cooling with V = 0); the law is simply frozen when the
-   innovation says nothing — where L s < ``estimate_min_gain_per_s`` (the flat ends of the
-   HRNN and the interior of a minor hysteresis loop, where the observer runs open loop and
-   ι ≈ 0 whatever the model error) and while |φ| < 1 K/s (a cold tendon at rest). ρ is kept in
-   [estimate_min_scale, estimate_max_scale]. The estimated model replaces the nominal one in
-   the observer (15), the equivalent control (3) and the reachable-Tr limit.
-   Measured choices (``python benchmarks/iismc_study.py``): Γ = 1 1/s (0.2 gets halfway in one 20 s
-   period); freeze threshold 30 1/s. With 5 1/s the estimate converges fully on the plant
+   innovation says nothing — where the HRNN's slope s at To is below
+   ``estimate_min_slope_fraction`` of its steepest slope on the major loop (the flat ends of
+   the HRNN and the interior of a minor hysteresis loop, where the observer runs open loop
+   and ι ≈ 0 whatever the model error) and while |φ| < 1 K/s (a cold tendon at rest). ρ is
+   kept in [estimate_min_scale, estimate_max_scale]. The estimated model replaces the nominal
+   one in the observer (15), the equivalent control (3) and the reachable-Tr limit.
+   Why a fraction of the HRNN's own steepest slope, not a threshold on L·s in 1/s (as until
+   2026-12): where the HRNN is informative is a property of the HRNN, and a threshold in
+   1/s froze the estimate for good under a tuned observer gain. 30 1/s was chosen at the
+   paper's L = 2000, where the default HRNN's L·s peaks at 77 1/s; the shipped tuned gains
+   have L = 73-250 (peak 3-9 1/s), so ``estimate_thermal: true`` in them did nothing at all.
+   The fraction does not depend on L or on the HRNN's scale; 30 1/s at L = 2000 was 0.39.
+   Measured choices: Γ = 1 1/s (0.2 gets halfway in one 20 s period); the fraction 0.3,
+   chosen on plants outside the scoring table with the ensemble-tuned gains
+   (``python benchmarks/estimate_freeze.py``; docs/control.md, addition 2). With the paper's
+   L = 2000 and law: at 5 1/s (fraction 0.065) the estimate converges fully on the plant
    with h × 0.75, γ × 1.25 (0.72, 1.27 at 40 s) while the voltage chatters (ΔV ~1 V, the
    chatter is excitation), but once the Ṫr low-pass removes the chatter the two regressors
    are nearly collinear (quasi-static: h (T − T∞) ≈ γ V²) and the HRNN's shape error drags ρ
    along the unidentified direction (h/h₀ 0.55, γ/γ₀ 1.01 after 40 s of the 0.05 Hz sine);
-   30 1/s adapts only on the steep, informative part of the HRNN: ρ stops near (0.87, 1.16)
-   and stays, and the tracking error on that plant is its nominal one.
+   at 30 1/s it adapts only on the steep, informative part of the HRNN: ρ stops near
+   (0.87, 1.16) and stays.
    An HRNN bias also shows in ι (the observer's To sits off by δ/s); with (1) on, the bias is
    taken out of the tracking error, and the bounds limit what it can do to ρ.
 
@@ -99,9 +108,10 @@ class IismcOptions:
         default=0.5, metadata={"exclusive_min": 0, "max": 1, "doc": "lower bound of h/h0, γ/γ0"})
     estimate_max_scale: float = field(
         default=2.0, metadata={"min": 1, "max": 100, "doc": "upper bound of h/h0, γ/γ0"})
-    estimate_min_gain_per_s: float = field(
-        default=30.0, metadata={"min": 0, "max": 1e6, "unit": "1/s",
-                                "doc": "freeze while L·dθo/dTo is below this"})
+    estimate_min_slope_fraction: float = field(
+        default=0.3, metadata={"min": 0, "max": 1,
+                                "doc": "freeze while dθo/dTo is below this fraction of the "
+                                       "HRNN's steepest slope"})
     soft_start_deg_per_s: float = field(
         default=0.0, metadata={"min": 0, "max": 1e3, "unit": "deg/s",
                                "doc": "reference ramp-in from the measured angle (0 = off)"})
@@ -166,14 +176,14 @@ def estimate_step(
     t_inf_c: float,
     volts: float,
     innovation_k_per_s: float,
-    observer_gain_per_s: float,
+    slope_fraction: float,
     dt_s: float,
 ) -> ThermalEstimate:
     """One normalised-gradient step ρ += dt Γ φ ι / (ε + φᵀφ) (module doc, 2).
 
     ``volts`` was applied over the step, ``innovation_k_per_s`` is L (θm − θo) and
-    ``observer_gain_per_s`` L·dθo/dTo at the observer's new To."""
-    if not opts.estimate_thermal or observer_gain_per_s < opts.estimate_min_gain_per_s:
+    ``slope_fraction`` dθo/dTo at the observer's new To over the HRNN's steepest slope."""
+    if not opts.estimate_thermal or not slope_fraction >= opts.estimate_min_slope_fraction:
         return state
     p1 = -h0_per_s * (temp_obs_c - t_inf_c)
     p2 = gamma0_k_per_s_v2 * volts * volts

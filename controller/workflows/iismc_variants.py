@@ -23,7 +23,7 @@ from smactl.controller.core.smc import SmcGains
 #: backward difference in u_eq, not u_sw (whose filter, ``sw_filter_tau_s``, only adds lag).
 ADDITIONS: dict[str, dict[str, Any]] = {
     "1": {"ref_ki_per_s": 8.0, "ref_correction_max_deg": 10.0},
-    "2": {"estimate_thermal": True, "estimate_rate_per_s": 1.0, "estimate_min_gain_per_s": 30.0},
+    "2": {"estimate_thermal": True, "estimate_rate_per_s": 1.0, "estimate_min_slope_fraction": 0.3},
     "3": {"soft_start_deg_per_s": 20.0, "soft_start_k_per_s": 10.0},
     "4": {"smc.tr_dot_tau_s": 0.04},
 }
