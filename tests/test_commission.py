@@ -544,3 +544,77 @@ def test_the_commissioned_twin_tunes_the_baseline(tmp_path: pathlib.Path) -> Non
                      "--workers", "1", "--no-progress", "-o", str(out)]) == 0
     tuning = yaml.safe_load(out.read_text())["tuning"]
     assert math.isfinite(tuning["score"]) and tuning["twin"] == str(path)
+
+
+def test_a_tune_setting_needs_a_restart_from_tune_only(tmp_path: pathlib.Path) -> None:
+    """The tune stage's own settings (ensemble, budget) invalidate only it: a rerun with
+    another one is refused unless it restarts from ``tune``; the others still need
+    ``identify``. A folder from before the tune settings existed reads as their defaults."""
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows.simrun import SIM_CONFIG
+
+    ctx = cc.Context(out=tmp_path, config=SIM_CONFIG, sim=True)
+    cc._check_settings(ctx, None, cc.STAGES)
+    (tmp_path / "stages").mkdir()
+    for name in cc.STAGES[:cc.STAGES.index("tune") + 1]:
+        cc.stage_path(tmp_path, name).write_text("{}")
+    ens = dataclasses.replace(ctx, tune_ensemble="default")
+    assert ens.budget() == cc.TUNE_BUDGET_ENSEMBLE and ctx.budget() == cc.TUNE_BUDGET
+    with pytest.raises(cc.StageError, match=r"tune_ensemble.*--restart-from tune"):
+        cc._check_settings(ens, None, cc.STAGES)
+    with pytest.raises(cc.StageError, match="--restart-from tune"):
+        cc._check_settings(ens, "validate", cc.STAGES)
+    cc._check_settings(ens, "tune", cc.STAGES)  # accepted, and now the stored settings
+    with pytest.raises(cc.StageError, match=r"seed.*--restart-from identify"):
+        cc._check_settings(dataclasses.replace(ens, seed=1), "tune", cc.STAGES)
+    cc._check_settings(dataclasses.replace(ens, seed=1), "identify", cc.STAGES)
+    # an older folder's file, without the tune keys: the defaults, so nothing changed
+    old = {k: v for k, v in ctx.settings().items() if not k.startswith("tune_")}
+    (tmp_path / "commission.json").write_text(json.dumps({"settings": old}))
+    cc._check_settings(ctx, None, cc.STAGES)
+
+
+def test_the_cli_refuses_a_bad_tune_ensemble_before_any_stage(
+        tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "ens.yaml"
+    bad.write_text("members:\n  - references: [sine 0.05]\n    h_scal: 1.1\n")
+    out = tmp_path / "c"
+    assert cli.main(["commission", "--sim", "--out", str(out), "--no-progress",
+                     "--tune-ensemble", str(bad)]) == 2
+    assert "h_scal" in capsys.readouterr().err and not out.exists()
+    assert cli.main(["commission", "--sim", "--out", str(out), "--no-progress",
+                     "--tune-ensemble", "default", "--tune-budget", "15"]) == 2
+    assert "at least 16" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.slow
+def test_the_tune_stage_tunes_over_an_ensemble_around_the_commissioned_twin(
+        tmp_path: pathlib.Path) -> None:
+    """``--tune-ensemble``: the stage writes the twin, tunes over the ensemble made from it
+    (here one member, the fewest candidates its search can run) and records both the
+    objective and the validation sine's
+    score; the commissioned config holds the tuned gains."""
+    from smactl.controller.workflows import commission as cc
+    from smactl.controller.workflows import ensemble as en
+
+    ctx, _ = _twin_ctx(tmp_path, None)
+    spec = tmp_path / "one.yaml"
+    spec.write_text(en.spec_yaml(en.EnsembleSpec((en.Member(("sine 0.1",), "latency 30 ms",
+                                                            latency_s=0.03),), name="one")))
+    from smactl.controller.workflows.tune import min_budget
+
+    budget = min_budget("iismc", ensemble=True)
+    assert budget == 16  # a population of 10 within the 60 % DE gets (16 − ⌊6.4⌋)
+    ctx.tune_ensemble, ctx.tune_budget = str(spec), budget  # type: ignore[attr-defined]
+    ctx.results["train"] = {"outputs": {"model": str(ctx.out / cc.MODEL_FILE)}}  # type: ignore
+    out, verdict = cc.stage_tune(ctx)  # type: ignore[arg-type]
+    tuned = out["tuned"]
+    assert tuned["evaluations"] == budget and tuned["ensemble"] == str(spec)
+    assert math.isfinite(tuned["objective"]) and math.isfinite(tuned["score_deg"])
+    assert "over the ensemble" in verdict.text
+    assert pathlib.Path(out["twin"]).is_file()
+    cfg = yaml.safe_load(pathlib.Path(out["config"]).read_text())["controller"]
+    for key, value in tuned["gains"].items():
+        section, _, name = key.rpartition(".")
+        got = cfg[section][name] if section else cfg[name]
+        assert got == pytest.approx(value)

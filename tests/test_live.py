@@ -33,23 +33,27 @@ REPO = pathlib.Path(__file__).resolve().parent.parent
 DROPOUT_S = (1.0, 1.2)  # tracker dropout in the lockstep run: tracker_invalid hold events
 
 
-def lockstep_run(publisher: lv.LivePublisher, duration_s: float = 3.0) -> int:
-    """A noise-free lockstep IISMC run (config/sim.yaml) with a tracker dropout, every cycle
-    handed to ``publisher``; returns the number of cycles."""
-    loaded = load_sim_config()
+def lockstep_run(publisher: lv.LivePublisher, duration_s: float = 3.0,
+                 config: pathlib.Path | None = None, opts: SimOptions | None = None) -> int:
+    """A noise-free lockstep run of ``config`` (default config/sim.yaml: the IISMC, with a
+    tracker dropout), every cycle handed to ``publisher``; returns the number of cycles. A
+    two-channel controller's cycles are published with both tendons."""
+    loaded = load_sim_config(config) if config is not None else load_sim_config()
     clock = SimClock(wall_epoch_ns=1_765_620_000_000_000_000)
-    opts = SimOptions(noise=0.0, dropout_at=lambda t: (
-        ("base", "tip") if DROPOUT_S[0] <= t < DROPOUT_S[1] else ()))
+    if opts is None:
+        opts = SimOptions(noise=0.0, dropout_at=lambda t: (
+            ("base", "tip") if DROPOUT_S[0] <= t < DROPOUT_S[1] else ()))
     devs = devices(loaded, opts, clock)
     ctrl = build_controller(loaded.config.controller, loaded.folder)
     cfg = cycle_config(loaded, ctrl, loaded.reference())
+    pair = getattr(ctrl, "channels", 1) == 2
     n = 0
 
     def on_cycle(rec, status, temp_c) -> None:  # type: ignore[no-untyped-def]
         nonlocal n
         n += 1
         publisher.publish_cycle(rec, mcu_record(status, devs.mcu.state.value, 0, rec.cycle,
-                                                rec.t_s),
+                                                rec.t_s, pair=pair),
                                 wall_ns=clock.wall_time_ns(), true_c=temp_c)
 
     run_lockstep(cfg, devs, duration_s, 0.02, on_cycle=on_cycle)

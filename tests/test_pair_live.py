@@ -9,14 +9,10 @@ import json
 import numpy as np
 
 from smactl.controller.config import shipped
-from smactl.controller.config.controller_config import build_controller
 from smactl.controller.runlog.schema import SCHEMAS, Topics, validate
 from smactl.controller.runtime import live as lv
-from smactl.controller.runtime.clock import SimClock
-from smactl.controller.runtime.cyclelog import mcu_record
-from smactl.controller.runtime.lockstep import run_lockstep
-from smactl.controller.workflows.simrun import SimOptions, cycle_config, devices, load_sim_config
-from tests.test_live import subscribe
+from smactl.controller.workflows.simrun import SimOptions, load_sim_config
+from tests.test_live import lockstep_run, subscribe
 
 PAIR = shipped.data_file("sim-pair.yaml")
 
@@ -27,21 +23,8 @@ def test_pair_run_reaches_a_real_client_with_each_tendon_and_the_beam_both_ways(
                            queue_cycles=10_000, handoff_delay_s=0.0)
     try:
         with subscribe(pub) as client:
-            clock = SimClock(wall_epoch_ns=1_765_620_000_000_000_000)
-            devs = devices(loaded, SimOptions(config=PAIR, noise=0.0), clock)
-            ctrl = build_controller(loaded.config.controller, loaded.folder)
-            cfg = cycle_config(loaded, ctrl, loaded.reference())
-            n = 0
-
-            def on_cycle(rec, status, temp_c) -> None:  # type: ignore[no-untyped-def]
-                nonlocal n
-                n += 1
-                pub.publish_cycle(rec, mcu_record(status, devs.mcu.state.value, 0, rec.cycle,
-                                                  rec.t_s, pair=True),
-                                  wall_ns=clock.wall_time_ns(), true_c=temp_c)
-
             # 0.05 Hz sine −20…+20°: at +20° by 5 s, through 0 at 10 s, towards −20° after
-            run_lockstep(cfg, devs, 14.0, 0.02, on_cycle=on_cycle)
+            n = lockstep_run(pub, 14.0, PAIR, SimOptions(config=PAIR, noise=0.0))
             assert client.wait_for(lambda _: pub.published_cycles == n, 20.0)
             assert client.wait_for(lambda c: sum(c.counts.values()) == pub.messages_sent, 20.0)
             for topic in (Topics.TENDON_A, Topics.TENDON_B):

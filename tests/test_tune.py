@@ -289,6 +289,23 @@ def test_options_and_thermal_tuned_with_travel_in_the_fragment(tmp_path: pathlib
     assert ii.config(ControllerConfig()) == got
 
 
+
+def test_a_two_node_base_travels_in_the_fragment(tmp_path: pathlib.Path) -> None:
+    """Gains tuned on a two-node base (``thermal_sleeve`` set, None by default): the fragment
+    holds the sleeve as plain YAML (it was a dataclass object yaml.safe_dump refused: the lag
+    study failed there) and reproduce --tuned gets the same controller back."""
+    from smactl.controller.core.thermal import TwoNodeThermal
+    from smactl.controller.workflows.reproduce import load_tuned
+
+    sleeve = TwoNodeThermal(2.6, 6.0, 0.5, 5.5, 21.0)
+    base = replace(ControllerConfig(), thermal_sleeve=sleeve)
+    pi = tn.tune("pi", base, quadratic, budget=16, seed=0)
+    assert pi.fixed["thermal_sleeve.mu"] == 6.0 and pi.fixed["thermal_sleeve.t_inf_c"] == 21.0
+    path = tmp_path / "gains.yaml"
+    path.write_text(pi.to_yaml())
+    got = load_tuned([path], ControllerConfig(), require=("pi",))["pi"][0]
+    assert got.thermal_sleeve == sleeve and got == pi.config(base)
+
 def test_changed_paths_lists_only_the_differences() -> None:
     from smactl.controller.core.thermal import ThermalModel
 

@@ -73,6 +73,12 @@ def add_cli(subparsers: Any) -> None:
                    f"{', '.join(PAIR_STAGES)})")
     p.add_argument("--until", choices=ALL_STAGES, default=None,
                    help="stop after this stage (rerun later to continue)")
+    p.add_argument("--tune-ensemble", default=None, metavar="SPEC", dest="tune_ensemble",
+                   help="tune stage: tune over an ensemble of twins around the commissioned one "
+                   "('default' or an ensemble YAML, as smactl tune --ensemble; docs/tuning.md) "
+                   "instead of the twin alone")
+    p.add_argument("--tune-budget", type=argtypes.positive_int, default=None, dest="tune_budget",
+                   help="tune stage: candidates (default 20; 40 with --tune-ensemble)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cli)
 
@@ -97,13 +103,27 @@ def _cli(args: argparse.Namespace) -> int:
         print("smactl commission: --excitation-stretch must be within [0.1, 10]",
               file=sys.stderr)
         return 2
+    from smactl.controller.workflows.tune import min_budget
+
+    least = min_budget("iismc", args.tune_ensemble is not None)
+    if args.tune_budget is not None and args.tune_budget < least:
+        print(f"smactl commission: --tune-budget {args.tune_budget}: the tune stage's search "
+              f"needs at least {least} candidates (one population)", file=sys.stderr)
+        return 2
     try:
+        ensemble = args.tune_ensemble
+        if ensemble is not None:  # a bad file fails now, not after the bench stages
+            from smactl.controller.workflows.ensemble import load_spec
+
+            load_spec(ensemble)
+            ensemble = ensemble if ensemble == "default" else str(pathlib.Path(ensemble).resolve())
         factory, params = load_plant(args.plant)
         ctx = Context(out=args.out.resolve(), config=config.resolve(), sim=args.sim,
                       plant_spec=args.plant, heating_curve=args.heating_curve,
                       t_inf_c=args.t_inf_c, stretch=args.stretch, seed=args.seed,
                       cool_s=args.cool_s, show_progress=not args.no_progress,
-                      plant_factory=factory, plant_params=params, echo=_echo)
+                      plant_factory=factory, plant_params=params, echo=_echo,
+                      tune_ensemble=ensemble, tune_budget=args.tune_budget)
         result = commission(ctx, args.restart_from, args.until)
     except ConfigError as exc:
         print(f"smactl commission: config error: {exc}", file=sys.stderr)

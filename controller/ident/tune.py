@@ -159,8 +159,23 @@ def changed_paths(cfg: Any, default: Any, prefix: str = "") -> dict[str, Any]:
         path = f"{prefix}{f.name}"
         if dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b):
             out.update(changed_paths(a, b, path + "."))
+        elif dataclasses.is_dataclass(a) and not isinstance(a, type):
+            # set where the default has none (an optional section, e.g. thermal_sleeve): every
+            # leaf of it, so the fragment stays plain YAML
+            out.update(_leaves(a, path + "."))
         elif a != b:
             out[path] = float(a) if isinstance(a, float) else a
+    return out
+
+
+def _leaves(cfg: Any, prefix: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            out.update(_leaves(v, f"{prefix}{f.name}."))
+        else:
+            out[f"{prefix}{f.name}"] = float(v) if isinstance(v, float) else v
     return out
 
 

@@ -47,9 +47,10 @@ the commissioned config.
 Resuming: a stage whose file exists is not run again (its outputs are read back), so a rerun
 after an interruption (Ctrl-C, a crash, a power cut) continues with the first unfinished stage;
 ``--restart-from STAGE`` discards that stage and the later ones. The settings that shape the
-results (mode, config, plant, heating curve, T∞, stretch, seed) are stored in
-``DIR/commission.json``; a rerun with other settings is refused (naming them) unless it restarts
-from ``identify``.
+results (mode, config, plant, heating curve, T∞, stretch, seed; the tune stage's ensemble and
+budget) are stored in ``DIR/commission.json``; a rerun with other settings is refused (naming
+them) unless it restarts from the first stage they shape (``identify``; ``tune`` for the tune
+stage's own two).
 
 Bench time (reported): the open-loop and validation runs' durations plus the cool-down waits, as
 a bench would take them (on the simulator they run faster than real time).
@@ -123,6 +124,11 @@ class Context:
     # the context): the profiles drive ``tendon``, the other is held at ``hold_volts``
     tendon: str | None = None
     hold_volts: float = 0.0
+    # the tune stage: tune over this ensemble of twins around the commissioned one
+    # (``controller.workflows.ensemble``: "default" or a YAML file; None: the twin alone), with
+    # this many candidates (None: TUNE_BUDGET, or TUNE_BUDGET_ENSEMBLE with an ensemble)
+    tune_ensemble: str | None = None
+    tune_budget: int | None = None
     results: dict[str, dict[str, Any]] = field(default_factory=dict)
     echo: Callable[[str], None] = field(default=lambda _msg: None, repr=False)
 
@@ -146,7 +152,19 @@ class Context:
     def settings(self) -> dict[str, Any]:
         return {"sim": self.sim, "config": str(self.config), "plant": self.plant_spec,
                 "heating_curve": None if self.heating_curve is None else str(self.heating_curve),
-                "t_inf_c": self.t_inf_c, "excitation_stretch": self.stretch, "seed": self.seed}
+                "t_inf_c": self.t_inf_c, "excitation_stretch": self.stretch, "seed": self.seed,
+                "tune_ensemble": self.tune_ensemble, "tune_budget": self.budget()}
+
+    def budget(self) -> int:
+        """The tune stage's number of candidates."""
+        if self.tune_budget is not None:
+            return self.tune_budget
+        return TUNE_BUDGET if self.tune_ensemble is None else TUNE_BUDGET_ENSEMBLE
+
+
+# The stage a setting first shapes (a changed setting needs a restart from there); the others
+# shape everything from ``identify`` on.
+SETTING_STAGE = {"tune_ensemble": "tune", "tune_budget": "tune"}
 
 
 # --- plants ----------------------------------------------------------------------------------
@@ -479,6 +497,11 @@ def _validation_reference() -> references.Reference:
 # on the twin). Deliberately small, to keep commissioning within minutes; `smactl tune` on the
 # commissioned twin searches further.
 TUNE_BUDGET = 20
+# With ``--tune-ensemble``: each candidate runs every member of the ensemble around the
+# commissioned twin (12 runs for the default one), and the ensemble's search (a population of
+# 2 per gain, then a compass search; docs/tuning.md) needs more candidates to converge: 40, the
+# budget docs/tuning.md measured the ensemble results with (480 runs; ~7 min on 2 cores).
+TUNE_BUDGET_ENSEMBLE = 40
 
 
 @dataclass(frozen=True)
@@ -536,23 +559,39 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
 
     base = tune_base(ctx.results["identify"])
     score = TwinScore(ctx.config, model_of(ctx.results["identify"]), model_path)
+    twin_path = write_commissioned_twin(ctx, score)
     base_score = score(base)
+    budget = ctx.budget()
     map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
     try:
-        result = tn.tune("iismc", base, score, TUNE_BUDGET, ctx.seed, map_fn,
-                         provenance={"twin": "smactl commission", "model": model_path})
+        if ctx.tune_ensemble is None:
+            result = tn.tune("iismc", base, score, budget, ctx.seed, map_fn,
+                             provenance={"twin": "smactl commission", "model": model_path})
+        else:  # the ensemble around the commissioned twin, as `smactl tune --ensemble`
+            from smactl.controller.workflows.tune import tune_on_twin
+
+            result = tune_on_twin("iismc", twin_path, budget, ctx.seed, base_cfg=base,
+                                  map_fn=map_fn, progress=ctx.show_progress,
+                                  ensemble=ctx.tune_ensemble,
+                                  provenance={"twin": str(twin_path), "model": model_path})
     finally:
         if pool is not None:
             pool.shutdown()
     cfg = result.config(base)
-    tuned = {"gains": result.gains, "score_deg": result.score,
-             "base_score_deg": base_score, "evaluations": result.evaluations}
+    # the score the twin's validation sine gives the tuned gains (with an ensemble the search's
+    # own score is its objective over the members, another quantity)
+    tuned_score = result.score if ctx.tune_ensemble is None else score(cfg)
+    tuned = {"gains": result.gains, "score_deg": tuned_score, "base_score_deg": base_score,
+             "evaluations": result.evaluations, "ensemble": ctx.tune_ensemble,
+             "objective": result.score}
     gains = ", ".join(f"{k} {v:.3g}" for k, v in result.gains.items())
-    verdict = cm.Verdict("good", f"gains tuned on the twin ({result.evaluations} "
-                         f"evaluations): RMS {base_score:.3f}° → {result.score:.3f}° on the "
-                         f"twin; {gains}")
+    where = ("on the twin" if ctx.tune_ensemble is None else
+             f"over the ensemble {ctx.tune_ensemble!r} around the twin (objective "
+             f"{result.score:.3f}°)")
+    verdict = cm.Verdict("good", f"gains tuned {where} ({result.evaluations} "
+                         f"evaluations): RMS {base_score:.3f}° → {tuned_score:.3f}° on the "
+                         f"twin's validation sine; {gains}")
     cfg_path = write_config(ctx, cfg, pathlib.Path(model_path))
-    twin_path = write_commissioned_twin(ctx, score)
     ctx.say(f"  gains {dataclasses.asdict(cfg.smc)}, observer_l {cfg.observer_l:g}; "
             f"wrote {cfg_path} and the twin {twin_path}")
     return ({"smc": dataclasses.asdict(cfg.smc), "observer_l": cfg.observer_l,
@@ -861,16 +900,25 @@ def _jsonable(x: Any) -> Any:
 
 
 def _check_settings(ctx: Context, restart_from: str | None, stages: tuple[str, ...]) -> None:
+    """Refuse a rerun whose settings differ from those the finished stages ran with, unless it
+    restarts from (or before) the first stage a changed setting shapes (:data:`SETTING_STAGE`).
+    A setting the stored file does not name (a folder from before it existed) had its default."""
     path = ctx.out / "commission.json"
     now = ctx.settings()
-    if path.is_file() and restart_from != stages[0]:
+    if path.is_file():
         before = json.loads(path.read_text(encoding="utf-8")).get("settings", {})
-        changed = [k for k in now if before.get(k) != now[k]]
-        if changed and any(stage_path(ctx.out, s, stages).is_file() for s in stages):
+        defaults_now = Context(out=ctx.out, config=ctx.config, sim=ctx.sim).settings()
+        changed = [k for k in now if before.get(k, defaults_now[k]) != now[k]]
+        start = stages.index(restart_from) if restart_from in stages else len(stages)
+        first = min((stages.index(SETTING_STAGE[k]) if SETTING_STAGE.get(k) in stages else 0)
+                    for k in changed) if changed else len(stages)
+        if start > first and any(stage_path(ctx.out, s, stages).is_file()
+                                 for s in stages[first:]):
             raise StageError(
                 f"{ctx.out}: earlier stages ran with other settings ({', '.join(changed)}: "
-                f"{[before.get(k) for k in changed]} now {[now[k] for k in changed]}); rerun "
-                f"with --restart-from {stages[0]}, or use another --out")
+                f"{[before.get(k, defaults_now[k]) for k in changed]} now "
+                f"{[now[k] for k in changed]}); rerun with --restart-from {stages[first]}, "
+                "or use another --out")
     _write_json(path, {"settings": now})
 
 

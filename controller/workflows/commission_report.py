@@ -15,6 +15,7 @@ Figures (PNG, cf. the paper's Figures 9–14):
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -143,7 +144,11 @@ def fig_inverse(out: pathlib.Path, res: dict[str, Any], model: Any, test: Any) -
     return path
 
 
-def fig_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | None:
+def _validation_figure(out: pathlib.Path, res: dict[str, Any], title: str,
+                       traces: Callable[[Any, Any, dict[str, Any]], None]) -> pathlib.Path | None:
+    """``fig-validation.png`` from ``validation.npz``: the reference and the commissioned
+    angle above, the voltage(s) below, the scored period shaded; ``traces(ax, data, outputs)``
+    adds what differs (a baseline, a second tendon). None when the stage wrote no data."""
     npz = out / "validation.npz"
     if not npz.is_file():
         return None
@@ -153,17 +158,11 @@ def fig_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | Non
     fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     ax[0].plot(d["t_s"], d["reference_deg"], "k--", lw=1, label="reference")
     ax[0].plot(d["t_s"], d["angle_deg"], "C0", label=f"commissioned ({v['rms_error_deg']:.3f}°)")
-    ax[1].plot(d["t_s"], d["volts"], "C0", lw=0.8)
-    if "baseline_deg" in d:
-        ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
-                   label=f"shipped model and gains ({v['baseline_rms_error_deg']:.3f}°)")
-        ax[1].plot(d["t_s"], d["baseline_volts"], "C3", lw=0.8)
+    traces(ax, d, v)
     period = 1.0 / v["freq_hz"]
     ax[0].axvspan(period, 2 * period, color="0.93", zorder=0)
-    ax[0].set_ylabel("angle (°)")
     ax[0].legend(fontsize=8)
-    ax[0].set_title(f"validation: {v['reference']} {v['freq_hz']:g} Hz (shaded: scored), RMS "
-                    "error (cf. paper Figures 13, 14)", fontsize=9)
+    ax[0].set_title(title.format(**v), fontsize=9)
     ax[1].set_ylabel("voltage (V)")
     ax[1].set_xlabel("time (s)")
     for a_ in ax:
@@ -173,6 +172,33 @@ def fig_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | Non
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def fig_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | None:
+    def traces(ax: Any, d: Any, v: dict[str, Any]) -> None:
+        ax[1].plot(d["t_s"], d["volts"], "C0", lw=0.8)
+        if "baseline_deg" in d:
+            ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
+                       label=f"shipped model and gains ({v['baseline_rms_error_deg']:.3f}°)")
+            ax[1].plot(d["t_s"], d["baseline_volts"], "C3", lw=0.8)
+        ax[0].set_ylabel("angle (°)")
+
+    return _validation_figure(out, res, "validation: {reference} {freq_hz:g} Hz (shaded: "
+                              "scored), RMS error (cf. paper Figures 13, 14)", traces)
+
+
+def _report_head(title: str, config_line: str, bench_s: float,
+                res: dict[str, Any]) -> list[str]:
+    """The report's opening: the title, the config it wrote, the bench time and the stages'
+    verdicts (a single tendon's report and a pair's)."""
+    config = res.get("tune", {}).get("outputs", {}).get("config", "?")
+    lines = [f"# {title}", "", f"Config: `{config}` {config_line}", "",
+             f"Bench time: {bench_s:.0f} s of runs and cool-downs.", "",
+             "| stage | seconds | verdict |", "|---|---:|---|"]
+    for name, r in res.items():
+        v = r["verdict"]
+        lines.append(f"| {name} | {r['seconds']:.1f} | **{v['level']}**: {v['text']} |")
+    return lines
 
 
 def write_report(out: pathlib.Path, res: dict[str, Any],
@@ -187,17 +213,9 @@ def write_report(out: pathlib.Path, res: dict[str, Any],
     if fv is not None:
         figs.append(fv)
     idn = res["identify"]["outputs"]
-    lines = [
-        "# Commissioning report", "",
-        f"Config: `{res.get('tune', {}).get('outputs', {}).get('config', '?')}` — load it with "
-        "`smactl run --config` (it holds the identified thermal model, the model file and "
-        "the gains).", "",
-        f"Bench time: {bench_s:.0f} s of runs and cool-downs.", "",
-        "| stage | seconds | verdict |", "|---|---:|---|",
-    ]
-    for name, r in res.items():
-        v = r["verdict"]
-        lines.append(f"| {name} | {r['seconds']:.1f} | **{v['level']}**: {v['text']} |")
+    lines = _report_head("Commissioning report", "— load it with `smactl run --config` (it holds "
+                        "the identified thermal model, the model file and the gains).",
+                        bench_s, res)
     t = idn["thermal"]
     lines += [
         "", "## Thermal model (eq 13)", "",
@@ -233,37 +251,18 @@ def write_report(out: pathlib.Path, res: dict[str, Any],
 def fig_pair_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | None:
     """The pair's validation: tracking both ways (reference, commissioned, shipped pair) and
     both tendons' voltages."""
-    npz = out / "validation.npz"
-    if not npz.is_file():
-        return None
-    plt = _plt()
-    d = np.load(npz)
-    v = res["validate"]["outputs"]
-    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    ax[0].plot(d["t_s"], d["reference_deg"], "k--", lw=1, label="reference")
-    ax[0].plot(d["t_s"], d["angle_deg"], "C0", label=f"commissioned ({v['rms_error_deg']:.3f}°)")
-    ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
-               label=f"shipped pair ({v['baseline_rms_error_deg']:.3f}°)")
-    for key, style, label in (("volts", "C0", "commissioned A"), ("volts_b", "C0--", "B"),
-                              ("baseline_volts", "C3", "shipped A"),
-                              ("baseline_volts_b", "C3--", "B")):
-        ax[1].plot(d["t_s"], d[key], style, lw=0.8, label=label)
-    period = 1.0 / v["freq_hz"]
-    ax[0].axvspan(period, 2 * period, color="0.93", zorder=0)
-    ax[0].set_ylabel("angle (°; + towards A)")
-    ax[0].legend(fontsize=8)
-    ax[0].set_title(f"validation: {v['reference']} {v['freq_hz']:g} Hz, {v['low_deg']:g}…"
-                    f"{v['high_deg']:g}° (shaded: scored), RMS error", fontsize=9)
-    ax[1].set_ylabel("voltage (V)")
-    ax[1].set_xlabel("time (s)")
-    ax[1].legend(fontsize=7, ncol=4)
-    for a_ in ax:
-        a_.grid(alpha=0.3)
-    fig.tight_layout()
-    path = out / "fig-validation.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    def traces(ax: Any, d: Any, v: dict[str, Any]) -> None:
+        ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
+                   label=f"shipped pair ({v['baseline_rms_error_deg']:.3f}°)")
+        for key, style, label in (("volts", "C0", "commissioned A"), ("volts_b", "C0--", "B"),
+                                  ("baseline_volts", "C3", "shipped A"),
+                                  ("baseline_volts_b", "C3--", "B")):
+            ax[1].plot(d["t_s"], d[key], style, lw=0.8, label=label)
+        ax[0].set_ylabel("angle (°; + towards A)")
+        ax[1].legend(fontsize=7, ncol=4)
+
+    return _validation_figure(out, res, "validation: {reference} {freq_hz:g} Hz, {low_deg:g}…"
+                              "{high_deg:g}° (shaded: scored), RMS error", traces)
 
 
 def _pair_tendon_lines(res: dict[str, Any], tendon: str) -> list[str]:
@@ -303,16 +302,8 @@ def write_pair_report(out: pathlib.Path, res: dict[str, Any],
     fv = fig_pair_validation(out, res)
     if fv is not None:
         figs.append(fv)
-    lines = [
-        "# Commissioning report: an antagonistic pair", "",
-        f"Config: `{res.get('tune', {}).get('outputs', {}).get('config', '?')}` (pair-iismc: "
-        "both tendons' models and thermal models; the input's gains).", "",
-        f"Bench time: {bench_s:.0f} s of runs.", "",
-        "| stage | seconds | verdict |", "|---|---:|---|",
-    ]
-    for name, r in res.items():
-        v = r["verdict"]
-        lines.append(f"| {name} | {r['seconds']:.1f} | **{v['level']}**: {v['text']} |")
+    lines = _report_head("Commissioning report: an antagonistic pair", "(pair-iismc: both "
+                        "tendons' models and thermal models; the input's gains).", bench_s, res)
     lines += [
         "", "## Per tendon", "",
         "| tendon | h (1/s) | plant h | γ (K/(s V²)) | plant γ | model | consistency | "

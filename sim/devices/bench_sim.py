@@ -322,9 +322,6 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
         csv_file = None
         if csv_path:
             csv_file = stack.enter_context(open(csv_path, "w", newline="", buffering=1))
-            pair = loaded.plant_path is not None and is_pair_file(loaded.plant_path)
-            csv_file.write("t_s,mono_s,duty,volts,temp_c,angle_deg"
-                           + (",duty_b,volts_b,temp_b_c\n" if pair else "\n"))
         try:
             sim = BenchSim(loaded, mcu_kind, csv_file, csv_period_s, dropouts, unplugs,
                            live_port)
@@ -341,6 +338,9 @@ def run_sim(config_path: str | os.PathLike[str], mcu_kind: str | None = None,
             print(f"smactl sim: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 1
         stack.callback(sim.close)
+        if csv_file is not None:  # the header once the plant file has said what it is
+            csv_file.write("t_s,mono_s,duty,volts,temp_c,angle_deg"
+                           + (",duty_b,volts_b,temp_b_c\n" if sim.pair else "\n"))
         tc = loaded.config.tracker
 
         def ready() -> None:
