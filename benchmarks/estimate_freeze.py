@@ -52,14 +52,19 @@ def _variants(cfg: Any, fractions: list[str], oracle: bool,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python benchmarks/estimate_freeze.py",
+                                 description="the online h/γ estimate's freeze fraction, swept")
     ap.add_argument("--gains", type=pathlib.Path,
-                    default=REPO_ROOT / "config" / "tuned-gains-ensemble.yaml")
-    ap.add_argument("--plants", default="nominal;h=0.8;gamma=1.2;h=1.2,gamma=0.9")
-    ap.add_argument("--fractions", default="off,0.1,0.2,0.3")
-    ap.add_argument("--oracle", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--json", type=pathlib.Path)
+                    default=REPO_ROOT / "config" / "tuned-gains-ensemble.yaml",
+                    help="tuned gains with an iismc document (default: the ensemble-tuned)")
+    ap.add_argument("--plants", default="nominal;h=0.8;gamma=1.2;h=1.2,gamma=0.9",
+                    help="';'-separated: nominal or a --perturb text")
+    ap.add_argument("--fractions", default="off,0.1,0.2,0.3",
+                    help="comma-separated estimate_min_slope_fraction values; off: no estimate")
+    ap.add_argument("--oracle", action="store_true",
+                    help="add a row with the plant's true h, γ, T∞ and the estimate off")
+    ap.add_argument("--seed", type=int, default=0, help="tracker-noise seed")
+    ap.add_argument("--json", type=pathlib.Path, help="write the rows here")
     args = ap.parse_args(argv)
     cfg = load_tuned([args.gains], ControllerConfig(), require=("iismc",))["iismc"][0]
     model = models.load_model(DEFAULT_MODEL)
