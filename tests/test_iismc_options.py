@@ -80,6 +80,19 @@ def test_estimator_freezes_and_bounds() -> None:
     assert est.h_scale == o.estimate_min_scale and est.gamma_scale == o.estimate_max_scale
 
 
+
+def test_the_legacy_gain_threshold_replaces_the_fraction_when_set() -> None:
+    """A log written before the slope fraction holds ``estimate_min_gain_per_s`` (30): set, it
+    is the old rule (freeze while L·dθo/dTo is below it), so such a log replays as it ran."""
+    o = IismcOptions(estimate_thermal=True, estimate_rate_per_s=50.0,
+                     estimate_min_gain_per_s=30.0)
+    est = ThermalEstimate()
+    # steep by the fraction, but L·s 9 1/s: frozen, as the old code was under a tuned L
+    assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 1.0, DT, 9.0) == est
+    assert estimate_step(o, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 0.0, DT, 31.0) != est
+    new = dataclasses.replace(o, estimate_min_gain_per_s=None)
+    assert estimate_step(new, est, 0.637, 2.47, 60.0, 20.0, 2.0, 50.0, 1.0, DT, 9.0) != est
+
 # --- 3: soft start ---------------------------------------------------------------------------
 
 def test_soft_start_ramps_from_the_measurement_then_passes_through() -> None:

@@ -163,7 +163,8 @@ class Iismc:
                              "and γ: it cannot be combined with controller.thermal_sleeve")
         object.__setattr__(self, "_tab", hrnn_inverse.tables(self.model))
         steepest = (hrnn_inverse.steepest_slope_norm(self._tab, self.model.initial_state())
-                    if self.options.estimate_thermal else 1.0)
+                    if self.options.estimate_thermal
+                    and self.options.estimate_min_gain_per_s is None else 1.0)
         object.__setattr__(self, "_steepest_slope_norm", steepest)
 
     @property
@@ -289,7 +290,8 @@ class Iismc:
             est = estimate_step(opts, est, self.thermal.h_per_s, self.thermal.gamma_k_per_s_v2,
                                 obs.temp_c, thermal.t_inf_c, state.volts_prev,
                                 self.gain_l * (theta_m - obs.angle_norm),
-                                slope / steepest if steepest > 0.0 else 0.0, dt)
+                                slope / steepest if steepest > 0.0 else 0.0, dt,
+                                self.gain_l * slope / span)
         soft, ref_deg = soft_start_step(opts, state.soft_start, reference, measurement, dt)
         corr = ref_correction_step(opts, state.ref_correction, ref_deg, measurement,
                                    state.volts_prev, self.v_max_volts, dt)

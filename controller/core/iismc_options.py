@@ -45,6 +45,8 @@ default so that an absent section runs the paper's law (eq 10, 15, 16) exactly.
    paper's L = 2000, where the default HRNN's L·s peaks at 77 1/s; the shipped tuned gains
    have L = 73-250 (peak 3-9 1/s), so ``estimate_thermal: true`` in them did nothing at all.
    The fraction does not depend on L or on the HRNN's scale; 30 1/s at L = 2000 was 0.39.
+   ``estimate_min_gain_per_s``, when set, is that old rule (logs and commissioned configs
+   from before carry it; docs/control.md).
    Measured choices: Γ = 1 1/s (0.2 gets halfway in one 20 s period); the fraction 0.3,
    chosen on plants outside the scoring table with the ensemble-tuned gains
    (``python benchmarks/estimate_freeze.py``; docs/control.md, addition 2). With the paper's
@@ -112,6 +114,13 @@ class IismcOptions:
         default=0.3, metadata={"min": 0, "max": 1,
                                 "doc": "freeze while dθo/dTo is below this fraction of the "
                                        "HRNN's steepest slope"})
+    # The rule this replaced, kept so that a log written before 2026-12-24 (whose config holds
+    # the key, 30.0) replays as it ran; a new config leaves it null. Set, it replaces the
+    # fraction: freeze while L·dθo/dTo is below it (module doc, 2).
+    estimate_min_gain_per_s: float | None = field(
+        default=None, metadata={"min": 0, "max": 1e6, "unit": "1/s",
+                                "doc": "legacy: freeze while L·dθo/dTo is below this "
+                                       "(null: the slope fraction)"})
     soft_start_deg_per_s: float = field(
         default=0.0, metadata={"min": 0, "max": 1e3, "unit": "deg/s",
                                "doc": "reference ramp-in from the measured angle (0 = off)"})
@@ -178,12 +187,20 @@ def estimate_step(
     innovation_k_per_s: float,
     slope_fraction: float,
     dt_s: float,
+    observer_gain_per_s: float = math.nan,
 ) -> ThermalEstimate:
     """One normalised-gradient step ρ += dt Γ φ ι / (ε + φᵀφ) (module doc, 2).
 
-    ``volts`` was applied over the step, ``innovation_k_per_s`` is L (θm − θo) and
-    ``slope_fraction`` dθo/dTo at the observer's new To over the HRNN's steepest slope."""
-    if not opts.estimate_thermal or not slope_fraction >= opts.estimate_min_slope_fraction:
+    ``volts`` was applied over the step, ``innovation_k_per_s`` is L (θm − θo),
+    ``slope_fraction`` dθo/dTo at the observer's new To over the HRNN's steepest slope, and
+    ``observer_gain_per_s`` L·dθo/dTo there (the legacy rule's, when
+    ``estimate_min_gain_per_s`` is set)."""
+    if not opts.estimate_thermal:
+        return state
+    legacy = opts.estimate_min_gain_per_s
+    informative = (slope_fraction >= opts.estimate_min_slope_fraction if legacy is None
+                   else observer_gain_per_s >= legacy)
+    if not informative:
         return state
     p1 = -h0_per_s * (temp_obs_c - t_inf_c)
     p2 = gamma0_k_per_s_v2 * volts * volts
