@@ -309,6 +309,17 @@ def population_size(n_params: int, popsize_per_param: int = 4) -> int:
     return max(5, popsize_per_param * n_params)
 
 
+def min_budget(n_params: int, popsize_per_param: int = 4, refine_fraction: float = 0.0) -> int:
+    """The fewest evaluations :func:`tune` accepts: one DE population within the part of
+    the budget DE gets (the rest, ``refine_fraction`` of it rounded down, is the compass
+    search's)."""
+    pop = population_size(n_params, popsize_per_param)
+    budget = pop
+    while budget - math.floor(refine_fraction * budget) < pop:
+        budget += 1
+    return budget
+
+
 def tune(
     kind: str,
     base_cfg: Any,
@@ -333,11 +344,11 @@ def tune(
     ps = tuple(params) if params is not None else params_of(kind)
     n = len(ps)
     pop = population_size(n, popsize_per_param)
-    de_budget = budget - math.floor(refine_fraction * budget)
-    generations = de_budget // pop - 1
-    if generations < 0:
+    if budget < min_budget(n, popsize_per_param, refine_fraction):
         raise ValueError(f"budget {budget} is below one population ({pop} candidates for "
                          f"{n} parameters)")
+    de_budget = budget - math.floor(refine_fraction * budget)
+    generations = de_budget // pop - 1
     base = set_path(base_cfg, "kind", kind)
     objective = Objective(base, ps, evaluate)
     history: list[Evaluation] = []

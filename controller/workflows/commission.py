@@ -555,28 +555,22 @@ def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     _, sleeve = controller_thermal(ctx.results["identify"])
     model_path = ctx.results["train"]["outputs"]["model"]
     from smactl.controller.ident import tune as tn
-    from smactl.controller.workflows.tune import process_map
+    from smactl.controller.workflows.tune import candidate_map, tune_on_twin
 
     base = tune_base(ctx.results["identify"])
     score = TwinScore(ctx.config, model_of(ctx.results["identify"]), model_path)
     twin_path = write_commissioned_twin(ctx, score)
     base_score = score(base)
     budget = ctx.budget()
-    map_fn, pool = process_map(os.cpu_count() or 1)  # candidates are independent
-    try:
+    with candidate_map(os.cpu_count() or 1) as (map_fn, _):  # candidates are independent
         if ctx.tune_ensemble is None:
             result = tn.tune("iismc", base, score, budget, ctx.seed, map_fn,
                              provenance={"twin": "smactl commission", "model": model_path})
         else:  # the ensemble around the commissioned twin, as `smactl tune --ensemble`
-            from smactl.controller.workflows.tune import tune_on_twin
-
             result = tune_on_twin("iismc", twin_path, budget, ctx.seed, base_cfg=base,
                                   map_fn=map_fn, progress=ctx.show_progress,
                                   ensemble=ctx.tune_ensemble,
                                   provenance={"twin": str(twin_path), "model": model_path})
-    finally:
-        if pool is not None:
-            pool.shutdown()
     cfg = result.config(base)
     # the score the twin's validation sine gives the tuned gains (with an ensemble the search's
     # own score is its objective over the members, another quantity)

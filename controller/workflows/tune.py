@@ -55,11 +55,7 @@ def min_budget(kind: str, ensemble: bool) -> int:
     """The fewest candidates the search of ``kind`` can run: one DE population within the
     part of the budget DE gets (:data:`TWIN_SEARCH`, :data:`ENSEMBLE_SEARCH`)."""
     per_param, refine = ENSEMBLE_SEARCH if ensemble else TWIN_SEARCH
-    pop = tn.population_size(len(tn.params_of(kind)), per_param)
-    budget = pop
-    while budget - math.floor(refine * budget) < pop:
-        budget += 1
-    return budget
+    return tn.min_budget(len(tn.params_of(kind)), per_param, refine)
 
 
 @dataclass(frozen=True)
