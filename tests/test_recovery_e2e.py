@@ -65,6 +65,24 @@ def fault_and_rearm(msgs: dict[str, list[dict]]) -> tuple[dict, dict]:
     return fault, rearm
 
 
+def armed_stretches(rearms: list[int], faults: list[int]) -> list[tuple[float, float]]:
+    """(re-arm, next fault) cycle pairs: the stretches in which the daemon should be armed.
+    A re-arm that falls inside a stretch already open (a repeated event) starts none."""
+    out: list[tuple[float, float]] = []
+    for r in sorted(rearms):
+        if out and r < out[-1][1]:
+            continue
+        end = next((c for c in sorted(faults) if c > r), math.inf)
+        out.append((r, end))
+    return out
+
+
+def test_armed_stretches_run_from_each_rearm_to_the_next_fault() -> None:
+    assert armed_stretches([351], []) == [(351, math.inf)]
+    assert armed_stretches([351, 420], [399]) == [(351, 399), (420, math.inf)]
+    assert armed_stretches([351, 360], [399]) == [(351, 399)]
+
+
 @pytest.mark.parametrize("seconds", [0.3, 3.0])
 def test_a_host_stall_disarms_the_mcu_and_the_daemon_rearms_by_itself(
         tmp_path: pathlib.Path, seconds: float) -> None:
@@ -85,19 +103,22 @@ def test_a_host_stall_disarms_the_mcu_and_the_daemon_rearms_by_itself(
     ctrl = {m["cycle"]: m for m in msgs[Topics.CONTROL]}
     for c in range(fault["cycle"], rearm["cycle"] + 1):
         assert ctrl[c]["volts"] == 0.0
-    # control resumed: armed and heating until the end or the next fault (on a loaded 2-core
-    # host the link can be starved later too), and every later fault was recovered as well
+    # control resumed: armed and heating from each re-arm until the end or the next fault (on
+    # a loaded 2-core host the link can be starved again soon after; CI once saw a second
+    # fault 48 cycles after the first re-arm), and every later fault was recovered as well
     events = msgs[Topics.EVENTS]
     later = [e["cycle"] for e in events if e.get("level") == "error"
              and e["cycle"] > rearm["cycle"]]
-    end = later[0] if later else math.inf
-    after = [m for m in msgs[Topics.CONTROL] if rearm["cycle"] < m["cycle"] < end]
+    rearms = [e["cycle"] for e in events if e["cause"] == "rearm"
+              and e["cycle"] >= rearm["cycle"]]
+    assert all(any(r > c for r in rearms) for c in later), (later, rearms)
+    stretches = armed_stretches(rearms, later)
+    after = [m for m in msgs[Topics.CONTROL]
+             if any(lo < m["cycle"] < hi for lo, hi in stretches)]
     assert len(after) > 50 and all(m["safety"] == "armed" for m in after)
     assert max(m["duty"] for m in after) > 0.05
-    rearms = [e["cycle"] for e in events if e["cause"] == "rearm"]
-    assert all(any(r > c for r in rearms) for c in later), (later, rearms)
-    mcu = [m for m in msgs[Topics.MCU] if rearm["cycle"] + 5 < m.get("cycle", -1) < end
-           and not m.get("final")]
+    mcu = [m for m in msgs[Topics.MCU] if not m.get("final")
+           and any(lo + 5 < m.get("cycle", -1) < hi for lo, hi in stretches)]
     assert mcu and np.mean([m["armed"] for m in mcu]) > 0.95
     # the re-arm starts warm: no cold-observer burst above the reference
     angle = {m["cycle"]: m for m in msgs[Topics.ANGLE]}
