@@ -146,7 +146,7 @@ def test_workflows_never_print_exit_or_parse_a_command_line() -> None:
 
 
 @pytest.mark.parametrize("script", ["lag_study", "iismc_study", "bench_core", "bench_link",
-                                    "estimate_freeze"])
+                                    "estimate_freeze", "pair_switch_trace"])
 def test_a_benchmark_runs_from_a_checkout(script: str, tmp_path: pathlib.Path) -> None:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     r = subprocess.run([sys.executable, str(REPO / "benchmarks" / f"{script}.py"), "--help"],
