@@ -8,11 +8,18 @@ controller:
   kind: pair-iismc               # pair-iismc | pair-pi (two channels: A on pin 9, B on pin 10)
   hrnn_model: hrnn-pair-a.json   # tendon A's HRNN (smactl train --sim --pair-tendon a)
   v_max_volts: 4.0               # per tendon
+  # The tuned pair (config/tuned-gains-pair.yaml: both controllers tuned alike on three tuning
+  # plants, never this one; docs/control.md, "bidirectional Table 2, tuned vs tuned"). The
+  # untuned law is one step away: delete observer_l and smc (their defaults are the paper's
+  # gains) and set bias_temp_c 49 and pair_pi {kp: 45, ki: 15, bias_volts: 0}.
+  observer_l: 1405.790467778218
+  smc: {k_switch: 55.3975981928613, phi: 32.95474095756785, lambda_p: 50.0,
+        lambda_i: 8.533773766390723}
   pair_iismc:
     hrnn_model_b: hrnn-pair-b.json
-    bias_temp_c: 49.0            # the idle tendon's co-contraction bias (20 = t_inf: none)
+    bias_temp_c: 49.656128902139784  # the idle tendon's co-contraction bias (20 = t_inf: none)
     assist: 1.0
-  pair_pi: {kp: 45.0, ki: 15.0, bias_volts: 0.0}
+  pair_pi: {kp: 3459.037887021589, ki: 1595.0919040549475, bias_volts: 0.6631379143000818}
 
 reference:
   kind: sine                     # sine | ramp | step | constant | csv

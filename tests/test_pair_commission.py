@@ -206,7 +206,7 @@ def test_the_commissioned_pair_config_loads_and_tracks_both_ways(
     assert res.faults == 0
     assert np.max(res.true_deg) > 10.0 and np.min(res.true_deg) < -10.0  # both ways
     val = _stage(ctx, "validate")["outputs"]
-    assert val["baseline_rms_error_deg"] < 2.0  # the shipped pair (docs/control.md: ~1°)
+    assert val["baseline_rms_error_deg"] < 2.0  # the shipped pair (docs/results.md: 0.12°)
     assert math.isfinite(val["rms_error_deg"]) and val["rms_error_deg"] < 10.0
     report = replay(val["logs"]["commissioned"])  # the log alone rebuilds both tendons' models
     assert report.identical and report.controller == "pair-iismc", report.summary()

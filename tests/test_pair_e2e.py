@@ -27,10 +27,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 RATE_HZ = 50.0
 DURATION_S = 30.0
 # RMS error bound over [5, 30) s of the 0.05 Hz sine −20…+20° (a period and a quarter, after the
-# rise from straight). Measured in lockstep with the same controller, plant and tracker noise:
-# 0.80° over the second period; the real pty, socket and scheduling add jitter. 3° is 15 % of
-# the amplitude: a pair driven on one channel, with swapped channels or a stale angle, cannot
-# follow the negative half at all (errors of 10–20° there).
+# rise from straight). Measured in lockstep with the same controller (config/sim-pair.yaml's
+# tuned gains), plant and tracker noise: 0.12° over the second period (`smactl demo
+# --controller pair-iismc`; 0.80° with the untuned law); through the daemon 0.16–0.18°; the
+# real pty, socket and scheduling add jitter. 3° is 15 % of the amplitude: a pair driven on
+# one channel, with swapped channels or a stale angle, cannot follow the negative half at all
+# (errors of 10–20° there).
 RMS_BOUND_DEG = 3.0
 
 

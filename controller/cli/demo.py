@@ -40,7 +40,8 @@ def add_cli(subparsers: Any) -> None:
                    help="reference shape, 5°–25°")
     p.add_argument("--freq", type=argtypes.positive, default=0.05, help="reference frequency, Hz")
     p.add_argument("--periods", type=argtypes.positive, default=2.0,
-                   help="run length in reference periods (the RMS is over the last one)")
+                   help="run length in reference periods (the RMS is over the last one; "
+                        "under 2, over the whole run)")
     p.add_argument("--model", type=pathlib.Path, default=DEFAULT_MODEL, help="HRNN model file")
     p.add_argument("--logs", type=pathlib.Path, default=pathlib.Path("logs"),
                    help="folder for the MCAP log and its PNG")
@@ -92,7 +93,8 @@ def _cli(args: argparse.Namespace) -> int:
     print(
         f"{args.controller} tracking a {args.freq} Hz {args.reference} "
         f"({'−20…+20' if pair else '5–25'}°): RMS error"
-        f" {rms:.3f}° over the last period, RMS voltage {rms_v:.2f} V"
+        f" {rms:.3f}° over {'the last period' if t0 > 0 else 'the whole run'},"
+        f" RMS voltage {rms_v:.2f} V"
     )
     print(f"wrote {mcap_path}\nwrote {png}")
     if args.json is not None:
