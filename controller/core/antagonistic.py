@@ -11,7 +11,9 @@ pair").
 
 **Antagonistic IISMC** (:class:`PairIismc`), per step:
 
-1. *Observers* (eq 15), one per tendon, on that tendon's own applied voltage and thermal model.
+1. *Observers* (eq 15), one per tendon, on that tendon's own applied voltage and thermal model
+   (eq 13, or the two-node tendon + sleeve model of ``controller.core.thermal``, which then
+   also gives that tendon's u_eq, reachable Tr and bias voltage, as for one tendon).
    The measured angle enters tendon X's observer as ``max(0, s_X θm)`` (its bend), and only
    while the other tendon's observed HRNN angle is below ``OTHER_QUIET_DEG`` (its model was
    trained with the other at its bias: when the other pulls, the angle is not X's to explain);
@@ -50,7 +52,7 @@ from smactl.controller.core.hrnn import FloatArray, HrnnModel
 from smactl.controller.core.observer import ObserverState, initial_observer, observer_step
 from smactl.controller.core.pi import PiGains
 from smactl.controller.core.smc import SmcGains, SmcState, reachable_temp_ref, smc_step
-from smactl.controller.core.thermal import ThermalModel
+from smactl.controller.core.thermal import AnyThermal, ThermalModel, TwoNodeThermal
 
 #: the shipped per-tendon HRNNs of config/plant-pair.yaml's pair (A, B), in the config folder
 DEFAULT_MODEL_B = "hrnn-pair-b.json"
@@ -64,11 +66,15 @@ DEFAULT_BIAS_TEMP_C = 49.0
 SIDES = (1.0, -1.0)  # A, B
 
 
-def bias_volts(thermal: ThermalModel, bias_temp_c: float, v_max_volts: float = math.inf
+def bias_volts(thermal: AnyThermal, bias_temp_c: float, v_max_volts: float = math.inf
                ) -> float:
-    """The steady voltage that holds a tendon of eq-13 model ``thermal`` at ``bias_temp_c``
-    (√(h (T_bias − T∞) / ĝ)), at most ``v_max_volts``; 0 V where the bias is at or below T∞."""
-    u = thermal.h_per_s * (bias_temp_c - thermal.t_inf_c) / thermal.g_hat
+    """The steady voltage that holds a tendon of model ``thermal`` at ``bias_temp_c``
+    (eq 13: √(h (T_bias − T∞) / ĝ); two nodes: √((T_bias − T∞) / the steady rise per V²)), at
+    most ``v_max_volts``; 0 V where the bias is at or below T∞."""
+    if isinstance(thermal, TwoNodeThermal):
+        u = (bias_temp_c - thermal.t_inf_c) / thermal.steady_gain_k_per_v2
+    else:
+        u = thermal.h_per_s * (bias_temp_c - thermal.t_inf_c) / thermal.g_hat
     return min(math.sqrt(max(u, 0.0)), v_max_volts)
 
 
@@ -121,8 +127,8 @@ class PairIismc:
 
     model_a: HrnnModel
     model_b: HrnnModel
-    thermal_a: ThermalModel = field(default_factory=ThermalModel)
-    thermal_b: ThermalModel = field(default_factory=ThermalModel)
+    thermal_a: AnyThermal = field(default_factory=ThermalModel)
+    thermal_b: AnyThermal = field(default_factory=ThermalModel)
     gains: SmcGains = field(default_factory=SmcGains)
     gain_l: float = defaults.L_OBSERVER
     v_max_volts: float = 4.0
@@ -144,7 +150,7 @@ class PairIismc:
         return self.model_a, self.model_b
 
     @property
-    def thermals(self) -> tuple[ThermalModel, ThermalModel]:
+    def thermals(self) -> tuple[AnyThermal, AnyThermal]:
         return self.thermal_a, self.thermal_b
 
     def bias_volts(self, i: int) -> float:
@@ -162,7 +168,8 @@ class PairIismc:
         """The state to arm with after the controller last ran ``idle_s`` ago from ``previous``
         (both outputs zero since; the runtime's re-arm, ``controller.runtime.cycle``): each
         tendon's observer cooled at 0 V over ``idle_s`` (eq 14 with V = 0: T∞ + (To − T∞)·
-        e^(−h·idle_s)), its HRNN states stepped down to that
+        e^(−h·idle_s); with two nodes both nodes' exact free response), its HRNN states
+        stepped down to that
         temperature from where they were (the cooling path the hysteresis took), the inverse
         from the same states, the SMC integrals at zero and no previous voltage. With no
         history (the first arm), the cold tendons of ``initial_state()``. Why: a re-armed pair
@@ -177,11 +184,18 @@ class PairIismc:
         obs = []
         for i, (m, th) in enumerate(zip(self.models, self.thermals, strict=True)):
             prev = previous.obs[i]
-            temp_c = th.t_inf_c + (prev.temp_c - th.t_inf_c) * math.exp(-th.h_per_s * idle_s)
-            if not math.isfinite(temp_c):
+            sleeve_c: float | None = None
+            if isinstance(th, TwoNodeThermal):
+                before = th.t_inf_c if prev.sleeve_c is None else prev.sleeve_c
+                temp_c, sleeve_c = th.free_response(prev.temp_c, before, idle_s)
+            else:
+                temp_c = th.t_inf_c + (prev.temp_c - th.t_inf_c) * math.exp(-th.h_per_s
+                                                                            * idle_s)
+            if not math.isfinite(temp_c) or (sleeve_c is not None
+                                             and not math.isfinite(sleeve_c)):
                 return cold
             f, _ = hrnn.step(m, prev.f, temp_c)
-            obs.append(ObserverState(temp_c, f, hrnn.output(m, f)))
+            obs.append(ObserverState(temp_c, f, hrnn.output(m, f), sleeve_c=sleeve_c))
         return PairIismcState((obs[0], obs[1]), (obs[0].f.copy(), obs[1].f.copy()),
                               (SmcState(), SmcState()))
 
@@ -214,12 +228,12 @@ class PairIismc:
         for i in (0, 1):
             t_ref[i] = reachable_temp_ref(thermals[i], state.smc[i].temp_ref_prev_c,
                                           obs[i].temp_c, t_ref[i], dt, self.v_max_volts,
-                                          self.tr_slew_fraction)
+                                          self.tr_slew_fraction, sleeve_c=obs[i].sleeve_c)
         # 3. eq (10) per tendon, then the distribution law
         smc, outs = [], []
         for i in (0, 1):
             s, o = smc_step(self.gains, thermals[i], state.smc[i], obs[i].temp_c, t_ref[i], dt,
-                            self.v_max_volts)
+                            self.v_max_volts, sleeve_c=obs[i].sleeve_c)
             smc.append(s)
             outs.append(o)
         u_max = self.v_max_volts * self.v_max_volts
@@ -309,6 +323,9 @@ class PairIismcConfig:
         "min": 0, "max": 100, "doc": "x the active tendon's unmet cooling demand given to B"})
     thermal_b: ThermalModel | None = field(default=None, metadata={
         "doc": "tendon B's eq-13 model (null: controller.thermal for both)"})
+    thermal_sleeve_b: TwoNodeThermal | None = field(default=None, metadata={
+        "doc": "tendon B's two-node model (null: thermal_b's eq 13; with thermal_b null too, "
+               "A's model, controller.thermal_sleeve or controller.thermal)"})
 
 
 @dataclass(frozen=True)

@@ -71,12 +71,21 @@ def _iismc(cfg: Any, model: hrnn.HrnnModel | None) -> Controller:
                  thermal_sleeve=getattr(cfg, "thermal_sleeve", None))
 
 
+def pair_thermals(cfg: Any) -> tuple[Any, Any]:
+    """Tendon A's and B's thermal models from a ``pair-iismc`` controller section: A's is
+    ``thermal_sleeve`` (two nodes) or ``thermal``; B's ``pair_iismc.thermal_sleeve_b``, else
+    ``pair_iismc.thermal_b``, else A's (a symmetric pair shares one model)."""
+    a = getattr(cfg, "thermal_sleeve", None) or cfg.thermal
+    pc = cfg.pair_iismc
+    return a, pc.thermal_sleeve_b or pc.thermal_b or a
+
+
 def _pair_iismc(cfg: Any, models: Any) -> Controller:
     model_a, model_b = models
     pc = cfg.pair_iismc
-    return PairIismc(model_a, model_b, cfg.thermal, pc.thermal_b or cfg.thermal, cfg.smc,
-                     cfg.observer_l, cfg.v_max_volts, pc.bias_temp_c, pc.assist,
-                     cfg.inverse_tol_norm)
+    thermal_a, thermal_b = pair_thermals(cfg)
+    return PairIismc(model_a, model_b, thermal_a, thermal_b, cfg.smc, cfg.observer_l,
+                     cfg.v_max_volts, pc.bias_temp_c, pc.assist, cfg.inverse_tol_norm)
 
 
 def _pair_pi(cfg: Any, _models: Any) -> Controller:

@@ -36,9 +36,9 @@ and the bend towards it, ``LoggedRun.tendon``), with the same files, resuming an
    validation figure.
 
 Left out (docs/commissioning.md, "An antagonistic pair"): the bench (the open-loop runs through
-the daemon), the two-node model in the commissioned controller (``PairIismc`` takes eq 13: a
-tendon where two nodes were chosen gets the first-order summary, said in the verdict), the
-inverse HRNN's bound (8) (the pair controller logs no u_eq), tuning.
+the daemon), the inverse HRNN's bound (8) (the pair controller logs no u_eq), tuning. A tendon
+where two nodes were chosen gets its two-node model in the commissioned config, the one its
+HRNN's training temperatures came from.
 """
 
 from __future__ import annotations
@@ -146,46 +146,62 @@ def per_tendon(fn: StageFn, tendon: str, hold: Callable[[Context, str], float] |
 # --- tune (skipped): the commissioned config ---------------------------------------------------
 
 
-def _thermal_dict(res: dict[str, Any]) -> tuple[dict[str, float], bool]:
-    """The tendon's eq-13 model for the pair controller, and whether two nodes had been chosen
-    (the pair controller takes eq 13: then the two-node model's first-order summary)."""
+def _floats(model: Any) -> dict[str, float]:
+    return {k: float(v) for k, v in dataclasses.asdict(model).items()}
+
+
+def tendon_thermal_sections(res: dict[str, Any]) -> tuple[dict[str, float],
+                                                          dict[str, float] | None]:
+    """A tendon's identified models for the pair controller: its eq-13 section (with two
+    nodes, the two-node model's first-order summary) and its two-node section (None: one
+    node), as the single tendon's ``controller.thermal`` and ``thermal_sleeve``."""
     thermal, sleeve = co.controller_thermal(res)
-    return {k: float(v) for k, v in dataclasses.asdict(thermal).items()}, sleeve is not None
+    return _floats(thermal), None if sleeve is None else _floats(sleeve)
 
 
 def write_pair_config(ctx: Context) -> tuple[pathlib.Path, list[str]]:
     """``DIR/commissioned.yaml``: the input config as a pair-iismc with the trained models and
-    the identified thermal models (A: ``controller.thermal``, B: ``pair_iismc.thermal_b``);
-    the input's gains. Returns the path and the tendons whose two-node model was summarised."""
+    the identified thermal models (A: ``controller.thermal`` and, with two nodes,
+    ``controller.thermal_sleeve``; B: ``pair_iismc.thermal_b`` and ``thermal_sleeve_b``), the
+    model each tendon's HRNN was trained on; the input's gains. Returns the path and the
+    tendons with two nodes."""
     data = co.input_config(ctx)
     section = dict(data.get("controller") or {})
     pair = dict(section.get("pair_iismc") or {})
-    (th_a, two_a), (th_b, two_b) = (_thermal_dict(ctx.results[f"identify-{x}"])
-                                    for x in TENDONS)
+    (th_a, sl_a), (th_b, sl_b) = (tendon_thermal_sections(ctx.results[f"identify-{x}"])
+                                  for x in TENDONS)
     models = {x: pathlib.Path(ctx.results[f"train-{x}"]["outputs"]["model"]) for x in TENDONS}
     section.update(kind="pair-iismc", hrnn_model=os.path.relpath(models["a"], ctx.out),
                    thermal=th_a)
+    # an input's sleeve is not this beam's: only what was identified here
     section.pop("thermal_sleeve", None)
+    pair.pop("thermal_sleeve_b", None)
+    if sl_a is not None:
+        section["thermal_sleeve"] = sl_a
     pair.update(hrnn_model_b=os.path.relpath(models["b"], ctx.out), thermal_b=th_b)
+    if sl_b is not None:
+        pair["thermal_sleeve_b"] = sl_b
     section["pair_iismc"] = pair
     data["controller"] = section
     path = co.write_commissioned_yaml(ctx, data, (
-        "controller.kind pair-iismc, controller.thermal (tendon A's, identified), "
-        "controller.pair_iismc.thermal_b (tendon B's), controller.hrnn_model and "
+        "controller.kind pair-iismc, controller.thermal (tendon A's, identified; with "
+        "controller.thermal_sleeve where two nodes were chosen), controller.pair_iismc."
+        "thermal_b (tendon B's; thermal_sleeve_b likewise), controller.hrnn_model and "
         "pair_iismc.hrnn_model_b (trained); the gains are the input's (pair tuning skipped)"))
-    return path, [x.upper() for x, two in zip(TENDONS, (two_a, two_b), strict=True) if two]
+    return path, [x.upper() for x, sl in zip(TENDONS, (sl_a, sl_b), strict=True)
+                  if sl is not None]
 
 
 def stage_tune(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
-    path, summarised = write_pair_config(ctx)
+    path, two_node = write_pair_config(ctx)
     text = ("no tuning for a pair yet (pair tuning is built separately): the input config's "
             f"gains (smc, observer_l, pair_iismc.assist) kept; wrote {path.name}")
-    if summarised:
-        text += (f"; tendon {', '.join(summarised)}: two nodes identified, but the pair "
-                 "controller takes eq 13: its first-order summary is written")
+    if two_node:
+        text += (f"; tendon {', '.join(two_node)}: the two-node model identified, written "
+                 "for its observer, u_eq and Tr limits")
     ctx.say(f"  {text}")
     return {"config": str(path), "skipped": True,
-            "two_node_summarised": summarised}, cm.Verdict("skipped", text)
+            "two_node": two_node}, cm.Verdict("skipped", text)
 
 
 # --- validate --------------------------------------------------------------------------------
