@@ -199,6 +199,22 @@ class PairIismc:
         return PairIismcState((obs[0], obs[1]), (obs[0].f.copy(), obs[1].f.copy()),
                               (SmcState(), SmcState()))
 
+    def predicted_change_deg(self, state: PairIismcState, dt: float) -> float:
+        """How far the models expect the pair's angle to move by the next sample, ``dt`` after
+        the step that made ``state`` (the safety filter's model check,
+        ``controller.runtime.safety``): each tendon's observer advanced with the voltage it
+        applied and no measurement (L = 0), its HRNN's change of the bend towards it, A's
+        positive and B's negative (θ = θ_A − θ_B while one pulls and the other idles at its
+        bias, the condition the models were trained in)."""
+        tabs = self._tabs  # type: ignore[attr-defined]
+        change = 0.0
+        for i, (m, th) in enumerate(zip(self.models, self.thermals, strict=True)):
+            before = state.obs[i]
+            after = observer_step(m, tabs[i], th, 0.0, before, state.volts_prev[i], 0.0, dt)
+            change += SIDES[i] * float(m.norm.norm_to_angle(after.angle_norm)
+                                       - m.norm.norm_to_angle(before.angle_norm))
+        return change
+
     def step(self, state: PairIismcState, measurement: float, reference: float, dt: float
              ) -> tuple[PairIismcState, PairStepResult]:
         tabs = self._tabs  # type: ignore[attr-defined]

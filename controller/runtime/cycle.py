@@ -166,9 +166,9 @@ def restart_state(controller: Controller, measured_deg: float, previous: Any = N
 
 def predicted_change_deg(controller: Controller, state: CycleState, dt_s: float) -> float:
     """How far the controller's model expects the angle to move by this cycle's sample, or NaN
-    (no model check): only a controller with ``predicted_change_deg`` (the IISMC's observer;
-    not the PI or open loop), and only when it ran on the previous cycle (its state then
-    describes the beam up to now, on the angle it was given)."""
+    (no model check): only a controller with ``predicted_change_deg`` (the IISMC's observer,
+    the pair IISMC's two; not the PI, the PI pair or open loop), and only when it ran on the
+    previous cycle (its state then describes the beam up to now, on the angle it was given)."""
     predict = getattr(controller, "predicted_change_deg", None)
     if predict is None or state.idle_s != 0.0 or state.finished:
         return math.nan

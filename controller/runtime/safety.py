@@ -28,7 +28,8 @@ the beam to have moved that far, within ``max_stale_cycles``) or faults as ``tra
 
 **The model check** (``tracker_model``), when the controller has a model of the beam (the
 IISMC: ``predicted_change_deg``, its observer advanced over the cycle with the voltage it
-applied and without the measurement) and ran on the previous cycle. The model's angle for this
+applied and without the measurement; the pair IISMC: both tendons' observers so, A's bend
+minus B's) and ran on the previous cycle. The model's angle for this
 sample is the angle the controller used last cycle moved as the model says,
 ``θ̂ = θ_accepted + Δθ_model``, and the innovation is ``ν = θ − θ̂``. Using the *increment* of the
 model, not the observer's own angle θo, removes the observer's steady lag behind θm (it is

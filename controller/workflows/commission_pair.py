@@ -31,7 +31,7 @@ and the bend towards it, ``LoggedRun.tendon``), with the same files, resuming an
    scored) through ``run_sim`` with the commissioned config (loaded and built as the daemon
    would), and the shipped pair config (config/sim-pair.yaml: its models and gains) on the same
    run as the baseline; the tracking verdict as one tendon's; the safety window check as one
-   tendon's (the pair controllers make no model check: off).
+   tendon's (the pair IISMC's model check: ``PairIismc.predicted_change_deg``).
 6. ``report``  ``DIR/report.md`` with per-tendon identification and HRNN figures and the
    validation figure.
 
