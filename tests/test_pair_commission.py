@@ -107,6 +107,14 @@ def test_one_tendons_view_of_a_pair_log(b_step_log: pathlib.Path) -> None:
 # --- bad inputs: clear errors before anything runs ---------------------------------------------
 
 
+def test_the_bench_is_not_refused_for_a_pair() -> None:
+    """Without --sim the pair's runs go through the daemon (tests/test_pair_identify_daemon.py
+    runs one against `smactl sim`): the input check has nothing of the simulator to check."""
+    import types
+
+    assert cp.check_pair(types.SimpleNamespace(sim=False)) is None  # type: ignore[arg-type]
+
+
 def _config(tmp_path: pathlib.Path, kind: str, plant: str) -> pathlib.Path:
     data = yaml.safe_load(PAIR_CONFIG.read_text(encoding="utf-8"))
     data["controller"]["kind"] = kind
@@ -119,7 +127,6 @@ def _config(tmp_path: pathlib.Path, kind: str, plant: str) -> pathlib.Path:
 @pytest.mark.parametrize(("kind", "plant", "sim", "message"), [
     ("pair-iismc", "plant.yaml", True, "drives a tendon pair but sim.plant"),
     ("pair-pi", "plant.yaml", True, "is one tendon"),
-    ("pair-iismc", "plant-pair.yaml", False, "simulator only"),
     ("iismc", "plant-pair.yaml", True, "set controller.kind: pair-iismc"),
 ])
 def test_a_mismatched_config_is_a_clear_error(tmp_path: pathlib.Path, kind: str, plant: str,

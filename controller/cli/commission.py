@@ -6,8 +6,8 @@
 
 Argparse and printing around ``controller.workflows.commission`` (whose docstring lists the
 stages, resuming and the bench time). A config whose ``controller.kind`` drives a tendon pair
-(``pair-iismc``, ``pair-pi``; e.g. config/sim-pair.yaml) commissions the pair, with ``--sim``
-(``controller.workflows.commission_pair``: per-tendon stages).
+(``pair-iismc``, ``pair-pi``; e.g. config/sim-pair.yaml) commissions the pair, on the bench or
+with ``--sim`` (``controller.workflows.commission_pair``: per-tendon stages).
 """
 
 from __future__ import annotations

@@ -210,8 +210,10 @@ def run_profile(ctx: Context, profile: Any, kind: str, stage: str, seed: int,
         if ctx.cool_s > 0:
             ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
             time.sleep(ctx.cool_s)
+        drive = None if ctx.tendon is None else PairDrive(ctx.tendon, ctx.hold_volts)
         path = ident.run_daemon_and_log(profile, ctx.config, kind,
-                                        show_progress=ctx.show_progress, excitation=excitation)
+                                        show_progress=ctx.show_progress, excitation=excitation,
+                                        drive=drive)
     from smactl.controller.runlog.reader import read_run
 
     run = read_run(path)

@@ -2,8 +2,9 @@
 
 Chosen by the config's controller, not a flag: a ``controller.kind`` that drives two channels
 (``pair-iismc``, ``pair-pi``; ``controller.core.registry``) commissions the pair, and the result
-is always a ``pair-iismc`` config (what the models and thermal models are for). Simulator only
-(``--sim``), on the config's own pair plant (``sim.plant``: a pair file; no ``--plant``).
+is always a ``pair-iismc`` config (what the models and thermal models are for). With ``--sim``
+on the config's own pair plant (``sim.plant``: a pair file; no ``--plant``); without, on the
+bench: the open-loop runs and the validation go through the daemon.
 
 The stages run the single tendon's stage functions (``controller.workflows.commission``) on a
 view of the context for one tendon (:func:`tendon_view`: its profiles drive that tendon through
@@ -35,8 +36,9 @@ and the bend towards it, ``LoggedRun.tendon``), with the same files, resuming an
 6. ``report``  ``DIR/report.md`` with per-tendon identification and HRNN figures and the
    validation figure.
 
-Left out (docs/commissioning.md, "An antagonistic pair"): the bench (the open-loop runs through
-the daemon), the inverse HRNN's bound (8) (the pair controller logs no u_eq), tuning. A tendon
+Left out (docs/commissioning.md, "An antagonistic pair"): the inverse HRNN's bound (8) (the
+pair controller logs no u_eq), tuning; on the bench, the shipped pair as a validation baseline
+(it is the simulator's). A tendon
 where two nodes were chosen gets its two-node model in the commissioned config, the one its
 HRNN's training temperatures came from.
 """
@@ -74,14 +76,14 @@ def is_pair_config(config: pathlib.Path) -> bool:
 
 
 def check_pair(ctx: Context) -> None:
-    """The pair's inputs (StageError for a person): the simulator, the config's own plant, and
-    that plant a pair."""
+    """The pair's inputs (StageError for a person): with ``--sim``, the config's own plant, and
+    that plant a pair (on the bench the runs go through the daemon to the config's MCU and
+    tracker, whose two PWM channels the pair controller's link checks at the handshake)."""
     from smactl.controller.workflows.simrun import load_sim_config
     from smactl.sim.plant.pair_params import is_pair_file
 
     if not ctx.sim:
-        raise StageError("commissioning a tendon pair runs on the simulator only (--sim): the "
-                         "bench's open-loop pair runs are not built yet")
+        return
     if ctx.plant_factory is not None or ctx.plant_params is not None:
         raise StageError("commissioning a tendon pair uses the config's own pair plant "
                          "(sim.plant); --plant is not supported for a pair")
@@ -236,11 +238,58 @@ def _run_validation(ctx: Context, config: pathlib.Path, label: str) -> tuple[Any
     return res, str(path)
 
 
+def _bench_validation(ctx: Context, commissioned: pathlib.Path
+                      ) -> tuple[float, float, str, dict[str, np.ndarray]]:
+    """The validation reference through the daemon with the commissioned config, scored on the
+    measured angle (no true angle on hardware): (RMS, window peak, log, arrays)."""
+    import time
+
+    import yaml
+
+    from smactl.controller.runlog.reader import read_run
+    from smactl.controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
+
+    kind, f, lo, hi = VALIDATION
+    data = yaml.safe_load(commissioned.read_text(encoding="utf-8"))
+    data["reference"] = {"kind": kind, "freq_hz": f, "low_deg": lo, "high_deg": hi,
+                         "duration_s": 2.0 / f}
+    vpath = ctx.out / "validate.yaml"
+    vpath.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    if ctx.cool_s > 0:
+        ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
+        time.sleep(ctx.cool_s)
+    started: list[Daemon] = []
+    code = run_daemon(vpath, on_started=started.append)
+    if code != EXIT_OK or not started or started[0].logger is None:
+        raise StageError(f"the validation run through the daemon stopped with exit code {code}")
+    run = read_run(started[0].logger.path)
+    ctx.bench_s += float(run.t_s[-1] - run.t_s[0]) + ctx.cool_s
+    ctx.say(f"  commissioned: wrote {run.path}")
+    w = (run.t_s >= 1.0 / f) & np.isfinite(run.measured_deg)
+    rms = float(np.sqrt(np.mean((run.reference_deg[w] - run.measured_deg[w]) ** 2)))
+    arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg,
+              "angle_deg": run.measured_deg, "volts": run.volts,
+              "volts_b": run.volts_b if run.volts_b is not None else np.full_like(run.volts,
+                                                                                 np.nan)}
+    return rms, started[0].safety_state.window_peak_deg, str(run.path), arrays
+
+
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
     from smactl.controller.config import shipped
 
     period = validation_reference().period_s
     commissioned = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
+    if not ctx.sim:  # the bench: the commissioned config through the daemon, no baseline
+        rms, peak, log, arrays = _bench_validation(ctx, commissioned)
+        np.savez(ctx.out / "validation.npz", **arrays)
+        window = co.set_window_limit(ctx, peak)
+        verdict = cm.validation_verdict(rms, None, VALIDATION[3] - VALIDATION[2])
+        ctx.say(f"  {verdict}")
+        return ({"reference": VALIDATION[0], "freq_hz": VALIDATION[1], "low_deg": VALIDATION[2],
+                 "high_deg": VALIDATION[3], "rms_error_deg": rms,
+                 "baseline_rms_error_deg": None, "faults": None,
+                 "tracking": dataclasses.asdict(verdict), "window_peak_deg": peak,
+                 "drift_window_limit_deg": window, "logs": {"commissioned": log}}, verdict)
     res, log = _run_validation(ctx, commissioned, "commissioned")
     base, base_log = _run_validation(ctx, shipped.data_file(SHIPPED_PAIR_CONFIG), "baseline")
     ctx.bench_s += float(res.time_s[-1] + 0.02)

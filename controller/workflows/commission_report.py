@@ -249,15 +249,18 @@ def write_report(out: pathlib.Path, res: dict[str, Any],
 
 
 def fig_pair_validation(out: pathlib.Path, res: dict[str, Any]) -> pathlib.Path | None:
-    """The pair's validation: tracking both ways (reference, commissioned, shipped pair) and
-    both tendons' voltages."""
+    """The pair's validation: tracking both ways (reference, commissioned, and the shipped pair
+    on the simulator; on the bench the measured angle, no baseline) and both tendons'
+    voltages."""
     def traces(ax: Any, d: Any, v: dict[str, Any]) -> None:
-        ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
-                   label=f"shipped pair ({v['baseline_rms_error_deg']:.3f}°)")
+        if "baseline_deg" in d:
+            ax[0].plot(d["t_s"], d["baseline_deg"], "C3", lw=0.9,
+                       label=f"shipped pair ({v['baseline_rms_error_deg']:.3f}°)")
         for key, style, label in (("volts", "C0", "commissioned A"), ("volts_b", "C0--", "B"),
                                   ("baseline_volts", "C3", "shipped A"),
                                   ("baseline_volts_b", "C3--", "B")):
-            ax[1].plot(d["t_s"], d[key], style, lw=0.8, label=label)
+            if key in d:
+                ax[1].plot(d["t_s"], d[key], style, lw=0.8, label=label)
         ax[0].set_ylabel("angle (°; + towards A)")
         ax[1].legend(fontsize=7, ncol=4)
 

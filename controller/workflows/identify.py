@@ -147,11 +147,14 @@ def run_daemon_and_log(
     *,
     show_progress: bool = True,
     excitation: str | None = None,
+    drive: PairDrive | None = None,
 ) -> pathlib.Path:
     """Run ``profile`` through the daemon loop (``smactl run``'s) with the devices of
     ``config``; returns the MCAP log's path. ConfigError for a bad config, ValueError (for a
     person) if the run failed. ``excitation`` (train / test) is attached as
-    ``excitation.yaml`` so that ``smactl train`` keeps the run's role."""
+    ``excitation.yaml`` so that ``smactl train`` keeps the run's role. ``drive``: a tendon
+    pair's run (``PairOpenLoop``: the profile on ``drive.tendon``, the other held at
+    ``drive.hold_volts``), for a config whose controller drives a pair (two PWM channels)."""
     from smactl.controller.config.daemon_config import load_daemon_config
     from smactl.controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
     from smactl.controller.runtime.progress import Progress
@@ -176,9 +179,10 @@ def run_daemon_and_log(
     try:
         code = run_daemon(
             config, duration_s=profile.duration_s + DAEMON_MARGIN_S,
-            controller=OpenLoop(profile), on_started=started.append,
+            controller=OpenLoop(profile) if drive is None else PairOpenLoop(profile, drive),
+            on_started=started.append,
             extra_attachments={
-                OPENLOOP_ATTACHMENT: profile_yaml(profile, dt_s).encode(),
+                OPENLOOP_ATTACHMENT: profile_yaml(profile, dt_s, drive).encode(),
                 **({EXCITATION_ATTACHMENT: excitation_yaml(excitation, profile)}
                    if excitation else {})})
     finally:
