@@ -144,16 +144,44 @@ def table(rows: list[dict[str, Any]]) -> str:
 def timing(out: pathlib.Path, budget: int, workers_list: list[int],
            w: dict[str, float]) -> list[dict[str, Any]]:
     rows = []
+    cores = os.cpu_count() or 1
     for nw in workers_list:
-        if nw > (os.cpu_count() or 1):
-            rows.append({"workers": nw, "wall_s": None,
-                         "note": f"not measurable: {os.cpu_count()} cores"})
-            continue
         r = tune_one("pi", 0, budget, nw, out, w, tag=f"-w{nw}-b{budget}")
-        rows.append({"workers": nw, "wall_s": r["wall_s"], "score": r["score"],
-                     "load_avg": r["load_avg"]})
+        rows.append({"workers": nw, "cores": cores, "wall_s": r["wall_s"], "score": r["score"],
+                     "load_avg": r["load_avg"],
+                     **({"note": f"{nw} processes on {cores} cores"} if nw > cores else {})})
     (out / "timing.json").write_text(json.dumps(rows, indent=1))
     return rows
+
+
+def plot_timing(rows: list[dict[str, Any]], path: pathlib.Path) -> pathlib.Path:
+    """Wall time against worker processes, with the ideal 1/n from one process."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = sorted((r for r in rows if r.get("wall_s")), key=lambda r: r["workers"])
+    n = [r["workers"] for r in rows]
+    wall = [r["wall_s"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(n, wall, "o-", label="measured")
+    if rows and rows[0]["workers"] == 1:
+        ax.plot(n, [wall[0] / k for k in n], "k--", lw=0.8, label="ideal (1 process / n)")
+    cores = rows[0].get("cores") if rows else None
+    if cores:
+        ax.axvline(cores, color="grey", lw=0.8, ls=":", label=f"{cores} cores")
+    ax.set_xlabel("worker processes")
+    ax.set_ylabel("wall time (s)")
+    ax.set_xticks(n)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Ensemble tuning of the PI: wall time against workers")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -167,7 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", type=pathlib.Path, default=None, help="PNG of best vs evaluations")
     p.add_argument("--timing", action="store_true", help="wall time vs workers (PI)")
     p.add_argument("--timing-budget", type=int, default=10)
-    p.add_argument("--timing-workers", type=int, nargs="*", default=[1, 2, 4])
+    p.add_argument("--timing-workers", type=int, nargs="*", default=[1, 2, 4],
+                   help="process counts (more than the cores: measured oversubscribed)")
+    p.add_argument("--timing-plot", type=pathlib.Path, default=None,
+                   help="PNG of wall time against workers")
     return p
 
 
@@ -175,8 +206,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     w = weights(args.out)
     if args.timing:
-        for r in timing(args.out, args.timing_budget, args.timing_workers, w):
+        rows = timing(args.out, args.timing_budget, args.timing_workers, w)
+        for r in rows:
             print(r, flush=True)
+        if args.timing_plot is not None:
+            print(f"wrote {plot_timing(rows, args.timing_plot)}")
         return 0
     for seed in args.seeds:
         for kind in args.kinds:

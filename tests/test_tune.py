@@ -355,3 +355,13 @@ def test_lag_study_table_and_plot(tmp_path: pathlib.Path) -> None:
     assert "two-node" in table
     png = ls.plot(rows, tmp_path / "ratio.png")
     assert png.stat().st_size > 10_000
+
+
+def test_the_timing_plot_draws_wall_time_against_workers(tmp_path: pathlib.Path) -> None:
+    from benchmarks import tune_convergence as tc
+
+    rows = [{"workers": 1, "cores": 2, "wall_s": 200.0}, {"workers": 2, "cores": 2,
+                                                          "wall_s": 130.0},
+            {"workers": 4, "cores": 2, "wall_s": 128.0, "note": "4 processes on 2 cores"}]
+    path = tc.plot_timing(rows, tmp_path / "t.png")
+    assert path.stat().st_size > 5_000
