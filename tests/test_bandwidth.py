@@ -34,3 +34,21 @@ def test_bandwidth_command(tmp_path) -> None:
     assert data["single_centre_deg"] == 25.0 and data["single"] == []
     assert png.stat().st_size > 1000
     assert main(["bandwidth", "--freqs", "0,1"]) == 2
+
+
+def test_tuned_runs_each_plants_tuned_gains() -> None:
+    from smactl.controller.config import shipped
+    from smactl.controller.config.controller_config import ControllerConfig
+    from smactl.controller.workflows import bandwidth as wb
+    from smactl.controller.workflows import pair_fight as pf
+    from smactl.controller.workflows.reproduce import load_tuned
+
+    opts = wb.BandwidthOptions(tuned=True, v_max_volts=3.5)
+    single = load_tuned([shipped.data_file("tuned-gains.yaml")], ControllerConfig())["iismc"][0]
+    pair = pf.load_tuned([pf.TUNED_GAINS_PAIR])["pair-iismc"][0]
+    s, p = wb.single_controller(opts), wb.pair_controller(opts)
+    assert s.gains == single.smc and s.gain_l == single.observer_l and s.v_max_volts == 3.5
+    assert p.gains == pair.smc and p.bias_temp_c == pair.bias_temp_c and p.v_max_volts == 3.5
+    assert wb.pair_bias_temp_c(opts) == pair.bias_temp_c
+    assert wb.pair_controller(wb.BandwidthOptions(tuned=True, bias_temp_c=45.0)).bias_temp_c == 45
+    assert wb.pair_controller(wb.BandwidthOptions()).bias_temp_c == 49.0  # the untuned default

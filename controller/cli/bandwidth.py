@@ -36,6 +36,9 @@ def add_cli(subparsers: Any) -> None:
                    help="the single tendon's sine centre, ° (default 35, the middle of its "
                         "model's 0-70°)")
     p.add_argument("--only", choices=("single", "pair"), default=None, help="one sweep only")
+    p.add_argument("--tuned", action="store_true",
+                   help="each plant's tuned gains (config/tuned-gains.yaml's IISMC, "
+                        "config/tuned-gains-pair.yaml's pair-iismc) instead of the defaults")
     p.add_argument("--all", action="store_true",
                    help="run every frequency (default: stop each sweep at its first failure)")
     p.add_argument("--json", type=pathlib.Path, default=None, help=JSON_HELP)
@@ -50,7 +53,7 @@ def _cli(args: argparse.Namespace) -> int:
 
     opts = wb.BandwidthOptions(amplitude_deg=args.amplitude, limit_deg=args.limit,
                                v_max_volts=args.v_max, assist=args.assist,
-                               stop_after_fail=not args.all)
+                               stop_after_fail=not args.all, tuned=args.tuned)
     try:
         if args.freqs is not None:
             freqs = tuple(float(f) for f in args.freqs.split(","))

@@ -22,7 +22,10 @@ holds).
 The single tendon runs the default IISMC (config/hrnn-default.json, the shipped controller
 settings) on config/plant.yaml; the pair runs :class:`controller.core.antagonistic.PairIismc`
 with config/hrnn-pair-a.json and -b.json on config/plant-pair.yaml, the same per-tendon voltage
-limit.
+limit. With ``tuned``, each runs its tuned gains instead: the single tendon the IISMC of
+config/tuned-gains.yaml (tuned on the single tendon's twin, the fair fight's), the pair the
+``pair-iismc`` of config/tuned-gains-pair.yaml (its bias too, unless ``bias_temp_c`` is given):
+tuned against tuned, neither tuned on the sines it is scored on.
 """
 
 from __future__ import annotations
@@ -58,11 +61,12 @@ class BandwidthOptions:
     limit_deg: float = 1.0
     v_max_volts: float = 4.0
     settle_s: float = 10.0
-    bias_temp_c: float = DEFAULT_BIAS_TEMP_C
+    bias_temp_c: float | None = None  # the pair's bias (None: 49 °C, or the tuned file's)
     assist: float = 1.0
     seed: int = 0
     single_centre_deg: float = SINGLE_CENTRE_DEG
     stop_after_fail: bool = True  # stop each sweep at its first failing frequency
+    tuned: bool = False  # each plant's tuned gains (module docstring)
 
 
 @dataclass(frozen=True)
@@ -91,10 +95,25 @@ class BandwidthResult:
         return {"single_hz": self.single_hz, "pair_hz": self.pair_hz,
                 "ratio": (self.pair_hz / self.single_hz) if self.single_hz > 0 else None,
                 "amplitude_deg": o.amplitude_deg, "limit_deg": o.limit_deg,
-                "v_max_volts": o.v_max_volts, "bias_temp_c": o.bias_temp_c,
-                "assist": o.assist, "single_centre_deg": o.single_centre_deg,
+                "v_max_volts": o.v_max_volts, "bias_temp_c": pair_bias_temp_c(o),
+                "assist": o.assist, "tuned": o.tuned, "single_centre_deg": o.single_centre_deg,
                 "pair_centre_deg": PAIR_CENTRE_DEG, "single": rows(self.single),
                 "pair": rows(self.pair)}
+
+
+def single_controller(opts: BandwidthOptions) -> Iismc:
+    """The single tendon's IISMC: the default, or config/tuned-gains.yaml's with ``tuned``."""
+    model = hrnn.load(shipped.data_file("hrnn-default.json"))
+    if not opts.tuned:
+        return Iismc(model, v_max_volts=opts.v_max_volts)
+    from dataclasses import replace
+
+    from smactl.controller.config.controller_config import ControllerConfig, build_controller
+    from smactl.controller.workflows.reproduce import load_tuned
+
+    cfg = load_tuned([shipped.data_file("tuned-gains.yaml")], ControllerConfig())["iismc"][0]
+    return build_controller(replace(cfg, v_max_volts=opts.v_max_volts),  # type: ignore[return-value]
+                            model=model)
 
 
 def run_single(freq_hz: float, opts: BandwidthOptions,
@@ -104,8 +123,7 @@ def run_single(freq_hz: float, opts: BandwidthOptions,
 
     params = load_plant_params()
     plant = Plant(params)
-    ctl = controller if controller is not None else Iismc(
-        hrnn.load(shipped.data_file("hrnn-default.json")), v_max_volts=opts.v_max_volts)
+    ctl = controller if controller is not None else single_controller(opts)
     tracker = Tracker(params.length_m, opts.seed)
     state = ctl.initial_state()
 
@@ -117,16 +135,40 @@ def run_single(freq_hz: float, opts: BandwidthOptions,
     return _sine_run(freq_hz, opts, opts.single_centre_deg, step, tracker)
 
 
+def pair_bias_temp_c(opts: BandwidthOptions) -> float:
+    """The pair's bias: ``bias_temp_c``, else the tuned file's (``tuned``) or 49 °C."""
+    if opts.bias_temp_c is not None:
+        return opts.bias_temp_c
+    if opts.tuned:
+        return _tuned_pair().bias_temp_c
+    return DEFAULT_BIAS_TEMP_C
+
+
+def _tuned_pair() -> Any:
+    from smactl.controller.workflows import pair_fight as pf
+
+    return pf.load_tuned([pf.TUNED_GAINS_PAIR], require=("pair-iismc",))["pair-iismc"][0]
+
+
 def pair_controller(opts: BandwidthOptions) -> PairIismc:
-    """The antagonistic IISMC with the shipped per-tendon models and the pair's thermal models."""
+    """The antagonistic IISMC with the shipped per-tendon models and the pair's thermal models
+    (the default gains, or config/tuned-gains-pair.yaml's with ``tuned``)."""
     from smactl.controller.core.thermal import ThermalModel
     from smactl.sim.plant.pair import load_pair_params
 
+    if opts.tuned:
+        from dataclasses import replace
+
+        from smactl.controller.workflows import pair_fight as pf
+
+        cfg = replace(_tuned_pair(), v_max_volts=opts.v_max_volts,
+                      bias_temp_c=pair_bias_temp_c(opts), assist=opts.assist)
+        return pf.build_controller(cfg)  # type: ignore[return-value]
     params = load_pair_params()
     th = [ThermalModel(p.h_per_s, p.gamma_k_per_s_v2, p.t_inf_c) for p in params.tendons]
     ma, mb = (hrnn.load(shipped.data_file(n)) for n in PAIR_MODELS)
     return PairIismc(ma, mb, th[0], th[1], v_max_volts=opts.v_max_volts,
-                     bias_temp_c=opts.bias_temp_c, assist=opts.assist)
+                     bias_temp_c=pair_bias_temp_c(opts), assist=opts.assist)
 
 
 def run_pair(freq_hz: float, opts: BandwidthOptions, controller: Any = None) -> RunScore:
@@ -189,8 +231,9 @@ def plot(result: BandwidthResult, path: Any) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for name, runs in (("single tendon (IISMC)", result.single),
-                       ("antagonistic pair (IISMC)", result.pair)):
+    gains = "tuned" if result.options.tuned else "default gains"
+    for name, runs in ((f"single tendon (IISMC, {gains})", result.single),
+                       (f"antagonistic pair (IISMC, {gains})", result.pair)):
         if runs:
             ax.plot([r.freq_hz for r in runs], [r.rms_error_deg for r in runs], "o-", label=name)
     ax.axhline(result.options.limit_deg, color="k", lw=0.8, ls="--")
