@@ -179,7 +179,8 @@ def test_a_short_pair_commission_identifies_and_trains_each_tendon(
         assert th["h_per_s"] == pytest.approx(tendon.h_per_s, rel=0.05)  # the step pair
         excite = _stage(ctx, f"excite-{x}")["outputs"]
         other = _stage(ctx, f"identify-{cp.other(x)}")["outputs"]["thermal"]
-        want = math.sqrt(other["h_per_s"] * (49.0 - other["t_inf_c"]) / other["gamma_k_per_s_v2"])
+        bias = load_daemon_config(PAIR_CONFIG).config.controller.pair_iismc.bias_temp_c
+        want = math.sqrt(other["h_per_s"] * (bias - other["t_inf_c"]) / other["gamma_k_per_s_v2"])
         assert excite["hold_volts"] == pytest.approx(want, rel=1e-9)  # the other's bias
         run = read_run(excite["logs"]["train"])
         held = run.volts_b if x == "a" else run.volts
