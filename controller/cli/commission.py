@@ -13,13 +13,13 @@ with ``--sim`` (``controller.workflows.commission_pair``: per-tendon stages).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
 from typing import Any
 
 from smactl.controller.cli import argtypes
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
 from smactl.controller.config.configfile import ConfigError
 from smactl.controller.core import defaults
 from smactl.controller.workflows.commission import (
@@ -55,7 +55,7 @@ def add_cli(subparsers: Any) -> None:
                    "(e.g. smactl.sim.plant.example_user_plant:make_plant)")
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/commission"),
                    help="folder for stage files, logs, model, config, report")
-    p.add_argument("--json", type=pathlib.Path, default=None, help="write the summary here")
+    p.add_argument("--json", type=pathlib.Path, default=None, help=JSON_HELP)
     p.add_argument("--heating-curve", type=pathlib.Path, default=None, dest="heating_curve",
                    help="CSV temp_c,angle_deg: the lab's heating curve (γ from eq 26); "
                    "without it the nominal γ")
@@ -138,7 +138,7 @@ def _cli(args: argparse.Namespace) -> int:
     print(f"bench time {result['bench_time_s']:.0f} s; stages took "
           f"{result['stage_seconds_total']:.0f} s of wall time in all")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2, default=_jsonable), encoding="utf-8")
-        print(f"wrote {args.json}")
+        write_json(args.json, result, default=_jsonable)
+        if str(args.json) != "-":
+            print(f"wrote {args.json}")
     return 0

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import pathlib
 from typing import Any
 
 from smactl.controller.cli import argtypes
-from smactl.controller.cli.jsonout import JSON_HELP
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
 from smactl.controller.config import shipped
 from smactl.controller.config.controller_config import (
     DEFAULT_MODEL,
@@ -98,5 +97,5 @@ def _cli(args: argparse.Namespace) -> int:
     )
     print(f"wrote {mcap_path}\nwrote {png}")
     if args.json is not None:
-        args.json.write_text(json.dumps(note, indent=2))
+        write_json(args.json, note)
     return 0

@@ -41,12 +41,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import pathlib
 import sys
 from typing import Any
 
 from smactl.controller.cli import argtypes
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
 from smactl.controller.config.configfile import ConfigError
 from smactl.controller.core import defaults
 from smactl.controller.workflows import identify as wf
@@ -78,7 +78,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="plant YAML for the simulation (default config/plant.yaml)")
     p.add_argument("--t-inf-c", type=argtypes.finite, default=defaults.T_INF_C, dest="t_inf_c",
                    help="room temperature T∞, °C")
-    p.add_argument("--json", type=pathlib.Path, default=None, help="also write the results here")
+    p.add_argument("--json", type=pathlib.Path, default=None, help=JSON_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -125,7 +125,7 @@ def add_cli(subparsers: Any) -> None:
 
 def _write_json(args: argparse.Namespace, data: dict[str, Any]) -> None:
     if args.json is not None:
-        args.json.write_text(json.dumps(data, indent=2, default=str))
+        write_json(args.json, data, default=str)
 
 
 def _target(args: argparse.Namespace) -> wf.RunTarget:

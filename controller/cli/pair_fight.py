@@ -11,7 +11,6 @@ h=..,gamma=..,t_inf=..`` scores on the pair with both tendons perturbed so (a he
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -72,6 +71,7 @@ def format_fight(summary: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """``smactl reproduce --pair`` (module docstring); 2 on a usage error."""
+    from smactl.controller.cli.jsonout import write_json
     from smactl.controller.config.configfile import ConfigError
     from smactl.controller.runtime.progress import Progress
     from smactl.controller.workflows import pair_fight as pf
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             pool.shutdown()
     print(format_fight(summary))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2))
-        print(f"wrote {args.json}")
+        write_json(args.json, summary)
+        if str(args.json) != "-":
+            print(f"wrote {args.json}")
     return 0

@@ -16,7 +16,6 @@ pair's bidirectional Table 2, tuned vs tuned (``controller.cli.pair_fight``).
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 from dataclasses import replace
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from smactl.controller.cli import argtypes
+from smactl.controller.cli.jsonout import JSON_HELP, write_json
 from smactl.controller.config.controller_config import DEFAULT_MODEL, ControllerConfig
 from smactl.controller.core import defaults
 from smactl.controller.workflows.reproduce import (
@@ -182,7 +182,7 @@ def add_cli(subparsers: Any) -> None:
     )
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("logs/reproduce"),
                    help="folder for the runs' logs and plots")
-    p.add_argument("--json", type=pathlib.Path, default=None, help="write a JSON summary")
+    p.add_argument("--json", type=pathlib.Path, default=None, help=JSON_HELP)
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument(
         "--no-anti-windup", action="store_true", help="IISMC/PI integrators without anti-windup"
@@ -253,7 +253,7 @@ def _cli(args: argparse.Namespace) -> int:
             pool.shutdown()
     print_reproduction(r)
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(r.summary, indent=2))
-        print(f"wrote {args.json}")
+        write_json(args.json, r.summary)
+        if str(args.json) != "-":
+            print(f"wrote {args.json}")
     return 0
