@@ -49,3 +49,32 @@ def test_a_pair_step_through_the_daemon(tmp_path: pathlib.Path) -> None:
     assert np.nanmin(run.measured_deg) < -3.0  # B heated: the beam bent towards B
     report = replay(log)
     assert report.identical and report.controller == "pair-openloop", report.summary()
+
+
+def test_the_bench_validation_runs_the_commissioned_config_through_the_daemon(
+        tmp_path: pathlib.Path) -> None:
+    """``commission.bench_validation_run`` (both validate stages' bench path) against `smactl
+    sim`: a short ±5° sine through the daemon with the pair config, scored on the measured
+    angle over the second period."""
+    import types
+
+    from smactl.controller.workflows import commission as co
+
+    config = write_config(tmp_path)
+    said: list[str] = []
+    ctx = types.SimpleNamespace(out=tmp_path, cool_s=0.0, bench_s=0.0, say=said.append)
+    sim = subprocess.Popen([PY, "-m", "smactl", "sim", "--config", str(config)], cwd=REPO,
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        wait_ready(sim)
+        run, rms, peak = co.bench_validation_run(ctx, config,  # type: ignore[arg-type]
+                                                 ("sine", 0.25, -5.0, 5.0))
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    assert is_complete(run.path) and run.pair and run.controller == "pair-iismc"
+    assert run.t_s[-1] - run.t_s[0] == pytest.approx(8.0, abs=0.5)  # two periods
+    assert ctx.bench_s == pytest.approx(run.t_s[-1] - run.t_s[0])
+    assert 0.0 < rms < 5.0 and peak >= 0.0  # measured, against a reference of ±5°
+    assert yaml.safe_load((tmp_path / "validate.yaml").read_text())["reference"]["freq_hz"] == 0.25
+    assert any("commissioned: wrote" in s for s in said)

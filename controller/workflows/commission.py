@@ -776,22 +776,23 @@ def _smc(d: dict[str, Any]) -> Any:
     return SmcGains(**d)
 
 
-def _bench_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel
-                      ) -> tuple[float, dict[str, np.ndarray], float, float]:
-    """The closed loop through the daemon with the commissioned config; scored on the measured
-    angle (no true angle on hardware). |u_eq| for bound (8) from the same reference on the
-    twin."""
+def bench_validation_run(ctx: Context, config: pathlib.Path,
+                         validation: tuple[str, float, float, float]) -> tuple[Any, float, float]:
+    """The validation reference ``validation`` (kind, Hz, low, high; two periods) through the
+    daemon with the commissioned ``config``, scored over the second period on the measured
+    angle (no true angle on hardware): (the logged run, RMS, the window peak the filter saw).
+    One tendon's and the pair's validate stage both use it."""
     from smactl.controller.runlog.reader import read_run
     from smactl.controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
 
-    kind, f, lo, hi = VALIDATION
-    cfg_path = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
-    data = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+    kind, f, lo, hi = validation
+    data = yaml.safe_load(config.read_text(encoding="utf-8"))
     data["reference"] = {"kind": kind, "freq_hz": f, "low_deg": lo, "high_deg": hi,
                          "duration_s": 2.0 / f}
     vpath = ctx.out / "validate.yaml"
     vpath.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     if ctx.cool_s > 0:
+        ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
         time.sleep(ctx.cool_s)
     started: list[Daemon] = []
     code = run_daemon(vpath, on_started=started.append)
@@ -800,16 +801,25 @@ def _bench_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel
     run = read_run(started[0].logger.path)
     ctx.bench_s += float(run.t_s[-1] - run.t_s[0]) + ctx.cool_s
     ctx.say(f"  commissioned: wrote {run.path}")
-    period = 1.0 / f
-    w = (run.t_s >= period) & np.isfinite(run.measured_deg)
+    w = (run.t_s >= 1.0 / f) & np.isfinite(run.measured_deg)
     rms = float(np.sqrt(np.mean((run.reference_deg[w] - run.measured_deg[w]) ** 2)))
+    return run, rms, started[0].safety_state.window_peak_deg
+
+
+def _bench_validation(ctx: Context, cfg: Any, model: hrnn.HrnnModel
+                      ) -> tuple[float, dict[str, np.ndarray], float, float]:
+    """The closed loop through the daemon with the commissioned config
+    (:func:`bench_validation_run`); |u_eq| for bound (8) from the same reference on the
+    twin."""
+    cfg_path = pathlib.Path(ctx.results["tune"]["outputs"]["config"])
+    run, rms, peak = bench_validation_run(ctx, cfg_path, VALIDATION)
     twin = TwinScore(ctx.config, model_of(ctx.results["identify"]),
                      ctx.results["train"]["outputs"]["model"],
                      tracker_noise=False).run(cfg)
     u_eq = float(np.nanmax(np.abs(twin.diagnostics["u_eq"])))
     arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg, "angle_deg": run.measured_deg,
               "volts": run.volts}
-    return rms, arrays, u_eq, started[0].safety_state.window_peak_deg
+    return rms, arrays, u_eq, peak
 
 
 def stage_report(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:

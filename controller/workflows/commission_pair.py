@@ -240,38 +240,14 @@ def _run_validation(ctx: Context, config: pathlib.Path, label: str) -> tuple[Any
 
 def _bench_validation(ctx: Context, commissioned: pathlib.Path
                       ) -> tuple[float, float, str, dict[str, np.ndarray]]:
-    """The validation reference through the daemon with the commissioned config, scored on the
-    measured angle (no true angle on hardware): (RMS, window peak, log, arrays)."""
-    import time
-
-    import yaml
-
-    from smactl.controller.runlog.reader import read_run
-    from smactl.controller.runtime.daemon import EXIT_OK, Daemon, run_daemon
-
-    kind, f, lo, hi = VALIDATION
-    data = yaml.safe_load(commissioned.read_text(encoding="utf-8"))
-    data["reference"] = {"kind": kind, "freq_hz": f, "low_deg": lo, "high_deg": hi,
-                         "duration_s": 2.0 / f}
-    vpath = ctx.out / "validate.yaml"
-    vpath.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-    if ctx.cool_s > 0:
-        ctx.say(f"  cooling {ctx.cool_s:g} s before the run")
-        time.sleep(ctx.cool_s)
-    started: list[Daemon] = []
-    code = run_daemon(vpath, on_started=started.append)
-    if code != EXIT_OK or not started or started[0].logger is None:
-        raise StageError(f"the validation run through the daemon stopped with exit code {code}")
-    run = read_run(started[0].logger.path)
-    ctx.bench_s += float(run.t_s[-1] - run.t_s[0]) + ctx.cool_s
-    ctx.say(f"  commissioned: wrote {run.path}")
-    w = (run.t_s >= 1.0 / f) & np.isfinite(run.measured_deg)
-    rms = float(np.sqrt(np.mean((run.reference_deg[w] - run.measured_deg[w]) ** 2)))
+    """The validation reference through the daemon with the commissioned config
+    (``commission.bench_validation_run``): (RMS, window peak, log, arrays)."""
+    run, rms, peak = co.bench_validation_run(ctx, commissioned, VALIDATION)
     arrays = {"t_s": run.t_s, "reference_deg": run.reference_deg,
               "angle_deg": run.measured_deg, "volts": run.volts,
               "volts_b": run.volts_b if run.volts_b is not None else np.full_like(run.volts,
                                                                                  np.nan)}
-    return rms, started[0].safety_state.window_peak_deg, str(run.path), arrays
+    return rms, peak, str(run.path), arrays
 
 
 def stage_validate(ctx: Context) -> tuple[dict[str, Any], cm.Verdict]:
