@@ -156,15 +156,9 @@ def commissioned_window(plant: str, ctrl: str, model: Any) -> float:
     return window_limit_deg(res.window_peak_deg) if res.window_peak_deg > 0 else 0.0
 
 
-def walk(rate: float, start_s: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
-    """One run of the 0.1 Hz sine with a bias walking ``rate`` deg/cycle from ``start_s``."""
-    loaded = config_for(plant, ctrl)
-    ref = references.Reference("sine", 0.1)
-    controller = build_controller(controller_cfg(ctrl), model=model)
-    clock = SimClock(wall_epoch_ns=0)
-    devs = devices(loaded, SimOptions(plant_params=plant_params(plant)), clock)
-    cfg = cycle_config(loaded, controller, ref)
-
+def walking_bias(rate: float, start_s: float) -> tuple[Any, Any]:
+    """(bias(t_s), corrupt(t_s, angle)): a bias walking ``rate`` deg/cycle from ``start_s``
+    (capped at ±30°), and the lockstep ``corrupt`` hook that adds it to valid samples."""
     def bias(t_s: float) -> float:
         k = round((t_s - start_s) / 0.02)
         return 0.0 if k < 0 else max(-30.0, min(30.0, rate * (k + 1)))
@@ -174,18 +168,37 @@ def walk(rate: float, start_s: float, plant: str, ctrl: str, model: Any) -> dict
             return angle
         return dataclasses.replace(angle, angle_deg=angle.angle_deg + bias(t_s))
 
-    recs: list[Any] = []
-    run_lockstep(cfg, devs, start_s + 3.0, 0.02, on_cycle=lambda rec, *_: recs.append(rec),
-                 corrupt=corrupt)
+    return bias, corrupt
+
+
+def walk_figures(recs: list[Any], bias: Any, start_s: float) -> dict[str, Any]:
+    """A walk's figures from its cycle records: the bias of the first rejected sample, the
+    largest bias of a sample the controller used before the fault, the time to the fault and
+    the first warning's cause."""
     fault = next((r.t_s for r in recs if r.t_s >= start_s and r.mode.value == "fault"),
                  math.inf)
     used = [abs(bias(r.t_s)) for r in recs if r.ran and not r.held and r.t_s < fault]
     first = next((abs(bias(r.t_s)) for r in recs if r.t_s >= start_s and r.held), math.nan)
     causes = [e.cause for r in recs if r.t_s >= start_s for e in r.events
               if e.level in ("warning", "error")]
-    return {"rate": rate, "start_s": start_s, "plant": plant, "controller": ctrl,
-            "first_rejected_bias_deg": first, "max_used_bias_deg": max(used, default=0.0),
+    return {"first_rejected_bias_deg": first, "max_used_bias_deg": max(used, default=0.0),
             "fault_after_s": fault - start_s, "cause": causes[0] if causes else ""}
+
+
+def walk(rate: float, start_s: float, plant: str, ctrl: str, model: Any) -> dict[str, Any]:
+    """One run of the 0.1 Hz sine with a bias walking ``rate`` deg/cycle from ``start_s``."""
+    loaded = config_for(plant, ctrl)
+    ref = references.Reference("sine", 0.1)
+    controller = build_controller(controller_cfg(ctrl), model=model)
+    clock = SimClock(wall_epoch_ns=0)
+    devs = devices(loaded, SimOptions(plant_params=plant_params(plant)), clock)
+    cfg = cycle_config(loaded, controller, ref)
+    bias, corrupt = walking_bias(rate, start_s)
+    recs: list[Any] = []
+    run_lockstep(cfg, devs, start_s + 3.0, 0.02, on_cycle=lambda rec, *_: recs.append(rec),
+                 corrupt=corrupt)
+    return {"rate": rate, "start_s": start_s, "plant": plant, "controller": ctrl,
+            **walk_figures(recs, bias, start_s)}
 
 
 def main_walks(args: argparse.Namespace, model: Any) -> int:

@@ -41,6 +41,8 @@ if str(REPO_ROOT) not in sys.path:  # run from a checkout: `python benchmarks/NA
 
 import numpy as np
 
+from benchmarks.measure_filter import cusum_max, walk_figures, walking_bias
+
 PLANTS = ("nominal", "heldout", "cold", "sleeve4")
 
 
@@ -88,14 +90,6 @@ def commissioned_window_deg() -> float:
     return window_limit_deg(peak) if peak > 0 else 0.0
 
 
-def cusum_max(nu: np.ndarray, allowance_deg: float) -> float:
-    up = down = peak = 0.0
-    for x in nu:
-        up, down = max(0.0, up + x - allowance_deg), max(0.0, down - x - allowance_deg)
-        peak = max(peak, up, down)
-    return peak
-
-
 def _lockstep(loaded: Any, kind: str, freq: float, plant: str, duration_s: float,
               corrupt: Any = None) -> tuple[Any, list[Any]]:
     from smactl.controller.config.controller_config import build_controller
@@ -134,27 +128,11 @@ def run(kind: str, freq: float, plant: str, window_deg: float = 0.0) -> dict[str
 
 def walk(rate: float, start_s: float, model_check: bool, window_deg: float = 0.0
          ) -> dict[str, Any]:
-    def bias(t_s: float) -> float:
-        k = round((t_s - start_s) / 0.02)
-        return 0.0 if k < 0 else max(-30.0, min(30.0, rate * (k + 1)))
-
-    def corrupt(t_s: float, angle: Any) -> Any:
-        if not angle.valid:
-            return angle
-        return dataclasses.replace(angle, angle_deg=angle.angle_deg + bias(t_s))
-
+    bias, corrupt = walking_bias(rate, start_s)
     _, recs = _lockstep(loaded_config(model_check, window_deg), "sine", 0.1, "nominal",
                         start_s + 3.0, corrupt)
-    fault = next((r.t_s for r in recs if r.t_s >= start_s and r.mode.value == "fault"),
-                 math.inf)
-    used = [abs(bias(r.t_s)) for r in recs if r.ran and not r.held and r.t_s < fault]
-    first = next((abs(bias(r.t_s)) for r in recs if r.t_s >= start_s and r.held), math.nan)
-    causes = [e.cause for r in recs if r.t_s >= start_s for e in r.events
-              if e.level in ("warning", "error")]
     return {"rate": rate, "start_s": start_s, "model_check": model_check,
-            "window_limit_deg": window_deg,
-            "first_rejected_bias_deg": first, "max_used_bias_deg": max(used, default=0.0),
-            "fault_after_s": fault - start_s, "cause": causes[0] if causes else ""}
+            "window_limit_deg": window_deg, **walk_figures(recs, bias, start_s)}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
