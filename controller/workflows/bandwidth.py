@@ -51,7 +51,6 @@ SINGLE_CENTRE_DEG = 35.0
 PAIR_CENTRE_DEG = 0.0
 DEFAULT_FREQS_HZ = (0.02, 0.025, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.12, 0.15, 0.2,
                     0.25, 0.3)
-PAIR_MODELS = ("hrnn-pair-a.json", "hrnn-pair-b.json")
 
 
 @dataclass(frozen=True)
@@ -152,23 +151,16 @@ def _tuned_pair() -> Any:
 
 def pair_controller(opts: BandwidthOptions) -> PairIismc:
     """The antagonistic IISMC with the shipped per-tendon models and the pair's thermal models
-    (the default gains, or config/tuned-gains-pair.yaml's with ``tuned``)."""
-    from smactl.controller.core.thermal import ThermalModel
-    from smactl.sim.plant.pair import load_pair_params
+    (``pair_fight.build_controller``): the default gains, or config/tuned-gains-pair.yaml's
+    with ``tuned``; the voltage limit, bias and assist of ``opts``."""
+    from dataclasses import replace
 
-    if opts.tuned:
-        from dataclasses import replace
+    from smactl.controller.workflows import pair_fight as pf
 
-        from smactl.controller.workflows import pair_fight as pf
-
-        cfg = replace(_tuned_pair(), v_max_volts=opts.v_max_volts,
-                      bias_temp_c=pair_bias_temp_c(opts), assist=opts.assist)
-        return pf.build_controller(cfg)  # type: ignore[return-value]
-    params = load_pair_params()
-    th = [ThermalModel(p.h_per_s, p.gamma_k_per_s_v2, p.t_inf_c) for p in params.tendons]
-    ma, mb = (hrnn.load(shipped.data_file(n)) for n in PAIR_MODELS)
-    return PairIismc(ma, mb, th[0], th[1], v_max_volts=opts.v_max_volts,
-                     bias_temp_c=pair_bias_temp_c(opts), assist=opts.assist)
+    cfg = _tuned_pair() if opts.tuned else pf.PairControllerConfig()
+    cfg = replace(cfg, v_max_volts=opts.v_max_volts, bias_temp_c=pair_bias_temp_c(opts),
+                  assist=opts.assist)
+    return pf.build_controller(cfg)  # type: ignore[return-value]
 
 
 def run_pair(freq_hz: float, opts: BandwidthOptions, controller: Any = None) -> RunScore:
